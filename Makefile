@@ -1,0 +1,35 @@
+# aobake: `make help` lists the targets.
+PY      := .venv/bin/python
+STAMP   := .venv/.installed
+ASSETS  := ../shared/assets
+
+.DEFAULT_GOAL := help
+.PHONY: help install demo test test-all lint clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@$(PY) -c "import moderngl; moderngl.create_standalone_context(backend='egl').release()" 2>/dev/null \
+	  || echo "note: headless GL (EGL) cannot start; for the GL bake install: apt-get install libegl1 libgl1-mesa-dri libgles2"
+	@touch $(STAMP)
+
+install: $(STAMP) ## create .venv and install aobake editable with the dev extra
+
+demo: $(STAMP) ## bake the built-in procedural scene into build/demo and say where the pictures are
+	$(PY) -m aobake.cli demo -o build/demo --resolution 512 --samples 128
+
+test: $(STAMP) ## run the test suite (what CI runs)
+	$(PY) -m pytest -q
+
+test-all: $(STAMP) ## the suite including slow checks
+	$(PY) -m pytest -q -m ''
+
+lint: $(STAMP) ## ruff
+	$(PY) -m ruff check aobake tests scripts
+
+clean: ## remove build outputs (keeps .venv)
+	rm -rf build .pytest_cache

@@ -1,0 +1,23 @@
+"""Domain errors. The library raises these; the CLI turns them into one-line messages."""
+
+
+class AobakeError(Exception):
+    """Base of every error aobake reports to a user (exit code 2 in the CLI)."""
+
+    exit_code = 2
+
+
+class InputError(AobakeError):
+    """A mesh or image given as input cannot be read or is not usable."""
+
+
+class ConfigError(AobakeError):
+    """A setting or configuration file holds a value that is not allowed."""
+
+
+class BackendUnavailable(AobakeError):
+    """An optional backend (EGL/GL, Dask) cannot be imported or started."""
+
+
+class OutputError(AobakeError):
+    """An output file or folder cannot be written."""

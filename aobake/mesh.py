@@ -1,0 +1,233 @@
+"""Load, validate and flatten meshes (trimesh) into one `Mesh` of plain arrays."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+log = logging.getLogger("aobake")
+
+SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
+CREASE_ANGLE_DEG = 60.0  # faces meeting at a sharper angle get separate shading normals
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh in object space, the union of every input file.
+
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        Counter-clockwise triangles.
+    normals : (V, 3) float64
+        Unit shading normals (the file's, or area-weighted and split at creases).
+    uv : (V, 2) float64 or None
+        The files' own texture coordinates (OBJ convention, v = 0 at the image's bottom).
+    sources : tuple of str
+        The files this mesh came from.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    uv: np.ndarray | None
+    sources: tuple = ()
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.vertices.min(0), self.vertices.max(0)])
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) float64 centre of the bounding box."""
+        return self.bounds.mean(0)
+
+    @property
+    def radius(self) -> float:
+        """Radius of the bounding sphere about `center`."""
+        return float(np.linalg.norm(self.vertices - self.center, axis=1).max())
+
+    def face_normals(self) -> np.ndarray:
+        """(F, 3) unit geometric normals."""
+        return _unit(_face_cross(self.vertices, self.faces))
+
+
+def load_meshes(paths) -> Mesh:
+    """Load every file in `paths` (scenes flattened with their transforms) into one Mesh.
+
+    Raises InputError naming the file for anything that cannot be baked.
+    """
+    parts = [_load_file(os.fspath(p)) for p in paths]
+    if not parts:
+        raise InputError("no mesh given")
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    vertices = np.concatenate([p[0] for p in parts])
+    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets)])
+    has_normals = all(p[2] is not None for p in parts)
+    has_uv = all(p[3] is not None for p in parts)
+    uv = np.concatenate([p[3] for p in parts]) if has_uv else None
+    if has_normals:
+        normals = _unit(np.concatenate([p[2] for p in parts]))
+        return Mesh(vertices, faces, normals, uv, tuple(map(str, paths)))
+    vertices, faces, normals, keep = crease_split_normals(vertices, faces)
+    return Mesh(vertices, faces, normals, uv[keep] if uv is not None else None, tuple(map(str, paths)))
+
+
+def _load_file(path: str):
+    """One file -> (vertices, faces, normals or None, uv or None), validated, in world space."""
+    import trimesh
+
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a folder, not a mesh file")
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in SUFFIXES:
+        raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
+    try:
+        scene = trimesh.load(path, force="scene", process=False)
+    except PermissionError:
+        raise InputError(f"{path}: permission denied") from None
+    except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
+        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {_first_line(exc)})") from None
+    pieces = []
+    for node in scene.graph.nodes_geometry:
+        transform, geom_name = scene.graph[node]
+        geom = scene.geometry[geom_name]
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue
+        pieces.append(_flatten_piece(geom, np.asarray(transform, dtype=np.float64)))
+    if not pieces:
+        raise InputError(f"{path}: no triangles in file")
+    return _validate(path, pieces)
+
+
+def _flatten_piece(geom, transform: np.ndarray):
+    vertices = np.asarray(geom.vertices, dtype=np.float64)
+    faces = np.asarray(geom.faces, dtype=np.int64)
+    normals = None
+    if "vertex_normals" in geom._cache.cache:  # only present when the file carried normals
+        normals = np.asarray(geom.vertex_normals, dtype=np.float64)
+    uv = getattr(geom.visual, "uv", None)
+    uv = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(vertices) else None
+    vertices = vertices @ transform[:3, :3].T + transform[:3, 3]
+    if normals is not None:
+        normals = normals @ np.linalg.inv(transform[:3, :3])  # inverse-transpose, row vectors
+    if np.linalg.det(transform[:3, :3]) < 0:
+        faces = faces[:, ::-1]  # a mirroring transform flips winding
+    return vertices, faces, normals, uv
+
+
+def _validate(path: str, pieces):
+    offsets = np.cumsum([0] + [len(p[0]) for p in pieces[:-1]])
+    vertices = np.concatenate([p[0] for p in pieces])
+    faces = np.concatenate([p[1] + o for p, o in zip(pieces, offsets)])
+    normals = np.concatenate([p[2] for p in pieces]) if all(p[2] is not None for p in pieces) else None
+    uv = np.concatenate([p[3] for p in pieces]) if all(p[3] is not None for p in pieces) else None
+    if len(vertices) == 0 or len(faces) == 0:
+        raise InputError(f"{path}: mesh is empty")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError(f"{path}: face indices out of range")
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise InputError(f"{path}: {int(bad.sum())} vertices have non-finite coordinates (NaN or inf)")
+    if uv is not None and not np.isfinite(uv).all():
+        uv = None
+    if normals is not None and not (np.isfinite(normals).all() and (np.linalg.norm(normals, axis=1) > 0).all()):
+        normals = None
+    keep = ~degenerate_faces(vertices, faces)
+    dropped = int((~keep).sum())
+    if not keep.any():
+        raise InputError(f"{path}: mesh has no area (all {len(faces)} faces are degenerate)")
+    if dropped:
+        log.warning("%s: dropped %d degenerate face%s (zero area or repeated vertices)",
+                    path, dropped, "" if dropped == 1 else "s")
+    faces = faces[keep]
+    used = np.unique(faces)
+    remap = np.full(len(vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return (vertices[used], remap[faces], normals[used] if normals is not None else None,
+            uv[used] if uv is not None else None)
+
+
+def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) bool: faces with repeated indices or an area below float64 resolution of the scene."""
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    extent = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 0.0
+    double_area = np.linalg.norm(_face_cross(vertices, faces), axis=1)
+    return repeated | ~(double_area > (1e-12 * extent) ** 2)
+
+
+def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = CREASE_ANGLE_DEG):
+    """Smooth shading normals that stay sharp across creases.
+
+    Vertices are welded by position, faces are grouped into smooth patches (edge-adjacent with
+    a dihedral angle below `crease_deg`), and each (welded vertex, patch) pair becomes one
+    output vertex with the area-weighted normal of its faces. Face order is kept.
+
+    Returns
+    -------
+    vertices : (V', 3) float64
+    faces : (F, 3) int64
+    normals : (V', 3) float64
+    source : (V',) int64
+        Input vertex each output vertex was copied from (to carry other attributes).
+    """
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, first, weld = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    weld = weld.reshape(-1)
+    welded = trimesh.Trimesh(vertices[first], weld[faces], process=False, validate=False)
+    pairs = welded.face_adjacency
+    smooth = pairs[welded.face_adjacency_angles < np.radians(crease_deg)]
+    n_faces = len(faces)
+    graph = coo_matrix((np.ones(len(smooth)), (smooth[:, 0], smooth[:, 1])), shape=(n_faces, n_faces))
+    _, patch = connected_components(graph, directed=False)
+    corner_patch = np.repeat(patch, 3)
+    # output vertices keep the input's splits (UV seams) and add crease splits
+    out_key = np.stack([faces.reshape(-1), corner_patch], axis=1)
+    _, corner_first, corner_vertex = np.unique(out_key, axis=0, return_index=True, return_inverse=True)
+    corner_vertex = corner_vertex.reshape(-1)
+    new_faces = corner_vertex.reshape(-1, 3)
+    source = faces.reshape(-1)[corner_first]
+    # normals are shared by every corner at one position within one smooth patch
+    _, normal_group = np.unique(np.stack([weld[faces].reshape(-1), corner_patch], axis=1), axis=0, return_inverse=True)
+    normal_group = normal_group.reshape(-1)
+    area_normals = np.repeat(_face_cross(vertices, faces), 3, axis=0)  # length = 2 x area: area weights
+    group_normals = np.zeros((normal_group.max() + 1, 3))
+    np.add.at(group_normals, normal_group, area_normals)
+    normals = np.zeros((len(source), 3))
+    normals[corner_vertex] = group_normals[normal_group]
+    return vertices[source], new_faces, _unit(normals), source
+
+
+def _face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    tri = vertices[faces]
+    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else "unknown error"
+
+
+def from_arrays(vertices, faces, normals=None, uv=None, name: str = "<arrays>") -> Mesh:
+    """Build a validated Mesh from arrays (procedural scenes, tests), like a loaded file."""
+    v, f, n, t = _validate(name, [(np.asarray(vertices, np.float64), np.asarray(faces, np.int64),
+                                   None if normals is None else np.asarray(normals, np.float64),
+                                   None if uv is None else np.asarray(uv, np.float64))])
+    if n is None:
+        v, f, n, keep = crease_split_normals(v, f)
+        t = t[keep] if t is not None else None
+    return Mesh(v, f, _unit(n), t, (name,))

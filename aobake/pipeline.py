@@ -1,0 +1,150 @@
+"""bake(): the data flow of DESIGN.md in order - load, unwrap, rasterize, trace, dilate, write."""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .config import BakeSettings
+from .dilate import dilate
+from .errors import ConfigError, OutputError
+from .images import write_exr, write_png16
+from .maps import Maps, reduce_to_maps
+from .mesh import Mesh, load_meshes
+from .raster import Texels, rasterize
+from .unwrap import Atlas, make_atlas
+
+log = logging.getLogger("aobake")
+
+BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes, measured order
+
+
+@dataclass
+class BakeResult:
+    mesh: Mesh
+    atlas: Atlas
+    texels: Texels
+    maps: Maps
+    files: dict = field(default_factory=dict)
+    manifest: dict = field(default_factory=dict)
+
+
+def check_memory(settings: BakeSettings) -> None:
+    """Refuse, before allocating, a resolution that cannot fit in this machine's memory."""
+    fine = settings.resolution * settings.supersample
+    need = fine * fine * BYTES_PER_FINE_TEXEL
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return
+    if need > 0.8 * have:
+        raise ConfigError(f"resolution {settings.resolution} x supersample {settings.supersample} needs about "
+                          f"{need / 2**30:.1f} GiB, more than this machine's {have / 2**30:.1f} GiB can hold")
+
+
+def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None) -> BakeResult:
+    """Bake F and B for the scene formed by `inputs` (mesh files) into `outdir`.
+
+    `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
+    """
+    check_memory(settings)
+    prepare_outdir(outdir)
+    seconds = {}
+    t = time.perf_counter()
+    mesh = mesh if mesh is not None else load_meshes(inputs)
+    seconds["load"] = time.perf_counter() - t
+    t = time.perf_counter()
+    atlas = make_atlas(mesh, settings.uv, settings.resolution, progress)
+    seconds["unwrap"] = time.perf_counter() - t
+    t = time.perf_counter()
+    texels = rasterize(mesh, atlas, settings.resolution, settings.supersample)
+    seconds["raster"] = time.perf_counter() - t
+    t = time.perf_counter()
+    maps, trace_info = compute_maps(mesh, texels, settings, progress)
+    seconds["trace"] = time.perf_counter() - t
+    t = time.perf_counter()
+    maps = dilate(maps, settings.padding)
+    seconds["dilate"] = time.perf_counter() - t
+    name = settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+    t = time.perf_counter()
+    files = write_maps(outdir, name, maps)
+    files.update(write_meshes(outdir, name, mesh, atlas, files["F_png"]))
+    seconds["write"] = time.perf_counter() - t
+    manifest = make_manifest(inputs, settings, mesh, atlas, texels, maps, trace_info, seconds, files)
+    from .manifest import write_manifest
+
+    files["manifest"] = os.path.join(outdir, f"{name}_manifest.json")
+    write_manifest(files["manifest"], manifest)
+    return BakeResult(mesh, atlas, texels, maps, files, manifest)
+
+
+def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
+    """Ray-trace the texels into Maps; returns (maps, trace info for the manifest)."""
+    from .trace import trace
+
+    sums, stats = trace(mesh, texels, settings, progress)
+    maps = reduce_to_maps(texels.texel, sums, settings.resolution)
+    info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
+            "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None}
+    return maps, info
+
+
+def prepare_outdir(outdir: str) -> None:
+    try:
+        os.makedirs(outdir, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{outdir}: cannot create output folder ({exc.strerror or exc})") from None
+    if not os.access(outdir, os.W_OK):
+        raise OutputError(f"{outdir}: output folder is not writable")
+
+
+def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "") -> dict:
+    """NAME_ao.exr (RGB = B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr."""
+    stem = os.path.join(outdir, f"{name}_{prefix}")
+    files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
+             "stderr_exr": f"{stem}stderr.exr"}
+    write_exr(files["ao_exr"], np.concatenate([maps.B, maps.F[..., None]], axis=-1), ("R", "G", "B", "A"))
+    write_png16(files["F_png"], maps.F)
+    write_png16(files["B_png"], 0.5 + 0.5 * maps.B)
+    write_exr(files["stderr_exr"], maps.stderr, ("Y",))
+    return files
+
+
+def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -> dict:
+    """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs and NAME_F.png as occlusion."""
+    from .export import write_glb, write_obj
+
+    positions = mesh.vertices[atlas.vmapping]
+    normals = mesh.normals[atlas.vmapping]
+    files = {"obj": os.path.join(outdir, f"{name}.obj"), "glb": os.path.join(outdir, f"{name}.glb")}
+    write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png))
+    with open(f_png, "rb") as f:
+        png = f.read()
+    write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png)
+    return files
+
+
+def make_manifest(inputs, settings, mesh, atlas, texels, maps, trace_info, seconds, files) -> dict:
+    from .manifest import sha256_file, versions
+
+    covered = maps.coverage
+    F = maps.F[covered]
+    return {
+        "aobake_version": __version__,
+        "versions": versions(),
+        "inputs": [{"path": str(p), "sha256": sha256_file(p)} for p in inputs if os.path.isfile(p)],
+        "settings": settings.to_dict(),
+        "atlas": {"source": atlas.source, "vertices": int(len(atlas.uv)), "utilization": round(atlas.utilization(), 4)},
+        "counts": {"triangles": int(len(mesh.faces)), "texels_covered": int(covered.sum()),
+                   "points": int(len(texels)), "rays": int(trace_info.get("rays", 0))},
+        "trace": trace_info,
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
+        "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None,
+        "stderr_mean": float(maps.stderr[covered].mean()) if F.size else None,
+        "files": {k: os.path.basename(v) for k, v in files.items()},
+    }

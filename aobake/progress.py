@@ -1,0 +1,45 @@
+"""Progress lines on stderr (rays/s, ETA), only for people: off when quiet or not a terminal."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+
+class Progress:
+    """Thread-safe progress reporter for long stages."""
+
+    def __init__(self, enabled: bool | None = None, stream=None):
+        self.stream = stream or sys.stderr
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self._lock = threading.Lock()
+        self._last = 0.0
+
+    def note(self, message: str) -> None:
+        if self.enabled:
+            print(f"aobake: {message}", file=self.stream, flush=True)
+
+    def start(self, label: str, total: int, unit: str = "rays") -> None:
+        self.label, self.total, self.unit = label, max(1, total), unit
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def advance(self, n: int) -> None:
+        with self._lock:
+            self.done += n
+            now = time.perf_counter()
+            if not self.enabled or (now - self._last < 0.25 and self.done < self.total):
+                return
+            self._last = now
+            elapsed = max(now - self.t0, 1e-9)
+            rate = self.done / elapsed
+            eta = (self.total - self.done) / rate if rate > 0 else 0.0
+            self.stream.write(f"\r{self.label}: {100 * self.done / self.total:5.1f}%  "
+                              f"{rate / 1e6:6.2f} M{self.unit}/s  ETA {eta:5.1f} s ")
+            self.stream.flush()
+
+    def finish(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()

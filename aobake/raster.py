@@ -1,0 +1,221 @@
+"""UV-space rasterization: which texels a chart touches, and the surface point of each.
+
+Pixel space: column x = u * R, row y = (1 - v) * R, so row 0 is the image's top and v = 0 its
+bottom (OBJ convention). Texel (row r, column c) covers [c, c+1] x [r, r+1]; its centre is
+(c + 0.5, r + 0.5). R = resolution * supersample is the fine grid of sub-texel points.
+
+Coverage is conservative: a texel whose square touches a triangle (separating-axis test against
+the triangle's edges) is covered. Its surface point is the triangle point nearest the texel
+centre (the centre itself when inside), and a texel touched by several triangles takes the
+nearest one, so texels on chart borders sit on the surface rather than off it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import Mesh
+from .unwrap import Atlas
+
+CHUNK_CANDIDATES = 4_000_000  # bounds memory: candidate (texel, triangle) pairs per chunk
+
+
+@dataclass(frozen=True)
+class Texels:
+    """Surface points to bake, one per covered sub-texel of the fine grid.
+
+    pixel : (n,) int64
+        Flat index r * R + c into the fine grid (R = resolution * supersample), ascending.
+    face : (n,) int64
+        Mesh face under each point.
+    bary : (n, 3) float64
+        Barycentric coordinates of the point in its face.
+    position : (n, 3) float64
+        Object-space surface point.
+    normal : (n, 3) float64
+        Unit interpolated shading normal.
+    geo_normal : (n, 3) float64
+        Unit geometric (face) normal.
+    resolution, supersample : int
+        Output resolution and K (K x K sub-texels per output texel).
+    """
+
+    pixel: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    geo_normal: np.ndarray
+    resolution: int
+    supersample: int
+
+    def __len__(self) -> int:
+        return len(self.pixel)
+
+    @property
+    def texel(self) -> np.ndarray:
+        """(n,) int64 flat index of the output texel each point belongs to."""
+        k, fine = self.supersample, self.resolution * self.supersample
+        r, c = np.divmod(self.pixel, fine)
+        return (r // k) * self.resolution + (c // k)
+
+    def coverage(self) -> np.ndarray:
+        """(resolution, resolution) bool: output texels with at least one surface point."""
+        mask = np.zeros(self.resolution * self.resolution, dtype=bool)
+        mask[self.texel] = True
+        return mask.reshape(self.resolution, self.resolution)
+
+    def subset(self, index) -> Texels:
+        """The points selected by `index` (a slice, mask or index array)."""
+        return Texels(self.pixel[index], self.face[index], self.bary[index], self.position[index],
+                      self.normal[index], self.geo_normal[index], self.resolution, self.supersample)
+
+
+def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -> Texels:
+    """Conservatively rasterize every atlas triangle into texels with surface attributes."""
+    fine = resolution * supersample
+    xy = _pixel_coords(atlas.uv, fine)
+    best_dist = np.full(fine * fine, np.inf)
+    best_face = np.full(fine * fine, -1, dtype=np.int64)
+    best_bary = np.zeros((fine * fine, 2))
+    for faces_idx, pix, dist, bary in _candidate_chunks(xy, atlas.faces, fine, conservative=True):
+        order = np.lexsort((faces_idx, dist, pix))
+        pix, dist, faces_idx, bary = pix[order], dist[order], faces_idx[order], bary[order]
+        first = np.ones(len(pix), dtype=bool)
+        first[1:] = pix[1:] != pix[:-1]
+        pix, dist, faces_idx, bary = pix[first], dist[first], faces_idx[first], bary[first]
+        better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
+        pix = pix[better]
+        best_dist[pix] = dist[better]
+        best_face[pix] = faces_idx[better]
+        best_bary[pix] = bary[better, :2]
+    pixel = np.flatnonzero(best_face >= 0)
+    face = best_face[pixel]
+    b12 = best_bary[pixel]
+    bary = np.column_stack([1.0 - b12.sum(1), b12])
+    return _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample)
+
+
+def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
+    """(resolution, resolution) int: how many triangles contain each texel centre."""
+    xy = _pixel_coords(uv, resolution)
+    count = np.zeros(resolution * resolution, dtype=np.int64)
+    for _, pix, _, _ in _candidate_chunks(xy, faces, resolution, conservative=False):
+        count += np.bincount(pix, minlength=resolution * resolution)
+    return count.reshape(resolution, resolution)
+
+
+def _pixel_coords(uv: np.ndarray, fine: int) -> np.ndarray:
+    return np.column_stack([uv[:, 0] * fine, (1.0 - uv[:, 1]) * fine])
+
+
+def _candidate_chunks(xy: np.ndarray, faces: np.ndarray, fine: int, conservative: bool):
+    """Yield (face, pixel, distance, bary) for texels each triangle touches (or whose centre it holds).
+
+    distance is 0 for centres inside the triangle, else the distance from the centre to the
+    triangle in texels; bary (m, 3) are the barycentrics of the nearest triangle point.
+    """
+    tri = xy[faces]  # (F, 3, 2)
+    lo = np.floor(tri.min(axis=1)).astype(np.int64)
+    hi = np.ceil(tri.max(axis=1)).astype(np.int64) - 1
+    lo = np.clip(lo, 0, fine - 1)
+    hi = np.clip(hi, 0, fine - 1)
+    ext = hi - lo + 1  # (F, 2): columns, rows in the bounding box
+    counts = ext[:, 0] * ext[:, 1]
+    cuts = np.searchsorted(np.cumsum(counts), np.arange(1, counts.sum() // CHUNK_CANDIDATES + 1) * CHUNK_CANDIDATES)
+    bounds = np.unique(np.concatenate([[0], np.minimum(cuts + 1, len(faces)), [len(faces)]]))
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        yield _candidates(tri, lo, ext, counts, np.arange(start, stop), fine, conservative)
+
+
+def _candidates(tri, lo, ext, counts, f, fine, conservative):
+    reps = counts[f]
+    fidx = np.repeat(f, reps)
+    local = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
+    col = lo[fidx, 0] + local % ext[fidx, 0]
+    row = lo[fidx, 1] + local // ext[fidx, 0]
+    p = np.column_stack([col + 0.5, row + 0.5])
+    t = tri[fidx]  # (m, 3, 2)
+    a, b, c = t[:, 0], t[:, 1], t[:, 2]
+    area2 = _cross2(b - a, c - a)
+    sign = np.sign(area2)
+    # edge i is opposite vertex i: e_i > 0 inside for counter-clockwise triangles
+    edges = [(b, c), (c, a), (a, b)]
+    e = np.stack([sign * _cross2(q - o, p - o) for o, q in edges], axis=1)  # (m, 3)
+    inside = (e >= 0).all(axis=1) & (sign != 0)
+    if conservative:
+        slack = np.stack([0.5 * np.abs(q - o).sum(axis=1) for o, q in edges], axis=1)
+        keep = (e >= -slack).all(axis=1)
+    else:
+        keep = inside
+    bary = np.zeros((len(p), 3))
+    dist = np.zeros(len(p))
+    safe = np.where(sign != 0, np.abs(area2), 1.0)
+    bary[inside] = e[inside] / safe[inside, None]
+    border = keep & ~inside
+    if border.any():
+        dist[border], bary[border] = _nearest_on_edges(p[border], a[border], b[border], c[border])
+    row_col = row * fine + col
+    return fidx[keep], row_col[keep], dist[keep], bary[keep]
+
+
+def _nearest_on_edges(p, a, b, c):
+    """Distance from p to the triangle's boundary and the barycentrics of the nearest point."""
+    best = np.full(len(p), np.inf)
+    bary = np.zeros((len(p), 3))
+    for i, j, o, q in ((1, 2, b, c), (2, 0, c, a), (0, 1, a, b)):
+        d = q - o
+        length2 = (d * d).sum(1)
+        s = np.clip(((p - o) * d).sum(1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+        dist = np.linalg.norm(o + s[:, None] * d - p, axis=1)
+        better = dist < best
+        best[better] = dist[better]
+        bary[better] = 0.0
+        bary[better, i] = 1.0 - s[better]
+        bary[better, j] = s[better]
+    return best, bary
+
+
+def _cross2(u, v):
+    return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+
+def _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample) -> Texels:
+    corners = mesh.faces[face]  # atlas faces index atlas vertices; mesh faces index mesh vertices
+    position = np.einsum("nk,nkd->nd", bary, mesh.vertices[corners])
+    normal = np.einsum("nk,nkd->nd", bary, mesh.normals[corners])
+    geo = mesh.face_normals()[face]
+    # a shading normal that interpolates to zero (opposite corner normals) falls back to the face's
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-300), geo)
+    return Texels(pixel, face, bary, position, normal, geo, resolution, supersample)
+
+
+def texels_for_points(mesh: Mesh, points: np.ndarray, keys: np.ndarray | None = None) -> Texels:
+    """Texels at arbitrary surface points (the nearest surface point of each), one per point.
+
+    points : (n, 3) float64 points on or near the mesh. keys : (n,) int64 sample keys
+    (default 0..n-1). The result has resolution 1 and is meant for point queries (tests,
+    per-vertex bakes), not for images.
+    """
+    import trimesh
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tris = mesh.vertices[mesh.faces]
+    face = np.zeros(len(points), dtype=np.int64)
+    closest = np.zeros_like(points)
+    step = max(1, 2_000_000 // len(tris))  # exact: every triangle, in bounded chunks of points
+    for s in range(0, len(points), step):
+        p = points[s:s + step]
+        near = trimesh.triangles.closest_point(np.tile(tris, (len(p), 1, 1)), np.repeat(p, len(tris), axis=0))
+        near = near.reshape(len(p), len(tris), 3)
+        pick = np.argmin(np.linalg.norm(near - p[:, None, :], axis=2), axis=1)
+        face[s:s + step] = pick
+        closest[s:s + step] = near[np.arange(len(p)), pick]
+    bary = trimesh.triangles.points_to_barycentric(tris[face], closest)
+    bary = np.clip(bary, 0.0, 1.0)
+    bary /= bary.sum(axis=1, keepdims=True)
+    keys = np.arange(len(points), dtype=np.int64) if keys is None else np.asarray(keys, dtype=np.int64)
+    return _surface_points(mesh, None, keys, face, bary, 1, 1)

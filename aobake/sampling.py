@@ -1,0 +1,127 @@
+"""Hemisphere directions: point sets on the unit square, mappings, frames.  [pure]
+
+Determinism by construction: the value of every sample is a function of
+(seed, point key, sample index, dimension) only, so thread count, batch size and tiling can
+never change a bake.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """splitmix64 finalizer: a bijective, well-mixed hash of uint64 values."""
+    x = np.asarray(x, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * _M1
+        x = (x ^ (x >> np.uint64(27))) * _M2
+    return x ^ (x >> np.uint64(31))
+
+
+def hash_uniform(seed: int, *keys: np.ndarray) -> np.ndarray:
+    """Uniform float32 in [0, 1) from a hash of seed and integer keys (broadcast together)."""
+    with np.errstate(over="ignore"):
+        h = mix64(np.uint64(seed) * _GOLDEN + _GOLDEN)
+        for k in keys:
+            h = mix64(h ^ (np.asarray(k, dtype=np.uint64) + _GOLDEN))
+    # top 24 bits: exactly representable in float32, strictly below 1
+    return ((h >> np.uint64(40)).astype(np.float32)) * np.float32(2.0**-24)
+
+
+def sobol_2d(n: int) -> np.ndarray:
+    """(n, 2) float64: the first n points of the 2-D Sobol sequence (dimension 0 and 1)."""
+    i = np.arange(n, dtype=np.uint64)
+    x0 = np.zeros(n, dtype=np.uint64)
+    x1 = np.zeros(n, dtype=np.uint64)
+    v = np.uint64(1 << 31)
+    for bit in range(32):
+        on = ((i >> np.uint64(bit)) & np.uint64(1)).astype(bool)
+        x0[on] ^= np.uint64(1 << (31 - bit))  # van der Corput: bit reversal
+        x1[on] ^= v
+        v ^= v >> np.uint64(1)  # primitive polynomial x + 1, m_1 = 1
+    return np.column_stack([x0, x1]).astype(np.float64) / 2.0**32
+
+
+def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 0) -> np.ndarray:
+    """(m, n, 2) float32 sample points in [0, 1)² for each of m point keys.
+
+    sampler : 'sobol' | 'stratified' | 'random'
+    keys : (m,) int64
+        A stable identity per surface point (its fine-grid pixel index).
+    first : int
+        Index of the first sample (adaptive rounds continue a point's sequence).
+    """
+    keys = np.asarray(keys, dtype=np.int64)[:, None]
+    idx = np.arange(first, first + n, dtype=np.int64)[None, :]
+    if sampler == "sobol":
+        base = sobol_2d(first + n)[first:].astype(np.float32)
+        shift = np.stack([hash_uniform(seed, keys[:, 0], d) for d in (0, 1)], axis=-1)  # (m, 2)
+        u = base[None, :, :] + shift[:, None, :]
+        return u - np.floor(u)
+    if sampler == "random":
+        return np.stack([hash_uniform(seed, keys, idx, d) for d in (0, 1)], axis=-1)
+    if sampler == "stratified":
+        return _stratified(keys, idx, first + n, seed)
+    raise ValueError(f"unknown sampler {sampler!r}")
+
+
+def _stratified(keys, idx, total: int, seed: int) -> np.ndarray:
+    """Jittered grid of sx * sy cells; samples past the grid (N not a product) are uniform."""
+    sx = max(1, int(np.sqrt(total)))
+    sy = total // sx
+    jitter = np.stack([hash_uniform(seed, keys, idx, d) for d in (0, 1)], axis=-1)
+    in_grid = (idx < sx * sy)[..., None]
+    cell = np.stack([idx % sx, idx // sx], axis=-1).astype(np.float32)
+    grid = (cell + jitter) / np.array([sx, sy], dtype=np.float32)
+    return np.where(in_grid, grid, jitter).astype(np.float32)
+
+
+def cosine_hemisphere(u: np.ndarray) -> np.ndarray:
+    """(..., 3) float32 directions, pdf cos(theta)/pi, by the concentric disk map (Shirley-Chiu)."""
+    a = 2.0 * u[..., 0] - 1.0
+    b = 2.0 * u[..., 1] - 1.0
+    first = np.abs(a) > np.abs(b)
+    safe_a = np.where(a == 0, 1.0, a)
+    safe_b = np.where(b == 0, 1.0, b)
+    r = np.where(first, a, b)
+    phi = np.where(first, (np.pi / 4) * (b / safe_a), (np.pi / 2) - (np.pi / 4) * (a / safe_b))
+    x = r * np.cos(phi)
+    y = r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y))
+    return np.stack([x, y, z], axis=-1).astype(np.float32)
+
+
+def uniform_hemisphere(u: np.ndarray) -> np.ndarray:
+    """(..., 3) float32 directions, pdf 1/(2 pi)."""
+    z = u[..., 0]
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = (2.0 * np.pi) * u[..., 1]
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1).astype(np.float32)
+
+
+def frames(n: np.ndarray):
+    """Orthonormal tangent frames (t, b) about unit normals n (m, 3): Duff et al. 2017."""
+    n = np.asarray(n, dtype=np.float32)
+    nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.where(nz >= 0, np.float32(1), np.float32(-1))
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=-1)
+    bt = np.stack([b, sign + ny * ny * a, -ny], axis=-1)
+    return t.astype(np.float32), bt.astype(np.float32)
+
+
+def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler: str,
+                          weighting: str, seed: int, first: int = 0) -> np.ndarray:
+    """(m, n, 3) float32 world directions about each unit normal (m, 3)."""
+    u = unit_square(sampler, keys, n, seed, first)
+    local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
+    t, b = frames(normals)
+    nf = normals.astype(np.float32)
+    return (local[..., 0:1] * t[:, None, :] + local[..., 1:2] * b[:, None, :]
+            + local[..., 2:3] * nf[:, None, :])

@@ -1,0 +1,93 @@
+"""UV atlas: keep the mesh's own valid UVs or unwrap with xatlas."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .mesh import Mesh
+
+log = logging.getLogger("aobake")
+
+PACK_PADDING_TEXELS = 2  # conservative coverage of two charts must not meet in one texel
+
+
+@dataclass(frozen=True)
+class Atlas:
+    """A UV layout of a Mesh.
+
+    vmapping : (W,) int64
+        Mesh vertex each atlas vertex was copied from (atlas vertices split at UV seams):
+        any per-vertex attribute `a` of the mesh becomes `a[vmapping]`.
+    faces : (F, 3) int64
+        Mesh faces, same order, indexing atlas vertices.
+    uv : (W, 2) float64
+        Texture coordinates in [0, 1], OBJ convention (v = 0 is the image's bottom row).
+    source : str
+        'mesh' (the file's UVs) or 'xatlas'.
+    """
+
+    vmapping: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    source: str
+
+    def utilization(self) -> float:
+        """Fraction of the unit square covered by charts (UV area, overlaps counted twice)."""
+        t = self.uv[self.faces]
+        cross = (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
+        return float(np.abs(cross).sum() / 2)
+
+
+def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None) -> Atlas:
+    """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`."""
+    if mode in ("auto", "keep"):
+        problem = uv_problem(mesh, resolution)
+        if problem is None:
+            n = len(mesh.vertices)
+            return Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh")
+        if mode == "keep":
+            raise InputError(f"{', '.join(mesh.sources)}: --uv keep: {problem}")
+        log.info("unwrapping with xatlas: %s", problem)
+    return xatlas_atlas(mesh, resolution, progress)
+
+
+def uv_problem(mesh: Mesh, resolution: int) -> str | None:
+    """Why the mesh's own UVs cannot be baked into, or None when they can."""
+    if mesh.uv is None:
+        return "the mesh has no texture coordinates"
+    if mesh.uv.min() < 0 or mesh.uv.max() > 1:
+        return (f"texture coordinates leave [0, 1] (range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
+                f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g})")
+    from .raster import center_coverage_count
+
+    res = min(resolution, 1024)
+    count = center_coverage_count(mesh.uv, mesh.faces, res)
+    overlapped = int((count > 1).sum())
+    covered = int((count > 0).sum())
+    if overlapped > max(4, covered // 10000):  # a few centres exactly on shared edges are not overlap
+        return f"texture coordinates overlap ({overlapped} of {covered} texels at {res}² are covered twice)"
+    return None
+
+
+def xatlas_atlas(mesh: Mesh, resolution: int, progress=None) -> Atlas:
+    """Unwrap and pack with xatlas for a `resolution`² texture."""
+    import xatlas
+
+    if progress is not None:
+        progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
+                   mesh.normals.astype(np.float32))
+    pack = xatlas.PackOptions()
+    pack.resolution = resolution
+    pack.padding = PACK_PADDING_TEXELS
+    pack.bilinear = True
+    atlas.generate(xatlas.ChartOptions(), pack)
+    vmapping, faces, uv = atlas.get_mesh(0)
+    if atlas.atlas_count > 1:
+        raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {atlas.atlas_count} pages")
+    return Atlas(vmapping.astype(np.int64), faces.astype(np.int64).reshape(-1, 3), uv.astype(np.float64), "xatlas")

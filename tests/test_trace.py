@@ -1,0 +1,110 @@
+"""Ray-traced F and B on analytic scenes; tolerances are 4 sigma of the binary estimator."""
+
+import numpy as np
+import pytest
+from conftest import mc_tolerance, point_F
+
+from aobake.config import BakeSettings
+from aobake.mesh import from_arrays
+from aobake.raster import texels_for_points
+from aobake.scenes import box, combine, icosphere, quad
+from aobake.trace import trace
+
+N = 1024
+SAMPLERS = ["sobol", "stratified", "random"]
+
+
+def floor_and_wall():
+    """Floor z = 0 (facing +z) and a tall, wide wall x = 0 (facing +x)."""
+    floor = quad([0, -500, 0], [500, 0, 0], [0, 1000, 0], n=4)
+    wall = quad([0, -500, 0], [0, 1000, 0], [0, 0, 500], n=4)
+    return from_arrays(*combine(floor, wall))
+
+
+@pytest.mark.parametrize("weighting", ["cosine", "uniform"])
+@pytest.mark.parametrize("sampler", SAMPLERS)
+def test_foot_of_wall_is_half_open(weighting, sampler):
+    """A floor point at the foot of a wall sees half its hemisphere, for both weightings."""
+    mesh = floor_and_wall()
+    points = np.column_stack([np.full(16, 1e-3), np.linspace(-5, 5, 16), np.zeros(16)])
+    F, _ = point_F(mesh, points, N, weighting=weighting, sampler=sampler)
+    # the wall is finite: from x = 1e-3 it spans all but ~1e-3/500 rad of the half-space
+    assert abs(F.mean() - 0.5) < mc_tolerance(N, 16) + 1e-3
+    assert np.all(np.abs(F - 0.5) < mc_tolerance(N) + 1e-3)
+
+
+@pytest.mark.parametrize("weighting", ["cosine", "uniform"])
+@pytest.mark.parametrize("r_over_d", [0.3, 0.6])
+def test_sphere_above_floor_point(weighting, r_over_d):
+    """A sphere of radius r, centre at distance d straight above: cosine-weighted occlusion is
+    (r/d)^2 (the projected solid angle of its cap over pi), uniform occlusion 1 - cos(alpha)."""
+    d = 2.0
+    r = r_over_d * d
+    floor = quad([-50, -50, 0], [100, 0, 0], [0, 100, 0], n=2)
+    sphere = icosphere([0, 0, d], r, subdivisions=5)
+    mesh = from_arrays(*combine(floor, sphere))
+    s2 = r_over_d**2
+    expected = 1 - s2 if weighting == "cosine" else np.sqrt(1 - s2)
+    F, _ = point_F(mesh, [[0.0, 0.0, 0.0]], 16384, weighting=weighting)
+    # the floor is finite (50 units): rays leaving under the floor's rim do not exist (it is a plane
+    # facing up), so only the icosphere's facets (inscribed, radius error < 1e-3 r) add bias
+    assert abs(F[0] - expected) < mc_tolerance(16384) + 2e-3 * s2
+
+
+def test_inside_closed_box_is_zero():
+    lo, hi = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
+    mesh = from_arrays(*box(lo, hi, inward=True))
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-0.9, 0.9, size=(64, 3))
+    axis = rng.integers(0, 3, 64)
+    pts[np.arange(64), axis] = np.where(rng.random(64) < 0.5, -1.0, 1.0)
+    F, sums = point_F(mesh, pts, 256)
+    assert np.all(F == 0.0)
+    assert np.all(sums.direction == 0.0)
+
+
+@pytest.mark.parametrize("sampler", SAMPLERS)
+def test_outside_convex_solid_is_one(sampler):
+    sphere = from_arrays(*icosphere([3, 2, 1], 1.5, subdivisions=3))
+    rng = np.random.default_rng(2)
+    dirs = rng.normal(size=(128, 3))
+    pts = np.array([3, 2, 1]) + 1.5 * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    F, _ = point_F(sphere, pts, 256, sampler=sampler)
+    assert np.all(F == 1.0)
+    cube = from_arrays(*box([0, 0, 0], [1, 2, 3]))
+    F, _ = point_F(cube, rng.uniform([0, 0, 0], [1, 2, 3], size=(64, 3)), 256, sampler=sampler)
+    assert np.all(F == 1.0)
+
+
+def test_bent_normal_leans_away_from_wall():
+    """Foot of a wall x = 0 on a floor z = 0: B is the mean open direction of the cosine lobe
+    over x > 0. Integrals of the lobe p = cos(theta)/pi there: E[x] = 2/(3 pi), E[z] = 1/3,
+    E[y] = 0, so B is proportional to (2/pi, 0, 1)."""
+    mesh = floor_and_wall()
+    texels = texels_for_points(mesh, [[1e-3, 0.0, 0.0]])
+    sums, _ = trace(mesh, texels, BakeSettings(samples=4096))
+    b = sums.direction[0] / np.linalg.norm(sums.direction[0])
+    expected = np.array([2 / np.pi, 0.0, 1.0])
+    expected /= np.linalg.norm(expected)
+    assert abs(b[1]) < 0.03
+    assert np.degrees(np.arccos(np.clip(b @ expected, -1, 1))) < 2.0
+
+
+def test_threads_do_not_change_the_result():
+    mesh = floor_and_wall()
+    pts = np.column_stack([np.linspace(0.01, 3, 300), np.linspace(-2, 2, 300), np.zeros(300)])
+    texels = texels_for_points(mesh, pts)
+    one, _ = trace(mesh, texels, BakeSettings(samples=64, threads=1))
+    two, _ = trace(mesh, texels, BakeSettings(samples=64, threads=2))
+    assert np.array_equal(one.clear, two.clear)
+    assert np.array_equal(one.direction, two.direction)
+
+
+def test_max_distance_ignores_far_occluders():
+    d, r = 2.0, 1.0
+    floor = quad([-50, -50, 0], [100, 0, 0], [0, 100, 0], n=2)
+    mesh = from_arrays(*combine(floor, icosphere([0, 0, d], r, 4)))
+    F_near, _ = point_F(mesh, [[0.0, 0.0, 0.0]], 1024, max_distance=0.9)
+    assert F_near[0] == 1.0  # the sphere's nearest point is at distance 1
+    F_far, _ = point_F(mesh, [[0.0, 0.0, 0.0]], 1024, max_distance=10.0)
+    assert abs(F_far[0] - 0.75) < mc_tolerance(1024)
