@@ -11,7 +11,7 @@ import sys
 import click
 
 from . import __version__
-from .config import SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings
+from .config import ACCUMS, METHODS, SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings
 from .errors import AobakeError
 
 
@@ -85,6 +85,18 @@ def bake_options(func):
                           "keep: the mesh's UVs or an error; xatlas: always unwrap."),
         click.option("--threads", "-j", type=int, default=0, show_default=True,
                      help="Trace threads, 0 = all cores. Never changes the result."),
+        click.option("--method", type=click.Choice(METHODS), default="rt", show_default=True,
+                     help="rt: Embree ray tracing; gl: shadow maps from many directional lights, "
+                          "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
+                          "comparison."),
+        click.option("--lights", type=int, default=512, show_default=True,
+                     help="GL bake: directional lights (spherical Fibonacci set, rotated by --seed)."),
+        click.option("--shadow-resolution", type=int, default=2048, show_default=True,
+                     help="GL bake: depth-map size per light."),
+        click.option("--accum", type=click.Choice(ACCUMS), default="float32", show_default=True,
+                     help="GL bake: accumulation target precision (float16 only to show its drift)."),
+        click.option("--pcf", type=int, default=0, show_default=True,
+                     help="GL bake: percentage-closer filtering radius in shadow-map texels (0 = off)."),
         click.option("--name", default=None, help="Output name prefix. [default: the first mesh's stem]"),
         click.option("--quiet", "-q", is_flag=True, help="No progress or info messages."),
     ]
@@ -118,6 +130,10 @@ def bake(meshes, outdir, **opts):
     settings = settings_from_options(dict(opts))
     result = run_bake(list(meshes), outdir, settings, Progress(enabled=None if not settings.quiet else False))
     _report(result, settings.quiet)
+    if result.gl_maps is not None:
+        from .compare import compare_maps, format_table
+
+        click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
 
 
 def _report(result, quiet: bool) -> None:
@@ -130,6 +146,38 @@ def _report(result, quiet: bool) -> None:
                + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
     for path in result.files.values():
         click.echo(os.path.relpath(path))
+
+
+@main.command()
+@click.argument("a", type=click.Path(dir_okay=False))
+@click.argument("b", type=click.Path(dir_okay=False))
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the statistics as JSON.")
+@click.option("--heatmap", type=click.Path(dir_okay=False), help="Write a heat-map PNG of |F_A - F_B|.")
+@click.option("--max-f-mae", type=float, help="Fail (exit 1) when F's mean absolute difference exceeds this.")
+@click.option("--max-f-p99", type=float, help="Fail (exit 1) when F's 99th-percentile difference exceeds this.")
+@click.option("--max-b-angle-deg", type=float, help="Fail (exit 1) when B's median angle (degrees) exceeds this.")
+@report_errors
+def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
+    """Compare two bakes (NAME_ao.exr files) over the texels both cover.
+
+    F: mean, RMS, 99th-percentile and max absolute difference; B: angle error (mean, median,
+    95th percentile) where both F > 0.05. Exit 0 within the thresholds, 1 outside, 2 on bad input.
+    """
+    from . import compare as cmp
+
+    maps_a, maps_b = cmp.read_ao_exr(a), cmp.read_ao_exr(b)
+    report = cmp.compare_maps(maps_a, maps_b)
+    failures = cmp.check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99,
+                                    max_b_angle_deg=max_b_angle_deg)
+    report["failures"] = failures
+    if json_out:
+        cmp.write_report(json_out, report)
+    if heatmap:
+        cmp.write_heatmap(heatmap, maps_a, maps_b)
+    click.echo(cmp.format_table(report, os.path.basename(a), os.path.basename(b)))
+    for failure in failures:
+        click.echo(f"aobake: compare: {failure}", err=True)
+    sys.exit(1 if failures else 0)
 
 
 @main.command()

@@ -45,6 +45,11 @@ class BakeSettings:
         'auto' (keep valid mesh UVs, else unwrap), 'keep' (mesh UVs or error), 'xatlas' (always unwrap).
     threads : int
         Trace threads; 0 = all cores. Does not change the result.
+    method : str
+        'rt' (Embree), 'gl' (shadow-map many-lights accumulation), 'both' (and compare).
+    lights, shadow_resolution, accum, pcf :
+        GL bake: number of directional lights, depth-map size, accumulation target precision
+        ('float32' or 'float16'), PCF kernel radius in shadow-map texels (0 = off).
     """
 
     resolution: int = 1024
@@ -61,6 +66,7 @@ class BakeSettings:
     lights: int = 512
     shadow_resolution: int = 2048
     accum: str = "float32"
+    pcf: int = 0
     quiet: bool = False
     name: str | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -74,6 +80,7 @@ class BakeSettings:
         _check_int("lights", self.lights, 1, 1 << 16)
         _check_int("shadow_resolution", self.shadow_resolution, 16, MAX_RESOLUTION)
         _check_int("seed", self.seed, 0, 2**63 - 1)
+        _check_int("pcf", self.pcf, 0, 8)
         _check_choice("weighting", self.weighting, WEIGHTINGS)
         _check_choice("sampler", self.sampler, SAMPLERS)
         _check_choice("uv", self.uv, UV_MODES)

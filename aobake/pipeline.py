@@ -21,6 +21,7 @@ from .unwrap import Atlas, make_atlas
 
 log = logging.getLogger("aobake")
 
+AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
 BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes, measured order
 
 
@@ -32,6 +33,7 @@ class BakeResult:
     maps: Maps
     files: dict = field(default_factory=dict)
     manifest: dict = field(default_factory=dict)
+    gl_maps: Maps | None = None  # with method 'both': the GL bake beside the ray-traced one
 
 
 def check_memory(settings: BakeSettings) -> None:
@@ -64,15 +66,29 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     t = time.perf_counter()
     texels = rasterize(mesh, atlas, settings.resolution, settings.supersample)
     seconds["raster"] = time.perf_counter() - t
-    t = time.perf_counter()
-    maps, trace_info = compute_maps(mesh, texels, settings, progress)
-    seconds["trace"] = time.perf_counter() - t
-    t = time.perf_counter()
-    maps = dilate(maps, settings.padding)
-    seconds["dilate"] = time.perf_counter() - t
     name = settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+    files = {}
+    gl_maps = None
+    if settings.method in ("gl", "both"):
+        t = time.perf_counter()
+        gl_maps, gl_info = compute_gl_maps(mesh, atlas, texels, settings, progress)
+        seconds["gl"] = time.perf_counter() - t
+        gl_maps = dilate(gl_maps, settings.padding)
+    if settings.method == "gl":
+        maps, trace_info = gl_maps, gl_info
+    else:
+        t = time.perf_counter()
+        maps, trace_info = compute_maps(mesh, texels, settings, progress)
+        seconds["trace"] = time.perf_counter() - t
+        t = time.perf_counter()
+        maps = dilate(maps, settings.padding)
+        seconds["dilate"] = time.perf_counter() - t
     t = time.perf_counter()
-    files = write_maps(outdir, name, maps)
+    files.update(write_maps(outdir, name, maps))
+    if settings.method == "both":
+        gl_files = write_maps(outdir, name, gl_maps, prefix="gl_")
+        files.update({f"gl_{k}": v for k, v in gl_files.items()})
+        trace_info = dict(trace_info, gl=gl_info)
     files.update(write_meshes(outdir, name, mesh, atlas, files["F_png"]))
     seconds["write"] = time.perf_counter() - t
     manifest = make_manifest(inputs, settings, mesh, atlas, texels, maps, trace_info, seconds, files)
@@ -80,7 +96,7 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
 
     files["manifest"] = os.path.join(outdir, f"{name}_manifest.json")
     write_manifest(files["manifest"], manifest)
-    return BakeResult(mesh, atlas, texels, maps, files, manifest)
+    return BakeResult(mesh, atlas, texels, maps, files, manifest, gl_maps)
 
 
 def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
@@ -94,6 +110,13 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=No
     return maps, info
 
 
+def compute_gl_maps(mesh: Mesh, atlas: Atlas, texels: Texels, settings: BakeSettings, progress=None):
+    """Shadow-map many-lights bake of the same texels; returns (maps, info for the manifest)."""
+    from .gl.bake import bake_gl
+
+    return bake_gl(mesh, atlas, texels, settings, progress)
+
+
 def prepare_outdir(outdir: str) -> None:
     try:
         os.makedirs(outdir, exist_ok=True)
@@ -104,11 +127,12 @@ def prepare_outdir(outdir: str) -> None:
 
 
 def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "") -> dict:
-    """NAME_ao.exr (RGB = B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr."""
+    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr"}
-    write_exr(files["ao_exr"], np.concatenate([maps.B, maps.F[..., None]], axis=-1), ("R", "G", "B", "A"))
+    ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
+    write_exr(files["ao_exr"], ao, AO_CHANNELS)
     write_png16(files["F_png"], maps.F)
     write_png16(files["B_png"], 0.5 + 0.5 * maps.B)
     write_exr(files["stderr_exr"], maps.stderr, ("Y",))

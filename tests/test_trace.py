@@ -86,8 +86,12 @@ def test_bent_normal_leans_away_from_wall():
     b = sums.direction[0] / np.linalg.norm(sums.direction[0])
     expected = np.array([2 / np.pi, 0.0, 1.0])
     expected /= np.linalg.norm(expected)
-    assert abs(b[1]) < 0.03
-    assert np.degrees(np.arccos(np.clip(b @ expected, -1, 1))) < 2.0
+    # 4 sigma of the mean direction: per open sample E|d - E d|^2 = 1 - |E[d | open]|^2, and
+    # |E[d | open]| = 2 |(2/(3 pi), 0, 1/3)|; about half the 4096 samples are open
+    mean_len = 2 * np.linalg.norm([2 / (3 * np.pi), 0, 1 / 3])
+    tol = 4 * np.sqrt((1 - mean_len**2) / 2048) / mean_len
+    assert abs(b[1]) < tol
+    assert np.arccos(np.clip(b @ expected, -1, 1)) < tol
 
 
 def test_threads_do_not_change_the_result():
