@@ -94,7 +94,7 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -
     pixel = np.flatnonzero(best_face >= 0)
     face = best_face[pixel]
     b12 = best_bary[pixel]
-    bary = np.column_stack([1.0 - b12.sum(1), b12])
+    bary = np.column_stack([b12, 1.0 - b12.sum(1)])
     return _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample)
 
 
