@@ -114,7 +114,8 @@ def _flatten_piece(geom, transform: np.ndarray):
         normals = np.asarray(geom.vertex_normals, dtype=np.float64)
     uv = getattr(geom.visual, "uv", None)
     uv = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(vertices) else None
-    vertices = vertices @ transform[:3, :3].T + transform[:3, 3]
+    with np.errstate(invalid="ignore", over="ignore"):  # non-finite input is reported by _validate
+        vertices = vertices @ transform[:3, :3].T + transform[:3, 3]
     if normals is not None:
         normals = normals @ np.linalg.inv(transform[:3, :3])  # inverse-transpose, row vectors
     if np.linalg.det(transform[:3, :3]) < 0:

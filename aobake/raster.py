@@ -99,7 +99,7 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -
 
 
 def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
-    """(resolution, resolution) int: how many triangles contain each texel centre."""
+    """(resolution, resolution) int: how many triangles hold each texel centre strictly inside."""
     xy = _pixel_coords(uv, resolution)
     count = np.zeros(resolution * resolution, dtype=np.int64)
     for _, pix, _, _ in _candidate_chunks(xy, faces, resolution, conservative=False):
@@ -148,8 +148,8 @@ def _candidates(tri, lo, ext, counts, f, fine, conservative):
     if conservative:
         slack = np.stack([0.5 * np.abs(q - o).sum(axis=1) for o, q in edges], axis=1)
         keep = (e >= -slack).all(axis=1)
-    else:
-        keep = inside
+    else:  # strict interior: centres on a shared edge belong to neither face, so only overlap counts twice
+        keep = (e > 0).all(axis=1) & (sign != 0)
     bary = np.zeros((len(p), 3))
     dist = np.zeros(len(p))
     safe = np.where(sign != 0, np.abs(area2), 1.0)

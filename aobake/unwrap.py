@@ -62,6 +62,12 @@ def uv_problem(mesh: Mesh, resolution: int) -> str | None:
     if mesh.uv.min() < 0 or mesh.uv.max() > 1:
         return (f"texture coordinates leave [0, 1] (range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
                 f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g})")
+    t = mesh.uv[mesh.faces]
+    uv_area2 = np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                      - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0]))
+    flat = int((uv_area2 <= 1e-14).sum())
+    if flat:
+        return f"{flat} faces have zero area in UV space (nothing to bake them into)"
     from .raster import center_coverage_count
 
     res = min(resolution, 1024)

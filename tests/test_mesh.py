@@ -1,0 +1,129 @@
+"""Loading and validation: one-line errors naming the file, degenerate faces dropped."""
+
+import logging
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aobake.errors import InputError
+from aobake.mesh import crease_split_normals, from_arrays, load_meshes
+from aobake.scenes import box
+
+
+def write_obj(path, vertices, faces):
+    lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_nan_vertex_is_an_error_naming_the_file(tmp_path):
+    p = write_obj(tmp_path / "bad.obj", [(0, 0, 0), (1, 0, 0), (float("nan"), 1, 0)], [(0, 1, 2)])
+    with pytest.raises(InputError, match=r"bad\.obj.*non-finite"):
+        load_meshes([p])
+
+
+def test_inf_vertex_is_an_error(tmp_path):
+    p = write_obj(tmp_path / "inf.obj", [(0, 0, 0), (1, 0, 0), (0, float("inf"), 0)], [(0, 1, 2)])
+    with pytest.raises(InputError, match="inf.obj"):
+        load_meshes([p])
+
+
+def test_only_degenerate_faces_is_an_error(tmp_path):
+    p = write_obj(tmp_path / "flat.obj", [(0, 0, 0), (1, 0, 0), (2, 0, 0)], [(0, 1, 2), (0, 0, 1)])
+    with pytest.raises(InputError, match=r"flat\.obj.*no area"):
+        load_meshes([p])
+
+
+def test_empty_file_is_an_error(tmp_path):
+    p = tmp_path / "empty.obj"
+    p.write_text("# nothing\n")
+    with pytest.raises(InputError, match="empty.obj"):
+        load_meshes([p])
+
+
+def test_missing_file_and_wrong_extension(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        load_meshes([tmp_path / "nope.obj"])
+    p = tmp_path / "mesh.xyz"
+    p.write_text("hello")
+    with pytest.raises(InputError, match="unsupported extension"):
+        load_meshes([p])
+
+
+def test_degenerate_faces_dropped_with_a_count(tmp_path, caplog):
+    v, f = box([0, 0, 0], [1, 1, 1])
+    f = np.concatenate([f, [[0, 0, 1], [0, 1, 1], [2, 2, 2]]])
+    p = write_obj(tmp_path / "box.obj", v, f)
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        mesh = load_meshes([p])
+    assert len(mesh.faces) == 12
+    assert "dropped 3 degenerate faces" in caplog.text
+
+
+def test_crease_normals_keep_a_cube_flat():
+    v, f = box([0, 0, 0], [1, 2, 3])
+    verts, faces, normals, source = crease_split_normals(np.asarray(v, float), f)
+    assert len(verts) == 24  # each corner split into its three faces
+    face_n = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    face_n /= np.linalg.norm(face_n, axis=1, keepdims=True)
+    for k in range(3):
+        np.testing.assert_allclose(normals[faces[:, k]], face_n, atol=1e-12)
+    np.testing.assert_array_equal(verts, np.asarray(v, float)[source])
+
+
+def test_smooth_surface_gets_smooth_normals():
+    s = trimesh.creation.icosphere(subdivisions=3)
+    mesh = from_arrays(s.vertices, s.faces)
+    assert len(mesh.vertices) == len(s.vertices)  # no crease anywhere
+    np.testing.assert_allclose(mesh.normals, mesh.vertices / np.linalg.norm(mesh.vertices, axis=1, keepdims=True),
+                               atol=2e-2)
+
+
+def test_scene_graph_transforms_are_applied(tmp_path):
+    """A GLB whose node moves and mirrors its mesh: the loaded mesh is in world space with
+    outward winding kept (a mirroring transform flips triangle order)."""
+    part = trimesh.creation.box(extents=[1, 1, 1])
+    scene = trimesh.Scene()
+    m = np.diag([-1.0, 1.0, 1.0, 1.0])
+    m[:3, 3] = [10, 0, 0]
+    scene.add_geometry(part, transform=m)
+    path = tmp_path / "scene.glb"
+    scene.export(path)
+    mesh = load_meshes([path])
+    np.testing.assert_allclose(mesh.center, [10, 0, 0], atol=1e-6)
+    # outward normals: face normal points away from the centre
+    centroids = mesh.vertices[mesh.faces].mean(1)
+    assert np.all(np.einsum("nd,nd->n", mesh.face_normals(), centroids - mesh.center) > 0)
+
+
+def test_several_files_form_one_scene(tmp_path):
+    a = write_obj(tmp_path / "a.obj", *box([0, 0, 0], [1, 1, 1]))
+    b = write_obj(tmp_path / "b.obj", *box([2, 0, 0], [3, 1, 1]))
+    mesh = load_meshes([a, b])
+    assert len(mesh.faces) == 24
+    np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [3, 1, 1]])
+
+
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+anything = st.one_of(finite, st.just(float("nan")), st.just(float("inf")))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(anything, anything, anything), min_size=3, max_size=12),
+       st.lists(st.tuples(st.integers(0, 11), st.integers(0, 11), st.integers(0, 11)), min_size=1, max_size=12))
+def test_validator_either_accepts_a_bakeable_mesh_or_raises_input_error(vertices, faces):
+    faces = [f for f in faces if max(f) < len(vertices)]
+    if not faces:
+        return
+    try:
+        mesh = from_arrays(vertices, faces, name="fuzz")
+    except InputError as exc:
+        assert str(exc).startswith("fuzz:") and "\n" not in str(exc)
+        return
+    assert np.isfinite(mesh.vertices).all() and len(mesh.faces) > 0
+    assert np.allclose(np.linalg.norm(mesh.normals, axis=1), 1.0)
+    assert mesh.faces.max() < len(mesh.vertices)

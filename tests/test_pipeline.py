@@ -1,0 +1,159 @@
+"""End-to-end bakes of procedural scenes: outputs, conventions, determinism, CLI."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+from aobake.cli import main
+from aobake.config import BakeSettings
+from aobake.images import read_image
+from aobake.mesh import from_arrays
+from aobake.pipeline import bake
+from aobake.scenes import combine, icosphere, quad
+
+SMALL = dict(resolution=64, samples=64, quiet=True)
+
+
+def floor_with_wall_at_v0():
+    """A floor quad whose own UVs are (x, y) in [0, 1]², facing +z, and a wall along y = 0 (the
+    v = 0 edge): F is lowest next to v = 0, which the OBJ convention puts at the image's bottom."""
+    fv, ff, fuv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], n=4)
+    wall = quad([-1, 0, 0], [0, 0, 2], [3, 0, 0], n=2)  # plane y = 0, facing +y
+    v, f = combine((fv, ff), wall[:2])
+    uv = np.concatenate([fuv, np.full((len(wall[0]), 2), 0.5)])
+    return from_arrays(v, f, uv=uv)
+
+
+def write_mesh(tmp_path, v, f, name="scene.obj"):
+    path = tmp_path / name
+    trimesh.Trimesh(v, f, process=False).export(path)
+    return str(path)
+
+
+def test_outputs_and_uv_convention(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    fv, ff, fuv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], n=4)
+    out = str(tmp_path / "out")
+    result = bake([], out, BakeSettings(uv="keep", name="floor", **SMALL), mesh=from_arrays(fv, ff, uv=fuv))
+    assert result.atlas.source == "mesh"  # valid UVs are kept
+    res = bake([], out, BakeSettings(uv="xatlas", name="scene", **SMALL), mesh=mesh)
+    files = res.files
+    for key in ("ao_exr", "F_png", "B_png", "stderr_exr", "obj", "glb", "manifest"):
+        assert os.path.isfile(files[key]), key
+    pixels, names = read_image(files["ao_exr"])
+    assert names[:4] == ("R", "G", "B", "A") and pixels.shape == (64, 64, 5)
+    covered = pixels[..., 4] > 0
+    np.testing.assert_allclose(np.linalg.norm(pixels[covered][:, :3], axis=1), 1, atol=1e-5)
+    assert not any(".tmp-" in n for n in os.listdir(out))
+    manifest = json.load(open(files["manifest"]))
+    assert manifest["counts"]["rays"] == manifest["counts"]["points"] * 64
+    assert set(manifest["seconds"]) >= {"load", "unwrap", "raster", "trace", "dilate", "write"}
+
+
+def test_obj_vt_points_at_the_texel_that_holds_its_f(tmp_path):
+    """Read the OBJ back, sample NAME_F.png at each vertex's vt with v = 0 at the bottom row,
+    and compare with F traced at the vertex itself: the conventions of bake and file agree."""
+    mesh = floor_with_wall_at_v0()
+    out = str(tmp_path / "out")
+    res = bake([], out, BakeSettings(resolution=128, samples=256, uv="xatlas", name="s", quiet=True,
+                                     padding=4), mesh=mesh)
+    F_img, _ = read_image(res.files["F_png"])
+    obj = trimesh.load(res.files["obj"], process=False, force="mesh")
+    uv = obj.visual.uv
+    col = np.clip((uv[:, 0] * 128).astype(int), 0, 127)
+    row = np.clip(((1 - uv[:, 1]) * 128).astype(int), 0, 127)
+    F_at_vt = F_img[row, col, 0]
+    near_wall = obj.vertices[:, 1] < 0.3
+    on_floor = np.abs(obj.vertices[:, 2]) < 1e-9
+    far = obj.vertices[:, 1] > 0.7
+    assert F_at_vt[on_floor & near_wall].mean() < F_at_vt[on_floor & far].mean() - 0.1
+
+
+def test_convex_object_is_open_everywhere_including_chart_borders(tmp_path):
+    mesh = from_arrays(*icosphere([0, 0, 0], 1.0, 2))
+    res = bake([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
+    F = res.maps.F[res.maps.coverage]
+    assert F.size > 500 and np.all(F == 1.0)
+
+
+def test_same_seed_same_maps_any_thread_count(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    one = bake([], str(tmp_path / "a"), BakeSettings(threads=1, **SMALL), mesh=mesh).maps
+    two = bake([], str(tmp_path / "b"), BakeSettings(threads=2, **SMALL), mesh=mesh).maps
+    for a, b in ((one.F, two.F), (one.B, two.B), (one.stderr, two.stderr)):
+        assert np.array_equal(a, b)
+
+
+def test_gutter_is_filled_within_padding(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    maps = bake([], str(tmp_path), BakeSettings(padding=3, **SMALL), mesh=mesh).maps
+    from scipy.ndimage import distance_transform_cdt
+
+    d = distance_transform_cdt(~maps.coverage, metric="chessboard")
+    gutter = (d > 0) & (d <= 3)
+    assert gutter.any() and np.all(maps.F[gutter] > 0)
+    np.testing.assert_allclose(np.linalg.norm(maps.B[gutter], axis=-1), 1, atol=1e-5)
+    assert np.all(maps.F[d > 3] == 0)
+
+
+def test_supersample_averages_points(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    res = bake([], str(tmp_path), BakeSettings(supersample=2, **SMALL), mesh=mesh)
+    assert len(res.texels) > res.maps.coverage.sum() * 2  # more points than texels
+    assert res.manifest["counts"]["rays"] == len(res.texels) * 64
+
+
+# --- CLI ---------------------------------------------------------------------------------------
+
+def test_cli_bake_writes_files(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    path = write_mesh(tmp_path, mesh.vertices, mesh.faces)
+    out = tmp_path / "o"
+    r = CliRunner().invoke(main, ["bake", path, "-o", str(out), "-r", "32", "-s", "16", "-q"])
+    assert r.exit_code == 0, r.output
+    assert {"scene_ao.exr", "scene_F.png", "scene.glb", "scene_manifest.json"} <= set(os.listdir(out))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["missing.obj"], "no such file"),
+    (["{bad}"], "non-finite"),
+    (["{ok}", "-r", "0"], "resolution must be"),
+    (["{ok}", "-s", "0"], "samples must be"),
+    (["{ok}", "-r", "1000000"], "resolution must be"),
+    (["{ok}", "--uv", "keep"], "--uv keep"),
+])
+def test_cli_bad_input_one_line_exit_2_no_output(tmp_path, args, message):
+    ok = write_mesh(tmp_path, *icosphere([0, 0, 0], 1, 1), name="ok.obj")
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
+    args = [a.format(ok=ok, bad=bad) for a in args]
+    out = tmp_path / "o"
+    r = CliRunner().invoke(main, ["bake", *args, "-o", str(out), "-q"])
+    assert r.exit_code == 2, r.output
+    lines = [line for line in r.output.strip().splitlines() if line]
+    assert len(lines) == 1 and message in lines[0]
+    assert not out.exists() or not os.listdir(out)
+
+
+def test_cli_version_and_help():
+    runner = CliRunner()
+    r = runner.invoke(main, ["--version"])
+    assert r.exit_code == 0 and "aobake" in r.output
+    for command in main.commands:
+        r = runner.invoke(main, [command, "--help"])
+        assert r.exit_code == 0 and "Usage" in r.output, command
+
+
+def test_glb_carries_uvs_and_occlusion_texture(tmp_path):
+    mesh = floor_with_wall_at_v0()
+    res = bake([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
+    scene = trimesh.load(res.files["glb"])
+    geom = next(iter(scene.geometry.values()))
+    assert geom.visual.uv is not None and len(geom.visual.uv) == len(res.atlas.uv)
+    # glTF's UV origin is the top-left: v_gltf = 1 - v_obj (trimesh flips it back on load)
+    np.testing.assert_allclose(geom.visual.uv, res.atlas.uv, atol=1e-6)
+    assert geom.visual.material.occlusionTexture is not None
