@@ -197,7 +197,11 @@ def demo(outdir, **opts):
     result = run_bake([], outdir, settings, Progress(enabled=None if not settings.quiet else False),
                       mesh=demo_scene())
     _report(result, settings.quiet)
-    click.echo(f"pictures: {os.path.relpath(result.files['F_png'])} (F), "
+    from .preview import write_preview
+
+    shot = write_preview(os.path.join(outdir, "demo_preview.png"), result.mesh, result.atlas, result.maps)
+    click.echo(f"pictures: {os.path.relpath(shot)} (the scene shaded by F), "
+               f"{os.path.relpath(result.files['F_png'])} (F), "
                f"{os.path.relpath(result.files['B_png'])} (B); open {os.path.relpath(result.files['glb'])} "
                "in any glTF viewer")
 

@@ -13,6 +13,7 @@ from .mesh import Mesh
 log = logging.getLogger("aobake")
 
 PACK_PADDING_TEXELS = 2  # conservative coverage of two charts must not meet in one texel
+FACES_PER_PIECE = 4096  # see xatlas_atlas: charting cost is superlinear in mesh size
 
 
 @dataclass(frozen=True)
@@ -79,21 +80,59 @@ def uv_problem(mesh: Mesh, resolution: int) -> str | None:
     return None
 
 
-def xatlas_atlas(mesh: Mesh, resolution: int, progress=None) -> Atlas:
-    """Unwrap and pack with xatlas for a `resolution`² texture."""
+def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
+    """Split faces into pieces of at most about `faces_per_piece` by recursive median cuts of
+    face centroids along the longest axis. Returns a list of (k,) face-index arrays."""
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    pieces = [np.arange(len(mesh.faces))]
+    done = []
+    while pieces:
+        g = pieces.pop()
+        if len(g) <= faces_per_piece:
+            done.append(g)
+            continue
+        axis = int(np.argmax(np.ptp(centroids[g], axis=0)))
+        order = np.argsort(centroids[g, axis], kind="stable")
+        half = len(g) // 2
+        pieces += [g[order[:half]], g[order[half:]]]
+    return sorted(done, key=lambda g: int(g.min()))
+
+
+def xatlas_atlas(mesh: Mesh, resolution: int, progress=None,
+                 faces_per_piece: int = FACES_PER_PIECE) -> Atlas:
+    """Unwrap and pack with xatlas for a `resolution`² texture.
+
+    xatlas charting grows much faster than linearly with mesh size (the 69k-triangle bunny: 32 s
+    as one mesh, 3.2 s as 32 pieces, same utilization), and it charts separate meshes on
+    separate threads, so large meshes are cut into spatial pieces of about `faces_per_piece`
+    faces, charted separately and packed into one atlas. Charts never cross a cut.
+    """
     import xatlas
 
     if progress is not None:
         progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
+    pieces = spatial_pieces(mesh, faces_per_piece)
     atlas = xatlas.Atlas()
-    atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
-                   mesh.normals.astype(np.float32))
+    piece_vertices = []
+    for g in pieces:
+        used, local = np.unique(mesh.faces[g], return_inverse=True)
+        piece_vertices.append(used)
+        atlas.add_mesh(mesh.vertices[used].astype(np.float32), local.reshape(-1, 3).astype(np.uint32),
+                       mesh.normals[used].astype(np.float32))
     pack = xatlas.PackOptions()
     pack.resolution = resolution
     pack.padding = PACK_PADDING_TEXELS
     pack.bilinear = True
     atlas.generate(xatlas.ChartOptions(), pack)
-    vmapping, faces, uv = atlas.get_mesh(0)
     if atlas.atlas_count > 1:
         raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {atlas.atlas_count} pages")
-    return Atlas(vmapping.astype(np.int64), faces.astype(np.int64).reshape(-1, 3), uv.astype(np.float64), "xatlas")
+    vmapping, uvs = [], []
+    faces = np.zeros_like(mesh.faces)
+    offset = 0
+    for i, (g, used) in enumerate(zip(pieces, piece_vertices)):
+        vm, idx, uv = atlas.get_mesh(i)
+        vmapping.append(used[vm.astype(np.int64)])
+        uvs.append(uv.astype(np.float64))
+        faces[g] = idx.astype(np.int64).reshape(-1, 3) + offset
+        offset += len(vm)
+    return Atlas(np.concatenate(vmapping), faces, np.concatenate(uvs), "xatlas")
