@@ -18,6 +18,7 @@ from .sampling import hemisphere_directions
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
+EDGE_MARGIN_LIFTS = 8  # clears concave edges whose opening is down to about 7 degrees (cot < 8)
 
 
 @dataclass(frozen=True)
@@ -60,17 +61,35 @@ def ray_origins(scene: OcclusionScene, mesh: Mesh, texels: Texels) -> np.ndarray
     shading normal do not dive into the flat triangle and facet the map. (2) A scene-scaled lift
     along the geometric normal: float32 resolution of recentred coordinates is about
     6e-8 x radius, and 1e-5 x radius clears triangle-intersection error by two orders.
+    Points on or near a triangle edge (chart-border texels sit on edges) first move into the
+    triangle by a few lifts: at a concave edge whose opening is under 90 degrees, a point on the
+    edge lifted along one face's normal would land behind the other face.
     """
+    lift_length = OFFSET_REL * scene.radius
     corners = mesh.faces[texels.face]
     v = mesh.vertices[corners]  # (n, 3, 3)
     vn = mesh.normals[corners]
-    rel = texels.position[:, None, :] - v
+    position = away_from_edges(texels.position, texels.bary, v, EDGE_MARGIN_LIFTS * lift_length)
+    rel = position[:, None, :] - v
     inward = np.minimum(0.0, np.einsum("nkd,nkd->nk", rel, vn))
     smooth = np.einsum("nk,nkd->nd", texels.bary, v + rel - inward[..., None] * vn)
     side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
     side[side == 0] = 1.0
-    lift = (OFFSET_REL * scene.radius) * side[:, None] * texels.geo_normal
+    lift = lift_length * side[:, None] * texels.geo_normal
     return (smooth - scene.center + lift).astype(np.float32)
+
+
+def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:
+    """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
+    (never past half the way to the centroid). position (n, 3), bary (n, 3), tri (n, 3, 3)."""
+    e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
+    area2 = np.linalg.norm(np.cross(e[1], e[2]), axis=1)
+    heights = np.stack([area2 / np.maximum(np.linalg.norm(ei, axis=1), 1e-300) for ei in e], axis=1)
+    nearest = (bary * heights).min(axis=1)
+    to_centre = tri.mean(axis=1) - position
+    dist = np.linalg.norm(to_centre, axis=1)
+    step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
+    return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]
 
 
 def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionScene | None = None):
