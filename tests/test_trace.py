@@ -112,3 +112,23 @@ def test_max_distance_ignores_far_occluders():
     assert F_near[0] == 1.0  # the sphere's nearest point is at distance 1
     F_far, _ = point_F(mesh, [[0.0, 0.0, 0.0]], 1024, max_distance=10.0)
     assert abs(F_far[0] - 0.75) < mc_tolerance(1024)
+
+
+@pytest.mark.parametrize("opening_deg", [30.0, 45.0, 90.0])  # sharp: normals split at the crease
+def test_point_on_a_concave_edge_sees_the_wedge(opening_deg):
+    """Regression: border texels sit on triangle edges; at a concave edge whose opening is under
+    90 degrees, lifting such a point along its face's normal put it behind the other face, so
+    chart borders of fandisk came out black. Cross-section of the cosine lobe about face A's
+    normal: the angle phi from A's plane has density sin(phi)/2, so on the edge of a wedge of
+    opening alpha, F = (1 - cos alpha) / 2."""
+    a = np.radians(opening_deg)
+    floor = quad([0, -50, 0], [50, 0, 0], [0, 100, 0], n=2)  # face A: z = 0, x >= 0, normal +z
+    # face B: from the edge (x = 0) up at angle alpha over A, its normal into the wedge
+    up = np.array([np.cos(a), 0.0, np.sin(a)])
+    side = quad([0, -50, 0], [0, 100, 0], 50 * up, n=2)
+    mesh = from_arrays(*combine(floor, side))
+    pts = np.column_stack([np.zeros(16), np.linspace(-5, 5, 16), np.zeros(16)])
+    texels = texels_for_points(mesh, pts)
+    sums, _ = trace(mesh, texels, BakeSettings(samples=1024))
+    F = sums.clear / sums.total
+    assert abs(F.mean() - (1 - np.cos(a)) / 2) < mc_tolerance(1024, len(F)) + 2e-3
