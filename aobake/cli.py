@@ -85,6 +85,17 @@ def bake_options(func):
                           "keep: the mesh's UVs or an error; xatlas: always unwrap."),
         click.option("--threads", "-j", type=int, default=0, show_default=True,
                      help="Trace threads, 0 = all cores. Never changes the result."),
+        click.option("--atlas-padding", type=int, default=2, show_default=True,
+                     help="xatlas: texels between charts at the bake resolution."),
+        click.option("--atlas-piece-faces", type=int, default=4096, show_default=True,
+                     help="xatlas: large meshes are charted in spatial pieces of about this many faces "
+                          "(charting time grows faster than the face count)."),
+        click.option("--atlas-max-iterations", type=int, default=1, show_default=True,
+                     help="xatlas: chart refinement iterations."),
+        click.option("--atlas-brute-force", is_flag=True, help="xatlas: brute-force packing (slower, tighter)."),
+        click.option("--cache-dir", type=click.Path(file_okay=False), default=None,
+                     help="Atlas cache folder. [default: $AOBAKE_CACHE or ~/.cache/aobake]"),
+        click.option("--no-cache", is_flag=True, help="Neither read nor write the atlas cache."),
         click.option("--method", type=click.Choice(METHODS), default="rt", show_default=True,
                      help="rt: Embree ray tracing; gl: shadow maps from many directional lights, "
                           "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
@@ -107,6 +118,7 @@ def bake_options(func):
 
 def settings_from_options(opts: dict) -> BakeSettings:
     md = opts.pop("max_distance", None)
+    opts["use_cache"] = not opts.pop("no_cache", False)
     return BakeSettings(max_distance=math.inf if md is None else md, **opts)
 
 

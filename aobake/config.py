@@ -47,6 +47,11 @@ class BakeSettings:
         Trace threads; 0 = all cores. Does not change the result.
     method : str
         'rt' (Embree), 'gl' (shadow-map many-lights accumulation), 'both' (and compare).
+    atlas_padding, atlas_piece_faces, atlas_max_iterations, atlas_brute_force :
+        xatlas options (texels between charts, faces per separately charted piece, chart
+        iterations, brute-force packing).
+    cache_dir, use_cache :
+        Atlas cache folder (None: $AOBAKE_CACHE or ~/.cache/aobake) and whether to use it.
     lights, shadow_resolution, accum, pcf :
         GL bake: number of directional lights, depth-map size, accumulation target precision
         ('float32' or 'float16'), PCF kernel radius in shadow-map texels (0 = off).
@@ -67,6 +72,12 @@ class BakeSettings:
     shadow_resolution: int = 2048
     accum: str = "float32"
     pcf: int = 0
+    atlas_padding: int = 2
+    atlas_piece_faces: int = 4096
+    atlas_max_iterations: int = 1
+    atlas_brute_force: bool = False
+    cache_dir: str | None = None  # speed only: where atlases are cached (None = default folder)
+    use_cache: bool = True
     quiet: bool = False
     name: str | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -81,6 +92,9 @@ class BakeSettings:
         _check_int("shadow_resolution", self.shadow_resolution, 16, MAX_RESOLUTION)
         _check_int("seed", self.seed, 0, 2**63 - 1)
         _check_int("pcf", self.pcf, 0, 8)
+        _check_int("atlas_padding", self.atlas_padding, 0, 64)
+        _check_int("atlas_piece_faces", self.atlas_piece_faces, 64, 1 << 31)
+        _check_int("atlas_max_iterations", self.atlas_max_iterations, 1, 100)
         _check_choice("weighting", self.weighting, WEIGHTINGS)
         _check_choice("sampler", self.sampler, SAMPLERS)
         _check_choice("uv", self.uv, UV_MODES)

@@ -17,7 +17,7 @@ from .images import write_exr, write_png16
 from .maps import Maps, reduce_to_maps
 from .mesh import Mesh, load_meshes
 from .raster import Texels, rasterize
-from .unwrap import Atlas, make_atlas
+from .unwrap import Atlas, UnwrapOptions, make_atlas
 
 log = logging.getLogger("aobake")
 
@@ -34,6 +34,20 @@ class BakeResult:
     files: dict = field(default_factory=dict)
     manifest: dict = field(default_factory=dict)
     gl_maps: Maps | None = None  # with method 'both': the GL bake beside the ray-traced one
+
+
+def unwrap_options(settings: BakeSettings) -> UnwrapOptions:
+    return UnwrapOptions(padding=settings.atlas_padding, piece_faces=settings.atlas_piece_faces,
+                         max_iterations=settings.atlas_max_iterations, brute_force=settings.atlas_brute_force)
+
+
+def atlas_cache(settings: BakeSettings):
+    """The atlas cache the settings ask for, or None."""
+    if not settings.use_cache:
+        return None
+    from .cache import Cache, default_cache_dir
+
+    return Cache(settings.cache_dir or default_cache_dir())
 
 
 def check_memory(settings: BakeSettings) -> None:
@@ -61,7 +75,8 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     mesh = mesh if mesh is not None else load_meshes(inputs)
     seconds["load"] = time.perf_counter() - t
     t = time.perf_counter()
-    atlas = make_atlas(mesh, settings.uv, settings.resolution, progress)
+    atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
+                       atlas_cache(settings))
     seconds["unwrap"] = time.perf_counter() - t
     t = time.perf_counter()
     texels = rasterize(mesh, atlas, settings.resolution, settings.supersample)

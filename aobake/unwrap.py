@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -14,6 +14,24 @@ log = logging.getLogger("aobake")
 
 PACK_PADDING_TEXELS = 2  # conservative coverage of two charts must not meet in one texel
 FACES_PER_PIECE = 4096  # see xatlas_atlas: charting cost is superlinear in mesh size
+
+
+@dataclass(frozen=True)
+class UnwrapOptions:
+    """xatlas chart and pack options that matter (defaults chosen by scripts/bench_stages.py).
+
+    padding : texels between charts at the bake resolution
+    piece_faces : faces per separately charted spatial piece (see xatlas_atlas)
+    max_iterations : xatlas chart refinement iterations
+    brute_force : xatlas brute-force packing (slower, tighter)
+    texels_per_unit : 0 = fit the atlas to the resolution
+    """
+
+    padding: int = PACK_PADDING_TEXELS
+    piece_faces: int = FACES_PER_PIECE
+    max_iterations: int = 1
+    brute_force: bool = False
+    texels_per_unit: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -38,13 +56,24 @@ class Atlas:
 
     def utilization(self) -> float:
         """Fraction of the unit square covered by charts (UV area, overlaps counted twice)."""
-        t = self.uv[self.faces]
-        cross = (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
-        return float(np.abs(cross).sum() / 2)
+        return float(uv_double_areas(self.uv, self.faces).sum() / 2)
 
 
-def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None) -> Atlas:
-    """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`."""
+def uv_double_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) twice the unsigned UV-space area of each face."""
+    t = uv[faces]
+    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    return np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+
+
+def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None, options: UnwrapOptions | None = None,
+               cache=None) -> Atlas:
+    """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`.
+
+    cache : aobake.cache.Cache or None; xatlas atlases are stored there by a hash of the mesh
+    geometry, the options, the resolution and the xatlas version, and reused when valid.
+    """
+    options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
         problem = uv_problem(mesh, resolution)
         if problem is None:
@@ -53,7 +82,50 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None) -> Atlas:
         if mode == "keep":
             raise InputError(f"{', '.join(mesh.sources)}: --uv keep: {problem}")
         log.info("unwrapping with xatlas: %s", problem)
-    return xatlas_atlas(mesh, resolution, progress)
+    if cache is None:
+        return xatlas_atlas(mesh, resolution, progress, options)
+    return cached_xatlas_atlas(mesh, resolution, progress, options, cache)
+
+
+def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
+    from importlib.metadata import version
+
+    from .cache import content_key
+
+    arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
+    return content_key("atlas", arrays, dict(asdict(options), resolution=resolution, xatlas=version("xatlas")))
+
+
+def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache) -> Atlas:
+    key = atlas_key(mesh, resolution, options)
+    stored = cache.load("atlas", key)
+    if stored is not None:
+        problem = atlas_inconsistency(mesh, stored)
+        if problem is None:
+            if progress is not None:
+                progress.note(f"atlas from cache {cache.path('atlas', key)}")
+            return Atlas(stored["vmapping"], stored["faces"], stored["uv"], "xatlas")
+        cache.reject("atlas", key, problem)
+    atlas = xatlas_atlas(mesh, resolution, progress, options)
+    cache.store("atlas", key, {"vmapping": atlas.vmapping, "faces": atlas.faces, "uv": atlas.uv})
+    return atlas
+
+
+def atlas_inconsistency(mesh: Mesh, stored: dict) -> str | None:
+    """Why stored atlas arrays do not fit `mesh`, or None when they do."""
+    try:
+        vmapping, faces, uv = stored["vmapping"], stored["faces"], stored["uv"]
+    except KeyError as exc:
+        return f"missing array {exc}"
+    if faces.shape != mesh.faces.shape or uv.ndim != 2 or uv.shape != (len(vmapping), 2):
+        return "array shapes do not match the mesh"
+    if faces.min() < 0 or faces.max() >= len(vmapping) or vmapping.min() < 0 or vmapping.max() >= len(mesh.vertices):
+        return "indices out of range"
+    if not np.array_equal(vmapping[faces], mesh.faces):
+        return "vertex mapping does not reproduce the mesh's faces"
+    if not np.isfinite(uv).all() or uv.min() < 0 or uv.max() > 1:
+        return "texture coordinates outside [0, 1]"
+    return None
 
 
 def uv_problem(mesh: Mesh, resolution: int) -> str | None:
@@ -63,10 +135,7 @@ def uv_problem(mesh: Mesh, resolution: int) -> str | None:
     if mesh.uv.min() < 0 or mesh.uv.max() > 1:
         return (f"texture coordinates leave [0, 1] (range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
                 f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g})")
-    t = mesh.uv[mesh.faces]
-    uv_area2 = np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
-                      - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0]))
-    flat = int((uv_area2 <= 1e-14).sum())
+    flat = int((uv_double_areas(mesh.uv, mesh.faces) <= 1e-14).sum())
     if flat:
         return f"{flat} faces have zero area in UV space (nothing to bake them into)"
     from .raster import center_coverage_count
@@ -98,8 +167,7 @@ def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
     return sorted(done, key=lambda g: int(g.min()))
 
 
-def xatlas_atlas(mesh: Mesh, resolution: int, progress=None,
-                 faces_per_piece: int = FACES_PER_PIECE) -> Atlas:
+def xatlas_atlas(mesh: Mesh, resolution: int, progress=None, options: UnwrapOptions | None = None) -> Atlas:
     """Unwrap and pack with xatlas for a `resolution`² texture.
 
     xatlas charting grows much faster than linearly with mesh size (the 69k-triangle bunny: 32 s
@@ -109,9 +177,10 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=None,
     """
     import xatlas
 
+    options = options or UnwrapOptions()
     if progress is not None:
         progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
-    pieces = spatial_pieces(mesh, faces_per_piece)
+    pieces = spatial_pieces(mesh, options.piece_faces)
     atlas = xatlas.Atlas()
     piece_vertices = []
     for g in pieces:
@@ -119,11 +188,15 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=None,
         piece_vertices.append(used)
         atlas.add_mesh(mesh.vertices[used].astype(np.float32), local.reshape(-1, 3).astype(np.uint32),
                        mesh.normals[used].astype(np.float32))
+    chart = xatlas.ChartOptions()
+    chart.max_iterations = options.max_iterations
     pack = xatlas.PackOptions()
     pack.resolution = resolution
-    pack.padding = PACK_PADDING_TEXELS
+    pack.padding = options.padding
     pack.bilinear = True
-    atlas.generate(xatlas.ChartOptions(), pack)
+    pack.bruteForce = options.brute_force
+    pack.texels_per_unit = options.texels_per_unit
+    atlas.generate(chart, pack)
     if atlas.atlas_count > 1:
         raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {atlas.atlas_count} pages")
     vmapping, uvs = [], []

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +43,6 @@ def tmp_out(tmp_path):
 
 
 @pytest.fixture(autouse=True)
-def _no_progress(monkeypatch):
-    monkeypatch.setenv("AOBAKE_TEST", "1")
-    yield
-    os.environ.pop("AOBAKE_TEST", None)
+def _test_cache(monkeypatch, tmp_path_factory):
+    """Atlas cache in a per-session temporary folder, never the user's ~/.cache."""
+    monkeypatch.setenv("AOBAKE_CACHE", str(tmp_path_factory.getbasetemp() / "aobake-cache"))

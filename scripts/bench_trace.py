@@ -1,0 +1,88 @@
+"""Trace-stage throughput against pure embreex on the same rays, and seconds per stage.
+
+    .venv/bin/python scripts/bench_trace.py [MESH] [--resolution 1024] [--samples 256]
+
+Bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake, then replays the
+exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` alone, with the
+same chunking and thread count, timing only the run() calls. Prints a table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from aobake.config import BakeSettings  # noqa: E402
+from aobake.manifest import versions  # noqa: E402
+from aobake.pipeline import bake  # noqa: E402
+from aobake.sampling import hemisphere_directions  # noqa: E402
+from aobake.trace import RAYS_PER_CHUNK, OcclusionScene, ray_origins  # noqa: E402
+
+DEFAULT_MESH = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
+
+
+def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]:
+    """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads."""
+    scene = OcclusionScene(result.mesh)
+    texels = result.texels
+    origins = ray_origins(scene, result.mesh, texels)
+    per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
+    batches = []
+    for s in range(0, len(texels), per_chunk):
+        c = slice(s, min(s + per_chunk, len(texels)))
+        d = hemisphere_directions(texels.normal[c], texels.pixel[c], settings.samples, settings.sampler,
+                                  settings.weighting, settings.seed).reshape(-1, 3)
+        batches.append((np.repeat(origins[c], settings.samples, axis=0), np.ascontiguousarray(d)))
+    scene.unoccluded(*batches[0], settings.max_distance)  # commit the BVH outside the timing
+    threads = settings.threads or os.cpu_count()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda b: scene.scene.run(b[0], b[1], query="OCCLUDED"), batches))
+        best = min(best, time.perf_counter() - t0)
+    return best, sum(len(b[0]) for b in batches)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mesh", nargs="?", default=DEFAULT_MESH)
+    ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--out", default="build/bench_trace")
+    args = ap.parse_args()
+    settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
+    result = bake([args.mesh], args.out, settings)
+    m = result.manifest
+    embree_s, rays = pure_embree_seconds(result, settings)
+    trace_s = m["seconds"]["trace"]
+    report = {
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
+        "versions": versions(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
+        "resolution": args.resolution, "samples": args.samples, "texels": m["counts"]["texels_covered"],
+        "rays": rays, "seconds": m["seconds"], "trace_mrays_per_s": rays / trace_s / 1e6,
+        "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
+        "trace_share_in_embree": embree_s / trace_s,
+    }
+    print(f"{report['mesh']} ({report['triangles']} tris) {args.resolution}² x {args.samples}: "
+          f"{report['texels']} texels, {rays / 1e6:.1f} M rays")
+    print("stage seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in m["seconds"].items()))
+    print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s")
+    print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s "
+          f"(ray tracing is {100 * report['trace_share_in_embree']:.0f}% of the trace stage)")
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "bench_trace.json"), "w") as f:
+        json.dump(report, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
