@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -53,6 +53,7 @@ class Atlas:
     faces: np.ndarray
     uv: np.ndarray
     source: str
+    stats: dict = field(default_factory=dict, compare=False)  # packer's own figures (xatlas)
 
     def utilization(self) -> float:
         """Fraction of the unit square covered by charts (UV area, overlaps counted twice)."""
@@ -208,4 +209,6 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=None, options: UnwrapOpti
         uvs.append(uv.astype(np.float64))
         faces[g] = idx.astype(np.int64).reshape(-1, 3) + offset
         offset += len(vm)
-    return Atlas(np.concatenate(vmapping), faces, np.concatenate(uvs), "xatlas")
+    stats = {"charts": int(atlas.chart_count), "width": int(atlas.width), "height": int(atlas.height),
+             "texel_utilization": float(atlas.utilization)}
+    return Atlas(np.concatenate(vmapping), faces, np.concatenate(uvs), "xatlas", stats)
