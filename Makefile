@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 ASSETS  := ../shared/assets
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-all lint clean
+.PHONY: help install demo test test-all lint assets clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -30,6 +30,9 @@ test-all: $(STAMP) ## the suite including slow checks
 
 lint: $(STAMP) ## ruff
 	$(PY) -m ruff check aobake tests scripts
+
+assets: $(STAMP) ## bake configs/*.toml into build/ (only what changed; see configs/examples.toml)
+	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf build .pytest_cache

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import filecmp
 import os
 import uuid
 
@@ -13,14 +14,19 @@ from .errors import OutputError
 def atomic_path(path: str):
     """Yield a temporary path beside `path` (same extension); rename onto `path` on success.
 
-    On any exception the temporary file is removed, so no half-written output is left.
+    On any exception the temporary file is removed, so no half-written output is left. When
+    the new bytes equal the existing file's, the file is left untouched, so its timestamp keeps
+    meaning "last changed" for make.
     """
     path = os.fspath(path)
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp-{uuid.uuid4().hex[:8]}{ext}"
     try:
         yield tmp
-        os.replace(tmp, path)
+        if os.path.isfile(path) and filecmp.cmp(tmp, path, shallow=False):
+            _remove(tmp)
+        else:
+            os.replace(tmp, path)
     except OSError as exc:
         _remove(tmp)
         raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None

@@ -109,6 +109,8 @@ def bake_options(func):
         click.option("--pcf", type=int, default=0, show_default=True,
                      help="GL bake: percentage-closer filtering radius in shadow-map texels (0 = off)."),
         click.option("--name", default=None, help="Output name prefix. [default: the first mesh's stem]"),
+        click.option("--no-bent-normal", is_flag=True,
+                     help="Skip B: NAME_ao.exr's RGB holds the shading normal (saves the direction sums)."),
         click.option("--quiet", "-q", is_flag=True, help="No progress or info messages."),
     ]
     for option in reversed(options):
@@ -116,19 +118,61 @@ def bake_options(func):
     return func
 
 
+def option_values(opts: dict) -> dict:
+    """Command-line option values renamed to BakeSettings fields."""
+    values = dict(opts)
+    if "max_distance" in values:
+        md = values.pop("max_distance")
+        values["max_distance"] = math.inf if md is None else md
+    if "no_cache" in values:
+        values["use_cache"] = not values.pop("no_cache")
+    if "no_bent_normal" in values:
+        values["bent_normal"] = not values.pop("no_bent_normal")
+    return values
+
+
 def settings_from_options(opts: dict) -> BakeSettings:
-    md = opts.pop("max_distance", None)
-    opts["use_cache"] = not opts.pop("no_cache", False)
-    return BakeSettings(max_distance=math.inf if md is None else md, **opts)
+    return BakeSettings(**option_values(opts))
+
+
+def explicit_options(ctx: click.Context, opts: dict) -> dict:
+    """Only the options given on the command line (they override config-file values)."""
+    from click.core import ParameterSource
+
+    given = {k: v for k, v in opts.items()
+             if ctx.get_parameter_source(k) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)}
+    return option_values(given)
+
+
+def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
+    """(mesh paths, settings) from the command line, or a one-asset config file it overrides."""
+    if config is None:
+        if not meshes:
+            raise UserError("give MESH files or --config FILE")
+        return list(meshes), settings_from_options(opts)
+    from .config import load_config
+
+    assets = load_config(config, overrides=explicit_options(ctx, opts))
+    if len(assets) != 1:
+        raise UserError(f"{config}: holds {len(assets)} assets; `aobake bake --config` takes one "
+                        "(use `aobake batch` for several)")
+    asset = assets[0]
+    if asset.scene:
+        raise UserError(f"{config}: scene assets are baked by `aobake batch` or `aobake demo`")
+    settings = asset.settings if "name" in explicit_options(ctx, opts) else asset.settings.replace(name=asset.name)
+    return (list(meshes) or list(asset.inputs)), settings
 
 
 @main.command()
-@click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
               help="Output folder (created if missing).")
+@click.option("--config", "-c", type=click.Path(dir_okay=False),
+              help="A TOML config with one asset (see configs/default.toml); options given here override it.")
 @bake_options
+@click.pass_context
 @report_errors
-def bake(meshes, outdir, **opts):
+def bake(ctx, meshes, outdir, config, **opts):
     """Bake F and B for MESH... (OBJ, PLY, STL, OFF, glTF/GLB) into OUTDIR.
 
     Several meshes form one scene: they all occlude each other and are baked into one atlas.
@@ -139,8 +183,8 @@ def bake(meshes, outdir, **opts):
     from .progress import Progress
 
     _setup_logging(opts["quiet"])
-    settings = settings_from_options(dict(opts))
-    result = run_bake(list(meshes), outdir, settings, Progress(enabled=None if not settings.quiet else False))
+    meshes, settings = settings_for_bake(ctx, meshes, config, opts)
+    result = run_bake(meshes, outdir, settings, Progress(enabled=None if not settings.quiet else False))
     _report(result, settings.quiet)
     if result.gl_maps is not None:
         from .compare import compare_maps, format_table
@@ -190,6 +234,37 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     for failure in failures:
         click.echo(f"aobake: compare: {failure}", err=True)
     sys.exit(1 if failures else 0)
+
+
+@main.command()
+@click.argument("configs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--output", "-o", "build", default="build", show_default=True, type=click.Path(file_okay=False),
+              help="Build folder: each asset bakes into BUILD/NAME/.")
+@click.option("--force", is_flag=True, help="Bake every asset, up to date or not.")
+@click.option("--dry-run", is_flag=True, help="Only say what would be baked and why.")
+@click.option("--quiet", "-q", is_flag=True, help="Only the summary table.")
+@report_errors
+def batch(configs, build, force, dry_run, quiet):
+    """Bake every asset of the TOML CONFIG files into BUILD, skipping those that are up to date.
+
+    An asset is up to date when the hash of its inputs' bytes, its effective settings and the
+    aobake version equals the one in its manifest and all its outputs exist; its mesh is then
+    not even loaded. Files whose bytes do not change are not rewritten. A failing asset does not
+    stop the others; the exit code is 1 when any failed.
+    """
+    from .batch import format_summary, run_batch
+    from .config import load_config
+
+    _setup_logging(quiet)
+    assets = [a for path in configs for a in load_config(path)]
+    names = [a.name for a in assets]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise UserError(f"asset names must be unique across configs: {', '.join(dupes)}")
+    echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
+    rows = run_batch(assets, build, force=force, dry_run=dry_run, echo=echo)
+    click.echo(format_summary(rows))
+    sys.exit(1 if any(r.status == "failed" for r in rows) else 0)
 
 
 @main.command()

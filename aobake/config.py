@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from .errors import ConfigError
 
@@ -17,6 +17,7 @@ UV_MODES = ("auto", "keep", "xatlas")
 METHODS = ("rt", "gl", "both")
 ACCUMS = ("float32", "float16")
 
+SPEED_ONLY = ("threads", "quiet", "cache_dir", "use_cache")  # never change a bake's bytes
 MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
@@ -50,6 +51,8 @@ class BakeSettings:
     atlas_padding, atlas_piece_faces, atlas_max_iterations, atlas_brute_force :
         xatlas options (texels between charts, faces per separately charted piece, chart
         iterations, brute-force packing).
+    bent_normal : bool
+        Accumulate B (off: B is the shading normal, and the trace skips the direction sums).
     cache_dir, use_cache :
         Atlas cache folder (None: $AOBAKE_CACHE or ~/.cache/aobake) and whether to use it.
     lights, shadow_resolution, accum, pcf :
@@ -78,9 +81,9 @@ class BakeSettings:
     atlas_brute_force: bool = False
     cache_dir: str | None = None  # speed only: where atlases are cached (None = default folder)
     use_cache: bool = True
+    bent_normal: bool = True
     quiet: bool = False
     name: str | None = None
-    extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         _check_int("resolution", self.resolution, 1, MAX_RESOLUTION)
@@ -100,6 +103,13 @@ class BakeSettings:
         _check_choice("uv", self.uv, UV_MODES)
         _check_choice("method", self.method, METHODS)
         _check_choice("accum", self.accum, ACCUMS)
+        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "quiet"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"{flag} must be true or false, got {getattr(self, flag)!r}")
+        for text in ("cache_dir", "name"):
+            value = getattr(self, text)
+            if value is not None and (not isinstance(value, str) or not value):
+                raise ConfigError(f"{text} must be a non-empty string, got {value!r}")
         md = self.max_distance
         if isinstance(md, bool) or not isinstance(md, (int, float)) or math.isnan(md) or md <= 0:
             raise ConfigError(f"max_distance must be a positive number (or inf), got {md!r}")
@@ -109,12 +119,16 @@ class BakeSettings:
                 f"{MAX_RESOLUTION}; lower one of them"
             )
 
+    def result_dict(self) -> dict:
+        """The settings that decide the result (for build keys): speed-only ones left out."""
+        return {k: v for k, v in self.to_dict().items() if k not in SPEED_ONLY}
+
     def replace(self, **changes) -> BakeSettings:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         """Plain-JSON form for the manifest (inf written as null)."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
         return d
@@ -128,3 +142,120 @@ def _check_int(name: str, value, lo: int, hi: int) -> None:
 def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ConfigError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+
+
+# --- TOML configuration files ------------------------------------------------------------------
+
+ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides the settings
+SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
+SETTING_KEYS = tuple(f.name for f in dataclasses.fields(BakeSettings) if f.name not in ("quiet", "name"))
+
+
+@dataclass(frozen=True)
+class AssetConfig:
+    """One asset of a config file: what to bake and how.
+
+    inputs : tuple of str
+        Mesh paths, resolved relative to the config file.
+    scene : str or None
+        A built-in procedural scene (SCENES) instead of inputs.
+    settings : BakeSettings
+        [defaults], then the asset's own keys, then command-line overrides.
+    """
+
+    name: str
+    inputs: tuple
+    scene: str | None
+    settings: BakeSettings
+    source: str
+
+
+def load_config(path, overrides: dict | None = None) -> list[AssetConfig]:
+    """Read a TOML config: an optional [defaults] table and any number of [[asset]] tables.
+
+    A file without [[asset]] tables is one asset made of its top-level keys. Unknown keys and
+    bad values raise ConfigError naming the file, the table, the key and what is allowed.
+    """
+    import os
+
+    doc = _read_toml(path)
+    top = {k: v for k, v in doc.items() if k not in ("defaults", "asset")}
+    defaults = doc.get("defaults", {})
+    assets = doc.get("asset", [])
+    if not isinstance(defaults, dict) or not isinstance(assets, list):
+        raise ConfigError(f"{path}: [defaults] must be a table and [[asset]] an array of tables")
+    _check_keys(path, "defaults", defaults, SETTING_KEYS)
+    if assets and top:
+        raise ConfigError(f"{path}: keys {', '.join(sorted(top))} outside any table; put them in [defaults] "
+                          "or an [[asset]]")
+    if not assets:
+        assets = [top] if top else []
+    base = os.path.dirname(os.path.abspath(os.fspath(path)))
+    out, names = [], set()
+    for i, table in enumerate(assets):
+        label = f"asset {table.get('name', i + 1)!s}"
+        _check_keys(path, label, table, SETTING_KEYS + ASSET_KEYS)
+        out.append(_asset(path, base, label, table, defaults, overrides or {}))
+        if out[-1].name in names:
+            raise ConfigError(f"{path}: two assets are named {out[-1].name!r}")
+        names.add(out[-1].name)
+    return out
+
+
+def settings_from_table(path, label: str, values: dict) -> BakeSettings:
+    """BakeSettings from config values; a bad value becomes an error naming file and table."""
+    values = dict(values)
+    md = values.get("max_distance")
+    if md in ("inf", "unlimited") or (isinstance(md, float) and math.isinf(md)):
+        values["max_distance"] = math.inf
+    elif isinstance(md, int) and not isinstance(md, bool):
+        values["max_distance"] = float(md)
+    try:
+        return BakeSettings(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: [{label}] {exc}") from None
+
+
+def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: dict) -> AssetConfig:
+    import os
+
+    inputs, scene = table.get("inputs", []), table.get("scene")
+    if isinstance(inputs, str):
+        inputs = [inputs]
+    if not isinstance(inputs, list) or not all(isinstance(p, str) and p for p in inputs):
+        raise ConfigError(f"{path}: [{label}] inputs must be a list of mesh paths")
+    if scene is not None and scene not in SCENES:
+        raise ConfigError(f"{path}: [{label}] scene must be one of {', '.join(SCENES)}; got {scene!r}")
+    if bool(inputs) == bool(scene):
+        raise ConfigError(f"{path}: [{label}] give either inputs (mesh files) or scene (one of {', '.join(SCENES)})")
+    resolved = tuple(p if os.path.isabs(p) else os.path.normpath(os.path.join(base, p)) for p in inputs)
+    name = table.get("name") or (os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
+    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+        raise ConfigError(f"{path}: [{label}] name must be a plain file-name prefix, got {name!r}")
+    values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}, **overrides}
+    settings = settings_from_table(path, label, values).replace(name=name)
+    return AssetConfig(name, resolved, scene, settings, os.fspath(path))
+
+
+def _check_keys(path, label: str, table: dict, allowed: tuple) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(f"{path}: unknown key {key!r} in [{label}]; allowed: {', '.join(allowed)}")
+
+
+def _read_toml(path) -> dict:
+    import os
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    if not os.path.isfile(path):
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None

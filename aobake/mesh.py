@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,7 +91,12 @@ def _load_file(path: str):
     if suffix not in SUFFIXES:
         raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
     try:
-        scene = trimesh.load(path, force="scene", process=False)
+        if suffix == ".obj" and _obj_needs_cleaning(path):
+            text = clean_obj_text(_read_text(path))
+            scene = trimesh.load(io.BytesIO(text.encode()), file_type="obj", force="scene", process=False,
+                                 resolver=trimesh.resolvers.FilePathResolver(path))
+        else:
+            scene = trimesh.load(path, force="scene", process=False)
     except PermissionError:
         raise InputError(f"{path}: permission denied") from None
     except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
@@ -104,6 +111,44 @@ def _load_file(path: str):
     if not pieces:
         raise InputError(f"{path}: no triangles in file")
     return _validate(path, pieces)
+
+
+def _read_text(path: str) -> str:
+    with open(path, encoding="utf-8", errors="replace") as f:
+        return f.read()
+
+
+def _obj_needs_cleaning(path: str) -> bool:
+    text = _read_text(path)
+    return "\t" in text or re.search(r"^\s*f\s[^\n]*(?:\s|/)-\d", text, flags=re.MULTILINE) is not None
+
+
+def clean_obj_text(text: str) -> str:
+    """OBJ text with tab separators turned into spaces and relative (negative) indices resolved.
+
+    trimesh 5 skips `v<TAB>x y z` lines, so CornellBox-Original.obj, which mixes tabs and
+    spaces and indexes faces relatively, loaded as eight copies of one small quad. Whitespace is
+    normalized and negative v/vt/vn indices are made absolute, counting v, vt and vn lines as
+    they come, as the OBJ format defines them.
+    """
+    counts = {"v": 0, "vt": 0, "vn": 0}
+    out = []
+    for line in text.splitlines():
+        line = " ".join(line.split()) if "\t" in line else line
+        head = line.split(None, 1)[0] if line.strip() else ""
+        if head in counts:
+            counts[head] += 1
+        elif head == "f":
+            corners = []
+            for corner in line.split()[1:]:
+                parts = corner.split("/")
+                for k, kind in enumerate(("v", "vt", "vn")[: len(parts)]):
+                    if parts[k].startswith("-"):
+                        parts[k] = str(counts[kind] + 1 + int(parts[k]))
+                corners.append("/".join(parts))
+            line = "f " + " ".join(corners)
+        out.append(line)
+    return "\n".join(out) + "\n"
 
 
 def _flatten_piece(geom, transform: np.ndarray):

@@ -63,10 +63,12 @@ def check_memory(settings: BakeSettings) -> None:
                           f"{need / 2**30:.1f} GiB, more than this machine's {have / 2**30:.1f} GiB can hold")
 
 
-def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None) -> BakeResult:
+def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None,
+         manifest_extra: dict | None = None) -> BakeResult:
     """Bake F and B for the scene formed by `inputs` (mesh files) into `outdir`.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
+    `manifest_extra` is merged into the manifest (batch builds record their build key).
     """
     check_memory(settings)
     prepare_outdir(outdir)
@@ -107,6 +109,7 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     files.update(write_meshes(outdir, name, mesh, atlas, files["F_png"]))
     seconds["write"] = time.perf_counter() - t
     manifest = make_manifest(inputs, settings, mesh, atlas, texels, maps, trace_info, seconds, files)
+    manifest.update(manifest_extra or {})
     from .manifest import write_manifest
 
     files["manifest"] = os.path.join(outdir, f"{name}_manifest.json")
@@ -160,7 +163,8 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -
 
     positions = mesh.vertices[atlas.vmapping]
     normals = mesh.normals[atlas.vmapping]
-    files = {"obj": os.path.join(outdir, f"{name}.obj"), "glb": os.path.join(outdir, f"{name}.glb")}
+    files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
+             "glb": os.path.join(outdir, f"{name}.glb")}
     write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png))
     with open(f_png, "rb") as f:
         png = f.read()

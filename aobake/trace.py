@@ -119,7 +119,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
         ok = scene.unoccluded(o, dirs.reshape(-1, 3), settings.max_distance).reshape(m, samples)
         embree_time.append(time.perf_counter() - t0)
         clear[chunk] = ok.sum(axis=1)
-        if settings.extra.get("bent_normal", True):
+        if settings.bent_normal:
             direction[chunk] = np.einsum("mn,mnd->md", ok.astype(np.float32), dirs, dtype=np.float64)
         if progress is not None:
             progress.advance(m * samples)

@@ -127,3 +127,18 @@ def test_validator_either_accepts_a_bakeable_mesh_or_raises_input_error(vertices
     assert np.isfinite(mesh.vertices).all() and len(mesh.faces) > 0
     assert np.allclose(np.linalg.norm(mesh.normals, axis=1), 1.0)
     assert mesh.faces.max() < len(mesh.vertices)
+
+
+def test_obj_tabs_and_relative_indices(tmp_path):
+    """Regression: trimesh skips `v<TAB>x y z` lines; the shared CornellBox-Original.obj mixes
+    tabs and spaces and indexes faces relatively, and loaded as eight copies of one small quad.
+    Two groups of quads, tab-separated, with relative indices must give both quads."""
+    text = ("v 0 0 0\nv\t1 0 0\nv\t1 1 0\nv 0 1 0\r\ng a\nf -4 -3 -2 -1\n"
+            "v\t0 0 5\nv 2 0 5\nv 2\t2 5\nv 0 2 5\ng b\nf -4 -3 -2 -1\n")
+    p = tmp_path / "rel.obj"
+    p.write_text(text)
+    mesh = load_meshes([p])
+    tri = mesh.vertices[mesh.faces]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2
+    assert len(mesh.faces) == 4 and np.isclose(area, 1 + 4)
+    np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [2, 2, 5]])

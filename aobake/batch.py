@@ -1,0 +1,141 @@
+"""Batch builds: many assets from TOML configs, content-addressed so only what changed is baked."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+
+from . import __version__
+from .config import AssetConfig
+from .errors import AobakeError
+
+
+@dataclass
+class Row:
+    """One line of the batch summary."""
+
+    asset: str
+    status: str  # 'baked', 'up to date', 'would bake', 'failed'
+    seconds: float = 0.0
+    f_mean: float | None = None
+    reason: str = ""
+
+
+def asset_dir(build: str, asset: AssetConfig) -> str:
+    return os.path.join(build, asset.name)
+
+
+def manifest_path(build: str, asset: AssetConfig) -> str:
+    return os.path.join(asset_dir(build, asset), f"{asset.name}_manifest.json")
+
+
+def input_hashes(asset: AssetConfig) -> list[dict]:
+    """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError."""
+    from .errors import InputError
+    from .manifest import sha256_file
+
+    out = []
+    for path in asset.inputs:
+        if not os.path.isfile(path):
+            raise InputError(f"{path}: no such file")
+        out.append({"path": path, "sha256": sha256_file(path)})
+    return out
+
+
+def build_key(asset: AssetConfig, hashes: list[dict]) -> str:
+    """sha256 of the inputs' bytes, the result-deciding settings, the scene and aobake's version."""
+    material = {"aobake": __version__, "inputs": [h["sha256"] for h in hashes], "scene": asset.scene,
+                "settings": asset.settings.result_dict()}
+    return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) -> str | None:
+    """Why the asset must be baked, or None when its outputs are up to date."""
+    path = manifest_path(build, asset)
+    try:
+        with open(path, encoding="utf-8") as f:
+            old = json.load(f)
+    except FileNotFoundError:
+        return "never baked"
+    except (OSError, ValueError):
+        return "previous manifest unreadable"
+    if old.get("build_key") == key:
+        missing = [n for n in old.get("files", {}).values()
+                   if not os.path.isfile(os.path.join(asset_dir(build, asset), n))]
+        return f"output missing: {missing[0]}" if missing else None
+    if old.get("aobake_version") != __version__:
+        return f"aobake version {old.get('aobake_version')} -> {__version__}"
+    old_inputs = {i["path"]: i["sha256"] for i in old.get("inputs", [])}
+    for h in hashes:
+        if old_inputs.get(h["path"]) != h["sha256"]:
+            return f"input changed: {os.path.relpath(h['path'])}"
+    new_settings = asset.settings.result_dict()
+    for k, v in new_settings.items():
+        if old.get("settings", {}).get(k) != v:
+            return f"setting changed: {k} {old.get('settings', {}).get(k)!r} -> {v!r}"
+    return "inputs or settings changed"
+
+
+def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_run: bool = False,
+              progress=None, echo=print) -> list[Row]:
+    """Bake every asset that is not up to date; one failure never stops the others."""
+    rows = []
+    for asset in assets:
+        t0 = time.perf_counter()
+        try:
+            hashes = input_hashes(asset)
+            key = build_key(asset, hashes)
+            reason = "forced" if force else why_rebuild(asset, build, key, hashes)
+            if reason is None:
+                rows.append(Row(asset.name, "up to date", time.perf_counter() - t0, _old_f_mean(build, asset)))
+                continue
+            if dry_run:
+                rows.append(Row(asset.name, "would bake", 0.0, None, reason))
+                echo(f"{asset.name}: would bake ({reason})")
+                continue
+            echo(f"{asset.name}: baking ({reason})")
+            result = bake_asset(asset, build, key, progress)
+            f = result.manifest.get("F") or {}
+            rows.append(Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason))
+        except AobakeError as exc:
+            rows.append(Row(asset.name, "failed", time.perf_counter() - t0, None, str(exc)))
+            echo(f"{asset.name}: failed: {exc}")
+    return rows
+
+
+def bake_asset(asset: AssetConfig, build: str, key: str, progress=None):
+    from .pipeline import bake
+
+    mesh = None
+    if asset.scene == "demo":
+        from .scenes import demo_scene
+
+        mesh = demo_scene()
+    return bake(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
+                manifest_extra={"build_key": key, "config": asset.source})
+
+
+def _old_f_mean(build: str, asset: AssetConfig):
+    try:
+        with open(manifest_path(build, asset), encoding="utf-8") as f:
+            return (json.load(f).get("F") or {}).get("mean")
+    except (OSError, ValueError):
+        return None
+
+
+def format_summary(rows: list[Row]) -> str:
+    """A table for people: asset, status, seconds, F mean (and the error of failed assets)."""
+    width = max([5] + [len(r.asset) for r in rows])
+    lines = [f"{'asset':<{width}}  {'status':<10}  {'seconds':>8}  {'F mean':>7}"]
+    for r in rows:
+        f = f"{r.f_mean:.4f}" if r.f_mean is not None else "-"
+        line = f"{r.asset:<{width}}  {r.status:<10}  {r.seconds:8.2f}  {f:>7}"
+        if r.status in ("failed", "would bake"):
+            line += f"  {r.reason}"
+        lines.append(line)
+    counts = {s: sum(r.status == s for r in rows) for s in ("baked", "up to date", "would bake", "failed")}
+    lines.append(", ".join(f"{n} {s}" for s, n in counts.items() if n))
+    return "\n".join(lines)
