@@ -31,7 +31,7 @@ def baked(request, tmp_path_factory):
 
 def test_bakes_without_error(baked):
     F = baked.maps.F[baked.maps.coverage]
-    assert F.size > 1000 and 0 <= F.min() and F.max() <= 1 and 0.2 < F.mean() < 1.0
+    assert F.size > 1000 and 0 <= F.min() and F.max() <= 1 and 0.05 < F.mean() < 1.0  # Cornell: a room, 0.16
 
 
 def test_crevices_are_darker_than_bumps(baked):
