@@ -2,8 +2,9 @@
 
     .venv/bin/python scripts/bench_stages.py [--quick] [--out build/bench_stages]
 
-Part 1 (unwrap options): for each shared mesh at 1024², unwrap time, atlas utilization (chart
-UV area / unit square) and texel-density spread (area-weighted p95/p5 of texels per unit
+Part 1 (unwrap options): for each shared mesh at 1024², unwrap time, chart count, xatlas's own
+utilization (chart texels / atlas texels, padding excluded), the stricter UV-area fraction
+(chart UV area / unit square) and texel-density spread (area-weighted p95/p5 of texels per unit
 length over faces) for several `piece_faces` settings and brute-force packing.
 Part 2 (stages): seconds per stage (load, unwrap, raster, trace, dilate, write) at 512² and
 1024², 256 samples, cold (empty cache) and warm (second bake, same cache).
@@ -60,10 +61,11 @@ def unwrap_table(meshes, resolution: int, quick: bool):
             atlas = xatlas_atlas(mesh, resolution, None, options)
             seconds = time.perf_counter() - t0
             rows.append({"mesh": name, "setting": label, "faces": int(len(mesh.faces)), "seconds": seconds,
-                         "utilization": atlas.utilization(), "density_p95_p5": density_spread(mesh, atlas, resolution)})
+                         "utilization": atlas.utilization(), "texel_utilization": atlas.stats["texel_utilization"],
+                         "charts": atlas.stats["charts"], "density_p95_p5": density_spread(mesh, atlas, resolution)})
             r = rows[-1]
-            print(f"| {name} | {label} | {r['seconds']:.2f} | {r['utilization']:.3f} | {r['density_p95_p5']:.2f} |",
-                  flush=True)
+            print(f"| {name} | {label} | {r['seconds']:.2f} | {r['charts']} | {r['texel_utilization']:.3f} | "
+                  f"{r['utilization']:.3f} | {r['density_p95_p5']:.2f} |", flush=True)
     return rows
 
 
@@ -96,7 +98,8 @@ def main() -> None:
     args = ap.parse_args()
     meshes = ["spot.obj", "stanford-bunny.obj"] if args.quick else MESHES
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores; versions: {versions()}")
-    print("\n| mesh | piece faces | unwrap s | utilization | density p95/p5 |\n|---|---|---|---|---|")
+    print("\n| mesh | piece faces | unwrap s | charts | xatlas utilization (texels) | UV area used | "
+          "density p95/p5 |\n|---|---|---|---|---|---|---|")
     unwrap_rows = unwrap_table(meshes, 1024, args.quick)
     print(f"\n{args.samples} samples per texel\n")
     print("| mesh | res | atlas cache | load | unwrap | raster | trace | dilate | write | wall | wall/trace |")
