@@ -72,6 +72,11 @@ def bake_options(func):
                           "uniform: the plain fraction of the hemisphere."),
         click.option("--max-distance", type=float, default=None,
                      help="Occluders farther than this (scene units) are ignored. [default: unlimited]"),
+        click.option("--target-error", type=float, default=None,
+                     help="Adaptive sampling: stop each point once the standard error of its F is below this; "
+                          "--samples is then the maximum. [default: off, fixed --samples]"),
+        click.option("--min-samples", type=int, default=32, show_default=True,
+                     help="Adaptive sampling: rays every point gets before it may stop."),
         click.option("--sampler", type=click.Choice(SAMPLERS), default="sobol", show_default=True,
                      help="Hemisphere point set; sobol converges fastest (see README, performance)."),
         click.option("--seed", type=int, default=0, show_default=True,
@@ -291,6 +296,104 @@ def demo(outdir, **opts):
                f"{os.path.relpath(result.files['F_png'])} (F), "
                f"{os.path.relpath(result.files['B_png'])} (B); open {os.path.relpath(result.files['glb'])} "
                "in any glTF viewer")
+
+
+def _parse_times(text: str | None):
+    if text is None:
+        return None
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(f"--times: {text!r} is not a comma-separated list of numbers") from None
+
+
+@main.command("bake-anim")
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
+              help="Output folder (created if missing).")
+@click.option("--animation", default=None, help="glTF animation, by name or index. [default: the first]")
+@click.option("--keyframes", "-k", "keyframe_count", type=int, default=None,
+              help="K keyframes evenly spaced over the animation. [default: 8]")
+@click.option("--times", default=None, help="Keyframe times in seconds, comma-separated (one per file with pose files).")
+@click.option("--check-error", is_flag=True,
+              help="Also bake each segment's mid-point and report the interpolation error there.")
+@click.option("--max-error", type=float, default=None,
+              help="Insert mid-points as keyframes where the error exceeds this, until none does (implies "
+                   "--check-error).")
+@click.option("--error-metric", type=click.Choice(["F_mae", "F_p99"]), default="F_mae", show_default=True,
+              help="What --max-error bounds: F's mean or 99th-percentile absolute error over the atlas.")
+@click.option("--max-keyframes", type=int, default=None, help="Cap for --max-error. [default: 4 x the initial count]")
+@click.option("--loop", is_flag=True, help="The animation loops: keyframes over [start, end), the last blends into "
+                                           "the first.")
+@bake_options
+@report_errors
+def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max_error, error_metric, max_keyframes,
+              loop, **opts):
+    """Bake an animated model at keyframes on one atlas: INPUT is a glTF/GLB with a morph-target or
+    skinned animation, or several mesh files of one topology (one per keyframe, with --times).
+
+    Writes NAME_kNNN_ao.exr (and the PNGs, stderr) per keyframe, the rest pose as NAME.glb/.obj
+    and NAME_keyframes.json (times, files, settings, statistics, reused poses, errors).
+    """
+    from .keyframes import bake_keyframes, format_segments, open_source
+    from .progress import Progress
+
+    _setup_logging(opts["quiet"])
+    if keyframe_count is not None and times is not None:
+        raise UserError("give --keyframes or --times, not both")
+    settings = settings_from_options(dict(opts))
+    time_list = _parse_times(times)
+    source = open_source(list(inputs), animation, time_list)
+    progress = Progress(enabled=None if not settings.quiet else False)
+    result = bake_keyframes(source, outdir, settings, times=time_list, keyframes=keyframe_count or 8,
+                            check_error=check_error, max_error=max_error, error_metric=error_metric,
+                            max_keyframes=max_keyframes, loop=loop, progress=progress)
+    m = result.manifest
+    if not settings.quiet:
+        reused = ", ".join(f"k{r['keyframe']:03d}" for r in m["reused"]) or "none"
+        click.echo(f"{m['counts']['keyframes']} keyframes, {m['counts']['poses_baked']} poses baked "
+                   f"(reused: {reused}); " + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
+        if result.segments:
+            click.echo(format_segments(result.segments), err=True)
+    click.echo(os.path.relpath(result.files["manifest"]))
+    click.echo(os.path.relpath(result.files["glb"]))
+
+
+@main.command()
+@click.argument("manifest", type=click.Path(dir_okay=False))
+@click.option("--time", "-t", "at_time", type=float, default=None, help="Interpolate at this time (seconds).")
+@click.option("--fps", type=float, default=None, help="Interpolate every 1/FPS seconds over the animation.")
+@click.option("--output", "-o", required=True, type=click.Path(),
+              help="OUT.exr with --time; a folder with --fps (NAME_fNNNN_ao.exr).")
+@click.option("--loop/--no-loop", default=None, help="Wrap times into the animation. [default: as baked]")
+@click.option("--quiet", "-q", is_flag=True)
+@report_errors
+def interpolate(manifest, at_time, fps, output, loop, quiet):
+    """Maps at any time from a NAME_keyframes.json: F linear, B along the great circle between
+    the neighbouring keyframes; times outside the keys clamp (or wrap with --loop).
+
+    Writes the NAME_ao.exr layout (R, G, B = B, A = F, coverage).
+    """
+    from .keyframes import frame_times, read_keyframes, write_ao_exr
+    from .pipeline import prepare_outdir
+
+    _setup_logging(quiet)
+    if (at_time is None) == (fps is None):
+        raise UserError("give exactly one of --time T or --fps N")
+    keys = read_keyframes(manifest)
+    if at_time is not None:
+        write_ao_exr(output, keys.at(at_time, loop))
+        click.echo(os.path.relpath(output))
+        return
+    wrap = keys.loop if loop is None else loop
+    prepare_outdir(output)
+    name = keys.manifest.get("name", "anim")
+    frames = frame_times(*keys.period, fps, wrap)
+    for n, t in enumerate(frames):
+        write_ao_exr(os.path.join(output, f"{name}_f{n:04d}_ao.exr"), keys.at(float(t), loop))
+    if not quiet:
+        click.echo(f"{len(frames)} frames at {fps:g} fps over [{keys.period[0]:g}, {keys.period[1]:g}] s", err=True)
+    click.echo(os.path.relpath(output))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -51,6 +51,9 @@ class BakeSettings:
     atlas_padding, atlas_piece_faces, atlas_max_iterations, atlas_brute_force :
         xatlas options (texels between charts, faces per separately charted piece, chart
         iterations, brute-force packing).
+    target_error, min_samples :
+        Adaptive sampling: trace min_samples rays per point, then double the count of points
+        whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
     bent_normal : bool
         Accumulate B (off: B is the shading normal, and the trace skips the direction sums).
     cache_dir, use_cache :
@@ -82,6 +85,8 @@ class BakeSettings:
     cache_dir: str | None = None  # speed only: where atlases are cached (None = default folder)
     use_cache: bool = True
     bent_normal: bool = True
+    target_error: float | None = None
+    min_samples: int = 32
     quiet: bool = False
     name: str | None = None
 
@@ -95,6 +100,10 @@ class BakeSettings:
         _check_int("shadow_resolution", self.shadow_resolution, 16, MAX_RESOLUTION)
         _check_int("seed", self.seed, 0, 2**63 - 1)
         _check_int("pcf", self.pcf, 0, 8)
+        _check_int("min_samples", self.min_samples, 1, MAX_SAMPLES)
+        te = self.target_error
+        if te is not None and (isinstance(te, bool) or not isinstance(te, (int, float)) or not 0 < te < 1):
+            raise ConfigError(f"target_error must be a number in (0, 1), got {te!r}")
         _check_int("atlas_padding", self.atlas_padding, 0, 64)
         _check_int("atlas_piece_faces", self.atlas_piece_faces, 64, 1 << 31)
         _check_int("atlas_max_iterations", self.atlas_max_iterations, 1, 100)

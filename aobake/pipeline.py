@@ -125,7 +125,24 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=No
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None}
+    if settings.target_error is not None:
+        info["adaptive"] = adaptive_report(sums, maps, settings)
     return maps, info
+
+
+def adaptive_report(sums, maps: Maps, settings: BakeSettings) -> dict:
+    """Rays saved against the fixed budget and the achieved standard-error distribution."""
+    budget = int(len(sums.total)) * settings.samples
+    err = maps.stderr[maps.coverage]
+    q = np.quantile(err, [0.5, 0.95, 0.99]) if err.size else [0.0, 0.0, 0.0]
+    counts, n = np.unique(sums.total, return_counts=True)
+    return {"target_error": settings.target_error, "min_samples": settings.min_samples,
+            "max_samples": settings.samples, "rays_fixed_budget": budget,
+            "rays_saved": budget - int(sums.total.sum()), "saved_fraction": 1 - float(sums.total.sum()) / budget,
+            "stderr_median": float(q[0]), "stderr_p95": float(q[1]), "stderr_p99": float(q[2]),
+            "stderr_max": float(err.max()) if err.size else 0.0,
+            "texels_above_target": int((err > settings.target_error).sum()),
+            "points_by_samples": {str(int(c)): int(k) for c, k in zip(counts, n)}}
 
 
 def compute_gl_maps(mesh: Mesh, atlas: Atlas, texels: Texels, settings: BakeSettings, progress=None):

@@ -66,17 +66,20 @@ def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 
     if sampler == "random":
         return np.stack([hash_uniform(seed, keys, idx, d) for d in (0, 1)], axis=-1)
     if sampler == "stratified":
-        return _stratified(keys, idx, first + n, seed)
+        return _stratified(keys, idx, first, n, seed)
     raise ValueError(f"unknown sampler {sampler!r}")
 
 
-def _stratified(keys, idx, total: int, seed: int) -> np.ndarray:
-    """Jittered grid of sx * sy cells; samples past the grid (N not a product) are uniform."""
-    sx = max(1, int(np.sqrt(total)))
-    sy = total // sx
+def _stratified(keys, idx, first: int, n: int, seed: int) -> np.ndarray:
+    """Jittered grid of sx * sy cells over the n samples from `first` (each adaptive round is a
+    complete stratified set of its own, so the union stays unbiased); samples past the grid
+    (n not a product) are uniform."""
+    sx = max(1, int(np.sqrt(n)))
+    sy = n // sx
+    local = idx - first
     jitter = np.stack([hash_uniform(seed, keys, idx, d) for d in (0, 1)], axis=-1)
-    in_grid = (idx < sx * sy)[..., None]
-    cell = np.stack([idx % sx, idx // sx], axis=-1).astype(np.float32)
+    in_grid = (local < sx * sy)[..., None]
+    cell = np.stack([local % sx, local // sx], axis=-1).astype(np.float32)
     grid = (cell + jitter) / np.array([sx, sy], dtype=np.float32)
     return np.where(in_grid, grid, jitter).astype(np.float32)
 

@@ -93,44 +93,78 @@ def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, mar
 
 
 def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionScene | None = None):
-    """Trace `settings.samples` rays per point; returns (PointSums, TraceStats).
+    """Trace rays for every point; returns (PointSums, TraceStats).
 
-    Rays of a point depend only on (seed, point pixel, sample index), so the result is
-    bit-identical for any thread count or chunking.
+    Fixed budget: `settings.samples` rays per point. With `settings.target_error`, adaptive:
+    `settings.min_samples` rays for every point, then rounds that double the count of the
+    points whose standard error of F is still above the target, up to `settings.samples`.
+    A point's rays depend only on (seed, point pixel, sample index) and its rounds only on its
+    own counts, so the result is bit-identical for any thread count or chunking.
     """
     scene = scene or OcclusionScene(mesh)
-    n, samples = len(texels), settings.samples
-    origins = ray_origins(scene, mesh, texels)
-    clear = np.zeros(n, dtype=np.int64)
-    direction = np.zeros((n, 3), dtype=np.float64)
-    per_chunk = max(1, RAYS_PER_CHUNK // samples)
-    chunks = [slice(s, min(s + per_chunk, n)) for s in range(0, n, per_chunk)]
-    threads = settings.threads or os.cpu_count() or 1
-    embree_time = []
+    n = len(texels)
+    state = _TraceState(scene, texels, settings, ray_origins(scene, mesh, texels))
+    adaptive = settings.target_error is not None
+    first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
     if progress is not None:
-        progress.start("trace", n * samples)
-
-    def work(chunk: slice) -> None:
-        dirs = hemisphere_directions(texels.normal[chunk], texels.pixel[chunk], samples,
-                                     settings.sampler, settings.weighting, settings.seed)
-        m = len(dirs)
-        o = np.repeat(origins[chunk], samples, axis=0)
-        t0 = time.perf_counter()
-        ok = scene.unoccluded(o, dirs.reshape(-1, 3), settings.max_distance).reshape(m, samples)
-        embree_time.append(time.perf_counter() - t0)
-        clear[chunk] = ok.sum(axis=1)
-        if settings.bent_normal:
-            direction[chunk] = np.einsum("mn,mnd->md", ok.astype(np.float32), dirs, dtype=np.float64)
-        if progress is not None:
-            progress.advance(m * samples)
-
+        progress.start("trace", n * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for _ in pool.map(work, chunks):
-            pass
+    with ThreadPoolExecutor(max_workers=state.threads) as pool:
+        active, count = np.arange(n), first_round
+        while len(active) and count > 0:
+            state.run_round(pool, active, count, progress)
+            if not adaptive:
+                break
+            active = active[stopping_error(state.clear[active], state.total[active]) > settings.target_error]
+            done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
+            count = min(done, settings.samples - done)
+            if progress is not None and len(active):
+                progress.total += len(active) * count
     seconds = time.perf_counter() - t0
     if progress is not None:
         progress.finish()
-    total = np.full(n, samples, dtype=np.int64)
-    sums = PointSums(clear, total, direction, texels.normal)
-    return sums, TraceStats(n * samples, seconds, float(sum(embree_time)), threads)
+    sums = PointSums(state.clear, state.total, state.direction, texels.normal)
+    rays = int(state.total.sum())
+    return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads)
+
+
+def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
+    """Standard error of F used to stop sampling: binomial with p = (k + 1/2) / (n + 1), so
+    that an all-clear or all-blocked start still owes error (it cannot stop a point early)."""
+    p = (clear + 0.5) / (total + 1.0)
+    return np.sqrt(p * (1.0 - p) / np.maximum(total, 1))
+
+
+class _TraceState:
+    """Per-point accumulators of one trace, and the chunked, threaded rounds that fill them."""
+
+    def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray):
+        n = len(texels)
+        self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
+        self.clear = np.zeros(n, dtype=np.int64)
+        self.total = np.zeros(n, dtype=np.int64)
+        self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
+        self.threads = settings.threads or os.cpu_count() or 1
+        self.embree_time = []
+
+    def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
+        """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
+        per_chunk = max(1, RAYS_PER_CHUNK // count)
+        chunks = [points[s:s + per_chunk] for s in range(0, len(points), per_chunk)]
+        for _ in pool.map(lambda c: self._chunk(c, count, progress), chunks):
+            pass
+
+    def _chunk(self, idx: np.ndarray, count: int, progress) -> None:
+        t, s = self.texels, self.settings
+        first = int(self.total[idx[0]])
+        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
+        o = np.repeat(self.origins[idx], count, axis=0)
+        t0 = time.perf_counter()
+        ok = self.scene.unoccluded(o, dirs.reshape(-1, 3), s.max_distance).reshape(len(idx), count)
+        self.embree_time.append(time.perf_counter() - t0)
+        self.clear[idx] += ok.sum(axis=1)
+        self.total[idx] += count
+        if s.bent_normal:
+            self.direction[idx] += np.einsum("mn,mnd->md", ok.astype(np.float32), dirs, dtype=np.float64)
+        if progress is not None:
+            progress.advance(len(idx) * count)

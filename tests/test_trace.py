@@ -132,3 +132,37 @@ def test_point_on_a_concave_edge_sees_the_wedge(opening_deg):
     sums, _ = trace(mesh, texels, BakeSettings(samples=1024))
     F = sums.clear / sums.total
     assert abs(F.mean() - (1 - np.cos(a)) / 2) < mc_tolerance(1024, len(F)) + 2e-3
+
+
+def test_adaptive_stops_open_points_early_and_keeps_error_bound():
+    """A big box on a floor. Points on its roof are open (F = 1 exactly): they stop after
+    min_samples. Points at the foot of a side wall (F = 0.5) need sqrt(0.25 / n) <= E, i.e.
+    n >= 0.25 / E^2 rays: with E = 0.02 that is 625, so they run to 1024 (the next doubling of
+    64) and their F stays within 4 sigma."""
+    floor = quad([-500, -500, 0], [1000, 0, 0], [0, 1000, 0], n=2)
+    mesh = from_arrays(*combine(floor, box([-50, -50, 0], [50, 50, 100])))
+    near = np.column_stack([np.full(8, 50 + 1e-3), np.linspace(-5, 5, 8), np.zeros(8)])
+    open_pts = np.column_stack([np.linspace(-5, 5, 8), np.zeros(8), np.full(8, 100.0)])
+    texels = texels_for_points(mesh, np.concatenate([near, open_pts]))
+    settings = BakeSettings(samples=4096, target_error=0.02, min_samples=64)
+    sums, stats = trace(mesh, texels, settings)
+    assert np.all(sums.total[:8] == 1024)
+    # an open point: p = 64.5/65, error sqrt(p (1-p) / 64) = 0.011 < 0.02: stops at 64
+    assert np.all(sums.total[8:] == 64)
+    F = sums.clear / sums.total
+    assert np.all(np.abs(F[:8] - 0.5) < mc_tolerance(1024) + 1e-3)
+    assert stats.rays == 8 * 1024 + 8 * 64
+
+
+@pytest.mark.parametrize("sampler", SAMPLERS)
+def test_adaptive_is_deterministic_and_unbiased(sampler):
+    mesh = floor_and_wall()
+    pts = np.column_stack([np.linspace(0.01, 2, 64), np.linspace(-2, 2, 64), np.zeros(64)])
+    texels = texels_for_points(mesh, pts)
+    s = BakeSettings(samples=512, target_error=0.01, min_samples=16, sampler=sampler)
+    a, _ = trace(mesh, texels, s.replace(threads=1))
+    b, _ = trace(mesh, texels, s.replace(threads=2))
+    assert np.array_equal(a.clear, b.clear) and np.array_equal(a.total, b.total)
+    # points within 2 units of a wall 500 tall and 1000 wide: F = 0.5 to within 2e-3
+    F = a.clear / a.total
+    assert abs(F.mean() - 0.5) < mc_tolerance(512, 64) + 3e-3
