@@ -27,13 +27,14 @@ def test_defaults_then_asset_then_overrides(tmp_path):
 
 
 def test_default_toml_documents_every_setting():
-    """configs/default.toml sets every setting to its default (cache_dir only in a comment)."""
+    """configs/default.toml sets every setting to its default (those whose default is "none",
+    cache_dir and target_error, in a comment: TOML has no null)."""
     from pathlib import Path
 
     path = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
     text = path.read_text()
     for key in SETTING_KEYS:
-        assert f"{key} =" in text, key
+        assert f"{key} =" in text if getattr(BakeSettings(), key) is not None else f"# {key} =" in text, key
     import tomllib
 
     doc = tomllib.loads(text)["defaults"]
