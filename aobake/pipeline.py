@@ -14,7 +14,7 @@ from .config import BakeSettings
 from .dilate import dilate
 from .errors import ConfigError, OutputError
 from .images import write_exr, write_png16
-from .maps import Maps, reduce_to_maps
+from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh, load_meshes
 from .raster import Texels, rasterize
 from .unwrap import Atlas, UnwrapOptions, make_atlas
@@ -118,19 +118,45 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
 
 
 def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
-    """Ray-trace the texels into Maps; returns (maps, trace info for the manifest)."""
-    from .trace import trace
+    """Ray-trace the texels into Maps; returns (maps, trace info for the manifest).
 
-    sums, stats = trace(mesh, texels, settings, progress)
+    Points on faces that nothing can occlude (aobake.skip) get F = 1, B = n without rays.
+    """
+    sums, stats, skipped = trace_points(mesh, texels, settings, progress)
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
-            "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None}
+            "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
+            "points_skipped_unoccludable": skipped}
     if settings.target_error is not None:
-        info["adaptive"] = adaptive_report(sums, maps, settings)
+        info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
     return maps, info
 
 
-def adaptive_report(sums, maps: Maps, settings: BakeSettings) -> dict:
+def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
+    """PointSums for every texel point, tracing only those an occluder could reach.
+
+    Returns (sums, TraceStats, number of points skipped).
+    """
+    from .skip import unoccludable_faces
+    from .trace import trace
+
+    free = unoccludable_faces(mesh, settings.max_distance)[texels.face]
+    if not free.any():
+        sums, stats = trace(mesh, texels, settings, progress)
+        return sums, stats, 0
+    traced = np.flatnonzero(~free)
+    part, stats = trace(mesh, texels.subset(traced), settings, progress)
+    n = len(texels)
+    total = np.full(n, settings.samples, dtype=np.int64)  # an exact F = 1: as if every ray were clear
+    total[traced] = part.total
+    clear = total.copy()
+    clear[traced] = part.clear
+    direction = texels.normal * total[:, None] if settings.bent_normal else np.zeros((n, 3))
+    direction[traced] = part.direction
+    return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
+
+
+def adaptive_report(sums, maps: Maps, settings: BakeSettings, rays: int) -> dict:
     """Rays saved against the fixed budget and the achieved standard-error distribution."""
     budget = int(len(sums.total)) * settings.samples
     err = maps.stderr[maps.coverage]
@@ -138,7 +164,7 @@ def adaptive_report(sums, maps: Maps, settings: BakeSettings) -> dict:
     counts, n = np.unique(sums.total, return_counts=True)
     return {"target_error": settings.target_error, "min_samples": settings.min_samples,
             "max_samples": settings.samples, "rays_fixed_budget": budget,
-            "rays_saved": budget - int(sums.total.sum()), "saved_fraction": 1 - float(sums.total.sum()) / budget,
+            "rays_saved": budget - rays, "saved_fraction": 1 - rays / budget,
             "stderr_median": float(q[0]), "stderr_p95": float(q[1]), "stderr_p99": float(q[2]),
             "stderr_max": float(err.max()) if err.size else 0.0,
             "texels_above_target": int((err > settings.target_error).sum()),

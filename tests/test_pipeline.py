@@ -74,10 +74,35 @@ def test_obj_vt_points_at_the_texel_that_holds_its_f(tmp_path):
 
 
 def test_convex_object_is_open_everywhere_including_chart_borders(tmp_path):
-    mesh = from_arrays(*icosphere([0, 0, 0], 1.0, 2))
+    """Traced (a far-away second part keeps the unoccludable-part skip off): every covered
+    texel of a convex object, chart borders included, is exactly 1."""
+    far = (np.array([[1e3, 0, 0], [1e3 + 1, 0, 0], [1e3, 1, 0]]), np.array([[0, 1, 2]]))
+    mesh = from_arrays(*combine(icosphere([0, 0, 0], 1.0, 2), far))
     res = bake([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
+    assert res.manifest["trace"]["points_skipped_unoccludable"] == 0
     F = res.maps.F[res.maps.coverage]
     assert F.size > 500 and np.all(F == 1.0)
+
+
+def test_unoccludable_parts_are_not_traced(tmp_path):
+    sphere = icosphere([0, 0, 0], 1.0, 2)
+    alone = bake([], str(tmp_path / "a"), BakeSettings(**SMALL), mesh=from_arrays(*sphere))
+    assert alone.manifest["counts"]["rays"] == 0
+    assert np.all(alone.maps.F[alone.maps.coverage] == 1) and np.all(alone.maps.stderr == 0)
+    cov = alone.maps.coverage
+    n = alone.texels.normal
+    np.testing.assert_allclose(alone.maps.B[cov], (n / np.linalg.norm(n, axis=1, keepdims=True))[
+        np.searchsorted(np.flatnonzero(cov.ravel()), alone.texels.texel)], atol=1e-6)
+    # a floor 0.5 below: the sphere is traced when the floor is within max distance, not beyond
+    floor = quad([-3, -3, -1.5], [6, 0, 0], [0, 6, 0], 2)[:2]
+    mesh = from_arrays(*combine(sphere, floor))
+    near = bake([], str(tmp_path / "b"), BakeSettings(max_distance=1.0, **SMALL), mesh=mesh)
+    far = bake([], str(tmp_path / "c"), BakeSettings(max_distance=0.4, **SMALL), mesh=mesh)
+    assert near.manifest["trace"]["points_skipped_unoccludable"] == 0
+    # beyond 0.4 neither sees the other, and both are convex (a plane is): nothing to trace
+    assert far.manifest["trace"]["points_skipped_unoccludable"] == len(far.texels)
+    assert far.manifest["counts"]["rays"] == 0
+
 
 
 def test_same_seed_same_maps_any_thread_count(tmp_path):
