@@ -1,0 +1,157 @@
+"""Compare two bakes: masked statistics of F and of B's angle, heat maps, thresholds.  [pure core]
+
+Statistics are taken over the texels both bakes cover (gutter texels are dilated guesses, not
+bake results). B is compared only where both F > B_MIN_F: where almost nothing is open the bent
+normal is the mean of a handful of directions, or the shading normal when nothing is, and its
+angle says nothing about either estimator.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from .errors import InputError
+from .maps import Maps
+
+AO_CHANNELS = ("R", "G", "B", "A", "coverage")
+B_MIN_F = 0.05
+HEATMAP_FULL_SCALE = 0.1  # |dF| at the top of the heat map's colour ramp
+GUTTER_RGB = (0.06, 0.06, 0.06)
+# viridis, sampled at 0, 1/4, 1/2, 3/4, 1: perceptually even, dark at 0 but not black like the gutter
+RAMP = np.array([[0.267, 0.005, 0.329], [0.229, 0.322, 0.546], [0.128, 0.567, 0.551],
+                 [0.369, 0.789, 0.383], [0.993, 0.906, 0.144]])
+
+
+def read_ao_exr(path) -> Maps:
+    """Read a NAME_ao.exr (R, G, B = bent normal, A = F, coverage) into Maps.
+
+    The stderr of the returned Maps is zero (it lives in NAME_stderr.exr, not needed here).
+    Raises InputError naming the file when it is missing, unreadable, not square, lacks a
+    channel or holds non-finite values on covered texels.
+    """
+    from .images import read_image
+
+    pixels, names = read_image(path)
+    missing = [c for c in AO_CHANNELS if c not in names]
+    if missing:
+        raise InputError(f"{path}: not an aobake NAME_ao.exr: channels are ({', '.join(names)}), "
+                         f"missing {', '.join(missing)} (expected {', '.join(AO_CHANNELS)})")
+    h, w = pixels.shape[:2]
+    if h != w:
+        raise InputError(f"{path}: maps are square, this image is {w} x {h}")
+    channel = {c: pixels[..., names.index(c)] for c in AO_CHANNELS}
+    coverage = channel["coverage"] > 0.5
+    F = channel["A"].astype(np.float32)
+    B = np.stack([channel["R"], channel["G"], channel["B"]], axis=-1).astype(np.float32)
+    bad = coverage & ~(np.isfinite(F) & np.isfinite(B).all(axis=-1))
+    if bad.any():
+        raise InputError(f"{path}: {int(bad.sum())} covered texels hold NaN or infinite values")
+    return Maps(F, B, np.zeros_like(F), coverage)
+
+
+def compare_maps(a: Maps, b: Maps, names: tuple[str, str] = ("first", "second")) -> dict:
+    """Statistics of a against b over the texels both cover.
+
+    Returns a plain-JSON dict:
+    resolution; texels {both, only_a, only_b, b_compared};
+    F {mae, rmse, p99, max, bias} of |F_a - F_b| (bias: mean of F_a - F_b);
+    B {mean_deg, median_deg, p95_deg} of the angle between B_a and B_b where both F > 0.05,
+    or None when no texel qualifies.
+    Raises InputError when the resolutions differ or no texel is covered in both.
+    """
+    if a.F.shape != b.F.shape:
+        raise InputError(f"cannot compare maps of different resolutions: {names[0]} is "
+                         f"{a.F.shape[1]} x {a.F.shape[0]}, {names[1]} is {b.F.shape[1]} x {b.F.shape[0]}")
+    both = a.coverage & b.coverage
+    if not both.any():
+        raise InputError(f"{names[0]} and {names[1]} share no covered texel (different atlases?)")
+    diff = a.F[both].astype(np.float64) - b.F[both].astype(np.float64)
+    absdiff = np.abs(diff)
+    open_both = both & (a.F > B_MIN_F) & (b.F > B_MIN_F)
+    angles = angle_deg(a.B[open_both], b.B[open_both])
+    return {
+        "resolution": int(a.F.shape[0]),
+        "texels": {"both": int(both.sum()), "only_a": int((a.coverage & ~b.coverage).sum()),
+                   "only_b": int((b.coverage & ~a.coverage).sum()), "b_compared": int(open_both.sum())},
+        "F": {"mae": float(absdiff.mean()), "rmse": float(np.sqrt((diff * diff).mean())),
+              "p99": float(np.percentile(absdiff, 99)), "max": float(absdiff.max()),
+              "bias": float(diff.mean())},
+        "B": None if angles.size == 0 else {
+            "mean_deg": float(angles.mean()), "median_deg": float(np.median(angles)),
+            "p95_deg": float(np.percentile(angles, 95))},
+    }
+
+
+def angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n,) float64 angles in degrees between rows of u and v (n, 3), any lengths.
+
+    atan2(|u x v|, u . v) keeps its accuracy at small angles, where arccos of a dot product
+    loses half its digits.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    cross = np.linalg.norm(np.cross(u, v), axis=-1)
+    return np.degrees(np.arctan2(cross, np.einsum("nd,nd->n", u, v)))
+
+
+def check_thresholds(report: dict, max_f_mae: float | None = None, max_f_p99: float | None = None,
+                     max_b_angle_deg: float | None = None) -> list[str]:
+    """One line per threshold the report exceeds (empty: within every threshold given).
+
+    A B threshold with no texel to compare B on (nothing open in both) is not exceeded.
+    """
+    failures = []
+    checks = [("F MAE", report["F"]["mae"], max_f_mae, ""),
+              ("F p99 |dF|", report["F"]["p99"], max_f_p99, ""),
+              ("B median angle", report["B"]["median_deg"] if report["B"] else None, max_b_angle_deg, " deg")]
+    for label, value, limit, unit in checks:
+        if limit is None or value is None:
+            continue
+        if not value <= limit:  # also catches NaN
+            failures.append(f"{label} {value:.4g}{unit} exceeds the threshold {limit:.4g}{unit}")
+    return failures
+
+
+def write_report(path, report: dict) -> None:
+    """Write the report as JSON (atomically: a CI reader never sees half a file)."""
+    from .atomic import write_text
+
+    write_text(path, json.dumps(report, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def heatmap_rgb(a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> np.ndarray:
+    """(R, R, 3) float64 colours of |F_a - F_b|: viridis from 0 to full_scale, gutter dark grey."""
+    if a.F.shape != b.F.shape:
+        raise InputError(f"cannot map differences of different resolutions: {a.F.shape} vs {b.F.shape}")
+    both = a.coverage & b.coverage
+    t = np.clip(np.abs(a.F.astype(np.float64) - b.F) / full_scale, 0.0, 1.0) * (len(RAMP) - 1)
+    i = np.minimum(t.astype(np.int64), len(RAMP) - 2)
+    f = (t - i)[..., None]
+    rgb = (1.0 - f) * RAMP[i] + f * RAMP[i + 1]
+    rgb[~both] = GUTTER_RGB
+    return rgb
+
+
+def write_heatmap(path, a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> None:
+    """Write the |dF| heat map (see heatmap_rgb) as an 8-bit PNG, image row 0 = map row 0."""
+    from .images import write_png8
+
+    write_png8(path, heatmap_rgb(a, b, full_scale))
+
+
+def format_table(report: dict, name_a: str, name_b: str) -> str:
+    """A few lines for people: coverage counts, F differences, B angles."""
+    t, f, b = report["texels"], report["F"], report["B"]
+    lines = [f"{name_a} vs {name_b}: {t['both']} texels covered in both "
+             f"({t['only_a']} only in {name_a}, {t['only_b']} only in {name_b})",
+             f"  F  |diff|  MAE {f['mae']:.4f}  RMSE {f['rmse']:.4f}  p99 {f['p99']:.4f}  max {f['max']:.4f}"
+             f"  (mean {name_a} - {name_b}: {f['bias']:+.4f})"]
+    if b is None:
+        lines.append(f"  B  not compared: no texel has F > {B_MIN_F} in both")
+    else:
+        lines.append(f"  B  angle   mean {b['mean_deg']:.2f} deg  median {b['median_deg']:.2f} deg  "
+                     f"p95 {b['p95_deg']:.2f} deg  ({t['b_compared']} texels with F > {B_MIN_F} in both)")
+    return "\n".join(lines)
+
