@@ -114,6 +114,9 @@ def bake_options(func):
         click.option("--pcf", type=int, default=0, show_default=True,
                      help="GL bake: percentage-closer filtering radius in shadow-map texels (0 = off)."),
         click.option("--name", default=None, help="Output name prefix. [default: the first mesh's stem]"),
+        click.option("--per-vertex", is_flag=True,
+                     help="Store F and B per vertex (NAME.glb COLOR_0 and _BENT_NORMAL, NAME.ply) instead of maps: "
+                          "enough for well-tessellated meshes, no atlas."),
         click.option("--no-bent-normal", is_flag=True,
                      help="Skip B: NAME_ao.exr's RGB holds the shading normal (saves the direction sums)."),
         click.option("--quiet", "-q", is_flag=True, help="No progress or info messages."),
@@ -202,7 +205,9 @@ def _report(result, quiet: bool) -> None:
         return
     m = result.manifest
     f = m["F"] or {}
-    click.echo(f"baked {m['counts']['texels_covered']} texels, {m['counts']['rays']} rays; "
+    what = (f"{m['counts']['vertices']} vertices" if "vertices" in m["counts"]
+            else f"{m['counts']['texels_covered']} texels")
+    click.echo(f"baked {what}, {m['counts']['rays']} rays; "
                f"F mean {f.get('mean', float('nan')):.4f}; "
                + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
     for path in result.files.values():

@@ -51,6 +51,8 @@ class BakeSettings:
     atlas_padding, atlas_piece_faces, atlas_max_iterations, atlas_brute_force :
         xatlas options (texels between charts, faces per separately charted piece, chart
         iterations, brute-force packing).
+    per_vertex : bool
+        Bake F and B per vertex (GLB COLOR_0 / _BENT_NORMAL and PLY) instead of into maps.
     target_error, min_samples :
         Adaptive sampling: trace min_samples rays per point, then double the count of points
         whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
@@ -85,6 +87,7 @@ class BakeSettings:
     cache_dir: str | None = None  # speed only: where atlases are cached (None = default folder)
     use_cache: bool = True
     bent_normal: bool = True
+    per_vertex: bool = False
     target_error: float | None = None
     min_samples: int = 32
     quiet: bool = False
@@ -112,7 +115,7 @@ class BakeSettings:
         _check_choice("uv", self.uv, UV_MODES)
         _check_choice("method", self.method, METHODS)
         _check_choice("accum", self.accum, ACCUMS)
-        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "quiet"):
+        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "per_vertex", "quiet"):
             if not isinstance(getattr(self, flag), bool):
                 raise ConfigError(f"{flag} must be true or false, got {getattr(self, flag)!r}")
         for text in ("cache_dir", "name"):

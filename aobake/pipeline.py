@@ -28,12 +28,14 @@ BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes, m
 @dataclass
 class BakeResult:
     mesh: Mesh
-    atlas: Atlas
+    atlas: Atlas | None  # None for per-vertex bakes
     texels: Texels
-    maps: Maps
+    maps: Maps | None  # None for per-vertex bakes
     files: dict = field(default_factory=dict)
     manifest: dict = field(default_factory=dict)
     gl_maps: Maps | None = None  # with method 'both': the GL bake beside the ray-traced one
+    vertex_F: np.ndarray | None = None  # per-vertex bakes: (V,) F and (V, 3) B
+    vertex_B: np.ndarray | None = None
 
 
 def unwrap_options(settings: BakeSettings) -> UnwrapOptions:
@@ -69,7 +71,10 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `manifest_extra` is merged into the manifest (batch builds record their build key).
+    With `settings.per_vertex`, bakes per vertex instead (bake_vertices).
     """
+    if settings.per_vertex:
+        return bake_vertices(inputs, outdir, settings, progress, mesh, manifest_extra)
     check_memory(settings)
     prepare_outdir(outdir)
     seconds = {}
@@ -115,6 +120,50 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     files["manifest"] = os.path.join(outdir, f"{name}_manifest.json")
     write_manifest(files["manifest"], manifest)
     return BakeResult(mesh, atlas, texels, maps, files, manifest, gl_maps)
+
+
+def bake_vertices(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None,
+                  manifest_extra: dict | None = None) -> BakeResult:
+    """Per-vertex F and B (area-weighted over each vertex's surroundings) into NAME.glb
+    (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply; no atlas, no texels."""
+    from .export import write_glb
+    from .manifest import sha256_file, versions, write_manifest
+    from .vertexbake import reduce_to_vertices, vertex_points, write_ply
+
+    if settings.method != "rt":
+        raise ConfigError("per-vertex bakes are ray traced: use --method rt with --per-vertex")
+    prepare_outdir(outdir)
+    seconds = {}
+    t = time.perf_counter()
+    mesh = mesh if mesh is not None else load_meshes(inputs)
+    seconds["load"] = time.perf_counter() - t
+    t = time.perf_counter()
+    points, owner, weight = vertex_points(mesh)
+    sums, stats, skipped = trace_points(mesh, points, settings, progress)
+    F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
+    seconds["trace"] = time.perf_counter() - t
+    t = time.perf_counter()
+    name = settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+    files = {"glb": os.path.join(outdir, f"{name}.glb"), "ply": os.path.join(outdir, f"{name}.ply")}
+    color = np.repeat(F[:, None], 3, axis=1)
+    write_glb(files["glb"], mesh.vertices, mesh.normals, mesh.faces,
+              attributes={"COLOR_0": color, "_BENT_NORMAL": B})
+    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, F, B)
+    seconds["write"] = time.perf_counter() - t
+    manifest = {"aobake_version": __version__, "versions": versions(), "mode": "per-vertex",
+                "inputs": [{"path": str(p), "sha256": sha256_file(p)} for p in inputs if os.path.isfile(p)],
+                "settings": settings.to_dict(),
+                "counts": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+                           "points": int(len(points)), "rays": int(stats.rays),
+                           "points_skipped_unoccludable": skipped},
+                "seconds": {k: round(v, 4) for k, v in seconds.items()},
+                "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())},
+                "stderr_mean": float(err.mean()),
+                "files": {k: os.path.basename(v) for k, v in files.items()}}
+    manifest.update(manifest_extra or {})
+    files["manifest"] = os.path.join(outdir, f"{name}_manifest.json")
+    write_manifest(files["manifest"], manifest)
+    return BakeResult(mesh, None, points, None, files, manifest, vertex_F=F, vertex_B=B)
 
 
 def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
