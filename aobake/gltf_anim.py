@@ -1,0 +1,598 @@
+"""Animated inputs: a glTF's morph targets, skins and animations evaluated at a time, and pose
+sequences of mesh files with one topology.
+
+trimesh reads a glTF's rest pose only, so the animation is read here with pygltflib (structure)
+and decoded by hand (pygltflib leaves accessors as bytes). Every pose keeps the rest pose's
+vertex and face layout - the flattened concatenation of every triangle primitive under the
+default scene, in node traversal order - so one atlas serves every pose.
+
+Rest pose: morph weights 0, the nodes' own transforms, no skinning (the bind shape placed by its
+node), which is what trimesh (and so `aobake.mesh.load_meshes`) reads.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
+PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+
+
+@dataclass(frozen=True)
+class RawMesh:
+    """Flattened triangles as a file holds them, before validation (see keyframes.rest_layout).
+
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    normals : (V, 3) float64 or None
+    uv : (V, 2) float64 or None
+        OBJ convention (v = 0 at the image's bottom): glTF's v is flipped on reading.
+    source : str
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray | None
+    uv: np.ndarray | None
+    source: str
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Vertex positions (V, 3) float64 and normals (V, 3) float64 or None, in the RawMesh layout."""
+
+    positions: np.ndarray
+    normals: np.ndarray | None
+
+
+# --- accessors ---------------------------------------------------------------------------------
+
+
+class GltfFile:
+    """A glTF (.gltf with external or data-URI buffers, or .glb) with its accessors decoded."""
+
+    def __init__(self, path: str):
+        import pygltflib
+
+        self.path = os.fspath(path)
+        if not os.path.isfile(self.path):
+            raise InputError(f"{self.path}: no such file")
+        try:
+            self.doc = pygltflib.GLTF2().load(self.path)
+        except Exception as exc:  # pygltflib raises anything from KeyError to struct.error on bad bytes
+            raise InputError(f"{self.path}: cannot read glTF ({type(exc).__name__}: {exc})") from None
+        if self.doc is None:
+            raise InputError(f"{self.path}: cannot read glTF")
+        self.raw = _raw_json(self.path)  # pygltflib drops node.weights
+        self._buffers: dict[int, bytes] = {}
+
+    def buffer(self, index: int) -> bytes:
+        if index not in self._buffers:
+            buf = self.doc.buffers[index]
+            if buf.uri is None:
+                data = self.doc.binary_blob()
+                if data is None:
+                    raise InputError(f"{self.path}: buffer {index} has no uri and the file no binary chunk")
+            elif buf.uri.startswith("data:"):
+                data = base64.b64decode(buf.uri.split(",", 1)[1])
+            else:
+                from urllib.parse import unquote
+
+                name = os.path.join(os.path.dirname(self.path), unquote(buf.uri))
+                try:
+                    with open(name, "rb") as f:
+                        data = f.read()
+                except OSError as exc:
+                    raise InputError(f"{self.path}: cannot read buffer {buf.uri} ({exc.strerror or exc})") from None
+            if len(data) < buf.byteLength:
+                raise InputError(f"{self.path}: buffer {index} holds {len(data)} bytes, "
+                                 f"fewer than its byteLength {buf.byteLength}")
+            self._buffers[index] = data
+        return self._buffers[index]
+
+    def accessor(self, index: int) -> np.ndarray:
+        """(count, width) float64 values of an accessor (normalized integers mapped to [0, 1] or
+        [-1, 1], plain integers kept as int64)."""
+        acc = self.doc.accessors[index]
+        width = WIDTH[acc.type]
+        dtype = np.dtype(COMPONENT[acc.componentType]).newbyteorder("<")
+        if acc.bufferView is None:  # all zeros, maybe with sparse substitutions
+            values = np.zeros((acc.count, width), dtype=dtype)
+        else:
+            values = self._strided(acc, width, dtype)
+        if acc.sparse is not None and acc.sparse.count:
+            values = values.copy()
+            s = acc.sparse
+            idx_dtype = np.dtype(COMPONENT[s.indices.componentType]).newbyteorder("<")
+            idx = self._view_bytes(s.indices.bufferView, s.indices.byteOffset or 0, s.count, idx_dtype.itemsize,
+                                   idx_dtype.itemsize).view(idx_dtype).reshape(-1).astype(np.int64)
+            size = dtype.itemsize * width
+            sub = self._view_bytes(s.values.bufferView, s.values.byteOffset or 0, s.count, size, size)
+            values[idx] = sub.view(dtype).reshape(s.count, width)
+        if acc.normalized and dtype.kind in "iu":
+            return _normalized(values, dtype)
+        return values.astype(np.int64 if dtype.kind in "iu" else np.float64)
+
+    def _strided(self, acc, width: int, dtype: np.dtype) -> np.ndarray:
+        view = self.doc.bufferViews[acc.bufferView]
+        size = dtype.itemsize * width
+        stride = view.byteStride or size
+        raw = self._view_bytes(acc.bufferView, acc.byteOffset or 0, acc.count, size, stride)
+        return raw.view(dtype).reshape(acc.count, width)
+
+    def _view_bytes(self, view_index: int, offset: int, count: int, size: int, stride: int) -> np.ndarray:
+        """(count, size) uint8: `count` elements of `size` bytes, `stride` apart, from a bufferView."""
+        view = self.doc.bufferViews[view_index]
+        data = self.buffer(view.buffer)
+        start = (view.byteOffset or 0) + offset
+        end = start + (count - 1) * stride + size if count else start
+        if end > (view.byteOffset or 0) + view.byteLength or end > len(data):
+            raise InputError(f"{self.path}: accessor reads past the end of bufferView {view_index}")
+        buf = np.frombuffer(data, dtype=np.uint8)
+        rows = start + stride * np.arange(count)[:, None] + np.arange(size)[None, :]
+        return np.ascontiguousarray(buf[rows])
+
+
+def _normalized(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """glTF's normalized integers: unsigned c / max, signed max(c / max, -1)."""
+    top = float(np.iinfo(dtype).max)
+    out = values.astype(np.float64) / top
+    return np.maximum(out, -1.0) if dtype.kind == "i" else out
+
+
+def _raw_json(path: str) -> dict:
+    with open(path, "rb") as f:
+        data = f.read()
+    if data[:4] == b"glTF":
+        length, kind = struct.unpack_from("<II", data, 12)
+        if kind != 0x4E4F534A:  # 'JSON'
+            raise InputError(f"{path}: first GLB chunk is not JSON")
+        data = data[20:20 + length]
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: glTF JSON is not readable ({exc})") from None
+
+
+# --- interpolation -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Sampler:
+    """One animation sampler: key `times` (n,), `values` (n, k) - (3n, k) for CUBICSPLINE, as
+    in-tangent, value, out-tangent per key - and its interpolation."""
+
+    times: np.ndarray
+    values: np.ndarray
+    interpolation: str
+    rotation: bool = False  # quaternions: slerp (LINEAR) and renormalization
+
+    def at(self, t: float) -> np.ndarray:
+        """(k,) value at time t; times outside the keys hold the first or last value."""
+        times, n = self.times, len(self.times)
+        cubic = self.interpolation == "CUBICSPLINE"
+        value = (lambda i: self.values[3 * i + 1]) if cubic else (lambda i: self.values[i])
+        if n == 1 or t <= times[0]:
+            return _unit(value(0)) if self.rotation else value(0).copy()
+        if t >= times[-1]:
+            return _unit(value(n - 1)) if self.rotation else value(n - 1).copy()
+        i = int(np.searchsorted(times, t, side="right")) - 1
+        dt = times[i + 1] - times[i]
+        s = (t - times[i]) / dt
+        if self.interpolation == "STEP":
+            out = value(i).copy()
+        elif cubic:  # glTF spec, appendix C: Hermite spline with tangents scaled by the key gap
+            s2, s3 = s * s, s * s * s
+            out = ((2 * s3 - 3 * s2 + 1) * value(i) + (s3 - 2 * s2 + s) * dt * self.values[3 * i + 2]
+                   + (-2 * s3 + 3 * s2) * value(i + 1) + (s3 - s2) * dt * self.values[3 * (i + 1)])
+        elif self.rotation:
+            return slerp_quaternion(value(i), value(i + 1), s)
+        else:
+            out = (1 - s) * value(i) + s * value(i + 1)
+        return _unit(out) if self.rotation else out
+
+
+def slerp_quaternion(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    """(4,) unit quaternion on the shorter arc from q0 to q1 (x, y, z, w order) at fraction s."""
+    q0, q1 = _unit(q0), _unit(q1)
+    d = float(np.dot(q0, q1))
+    if d < 0:  # q and -q are one rotation: take the shorter way round
+        q1, d = -q1, -d
+    if d > 1 - 1e-12:  # nearly equal: the arc is a line to float64 precision
+        return _unit((1 - s) * q0 + s * q1)
+    theta = np.arccos(d)
+    return _unit((np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta))
+
+
+def trs_matrix(t, r, s) -> np.ndarray:
+    """(4, 4) T * R * S from translation (3,), quaternion (x, y, z, w) and scale (3,)."""
+    x, y, z, w = _unit(np.asarray(r, np.float64))
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    m = np.eye(4)
+    m[:3, :3] = rot * np.asarray(s, np.float64)[None, :]
+    m[:3, 3] = t
+    return m
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+# --- the document as plain arrays ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One triangle primitive of a mesh instance (a node), local coordinates.
+
+    positions (n, 3), normals (n, 3) or None, uv (n, 2) or None, faces (m, 3) int64,
+    target_positions (T, n, 3), target_normals (T, n, 3) or None,
+    joints (n, 4) int64 or None, weights (n, 4) float64 or None.
+    """
+
+    node: int
+    positions: np.ndarray
+    normals: np.ndarray | None
+    uv: np.ndarray | None
+    faces: np.ndarray
+    target_positions: np.ndarray
+    target_normals: np.ndarray | None
+    joints: np.ndarray | None
+    weights: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Clip:
+    """An animation: channels (node, path, Sampler) and its time range [start, end]."""
+
+    name: str
+    index: int
+    channels: tuple
+    start: float
+    end: float
+
+
+@dataclass
+class AnimatedGltf:
+    """A glTF scene's triangles with what moves them. Build with `read_gltf`."""
+
+    path: str
+    parents: np.ndarray  # (nodes,) int64, -1 for scene roots and nodes outside the scene
+    order: list  # nodes of the default scene, parents before children
+    local: list  # (4, 4) default local matrix per node
+    trs: list  # (t, r, s) default per node, or None where the node has a matrix (not animatable)
+    primitives: list
+    skins: dict  # node -> (joints (J,) int64, inverse bind matrices (J, 4, 4))
+    default_weights: dict  # node -> (T,) morph weights when no animation drives them
+    clips: list = field(default_factory=list)
+
+    @property
+    def layout(self) -> tuple[int, int]:
+        """(vertices, faces) of the flattened mesh."""
+        return (sum(len(p.positions) for p in self.primitives), sum(len(p.faces) for p in self.primitives))
+
+    def clip(self, name: str | None) -> Clip:
+        """The animation called `name` (or numbered so); None: the first."""
+        if not self.clips:
+            raise InputError(f"{self.path}: has no animation (bake it with `aobake bake`)")
+        if name is None:
+            return self.clips[0]
+        for c in self.clips:
+            if c.name == name or str(c.index) == str(name):
+                return c
+        names = ", ".join(repr(c.name) for c in self.clips)
+        raise InputError(f"{self.path}: no animation {name!r}; it has {names}")
+
+    def rest(self) -> RawMesh:
+        """Morph weights 0, default node transforms, no skinning."""
+        world = self.world_matrices(self.local)
+        parts = [_place(p.positions, p.normals, world[p.node]) for p in self.primitives]
+        return self._flatten(parts, with_uv=True)
+
+    def pose(self, t: float, clip: Clip | None) -> Pose:
+        """Positions (and normals where the file has them) at time t of `clip` (None: rest
+        transforms and default weights)."""
+        local, weights = self._animated(t, clip)
+        world = self.world_matrices(local)
+        joint_mats = {node: world[joints] @ ibm for node, (joints, ibm) in self.skins.items()}
+        parts = []
+        for p in self.primitives:
+            w = weights.get(p.node)
+            pos, nrm = morph(p.positions, p.normals, p.target_positions, p.target_normals, w)
+            if p.node in joint_mats and p.joints is not None:
+                # glTF: a skinned mesh ignores its node's transform; the joints place it
+                parts.append(linear_blend_skinning(pos, nrm, p.joints, p.weights, joint_mats[p.node]))
+            else:
+                parts.append(_place(pos, nrm, world[p.node]))
+        raw = self._flatten(parts, with_uv=False)
+        return Pose(raw.vertices, raw.normals)
+
+    def world_matrices(self, local: list) -> np.ndarray:
+        """(nodes, 4, 4) world matrices of every node (identity for nodes outside the scene)."""
+        world = np.tile(np.eye(4), (len(local), 1, 1))
+        for n in self.order:
+            parent = self.parents[n]
+            world[n] = local[n] if parent < 0 else world[parent] @ local[n]
+        return world
+
+    def _animated(self, t: float, clip: Clip | None):
+        trs = [None if x is None else list(x) for x in self.trs]
+        weights = {n: w.copy() for n, w in self.default_weights.items()}
+        for node, path, sampler in (clip.channels if clip is not None else ()):
+            value = sampler.at(t)
+            if path == "weights":
+                if node in weights:
+                    k = min(len(value), len(weights[node]))
+                    weights[node][:k] = value[:k]
+            elif trs[node] is not None:
+                trs[node][("translation", "rotation", "scale").index(path)] = value
+        local = [self.local[n] if x is None else trs_matrix(*x) for n, x in enumerate(trs)]
+        return local, weights
+
+    def _flatten(self, parts, with_uv: bool) -> RawMesh:
+        offsets = np.cumsum([0] + [len(p.positions) for p in self.primitives[:-1]])
+        vertices = np.concatenate([q[0] for q in parts])
+        has_normals = all(q[1] is not None for q in parts)
+        normals = np.concatenate([q[1] for q in parts]) if has_normals else None
+        faces = np.concatenate([_wind(p, q[2]) + o for p, q, o in zip(self.primitives, parts, offsets)])
+        uv = None
+        if with_uv and all(p.uv is not None for p in self.primitives):
+            uv = np.concatenate([p.uv for p in self.primitives])
+        return RawMesh(vertices, faces, normals, uv, self.path)
+
+
+def _wind(p: Primitive, flip: bool) -> np.ndarray:
+    return p.faces[:, ::-1] if flip else p.faces
+
+
+def _place(positions, normals, matrix):
+    """(positions, normals, flipped) under a node's world matrix (normals by inverse transpose)."""
+    pos = positions @ matrix[:3, :3].T + matrix[:3, 3]
+    nrm = None if normals is None else _unit(normals @ np.linalg.inv(matrix[:3, :3]))
+    return pos, nrm, bool(np.linalg.det(matrix[:3, :3]) < 0)  # a mirroring node flips winding
+
+
+def morph(positions, normals, target_positions, target_normals, weights):
+    """Base + sum_i w_i * target_i for positions, and for normals (renormalized) when the file has
+    normal targets. positions (n, 3), targets (T, n, 3), weights (T,) or None."""
+    if weights is None or len(target_positions) == 0:
+        return positions, normals
+    w = np.asarray(weights, np.float64)[: len(target_positions)]
+    pos = positions + np.einsum("t,tnd->nd", w, target_positions[: len(w)])
+    if normals is not None and target_normals is not None:
+        normals = _unit(normals + np.einsum("t,tnd->nd", w, target_normals[: len(w)]))
+    return pos, normals
+
+
+def linear_blend_skinning(positions, normals, joints, weights, joint_matrices):
+    """(positions, normals, flipped): sum_k w_k * M[j_k] applied to each vertex.
+
+    positions (n, 3); joints (n, 4) int64; weights (n, 4); joint_matrices (J, 4, 4) = world of
+    each joint times its inverse bind matrix. Weights are divided by their sum (exporters round
+    them; the glTF spec asks for a sum of 1). Normals go through the blended matrix's cofactor
+    (its inverse transpose up to a positive factor when it does not mirror).
+    """
+    total = weights.sum(axis=1, keepdims=True)
+    w = weights / np.where(total > 0, total, 1.0)
+    m = np.einsum("nk,nkij->nij", w, joint_matrices[joints])  # (n, 4, 4)
+    pos = np.einsum("nij,nj->ni", m[:, :3, :3], positions) + m[:, :3, 3]
+    nrm = None
+    if normals is not None:
+        a = m[:, :3, :3]
+        cof = np.stack([np.cross(a[:, 1], a[:, 2]), np.cross(a[:, 2], a[:, 0]), np.cross(a[:, 0], a[:, 1])], axis=1)
+        sign = np.sign(np.linalg.det(a))[:, None]
+        nrm = _unit(sign * np.einsum("nij,nj->ni", cof, normals))  # rows r1 x r2, ...: det * A^-T
+    return pos, nrm, False
+
+
+def read_gltf(path: str) -> AnimatedGltf:
+    """Read a glTF/GLB's default scene, its triangle primitives, skins and animations."""
+    g = GltfFile(path)
+    doc = g.doc
+    n_nodes = len(doc.nodes)
+    parents = np.full(n_nodes, -1, dtype=np.int64)
+    scene = doc.scenes[doc.scene or 0] if doc.scenes else None
+    roots = scene.nodes if scene is not None else [n for n in range(n_nodes)]
+    order, stack = [], list(reversed(roots))
+    while stack:  # depth first, parents before children
+        n = stack.pop()
+        if n in order:
+            raise InputError(f"{g.path}: node {n} is reached twice (the node graph is not a tree)")
+        order.append(n)
+        for c in reversed(doc.nodes[n].children or []):
+            parents[c] = n
+            stack.append(c)
+    local, trs = [], []
+    for node in doc.nodes:
+        if node.matrix is not None:
+            local.append(np.asarray(node.matrix, np.float64).reshape(4, 4).T)  # column-major
+            trs.append(None)
+        else:
+            x = (np.asarray(node.translation or [0, 0, 0], np.float64),
+                 np.asarray(node.rotation or [0, 0, 0, 1], np.float64),
+                 np.asarray(node.scale or [1, 1, 1], np.float64))
+            local.append(trs_matrix(*x))
+            trs.append(x)
+    primitives, default_weights, skins = [], {}, {}
+    raw_nodes = g.raw.get("nodes", [])
+    for n in order:
+        node = doc.nodes[n]
+        if node.mesh is None:
+            continue
+        mesh = doc.meshes[node.mesh]
+        prims = [_read_primitive(g, n, p) for p in mesh.primitives]
+        prims = [p for p in prims if p is not None]
+        primitives += prims
+        n_targets = max([len(p.target_positions) for p in prims] + [0])
+        if n_targets:
+            w = raw_nodes[n].get("weights") if n < len(raw_nodes) else None
+            w = w if w is not None else (mesh.weights or [])
+            default_weights[n] = np.pad(np.asarray(w, np.float64), (0, max(0, n_targets - len(w))))[:n_targets]
+        if node.skin is not None:
+            skins[n] = _read_skin(g, node.skin)
+    if not primitives:
+        raise InputError(f"{g.path}: no triangles in the default scene")
+    anim = AnimatedGltf(g.path, parents, order, local, trs, primitives, skins, default_weights)
+    anim.clips = [_read_clip(g, i, a) for i, a in enumerate(doc.animations or [])]
+    return anim
+
+
+def _read_primitive(g: GltfFile, node: int, p) -> Primitive | None:
+    mode = TRIANGLES if p.mode is None else p.mode
+    if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or p.attributes.POSITION is None:
+        return None  # points and lines have no surface to bake
+    positions = g.accessor(p.attributes.POSITION).astype(np.float64)
+    n = len(positions)
+    normals = g.accessor(p.attributes.NORMAL).astype(np.float64) if p.attributes.NORMAL is not None else None
+    uv = None
+    if p.attributes.TEXCOORD_0 is not None:
+        st = g.accessor(p.attributes.TEXCOORD_0).astype(np.float64)
+        uv = np.column_stack([st[:, 0], 1.0 - st[:, 1]])  # glTF's origin is top-left; ours OBJ's
+    index = g.accessor(p.indices).reshape(-1) if p.indices is not None else np.arange(n)
+    faces = _triangles(index.astype(np.int64), mode)
+    if len(faces) and (faces.min() < 0 or faces.max() >= n):
+        raise InputError(f"{g.path}: node {node}: face indices out of range")
+    targets = p.targets or []
+    tpos = np.stack([_target(g, t, "POSITION", n) for t in targets]) if targets else np.zeros((0, n, 3))
+    tnrm = None
+    if targets and normals is not None:
+        tnrm = np.stack([_target(g, t, "NORMAL", n) for t in targets])
+    joints = weights = None
+    if p.attributes.JOINTS_0 is not None and p.attributes.WEIGHTS_0 is not None:
+        joints = g.accessor(p.attributes.JOINTS_0).astype(np.int64)
+        weights = g.accessor(p.attributes.WEIGHTS_0).astype(np.float64)
+    return Primitive(node, positions, normals, uv, faces, tpos, tnrm, joints, weights)
+
+
+def _target(g: GltfFile, target: dict, key: str, n: int) -> np.ndarray:
+    index = target.get(key) if isinstance(target, dict) else getattr(target, key, None)
+    return np.zeros((n, 3)) if index is None else g.accessor(index).astype(np.float64)
+
+
+def _triangles(index: np.ndarray, mode: int) -> np.ndarray:
+    if mode == TRIANGLES:
+        return index[: len(index) // 3 * 3].reshape(-1, 3)
+    k = np.arange(max(0, len(index) - 2))
+    if mode == TRIANGLE_FAN:
+        return np.stack([np.full_like(k, index[0]), index[k + 1], index[k + 2]], axis=1)
+    # strips alternate winding: odd triangles swap their first two corners to stay counter-clockwise
+    even = (k % 2) == 0
+    a = np.where(even, index[k], index[k + 1])
+    b = np.where(even, index[k + 1], index[k])
+    return np.stack([a, b, index[k + 2]], axis=1)
+
+
+def _read_skin(g: GltfFile, index: int):
+    skin = g.doc.skins[index]
+    joints = np.asarray(skin.joints, dtype=np.int64)
+    if skin.inverseBindMatrices is None:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    else:
+        ibm = g.accessor(skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
+    if len(ibm) < len(joints):
+        raise InputError(f"{g.path}: skin {index} has {len(joints)} joints but {len(ibm)} inverse bind matrices")
+    return joints, ibm[: len(joints)]
+
+
+def _read_clip(g: GltfFile, index: int, a) -> Clip:
+    channels, start, end = [], np.inf, -np.inf
+    for c in a.channels:
+        target = c.target
+        if target.node is None or target.path not in ("translation", "rotation", "scale", "weights"):
+            continue  # e.g. KHR_animation_pointer targets: nothing we bake moves
+        s = a.samplers[c.sampler]
+        times = g.accessor(s.input).reshape(-1).astype(np.float64)
+        values = g.accessor(s.output).astype(np.float64)
+        interp = s.interpolation or "LINEAR"
+        if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
+            raise InputError(f"{g.path}: animation {a.name or index}: unknown interpolation {interp!r}")
+        per_key = 3 if interp == "CUBICSPLINE" else 1
+        if target.path == "weights":  # a flat list: keys x targets
+            values = values.reshape(len(times) * per_key, -1)
+        if len(times) == 0 or len(values) != len(times) * per_key:
+            raise InputError(f"{g.path}: animation {a.name or index}: sampler {c.sampler} has "
+                             f"{len(times)} times and {len(values)} values")
+        if np.any(np.diff(times) <= 0):
+            raise InputError(f"{g.path}: animation {a.name or index}: key times do not increase")
+        channels.append((int(target.node), target.path, Sampler(times, values, interp, target.path == "rotation")))
+        start, end = min(start, times[0]), max(end, times[-1])
+    if not channels:
+        raise InputError(f"{g.path}: animation {a.name or index} moves nothing")
+    return Clip(a.name or f"animation{index}", index, tuple(channels), float(start), float(end))
+
+
+# --- pose files ----------------------------------------------------------------------------------
+
+
+def read_mesh_file(path: str) -> RawMesh:
+    """One mesh file's flattened triangles as stored (no welding, no dropping): the layout pose
+    files are compared by. Validation happens once, on the rest pose (keyframes.rest_layout)."""
+    import trimesh
+
+    from .mesh import SUFFIXES
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file")
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in SUFFIXES:
+        raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
+    try:
+        if suffix == ".obj":  # as aobake.mesh loads OBJ: tabs and relative indices resolved first
+            import io
+
+            from .mesh import clean_obj_text
+
+            with open(path, encoding="utf-8", errors="replace") as f:
+                text = clean_obj_text(f.read())
+            scene = trimesh.load(io.BytesIO(text.encode()), file_type="obj", force="scene", process=False,
+                                 resolver=trimesh.resolvers.FilePathResolver(path))
+        else:
+            scene = trimesh.load(path, force="scene", process=False)
+    except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
+        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
+    parts = []
+    for node in scene.graph.nodes_geometry:
+        transform, name = scene.graph[node]
+        geom = scene.geometry[name]
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue
+        normals = np.asarray(geom.vertex_normals, np.float64) if "vertex_normals" in geom._cache.cache else None
+        uv = getattr(geom.visual, "uv", None)
+        uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(geom.vertices) else None
+        pos, nrm, flip = _place(np.asarray(geom.vertices, np.float64), normals, np.asarray(transform, np.float64))
+        faces = np.asarray(geom.faces, np.int64)
+        parts.append((pos, nrm, uv, faces[:, ::-1] if flip else faces))
+    if not parts:
+        raise InputError(f"{path}: no triangles in file")
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    normals = np.concatenate([p[1] for p in parts]) if all(p[1] is not None for p in parts) else None
+    uv = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
+    return RawMesh(np.concatenate([p[0] for p in parts]), np.concatenate([p[3] + o for p, o in zip(parts, offsets)]),
+                   normals, uv, path)
+
+
+def check_same_topology(first: RawMesh, other: RawMesh) -> None:
+    """InputError naming `other` when its vertex count or faces differ from `first`'s."""
+    if len(other.vertices) != len(first.vertices) or other.faces.shape != first.faces.shape:
+        raise InputError(f"{other.source}: topology differs from {first.source} ({len(other.vertices)} vertices, "
+                         f"{len(other.faces)} faces; expected {len(first.vertices)} and {len(first.faces)})")
+    if not np.array_equal(other.faces, first.faces):
+        bad = int(np.any(other.faces != first.faces, axis=1).sum())
+        raise InputError(f"{other.source}: topology differs from {first.source} ({bad} faces index other vertices)")
+    if (other.normals is None) != (first.normals is None):
+        raise InputError(f"{other.source}: has {'no ' if other.normals is None else ''}vertex normals, "
+                         f"unlike {first.source}")
