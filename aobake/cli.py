@@ -319,7 +319,8 @@ def _parse_times(text: str | None):
 @click.option("--animation", default=None, help="glTF animation, by name or index. [default: the first]")
 @click.option("--keyframes", "-k", "keyframe_count", type=int, default=None,
               help="K keyframes evenly spaced over the animation. [default: 8]")
-@click.option("--times", default=None, help="Keyframe times in seconds, comma-separated (one per file with pose files).")
+@click.option("--times", default=None,
+              help="Keyframe times in seconds, comma-separated (one per file with pose files).")
 @click.option("--check-error", is_flag=True,
               help="Also bake each segment's mid-point and report the interpolation error there.")
 @click.option("--max-error", type=float, default=None,
