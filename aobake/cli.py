@@ -341,7 +341,8 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
     Writes NAME_kNNN_ao.exr (and the PNGs, stderr) per keyframe, the rest pose as NAME.glb/.obj
     and NAME_keyframes.json (times, files, settings, statistics, reused poses, errors).
     """
-    from .keyframes import bake_keyframes, format_segments, open_source
+    from .animation import bake_keyframes, open_source
+    from .keyframes import format_segments
     from .progress import Progress
 
     _setup_logging(opts["quiet"])
@@ -380,7 +381,8 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
 
     Writes the NAME_ao.exr layout (R, G, B = B, A = F, coverage).
     """
-    from .keyframes import frame_times, read_keyframes, write_ao_exr
+    from .animation import read_keyframes, write_ao_exr
+    from .keyframes import frame_times
     from .pipeline import prepare_outdir
 
     _setup_logging(quiet)

@@ -1,5 +1,4 @@
-"""Animated inputs: a glTF's morph targets, skins and animations evaluated at a time, and pose
-sequences of mesh files with one topology.
+"""glTF animation: a glTF's morph targets, skins and node animations evaluated at a time.
 
 trimesh reads a glTF's rest pose only, so the animation is read here with pygltflib (structure)
 and decoded by hand (pygltflib leaves accessors as bytes). Every pose keeps the rest pose's
@@ -299,7 +298,7 @@ class AnimatedGltf:
     def rest(self) -> RawMesh:
         """Morph weights 0, default node transforms, no skinning."""
         world = self.world_matrices(self.local)
-        parts = [_place(p.positions, p.normals, world[p.node]) for p in self.primitives]
+        parts = [place(p.positions, p.normals, world[p.node]) for p in self.primitives]
         return self._flatten(parts, with_uv=True)
 
     def pose(self, t: float, clip: Clip | None) -> Pose:
@@ -316,7 +315,7 @@ class AnimatedGltf:
                 # glTF: a skinned mesh ignores its node's transform; the joints place it
                 parts.append(linear_blend_skinning(pos, nrm, p.joints, p.weights, joint_mats[p.node]))
             else:
-                parts.append(_place(pos, nrm, world[p.node]))
+                parts.append(place(pos, nrm, world[p.node]))
         raw = self._flatten(parts, with_uv=False)
         return Pose(raw.vertices, raw.normals)
 
@@ -358,7 +357,7 @@ def _wind(p: Primitive, flip: bool) -> np.ndarray:
     return p.faces[:, ::-1] if flip else p.faces
 
 
-def _place(positions, normals, matrix):
+def place(positions, normals, matrix):
     """(positions, normals, flipped) under a node's world matrix (normals by inverse transpose)."""
     pos = positions @ matrix[:3, :3].T + matrix[:3, 3]
     nrm = None if normals is None else _unit(normals @ np.linalg.inv(matrix[:3, :3]))
@@ -532,67 +531,3 @@ def _read_clip(g: GltfFile, index: int, a) -> Clip:
     if not channels:
         raise InputError(f"{g.path}: animation {a.name or index} moves nothing")
     return Clip(a.name or f"animation{index}", index, tuple(channels), float(start), float(end))
-
-
-# --- pose files ----------------------------------------------------------------------------------
-
-
-def read_mesh_file(path: str) -> RawMesh:
-    """One mesh file's flattened triangles as stored (no welding, no dropping): the layout pose
-    files are compared by. Validation happens once, on the rest pose (keyframes.rest_layout)."""
-    import trimesh
-
-    from .mesh import SUFFIXES
-
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file")
-    suffix = os.path.splitext(path)[1].lower()
-    if suffix not in SUFFIXES:
-        raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
-    try:
-        if suffix == ".obj":  # as aobake.mesh loads OBJ: tabs and relative indices resolved first
-            import io
-
-            from .mesh import clean_obj_text
-
-            with open(path, encoding="utf-8", errors="replace") as f:
-                text = clean_obj_text(f.read())
-            scene = trimesh.load(io.BytesIO(text.encode()), file_type="obj", force="scene", process=False,
-                                 resolver=trimesh.resolvers.FilePathResolver(path))
-        else:
-            scene = trimesh.load(path, force="scene", process=False)
-    except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
-        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
-    parts = []
-    for node in scene.graph.nodes_geometry:
-        transform, name = scene.graph[node]
-        geom = scene.geometry[name]
-        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
-            continue
-        normals = np.asarray(geom.vertex_normals, np.float64) if "vertex_normals" in geom._cache.cache else None
-        uv = getattr(geom.visual, "uv", None)
-        uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(geom.vertices) else None
-        pos, nrm, flip = _place(np.asarray(geom.vertices, np.float64), normals, np.asarray(transform, np.float64))
-        faces = np.asarray(geom.faces, np.int64)
-        parts.append((pos, nrm, uv, faces[:, ::-1] if flip else faces))
-    if not parts:
-        raise InputError(f"{path}: no triangles in file")
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-    normals = np.concatenate([p[1] for p in parts]) if all(p[1] is not None for p in parts) else None
-    uv = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
-    return RawMesh(np.concatenate([p[0] for p in parts]), np.concatenate([p[3] + o for p, o in zip(parts, offsets)]),
-                   normals, uv, path)
-
-
-def check_same_topology(first: RawMesh, other: RawMesh) -> None:
-    """InputError naming `other` when its vertex count or faces differ from `first`'s."""
-    if len(other.vertices) != len(first.vertices) or other.faces.shape != first.faces.shape:
-        raise InputError(f"{other.source}: topology differs from {first.source} ({len(other.vertices)} vertices, "
-                         f"{len(other.faces)} faces; expected {len(first.vertices)} and {len(first.faces)})")
-    if not np.array_equal(other.faces, first.faces):
-        bad = int(np.any(other.faces != first.faces, axis=1).sum())
-        raise InputError(f"{other.source}: topology differs from {first.source} ({bad} faces index other vertices)")
-    if (other.normals is None) != (first.normals is None):
-        raise InputError(f"{other.source}: has {'no ' if other.normals is None else ''}vertex normals, "
-                         f"unlike {first.source}")

@@ -8,15 +8,9 @@ import trimesh
 from conftest import asset
 from gltf_builder import SHORT, UBYTE, GltfBuilder, quat
 
+from aobake.animation import check_same_topology, read_mesh_file
 from aobake.errors import InputError
-from aobake.gltf_anim import (
-    GltfFile,
-    check_same_topology,
-    read_gltf,
-    read_mesh_file,
-    slerp_quaternion,
-    trs_matrix,
-)
+from aobake.gltf_anim import GltfFile, read_gltf, slerp_quaternion, trs_matrix
 from aobake.mesh import load_meshes
 
 # A unit square in the xy plane (two triangles, facing +z); values exact in float32.

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from conftest import asset, mc_tolerance
 from gltf_builder import GltfBuilder
 
+from aobake.animation import PoseBaker, bake_keyframes, open_source, read_keyframes, read_maps
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
@@ -18,18 +19,14 @@ from aobake.gltf_anim import Pose, RawMesh
 from aobake.images import read_image
 from aobake.keyframes import (
     OPPOSITE_DEG,
-    PoseBaker,
-    bake_keyframes,
     frame_times,
     interpolate_maps,
     interpolation_error,
     keyframe_times,
-    open_source,
     posed_mesh,
-    read_keyframes,
-    read_maps,
     rest_layout,
     segment,
+    segment_pairs,
     slerp_unit,
     texels_at_pose,
 )
@@ -233,6 +230,11 @@ def test_segment_clamps_and_wraps():
     np.testing.assert_allclose(keyframe_times(0, 2, 3), [0, 1, 2])
     np.testing.assert_allclose(frame_times(0, 1, 4), [0, 0.25, 0.5, 0.75, 1])
     np.testing.assert_allclose(frame_times(0, 1, 4, loop=True), [0, 0.25, 0.5, 0.75])
+    assert segment_pairs([0.0, 1.0, 3.0], False, (0.0, 4.0)) == [(0, 1, 0.5), (1, 2, 2.0)]
+    assert segment_pairs([0.0, 1.0, 3.0], True, (0.0, 4.0))[-1] == (2, 0, 3.5)
+    assert segment_pairs([0.5, 1.0, 3.0], True, (0.0, 4.0))[-1] == (2, 0, 3.75)
+    assert segment_pairs([1.5, 2.0, 3.0], True, (0.0, 4.0))[-1] == (2, 0, 0.25)  # the mid wraps past the end
+    assert len(segment_pairs([0.0, 4.0], True, (0.0, 4.0))) == 1  # keys on both ends: no wrap stretch
 
 
 def unit_rows(v):
