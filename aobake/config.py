@@ -94,6 +94,11 @@ class BakeSettings:
     name: str | None = None
 
     def __post_init__(self) -> None:
+        res = self.resolution
+        if isinstance(res, int) and not isinstance(res, bool) and res > MAX_RESOLUTION:
+            need = estimated_bytes(res, self.supersample if isinstance(self.supersample, int) else 1)
+            raise ConfigError(f"resolution {self.resolution} would need about {need / 2**30:,.0f} GiB of memory; "
+                              f"resolution must be an integer in [1, {MAX_RESOLUTION}]")
         _check_int("resolution", self.resolution, 1, MAX_RESOLUTION)
         _check_int("samples", self.samples, 1, MAX_SAMPLES)
         _check_int("supersample", self.supersample, 1, 16)
@@ -144,6 +149,14 @@ class BakeSettings:
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
         return d
+
+
+BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes + maps, measured order
+
+
+def estimated_bytes(resolution: int, supersample: int = 1) -> int:
+    """Memory a bake of this size needs, roughly, before tracing (which is chunked)."""
+    return (resolution * supersample) ** 2 * BYTES_PER_FINE_TEXEL
 
 
 def _check_int(name: str, value, lo: int, hi: int) -> None:

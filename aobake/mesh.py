@@ -74,9 +74,12 @@ def load_meshes(paths) -> Mesh:
     uv = np.concatenate([p[3] for p in parts]) if has_uv else None
     if has_normals:
         normals = _unit(np.concatenate([p[2] for p in parts]))
-        return Mesh(vertices, faces, normals, uv, tuple(map(str, paths)))
-    vertices, faces, normals, keep = crease_split_normals(vertices, faces)
-    return Mesh(vertices, faces, normals, uv[keep] if uv is not None else None, tuple(map(str, paths)))
+        mesh = Mesh(vertices, faces, normals, uv, tuple(map(str, paths)))
+    else:
+        vertices, faces, normals, keep = crease_split_normals(vertices, faces)
+        mesh = Mesh(vertices, faces, normals, uv[keep] if uv is not None else None, tuple(map(str, paths)))
+    warn_if_inverted(mesh)
+    return mesh
 
 
 def _load_file(path: str):
@@ -200,6 +203,50 @@ def _validate(path: str, pieces):
             uv[used] if uv is not None else None)
 
 
+def face_components(mesh: Mesh) -> np.ndarray:
+    """(F,) int64 label of the connected part each face belongs to (shared positions connect)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, weld = np.unique(mesh.vertices, axis=0, return_inverse=True)
+    weld = weld.reshape(-1)
+    f = weld[mesh.faces]
+    n = len(f)
+    rows = np.repeat(np.arange(n), 3)
+    graph = coo_matrix((np.ones(3 * n), (rows, n + f.ravel())), shape=(n + weld.max() + 1,) * 2)
+    _, labels = connected_components(graph, directed=False)
+    return labels[:n]
+
+
+def inverted_parts(mesh: Mesh) -> tuple[int, int]:
+    """(parts, faces) of closed parts wound inside out (negative enclosed volume).
+
+    Only closed parts (every edge shared by exactly two faces) have an inside to test.
+    """
+    labels = face_components(mesh)
+    _, weld = np.unique(mesh.vertices, axis=0, return_inverse=True)
+    f = weld.reshape(-1)[mesh.faces]
+    tri = mesh.vertices[mesh.faces]
+    volume = np.einsum("nd,nd->n", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0  # signed, per face
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    open_face = np.zeros(len(f), dtype=bool)
+    np.logical_or.at(open_face, np.tile(np.arange(len(f)), 3), edge_count[edge_id.reshape(-1)] != 2)
+    n_parts = labels.max() + 1
+    closed = np.bincount(labels, weights=open_face, minlength=n_parts) == 0
+    part_volume = np.bincount(labels, weights=volume, minlength=n_parts)
+    bad = closed & (part_volume < 0)
+    return int(bad.sum()), int(bad[labels].sum())
+
+
+def warn_if_inverted(mesh: Mesh) -> None:
+    parts, faces = inverted_parts(mesh)
+    if parts:
+        log.warning("%s: %d closed part%s (%d faces) face inwards (negative volume): F there measures the "
+                    "view into the part's interior (0 when closed); flip their winding or normals",
+                    ", ".join(mesh.sources), parts, "" if parts == 1 else "s", faces)
+
+
 def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F,) bool: faces with repeated indices or an area below float64 resolution of the scene."""
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
@@ -276,4 +323,6 @@ def from_arrays(vertices, faces, normals=None, uv=None, name: str = "<arrays>") 
     if n is None:
         v, f, n, keep = crease_split_normals(v, f)
         t = t[keep] if t is not None else None
-    return Mesh(v, f, _unit(n), t, (name,))
+    mesh = Mesh(v, f, _unit(n), t, (name,))
+    warn_if_inverted(mesh)
+    return mesh

@@ -1,7 +1,11 @@
-"""Progress lines on stderr (rays/s, ETA), only for people: off when quiet or not a terminal."""
+"""Progress lines on stderr (rays/s, ETA), only for people: off when quiet or not a terminal.
+
+AOBAKE_PROGRESS=1 forces them on (CI logs), AOBAKE_PROGRESS=0 off.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -12,6 +16,9 @@ class Progress:
 
     def __init__(self, enabled: bool | None = None, stream=None):
         self.stream = stream or sys.stderr
+        forced = os.environ.get("AOBAKE_PROGRESS")
+        if enabled is None and forced in ("0", "1"):
+            enabled = forced == "1"
         self.enabled = self.stream.isatty() if enabled is None else enabled
         self._lock = threading.Lock()
         self._last = 0.0

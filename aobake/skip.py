@@ -11,24 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh
+from .mesh import Mesh, face_components
 
 MAX_PAIR_TESTS = 50_000_000  # vertices x faces per part; larger parts are traced, not tested
-
-
-def face_components(mesh: Mesh) -> np.ndarray:
-    """(F,) int64 label of the connected part each face belongs to (shared positions connect)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    _, weld = np.unique(mesh.vertices, axis=0, return_inverse=True)
-    weld = weld.reshape(-1)
-    f = weld[mesh.faces]
-    n = len(f)
-    rows = np.repeat(np.arange(n), 3)
-    graph = coo_matrix((np.ones(3 * n), (rows, n + f.ravel())), shape=(n + weld.max() + 1,) * 2)
-    _, labels = connected_components(graph, directed=False)
-    return labels[:n]
 
 
 def is_convex_part(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> bool:

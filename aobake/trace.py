@@ -109,7 +109,8 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
     if progress is not None:
         progress.start("trace", n * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=state.threads) as pool:
+    pool = ThreadPoolExecutor(max_workers=state.threads)
+    try:
         active, count = np.arange(n), first_round
         while len(active) and count > 0:
             state.run_round(pool, active, count, progress)
@@ -120,6 +121,9 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
             count = min(done, settings.samples - done)
             if progress is not None and len(active):
                 progress.total += len(active) * count
+    finally:
+        # on Ctrl-C, drop the queued chunks instead of tracing them all before exiting
+        pool.shutdown(wait=True, cancel_futures=True)
     seconds = time.perf_counter() - t0
     if progress is not None:
         progress.finish()

@@ -1,0 +1,267 @@
+"""Run time against error: samplers, sample counts, adaptive sampling, the GL bake, a DIY baseline.
+
+    .venv/bin/python scripts/bench_time_error.py [--quick] [--out build/bench]
+
+Scenes: the shared stanford-bunny and spot, and a procedural floor under a sphere whose floor
+texels have an analytic answer (F = 1 - r^2 d / D^3 for a floor point at distance D from the
+centre of a sphere of radius r at height d; B from the cap integrals, see analytic_floor).
+For the shared meshes the reference is a 16384-ray bake (Sobol, another seed) of a fixed random
+subset of texels, cached under build/. Each configuration times the trace stage alone (the mesh,
+atlas and texels are shared) and measures F RMSE and p99 absolute error, and B median angle.
+Writes OUT/time_error.json, prints a markdown table, and plots OUT/time_error.png (log-log
+error against seconds, one curve per configuration) when matplotlib is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from aobake.config import BakeSettings  # noqa: E402
+from aobake.manifest import versions  # noqa: E402
+from aobake.maps import unit  # noqa: E402
+from aobake.mesh import from_arrays, load_meshes  # noqa: E402
+from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
+from aobake.raster import rasterize  # noqa: E402
+from aobake.scenes import combine, icosphere, quad  # noqa: E402
+from aobake.trace import trace  # noqa: E402
+from aobake.unwrap import make_atlas  # noqa: E402
+
+MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+REF_SAMPLES = 16384
+REF_TEXELS = 3000
+SPHERE_R, SPHERE_D = 1.0, 1.5
+
+
+def analytic_scene():
+    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=16)[:2]
+    return from_arrays(*combine(floor, icosphere([0, 0, SPHERE_D], SPHERE_R, 5)))
+
+
+def analytic_floor(points: np.ndarray):
+    """Exact cosine-weighted F (n,) and B (n, 3) at floor points (z = 0, normal +z).
+
+    The sphere's cap (half-angle a, sin a = r/D, centre direction c) lies above the horizon for
+    d > r. With the lobe cos(theta)/pi: occluded = sin^2(a) c_z; open direction integral
+    (0, 0, 2 pi/3) - [A z + (C - A) c_z c], A = pi (2/3 - cos a + cos^3 a / 3), C = 2 pi (1 - cos^3 a)/3.
+    """
+    c = np.array([0.0, 0.0, SPHERE_D]) - points
+    D = np.linalg.norm(c, axis=1)
+    c = c / D[:, None]
+    s2 = (SPHERE_R / D) ** 2
+    F = 1.0 - s2 * c[:, 2]
+    ca = np.sqrt(1 - s2)
+    A = np.pi * (2 / 3 - ca + ca**3 / 3)
+    C = 2 * np.pi * (1 - ca**3) / 3
+    z = np.array([0.0, 0.0, 1.0])
+    B = (2 * np.pi / 3) * z - (A[:, None] * z + ((C - A) * c[:, 2])[:, None] * c)
+    return F, unit(B)
+
+
+def prepare(name: str, resolution: int):
+    """(label, mesh, atlas, texels, eval index, reference F, reference B) for one scene."""
+    if name == "analytic":
+        mesh = analytic_scene()
+    else:
+        mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    settings = BakeSettings(resolution=resolution)
+    atlas = make_atlas(mesh, "auto", resolution, None, unwrap_options(settings), atlas_cache(settings))
+    texels = rasterize(mesh, atlas, resolution)
+    if name == "analytic":
+        on_floor = (np.abs(texels.position[:, 2]) < 1e-12) & (texels.geo_normal[:, 2] > 0.999)
+        idx = np.flatnonzero(on_floor)
+        F_ref, B_ref = analytic_floor(texels.position[idx])
+        return name, mesh, atlas, texels, idx, F_ref, B_ref
+    idx = np.sort(np.random.default_rng(12345).choice(len(texels), size=min(REF_TEXELS, len(texels)), replace=False))
+    F_ref, B_ref = reference(name, resolution, mesh, texels, idx)
+    return name, mesh, atlas, texels, idx, F_ref, B_ref
+
+
+def reference(name, resolution, mesh, texels, idx):
+    path = os.path.join("build", "bench", f"reference_{os.path.splitext(name)[0]}_{resolution}.npz")
+    if os.path.exists(path):
+        data = np.load(path)
+        if np.array_equal(data["idx"], idx) and np.array_equal(data["pixel"], texels.pixel[idx]):
+            return data["F"], data["B"]
+    print(f"reference: {name} {resolution}², {len(idx)} texels x {REF_SAMPLES} rays ...", flush=True)
+    sums, _ = trace(mesh, texels.subset(idx), BakeSettings(samples=REF_SAMPLES, seed=987654321))
+    F, B = sums.clear / sums.total, unit(sums.direction)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.savez(path, idx=idx, pixel=texels.pixel[idx], F=F, B=B)
+    return F, B
+
+
+def errors(F, B, F_ref, B_ref) -> dict:
+    dF = np.abs(F - F_ref)
+    both = (F > 0.05) & (F_ref > 0.05)
+    ang = np.degrees(np.arccos(np.clip(np.einsum("nd,nd->n", unit(B[both]), B_ref[both]), -1, 1)))
+    return {"F_rmse": float(np.sqrt(np.mean(dF**2))), "F_p99": float(np.quantile(dF, 0.99)),
+            "B_median_deg": float(np.median(ang)) if ang.size else None}
+
+
+def run_rt(scene, resolution, label, settings):
+    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    t0 = time.perf_counter()
+    sums, stats, _ = trace_points(mesh, texels, settings)
+    seconds = time.perf_counter() - t0
+    F = sums.clear[idx] / sums.total[idx]
+    B = sums.direction[idx]
+    return {"scene": name, "resolution": resolution, "config": label, "seconds": seconds, "rays": stats.rays,
+            "samples": settings.samples, **errors(F, B, F_ref, B_ref)}
+
+
+def run_gl(scene, resolution, lights):
+    from aobake.gl.bake import bake_gl
+
+    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    settings = BakeSettings(resolution=resolution, lights=lights, method="gl", quiet=True)
+    t0 = time.perf_counter()
+    maps, info = bake_gl(mesh, atlas, texels, settings)
+    seconds = time.perf_counter() - t0
+    F = maps.F.ravel()[texels.texel[idx]]
+    B = maps.B.reshape(-1, 3)[texels.texel[idx]]
+    return {"scene": name, "resolution": resolution, "config": "gl", "seconds": seconds, "rays": 0,
+            "samples": lights, **errors(F, B, F_ref, B_ref)}
+
+
+def run_diy(scene, resolution, samples):
+    """What a user would write: trimesh's ray interface, one query per batch, random directions."""
+    import trimesh
+
+    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    clear = np.zeros(len(texels))
+    direction = np.zeros((len(texels), 3))
+    batch = max(1, (1 << 18) // samples)
+    for s in range(0, len(texels), batch):
+        n = texels.normal[s:s + batch]
+        u = rng.random((len(n), samples, 2))
+        r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
+        local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u[..., 0])], -1)
+        t = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        b = np.cross(n, t)
+        d = local[..., :1] * t[:, None] + local[..., 1:2] * b[:, None] + local[..., 2:] * n[:, None]
+        o = np.repeat(texels.position[s:s + batch] + 1e-4 * n, samples, axis=0)
+        hit = tm.ray.intersects_any(o, d.reshape(-1, 3)).reshape(len(n), samples)
+        clear[s:s + batch] = (~hit).sum(1)
+        direction[s:s + batch] = ((~hit)[..., None] * d).sum(1)
+    seconds = time.perf_counter() - t0
+    return {"scene": name, "resolution": resolution, "config": "diy-trimesh-random", "seconds": seconds,
+            "rays": len(texels) * samples, "samples": samples,
+            **errors(clear[idx] / samples, direction[idx], F_ref, B_ref)}
+
+
+def time_to_error(rows, scene, resolution, config, target=0.01):
+    """Seconds at which F RMSE reaches `target`, interpolated in log-log between runs."""
+    pts = sorted((r["seconds"], r["F_rmse"]) for r in rows
+                 if r["scene"] == scene and r["resolution"] == resolution and r["config"] == config)
+    for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
+        if e0 > target >= e1:
+            f = (np.log(e0) - np.log(target)) / (np.log(e0) - np.log(e1))
+            return float(np.exp(np.log(t0) + f * (np.log(t1) - np.log(t0))))
+    return pts[0][0] if pts and pts[0][1] <= target else None
+
+
+def plot(rows, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed: no plot (pip install matplotlib)")
+        return
+    keys = sorted({(r["scene"], r["resolution"]) for r in rows})
+    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.2), squeeze=False)
+    for ax, (scene, res) in zip(axes[0], keys):
+        for config in sorted({r["config"] for r in rows}):
+            pts = sorted((r["seconds"], r["F_rmse"]) for r in rows
+                         if r["scene"] == scene and r["resolution"] == res and r["config"] == config)
+            if pts:
+                ax.loglog(*zip(*pts), marker="o", label=config)
+        ax.axhline(0.01, color="gray", lw=0.5, ls="--")
+        ax.set_title(f"{scene} {res}²")
+        ax.set_xlabel("trace seconds")
+        ax.set_ylabel("F RMSE")
+        ax.grid(True, which="both", lw=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"aobake time vs error - {platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="512² only, fewer counts: under 5 minutes")
+    ap.add_argument("--out", default=os.path.join("build", "bench"))
+    ap.add_argument("--no-gl", action="store_true")
+    args = ap.parse_args()
+    scenes = ["analytic", "stanford-bunny.obj"] if args.quick else ["analytic", "stanford-bunny.obj", "spot.obj"]
+    resolutions = [512] if args.quick else [512, 1024]
+    counts = [16, 64, 256] if args.quick else [16, 64, 256, 1024]
+    targets = [0.04, 0.02, 0.01] if args.quick else [0.04, 0.02, 0.01, 0.005]
+    lights = [64, 256] if args.quick else [64, 256, 1024]
+    header = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                          "cpu_count": os.cpu_count()}, "versions": versions(),
+              "settings": {"scenes": scenes, "resolutions": resolutions, "samples": counts,
+                           "adaptive_targets": targets, "gl_lights": lights, "reference_samples": REF_SAMPLES,
+                           "reference_texels": REF_TEXELS}}
+    print(json.dumps(header))
+    print("| scene | res | config | samples | seconds | Mrays | F RMSE | F p99 | B median ° |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+
+    def show(r):
+        rows.append(r)
+        b = f"{r['B_median_deg']:.2f}" if r["B_median_deg"] is not None else "-"
+        print(f"| {r['scene']} | {r['resolution']} | {r['config']} | {r['samples']} | {r['seconds']:.2f} | "
+              f"{r['rays'] / 1e6:.1f} | {r['F_rmse']:.4f} | {r['F_p99']:.4f} | {b} |", flush=True)
+
+    for name in scenes:
+        for res in resolutions:
+            scene = prepare(name, res)
+            for sampler in ("random", "stratified", "sobol"):
+                for n in counts:
+                    show(run_rt(scene, res, sampler, BakeSettings(resolution=res, samples=n, sampler=sampler)))
+            for e in targets:
+                show(run_rt(scene, res, "sobol+adaptive", BakeSettings(resolution=res, samples=4096, min_samples=32,
+                                                                        target_error=e)))
+            if res == resolutions[0]:
+                for n in counts[:3]:
+                    show(run_diy(scene, res, n))
+            if not args.no_gl:
+                try:
+                    for n in lights:
+                        show(run_gl(scene, res, n))
+                except Exception as exc:  # no GL on this machine: say so, keep the RT rows
+                    print(f"GL bake skipped: {exc}")
+    summary = {}
+    for name in scenes:
+        for res in resolutions:
+            t_random = time_to_error(rows, name, res, "random")
+            t_best = min([t for t in (time_to_error(rows, name, res, c) for c in ("sobol", "sobol+adaptive")) if t]
+                         or [None], key=lambda x: x or np.inf)
+            summary[f"{name}@{res}"] = {"seconds_to_F_rmse_0.01_random": t_random,
+                                        "seconds_to_F_rmse_0.01_best": t_best,
+                                        "speedup": (t_random / t_best) if t_random and t_best else None}
+    print(json.dumps(summary, indent=1))
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "time_error.json"), "w") as f:
+        json.dump({**header, "rows": rows, "time_to_rmse_0.01": summary}, f, indent=1)
+    plot(rows, os.path.join(args.out, "time_error.png"))
+
+
+if __name__ == "__main__":
+    main()
