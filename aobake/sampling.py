@@ -85,25 +85,24 @@ def _stratified(keys, idx, first: int, n: int, seed: int) -> np.ndarray:
 
 
 def cosine_hemisphere(u: np.ndarray) -> np.ndarray:
-    """(..., 3) float32 directions, pdf cos(theta)/pi, by the concentric disk map (Shirley-Chiu)."""
-    a = 2.0 * u[..., 0] - 1.0
-    b = 2.0 * u[..., 1] - 1.0
-    first = np.abs(a) > np.abs(b)
-    safe_a = np.where(a == 0, 1.0, a)
-    safe_b = np.where(b == 0, 1.0, b)
-    r = np.where(first, a, b)
-    phi = np.where(first, (np.pi / 4) * (b / safe_a), (np.pi / 2) - (np.pi / 4) * (a / safe_b))
-    x = r * np.cos(phi)
-    y = r * np.sin(phi)
-    z = np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y))
-    return np.stack([x, y, z], axis=-1).astype(np.float32)
+    """(..., 3) float32 directions, pdf cos(theta)/pi: r = sqrt(u0), phi = 2 pi u1 (area-preserving)."""
+    return _polar(u[..., 0], 2.0 * np.pi * u[..., 1], "cosine")
 
 
 def uniform_hemisphere(u: np.ndarray) -> np.ndarray:
-    """(..., 3) float32 directions, pdf 1/(2 pi)."""
-    z = u[..., 0]
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    phi = (2.0 * np.pi) * u[..., 1]
+    """(..., 3) float32 directions, pdf 1/(2 pi): z = u0, phi = 2 pi u1."""
+    return _polar(u[..., 0], 2.0 * np.pi * u[..., 1], "uniform")
+
+
+def _radial_height(a: np.ndarray, weighting: str):
+    """Disk radius and height of the hemisphere point for the first coordinate a in [0, 1)."""
+    if weighting == "cosine":
+        return np.sqrt(a), np.sqrt(np.maximum(0.0, 1.0 - a))
+    return np.sqrt(np.maximum(0.0, 1.0 - a * a)), a
+
+
+def _polar(a: np.ndarray, phi: np.ndarray, weighting: str) -> np.ndarray:
+    r, z = _radial_height(a.astype(np.float32), weighting)
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1).astype(np.float32)
 
 
@@ -121,10 +120,28 @@ def frames(n: np.ndarray):
 
 def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler: str,
                           weighting: str, seed: int, first: int = 0) -> np.ndarray:
-    """(m, n, 3) float32 world directions about each unit normal (m, 3)."""
-    u = unit_square(sampler, keys, n, seed, first)
-    local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
+    """(m, n, 3) float32 world directions about each unit normal (m, 3).
+
+    Samples (u0, u1) map by the polar map (cosine_hemisphere / uniform_hemisphere). For Sobol,
+    the per-point random shift of u1 is a rotation of phi, so it is folded into the point's
+    tangent frame and cos/sin of the base points are computed once for all points: about 8x
+    cheaper than mapping every shifted sample, which matters next to embree's speed.
+    """
     t, b = frames(normals)
-    nf = normals.astype(np.float32)
-    return (local[..., 0:1] * t[:, None, :] + local[..., 1:2] * b[:, None, :]
-            + local[..., 2:3] * nf[:, None, :])
+    nf = np.asarray(normals, dtype=np.float32)
+    if sampler == "sobol":
+        base = sobol_2d(first + n)[first:]
+        keys = np.asarray(keys, dtype=np.int64)
+        theta = (2.0 * np.pi) * hash_uniform(seed, keys, 1)[:, None]
+        c, s = np.cos(theta), np.sin(theta)
+        t, b = c * t + s * b, c * b - s * t
+        a = base[None, :, 0].astype(np.float32) + hash_uniform(seed, keys, 0)[:, None]
+        a -= np.floor(a)
+        r, z = _radial_height(a, weighting)
+        phi = (2.0 * np.pi) * base[:, 1]
+        local = np.stack([r * np.cos(phi).astype(np.float32), r * np.sin(phi).astype(np.float32), z], axis=-1)
+    else:
+        u = unit_square(sampler, keys, n, seed, first)
+        local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
+    frame = np.stack([t, b, nf], axis=1).astype(np.float32)  # (m, 3, 3): rows t, b, n
+    return np.matmul(local, frame)

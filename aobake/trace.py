@@ -169,6 +169,7 @@ class _TraceState:
         self.clear[idx] += ok.sum(axis=1)
         self.total[idx] += count
         if s.bent_normal:
-            self.direction[idx] += np.einsum("mn,mnd->md", ok.astype(np.float32), dirs, dtype=np.float64)
+            # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64
+            self.direction[idx] += np.matmul(ok.astype(np.float32)[:, None, :], dirs)[:, 0, :]
         if progress is not None:
             progress.advance(len(idx) * count)

@@ -1,0 +1,83 @@
+"""Hemisphere sampling: point sets, maps, frames, determinism."""
+
+import numpy as np
+import pytest
+from scipy.stats import qmc
+
+from aobake.sampling import (
+    cosine_hemisphere,
+    frames,
+    hash_uniform,
+    hemisphere_directions,
+    sobol_2d,
+    uniform_hemisphere,
+    unit_square,
+)
+
+
+def test_sobol_matches_scipy_as_a_set():
+    """scipy orders Sobol points by Gray code; at powers of two both are the same point set."""
+    for n in (8, 64, 256):
+        ours = {tuple(p) for p in sobol_2d(n)}
+        theirs = {tuple(p) for p in qmc.Sobol(2, scramble=False).random_base2(int(np.log2(n)))}
+        assert ours == theirs
+
+
+@pytest.mark.parametrize("sampler", ["sobol", "stratified", "random"])
+def test_unit_square_points_are_uniform_and_deterministic(sampler):
+    keys = np.arange(2000)
+    u = unit_square(sampler, keys, 64, seed=5)
+    assert u.shape == (2000, 64, 2) and u.dtype == np.float32 and u.min() >= 0 and u.max() < 1
+    # mean of a uniform variable over 128k samples: sigma = sqrt(1/12 / 128000) = 8e-4
+    assert np.all(np.abs(u.reshape(-1, 2).mean(0) - 0.5) < 4 * 8.1e-4)
+    assert np.array_equal(u, unit_square(sampler, keys, 64, seed=5))
+    assert not np.array_equal(u, unit_square(sampler, keys, 64, seed=6))
+    # a point's samples do not depend on which other points are in the batch
+    assert np.array_equal(u[7:9], unit_square(sampler, keys[7:9], 64, seed=5))
+
+
+def test_map_moments():
+    """Cosine lobe: E[z] = 2/3, E[z^2] = 1/2; uniform: E[z] = 1/2, E[z^2] = 1/3 (exact with a
+    fine midpoint grid on the unit square, the maps being area-preserving)."""
+    g = (np.arange(512) + 0.5) / 512
+    u = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2).astype(np.float32)
+    c = cosine_hemisphere(u)
+    w = uniform_hemisphere(u)
+    np.testing.assert_allclose(np.linalg.norm(c, axis=1), 1, atol=1e-6)
+    np.testing.assert_allclose([c[:, 2].mean(), (c[:, 2] ** 2).mean()], [2 / 3, 1 / 2], atol=1e-5)
+    np.testing.assert_allclose([w[:, 2].mean(), (w[:, 2] ** 2).mean()], [1 / 2, 1 / 3], atol=1e-5)
+    np.testing.assert_allclose(c[:, :2].mean(0), 0, atol=1e-5)
+
+
+def test_frames_are_orthonormal_even_at_the_poles():
+    n = np.array([[0, 0, 1.0], [0, 0, -1.0], [1, 0, 0], [0, 1, 0], [0.6, 0, -0.8], [1e-9, 0, -1]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    t, b = frames(n)
+    for x, y in ((t, b), (t, n), (b, n)):
+        np.testing.assert_allclose(np.einsum("nd,nd->n", x, y), 0, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(t, axis=1), 1, atol=1e-6)
+    np.testing.assert_allclose(np.cross(t, b), n, atol=1e-6)  # right-handed
+
+
+@pytest.mark.parametrize("weighting", ["cosine", "uniform"])
+def test_sobol_fast_path_equals_mapping_the_shifted_points(weighting):
+    """The Sobol path folds the per-point shift of u1 into a frame rotation; it must give the
+    directions the generic path gives: map frac(base + shift), then the frame."""
+    rng = np.random.default_rng(1)
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    keys = rng.integers(0, 1 << 40, 50)
+    fast = hemisphere_directions(n, keys, 128, "sobol", weighting, 9, first=64)
+    u = unit_square("sobol", keys, 128, 9, first=64)
+    local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
+    t, b = frames(n)
+    slow = local[..., :1] * t[:, None] + local[..., 1:2] * b[:, None] + local[..., 2:] * n[:, None]
+    np.testing.assert_allclose(fast, slow, atol=2e-5)
+    assert np.all(np.einsum("mnd,md->mn", fast, n) >= -1e-6)
+
+
+def test_hash_uniform_is_in_range_and_decorrelated():
+    x = hash_uniform(3, np.arange(100000))
+    y = hash_uniform(3, np.arange(100000) + 1)
+    assert 0 <= x.min() and x.max() < 1
+    assert abs(np.corrcoef(x, y)[0, 1]) < 4 / np.sqrt(100000)
