@@ -163,14 +163,23 @@ def run_diy(scene, resolution, samples):
 
 
 def time_to_error(rows, scene, resolution, config, target=0.01):
-    """Seconds at which F RMSE reaches `target`, interpolated in log-log between runs."""
+    """(seconds, how) at which F RMSE reaches `target`: interpolated in log-log between runs, or
+    extrapolated from the last two runs' slope when no run reached it ('extrapolated')."""
     pts = sorted((r["seconds"], r["F_rmse"]) for r in rows
                  if r["scene"] == scene and r["resolution"] == resolution and r["config"] == config)
+    if not pts:
+        return None, None
+    if pts[0][1] <= target:
+        return pts[0][0], "measured"
     for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
         if e0 > target >= e1:
             f = (np.log(e0) - np.log(target)) / (np.log(e0) - np.log(e1))
-            return float(np.exp(np.log(t0) + f * (np.log(t1) - np.log(t0))))
-    return pts[0][0] if pts and pts[0][1] <= target else None
+            return float(np.exp(np.log(t0) + f * (np.log(t1) - np.log(t0)))), "interpolated"
+    if len(pts) >= 2 and pts[-1][1] < pts[-2][1]:
+        (t0, e0), (t1, e1) = pts[-2:]
+        slope = (np.log(e1) - np.log(e0)) / (np.log(t1) - np.log(t0))
+        return float(t1 * (target / e1) ** (1 / slope)), "extrapolated"
+    return None, None
 
 
 def plot(rows, path):
@@ -250,11 +259,12 @@ def main() -> None:
     summary = {}
     for name in scenes:
         for res in resolutions:
-            t_random = time_to_error(rows, name, res, "random")
-            t_best = min([t for t in (time_to_error(rows, name, res, c) for c in ("sobol", "sobol+adaptive")) if t]
-                         or [None], key=lambda x: x or np.inf)
-            summary[f"{name}@{res}"] = {"seconds_to_F_rmse_0.01_random": t_random,
-                                        "seconds_to_F_rmse_0.01_best": t_best,
+            t_random, how_random = time_to_error(rows, name, res, "random")
+            best = [(time_to_error(rows, name, res, c), c) for c in ("stratified", "sobol", "sobol+adaptive")]
+            best = [((t, how), c) for (t, how), c in best if t]
+            (t_best, how_best), config = min(best) if best else ((None, None), None)
+            summary[f"{name}@{res}"] = {"seconds_to_F_rmse_0.01_random": t_random, "random": how_random,
+                                        "seconds_to_F_rmse_0.01_best": t_best, "best": config, "best_how": how_best,
                                         "speedup": (t_random / t_best) if t_random and t_best else None}
     print(json.dumps(summary, indent=1))
     os.makedirs(args.out, exist_ok=True)

@@ -1,0 +1,45 @@
+"""Peak resident memory of a large bake (default: the shared bunny at 4096², 256 samples).
+
+    .venv/bin/python scripts/bench_memory.py [MESH] [--resolution 4096] [--samples 256]
+
+The trace is chunked (aobake.trace.RAYS_PER_CHUNK rays at a time), so memory is the texel
+set-up and the maps, not the rays: about 160 bytes per texel of the fine grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from aobake.config import BakeSettings, estimated_bytes  # noqa: E402
+from aobake.pipeline import bake  # noqa: E402
+
+BUNNY = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mesh", nargs="?", default=BUNNY)
+    ap.add_argument("--resolution", type=int, default=4096)
+    ap.add_argument("--samples", type=int, default=256)
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as out:
+        result = bake([args.mesh], out, BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    rays = result.manifest["counts"]["rays"]
+    print(json.dumps({"mesh": os.path.basename(args.mesh), "resolution": args.resolution, "samples": args.samples,
+                      "rays": rays, "all_rays_would_need_gib": rays * 28 / 2**30,
+                      "estimated_gib": estimated_bytes(args.resolution) / 2**30, "peak_rss_gib": peak,
+                      "wall_seconds": time.perf_counter() - t0, "seconds": result.manifest["seconds"]}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
