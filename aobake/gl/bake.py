@@ -1,0 +1,374 @@
+"""Many-lights shadow-map bake: F and B of the core bake's texel points, accumulated on the GPU.
+
+For each of L directional lights: (1) a depth map of the mesh, orthographic along the light and
+fitted to the bounding sphere; (2) one pass over every surface point that tests it against the
+depth map and adds (w vis l, w vis) to a float32 RGBA target by additive blending. The target is
+read once at the end. F = sum w vis / sum w, B = normalize(sum w vis l), with the total weight
+sum w computed exactly on the CPU (it does not depend on visibility).
+
+Coverage: the points are the core bake's Texels (its conservative UV raster), stored once in
+float32 textures and drawn as one full-target triangle per light, so every texel the ray tracer
+bakes gets a GL value at the very same surface point. Rasterizing the mesh in UV space on the
+GPU would drop triangles thinner than a texel and the border texels that a conservative raster
+keeps; drawing each point as GL_POINTS at its UV pixel would match coverage too, but llvmpipe
+shades isolated points an order slower than a full-target pass, and a compact point target
+needs memory for covered points only, not for the whole fine grid.
+
+What a shadow map cannot do: it stores only the first surface towards each light, so an
+occluder farther than --max-distance cannot be told from a nearer one behind it; max_distance
+is refused (ConfigError) rather than approximated.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from ..config import BakeSettings
+from ..errors import ConfigError
+from ..maps import Maps, PointSums, reduce_to_maps
+from ..mesh import Mesh
+from ..raster import Texels
+from .lights import light_directions, light_frames, light_weights, weight_sums
+
+POINT_TARGET_WIDTH = 4096  # compact point target rows; height grows with the point count
+TILE_POINTS = 4096 * 4096  # points per target: 16M points hold 1 GiB of float32 textures
+MAX_BATCH = 8  # lights per accumulation pass (shaders/accumulate_frag.glsl has the same)
+SYNC_EVERY = 32  # lights between ctx.finish(): bounds queued work and keeps the ETA honest
+DEPTH_ULPS = 8 * 2.0**-24  # 24-bit depth quantization plus float32 rounding of dot products
+SUBPIXEL = 2.0**-8  # GL_SUBPIXEL_BITS = 8: snapping moves a vertex by at most sqrt(2) / 512 texel
+SPHERE_MARGIN = 1.001  # the fitted view keeps the bounding sphere's rim off the clip planes
+
+
+@dataclass(frozen=True)
+class PointFrame:
+    """The surface points of a bake as the GPU sees them (recentred float32).
+
+    position : (n, 3) float32  surface point minus the scene centre (smooth-surface lift applied)
+    normal : (n, 3) float32    unit shading normal
+    geo : (n, 3) float32       unit geometric normal on the shading normal's side
+    """
+
+    position: np.ndarray
+    normal: np.ndarray
+    geo: np.ndarray
+
+
+def check_settings(settings: BakeSettings) -> None:
+    """Refuse settings a shadow-map bake cannot honour."""
+    if not math.isinf(settings.max_distance):
+        raise ConfigError(
+            f"max_distance = {settings.max_distance:g} is not supported by the GL bake (method "
+            f"{settings.method!r}): a shadow map stores only the first surface towards each light, so "
+            "it cannot ignore occluders beyond a distance; use --method rt for a limited ray length")
+
+
+def point_frame(mesh: Mesh, texels: Texels) -> PointFrame:
+    """The bake points, lifted exactly as the ray tracer lifts its ray origins.
+
+    The same smooth-surface (shadow-terminator) lift as the RT path keeps the two bakes
+    comparable on coarse meshes: both look from the surface the vertex normals describe.
+    """
+    from ..trace import ray_origins
+
+    side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
+    side[side == 0] = 1.0
+    origins = ray_origins(_Sphere(mesh.center, max(mesh.radius, 1e-300)), mesh, texels)
+    return PointFrame(origins, texels.normal.astype(np.float32),
+                      (side[:, None] * texels.geo_normal).astype(np.float32))
+
+
+@dataclass(frozen=True)
+class _Sphere:
+    """Centre and radius the ray tracer recentres by (what trace.ray_origins reads)."""
+
+    center: np.ndarray
+    radius: float
+
+
+def bias_settings(shadow_resolution: int, radius: float, pcf: int) -> dict:
+    """Depth-test biases, derived for a plane (see accumulate_frag.glsl).
+
+    A tap is at most (pcf + 1/2) * sqrt(2) texels from the point's projection; a plane tilted
+    by theta from the light rises by |s| tan(theta) over a lateral step s, and a normal offset d
+    puts the point d / cos(theta) in front of its plane, so d = |s| sin(theta) clears every tap.
+    The slope term covers vertex snapping to 1/256 texel in the depth pass; the constant covers
+    24-bit depth quantization and float32 rounding.
+    """
+    texel_world = 2.0 * SPHERE_MARGIN * radius / shadow_resolution
+    return {
+        "offset_texels": math.sqrt(2.0) * (pcf + 0.5),
+        "texel_world": texel_world,
+        "depth_bias": DEPTH_ULPS,
+        "slope_bias": SUBPIXEL * texel_world * 0.5 / (SPHERE_MARGIN * radius),  # world -> window depth
+    }
+
+
+class ShadowAccumulator:
+    """GL objects of one bake: a batch of depth maps, the point textures and the targets.
+
+    Lights go through in batches: `batch` depth passes, then one accumulation pass that sums
+    the batch in float32 registers and blends the sum into the target. A pass that samples a
+    depth map must wait for it to be drawn, so one wait per batch instead of one per light lets
+    the driver draw depth maps while it shades points (1.3-1.5x on llvmpipe). float16 targets
+    take one light per blend, as the lecture's 16-bit accumulation would.
+    """
+
+    def __init__(self, ctx, mesh: Mesh, frame: PointFrame, settings: BakeSettings):
+        from .context import check
+
+        self.ctx = ctx
+        self.n = len(frame.position)
+        self.radius = max(mesh.radius, 1e-300)
+        self.inv_radius = 1.0 / (SPHERE_MARGIN * self.radius)
+        self.settings = settings
+        self.batch = MAX_BATCH if settings.accum == "float32" else 1
+        size = settings.shadow_resolution
+        self.depth_prog = ctx.program(vertex_shader=_shader("depth_vert.glsl"),
+                                      fragment_shader=_shader("depth_frag.glsl"))
+        self.accum_prog = ctx.program(vertex_shader=_shader("accumulate_vert.glsl"),
+                                      fragment_shader=_shader("accumulate_frag.glsl"))
+        # GL works in float32: recentre so coordinates keep their low bits
+        vertices = (mesh.vertices - mesh.center).astype(np.float32)
+        self.vbo = ctx.buffer(vertices.tobytes())
+        self.ibo = ctx.buffer(mesh.faces.astype(np.uint32).tobytes())
+        self.depth_vao = ctx.vertex_array(self.depth_prog, [(self.vbo, "3f", "in_position")], self.ibo)
+        self.shadows = [self._depth_map(size) for _ in range(self.batch)]
+        self.accum_vao = ctx.vertex_array(self.accum_prog, [])
+        self.tiles = [self._tile(frame, s, min(s + TILE_POINTS, self.n)) for s in range(0, self.n, TILE_POINTS)]
+        uniforms = dict(bias_settings(size, self.radius, settings.pcf), inv_radius=self.inv_radius,
+                        pcf=settings.pcf, uniform_weighting=settings.weighting == "uniform",
+                        position_tex=0, normal_tex=1, geo_tex=2)
+        for name, value in uniforms.items():
+            self.accum_prog[name].value = value
+        self.accum_prog["shadow_maps"].value = [3 + k for k in range(MAX_BATCH)]
+        self.depth_prog["inv_radius"].value = self.inv_radius
+        check(ctx, "setting up the GL bake")
+
+    def _depth_map(self, size: int):
+        ctx = self.ctx
+        tex = ctx.depth_texture((size, size))
+        tex.compare_func = ""  # raw depth values: the shader compares (and filters, PCF)
+        tex.filter = (ctx.NEAREST, ctx.NEAREST)
+        tex.repeat_x = tex.repeat_y = False
+        return tex, ctx.framebuffer(depth_attachment=tex)
+
+    def _tile(self, frame: PointFrame, start: int, stop: int) -> dict:
+        """Point textures and a cleared accumulation target for points start..stop."""
+        ctx, count = self.ctx, stop - start
+        width = min(POINT_TARGET_WIDTH, count)
+        height = -(-count // width)
+
+        def texture(values):
+            data = np.zeros((width * height, 4), dtype=np.float32)  # padding: zero normal, weight 0
+            data[:count, :3] = values[start:stop]
+            tex = ctx.texture((width, height), 4, data.tobytes(), dtype="f4")
+            tex.filter = (ctx.NEAREST, ctx.NEAREST)
+            return tex
+
+        target = ctx.texture((width, height), 4, dtype=self.dtype)
+        fbo = ctx.framebuffer(color_attachments=[target])
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        return {"start": start, "stop": stop, "target": target, "fbo": fbo,
+                "inputs": [texture(frame.position), texture(frame.normal), texture(frame.geo)]}
+
+    @property
+    def dtype(self) -> str:
+        return "f4" if self.settings.accum == "float32" else "f2"
+
+    def add_lights(self, l: np.ndarray, t: np.ndarray, b: np.ndarray) -> None:
+        """Depth passes, then one accumulation pass per tile, for up to `batch` lights.
+
+        l, t, b : (k, 3) float64 light directions and shadow-map axes, k <= batch.
+        """
+        from .context import check
+
+        ctx, k = self.ctx, len(l)
+        ctx.disable(ctx.BLEND)
+        ctx.enable(ctx.DEPTH_TEST)
+        ctx.depth_func = "<"
+        for i in range(k):
+            for name, v in (("light_l", l[i]), ("light_t", t[i]), ("light_b", b[i])):
+                self.depth_prog[name].value = tuple(map(float, v))
+            _, fbo = self.shadows[i]
+            fbo.use()
+            fbo.clear(depth=1.0)
+            self.depth_vao.render(ctx.TRIANGLES)  # no culling: both sides occlude, as for rays
+        check(ctx, "the depth passes")
+        ctx.disable(ctx.DEPTH_TEST)
+        ctx.enable(ctx.BLEND)
+        ctx.blend_func = ctx.ONE, ctx.ONE
+        ctx.blend_equation = ctx.FUNC_ADD
+        pad = [(0.0, 0.0, 1.0)] * (MAX_BATCH - k)  # unused slots: the shader stops at `batch`
+        for name, v in (("light_l", l), ("light_t", t), ("light_b", b)):
+            self.accum_prog[name].value = [tuple(map(float, row)) for row in v] + pad
+        self.accum_prog["batch"].value = k
+        for i in range(MAX_BATCH):  # every sampler slot bound, unused ones to a real depth map
+            self.shadows[min(i, k - 1)][0].use(location=3 + i)
+        for tile in self.tiles:
+            tile["fbo"].use()
+            for unit, tex in enumerate(tile["inputs"]):
+                tex.use(location=unit)
+            self.accum_vao.render(ctx.TRIANGLES, vertices=3)
+        check(ctx, "the accumulation pass")
+
+    def read(self) -> np.ndarray:
+        """(n, 4) float64 accumulated (sum w vis l, sum w vis) per point, read once."""
+        from .context import check
+
+        out = np.zeros((self.n, 4))
+        for tile in self.tiles:
+            data = np.frombuffer(tile["target"].read(), dtype=self.dtype).reshape(-1, 4)
+            out[tile["start"]:tile["stop"]] = data[:tile["stop"] - tile["start"]]
+        check(self.ctx, "reading the accumulation target")
+        return out
+
+    def release(self) -> None:
+        from .context import rest
+
+        rest(self.ctx)
+        objects = [self.depth_vao, self.accum_vao, self.vbo, self.ibo, self.depth_prog, self.accum_prog]
+        for tex, fbo in self.shadows:
+            objects += [fbo, tex]
+        for tile in self.tiles:
+            objects += [tile["fbo"], tile["target"], *tile["inputs"]]
+        for obj in objects:
+            obj.release()
+
+
+def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: BakeSettings,
+               progress=None, ctx=None) -> tuple[np.ndarray, dict]:
+    """Run every light through the GPU; returns ((n, 4) float64 sums, timing info).
+
+    directions : (L, 3) float64 unit vectors towards the lights.
+    """
+    from .context import get_context, renderer
+
+    ctx = ctx or get_context()
+    t_setup = time.perf_counter()
+    acc = ShadowAccumulator(ctx, mesh, frame, settings)
+    t, b = light_frames(directions)
+    L = len(directions)
+    if progress is not None:
+        progress.start("gl", L * acc.n, unit="point-lights")
+    try:
+        t0 = time.perf_counter()
+        since_sync = 0
+        for s in range(0, L, acc.batch):
+            e = min(s + acc.batch, L)
+            acc.add_lights(directions[s:e], t[s:e], b[s:e])
+            since_sync += e - s
+            if since_sync >= SYNC_EVERY or e == L:
+                ctx.finish()
+                if progress is not None:
+                    progress.advance(since_sync * acc.n)
+                since_sync = 0
+        lights_seconds = time.perf_counter() - t0
+        sums = acc.read()
+        read_seconds = time.perf_counter() - t0 - lights_seconds
+    finally:
+        acc.release()
+        if progress is not None:
+            progress.finish()
+    info = {"renderer": renderer(ctx), "setup_seconds": round(t0 - t_setup, 4),
+            "light_seconds": round(lights_seconds, 4), "read_seconds": round(read_seconds, 4),
+            "ms_per_light": round(1e3 * lights_seconds / max(1, L), 3), "batch": acc.batch,
+            "tiles": len(acc.tiles)}
+    return sums, info
+
+
+def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, normal: np.ndarray) -> PointSums:
+    """PointSums from GPU sums and exact weight totals.
+
+    The sums are rescaled to Kish's effective sample count n_eff = (sum w)^2 / sum w^2, so that
+    reduce_to_maps's binomial standard error sqrt(F (1 - F) / (n_eff - 1)) is that of L
+    independent lights with these weights: an upper estimate for a Fibonacci set, whose
+    quadrature error falls faster than 1/sqrt(L). F = clear / total is unchanged.
+    """
+    n_eff = np.divide(total * total, total_sq, out=np.zeros_like(total), where=total_sq > 0)
+    scale = np.divide(n_eff, total, out=np.zeros_like(total), where=total > 0)
+    # rounding in the target must not make F > 1 (clear <= total termwise keeps every pooled sum so)
+    clear = np.minimum(accum[:, 3] * scale, n_eff)
+    return PointSums(clear, n_eff, accum[:, :3] * scale[:, None], normal)
+
+
+def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=None) -> tuple[Maps, dict]:
+    """Shadow-map bake of the texels; returns (Maps, info for the manifest).
+
+    atlas is not needed: the texels already carry their surface points (kept for the
+    pipeline's interface, and so a future UV-space pass can use it).
+    """
+    check_settings(settings)
+    t0 = time.perf_counter()
+    directions = light_directions(settings.lights, settings.seed)
+    frame = point_frame(mesh, texels)
+    total, total_sq = weight_sums(frame.normal, directions, settings.weighting)
+    t_cpu = time.perf_counter() - t0
+    accum, info = accumulate(mesh, frame, directions, settings, progress)
+    maps = reduce_to_maps(texels.texel, point_sums(accum, total, total_sq, texels.normal), settings.resolution)
+    info = {"method": "gl", "lights": settings.lights, "shadow_resolution": settings.shadow_resolution,
+            "accum": settings.accum, "pcf": settings.pcf, "weighting": settings.weighting,
+            "points": len(texels), "cpu_seconds": round(t_cpu, 4), **info,
+            "seconds": round(time.perf_counter() - t0, 4)}
+    if progress is not None:
+        progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
+                      f"({info['ms_per_light']:.1f} ms per light, {info['renderer']})")
+    return maps, info
+
+
+def _shader(name: str) -> str:
+    return resources.files("aobake.gl").joinpath("shaders", name).read_text(encoding="utf-8")
+
+
+BAND_RAYS_PER_CHUNK = 1 << 20
+BAND_OFFSETS = 8  # displaced rays per light, evenly round a circle of radius delta
+
+
+def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarray:
+    """(n,) float64 bound on |F_GL - F_L| per point, traced with Embree.
+
+    F_L is F with these lights and exact visibility. The depth test of light l at a point p is
+    the visibility of a ray towards l from q + s: q = p lifted by the normal offset, s a sideways
+    step (perpendicular to l) to the tap's texel centre, |s| <= (pcf + 1/2) sqrt(2) shadow
+    texels. Only lights whose visibility changes between the exact ray from p and such rays can
+    be decided differently. They are found by tracing, per light, the exact ray, the ray from q
+    and BAND_OFFSETS rays from q + s with |s| at its bound, evenly round the circle: a light is
+    in the band when they disagree. Returns the weight of band lights over the total weight,
+    the shadow map's own error at each point: an a priori bound, independent of any other
+    estimator it is compared with.
+    """
+    from ..trace import OcclusionScene
+
+    scene = OcclusionScene(mesh)
+    frame = point_frame(mesh, texels)
+    directions = light_directions(settings.lights, settings.seed)
+    t, b = light_frames(directions)
+    bias = bias_settings(settings.shadow_resolution, max(mesh.radius, 1e-300), settings.pcf)
+    step_len = bias["offset_texels"] * bias["texel_world"]  # the farthest tap, and the lift per sin(theta)
+    phi = 2 * np.pi * np.arange(BAND_OFFSETS) / BAND_OFFSETS
+    circle = np.concatenate([np.zeros((len(directions), 1, 3)), step_len * (
+        np.cos(phi)[None, :, None] * t[:, None, :] + np.sin(phi)[None, :, None] * b[:, None, :])], axis=1)  # (L, 9, 3)
+    rays = BAND_OFFSETS + 2
+    chunk = max(1, BAND_RAYS_PER_CHUNK // (rays * len(directions)))
+    out = np.zeros(len(texels))
+    for s in range(0, len(texels), chunk):
+        p = frame.position[s:s + chunk].astype(np.float64)  # (m, 3)
+        g = frame.geo[s:s + chunk].astype(np.float64)
+        w = light_weights(frame.normal[s:s + chunk], directions, settings.weighting)  # (m, L)
+        sin_g = np.sqrt(np.maximum(0.0, 1.0 - (g @ directions.T) ** 2))  # (m, L)
+        q = p[:, None, :] + (step_len * sin_g)[..., None] * g[:, None, :]  # (m, L, 3)
+        starts = np.concatenate([p[:, None, None, :].repeat(len(directions), axis=1),
+                                 q[:, :, None, :] + circle[None]], axis=2)  # (m, L, rays, 3)
+        active = w > 0
+        o = np.ascontiguousarray(starts[active].reshape(-1, 3), dtype=np.float32)
+        d = np.ascontiguousarray(np.broadcast_to(directions[None, :, None, :], starts.shape)[active].reshape(-1, 3),
+                                 dtype=np.float32)
+        clear = scene.unoccluded(o, d, math.inf).reshape(-1, rays)
+        flips = np.zeros(w.shape, dtype=bool)
+        flips[active] = clear.any(axis=1) & ~clear.all(axis=1)
+        out[s:s + chunk] = (w * flips).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
+    return out
