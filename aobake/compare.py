@@ -9,6 +9,7 @@ angle says nothing about either estimator.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
@@ -112,6 +113,70 @@ def check_thresholds(report: dict, max_f_mae: float | None = None, max_f_p99: fl
         if not value <= limit:  # also catches NaN
             failures.append(f"{label} {value:.4g}{unit} exceeds the threshold {limit:.4g}{unit}")
     return failures
+
+
+def agreement_thresholds(rt: Maps, rt_seed2: Maps, gl: Maps, gl_seed2: Maps, band: np.ndarray,
+                         weighting: str = "cosine") -> dict:
+    """Thresholds for comparing an RT bake with a GL bake, derived from the two estimators.
+
+    Per covered texel, F_RT - F_GL = e_R - e_G + beta:
+
+    - e_R, the ray tracer's error: zero mean over seeds (every sample set is randomized by the
+      seed); variance sigma_R^2, at most F (1 - F) / N for independent samples, less for Sobol.
+    - e_G, the GL quadrature error: zero mean over seeds (a uniformly rotated light set puts
+      every light uniformly on the sphere); variance sigma_G^2, at most F (1 - F) / n_eff,
+      n_eff = (sum w)^2 / sum w^2 = 3L/8 (cosine) for independent lights, less for Fibonacci.
+    - beta, the shadow map's discretization error: |beta| <= band, the weight of lights whose
+      visibility changes within the depth test's sideways error (gl.bake.shadow_band, traced
+      with Embree: an a priori bound, not a fit to the difference under test).
+
+    e_R and e_G are independent (separate randomizations). Their size is measured, not taken
+    from the closed forms, which overstate it ~3x on real meshes: two bakes with independent
+    seeds differ by e(1) - e(2), so half the mean squared difference estimates sigma^2 without
+    bias, and |difference| / sqrt(2) stands for |e| (exactly so for Gaussian errors). Then, over
+    the texels both cover:
+
+    - F MAE: E|x| <= sqrt(E x^2) (Jensen), cross terms vanish, |beta| <= band:
+      MAE <= sqrt(sigma_R^2 + sigma_G^2) + mean(band).
+    - F p99, by the union bound over texels: the fraction with |dF| > a + b + c is at most
+      frac(|e_R| > a) + frac(|e_G| > b) + frac(band > c); a, b, c at their 99.67th percentiles
+      make it <= 1%, so p99(|dF|) <= a + b + c. Contacts and crevices closer than a few shadow
+      texels have large bands: there the shadow map truly cannot tell, and this bound says so.
+    - B median angle, the same way with three 1/6 shares (so half the texels): the angle
+      errors of B_R and B_G (from the seeds' angles / sqrt(2)) and the band's largest turn of
+      B, band / (F |m|) radians (moving weight band * sum w turns the sum F |m| sum w), with
+      |m| = 2/3 (cosine) or 1/2 (uniform), the mean open direction's length over a hemisphere.
+
+    rt, rt_seed2, gl, gl_seed2 : Maps of the same texels (the first of each pair is compared).
+    band : (R, R) float64 per-texel band (0 in the gutter).
+    Returns max_f_mae, max_f_p99, max_b_angle_deg and the terms they are made of.
+    """
+    both = rt.coverage & gl.coverage & rt_seed2.coverage & gl_seed2.coverage
+    d_rr = np.abs(rt.F[both].astype(np.float64) - rt_seed2.F[both]) / math.sqrt(2)
+    d_gg = np.abs(gl.F[both].astype(np.float64) - gl_seed2.F[both]) / math.sqrt(2)
+    b = band[both]
+    open_both = both & (rt.F > B_MIN_F) & (gl.F > B_MIN_F)
+    m0 = 2.0 / 3.0 if weighting == "cosine" else 0.5
+    turn = np.degrees(np.minimum(band[open_both] / (m0 * np.minimum(rt.F[open_both], gl.F[open_both])), np.pi))
+    a_rr = angle_deg(rt.B[open_both], rt_seed2.B[open_both]) / math.sqrt(2)
+    a_gg = angle_deg(gl.B[open_both], gl_seed2.B[open_both]) / math.sqrt(2)
+    q_f, q_b = 100 - 1 / 3, 100 - 100 / 6
+
+    def pct(x, q):
+        return float(np.percentile(x, q)) if x.size else 0.0
+
+    terms = {
+        "sigma_rt": float(np.sqrt(np.mean(d_rr**2))), "sigma_gl": float(np.sqrt(np.mean(d_gg**2))),
+        "band_mean": float(b.mean()),
+        "f_q_rt": pct(d_rr, q_f), "f_q_gl": pct(d_gg, q_f), "f_q_band": pct(b, q_f),
+        "b_q_rt_deg": pct(a_rr, q_b), "b_q_gl_deg": pct(a_gg, q_b), "b_q_band_deg": pct(turn, q_b),
+    }
+    return {
+        "max_f_mae": math.hypot(terms["sigma_rt"], terms["sigma_gl"]) + terms["band_mean"],
+        "max_f_p99": terms["f_q_rt"] + terms["f_q_gl"] + terms["f_q_band"],
+        "max_b_angle_deg": terms["b_q_rt_deg"] + terms["b_q_gl_deg"] + terms["b_q_band_deg"],
+        "terms": terms,
+    }
 
 
 def write_report(path, report: dict) -> None:
