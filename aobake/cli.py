@@ -404,5 +404,48 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     click.echo(os.path.relpath(output))
 
 
+@main.command()
+@click.argument("ao_exr", type=click.Path(dir_okay=False))
+@click.option("--env", "env_path", required=True, type=click.Path(dir_okay=False),
+              help="Lat-long environment map (.hdr or .exr, OpenEXR LATLONG convention).")
+@click.option("--output", "-o", required=True, type=click.Path(dir_okay=False),
+              help="LIT.exr: linear radiance per texel of a white diffuse surface.")
+@click.option("--png", type=click.Path(dir_okay=False), help="Also LIT.png (sRGB, scaled by 2^EXPOSURE).")
+@click.option("--exposure", type=float, default=0.0, show_default=True, help="EV for the PNG.")
+@click.option("--reference", is_flag=True,
+              help="Also the Monte Carlo reference per texel (LIT_reference.exr) and the approximation's "
+                   "error (LIT_error.json); needs NAME.obj and NAME_manifest.json beside NAME_ao.exr.")
+@click.option("--reference-samples", type=click.IntRange(2, 1 << 16), default=1024, show_default=True,
+              help="Rays per surface point for --reference (half cosine-, half luminance-distributed).")
+@click.option("--reference-texels", type=click.IntRange(0, None), default=16384, show_default=True,
+              help="Texels estimated by --reference, evenly spread (0 = every covered texel).")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Where to write the error report.")
+@click.option("--threads", "-j", type=int, default=0, show_default=True, help="Reference trace threads, 0 = all.")
+@click.option("--quiet", "-q", is_flag=True)
+@report_errors
+def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples, reference_texels, json_out,
+          threads, quiet):
+    """Light a bake by an environment map: per texel radiance = F x env(B, level(F)), from a
+    prefiltered mip chain of the map (see README, environment lighting).
+
+    With --reference, also the same by Monte Carlo integration over the unoccluded directions,
+    and the approximation's relative error (mean, median, p95 of luminance).
+    """
+    from .envref import shade_files
+
+    _setup_logging(quiet)
+    result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
+                         reference_texels or None, json_out, threads)
+    report = result["report"]
+    if report is not None and not quiet:
+        e = report["luminance"]
+        click.echo(f"approximation vs reference ({report['reference_texels']} texels, "
+                   f"{report['reference_samples']} rays each): relative error mean {e['rel_mean']:.4f}, "
+                   f"median {e['rel_median']:.4f}, p95 {e['rel_p95']:.4f}; reference noise "
+                   f"{e['reference_rel_stderr_mean']:.4f}", err=True)
+    for path in result["files"].values():
+        click.echo(os.path.relpath(path))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

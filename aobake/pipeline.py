@@ -106,9 +106,9 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
         maps = dilate(maps, settings.padding)
         seconds["dilate"] = time.perf_counter() - t
     t = time.perf_counter()
-    files.update(write_maps(outdir, name, maps))
+    files.update(write_maps(outdir, name, maps, weighting=settings.weighting))
     if settings.method == "both":
-        gl_files = write_maps(outdir, name, gl_maps, prefix="gl_")
+        gl_files = write_maps(outdir, name, gl_maps, prefix="gl_", weighting=settings.weighting)
         files.update({f"gl_{k}": v for k, v in gl_files.items()})
         trace_info = dict(trace_info, gl=gl_info)
     files.update(write_meshes(outdir, name, mesh, atlas, files["F_png"]))
@@ -236,16 +236,20 @@ def prepare_outdir(outdir: str) -> None:
         raise OutputError(f"{outdir}: output folder is not writable")
 
 
-def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "") -> dict:
-    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr."""
+def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine") -> dict:
+    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr and
+    NAME_latlong.exr (envmap.LATLONG_DOC: lat-long u, v of B, mip level, cone of F by `weighting`)."""
+    from .envmap import LATLONG_CHANNELS, latlong_channels
+
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
-             "stderr_exr": f"{stem}stderr.exr"}
+             "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
     ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
     write_exr(files["ao_exr"], ao, AO_CHANNELS)
     write_png16(files["F_png"], maps.F)
     write_png16(files["B_png"], 0.5 + 0.5 * maps.B)
     write_exr(files["stderr_exr"], maps.stderr, ("Y",))
+    write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS)
     return files
 
 

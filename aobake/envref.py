@@ -1,0 +1,344 @@
+"""The reference for environment lighting, and a bake read back from its output folder.
+[edge: embreex, files]
+
+The reference integral needs what the bake traced: the mesh and the texels' surface points.
+Both tools that need it get them the same way, as a `BakeView`: `from_result` takes them from a
+BakeResult in memory (benchmarks, tests); `read_bake` re-derives them from the output folder
+(the CLI): NAME.obj holds the traced triangles with their atlas UVs (split at seams, the same
+surface), NAME_manifest.json the settings, and rasterizing the OBJ's UVs at the bake's
+resolution and supersampling gives the bake's texels again (same conservative raster, same
+nearest surface points, to the OBJ's 9 significant digits).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .envmap import LUMINANCE, bilinear, direction_to_uv, latlong_to_direction, row_band_areas
+from .errors import InputError
+from .maps import Maps
+from .mesh import Mesh
+from .raster import Texels
+from .unwrap import Atlas
+
+REFERENCE_SAMPLES = 1024
+RAYS_PER_CHUNK = 1 << 17
+ENV_SEED_OFFSET = 0x5EED  # the luminance-sampled rays draw from their own stream
+
+
+@dataclass(frozen=True)
+class BakeView:
+    """A finished bake as environment lighting needs it.
+
+    name : str                the bake's NAME
+    maps : Maps               F, B, coverage (from NAME_ao.exr or memory)
+    settings : dict           the bake's settings (BakeSettings.to_dict(): weighting, seed, ...)
+    mesh : Mesh or None       the traced mesh (None until needed when read from files)
+    atlas : Atlas or None
+    texels : Texels or None   the bake's surface points
+    """
+
+    name: str
+    maps: Maps
+    settings: dict
+    mesh: Mesh | None = None
+    atlas: Atlas | None = None
+    texels: Texels | None = None
+
+    @property
+    def weighting(self) -> str:
+        return self.settings.get("weighting", "cosine")
+
+
+def from_result(result, name: str = "bake") -> BakeView:
+    """BakeView of a pipeline.BakeResult (nothing re-read)."""
+    return BakeView(name, result.maps, result.manifest.get("settings", {}), result.mesh, result.atlas, result.texels)
+
+
+def split_ao_path(path: str) -> tuple[str, str, str]:
+    """(folder, NAME, prefix) of a NAME_ao.exr or NAME_gl_ao.exr path."""
+    folder, base = os.path.split(os.fspath(path))
+    for prefix in ("gl_", ""):
+        suffix = f"_{prefix}ao.exr"
+        if base.endswith(suffix) and len(base) > len(suffix):
+            return folder, base[: -len(suffix)], prefix
+    raise InputError(f"{path}: not a NAME_ao.exr (the name must end in _ao.exr)")
+
+
+def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
+    """BakeView of the output folder holding `ao_path` (NAME_ao.exr).
+
+    geometry : also load NAME.obj and re-rasterize the texels (needed by the reference only).
+    Raises InputError naming the file that is missing or unusable.
+    """
+    from .compare import read_ao_exr
+    from .manifest import read_manifest
+
+    folder, name, _ = split_ao_path(ao_path)
+    maps = read_ao_exr(ao_path)
+    manifest_path = os.path.join(folder, f"{name}_manifest.json")
+    settings = {}
+    if os.path.isfile(manifest_path):
+        try:
+            settings = read_manifest(manifest_path).get("settings", {})
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{manifest_path}: cannot read manifest ({exc})") from None
+    elif geometry:
+        raise InputError(f"{manifest_path}: no such file (the reference needs the bake's settings)")
+    view = BakeView(name, maps, settings)
+    if not geometry:
+        return view
+    mesh, atlas = read_obj_atlas(os.path.join(folder, f"{name}.obj"))
+    from .raster import rasterize
+
+    texels = rasterize(mesh, atlas, maps.resolution, int(settings.get("supersample", 1)))
+    return BakeView(name, maps, settings, mesh, atlas, texels)
+
+
+def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
+    """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
+    from .mesh import load_meshes
+
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
+    mesh = load_meshes([path])
+    if mesh.uv is None:
+        raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
+    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
+    return mesh, atlas
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Per texel Monte Carlo radiance of a white diffuse surface under an environment map.
+
+    radiance : (R, R, 3) float32   (1/pi) int V L cos, zero on texels not estimated
+    stderr : (R, R) float32        standard error of its luminance
+    mask : (R, R) bool             texels estimated
+    samples : int                  rays per surface point
+    """
+
+    radiance: np.ndarray
+    stderr: np.ndarray
+    mask: np.ndarray
+    samples: int
+
+
+def chosen_texels(texels: Texels, max_texels: int | None) -> np.ndarray:
+    """(n,) bool: points of at most max_texels output texels, evenly spread over the atlas order."""
+    texel = texels.texel
+    unique = np.unique(texel)
+    if max_texels is not None and len(unique) > max_texels:
+        unique = unique[np.unique(np.linspace(0, len(unique) - 1, max_texels).round().astype(np.int64))]
+    return np.isin(texel, unique)
+
+
+class EnvSampler:
+    """Directions drawn in proportion to an environment's luminance (its pixels' luminance times
+    their solid angle, then uniform in solid angle within the pixel), and their pdf.
+
+    env : (H, W, 3) float32 lat-long radiance.
+    """
+
+    def __init__(self, env: np.ndarray):
+        h, w = env.shape[:2]
+        self.shape = (h, w)
+        band = row_band_areas(h)  # solid angle per radian of longitude
+        self.pixel_solid_angle = np.repeat(band * (2 * np.pi / w), w)  # (H * W,)
+        weight = np.maximum(env.reshape(-1, 3) @ LUMINANCE, 0.0) * self.pixel_solid_angle
+        total = weight.sum()
+        if not total > 0:  # a black map: sample by solid angle (every estimate is 0 anyway)
+            weight, total = self.pixel_solid_angle.copy(), self.pixel_solid_angle.sum()
+        self.probability = weight / total
+        self.cdf = np.cumsum(self.probability)
+        self.cdf[-1] = 1.0
+
+    def sample(self, u: np.ndarray) -> np.ndarray:
+        """(n, 3) unit directions from (n, 3) uniforms in [0, 1)."""
+        h, w = self.shape
+        pixel = np.minimum(np.searchsorted(self.cdf, u[:, 0], side="right"), h * w - 1)
+        row, col = np.divmod(pixel, w)
+        top, bottom = np.pi * (0.5 - row / h), np.pi * (0.5 - (row + 1) / h)
+        sin_lat = np.sin(bottom) + u[:, 1] * (np.sin(top) - np.sin(bottom))  # uniform in solid angle
+        longitude = 2 * np.pi * (0.5 - (col + u[:, 2]) / w)
+        latitude = np.arcsin(np.clip(sin_lat, -1.0, 1.0))
+        return latlong_to_direction(latitude, longitude)
+
+    def pdf(self, directions: np.ndarray) -> np.ndarray:
+        """(n,) solid-angle density of sample() at (n, 3) directions."""
+        h, w = self.shape
+        uv = direction_to_uv(directions)
+        col = np.clip((uv[:, 0] * w).astype(np.int64), 0, w - 1)
+        row = np.clip((uv[:, 1] * h).astype(np.int64), 0, h - 1)
+        pixel = row * w + col
+        return self.probability[pixel] / self.pixel_solid_angle[pixel]
+
+
+def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int = REFERENCE_SAMPLES,
+                       seed: int = 0, sampler: str = "sobol", max_distance: float = math.inf,
+                       max_texels: int | None = None, threads: int = 0) -> Reference:
+    """(1/pi) int V(w) L(w) cos(theta) dw per texel, by rays through Embree.
+
+    env : (H, W, 3) float32 lat-long radiance, sampled bilinearly at full resolution.
+    Each point gets samples / 2 cosine-distributed rays and samples / 2 rays drawn by the
+    environment's luminance, combined by multiple importance sampling (balance heuristic,
+    Veach 1997): cosine rays find what the normal sees, luminance rays find small bright lights
+    (studio lamps, the sun) that cosine rays alone would need millions of rays to average.
+    The cosine rays are the bake's own (trace.ray_origins, sampling's hemisphere_directions keyed
+    by the point's pixel, same max_distance): with the bake's seed and sampler, F's noise does
+    not count as the approximation's error. max_texels : estimate only that many texels.
+    """
+    from .trace import OcclusionScene, ray_origins
+
+    scene = OcclusionScene(mesh)
+    points = texels.subset(chosen_texels(texels, max_texels))
+    origins = ray_origins(scene, mesh, points)
+    env_sampler = EnvSampler(env)
+    half = max(1, samples // 2)
+    n = len(points)
+    mean = np.zeros((n, 3))
+    variance = np.zeros(n)
+    per_chunk = max(1, RAYS_PER_CHUNK // (2 * half))
+    chunks = [slice(s, min(s + per_chunk, n)) for s in range(0, n, per_chunk)]
+
+    def work(chunk: slice) -> None:
+        mean[chunk], variance[chunk] = _mis_estimate(scene, env, env_sampler, points.subset(chunk), origins[chunk],
+                                                      half, seed, sampler, max_distance)
+
+    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+        for _ in pool.map(work, chunks):
+            pass
+    return _reduce(points, mean, variance, 2 * half)
+
+
+def _mis_estimate(scene, env, env_sampler: EnvSampler, points: Texels, origins: np.ndarray, half: int,
+                  seed: int, sampler: str, max_distance: float):
+    """Per point (m, 3) estimate and (m,) variance of its luminance; `half` rays per technique."""
+    from .sampling import hemisphere_directions, unit_square
+
+    m = len(points)
+    normal = points.normal
+    cos_dirs = hemisphere_directions(normal, points.pixel, half, sampler, "cosine", seed).reshape(-1, 3)
+    u = unit_square("random", points.pixel, half, seed + ENV_SEED_OFFSET).reshape(-1, 2)
+    u3 = unit_square("random", points.pixel, half, seed + ENV_SEED_OFFSET + 1).reshape(-1, 2)[:, :1]
+    env_dirs = env_sampler.sample(np.concatenate([u, u3], axis=1).astype(np.float64)).astype(np.float32)
+    estimates = []
+    for dirs in (cos_dirs, env_dirs):
+        n_rep = np.repeat(normal, half, axis=0)
+        cos = np.einsum("nd,nd->n", dirs.astype(np.float64), n_rep)
+        up = cos > 0
+        clear = np.zeros(len(dirs), dtype=bool)
+        if up.any():
+            o = np.repeat(origins, half, axis=0)[up]
+            clear[up] = scene.unoccluded(o, np.ascontiguousarray(dirs[up]), max_distance)
+        p_cos = np.maximum(cos, 0.0) / np.pi
+        p_env = env_sampler.pdf(dirs)
+        f = np.where(clear[:, None], bilinear(env, direction_to_uv(dirs)) * p_cos[:, None], 0.0)  # V L cos / pi
+        g = f / np.maximum(half * (p_cos + p_env), 1e-300)[:, None]  # balance heuristic weight / pdf
+        estimates.append(g.reshape(m, half, 3))
+    total = estimates[0].sum(axis=1) + estimates[1].sum(axis=1)
+    # the two techniques are independent sample means: var = sum over techniques of N var(g)
+    variance = sum(half * (e @ LUMINANCE).var(axis=1, ddof=1) for e in estimates) if half > 1 else np.zeros(m)
+    return total, variance
+
+
+def _reduce(points: Texels, mean: np.ndarray, variance: np.ndarray, samples: int) -> Reference:
+    """Pool each texel's points (supersampling): the mean of their estimates, and its standard error."""
+    res = points.resolution
+    size = res * res
+    texel = points.texel
+    count = np.bincount(texel, minlength=size).astype(np.float64)
+    total = np.stack([np.bincount(texel, weights=mean[:, c], minlength=size) for c in range(3)], axis=-1)
+    var_sum = np.bincount(texel, weights=variance, minlength=size)
+    mask = count > 0
+    safe = np.where(mask, count, 1.0)
+    shape = (res, res)
+    radiance = np.where(mask[:, None], total / safe[:, None], 0.0)
+    stderr = np.where(mask, np.sqrt(var_sum) / safe, 0.0)
+    return Reference(radiance.reshape(shape + (3,)).astype(np.float32), stderr.reshape(shape).astype(np.float32),
+                     mask.reshape(shape), samples)
+
+
+def view_reference(view: BakeView, env: np.ndarray, samples: int = REFERENCE_SAMPLES,
+                   max_texels: int | None = None, threads: int = 0) -> Reference:
+    """reference_radiance of a BakeView with the bake's own seed, sampler and max distance."""
+    s = view.settings
+    md = s.get("max_distance", math.inf)
+    return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), s.get("sampler", "sobol"),
+                              math.inf if md is None else float(md), max_texels, threads)
+
+
+DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of seconds on two cores
+
+
+def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
+                reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
+                report_path: str | None = None, threads: int = 0) -> dict:
+    """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure)
+    and, with `reference`, LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON.
+
+    Everything is read and computed before the first file is written, so bad input leaves no output.
+    Returns {'files': {...}, 'report': dict or None}.
+    """
+    from .envmap import error_report, load_env, prefilter, shade
+
+    _check_suffix(out_exr, ".exr")
+    if png:
+        _check_suffix(png, ".png")
+    if report_path:
+        _check_suffix(report_path, ".json")
+    stem = os.path.splitext(out_exr)[0]
+    files = {"lit_exr": out_exr}
+    if png:
+        files["lit_png"] = png
+    view = read_bake(ao_path, geometry=reference)
+    env = load_env(env_path)
+    lit = shade(view.maps, prefilter(env), view.weighting)
+    report = ref = None
+    if reference:
+        ref = view_reference(view, env, samples, max_texels or None, threads)
+        mask = ref.mask & view.maps.coverage
+        report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
+                  "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
+                  "covered_texels": int(view.maps.coverage.sum()),
+                  "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
+        files["reference_exr"] = f"{stem}_reference.exr"
+        files["report_json"] = report_path or f"{stem}_error.json"
+    _write_shade_outputs(files, lit, ref, report, exposure)
+    return {"files": files, "report": report}
+
+
+def _check_suffix(path: str, suffix: str) -> None:
+    """An output path must end in `suffix` and sit in an existing, writable folder (checked
+    before any work, so a typo costs nothing and leaves nothing)."""
+    from .errors import OutputError
+
+    if not path.lower().endswith(suffix):
+        raise InputError(f"{path}: must end in {suffix}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{path}: folder {folder} is not writable")
+
+
+def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, report: dict | None,
+                         exposure: float) -> None:
+    import json
+
+    from .atomic import write_text
+    from .envmap import srgb
+    from .images import write_exr, write_png8
+
+    write_exr(files["lit_exr"], lit, ("R", "G", "B"))
+    if "lit_png" in files:
+        write_png8(files["lit_png"], srgb(lit * 2.0**exposure))
+    if ref is not None:
+        pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
+        write_exr(files["reference_exr"], pixels, ("R", "G", "B", "stderr", "texel"))
+        write_text(files["report_json"], json.dumps(report, indent=2) + "\n")
