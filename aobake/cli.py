@@ -447,5 +447,28 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
         click.echo(os.path.relpath(path))
 
 
+@main.command()
+@click.argument("outdir", type=click.Path(file_okay=False))
+@click.option("--env", "env_path", type=click.Path(dir_okay=False),
+              help="Lat-long environment map (.hdr or .exr): adds a row lit by F x env(B, level(F)).")
+@click.option("--output", "-o", required=True, type=click.Path(dir_okay=False), help="SHEET.png")
+@click.option("--name", default=None, help="Which bake of OUTDIR (NAME_ao.exr). [default: the only one]")
+@click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True, help="Panel size in pixels.")
+@click.option("--exposure", type=float, default=0.0, show_default=True,
+              help="EV added to the automatic exposure of the lit views.")
+@click.option("--quiet", "-q", is_flag=True)
+@report_errors
+def preview(outdir, env_path, output, name, size, exposure, quiet):
+    """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (and lit by
+    --env), next to the F and B maps. Rendered offscreen with OpenGL (EGL), else ray cast."""
+    from .contact import write_sheet
+
+    _setup_logging(quiet)
+    result = write_sheet(outdir, output, env_path, name, size, exposure)
+    if not quiet:
+        click.echo(f"{result['name']}: rendered by {result['renderer']}", err=True)
+    click.echo(os.path.relpath(result["path"]))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
