@@ -66,7 +66,7 @@ def run_mesh(name: str, args) -> dict:
     gl_seconds = time.perf_counter() - t0
     row = {"mesh": name, "triangles": int(len(mesh.faces)), "points": int(len(texels)),
            "rt_seconds": round(rt_seconds, 2), "gl_seconds": round(gl_seconds, 2),
-           "gl_ms_per_light": gl_info["ms_per_light"], "renderer": gl_info["renderer"],
+           "gl_ms_per_light": round(1e3 * gl_info["seconds_per_light"], 2), "renderer": gl_info["renderer"],
            "rt_vs_gl": compare_maps(rt, gl, ("rt", "gl"))}
     if args.drift_lights:
         drift = {}

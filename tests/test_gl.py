@@ -254,9 +254,9 @@ def test_inside_closed_box_is_zero():
     pts = rng.uniform(-0.9, 0.9, size=(32, 3))
     axis = rng.integers(0, 3, 32)
     pts[np.arange(32), axis] = np.where(rng.random(32) < 0.5, -1.0, 1.0)
-    accum, total, normals, _ = gl_bake_points(mesh, pts)
+    accum, total, normals, _ = gl_bake_points(mesh, pts, shadow_resolution=1024)
     F = accum[:, 3] / total
-    delta = delta_world(mesh, 2048)
+    delta = delta_world(mesh, 1024)
     bands = np.array([band(n, box_clearance(p), "cosine", delta) for p, n in zip(pts, normals)])
     assert np.all(F >= 0)
     assert np.all(F <= bands + rounding())
@@ -270,13 +270,13 @@ def test_outside_convex_solids_is_one():
     (n.l > 0 >= g.l) may go either way, and only they."""
     rng = np.random.default_rng(2)
     cube = from_arrays(*box([0, 0, 0], [1, 2, 3]))
-    F = gl_F(cube, rng.uniform([0, 0, 0], [1, 2, 3], size=(48, 3)))
+    F = gl_F(cube, rng.uniform([0, 0, 0], [1, 2, 3], size=(48, 3)), shadow_resolution=512)
     assert np.all(np.abs(F - 1.0) <= rounding())
     sphere = from_arrays(*icosphere([3, 2, 1], 1.5, subdivisions=3))
     dirs = rng.normal(size=(48, 3))
     pts = np.array([3, 2, 1]) + 1.5 * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     texels = texels_for_points(sphere, pts)
-    F = gl_F(sphere, pts)
+    F = gl_F(sphere, pts, shadow_resolution=512)
     d = light_directions(L, 0)
     w = light_weights(texels.normal, d, "cosine")
     grey = (w * ((texels.normal @ d.T > 0) & (texels.geo_normal @ d.T <= 0))).sum(1) / w.sum(1)
@@ -317,7 +317,8 @@ def test_float32_within_rounding_bound_float16_drifts():
     Lq = 1024
     errors = {}
     for accum_kind in ("float32", "float16"):
-        accum, total, _, _ = gl_bake_points(mesh, pts, lights=Lq, accum=accum_kind)
+        # the plane's visibility does not depend on the shadow map's size (bias_settings): a small one
+        accum, total, _, _ = gl_bake_points(mesh, pts, lights=Lq, accum=accum_kind, shadow_resolution=256)
         errors[accum_kind] = np.abs(accum[:, 3] - total)
     bound32 = (Lq - 1) * U32 * total + 4.01 * U32 * Lq
     assert np.all(errors["float32"] <= bound32)
@@ -332,7 +333,8 @@ def test_float16_is_exact_for_integer_sums():
     (11-bit significand), so with 1024 lights the float16 F equals the float32 F exactly. Its
     drift comes from fractional weights, not from the count of lights."""
     mesh, pts = open_plane_points()
-    accum16, total, _, _ = gl_bake_points(mesh, pts, lights=1024, accum="float16", weighting="uniform")
+    accum16, total, _, _ = gl_bake_points(mesh, pts, lights=1024, accum="float16", weighting="uniform",
+                                          shadow_resolution=256)
     assert np.array_equal(accum16[:, 3], total)
     assert total.max() < 2048 and np.all(total == np.round(total))
 
@@ -344,3 +346,57 @@ def test_seed_rotates_the_lights():
     a = gl_F(mesh, [[0.0, 0.0, 0.0]], seed=1, lights=64, shadow_resolution=512)[0]
     b = gl_F(mesh, [[0.0, 0.0, 0.0]], seed=2, lights=64, shadow_resolution=512)[0]
     assert a != b
+
+
+# --- RT against GL, with thresholds derived from the two estimators --------------------------------
+
+
+def ci_compare():
+    """scripts/ci_compare.py as a module: the CI check and this test share one implementation."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "ci_compare.py"
+    spec = importlib.util.spec_from_file_location("ci_compare", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def bake_both(tmp_path, mesh=None, inputs=(), **settings):
+    from aobake.pipeline import bake
+
+    s = BakeSettings(method="both", quiet=True, padding=2, **settings)
+    return bake(list(inputs), str(tmp_path), s, mesh=mesh), s
+
+
+def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
+    """RT and GL bakes of the same texels agree within agreement_thresholds (compare.py holds
+    the derivation); and the check has power: GL baked with the other weighting fails it."""
+    from aobake.compare import check_thresholds, compare_maps
+    from aobake.pipeline import compute_gl_maps
+    from aobake.scenes import demo_scene
+
+    result, settings = bake_both(tmp_path, mesh=demo_scene(), resolution=64, samples=128, lights=128,
+                                 shadow_resolution=1024)
+    limits = ci_compare().agreement(result, settings)
+    report = compare_maps(result.maps, result.gl_maps)
+    assert check_thresholds(report, **{k: v for k, v in limits.items() if k != "terms"}) == []
+    assert limits["max_f_mae"] < 0.06  # noise of 128 samples and 128 lights, not a free pass
+    wrong, _ = compute_gl_maps(result.mesh, result.atlas, result.texels, settings.replace(weighting="uniform"))
+    failures = check_thresholds(compare_maps(result.maps, wrong), max_f_mae=limits["max_f_mae"])
+    assert failures and "F MAE" in failures[0]
+
+
+@pytest.mark.parametrize("name", ["spot", "fandisk"])
+def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
+    """The CI check itself (scripts/ci_compare.py) at CI-sized settings, through `aobake compare`."""
+    from conftest import asset
+
+    asset("meshes", f"{name}.obj")
+    module = ci_compare()
+    args = type("Args", (), {"out": str(tmp_path), "resolution": 128, "samples": 128, "lights": 128,
+                             "shadow_resolution": 2048})()
+    row = module.run_scene(name, args)
+    assert row["exit"] == 0, row
+    assert row["thresholds"]["max_f_mae"] < 0.06

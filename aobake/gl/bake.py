@@ -1,18 +1,19 @@
 """Many-lights shadow-map bake: F and B of the core bake's texel points, accumulated on the GPU.
 
 For each of L directional lights: (1) a depth map of the mesh, orthographic along the light and
-fitted to the bounding sphere; (2) one pass over every surface point that tests it against the
-depth map and adds (w vis l, w vis) to a float32 RGBA target by additive blending. The target is
-read once at the end. F = sum w vis / sum w, B = normalize(sum w vis l), with the total weight
-sum w computed exactly on the CPU (it does not depend on visibility).
+fitted to the bounding sphere; (2) a pass over every surface point that tests it against the
+depth map and adds (w vis l, w vis) to a float32 RGBA target by additive blending (lights go
+in batches of MAX_BATCH depth maps per pass, see ShadowAccumulator). The target is read once at
+the end. F = sum w vis / sum w, B = normalize(sum w vis l), with the total weight sum w computed
+exactly on the CPU (it does not depend on visibility).
 
 Coverage: the points are the core bake's Texels (its conservative UV raster), stored once in
-float32 textures and drawn as one full-target triangle per light, so every texel the ray tracer
+float32 textures and drawn as one full-target triangle per pass, so every texel the ray tracer
 bakes gets a GL value at the very same surface point. Rasterizing the mesh in UV space on the
-GPU would drop triangles thinner than a texel and the border texels that a conservative raster
-keeps; drawing each point as GL_POINTS at its UV pixel would match coverage too, but llvmpipe
-shades isolated points an order slower than a full-target pass, and a compact point target
-needs memory for covered points only, not for the whole fine grid.
+GPU would drop triangles thinner than a texel and the border texels a conservative raster
+keeps. Drawing each point as GL_POINTS at its UV pixel would match coverage too, but measured on
+llvmpipe (bunny, 1024^2) its pass is 2-3x slower than a full-target pass, and a compact point
+target needs memory for covered points only, not for the whole fine grid.
 
 What a shadow map cannot do: it stores only the first surface towards each light, so an
 occluder farther than --max-distance cannot be told from a nearer one behind it; max_distance
@@ -246,7 +247,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
 
     directions : (L, 3) float64 unit vectors towards the lights.
     """
-    from .context import get_context, renderer
+    from .context import get_context
 
     ctx = ctx or get_context()
     t_setup = time.perf_counter()
@@ -274,10 +275,10 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
         acc.release()
         if progress is not None:
             progress.finish()
-    info = {"renderer": renderer(ctx), "setup_seconds": round(t0 - t_setup, 4),
-            "light_seconds": round(lights_seconds, 4), "read_seconds": round(read_seconds, 4),
-            "ms_per_light": round(1e3 * lights_seconds / max(1, L), 3), "batch": acc.batch,
-            "tiles": len(acc.tiles)}
+    info = {"renderer": ctx.info.get("GL_RENDERER"), "gl_version": ctx.info.get("GL_VERSION"),
+            "setup_seconds": round(t0 - t_setup, 4), "light_seconds": round(lights_seconds, 4),
+            "read_seconds": round(read_seconds, 4), "seconds_per_light": round(lights_seconds / max(1, L), 6),
+            "batch": acc.batch, "tiles": len(acc.tiles)}
     return sums, info
 
 
@@ -299,8 +300,9 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
 def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=None) -> tuple[Maps, dict]:
     """Shadow-map bake of the texels; returns (Maps, info for the manifest).
 
-    atlas is not needed: the texels already carry their surface points (kept for the
-    pipeline's interface, and so a future UV-space pass can use it).
+    The texels already carry their surface points, so `atlas` is not read (the pipeline's
+    interface passes it). Raises ConfigError for a finite max_distance, BackendUnavailable when
+    no GL context can be made or a pass sets a GL error.
     """
     check_settings(settings)
     t0 = time.perf_counter()
@@ -316,7 +318,7 @@ def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=
             "seconds": round(time.perf_counter() - t0, 4)}
     if progress is not None:
         progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
-                      f"({info['ms_per_light']:.1f} ms per light, {info['renderer']})")
+                      f"({1e3 * info['seconds_per_light']:.1f} ms per light, {info['renderer']})")
     return maps, info
 
 

@@ -1,0 +1,94 @@
+"""GL bake speed (ms per light) and the RT time at equal error, on one mesh.
+
+    .venv/bin/python scripts/bench_gl.py [MESH] [--resolution 1024] [--lights 512]
+        [--shadow 1024 2048] [--reference-samples 4096] [--samples 64 128 256 512 1024]
+
+One atlas and one set of texels (cached atlas, see rt_vs_gl.py). The GL bake runs at each
+shadow-map size and reports ms per light, its parts and the total; an RT bake with
+--reference-samples is the reference; RT bakes at --samples give error against time, and the
+RT time at the GL bake's error is read off the (log-log) curve. Prints a table; writes JSON
+with the machine, versions and the renderer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(__file__))
+
+from rt_vs_gl import MESHES, atlas_for  # noqa: E402
+
+from aobake.config import BakeSettings  # noqa: E402
+from aobake.manifest import versions  # noqa: E402
+from aobake.mesh import load_meshes  # noqa: E402
+from aobake.pipeline import compute_gl_maps, compute_maps  # noqa: E402
+from aobake.raster import rasterize  # noqa: E402
+
+
+def mae(a, b) -> float:
+    both = a.coverage & b.coverage
+    return float(np.abs(a.F[both].astype(np.float64) - b.F[both]).mean())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mesh", nargs="?", default="stanford-bunny")
+    ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--lights", type=int, default=512)
+    ap.add_argument("--shadow", type=int, nargs="+", default=[1024, 2048])
+    ap.add_argument("--reference-samples", type=int, default=4096)
+    ap.add_argument("--samples", type=int, nargs="+", default=[64, 128, 256, 512, 1024])
+    ap.add_argument("--json", default=os.path.join("build", "bench_gl.json"))
+    args = ap.parse_args()
+    path = args.mesh if os.path.exists(args.mesh) else os.path.join(MESHES, f"{args.mesh}.obj")
+    mesh = load_meshes([path])
+    atlas = atlas_for(mesh, os.path.splitext(os.path.basename(path))[0], args.resolution)
+    texels = rasterize(mesh, atlas, args.resolution)
+    base = BakeSettings(resolution=args.resolution, lights=args.lights)
+    gl = []
+    for size in args.shadow:
+        t0 = time.perf_counter()
+        maps, info = compute_gl_maps(mesh, atlas, texels, base.replace(shadow_resolution=size))
+        gl.append({"shadow_resolution": size, "seconds": time.perf_counter() - t0, "info": info, "maps": maps})
+    ref_seconds = time.perf_counter()
+    ref, _ = compute_maps(mesh, texels, base.replace(samples=args.reference_samples, seed=7))
+    ref_seconds = time.perf_counter() - ref_seconds
+    rt = []
+    for n in args.samples:
+        t0 = time.perf_counter()
+        maps, _ = compute_maps(mesh, texels, base.replace(samples=n))
+        rt.append({"samples": n, "seconds": time.perf_counter() - t0, "mae": mae(maps, ref)})
+    print(f"{args.mesh}: {len(mesh.faces)} triangles, {len(texels)} points at {args.resolution}², "
+          f"{args.lights} lights, {gl[0]['info']['renderer']}")
+    print(f"reference: RT {args.reference_samples} samples, {ref_seconds:.1f} s")
+    print(f"{'':12s} {'seconds':>8s} {'ms/light':>8s} {'F MAE vs ref':>13s} {'RT s at equal MAE':>18s}")
+    log_n = np.log([r["mae"] for r in rt])[::-1]
+    log_t = np.log([r["seconds"] for r in rt])[::-1]
+    for g in gl:
+        g["mae"] = mae(g["maps"], ref)
+        # RT error falls with time: interpolate log time against log error (clamped to the range run)
+        g["rt_seconds_at_equal_mae"] = float(np.exp(np.interp(np.log(g["mae"]), log_n, log_t)))
+        print(f"GL shadow {g['shadow_resolution']:<4d} {g['seconds']:8.1f} {1e3 * g['info']['seconds_per_light']:8.1f} "
+              f"{g['mae']:13.4f} {g['rt_seconds_at_equal_mae']:18.1f}")
+        del g["maps"]
+    for r in rt:
+        print(f"RT {r['samples']:<5d}    {r['seconds']:8.1f} {'':8s} {r['mae']:13.4f}")
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()}, "versions": versions(),
+           "settings": vars(args), "points": int(len(texels)), "reference_seconds": ref_seconds,
+           "gl": gl, "rt": rt}
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, "w") as f:
+        json.dump(out, f, indent=2)
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
