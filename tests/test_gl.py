@@ -118,6 +118,17 @@ def sphere_clearance(r: float, d: float):
     return clearance
 
 
+def facet_depth(mesh: Mesh, r: float, d: float) -> float:
+    """How far inside the sphere the icosphere's facets reach: its vertices are on the sphere,
+    and a facet plane's distance from the centre bounds how deep any point of it lies."""
+    on_sphere = (mesh.vertices[mesh.faces][:, :, 2] > 1e-9).all(axis=1)
+    plane = np.abs(np.einsum("fd,fd->f", mesh.face_normals()[on_sphere],
+                             mesh.vertices[mesh.faces[on_sphere, 0]] - [0, 0, d]))
+    depth = r - plane.min()
+    assert 0 < depth < 0.01 * r
+    return float(depth)
+
+
 def cap_F(r: float, d: float, weighting: str) -> float:
     """F at a floor point under a sphere: 1 - (r/d)^2 (the cap's projected solid angle over pi)
     for cosine weighting, cos(alpha) = sqrt(1 - (r/d)^2) for uniform."""
@@ -133,12 +144,7 @@ def test_sphere_above_floor_point(weighting, r_over_d):
     mesh = sphere_over_floor(r, d)
     F = gl_F(mesh, [[0.0, 0.0, 0.0]], weighting=weighting, shadow_resolution=2048)[0]
     # the icosphere's vertices are on the sphere, its facets inside: down to r - facet
-    # (the planes' distance from the centre bounds how deep any facet point lies)
-    on_sphere = (mesh.vertices[mesh.faces][:, :, 2] > 1e-9).all(axis=1)
-    plane = np.abs(np.einsum("fd,fd->f", mesh.face_normals()[on_sphere],
-                             mesh.vertices[mesh.faces[on_sphere, 0]] - [0, 0, d]))
-    facet = r - plane.min()
-    assert 0 < facet < 0.01 * r
+    facet = facet_depth(mesh, r, d)
     clearance = sphere_clearance(r, d)
     n = [0.0, 0.0, 1.0]
     b = band(n, clearance, weighting, delta_world(mesh, 2048) + facet)
@@ -147,6 +153,20 @@ def test_sphere_above_floor_point(weighting, r_over_d):
     facet_term = abs(cap_F(r - facet, d, weighting) - cap_F(r, d, weighting))
     tol = 4 * sigma_q(n, lambda l: clearance(l) > 0, weighting) + b + facet_term + rounding()
     assert abs(F - cap_F(r, d, weighting)) <= tol
+
+
+def test_pcf_stays_within_its_wider_band():
+    """PCF averages (2 pcf + 1)^2 taps: visibility becomes fractional near silhouettes, and the
+    band widens with the farthest tap, delta = sqrt(2) (2 pcf + 1) texels."""
+    d, r = 2.0, 1.2
+    mesh = sphere_over_floor(r, d)
+    n = [0.0, 0.0, 1.0]
+    clearance = sphere_clearance(r, d)
+    F_L = quadrature(n, lambda l: clearance(l) > 0, "cosine")
+    accum, total, _, _ = gl_bake_points(mesh, [[0.0, 0.0, 0.0]], pcf=1, shadow_resolution=512)
+    b = band(n, clearance, "cosine", delta_world(mesh, 512, pcf=1) + facet_depth(mesh, r, d))
+    assert b > 0
+    assert abs(accum[0, 3] / total[0] - F_L) <= b + rounding()
 
 
 # --- foot of a wall -------------------------------------------------------------------------------
@@ -400,3 +420,44 @@ def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
     row = module.run_scene(name, args)
     assert row["exit"] == 0, row
     assert row["thresholds"]["max_f_mae"] < 0.06
+
+
+# --- context ------------------------------------------------------------------------------------
+
+
+def test_gl_errors_are_raised_and_two_bakes_in_a_row_work():
+    """Regression: releasing the framebuffer a bake had bound left moderngl re-binding a deleted
+    one after the next clear, and the second bake in a process failed with GL_INVALID_OPERATION.
+    Bakes now end on the context's long-lived framebuffer; check() is what caught it."""
+    from aobake.gl.context import check, create_context
+
+    ctx = create_context()  # a private one: the shared context must stay clean
+    try:
+        fbo = ctx.simple_framebuffer((4, 4))
+        fbo.use()
+        fbo.release()
+        ctx.simple_framebuffer((4, 4)).clear()  # re-binds the deleted framebuffer
+        with pytest.raises(BackendUnavailable, match="after the test pass: GL_INVALID_OPERATION"):
+            check(ctx, "the test pass")
+        check(ctx, "reading the flag again")  # reading clears it
+    finally:
+        ctx.release()
+    mesh = sphere_over_floor(0.6)
+    first = gl_F(mesh, [[0.0, 0.0, 0.0]], lights=16, shadow_resolution=256)
+    second = gl_F(mesh, [[0.0, 0.0, 0.0]], lights=16, shadow_resolution=256)
+    assert np.array_equal(first, second)  # and deterministic
+
+
+def test_unavailable_egl_names_the_packages():
+    """With no EGL vendor library (glvnd finds none), the error says what to install."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent")
+    code = "from aobake.gl.context import create_context; create_context()"
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if done.returncode == 0:
+        pytest.skip("EGL started without vendor files here (not a glvnd system)")
+    assert "BackendUnavailable" in done.stderr
+    assert "apt-get install libegl1 libgl1-mesa-dri libgles2" in done.stderr
