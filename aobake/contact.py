@@ -27,7 +27,7 @@ VIEWS = ((30.0, 20.0), (150.0, 25.0), (-90.0, 40.0))  # (azimuth, elevation) deg
 FOV_DEG = 35.0
 PANEL = 320
 SUPERSAMPLE = 2  # render 2 x 2 pixels per sheet pixel: silhouettes are antialiased by averaging
-BACKGROUND = 0.32  # linear gray behind the F views (F = 1 is white, the darkest creases near black)
+BACKGROUND = 0.32  # gray behind the F views (F = 1 is white, the darkest creases near black)
 LABEL_HEIGHT = 22
 
 VERTEX_SHADER = """
@@ -301,11 +301,13 @@ def exposure_scale(renders: list, exposure: float = 0.0) -> float:
 
 
 def view_panels(renders: list, chain: em.EnvChain | None, views, scale: float) -> tuple[list, list]:
-    """sRGB (size, size, 3) panels: F over gray, and lit over the environment (same exposure)."""
+    """(size, size, 3) display panels: F over gray, shown as F itself (gray value = F, as NAME_F.png
+    looks: a display encoding would lift F = 0.9 to 0.95 and flatten the creases), and the lit
+    views over the environment, sRGB-encoded at one exposure."""
     f_panels, lit_panels = [], []
     for r in renders:
         a = r.coverage[..., None]
-        f_panels.append(em.srgb(r.F[..., None] * a + BACKGROUND * (1 - a)) * np.ones(3))
+        f_panels.append(np.clip(r.F[..., None] * a + BACKGROUND * (1 - a), 0.0, 1.0) * np.ones(3))
     if chain is None:
         return f_panels, lit_panels
     # dummy mesh radius: backgrounds only need directions, which do not depend on distance
@@ -319,10 +321,10 @@ def view_panels(renders: list, chain: em.EnvChain | None, views, scale: float) -
 
 
 def map_panels(maps: Maps, size: int) -> list:
-    """The F map (gray, sRGB-encoded like the views) and the B map (0.5 + 0.5 B), resized to size."""
+    """The F map (gray value = F, like the views) and the B map (0.5 + 0.5 B), resized to size."""
     from .envmap import resize
 
-    F = em.srgb(np.repeat(maps.F[..., None], 3, axis=-1))
+    F = np.clip(np.repeat(maps.F[..., None], 3, axis=-1), 0.0, 1.0)
     B = np.clip(0.5 + 0.5 * maps.B, 0.0, 1.0)
     return [resize(np.ascontiguousarray(m, dtype=np.float32), size, size) for m in (F, B)]
 

@@ -88,7 +88,7 @@ def test_preview_cli_sheet_layout(baked, tmp_path):
     # the model stands out from the background in every F view
     for k in range(3):
         panel = img[label:, k * (size + gap):k * (size + gap) + size, 0]
-        background = em.srgb(contact.BACKGROUND)
+        background = contact.BACKGROUND
         assert (np.abs(panel - background) > 0.1).mean() > 0.1
 
 
