@@ -421,10 +421,12 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
               help="Texels estimated by --reference, evenly spread (0 = every covered texel).")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Where to write the error report.")
 @click.option("--threads", "-j", type=int, default=0, show_default=True, help="Reference trace threads, 0 = all.")
+@click.option("--save-env-mips", type=click.Path(dir_okay=False),
+              help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the README's shader).")
 @click.option("--quiet", "-q", is_flag=True)
 @report_errors
 def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples, reference_texels, json_out,
-          threads, quiet):
+          threads, save_env_mips, quiet):
     """Light a bake by an environment map: per texel radiance = F x env(B, level(F)), from a
     prefiltered mip chain of the map (see README, environment lighting).
 
@@ -435,7 +437,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
 
     _setup_logging(quiet)
     result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
-                         reference_texels or None, json_out, threads)
+                         reference_texels or None, json_out, threads, save_env_mips)
     report = result["report"]
     if report is not None and not quiet:
         e = report["luminance"]

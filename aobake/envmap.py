@@ -211,6 +211,56 @@ def load_env(path: str) -> np.ndarray:
     return np.maximum(pixels, 0.0).astype(np.float32)  # negative radiance is a file's rounding
 
 
+def write_chain(path: str, chain: EnvChain) -> None:
+    """The chain as a tiled, MIP-mapped lat-long EXR (OpenImageIO), ready for an engine's texture
+    loader: levels 0..log2(W / 64) as prefiltered, then area-weighted box reductions down to
+    1 x 1, which OpenEXR's MIPMAP_LEVELS mode requires and the shader never reaches (its level
+    is at most log2(W / 64); set GL_TEXTURE_MAX_LEVEL there). Values are texel-centred at
+    (i + 1/2) / W as a GL texture samples them; OpenImageIO tags lat-long environments with
+    oiio:sampleborder 1 regardless (OpenEXR's centres, under half a texel away)."""
+    import OpenImageIO as oiio
+
+    from .atomic import atomic_path
+    from .errors import OutputError
+
+    levels = [np.asarray(lvl, dtype=np.float32) for lvl in chain.levels]
+    levels += [lvl.astype(np.float32) for lvl in box_chain(levels[-1])[1:]]
+    while levels[-1].shape[1] > 1:  # the 2 x 1 level's last step: one texel of both
+        levels.append(levels[-1].mean(axis=1, keepdims=True).astype(np.float32))
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None:
+            raise OutputError(f"{path}: cannot create image writer ({oiio.geterror()})")
+        for level, img in enumerate(levels):
+            h, w = img.shape[:2]
+            spec = oiio.ImageSpec(w, h, 3, "float")
+            spec.tile_width = spec.tile_height = 64
+            spec.attribute("textureformat", "LatLong Environment")  # makes OpenEXR write MIPMAP_LEVELS
+            spec.attribute("compression", "zip")
+            if not (out.open(tmp, spec, "Create" if level == 0 else "AppendMIPLevel")
+                    and out.write_image(np.ascontiguousarray(img))):
+                raise OutputError(f"{path}: cannot write MIP level {level} ({out.geterror() or oiio.geterror()})")
+        if not out.close():
+            raise OutputError(f"{path}: write failed on close ({out.geterror()})")
+        del out  # the EXR library finishes the file when the writer goes
+
+
+def read_chain_levels(path: str) -> list:
+    """Every MIP level of an EXR as (h, w, c) float32, finest first (OpenImageIO)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"{path}: cannot read image ({oiio.geterror()})")
+    levels = []
+    try:
+        while inp.seek_subimage(0, len(levels)):
+            levels.append(np.asarray(inp.read_image("float"), dtype=np.float32))
+    finally:
+        inp.close()
+    return levels
+
+
 def resize(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
     """OpenImageIO resize (its default filter) of (h, w, c) pixels to height x width."""
     import OpenImageIO as oiio

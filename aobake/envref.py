@@ -278,9 +278,10 @@ DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of se
 
 def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
                 reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
-                report_path: str | None = None, threads: int = 0) -> dict:
-    """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure)
-    and, with `reference`, LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON.
+                report_path: str | None = None, threads: int = 0, chain_path: str | None = None) -> dict:
+    """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure),
+    with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
+    `chain_path` the prefiltered chain as a MIP-mapped EXR (envmap.write_chain).
 
     Everything is read and computed before the first file is written, so bad input leaves no output.
     Returns {'files': {...}, 'report': dict or None}.
@@ -292,13 +293,16 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
         _check_suffix(png, ".png")
     if report_path:
         _check_suffix(report_path, ".json")
+    if chain_path:
+        _check_suffix(chain_path, ".exr")
     stem = os.path.splitext(out_exr)[0]
     files = {"lit_exr": out_exr}
     if png:
         files["lit_png"] = png
     view = read_bake(ao_path, geometry=reference)
     env = load_env(env_path)
-    lit = shade(view.maps, prefilter(env), view.weighting)
+    chain = prefilter(env)
+    lit = shade(view.maps, chain, view.weighting)
     report = ref = None
     if reference:
         ref = view_reference(view, env, samples, max_texels or None, threads)
@@ -310,6 +314,11 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
         files["reference_exr"] = f"{stem}_reference.exr"
         files["report_json"] = report_path or f"{stem}_error.json"
     _write_shade_outputs(files, lit, ref, report, exposure)
+    if chain_path:
+        from .envmap import write_chain
+
+        write_chain(chain_path, chain)
+        files["env_mips"] = chain_path
     return {"files": files, "report": report}
 
 

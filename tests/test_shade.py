@@ -235,3 +235,19 @@ def test_shade_cli_bad_input_is_one_line_and_leaves_nothing(sphere_bake, tmp_pat
     assert sorted(os.listdir(lone)) == ["sf_ao.exr", "sf_manifest.json"]
     r = runner.invoke(main, ["shade", result.files["ao_exr"], "--env", env, "-o", str(tmp_path / "no" / "lit.exr")])
     assert r.exit_code == 2 and "does not exist" in r.output
+
+
+def test_shade_cli_saves_the_chain_as_a_mipmapped_exr(sphere_bake, tmp_path):
+    """Levels 0..log2(W/64) are the chain bit for bit; OpenEXR's MIPMAP_LEVELS mode goes on to 1 x 1."""
+    result, _ = sphere_bake
+    sky = env_pixels(64, lambda d: (1.2 + d[..., 1:2]) * [1.0, 0.9, 0.7])
+    env = write_env(tmp_path / "sky.exr", sky)
+    mips = str(tmp_path / "sky_mips.exr")
+    r = CliRunner().invoke(main, ["shade", result.files["ao_exr"], "--env", env, "-o", str(tmp_path / "lit.exr"),
+                                  "--save-env-mips", mips, "-q"])
+    assert r.exit_code == 0, r.output
+    levels = em.read_chain_levels(mips)
+    chain = em.prefilter(em.load_env(env))
+    assert [lvl.shape[:2] for lvl in levels] == [(max(64 >> k, 1), 128 >> k) for k in range(8)]
+    for got, want in zip(levels, chain.levels):
+        np.testing.assert_array_equal(got, want)
