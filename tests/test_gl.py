@@ -368,6 +368,39 @@ def test_seed_rotates_the_lights():
     assert a != b
 
 
+# --- the shadow band on a real mesh ------------------------------------------------------------
+
+
+def test_shadow_band_bounds_the_shadow_map_error_on_spot():
+    """shadow_band (Embree, displaced rays) against the shadow map's actual error at every
+    texel point of spot: |F_GL - F_L| <= band, with F_L traced exactly for the same lights."""
+    from conftest import asset
+
+    from aobake.gl.bake import shadow_band
+    from aobake.mesh import load_meshes
+    from aobake.raster import rasterize
+    from aobake.trace import OcclusionScene, ray_origins
+    from aobake.unwrap import make_atlas
+
+    mesh = load_meshes([asset("meshes", "spot.obj")])
+    texels = rasterize(mesh, make_atlas(mesh, "auto", 64), 64)
+    s = BakeSettings(resolution=64, lights=64, shadow_resolution=512)
+    frame = point_frame(mesh, texels)
+    d = light_directions(s.lights, s.seed)
+    total, _ = weight_sums(frame.normal, d, s.weighting)
+    accum, _ = accumulate(mesh, frame, d, s)
+    scene = OcclusionScene(mesh)
+    origins = ray_origins(scene, mesh, texels)
+    w = light_weights(frame.normal, d, s.weighting)
+    rays = np.broadcast_to(d[None].astype(np.float32), (len(texels), len(d), 3)).reshape(-1, 3)
+    clear = scene.unoccluded(np.repeat(origins, len(d), axis=0), np.ascontiguousarray(rays), math.inf)
+    F_L = (w * clear.reshape(len(texels), len(d))).sum(1) / w.sum(1)
+    b = shadow_band(mesh, texels, s)
+    err = np.abs(accum[:, 3] / total - F_L)
+    assert np.all(err <= b + rounding(s.lights))
+    assert err.max() > 0 and b.max() > 0  # the shadow map does err somewhere at 512²
+
+
 # --- RT against GL, with thresholds derived from the two estimators --------------------------------
 
 

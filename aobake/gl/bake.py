@@ -43,6 +43,8 @@ SYNC_EVERY = 32  # lights between ctx.finish(): bounds queued work and keeps the
 DEPTH_ULPS = 8 * 2.0**-24  # 24-bit depth quantization plus float32 rounding of dot products
 SUBPIXEL = 2.0**-8  # GL_SUBPIXEL_BITS = 8: snapping moves a vertex by at most sqrt(2) / 512 texel
 SPHERE_MARGIN = 1.001  # the fitted view keeps the bounding sphere's rim off the clip planes
+BAND_RAYS_PER_CHUNK = 1 << 20  # shadow_band: rays per Embree call
+BAND_OFFSETS = 8  # shadow_band: displaced rays per light, evenly round the farthest tap's circle
 
 
 @dataclass(frozen=True)
@@ -257,7 +259,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
     if progress is not None:
         progress.start("gl", L * acc.n, unit="point-lights")
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()  # CPU time counts llvmpipe's threads too
         since_sync = 0
         for s in range(0, L, acc.batch):
             e = min(s + acc.batch, L)
@@ -269,6 +271,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
                     progress.advance(since_sync * acc.n)
                 since_sync = 0
         lights_seconds = time.perf_counter() - t0
+        lights_cpu = time.process_time() - c0
         sums = acc.read()
         read_seconds = time.perf_counter() - t0 - lights_seconds
     finally:
@@ -278,7 +281,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
     info = {"renderer": ctx.info.get("GL_RENDERER"), "gl_version": ctx.info.get("GL_VERSION"),
             "setup_seconds": round(t0 - t_setup, 4), "light_seconds": round(lights_seconds, 4),
             "read_seconds": round(read_seconds, 4), "seconds_per_light": round(lights_seconds / max(1, L), 6),
-            "batch": acc.batch, "tiles": len(acc.tiles)}
+            "cpu_seconds_per_light": round(lights_cpu / max(1, L), 6), "batch": acc.batch, "tiles": len(acc.tiles)}
     return sums, info
 
 
@@ -288,7 +291,8 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
     The sums are rescaled to Kish's effective sample count n_eff = (sum w)^2 / sum w^2, so that
     reduce_to_maps's binomial standard error sqrt(F (1 - F) / (n_eff - 1)) is that of L
     independent lights with these weights: an upper estimate for a Fibonacci set, whose
-    quadrature error falls faster than 1/sqrt(L). F = clear / total is unchanged.
+    quadrature error falls faster than 1/sqrt(L) (seed to seed, about a third of it on the
+    shared spot at 128 lights). F = clear / total is unchanged.
     """
     n_eff = np.divide(total * total, total_sq, out=np.zeros_like(total), where=total_sq > 0)
     scale = np.divide(n_eff, total, out=np.zeros_like(total), where=total > 0)
@@ -309,12 +313,12 @@ def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=
     directions = light_directions(settings.lights, settings.seed)
     frame = point_frame(mesh, texels)
     total, total_sq = weight_sums(frame.normal, directions, settings.weighting)
-    t_cpu = time.perf_counter() - t0
+    t_prepare = time.perf_counter() - t0
     accum, info = accumulate(mesh, frame, directions, settings, progress)
     maps = reduce_to_maps(texels.texel, point_sums(accum, total, total_sq, texels.normal), settings.resolution)
     info = {"method": "gl", "lights": settings.lights, "shadow_resolution": settings.shadow_resolution,
             "accum": settings.accum, "pcf": settings.pcf, "weighting": settings.weighting,
-            "points": len(texels), "cpu_seconds": round(t_cpu, 4), **info,
+            "points": len(texels), "prepare_seconds": round(t_prepare, 4), **info,
             "seconds": round(time.perf_counter() - t0, 4)}
     if progress is not None:
         progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
@@ -325,9 +329,6 @@ def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=
 def _shader(name: str) -> str:
     return resources.files("aobake.gl").joinpath("shaders", name).read_text(encoding="utf-8")
 
-
-BAND_RAYS_PER_CHUNK = 1 << 20
-BAND_OFFSETS = 8  # displaced rays per light, evenly round a circle of radius delta
 
 
 def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarray:
