@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import __version__
-from .config import BakeSettings
+from .config import BakeSettings, estimated_bytes
 from .dilate import dilate
 from .errors import ConfigError, OutputError
 from .images import write_exr, write_png16
@@ -22,7 +22,6 @@ from .unwrap import Atlas, UnwrapOptions, make_atlas
 log = logging.getLogger("aobake")
 
 AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
-BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes, measured order
 
 
 @dataclass
@@ -54,8 +53,7 @@ def atlas_cache(settings: BakeSettings):
 
 def check_memory(settings: BakeSettings) -> None:
     """Refuse, before allocating, a resolution that cannot fit in this machine's memory."""
-    fine = settings.resolution * settings.supersample
-    need = fine * fine * BYTES_PER_FINE_TEXEL
+    need = estimated_bytes(settings.resolution, settings.supersample)
     try:
         have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
