@@ -1,0 +1,118 @@
+"""What skipping saves, measured: uncovered texels, unoccludable parts, the bent normal, and
+per-vertex against texture bakes.
+
+    .venv/bin/python scripts/bench_skips.py [--samples 128] [--out build/bench]
+
+1. Texels outside charts are never traced: rays of the bake against rays for every texel.
+2. A convex part with nothing within max distance gets F = 1 with no rays: trace seconds with
+   the skip (pipeline.trace_points) against tracing every point (trace.trace).
+3. --no-bent-normal: trace seconds with and without the direction sums.
+4. Per-vertex against texture bakes: F RMSE at random surface points (reference: 8192 rays
+   there) of barycentric-interpolated vertex F and of the bilinear texture lookup, with the
+   cost of each bake, for a dense mesh (bunny) and a coarse one (spot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from aobake.config import BakeSettings  # noqa: E402
+from aobake.mesh import from_arrays, load_meshes  # noqa: E402
+from aobake.pipeline import bake, trace_points  # noqa: E402
+from aobake.preview import bilinear  # noqa: E402
+from aobake.raster import _surface_points  # noqa: E402
+from aobake.scenes import combine, icosphere, quad  # noqa: E402
+from aobake.trace import trace  # noqa: E402
+
+MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def uncovered_texels(samples: int) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        r = bake([os.path.join(MESH_DIR, "stanford-bunny.obj")], out, BakeSettings(resolution=512, samples=samples,
+                                                                                 quiet=True))
+    covered = r.manifest["counts"]["texels_covered"]
+    return {"texels": 512 * 512, "covered": covered, "rays": r.manifest["counts"]["rays"],
+            "rays_if_every_texel": 512 * 512 * samples, "saved_fraction": 1 - covered / (512 * 512)}
+
+
+def unoccludable_parts(samples: int) -> dict:
+    sphere = icosphere([0, 0, 0], 1.0, 4)
+    floor = quad([-3, -3, -2.0], [6, 0, 0], [0, 6, 0], 8)[:2]  # 1 unit below the sphere
+    mesh = from_arrays(*combine(sphere, floor))
+    settings = BakeSettings(resolution=512, samples=samples, max_distance=0.5)
+    with tempfile.TemporaryDirectory() as out:
+        r = bake([], out, settings.replace(quiet=True), mesh=mesh)
+    texels = r.texels
+    (_, stats, skipped), with_skip = timed(lambda: trace_points(mesh, texels, settings))
+    (_, full_stats), without = timed(lambda: trace(mesh, texels, settings))
+    return {"points": len(texels), "skipped": skipped, "rays_with_skip": stats.rays, "rays_without": full_stats.rays,
+            "seconds_with_skip": with_skip, "seconds_without": without}
+
+
+def bent_normal_cost(samples: int) -> dict:
+    mesh = load_meshes([os.path.join(MESH_DIR, "stanford-bunny.obj")])
+    with tempfile.TemporaryDirectory() as out:
+        texels = bake([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
+    s = BakeSettings(resolution=512, samples=samples)
+    _, with_b = timed(lambda: trace(mesh, texels, s))
+    _, without_b = timed(lambda: trace(mesh, texels, s.replace(bent_normal=False)))
+    return {"seconds_with_B": with_b, "seconds_without_B": without_b, "saved_fraction": 1 - without_b / with_b}
+
+
+def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
+    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    rng = np.random.default_rng(7)
+    face = rng.integers(0, len(mesh.faces), 2000)
+    bary = rng.dirichlet([1, 1, 1], 2000)
+    pts = _surface_points(mesh, None, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
+    ref, _ = trace(mesh, pts, BakeSettings(samples=8192, seed=4242))
+    F_ref = ref.clear / ref.total
+    with tempfile.TemporaryDirectory() as out:
+        vert, t_vert = timed(lambda: bake([], out, BakeSettings(per_vertex=True, samples=samples, quiet=True),
+                                          mesh=mesh))
+        tex, t_tex = timed(lambda: bake([], out, BakeSettings(resolution=resolution, samples=samples, quiet=True,
+                                                              name="tex"), mesh=mesh))
+    F_vert = np.einsum("nk,nk->n", bary, vert.vertex_F[mesh.faces[face]])
+    uv = np.einsum("nk,nkd->nd", bary, tex.atlas.uv[tex.atlas.faces[face]])
+    F_tex = bilinear(tex.maps.F, uv)
+    return {"mesh": name, "triangles": int(len(mesh.faces)), "samples": samples, "resolution": resolution,
+            "per_vertex": {"seconds": t_vert, "rays": vert.manifest["counts"]["rays"],
+                           "F_rmse": float(np.sqrt(np.mean((F_vert - F_ref) ** 2)))},
+            "texture": {"seconds": t_tex, "rays": tex.manifest["counts"]["rays"],
+                        "F_rmse": float(np.sqrt(np.mean((F_tex - F_ref) ** 2)))}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--out", default=os.path.join("build", "bench"))
+    args = ap.parse_args()
+    report = {"uncovered_texels": uncovered_texels(args.samples),
+              "unoccludable_parts": unoccludable_parts(args.samples),
+              "bent_normal": bent_normal_cost(args.samples),
+              "per_vertex_vs_texture": [per_vertex_vs_texture(m, args.samples, r)
+                                        for m, r in (("stanford-bunny.obj", 512), ("spot.obj", 512))]}
+    print(json.dumps(report, indent=1))
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "skips.json"), "w") as f:
+        json.dump(report, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
