@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 ASSETS  := ../shared/assets
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-all lint assets clean
+.PHONY: help install demo test test-all lint assets compare bench bench-quick clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -33,6 +33,15 @@ lint: $(STAMP) ## ruff
 
 assets: $(STAMP) ## bake configs/*.toml into build/ (only what changed; see configs/examples.toml)
 	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build
+
+compare: $(STAMP) ## RT vs GL agreement on the demo scene, spot and fandisk (thresholds derived in README)
+	$(PY) scripts/ci_compare.py --out build/compare
+
+bench: $(STAMP) ## run time against error (scripts/bench_time_error.py): table, JSON and plot in build/bench
+	$(PY) scripts/bench_time_error.py --out build/bench
+
+bench-quick: $(STAMP) ## the same at 512² with fewer counts (under 5 minutes)
+	$(PY) scripts/bench_time_error.py --quick --out build/bench-quick
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf build .pytest_cache
