@@ -82,28 +82,32 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
 def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_run: bool = False,
               progress=None, echo=print) -> list[Row]:
     """Bake every asset that is not up to date; one failure never stops the others."""
-    rows = []
-    for asset in assets:
-        t0 = time.perf_counter()
-        try:
-            hashes = input_hashes(asset)
-            key = build_key(asset, hashes)
-            reason = "forced" if force else why_rebuild(asset, build, key, hashes)
-            if reason is None:
-                rows.append(Row(asset.name, "up to date", time.perf_counter() - t0, _old_f_mean(build, asset)))
-                continue
-            if dry_run:
-                rows.append(Row(asset.name, "would bake", 0.0, None, reason))
-                echo(f"{asset.name}: would bake ({reason})")
-                continue
-            echo(f"{asset.name}: baking ({reason})")
-            result = bake_asset(asset, build, key, progress)
-            f = result.manifest.get("F") or {}
-            rows.append(Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason))
-        except AobakeError as exc:
-            rows.append(Row(asset.name, "failed", time.perf_counter() - t0, None, str(exc)))
-            echo(f"{asset.name}: failed: {exc}")
-    return rows
+    return [process_asset(asset, build, force, dry_run, progress, echo) for asset in assets]
+
+
+def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: bool = False,
+                  progress=None, echo=print) -> Row:
+    """One asset of a batch: check its build key, bake it when needed; a failure is a row.
+
+    A plain function of picklable arguments, so aobake.distributed runs it on Dask workers.
+    """
+    t0 = time.perf_counter()
+    try:
+        hashes = input_hashes(asset)
+        key = build_key(asset, hashes)
+        reason = "forced" if force else why_rebuild(asset, build, key, hashes)
+        if reason is None:
+            return Row(asset.name, "up to date", time.perf_counter() - t0, _old_f_mean(build, asset))
+        if dry_run:
+            echo(f"{asset.name}: would bake ({reason})")
+            return Row(asset.name, "would bake", 0.0, None, reason)
+        echo(f"{asset.name}: baking ({reason})")
+        result = bake_asset(asset, build, key, progress)
+        f = result.manifest.get("F") or {}
+        return Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason)
+    except AobakeError as exc:
+        echo(f"{asset.name}: failed: {exc}")
+        return Row(asset.name, "failed", time.perf_counter() - t0, None, str(exc))
 
 
 def bake_asset(asset: AssetConfig, build: str, key: str, progress=None):
