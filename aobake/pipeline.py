@@ -64,11 +64,12 @@ def check_memory(settings: BakeSettings) -> None:
 
 
 def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None,
-         manifest_extra: dict | None = None) -> BakeResult:
+         manifest_extra: dict | None = None, trace_fn=None) -> BakeResult:
     """Bake F and B for the scene formed by `inputs` (mesh files) into `outdir`.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `manifest_extra` is merged into the manifest (batch builds record their build key).
+    `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices).
     """
     if settings.per_vertex:
@@ -98,7 +99,7 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
         maps, trace_info = gl_maps, gl_info
     else:
         t = time.perf_counter()
-        maps, trace_info = compute_maps(mesh, texels, settings, progress)
+        maps, trace_info = compute_maps(mesh, texels, settings, progress, trace_fn)
         seconds["trace"] = time.perf_counter() - t
         t = time.perf_counter()
         maps = dilate(maps, settings.padding)
@@ -164,12 +165,12 @@ def bake_vertices(inputs, outdir: str, settings: BakeSettings, progress=None, me
     return BakeResult(mesh, None, points, None, files, manifest, vertex_F=F, vertex_B=B)
 
 
-def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
+def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None, trace_fn=None):
     """Ray-trace the texels into Maps; returns (maps, trace info for the manifest).
 
     Points on faces that nothing can occlude (aobake.skip) get F = 1, B = n without rays.
     """
-    sums, stats, skipped = trace_points(mesh, texels, settings, progress)
+    sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn)
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
@@ -179,13 +180,17 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=No
     return maps, info
 
 
-def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None):
+def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=None, trace_fn=None):
     """PointSums for every texel point, tracing only those an occluder could reach.
 
+    trace_fn : callable like trace.trace(mesh, texels, settings, progress) -> (PointSums,
+        TraceStats), or None for trace.trace itself.
     Returns (sums, TraceStats, number of points skipped).
     """
     from .skip import unoccludable_faces
     from .trace import trace
+
+    trace = trace_fn or trace
 
     free = unoccludable_faces(mesh, settings.max_distance)[texels.face]
     if not free.any():
