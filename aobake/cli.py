@@ -171,16 +171,45 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
     return (list(meshes) or list(asset.inputs)), settings
 
 
+def cluster_options(func):
+    """--scheduler and --cluster: run on Dask (the optional extra; imported only when given)."""
+    func = click.option("--cluster", default=None, metavar="local:N",
+                        help="Start a local Dask cluster of N worker processes for this run.")(func)
+    return click.option("--scheduler", default=None, metavar="ADDRESS",
+                        help="A running Dask scheduler (tcp://host:8786) whose workers do the work; "
+                             "they must see the same input, output (and cache) folders.")(func)
+
+
+def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -> bool:
+    """Whether the run goes to Dask; bad combinations are UserErrors (before any cluster starts)."""
+    if scheduler is not None and cluster is not None:
+        raise UserError("give --scheduler ADDRESS or --cluster local:N, not both")
+    distributed = scheduler is not None or cluster is not None
+    if tiled and tiles is not None and not distributed:
+        raise UserError("--tiles N traces tiles on a Dask cluster: give --scheduler ADDRESS or --cluster local:N too")
+    if tiled and distributed and tiles is None:
+        raise UserError("--scheduler/--cluster split one bake into tiles: give --tiles N too")
+    if cluster is not None:
+        from .distributed import parse_cluster
+
+        parse_cluster(cluster)
+    return distributed
+
+
 @main.command()
 @click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
               help="Output folder (created if missing).")
 @click.option("--config", "-c", type=click.Path(dir_okay=False),
               help="A TOML config with one asset (see configs/default.toml); options given here override it.")
+@click.option("--tiles", type=click.IntRange(1, 1 << 20), default=None,
+              help="Split the texels into N tiles traced by Dask workers (with --scheduler or --cluster); "
+                   "the maps are bit-identical to an untiled bake's.")
+@cluster_options
 @bake_options
 @click.pass_context
 @report_errors
-def bake(ctx, meshes, outdir, config, **opts):
+def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
     """Bake F and B for MESH... (OBJ, PLY, STL, OFF, glTF/GLB) into OUTDIR.
 
     Several meshes form one scene: they all occlude each other and are baked into one atlas.
@@ -191,8 +220,16 @@ def bake(ctx, meshes, outdir, config, **opts):
     from .progress import Progress
 
     _setup_logging(opts["quiet"])
+    distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
-    result = run_bake(meshes, outdir, settings, Progress(enabled=None if not settings.quiet else False))
+    progress = Progress(enabled=None if not settings.quiet else False)
+    if distributed:
+        from .distributed import bake_tiled, connect
+
+        with connect(scheduler, cluster) as client:
+            result = bake_tiled(client, meshes, outdir, settings, tiles, progress)
+    else:
+        result = run_bake(meshes, outdir, settings, progress)
     _report(result, settings.quiet)
     if result.gl_maps is not None:
         from .compare import compare_maps, format_table
@@ -253,26 +290,36 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
 @click.option("--force", is_flag=True, help="Bake every asset, up to date or not.")
 @click.option("--dry-run", is_flag=True, help="Only say what would be baked and why.")
 @click.option("--quiet", "-q", is_flag=True, help="Only the summary table.")
+@cluster_options
 @report_errors
-def batch(configs, build, force, dry_run, quiet):
+def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
     """Bake every asset of the TOML CONFIG files into BUILD, skipping those that are up to date.
 
     An asset is up to date when the hash of its inputs' bytes, its effective settings and the
     aobake version equals the one in its manifest and all its outputs exist; its mesh is then
     not even loaded. Files whose bytes do not change are not rewritten. A failing asset does not
-    stop the others; the exit code is 1 when any failed.
+    stop the others; the exit code is 1 when any failed. With --scheduler or --cluster each
+    asset is a Dask task, baked by a worker into the shared BUILD folder.
     """
     from .batch import format_summary, run_batch
     from .config import load_config
 
     _setup_logging(quiet)
+    distributed = check_cluster_options(scheduler, cluster)
     assets = [a for path in configs for a in load_config(path)]
     names = [a.name for a in assets]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise UserError(f"asset names must be unique across configs: {', '.join(dupes)}")
     echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
-    rows = run_batch(assets, build, force=force, dry_run=dry_run, echo=echo)
+    if distributed:
+        from .distributed import connect
+        from .distributed import run_batch as run_dask_batch
+
+        with connect(scheduler, cluster) as client:
+            rows = run_dask_batch(client, assets, build, force=force, dry_run=dry_run, echo=echo)
+    else:
+        rows = run_batch(assets, build, force=force, dry_run=dry_run, echo=echo)
     click.echo(format_summary(rows))
     sys.exit(1 if any(r.status == "failed" for r in rows) else 0)
 

@@ -1,0 +1,336 @@
+"""The same work as Dask tasks: batch assets on workers, and tiled bakes whose texels are traced
+by many workers.  [edge: dask.distributed, the optional extra `aobake[distributed]`]
+
+Imported only when a command is given --scheduler or --cluster. dask itself is imported inside
+the functions that need it, so a missing install is a BackendUnavailable naming the extra.
+
+Two kinds of task, both plain functions of picklable arguments:
+
+* `batch.process_asset`: one asset of a batch, run as is on a worker. The worker checks the
+  build key against the manifest in the shared build folder (up-to-date assets are skipped
+  there, without loading the mesh) and writes its outputs atomically (aobake.atomic).
+* `trace_tile`: a contiguous range of one bake's traced points. The mesh is sent once (one
+  task's result, fetched once by each worker that needs it), each tile's points once; each
+  worker process builds the Embree scene once per mesh (cached by a content hash of the
+  geometry) however many tiles it traces. A point's rays
+  depend only on (seed, pixel, sample index) and its adaptive rounds on its own counts, so the
+  merged sums, and so the maps, equal the single-machine bake's bit for bit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+import time
+import uuid
+from collections import Counter, OrderedDict
+
+import numpy as np
+
+from .errors import BackendUnavailable, ConfigError
+from .maps import PointSums
+from .trace import OcclusionScene, TraceStats
+
+log = logging.getLogger("aobake")
+
+INSTALL_HINT = "pip install 'aobake[distributed]' (make install does)"
+SCENE_CACHE_SIZE = 2  # Embree scenes kept per worker process: a batch of tiled bakes rarely interleaves more
+
+
+# --- connecting ---------------------------------------------------------------------------------
+
+def parse_cluster(spec: str) -> int:
+    """Worker count of a `local:N` cluster spec (N >= 1); anything else raises ConfigError."""
+    kind, _, count = str(spec).partition(":")
+    if kind != "local" or not count.isdigit() or int(count) < 1:
+        raise ConfigError(f"--cluster {spec!r}: expected local:N, N worker processes (for example local:4)")
+    return int(count)
+
+
+def _distributed():
+    """The dask.distributed module, or BackendUnavailable with the install hint."""
+    try:
+        import distributed
+    except ImportError as exc:
+        raise BackendUnavailable(f"dask.distributed is not installed ({exc}); {INSTALL_HINT}") from None
+    return distributed
+
+
+@contextlib.contextmanager
+def connect(scheduler: str | None = None, cluster: str | None = None):
+    """Yield a dask Client: of the running scheduler at `scheduler` (tcp://host:8786), or of a
+    LocalCluster started for `cluster` ('local:N': N worker processes) and closed afterwards.
+
+    Local workers get one Dask thread each: a tile's trace threads itself (trace_tile gives each
+    task its share of the host's cores), and separate processes sidestep the GIL held between
+    Embree calls.
+    """
+    if (scheduler is None) == (cluster is None):
+        raise ConfigError("give a scheduler address or a local:N cluster, one of them")
+    n = parse_cluster(cluster) if cluster is not None else 0
+    dd = _distributed()
+    if scheduler is not None:
+        try:
+            client = dd.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise BackendUnavailable(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        with client:
+            yield client
+        return
+    # silence the workers' logs: their failures reach the client as task errors, and a loaded
+    # machine makes them log heartbeat errors while the cluster shuts down
+    with dd.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.CRITICAL) as local, dd.Client(local) as client:
+        yield client
+
+
+def host_slots(client) -> dict[str, int]:
+    """Dask threads per worker host: the tasks that may trace at the same time on that machine."""
+    slots = Counter()
+    for w in client.scheduler_info(n_workers=-1)["workers"].values():
+        slots[w["host"]] += int(w["nthreads"])
+    return dict(slots)
+
+
+# --- batch --------------------------------------------------------------------------------------
+
+def run_batch(client, assets, build: str, force: bool = False, dry_run: bool = False, echo=print) -> list:
+    """batch.run_batch with each asset a Dask task; rows in the order of `assets`.
+
+    A task that raises (beyond the AobakeErrors process_asset turns into rows) or whose workers
+    keep dying becomes a failed row too: one asset never stops the others.
+    """
+    from .batch import Row
+
+    build = os.path.abspath(build)  # workers may run in another folder; the build folder is shared
+    token = uuid.uuid4().hex[:8]
+    slots = host_slots(client)
+    futures = [client.submit(batch_asset, a, build, force, dry_run, slots, pure=False,
+                             key=f"aobake-asset-{a.name}-{token}") for a in assets]
+    index = {f.key: i for i, f in enumerate(futures)}
+    rows = [None] * len(assets)
+    dd = _distributed()
+    try:
+        for future in dd.as_completed(futures):
+            i = index[future.key]
+            rows[i] = _row_of(future, assets[i], Row)
+            echo(_describe(rows[i]))
+    finally:
+        client.cancel(futures)  # on Ctrl-C, drop the queued assets too
+    return rows
+
+
+def batch_asset(asset, build: str, force: bool, dry_run: bool, slots: dict[str, int]):
+    """batch.process_asset on a worker; an asset left to all cores (threads = 0) gets this
+    task's share of them instead (threads are speed-only: the build key does not change)."""
+    import dataclasses
+
+    from .batch import process_asset
+
+    if asset.settings.threads == 0:
+        asset = dataclasses.replace(asset, settings=asset.settings.replace(threads=task_threads(slots)))
+    return process_asset(asset, build, force, dry_run, None, _quiet)
+
+
+def _row_of(future, asset, Row):
+    """The task's row, or a failed row saying what went wrong with the task."""
+    if future.status == "finished":
+        return future.result()
+    if future.status != "error":
+        return Row(asset.name, "failed", 0.0, None, f"task {future.status}")
+    exc = future.exception()
+    return Row(asset.name, "failed", 0.0, None, f"on a worker: {type(exc).__name__}: {exc}")
+
+
+def _describe(row) -> str:
+    if row.status == "failed":
+        return f"{row.asset}: failed: {row.reason}"
+    why = f" ({row.reason})" if row.reason else ""
+    return f"{row.asset}: {row.status}{why}, {row.seconds:.2f} s on a worker"
+
+
+def _quiet(message: str) -> None:
+    """Workers' echo: their messages would go to worker logs; the client reports each row."""
+
+
+# --- tiled bakes: the client side ---------------------------------------------------------------
+
+def bake_tiled(client, inputs, outdir: str, settings, tiles: int, progress=None, mesh=None,
+               manifest_extra: dict | None = None):
+    """pipeline.bake with the ray tracing split into `tiles` Dask tasks; returns its BakeResult.
+
+    Everything else (load, unwrap, rasterize, the unoccludable-part skip, reduction, dilation,
+    writing) runs here, as in a single-machine bake. The manifest gains a 'distributed' entry:
+    tiles, workers, scenes built and per-tile timings.
+    """
+    from .pipeline import bake
+
+    if settings.per_vertex:
+        raise ConfigError("--tiles splits texel maps; per-vertex bakes are not tiled")
+    if settings.method == "gl":
+        raise ConfigError("--tiles splits the ray-traced bake; --method gl traces nothing")
+    tracer = TiledTracer(client, tiles)
+    extra = dict(manifest_extra or {}, distributed=tracer.info)  # filled in by the trace, before writing
+    return bake(inputs, outdir, settings, progress, mesh=mesh, manifest_extra=extra, trace_fn=tracer)
+
+
+def tile_bounds(n: int, tiles: int) -> list[tuple[int, int]]:
+    """Up to `tiles` contiguous, non-empty (start, stop) ranges covering 0..n, sizes within one.
+
+    Contiguous ranges of the pixel-ordered points are bands of the atlas: neighbouring texels
+    trace neighbouring rays, which keeps Embree's traversal coherent.
+    """
+    edges = np.linspace(0, n, min(tiles, n) + 1).round().astype(np.int64)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+class TiledTracer:
+    """A replacement for trace.trace (pipeline's `trace_fn`) that traces tiles on Dask workers.
+
+    info : dict
+        Filled by each call: tiles, workers, scenes built, per-tile records (for the manifest).
+    """
+
+    def __init__(self, client, tiles: int):
+        if tiles < 1:
+            raise ConfigError(f"--tiles must be at least 1, got {tiles}")
+        self.client, self.tiles, self.info = client, tiles, {}
+
+    def __call__(self, mesh, texels, settings, progress=None):
+        """(PointSums, TraceStats) of every point of `texels`, as trace.trace returns them."""
+        n = len(texels)
+        clear = np.zeros(n, dtype=np.int64)
+        total = np.zeros(n, dtype=np.int64)
+        direction = np.zeros((n, 3), dtype=np.float64)
+        t0 = time.perf_counter()
+        records = self._run(mesh, texels, settings, progress, clear, total, direction) if n else []
+        seconds = time.perf_counter() - t0
+        threads = {r["worker"]: r["threads"] for r in records}
+        self.info.clear()
+        self.info.update({"tiles": len(records), "workers": len(threads),
+                          "scenes_built": sum(r["scene_built"] for r in records),
+                          "tile_records": records})
+        stats = TraceStats(int(total.sum()), seconds, float(sum(r["embree_seconds"] for r in records)),
+                           sum(threads.values()))
+        return PointSums(clear, total, direction, texels.normal), stats
+
+    def _run(self, mesh, texels, settings, progress, clear, total, direction) -> list[dict]:
+        """Submit the mesh once, each tile's points once, and one trace task per tile; write
+        each tile's sums into the arrays.
+
+        Inputs are results of `_hold` tasks, not client.scatter: Dask can recompute them from
+        the graph when a worker dies (scattered data lives only on workers, and the active
+        memory manager trims broadcast copies down to the workers still waiting on them). Each
+        worker fetches the mesh once, however many tiles it traces. The points are holds of
+        their own, spread over the workers, so that tiles go where their points are rather than
+        all to the one worker that holds the mesh.
+        """
+        dd = _distributed()
+        bounds = tile_bounds(len(texels), self.tiles)
+        key = mesh_key(mesh)
+        slots = host_slots(self.client)
+        token = uuid.uuid4().hex[:8]
+        submit = self.client.submit
+        mesh_f = submit(_hold, mesh, pure=False, key=f"aobake-mesh-{token}")
+        points = [submit(_hold, texels.subset(slice(a, b)), pure=False, key=f"aobake-points-{token}-{i}")
+                  for i, (a, b) in enumerate(bounds)]
+        futures = [submit(trace_tile, key, mesh_f, p, settings, slots, pure=False, key=f"aobake-tile-{token}-{i}")
+                   for i, p in enumerate(points)]
+        index = {f.key: i for i, f in enumerate(futures)}
+        records = [None] * len(bounds)
+        if progress is not None:
+            progress.start("trace", len(texels), unit="points")
+        try:
+            for future in dd.as_completed(futures):
+                i = index[future.key]
+                a, b = bounds[i]
+                out = _tile_result(future, dd)
+                clear[a:b], total[a:b], direction[a:b] = out.pop("clear"), out.pop("total"), out.pop("direction")
+                records[i] = dict(out, key=future.key, start=a, stop=b)
+                self.client.cancel([points[i]])  # traced: its points need not stay in a worker's memory
+                if progress is not None:
+                    progress.advance(b - a)
+        finally:
+            self.client.cancel(futures + points + [mesh_f])  # frees the workers' copies; on Ctrl-C, the queue
+        if progress is not None:
+            progress.finish()
+        return records
+
+
+def _tile_result(future, dd) -> dict:
+    """A tile's result; a tile that fails fails the bake (its maps would be wrong): an error of
+    the cluster (workers that kept dying, a cancelled task) is a BackendUnavailable, an error of
+    the tile's own code is raised as it is."""
+    from concurrent.futures import CancelledError
+
+    try:
+        return future.result()
+    except (dd.KilledWorker, CancelledError) as exc:
+        raise BackendUnavailable(f"tile {future.key}: the cluster could not trace it ({type(exc).__name__}: "
+                                 f"{exc})") from exc
+
+
+def _hold(value):
+    """A task whose result is its argument: data in the graph that Dask can recompute."""
+    return value
+
+
+def mesh_key(mesh) -> str:
+    """Content hash of what an Embree scene is built from (vertices and faces)."""
+    from .cache import content_key
+
+    return content_key("embree-scene", {"vertices": mesh.vertices, "faces": mesh.faces}, {})
+
+
+# --- tiled bakes: the worker side ---------------------------------------------------------------
+
+_SCENES: OrderedDict[str, OcclusionScene] = OrderedDict()  # per worker process, most recent last
+_SCENES_LOCK = threading.Lock()  # a worker with several threads builds a scene once, not once per thread
+SCENE_BUILDS: Counter = Counter()  # mesh key -> scenes built in this process (the tests read it)
+
+
+def worker_scene(key: str, mesh) -> tuple[OcclusionScene, bool]:
+    """This process's Embree scene of `mesh` (built on first use); and whether it was built now."""
+    with _SCENES_LOCK:
+        scene = _SCENES.get(key)
+        built = scene is None
+        if built:
+            scene = OcclusionScene(mesh)
+            SCENE_BUILDS[key] += 1
+            _SCENES[key] = scene
+            while len(_SCENES) > SCENE_CACHE_SIZE:
+                _SCENES.popitem(last=False)
+        _SCENES.move_to_end(key)
+        return scene, built
+
+
+def task_threads(slots: dict[str, int]) -> int:
+    """Trace threads for one task: this host's cores shared among the Dask threads on it, so
+    that tasks running side by side do not oversubscribe the cores."""
+    from distributed import get_worker
+    from distributed.comm import get_address_host
+
+    host = get_address_host(get_worker().address)
+    return max(1, (os.cpu_count() or 1) // max(1, slots.get(host, 1)))
+
+
+def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
+    """Trace the m points of one tile, `texels`, on this worker (scene by mesh `key`).
+
+    Returns a dict: clear (m,) int64, total (m,) int64, direction (m, 3) float64 (the
+    PointSums of the tile), and worker, threads, scene_built, seconds, embree_seconds, rays.
+    """
+    from distributed import get_worker
+
+    from .trace import trace
+
+    t0 = time.perf_counter()
+    scene, built = worker_scene(key, mesh)
+    threads = settings.threads or task_threads(slots)  # threads never change the result
+    sums, stats = trace(mesh, texels, settings.replace(threads=threads), scene=scene)
+    return {"clear": sums.clear, "total": sums.total, "direction": sums.direction,
+            "worker": get_worker().address, "threads": threads, "scene_built": built,
+            "seconds": round(time.perf_counter() - t0, 4), "embree_seconds": round(stats.embree_seconds, 4),
+            "rays": stats.rays}

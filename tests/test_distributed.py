@@ -1,0 +1,220 @@
+"""Scale-out on Dask: a LocalCluster of 2 worker processes bakes a batch, traces tiled bakes
+that equal the untiled ones bit for bit, and survives a worker killed mid-bake."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+distributed = pytest.importorskip("distributed")
+
+from test_batch import make_assets, mtimes  # noqa: E402  (after the skip: shared batch fixtures)
+
+from aobake import distributed as ad  # noqa: E402
+from aobake.batch import run_batch  # noqa: E402
+from aobake.cli import main  # noqa: E402
+from aobake.config import BakeSettings, load_config  # noqa: E402
+from aobake.mesh import from_arrays  # noqa: E402
+from aobake.pipeline import bake  # noqa: E402
+from aobake.scenes import combine, demo_scene, icosphere  # noqa: E402
+
+MAP_FILES = ("ao_exr", "stderr_exr", "F_png", "B_png")
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    """One LocalCluster for the module (start-up costs seconds). The workers inherit the
+    per-session atlas cache of conftest, set before they are spawned."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("AOBAKE_CACHE", str(tmp_path_factory.getbasetemp() / "aobake-cache"))
+        with ad.connect(cluster="local:2") as c:
+            c.wait_for_workers(2, timeout=60)
+            yield c
+
+
+def file_bytes(path: str) -> bytes:
+    """A file's bytes; in an EXR, the capDate header value (the write time, to the second,
+    which OpenImageIO stamps on every EXR) is blanked, so equal pixels mean equal bytes."""
+    data = bytearray(open(path, "rb").read())
+    tag = b"capDate\x00string\x00"
+    at = data.find(tag)
+    if path.endswith(".exr") and at >= 0:
+        start = at + len(tag) + 4
+        size = int.from_bytes(data[start - 4:start], "little")
+        data[start:start + size] = b"0" * size
+    return bytes(data)
+
+
+def assert_same_bake(a, b) -> None:
+    """Maps and written map files identical, bit for bit."""
+    for field in ("F", "B", "stderr", "coverage"):
+        assert np.array_equal(getattr(a.maps, field), getattr(b.maps, field)), field
+    for key in MAP_FILES:
+        assert file_bytes(a.files[key]) == file_bytes(b.files[key]), key
+
+
+def scene_with_a_free_ball() -> object:
+    """The demo scene and a ball far from it: with a short max distance, nothing can occlude the
+    ball, so the skip of pipeline.trace_points gives it F = 1 without rays."""
+    demo = demo_scene()
+    v, f = combine((demo.vertices, demo.faces), icosphere([0, 12, 0], 0.7, 2))
+    return from_arrays(v, f, name="demo+ball")
+
+
+def test_plain_commands_do_not_import_dask(tmp_path):
+    mesh = tmp_path / "ball.obj"
+    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(mesh)
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(f'resolution = 16\nsamples = 4\ninputs = ["{mesh}"]\n')
+    code = (
+        "import sys\nfrom aobake.cli import main\n"
+        f"for args in (['bake', {str(mesh)!r}, '-o', {str(tmp_path / 'o')!r}, '-r', '16', '-s', '4', '-q'],\n"
+        f"             ['batch', {str(cfg)!r}, '-o', {str(tmp_path / 'b')!r}, '-q']):\n"
+        "    try:\n        main(args)\n    except SystemExit as e:\n        assert not e.code, e.code\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))\n"
+    )
+    env = dict(os.environ, AOBAKE_CACHE=str(tmp_path / "cache"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tiles", "4"], "--scheduler ADDRESS or --cluster local:N too"),
+    (["--cluster", "local:2"], "give --tiles N too"),
+    (["--tiles", "4", "--cluster", "remote:2"], "expected local:N"),
+    (["--tiles", "4", "--cluster", "local:0"], "expected local:N"),
+    (["--tiles", "4", "--cluster", "local:2", "--scheduler", "tcp://x:1"], "not both"),
+])
+def test_bad_cluster_options_are_usage_errors(tmp_path, args, message):
+    r = CliRunner().invoke(main, ["bake", str(tmp_path / "m.obj"), "-o", str(tmp_path / "o")] + args)
+    assert r.exit_code == 2 and message in r.output, r.output
+
+
+def test_batch_of_three_assets_on_workers(client, tmp_path):
+    """Each asset is baked by a worker as a local batch would; a broken one is a failed row;
+    the second build finds every asset up to date on the workers and touches no file."""
+    cfg = make_assets(tmp_path, bad=True)
+    assets = load_config(cfg)
+    build = str(tmp_path / "build")
+    rows = ad.run_batch(client, assets, build, echo=lambda m: None)
+    assert [r.status for r in rows] == ["baked"] * 3 + ["failed"]
+    assert "non-finite" in rows[3].reason
+    local = str(tmp_path / "local")
+    run_batch(assets[:3], local, echo=lambda m: None)
+    for a in assets[:3]:
+        for name in ("ao.exr", "stderr.exr", "F.png", "B.png"):
+            f = f"{a.name}/{a.name}_{name}"
+            assert file_bytes(os.path.join(build, f)) == file_bytes(os.path.join(local, f)), f
+    before = mtimes(build)
+    rows = ad.run_batch(client, assets[:3], build, echo=lambda m: None)
+    assert [r.status for r in rows] == ["up to date"] * 3
+    assert mtimes(build) == before
+
+
+@pytest.mark.parametrize("settings", [
+    dict(resolution=64, samples=32, supersample=2),
+    dict(resolution=96, samples=64, target_error=0.04, min_samples=8, max_distance=3.0),
+], ids=["fixed-supersampled", "adaptive-with-skip"])
+def test_tiled_bake_equals_untiled_bit_for_bit(client, tmp_path, settings):
+    s = BakeSettings(quiet=True, name="t", seed=7, **settings)
+    mesh = scene_with_a_free_ball()
+    untiled = bake([], str(tmp_path / "untiled"), s, mesh=mesh)
+    tiled = ad.bake_tiled(client, [], str(tmp_path / "tiled"), s, 7, mesh=mesh)
+    assert_same_bake(untiled, tiled)
+    for key in ("rays", "points_skipped_unoccludable"):
+        assert tiled.manifest["trace"][key] == untiled.manifest["trace"][key], key
+    if "max_distance" in settings:
+        assert tiled.manifest["trace"]["points_skipped_unoccludable"] > 0
+        assert tiled.manifest["trace"]["adaptive"] == untiled.manifest["trace"]["adaptive"]
+    info = tiled.manifest["distributed"]
+    assert info["tiles"] == 7 and 1 <= info["workers"] <= 2
+
+
+def test_scene_built_once_per_worker_not_per_tile(client, tmp_path):
+    demo = demo_scene()
+    mesh = from_arrays(demo.vertices * 1.5, demo.faces, name="fresh")  # geometry no other test traces
+    s = BakeSettings(resolution=48, samples=16, quiet=True, name="s", padding=2)
+    result = ad.bake_tiled(client, [], str(tmp_path / "out"), s, 8, mesh=mesh)
+    info = result.manifest["distributed"]
+    assert info["tiles"] == 8
+    assert info["scenes_built"] == info["workers"]
+    key = ad.mesh_key(mesh)
+    builds = client.run(lambda k: __import__("aobake.distributed").distributed.SCENE_BUILDS[k], key)
+    assert sorted(builds.values()) in ([0, 1], [1, 1]) and sum(builds.values()) == info["workers"]
+
+
+def test_cli_tiled_bake_and_batch_through_a_scheduler(client, tmp_path):
+    mesh = tmp_path / "scene.obj"
+    demo = demo_scene()
+    trimesh.Trimesh(demo.vertices, demo.faces, process=False).export(mesh)
+    common = [str(mesh), "-r", "48", "-s", "16", "--padding", "2", "-q"]
+    r = CliRunner().invoke(main, ["bake", *common, "-o", str(tmp_path / "plain")])
+    assert r.exit_code == 0, r.output
+    address = client.scheduler.address
+    r = CliRunner().invoke(main, ["bake", *common, "-o", str(tmp_path / "tiled"), "--tiles", "3",
+                                  "--scheduler", address])
+    assert r.exit_code == 0, r.output
+    for name in ("scene_ao.exr", "scene_stderr.exr", "scene_F.png"):
+        assert file_bytes(str(tmp_path / "plain" / name)) == file_bytes(str(tmp_path / "tiled" / name)), name
+    manifest = json.load(open(tmp_path / "tiled" / "scene_manifest.json"))
+    assert manifest["distributed"]["tiles"] == 3
+    cfg = make_assets(tmp_path)
+    r = CliRunner().invoke(main, ["batch", str(cfg), "-o", str(tmp_path / "build"), "--scheduler", address, "-q"])
+    assert r.exit_code == 0, r.output
+    assert r.output.strip().splitlines()[-1] == "3 baked"
+
+
+def executing_tiles(client) -> dict[str, list[str]]:
+    """Tile tasks each worker is running right now."""
+    return client.run(lambda dask_worker: [str(ts.key) for ts in dask_worker.state.executing
+                                           if str(ts.key).startswith("aobake-tile-")])
+
+
+def test_worker_killed_mid_bake_reruns_its_tile_and_stays_exact(client, tmp_path):
+    """SIGKILL a worker while it traces a tile: the scheduler reruns the tile on a live worker,
+    the scattered mesh and points survive on the other worker, and the maps are still exact."""
+    s = BakeSettings(resolution=160, samples=96, quiet=True, name="k")
+    mesh = demo_scene()
+    untiled = bake([], str(tmp_path / "untiled"), s, mesh=mesh)
+    outcome = {}
+
+    def run():
+        try:
+            outcome["result"] = ad.bake_tiled(client, [], str(tmp_path / "tiled"), s, 6, mesh=mesh)
+        except BaseException as exc:  # re-raised below, in the test's thread
+            outcome["error"] = exc
+
+    pids = client.run(os.getpid)
+    thread = threading.Thread(target=run)
+    thread.start()
+    victim, running, deadline = None, [], time.monotonic() + 60
+    while victim is None and thread.is_alive() and time.monotonic() < deadline:
+        for address, keys in executing_tiles(client).items():
+            if keys:
+                victim, running = address, keys
+                break
+        else:
+            time.sleep(0.02)
+    assert victim is not None, "no tile was seen running"
+    os.kill(pids[victim], signal.SIGKILL)
+    thread.join(timeout=120)
+    assert not thread.is_alive()
+    if "error" in outcome:
+        raise outcome["error"]
+    tiled = outcome["result"]
+    assert_same_bake(untiled, tiled)
+    ran_on = {r["key"]: r["worker"] for r in tiled.manifest["distributed"]["tile_records"]}
+    assert all(ran_on[k] != victim for k in running)  # the killed worker's tile was traced again
+    assert victim not in client.scheduler_info(n_workers=-1)["workers"]
+    client.wait_for_workers(2, timeout=60)  # the nanny restarts it, for whatever runs next
