@@ -24,12 +24,16 @@ def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndar
         mtl = os.path.splitext(path)[0] + ".mtl"
         write_text(mtl, f"# written by aobake\nnewmtl aobake\nKd 1 1 1\nKa 1 1 1\nmap_Kd {texture}\n")
         out.write(f"mtllib {os.path.basename(mtl)}\nusemtl aobake\n")
-    np.savetxt(out, positions, fmt="v %.9g %.9g %.9g")
-    np.savetxt(out, uv, fmt="vt %.9g %.9g")
-    np.savetxt(out, normals, fmt="vn %.6g %.6g %.6g")
-    f = faces + 1
-    np.savetxt(out, np.repeat(f, 3, axis=1), fmt="f %d/%d/%d %d/%d/%d %d/%d/%d")
+    out.write(_rows("v %.9g %.9g %.9g\n", positions))
+    out.write(_rows("vt %.9g %.9g\n", uv))
+    out.write(_rows("vn %.6g %.6g %.6g\n", normals))
+    out.write(_rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(faces + 1, 3, axis=1)))
     write_text(path, out.getvalue())
+
+
+def _rows(fmt: str, values: np.ndarray) -> str:
+    """One formatted line per row: a single %-format of the whole array (np.savetxt loops in Python)."""
+    return (fmt * len(values)) % tuple(values.ravel().tolist())
 
 
 def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.ndarray,

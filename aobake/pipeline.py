@@ -248,12 +248,24 @@ def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: 
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
     ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
-    write_exr(files["ao_exr"], ao, AO_CHANNELS)
-    write_png16(files["F_png"], maps.F)
-    write_png16(files["B_png"], 0.5 + 0.5 * maps.B)
-    write_exr(files["stderr_exr"], maps.stderr, ("Y",))
-    write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS)
+    in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
+        lambda: write_exr(files["ao_exr"], ao, AO_CHANNELS),
+        lambda: write_png16(files["F_png"], maps.F),
+        lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B),
+        lambda: write_exr(files["stderr_exr"], maps.stderr, ("Y",)),
+        lambda: write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS),
+    ])
     return files
+
+
+def in_parallel(jobs) -> None:
+    """Run independent writes on a thread pool; the first error is raised after all finish."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        futures = [pool.submit(job) for job in jobs]
+    for future in futures:
+        future.result()
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -> dict:
@@ -264,10 +276,12 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -
     normals = mesh.normals[atlas.vmapping]
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
              "glb": os.path.join(outdir, f"{name}.glb")}
-    write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png))
     with open(f_png, "rb") as f:
         png = f.read()
-    write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png)
+    in_parallel([
+        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png)),
+        lambda: write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png),
+    ])
     return files
 
 

@@ -12,6 +12,7 @@ nearest one, so texels on chart borders sit on the surface rather than off it.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from .mesh import Mesh
 from .unwrap import Atlas
 
-CHUNK_CANDIDATES = 4_000_000  # bounds memory: candidate (texel, triangle) pairs per chunk
+CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs per chunk); feeds threads
 
 
 @dataclass(frozen=True)
@@ -74,28 +75,41 @@ class Texels:
 
 
 def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -> Texels:
-    """Conservatively rasterize every atlas triangle into texels with surface attributes."""
+    """Conservatively rasterize every atlas triangle into texels with surface attributes.
+
+    Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
+    chunk order, so the result does not depend on the thread count.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
     fine = resolution * supersample
     xy = _pixel_coords(atlas.uv, fine)
     best_dist = np.full(fine * fine, np.inf)
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))
-    for faces_idx, pix, dist, bary in _candidate_chunks(xy, atlas.faces, fine, conservative=True):
-        order = np.lexsort((faces_idx, dist, pix))
-        pix, dist, faces_idx, bary = pix[order], dist[order], faces_idx[order], bary[order]
-        first = np.ones(len(pix), dtype=bool)
-        first[1:] = pix[1:] != pix[:-1]
-        pix, dist, faces_idx, bary = pix[first], dist[first], faces_idx[first], bary[first]
-        better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
-        pix = pix[better]
-        best_dist[pix] = dist[better]
-        best_face[pix] = faces_idx[better]
-        best_bary[pix] = bary[better, :2]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        for faces_idx, pix, dist, bary in pool.map(lambda job: _chunk_winners(*job),
+                                                   _chunk_jobs(xy, atlas.faces, fine, conservative=True)):
+            better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
+            pix = pix[better]
+            best_dist[pix] = dist[better]
+            best_face[pix] = faces_idx[better]
+            best_bary[pix] = bary[better, :2]
     pixel = np.flatnonzero(best_face >= 0)
     face = best_face[pixel]
     b12 = best_bary[pixel]
     bary = np.column_stack([b12, 1.0 - b12.sum(1)])
     return _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample)
+
+
+def _chunk_winners(*job):
+    """Candidates of one chunk of triangles, reduced to the nearest (then lowest face) per pixel."""
+    faces_idx, pix, dist, bary = _candidates(*job)
+    order = np.lexsort((faces_idx, dist, pix))
+    pix, dist, faces_idx, bary = pix[order], dist[order], faces_idx[order], bary[order]
+    first = np.ones(len(pix), dtype=bool)
+    first[1:] = pix[1:] != pix[:-1]
+    return faces_idx[first], pix[first], dist[first], bary[first]
 
 
 def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
@@ -117,6 +131,12 @@ def _candidate_chunks(xy: np.ndarray, faces: np.ndarray, fine: int, conservative
     distance is 0 for centres inside the triangle, else the distance from the centre to the
     triangle in texels; bary (m, 3) are the barycentrics of the nearest triangle point.
     """
+    for job in _chunk_jobs(xy, faces, fine, conservative):
+        yield _candidates(*job)
+
+
+def _chunk_jobs(xy: np.ndarray, faces: np.ndarray, fine: int, conservative: bool):
+    """Argument tuples for _candidates, one per chunk of about CHUNK_CANDIDATES candidates."""
     tri = xy[faces]  # (F, 3, 2)
     lo = np.floor(tri.min(axis=1)).astype(np.int64)
     hi = np.ceil(tri.max(axis=1)).astype(np.int64) - 1
@@ -126,8 +146,8 @@ def _candidate_chunks(xy: np.ndarray, faces: np.ndarray, fine: int, conservative
     counts = ext[:, 0] * ext[:, 1]
     cuts = np.searchsorted(np.cumsum(counts), np.arange(1, counts.sum() // CHUNK_CANDIDATES + 1) * CHUNK_CANDIDATES)
     bounds = np.unique(np.concatenate([[0], np.minimum(cuts + 1, len(faces)), [len(faces)]]))
-    for start, stop in zip(bounds[:-1], bounds[1:]):
-        yield _candidates(tri, lo, ext, counts, np.arange(start, stop), fine, conservative)
+    return [(tri, lo, ext, counts, np.arange(start, stop), fine, conservative)
+            for start, stop in zip(bounds[:-1], bounds[1:])]
 
 
 def _candidates(tri, lo, ext, counts, f, fine, conservative):
