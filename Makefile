@@ -12,12 +12,12 @@ help: ## list the targets
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,distributed]'
 	@$(PY) -c "import moderngl; moderngl.create_standalone_context(backend='egl').release()" 2>/dev/null \
 	  || echo "note: headless GL (EGL) cannot start; for the GL bake install: apt-get install libegl1 libgl1-mesa-dri libgles2"
 	@touch $(STAMP)
 
-install: $(STAMP) ## create .venv and install aobake editable with the dev extra
+install: $(STAMP) ## create .venv and install aobake editable with the dev and distributed extras
 
 demo: $(STAMP) ## bake the built-in procedural scene into build/demo and say where the pictures are
 	$(PY) -m aobake.cli demo -o build/demo --resolution 512 --samples 128
