@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError, InputError
-from .gltf_anim import Pose, RawMesh, place
+from .gltf_anim import Pose, RawMesh
 from .keyframes import (
     ERROR_METRICS,
     POSE_TOLERANCE_REL,
@@ -113,49 +113,11 @@ def open_source(inputs, animation: str | None = None, times=None):
 def read_mesh_file(path: str) -> RawMesh:
     """One mesh file's flattened triangles as stored (no welding, no dropping): the layout pose
     files are compared by. Validation happens once, on the rest pose (keyframes.rest_layout)."""
-    import trimesh
-
-    from .mesh import SUFFIXES
+    from .mesh import _unit, concat_pieces, read_pieces
 
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file")
-    suffix = os.path.splitext(path)[1].lower()
-    if suffix not in SUFFIXES:
-        raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
-    try:
-        if suffix == ".obj":  # as aobake.mesh loads OBJ: tabs and relative indices resolved first
-            import io
-
-            from .mesh import clean_obj_text
-
-            with open(path, encoding="utf-8", errors="replace") as f:
-                text = clean_obj_text(f.read())
-            scene = trimesh.load(io.BytesIO(text.encode()), file_type="obj", force="scene", process=False,
-                                 resolver=trimesh.resolvers.FilePathResolver(path))
-        else:
-            scene = trimesh.load(path, force="scene", process=False)
-    except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
-        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
-    parts = []
-    for node in scene.graph.nodes_geometry:
-        transform, name = scene.graph[node]
-        geom = scene.geometry[name]
-        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
-            continue
-        normals = np.asarray(geom.vertex_normals, np.float64) if "vertex_normals" in geom._cache.cache else None
-        uv = getattr(geom.visual, "uv", None)
-        uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(geom.vertices) else None
-        pos, nrm, flip = place(np.asarray(geom.vertices, np.float64), normals, np.asarray(transform, np.float64))
-        faces = np.asarray(geom.faces, np.int64)
-        parts.append((pos, nrm, uv, faces[:, ::-1] if flip else faces))
-    if not parts:
-        raise InputError(f"{path}: no triangles in file")
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-    normals = np.concatenate([p[1] for p in parts]) if all(p[1] is not None for p in parts) else None
-    uv = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
-    return RawMesh(np.concatenate([p[0] for p in parts]), np.concatenate([p[3] + o for p, o in zip(parts, offsets)]),
-                   normals, uv, path)
+    vertices, faces, normals, uv = concat_pieces(read_pieces(path))
+    return RawMesh(vertices, faces, None if normals is None else _unit(normals), uv, path)
 
 
 def check_same_topology(first: RawMesh, other: RawMesh) -> None:

@@ -66,15 +66,10 @@ def load_meshes(paths) -> Mesh:
     parts = [_load_file(os.fspath(p)) for p in paths]
     if not parts:
         raise InputError("no mesh given")
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-    vertices = np.concatenate([p[0] for p in parts])
-    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets)])
-    has_normals = all(p[2] is not None for p in parts)
-    has_uv = all(p[3] is not None for p in parts)
-    uv = np.concatenate([p[3] for p in parts]) if has_uv else None
+    vertices, faces, normals, uv = concat_pieces(parts)
+    has_normals = normals is not None
     if has_normals:
-        normals = _unit(np.concatenate([p[2] for p in parts]))
-        mesh = Mesh(vertices, faces, normals, uv, tuple(map(str, paths)))
+        mesh = Mesh(vertices, faces, _unit(normals), uv, tuple(map(str, paths)))
     else:
         vertices, faces, normals, keep = crease_split_normals(vertices, faces)
         mesh = Mesh(vertices, faces, normals, uv[keep] if uv is not None else None, tuple(map(str, paths)))
@@ -84,6 +79,16 @@ def load_meshes(paths) -> Mesh:
 
 def _load_file(path: str):
     """One file -> (vertices, faces, normals or None, uv or None), validated, in world space."""
+    return _validate(path, read_pieces(path))
+
+
+def read_pieces(path: str) -> list[tuple]:
+    """One file's triangle pieces in world space, as stored: no welding, no validation.
+
+    Returns a list of (vertices (V, 3) float64, faces (F, 3) int64, normals (V, 3) or None,
+    uv (V, 2) or None), one per scene-graph node holding triangles. InputError names the file
+    when it is missing, has an unsupported extension, cannot be parsed or holds no triangles.
+    """
     import trimesh
 
     if not os.path.exists(path):
@@ -113,7 +118,18 @@ def _load_file(path: str):
         pieces.append(_flatten_piece(geom, np.asarray(transform, dtype=np.float64)))
     if not pieces:
         raise InputError(f"{path}: no triangles in file")
-    return _validate(path, pieces)
+    return pieces
+
+
+def concat_pieces(pieces) -> tuple:
+    """(vertices, faces, normals or None, uv or None) of pieces laid end to end; normals and uv
+    only when every piece has them."""
+    offsets = np.cumsum([0] + [len(p[0]) for p in pieces[:-1]])
+    vertices = np.concatenate([p[0] for p in pieces])
+    faces = np.concatenate([p[1] + o for p, o in zip(pieces, offsets)])
+    normals = np.concatenate([p[2] for p in pieces]) if all(p[2] is not None for p in pieces) else None
+    uv = np.concatenate([p[3] for p in pieces]) if all(p[3] is not None for p in pieces) else None
+    return vertices, faces, normals, uv
 
 
 def _read_text(path: str) -> str:
@@ -172,11 +188,7 @@ def _flatten_piece(geom, transform: np.ndarray):
 
 
 def _validate(path: str, pieces):
-    offsets = np.cumsum([0] + [len(p[0]) for p in pieces[:-1]])
-    vertices = np.concatenate([p[0] for p in pieces])
-    faces = np.concatenate([p[1] + o for p, o in zip(pieces, offsets)])
-    normals = np.concatenate([p[2] for p in pieces]) if all(p[2] is not None for p in pieces) else None
-    uv = np.concatenate([p[3] for p in pieces]) if all(p[3] is not None for p in pieces) else None
+    vertices, faces, normals, uv = concat_pieces(pieces)
     if len(vertices) == 0 or len(faces) == 0:
         raise InputError(f"{path}: mesh is empty")
     if faces.min() < 0 or faces.max() >= len(vertices):

@@ -77,9 +77,7 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     check_memory(settings)
     prepare_outdir(outdir)
     seconds = {}
-    t = time.perf_counter()
-    mesh = mesh if mesh is not None else load_meshes(inputs)
-    seconds["load"] = time.perf_counter() - t
+    mesh = load_timed(inputs, mesh, seconds)
     t = time.perf_counter()
     atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
                        atlas_cache(settings))
@@ -87,7 +85,7 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     t = time.perf_counter()
     texels = rasterize(mesh, atlas, settings.resolution, settings.supersample)
     seconds["raster"] = time.perf_counter() - t
-    name = settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+    name = output_name(settings, inputs)
     files = {}
     gl_maps = None
     if settings.method in ("gl", "both"):
@@ -121,6 +119,19 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     return BakeResult(mesh, atlas, texels, maps, files, manifest, gl_maps)
 
 
+def load_timed(inputs, mesh: Mesh | None, seconds: dict) -> Mesh:
+    """The given mesh, or the inputs loaded as one scene; the time goes to seconds['load']."""
+    t = time.perf_counter()
+    mesh = mesh if mesh is not None else load_meshes(inputs)
+    seconds["load"] = time.perf_counter() - t
+    return mesh
+
+
+def output_name(settings: BakeSettings, inputs) -> str:
+    """NAME of the output files: --name, else the first input's stem, else 'bake'."""
+    return settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+
+
 def bake_vertices(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh | None = None,
                   manifest_extra: dict | None = None) -> BakeResult:
     """Per-vertex F and B (area-weighted over each vertex's surroundings) into NAME.glb
@@ -133,16 +144,14 @@ def bake_vertices(inputs, outdir: str, settings: BakeSettings, progress=None, me
         raise ConfigError("per-vertex bakes are ray traced: use --method rt with --per-vertex")
     prepare_outdir(outdir)
     seconds = {}
-    t = time.perf_counter()
-    mesh = mesh if mesh is not None else load_meshes(inputs)
-    seconds["load"] = time.perf_counter() - t
+    mesh = load_timed(inputs, mesh, seconds)
     t = time.perf_counter()
     points, owner, weight = vertex_points(mesh)
     sums, stats, skipped = trace_points(mesh, points, settings, progress)
     F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
     seconds["trace"] = time.perf_counter() - t
     t = time.perf_counter()
-    name = settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
+    name = output_name(settings, inputs)
     files = {"glb": os.path.join(outdir, f"{name}.glb"), "ply": os.path.join(outdir, f"{name}.ply")}
     color = np.repeat(F[:, None], 3, axis=1)
     write_glb(files["glb"], mesh.vertices, mesh.normals, mesh.faces,
