@@ -55,32 +55,38 @@ def main() -> None:
     base = BakeSettings(resolution=args.resolution, lights=args.lights)
     gl = []
     for size in args.shadow:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         maps, info = compute_gl_maps(mesh, atlas, texels, base.replace(shadow_resolution=size))
-        gl.append({"shadow_resolution": size, "seconds": time.perf_counter() - t0, "info": info, "maps": maps})
+        gl.append({"shadow_resolution": size, "seconds": time.perf_counter() - t0,
+                   "cpu_seconds": time.process_time() - c0, "info": info, "maps": maps})
     ref_seconds = time.perf_counter()
     ref, _ = compute_maps(mesh, texels, base.replace(samples=args.reference_samples, seed=7))
     ref_seconds = time.perf_counter() - ref_seconds
     rt = []
     for n in args.samples:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         maps, _ = compute_maps(mesh, texels, base.replace(samples=n))
-        rt.append({"samples": n, "seconds": time.perf_counter() - t0, "mae": mae(maps, ref)})
+        rt.append({"samples": n, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+                   "mae": mae(maps, ref)})
     print(f"{args.mesh}: {len(mesh.faces)} triangles, {len(texels)} points at {args.resolution}², "
           f"{args.lights} lights, {gl[0]['info']['renderer']}")
     print(f"reference: RT {args.reference_samples} samples, {ref_seconds:.1f} s")
-    print(f"{'':12s} {'seconds':>8s} {'ms/light':>8s} {'F MAE vs ref':>13s} {'RT s at equal MAE':>18s}")
-    log_n = np.log([r["mae"] for r in rt])[::-1]
-    log_t = np.log([r["seconds"] for r in rt])[::-1]
+    print(f"load average {os.getloadavg()[0]:.2f} (other work on the machine inflates wall times, less CPU times)")
+    print(f"{'':14s} {'seconds':>8s} {'CPU s':>7s} {'ms/light':>8s} {'F MAE vs ref':>13s} "
+          f"{'RT s, CPU s at equal MAE':>25s}")
+    log_e = np.log([r["mae"] for r in rt])[::-1]
     for g in gl:
         g["mae"] = mae(g["maps"], ref)
         # RT error falls with time: interpolate log time against log error (clamped to the range run)
-        g["rt_seconds_at_equal_mae"] = float(np.exp(np.interp(np.log(g["mae"]), log_n, log_t)))
-        print(f"GL shadow {g['shadow_resolution']:<4d} {g['seconds']:8.1f} {1e3 * g['info']['seconds_per_light']:8.1f} "
-              f"{g['mae']:13.4f} {g['rt_seconds_at_equal_mae']:18.1f}")
+        for key in ("seconds", "cpu_seconds"):
+            log_t = np.log([r[key] for r in rt])[::-1]
+            g[f"rt_{key}_at_equal_mae"] = float(np.exp(np.interp(np.log(g["mae"]), log_e, log_t)))
+        print(f"GL shadow {g['shadow_resolution']:<4d} {g['seconds']:8.1f} {g['cpu_seconds']:7.1f} "
+              f"{1e3 * g['info']['seconds_per_light']:8.1f} {g['mae']:13.4f} "
+              f"{g['rt_seconds_at_equal_mae']:12.1f}, {g['rt_cpu_seconds_at_equal_mae']:6.1f}")
         del g["maps"]
     for r in rt:
-        print(f"RT {r['samples']:<5d}    {r['seconds']:8.1f} {'':8s} {r['mae']:13.4f}")
+        print(f"RT {r['samples']:<5d}      {r['seconds']:8.1f} {r['cpu_seconds']:7.1f} {'':8s} {r['mae']:13.4f}")
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()}, "versions": versions(),
            "settings": vars(args), "points": int(len(texels)), "reference_seconds": ref_seconds,
            "gl": gl, "rt": rt}

@@ -22,6 +22,7 @@ stronger, seed-specific |F_GL - F_L| <= band, which tests the renderer alone.
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
@@ -448,8 +449,7 @@ def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
 
     asset("meshes", f"{name}.obj")
     module = ci_compare()
-    args = type("Args", (), {"out": str(tmp_path), "resolution": 128, "samples": 128, "lights": 128,
-                             "shadow_resolution": 2048})()
+    args = argparse.Namespace(out=str(tmp_path), resolution=128, samples=128, lights=128, shadow_resolution=2048)
     row = module.run_scene(name, args)
     assert row["exit"] == 0, row
     assert row["thresholds"]["max_f_mae"] < 0.06
