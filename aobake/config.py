@@ -130,6 +130,9 @@ class BakeSettings:
         md = self.max_distance
         if isinstance(md, bool) or not isinstance(md, (int, float)) or math.isnan(md) or md <= 0:
             raise ConfigError(f"max_distance must be a positive number (or inf), got {md!r}")
+        if self.method in ("gl", "both") and not math.isinf(md):
+            raise ConfigError("max_distance is not supported by --method gl/both: a shadow map stores only the "
+                              "first surface towards each light, so occluders beyond a distance cannot be dropped")
         if self.resolution * self.supersample > MAX_RESOLUTION:
             raise ConfigError(
                 f"resolution x supersample = {self.resolution * self.supersample} exceeds "

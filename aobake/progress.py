@@ -42,8 +42,9 @@ class Progress:
             elapsed = max(now - self.t0, 1e-9)
             rate = self.done / elapsed
             eta = (self.total - self.done) / rate if rate > 0 else 0.0
+            shown, prefix = (rate / 1e6, "M") if rate >= 1e5 else ((rate / 1e3, "k") if rate >= 100 else (rate, ""))
             self.stream.write(f"\r{self.label}: {100 * self.done / self.total:5.1f}%  "
-                              f"{rate / 1e6:6.2f} M{self.unit}/s  ETA {eta:5.1f} s ")
+                              f"{shown:6.2f} {prefix}{self.unit}/s  ETA {eta:5.1f} s ")
             self.stream.flush()
 
     def finish(self) -> None:
