@@ -182,7 +182,12 @@ def time_to_error(rows, scene, resolution, config, target=0.01):
     return None, None
 
 
+COLORS = {"random": "tab:green", "stratified": "tab:brown", "sobol": "tab:red", "sobol+adaptive": "tab:purple",
+          "gl": "tab:orange", "diy-trimesh-random": "tab:blue"}
+
+
 def plot(rows, path):
+    """Log-log F RMSE against trace seconds: a column per scene, a row per resolution."""
     try:
         import matplotlib
 
@@ -191,24 +196,27 @@ def plot(rows, path):
     except ImportError:
         print("matplotlib not installed: no plot (pip install matplotlib)")
         return
-    keys = sorted({(r["scene"], r["resolution"]) for r in rows})
-    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.2), squeeze=False)
-    for ax, (scene, res) in zip(axes[0], keys):
-        for config in sorted({r["config"] for r in rows}):
-            pts = sorted((r["seconds"], r["F_rmse"]) for r in rows
-                         if r["scene"] == scene and r["resolution"] == res and r["config"] == config)
-            if pts:
-                ax.loglog(*zip(*pts), marker="o", label=config)
-        ax.axhline(0.01, color="gray", lw=0.5, ls="--")
-        ax.set_title(f"{scene} {res}²")
-        ax.set_xlabel("trace seconds")
-        ax.set_ylabel("F RMSE")
-        ax.grid(True, which="both", lw=0.3)
+    scenes = sorted({r["scene"] for r in rows})
+    resolutions = sorted({r["resolution"] for r in rows})
+    fig, axes = plt.subplots(len(resolutions), len(scenes), figsize=(4.2 * len(scenes), 3.4 * len(resolutions)),
+                             squeeze=False)
+    for i, res in enumerate(resolutions):
+        for j, scene in enumerate(scenes):
+            ax = axes[i][j]
+            for config, color in COLORS.items():
+                pts = sorted((r["seconds"], r["F_rmse"]) for r in rows
+                             if r["scene"] == scene and r["resolution"] == res and r["config"] == config)
+                if pts:
+                    ax.loglog(*zip(*pts), marker="o", ms=3, color=color, label=config)
+            ax.axhline(0.01, color="gray", lw=0.6, ls="--")
+            ax.set_title(f"{scene} {res}²", fontsize=9)
+            ax.set_xlabel("trace seconds", fontsize=8)
+            ax.set_ylabel("F RMSE", fontsize=8)
+            ax.grid(True, which="both", lw=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"aobake time vs error - {platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-                 fontsize=9)
+    fig.suptitle(f"aobake time vs error, {platform.machine()}, {os.cpu_count()} cores", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
 
 
 def main() -> None:
@@ -216,7 +224,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="512² only, fewer counts: under 5 minutes")
     ap.add_argument("--out", default=os.path.join("build", "bench"))
     ap.add_argument("--no-gl", action="store_true")
+    ap.add_argument("--plot-only", metavar="JSON", help="redraw the plot of an earlier run's time_error.json")
     args = ap.parse_args()
+    if args.plot_only:
+        with open(args.plot_only) as f:
+            plot(json.load(f)["rows"], os.path.join(args.out, "time_error.png"))
+        return
     scenes = ["analytic", "stanford-bunny.obj"] if args.quick else ["analytic", "stanford-bunny.obj", "spot.obj"]
     resolutions = [512] if args.quick else [512, 1024]
     counts = [16, 64, 256] if args.quick else [16, 64, 256, 1024]
