@@ -55,19 +55,27 @@ def reduce_to_maps(texel: np.ndarray, sums: PointSums, resolution: int) -> Maps:
     size = resolution * resolution
     clear = np.bincount(texel, weights=sums.clear, minlength=size)
     total = np.bincount(texel, weights=sums.total, minlength=size)
-    direction = np.stack([np.bincount(texel, weights=sums.direction[:, d], minlength=size) for d in range(3)], axis=-1)
-    normal = np.stack([np.bincount(texel, weights=sums.normal[:, d], minlength=size) for d in range(3)], axis=-1)
     covered = total > 0
     F = np.divide(clear, total, out=np.zeros(size), where=covered)
+    del clear
     stderr = np.sqrt(np.divide(F * (1.0 - F), total - 1, out=np.zeros(size), where=total > 1))
-    B = np.where(np.linalg.norm(direction, axis=1, keepdims=True) > 0, direction, normal)
+    del total
+    # per channel into float32 (sums in float64 inside bincount): a 4096² bake stays lean
+    B = np.empty((size, 3), dtype=np.float32)
+    for d in range(3):
+        B[:, d] = np.bincount(texel, weights=sums.direction[:, d], minlength=size)
+    blocked = covered & ~(np.abs(B).sum(axis=1) > 0)
+    if blocked.any():  # nothing unoccluded: B is the (mean) shading normal
+        sel = blocked[texel]
+        for d in range(3):
+            B[blocked, d] = np.bincount(texel[sel], weights=sums.normal[sel, d], minlength=size)[blocked]
     B = unit(B)
     shape = (resolution, resolution)
-    return Maps(F.reshape(shape).astype(np.float32), B.reshape(shape + (3,)).astype(np.float32),
+    return Maps(F.reshape(shape).astype(np.float32), B.reshape(shape + (3,)),
                 stderr.reshape(shape).astype(np.float32), covered.reshape(shape))
 
 
 def unit(v: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit length (zero rows stay zero)."""
+    """Rows scaled to unit length (zero rows stay zero), in v's precision."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
+    return v / np.where(n > 0, n, 1.0).astype(v.dtype)

@@ -203,10 +203,15 @@ def _cross2(u, v):
 
 
 def _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample) -> Texels:
-    corners = mesh.faces[face]  # atlas faces index atlas vertices; mesh faces index mesh vertices
-    position = np.einsum("nk,nkd->nd", bary, mesh.vertices[corners])
-    normal = np.einsum("nk,nkd->nd", bary, mesh.normals[corners])
+    n = len(face)
+    position, normal = np.empty((n, 3)), np.empty((n, 3))
     geo = mesh.face_normals()[face]
+    step = 1 << 20  # bounds the (n, 3, 3) corner arrays on large bakes
+    for s in range(0, n, step):
+        sl = slice(s, min(s + step, n))
+        corners = mesh.faces[face[sl]]  # atlas faces index atlas vertices; mesh faces index mesh vertices
+        position[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.vertices[corners])
+        normal[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.normals[corners])
     # a shading normal that interpolates to zero (opposite corner normals) falls back to the face's
     length = np.linalg.norm(normal, axis=1, keepdims=True)
     normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-300), geo)

@@ -16,6 +16,7 @@ from .mesh import Mesh
 from .raster import Texels
 from .sampling import hemisphere_directions
 
+ORIGIN_CHUNK = 1 << 20  # points per block of ray_origins' set-up arrays
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
 EDGE_MARGIN_LIFTS = 8  # clears concave edges whose opening is down to about 7 degrees (cot < 8)
@@ -65,17 +66,26 @@ def ray_origins(scene: OcclusionScene, mesh: Mesh, texels: Texels) -> np.ndarray
     triangle by a few lifts: at a concave edge whose opening is under 90 degrees, a point on the
     edge lifted along one face's normal would land behind the other face.
     """
+    out = np.empty((len(texels), 3), dtype=np.float32)
+    for s in range(0, len(texels), ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
+        sl = slice(s, min(s + ORIGIN_CHUNK, len(texels)))
+        out[sl] = _origins(scene, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
+                           texels.normal[sl], texels.geo_normal[sl])
+    return out
+
+
+def _origins(scene, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
     lift_length = OFFSET_REL * scene.radius
-    corners = mesh.faces[texels.face]
+    corners = mesh.faces[face]
     v = mesh.vertices[corners]  # (n, 3, 3)
     vn = mesh.normals[corners]
-    position = away_from_edges(texels.position, texels.bary, v, EDGE_MARGIN_LIFTS * lift_length)
+    position = away_from_edges(position, bary, v, EDGE_MARGIN_LIFTS * lift_length)
     rel = position[:, None, :] - v
     inward = np.minimum(0.0, np.einsum("nkd,nkd->nk", rel, vn))
-    smooth = np.einsum("nk,nkd->nd", texels.bary, v + rel - inward[..., None] * vn)
-    side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
+    smooth = np.einsum("nk,nkd->nd", bary, v + rel - inward[..., None] * vn)
+    side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
     side[side == 0] = 1.0
-    lift = lift_length * side[:, None] * texels.geo_normal
+    lift = lift_length * side[:, None] * geo_normal
     return (smooth - scene.center + lift).astype(np.float32)
 
 
