@@ -30,10 +30,11 @@ def write_png16(path: str, values: np.ndarray) -> None:
     """Write (h, w) or (h, w, 3) values in [0, 1] as a 16-bit PNG (gray or RGB)."""
     import OpenImageIO as oiio
 
-    values = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64)), 0.0, 1.0)
+    values = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float32)), 0.0, 1.0)  # float32: half the temporaries
     if values.ndim == 2:
         values = values[..., None]
-    data = np.round(values * 65535.0).astype(np.uint16)
+    data = np.round(values * np.float32(65535.0)).astype(np.uint16)
+    del values
     h, w, c = data.shape
     spec = oiio.ImageSpec(w, h, c, "uint16")
     spec.attribute("png:compressionLevel", 3)  # measured: 20% faster than 6, files 1% larger (noise)
@@ -109,6 +110,7 @@ def fill_holes(pixels: np.ndarray, coverage: np.ndarray) -> np.ndarray:
     buf = oiio.ImageBuf(spec)
     if not buf.set_pixels(oiio.ROI(), np.ascontiguousarray(rgba)):
         raise OutputError(f"gutter fill: cannot set pixels ({buf.geterror()})")
+    del rgba  # OpenImageIO holds its own copy
     out = oiio.ImageBuf()
     if not oiio.ImageBufAlgo.fillholes_pushpull(out, buf):
         raise OutputError(f"gutter fill failed ({out.geterror() or oiio.geterror()})")
