@@ -37,6 +37,10 @@ log = logging.getLogger("aobake")
 
 INSTALL_HINT = "pip install 'aobake[distributed]' (make install does)"
 SCENE_CACHE_SIZE = 2  # Embree scenes kept per worker process: a batch of tiled bakes rarely interleaves more
+# Dask's nannies set MALLOC_TRIM_THRESHOLD_ in their workers, which turns off glibc's dynamic mmap
+# threshold: every large numpy temporary becomes a fresh mmap. Measured: traces 10-25 % slower
+# in a worker than in the client. None unsets it (distributed.nanny._get_env_variables).
+NANNY_TRIM = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
 
 
 # --- connecting ---------------------------------------------------------------------------------
@@ -79,10 +83,13 @@ def connect(scheduler: str | None = None, cluster: str | None = None):
         with client:
             yield client
         return
+    import dask
+
     # silence the workers' logs: their failures reach the client as task errors, and a loaded
     # machine makes them log heartbeat errors while the cluster shuts down
-    with dd.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                         silence_logs=logging.CRITICAL) as local, dd.Client(local) as client:
+    with dask.config.set({NANNY_TRIM: None}), dd.LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.CRITICAL) as local, dd.Client(local) as client:
         yield client
 
 
@@ -107,7 +114,8 @@ def run_batch(client, assets, build: str, force: bool = False, dry_run: bool = F
     build = os.path.abspath(build)  # workers may run in another folder; the build folder is shared
     token = uuid.uuid4().hex[:8]
     slots = host_slots(client)
-    futures = [client.submit(batch_asset, a, build, force, dry_run, slots, pure=False,
+    # largest inputs first: the long bakes start early instead of ending the batch on one worker
+    futures = [client.submit(batch_asset, a, build, force, dry_run, slots, pure=False, priority=_input_kib(a),
                              key=f"aobake-asset-{a.name}-{token}") for a in assets]
     index = {f.key: i for i, f in enumerate(futures)}
     rows = [None] * len(assets)
@@ -120,6 +128,12 @@ def run_batch(client, assets, build: str, force: bool = False, dry_run: bool = F
     finally:
         client.cancel(futures)  # on Ctrl-C, drop the queued assets too
     return rows
+
+
+def _input_kib(asset) -> int:
+    """KiB of an asset's input files (0 for missing files and procedural scenes): a cheap guess
+    of how long it bakes."""
+    return sum(os.path.getsize(p) // 1024 for p in asset.inputs if os.path.isfile(p))
 
 
 def batch_asset(asset, build: str, force: bool, dry_run: bool, slots: dict[str, int]):

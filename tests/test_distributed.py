@@ -175,6 +175,12 @@ def test_cli_tiled_bake_and_batch_through_a_scheduler(client, tmp_path):
     assert r.output.strip().splitlines()[-1] == "3 baked"
 
 
+def test_local_workers_keep_glibcs_dynamic_mmap_threshold(client):
+    """Regression: Dask's nannies set MALLOC_TRIM_THRESHOLD_, which turns off glibc's dynamic
+    mmap threshold, and the same trace ran 10-25 % slower in a worker than in the client."""
+    assert set(client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
+
+
 def executing_tiles(client) -> dict[str, list[str]]:
     """Tile tasks each worker is running right now."""
     return client.run(lambda dask_worker: [str(ts.key) for ts in dask_worker.state.executing
