@@ -176,8 +176,9 @@ def cluster_options(func):
     func = click.option("--cluster", default=None, metavar="local:N",
                         help="Start a local Dask cluster of N worker processes for this run.")(func)
     return click.option("--scheduler", default=None, metavar="ADDRESS",
-                        help="A running Dask scheduler (tcp://host:8786) whose workers do the work; "
-                             "they must see the same input, output (and cache) folders.")(func)
+                        help="A running Dask scheduler (tcp://host:8786) whose workers do the work "
+                             "(for batch they must see the inputs and BUILD at the same paths; see README, "
+                             "scale out).")(func)
 
 
 def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -> bool:
