@@ -21,6 +21,7 @@ def write_exr(path: str, pixels: np.ndarray, channels: tuple[str, ...]) -> None:
     spec = oiio.ImageSpec(w, h, c, "float")
     spec.channelnames = tuple(channels)
     spec.attribute("compression", "zip")
+    spec.attribute("DateTime", "")  # else OpenImageIO stamps the second: same maps, other bytes
     if "A" in channels:
         spec.alpha_channel = channels.index("A")
     _write(path, spec, pixels)

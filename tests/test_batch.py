@@ -71,11 +71,18 @@ def test_changed_input_bytes_rebake_and_dry_run_says_why(tmp_path):
 
 
 def test_forced_rebake_keeps_unchanged_files_untouched(tmp_path):
-    """Same bytes, same file: a forced rebake rewrites only the manifest (it holds timings)."""
+    """Same bytes, same file: a forced rebake rewrites only the manifest (it holds timings).
+
+    Regression: OpenImageIO stamped each EXR with its write time to the second, so a rebake in
+    another second rewrote every EXR (and this test failed now and then under load). The
+    rebake here is more than a second later on purpose."""
+    import time
+
     cfg = make_assets(tmp_path)
     build = str(tmp_path / "build")
     run_batch(load_config(cfg), build, echo=lambda m: None)
     before = mtimes(build)
+    time.sleep(1.1)
     run_batch(load_config(cfg), build, force=True, echo=lambda m: None)
     after = mtimes(build)
     changed = {os.path.basename(p) for p in after if after[p] != before.get(p)}
