@@ -160,14 +160,15 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
         return list(meshes), settings_from_options(opts)
     from .config import load_config
 
-    assets = load_config(config, overrides=explicit_options(ctx, opts))
+    given = explicit_options(ctx, opts)
+    assets = load_config(config, overrides=given)
     if len(assets) != 1:
         raise UserError(f"{config}: holds {len(assets)} assets; `aobake bake --config` takes one "
                         "(use `aobake batch` for several)")
     asset = assets[0]
     if asset.scene:
         raise UserError(f"{config}: scene assets are baked by `aobake batch` or `aobake demo`")
-    settings = asset.settings if "name" in explicit_options(ctx, opts) else asset.settings.replace(name=asset.name)
+    settings = asset.settings if "name" in given else asset.settings.replace(name=asset.name)
     return (list(meshes) or list(asset.inputs)), settings
 
 

@@ -215,13 +215,21 @@ def _validate(path: str, pieces):
             uv[used] if uv is not None else None)
 
 
-def face_components(mesh: Mesh) -> np.ndarray:
-    """(F,) int64 label of the connected part each face belongs to (shared positions connect)."""
+def weld_index(vertices: np.ndarray) -> np.ndarray:
+    """(V,) int64 index of each vertex's position among the distinct positions."""
+    _, weld = np.unique(vertices, axis=0, return_inverse=True)
+    return weld.reshape(-1)
+
+
+def face_components(mesh: Mesh, weld: np.ndarray | None = None) -> np.ndarray:
+    """(F,) int64 label of the connected part each face belongs to (shared positions connect).
+
+    weld : (V,) the mesh's weld_index, when the caller has it already.
+    """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    _, weld = np.unique(mesh.vertices, axis=0, return_inverse=True)
-    weld = weld.reshape(-1)
+    weld = weld_index(mesh.vertices) if weld is None else weld
     f = weld[mesh.faces]
     n = len(f)
     rows = np.repeat(np.arange(n), 3)
@@ -235,9 +243,9 @@ def inverted_parts(mesh: Mesh) -> tuple[int, int]:
 
     Only closed parts (every edge shared by exactly two faces) have an inside to test.
     """
-    labels = face_components(mesh)
-    _, weld = np.unique(mesh.vertices, axis=0, return_inverse=True)
-    f = weld.reshape(-1)[mesh.faces]
+    weld = weld_index(mesh.vertices)  # one sort of the vertices serves both
+    labels = face_components(mesh, weld)
+    f = weld[mesh.faces]
     tri = mesh.vertices[mesh.faces]
     volume = np.einsum("nd,nd->n", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0  # signed, per face
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
