@@ -1,3 +1,17 @@
-"""aobake: offline ambient-occlusion baker (accessibility F and bent normal B)."""
+"""aobake: offline ambient-occlusion baker (accessibility F and bent normal B).
 
-__version__ = "0.1.0"
+The public API: `bake(inputs, settings)` computes the maps of a scene and returns them
+(a `BakeResult`, nothing written); `write_bake(outdir, result)` writes a bake folder;
+`read_mesh(paths)` reads mesh files as one `Mesh`; `BakeSettings` holds every option and
+`Maps` the baked F, B and standard error.
+"""
+
+from ._version import __version__
+from .config import BakeSettings
+from .exchange.bakedir import write_bake
+from .maps import Maps
+from .mesh import Mesh
+from .mesh import load_meshes as read_mesh
+from .pipeline import BakeResult, bake
+
+__all__ = ["BakeResult", "BakeSettings", "Maps", "Mesh", "__version__", "bake", "read_mesh", "write_bake"]

@@ -8,9 +8,15 @@ import os
 import time
 from dataclasses import dataclass
 
-from . import __version__
-from .config import AssetConfig
-from .errors import AobakeError
+from ._version import __version__
+from .config import AssetConfig, BakeSettings
+from .errors import AobakeError, InputError
+from .exchange.bakedir import write_bake
+from .exchange.manifest import sha256_file
+from .mesh import Mesh
+from .pipeline import BakeResult, bake
+from .progress import NULL_PROGRESS
+from .scenes import demo_scene
 
 
 @dataclass
@@ -34,9 +40,6 @@ def manifest_path(build: str, asset: AssetConfig) -> str:
 
 def input_hashes(asset: AssetConfig) -> list[dict]:
     """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError."""
-    from .errors import InputError
-    from .manifest import sha256_file
-
     out = []
     for path in asset.inputs:
         if not os.path.isfile(path):
@@ -80,13 +83,13 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
 
 
 def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_run: bool = False,
-              progress=None, echo=print) -> list[Row]:
+              progress=NULL_PROGRESS, echo=print) -> list[Row]:
     """Bake every asset that is not up to date; one failure never stops the others."""
     return [process_asset(asset, build, force, dry_run, progress, echo) for asset in assets]
 
 
 def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: bool = False,
-                  progress=None, echo=print) -> Row:
+                  progress=NULL_PROGRESS, echo=print) -> Row:
     """One asset of a batch: check its build key, bake it when needed; a failure is a row.
 
     A plain function of picklable arguments, so aobake.distributed runs it on Dask workers.
@@ -110,16 +113,17 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
         return Row(asset.name, "failed", time.perf_counter() - t0, None, str(exc))
 
 
-def bake_asset(asset: AssetConfig, build: str, key: str, progress=None):
-    from .pipeline import bake
+def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS):
+    mesh = demo_scene() if asset.scene == "demo" else None
+    return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
+                       manifest_extra={"build_key": key, "config": asset.source})
 
-    mesh = None
-    if asset.scene == "demo":
-        from .scenes import demo_scene
 
-        mesh = demo_scene()
-    return bake(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
-                manifest_extra={"build_key": key, "config": asset.source})
+def bake_folder(inputs, outdir: str, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
+                manifest_extra: dict | None = None, trace_fn=None) -> BakeResult:
+    """Bake `inputs` (or `mesh`) and write the bake folder `outdir`; returns the written result."""
+    result = bake(inputs, settings, progress, mesh=mesh, trace_fn=trace_fn)
+    return write_bake(outdir, result, manifest_extra)
 
 
 def _old_f_mean(build: str, asset: AssetConfig):

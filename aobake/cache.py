@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from .atomic import atomic_path
+from .exchange.atomic import atomic_path
 
 log = logging.getLogger("aobake")
 

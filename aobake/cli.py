@@ -10,9 +10,23 @@ import sys
 
 import click
 
-from . import __version__
-from .config import ACCUMS, METHODS, SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings
+from ._version import __version__
+from .anim.bake import bake_keyframes
+from .anim.keyfile import read_keyframes
+from .anim.keyframes import format_segments, frame_times
+from .anim.sources import open_source
+from .batch import bake_folder, format_summary, run_batch
+from .compare import check_thresholds, compare_maps, format_table, write_heatmap, write_report
+from .config import ACCUMS, METHODS, SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings, load_config
+from .distributed import bake_tiled, connect, parse_cluster
+from .distributed import run_batch as run_dask_batch
+from .env.shade import shade_files
 from .errors import AobakeError
+from .exchange.bakedir import prepare_outdir, read_ao_exr, write_ao_exr, write_bake
+from .preview.sheet import write_sheet
+from .preview.views import write_preview
+from .progress import Progress
+from .scenes import demo_scene
 
 
 class UserError(click.ClickException):
@@ -158,7 +172,6 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
         if not meshes:
             raise UserError("give MESH files or --config FILE")
         return list(meshes), settings_from_options(opts)
-    from .config import load_config
 
     given = explicit_options(ctx, opts)
     assets = load_config(config, overrides=given)
@@ -192,8 +205,6 @@ def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -
     if tiled and distributed and tiles is None:
         raise UserError("--scheduler/--cluster split one bake into tiles: give --tiles N too")
     if cluster is not None:
-        from .distributed import parse_cluster
-
         parse_cluster(cluster)
     return distributed
 
@@ -218,24 +229,17 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
     Writes NAME_ao.exr (RGB = bent normal B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr,
     NAME.obj, NAME.glb (F as occlusionTexture) and NAME_manifest.json.
     """
-    from .pipeline import bake as run_bake
-    from .progress import Progress
-
     _setup_logging(opts["quiet"])
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
     progress = Progress(enabled=None if not settings.quiet else False)
     if distributed:
-        from .distributed import bake_tiled, connect
-
         with connect(scheduler, cluster) as client:
-            result = bake_tiled(client, meshes, outdir, settings, tiles, progress)
+            result = write_bake(outdir, bake_tiled(client, meshes, settings, tiles, progress))
     else:
-        result = run_bake(meshes, outdir, settings, progress)
+        result = bake_folder(meshes, outdir, settings, progress)
     _report(result, settings.quiet)
     if result.gl_maps is not None:
-        from .compare import compare_maps, format_table
-
         click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
 
 
@@ -268,18 +272,16 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     F: mean, RMS, 99th-percentile and max absolute difference; B: angle error (mean, median,
     95th percentile) where both F > 0.05. Exit 0 within the thresholds, 1 outside, 2 on bad input.
     """
-    from . import compare as cmp
-
-    maps_a, maps_b = cmp.read_ao_exr(a), cmp.read_ao_exr(b)
-    report = cmp.compare_maps(maps_a, maps_b)
-    failures = cmp.check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99,
+    maps_a, maps_b = read_ao_exr(a), read_ao_exr(b)
+    report = compare_maps(maps_a, maps_b)
+    failures = check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99,
                                     max_b_angle_deg=max_b_angle_deg)
     report["failures"] = failures
     if json_out:
-        cmp.write_report(json_out, report)
+        write_report(json_out, report)
     if heatmap:
-        cmp.write_heatmap(heatmap, maps_a, maps_b)
-    click.echo(cmp.format_table(report, os.path.basename(a), os.path.basename(b)))
+        write_heatmap(heatmap, maps_a, maps_b)
+    click.echo(format_table(report, os.path.basename(a), os.path.basename(b)))
     for failure in failures:
         click.echo(f"aobake: compare: {failure}", err=True)
     sys.exit(1 if failures else 0)
@@ -303,9 +305,6 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
     stop the others; the exit code is 1 when any failed. With --scheduler or --cluster each
     asset is a Dask task, baked by a worker into the shared BUILD folder.
     """
-    from .batch import format_summary, run_batch
-    from .config import load_config
-
     _setup_logging(quiet)
     distributed = check_cluster_options(scheduler, cluster)
     assets = [a for path in configs for a in load_config(path)]
@@ -315,9 +314,6 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
         raise UserError(f"asset names must be unique across configs: {', '.join(dupes)}")
     echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
     if distributed:
-        from .distributed import connect
-        from .distributed import run_batch as run_dask_batch
-
         with connect(scheduler, cluster) as client:
             rows = run_dask_batch(client, assets, build, force=force, dry_run=dry_run, echo=echo)
     else:
@@ -333,17 +329,12 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
 @report_errors
 def demo(outdir, **opts):
     """Bake the built-in procedural scene (objects on a ground plane) and write a preview."""
-    from .pipeline import bake as run_bake
-    from .progress import Progress
-    from .scenes import demo_scene
-
     _setup_logging(opts["quiet"])
     opts["name"] = opts["name"] or "demo"
     settings = settings_from_options(dict(opts))
-    result = run_bake([], outdir, settings, Progress(enabled=None if not settings.quiet else False),
-                      mesh=demo_scene())
+    result = bake_folder([], outdir, settings, Progress(enabled=None if not settings.quiet else False),
+                         mesh=demo_scene())
     _report(result, settings.quiet)
-    from .preview import write_preview
 
     shot = write_preview(os.path.join(outdir, "demo_preview.png"), result.mesh, result.atlas, result.maps)
     click.echo(f"pictures: {os.path.relpath(shot)} (the scene shaded by F), "
@@ -390,10 +381,6 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
     Writes NAME_kNNN_ao.exr (and the PNGs, stderr) per keyframe, the rest pose as NAME.glb/.obj
     and NAME_keyframes.json (times, files, settings, statistics, reused poses, errors).
     """
-    from .animation import bake_keyframes, open_source
-    from .keyframes import format_segments
-    from .progress import Progress
-
     _setup_logging(opts["quiet"])
     if keyframe_count is not None and times is not None:
         raise UserError("give --keyframes or --times, not both")
@@ -430,10 +417,6 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
 
     Writes the NAME_ao.exr layout (R, G, B = B, A = F, coverage).
     """
-    from .animation import read_keyframes, write_ao_exr
-    from .keyframes import frame_times
-    from .pipeline import prepare_outdir
-
     _setup_logging(quiet)
     if (at_time is None) == (fps is None):
         raise UserError("give exactly one of --time T or --fps N")
@@ -482,8 +465,6 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
     With --reference, also the same by Monte Carlo integration over the unoccluded directions,
     and the approximation's relative error (mean, median, p95 of luminance).
     """
-    from .envref import shade_files
-
     _setup_logging(quiet)
     result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                          reference_texels or None, json_out, threads, save_env_mips)
@@ -512,8 +493,6 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
 def preview(outdir, env_path, output, name, size, exposure, quiet):
     """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (and lit by
     --env), next to the F and B maps. Rendered offscreen with OpenGL (EGL), else ray cast."""
-    from .contact import write_sheet
-
     _setup_logging(quiet)
     result = write_sheet(outdir, output, env_path, name, size, exposure)
     if not quiet:

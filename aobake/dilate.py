@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .images import fill_holes
+from .exchange.images import fill_holes
 from .maps import Maps, unit
 
 

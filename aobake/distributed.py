@@ -29,9 +29,13 @@ from collections import Counter, OrderedDict
 
 import numpy as np
 
+from .batch import Row, process_asset
+from .cache import content_key
 from .errors import BackendUnavailable, ConfigError
 from .maps import PointSums
-from .trace import OcclusionScene, TraceStats
+from .pipeline import bake
+from .progress import NULL_PROGRESS
+from .trace import OcclusionScene, TraceStats, trace
 
 log = logging.getLogger("aobake")
 
@@ -109,8 +113,6 @@ def run_batch(client, assets, build: str, force: bool = False, dry_run: bool = F
     A task that raises (beyond the AobakeErrors process_asset turns into rows) or whose workers
     keep dying becomes a failed row too: one asset never stops the others.
     """
-    from .batch import Row
-
     build = os.path.abspath(build)  # workers may run in another folder; the build folder is shared
     token = uuid.uuid4().hex[:8]
     slots = host_slots(client)
@@ -141,11 +143,9 @@ def batch_asset(asset, build: str, force: bool, dry_run: bool, slots: dict[str, 
     task's share of them instead (threads are speed-only: the build key does not change)."""
     import dataclasses
 
-    from .batch import process_asset
-
     if asset.settings.threads == 0:
         asset = dataclasses.replace(asset, settings=asset.settings.replace(threads=task_threads(slots)))
-    return process_asset(asset, build, force, dry_run, None, _quiet)
+    return process_asset(asset, build, force, dry_run, NULL_PROGRESS, _quiet)
 
 
 def _row_of(future, asset, Row):
@@ -171,23 +171,21 @@ def _quiet(message: str) -> None:
 
 # --- tiled bakes: the client side ---------------------------------------------------------------
 
-def bake_tiled(client, inputs, outdir: str, settings, tiles: int, progress=None, mesh=None,
-               manifest_extra: dict | None = None):
+def bake_tiled(client, inputs, settings, tiles: int, progress=NULL_PROGRESS, mesh=None):
     """pipeline.bake with the ray tracing split into `tiles` Dask tasks; returns its BakeResult.
 
     Everything else (load, unwrap, rasterize, the unoccludable-part skip, reduction, dilation,
-    writing) runs here, as in a single-machine bake. The manifest gains a 'distributed' entry:
-    tiles, workers, scenes built and per-tile timings.
+    runs here, as in a single-machine bake. The result's `extra` (and so the manifest) gains a
+    'distributed' entry: tiles, workers, scenes built and per-tile timings.
     """
-    from .pipeline import bake
-
     if settings.per_vertex:
         raise ConfigError("--tiles splits texel maps; per-vertex bakes are not tiled")
     if settings.method == "gl":
         raise ConfigError("--tiles splits the ray-traced bake; --method gl traces nothing")
     tracer = TiledTracer(client, tiles)
-    extra = dict(manifest_extra or {}, distributed=tracer.info)  # filled in by the trace, before writing
-    return bake(inputs, outdir, settings, progress, mesh=mesh, manifest_extra=extra, trace_fn=tracer)
+    result = bake(inputs, settings, progress, mesh=mesh, trace_fn=tracer)
+    result.extra["distributed"] = tracer.info
+    return result
 
 
 def tile_bounds(n: int, tiles: int) -> list[tuple[int, int]]:
@@ -212,7 +210,7 @@ class TiledTracer:
             raise ConfigError(f"--tiles must be at least 1, got {tiles}")
         self.client, self.tiles, self.info = client, tiles, {}
 
-    def __call__(self, mesh, texels, settings, progress=None):
+    def __call__(self, mesh, texels, settings, progress=NULL_PROGRESS):
         """(PointSums, TraceStats) of every point of `texels`, as trace.trace returns them."""
         n = len(texels)
         clear = np.zeros(n, dtype=np.int64)
@@ -254,8 +252,7 @@ class TiledTracer:
                    for i, p in enumerate(points)]
         index = {f.key: i for i, f in enumerate(futures)}
         records = [None] * len(bounds)
-        if progress is not None:
-            progress.start("trace", len(texels), unit="points")
+        progress.start("trace", len(texels), unit="points")
         try:
             for future in dd.as_completed(futures):
                 i = index[future.key]
@@ -264,12 +261,10 @@ class TiledTracer:
                 clear[a:b], total[a:b], direction[a:b] = out.pop("clear"), out.pop("total"), out.pop("direction")
                 records[i] = dict(out, key=future.key, start=a, stop=b)
                 self.client.cancel([points[i]])  # traced: its points need not stay in a worker's memory
-                if progress is not None:
-                    progress.advance(b - a)
+                progress.advance(b - a)
         finally:
             self.client.cancel(futures + points + [mesh_f])  # frees the workers' copies; on Ctrl-C, the queue
-        if progress is not None:
-            progress.finish()
+        progress.finish()
         return records
 
 
@@ -293,8 +288,6 @@ def _hold(value):
 
 def mesh_key(mesh) -> str:
     """Content hash of what an Embree scene is built from (vertices and faces)."""
-    from .cache import content_key
-
     return content_key("embree-scene", {"vertices": mesh.vertices, "faces": mesh.faces}, {})
 
 
@@ -338,7 +331,6 @@ def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
     """
     from distributed import get_worker
 
-    from .trace import trace
 
     t0 = time.perf_counter()
     scene, built = worker_scene(key, mesh)

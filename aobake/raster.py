@@ -13,65 +13,14 @@ nearest one, so texels on chart borders sit on the surface rather than off it.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
+from .atlas import Atlas
 from .mesh import Mesh
-from .unwrap import Atlas
+from .surface import Texels, surface_points
 
 CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs per chunk); feeds threads
-
-
-@dataclass(frozen=True)
-class Texels:
-    """Surface points to bake, one per covered sub-texel of the fine grid.
-
-    pixel : (n,) int64
-        Flat index r * R + c into the fine grid (R = resolution * supersample), ascending.
-    face : (n,) int64
-        Mesh face under each point.
-    bary : (n, 3) float64
-        Barycentric coordinates of the point in its face.
-    position : (n, 3) float64
-        Object-space surface point.
-    normal : (n, 3) float64
-        Unit interpolated shading normal.
-    geo_normal : (n, 3) float64
-        Unit geometric (face) normal.
-    resolution, supersample : int
-        Output resolution and K (K x K sub-texels per output texel).
-    """
-
-    pixel: np.ndarray
-    face: np.ndarray
-    bary: np.ndarray
-    position: np.ndarray
-    normal: np.ndarray
-    geo_normal: np.ndarray
-    resolution: int
-    supersample: int
-
-    def __len__(self) -> int:
-        return len(self.pixel)
-
-    @property
-    def texel(self) -> np.ndarray:
-        """(n,) int64 flat index of the output texel each point belongs to."""
-        k, fine = self.supersample, self.resolution * self.supersample
-        r, c = np.divmod(self.pixel, fine)
-        return (r // k) * self.resolution + (c // k)
-
-    def coverage(self) -> np.ndarray:
-        """(resolution, resolution) bool: output texels with at least one surface point."""
-        mask = np.zeros(self.resolution * self.resolution, dtype=bool)
-        mask[self.texel] = True
-        return mask.reshape(self.resolution, self.resolution)
-
-    def subset(self, index) -> Texels:
-        """The points selected by `index` (a slice, mask or index array)."""
-        return Texels(self.pixel[index], self.face[index], self.bary[index], self.position[index],
-                      self.normal[index], self.geo_normal[index], self.resolution, self.supersample)
 
 
 def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -> Texels:
@@ -99,7 +48,7 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -
     face = best_face[pixel]
     b12 = best_bary[pixel]
     bary = np.column_stack([b12, 1.0 - b12.sum(1)])
-    return _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample)
+    return surface_points(mesh, pixel, face, bary, resolution, supersample)
 
 
 def _chunk_winners(*job):
@@ -200,47 +149,3 @@ def _nearest_on_edges(p, a, b, c):
 
 def _cross2(u, v):
     return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-
-
-def _surface_points(mesh, atlas, pixel, face, bary, resolution, supersample) -> Texels:
-    n = len(face)
-    position, normal = np.empty((n, 3)), np.empty((n, 3))
-    geo = mesh.face_normals()[face]
-    step = 1 << 20  # bounds the (n, 3, 3) corner arrays on large bakes
-    for s in range(0, n, step):
-        sl = slice(s, min(s + step, n))
-        corners = mesh.faces[face[sl]]  # atlas faces index atlas vertices; mesh faces index mesh vertices
-        position[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.vertices[corners])
-        normal[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.normals[corners])
-    # a shading normal that interpolates to zero (opposite corner normals) falls back to the face's
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-300), geo)
-    return Texels(pixel, face, bary, position, normal, geo, resolution, supersample)
-
-
-def texels_for_points(mesh: Mesh, points: np.ndarray, keys: np.ndarray | None = None) -> Texels:
-    """Texels at arbitrary surface points (the nearest surface point of each), one per point.
-
-    points : (n, 3) float64 points on or near the mesh. keys : (n,) int64 sample keys
-    (default 0..n-1). The result has resolution 1 and is meant for point queries (tests,
-    per-vertex bakes), not for images.
-    """
-    import trimesh
-
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    tris = mesh.vertices[mesh.faces]
-    face = np.zeros(len(points), dtype=np.int64)
-    closest = np.zeros_like(points)
-    step = max(1, 2_000_000 // len(tris))  # exact: every triangle, in bounded chunks of points
-    for s in range(0, len(points), step):
-        p = points[s:s + step]
-        near = trimesh.triangles.closest_point(np.tile(tris, (len(p), 1, 1)), np.repeat(p, len(tris), axis=0))
-        near = near.reshape(len(p), len(tris), 3)
-        pick = np.argmin(np.linalg.norm(near - p[:, None, :], axis=2), axis=1)
-        face[s:s + step] = pick
-        closest[s:s + step] = near[np.arange(len(p)), pick]
-    bary = trimesh.triangles.points_to_barycentric(tris[face], closest)
-    bary = np.clip(bary, 0.0, 1.0)
-    bary /= bary.sum(axis=1, keepdims=True)
-    keys = np.arange(len(points), dtype=np.int64) if keys is None else np.asarray(keys, dtype=np.int64)
-    return _surface_points(mesh, None, keys, face, bary, 1, 1)

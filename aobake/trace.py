@@ -13,13 +13,11 @@ import numpy as np
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
-from .raster import Texels
+from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
+from .surface import Texels, ray_origins
 
-ORIGIN_CHUNK = 1 << 20  # points per block of ray_origins' set-up arrays
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
-OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
-EDGE_MARGIN_LIFTS = 8  # clears concave edges whose opening is down to about 7 degrees (cot < 8)
 
 
 @dataclass(frozen=True)
@@ -53,56 +51,7 @@ class OcclusionScene:
         return hit == -1  # embreex: 0 = occluded, -1 = clear
 
 
-def ray_origins(scene: OcclusionScene, mesh: Mesh, texels: Texels) -> np.ndarray:
-    """(n, 3) float32 recentred origins, lifted off the surface on the shading normal's side.
-
-    Two lifts. (1) The shadow-terminator offset of Hanika (Ray Tracing Gems II, ch. 4): the
-    point moves to the smooth surface the vertex normals describe (projections onto the
-    vertices' tangent planes, blended by barycentrics, outward only), so rays about a smooth
-    shading normal do not dive into the flat triangle and facet the map. (2) A scene-scaled lift
-    along the geometric normal: float32 resolution of recentred coordinates is about
-    6e-8 x radius, and 1e-5 x radius clears triangle-intersection error by two orders.
-    Points on or near a triangle edge (chart-border texels sit on edges) first move into the
-    triangle by a few lifts: at a concave edge whose opening is under 90 degrees, a point on the
-    edge lifted along one face's normal would land behind the other face.
-    """
-    out = np.empty((len(texels), 3), dtype=np.float32)
-    for s in range(0, len(texels), ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
-        sl = slice(s, min(s + ORIGIN_CHUNK, len(texels)))
-        out[sl] = _origins(scene, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
-                           texels.normal[sl], texels.geo_normal[sl])
-    return out
-
-
-def _origins(scene, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
-    lift_length = OFFSET_REL * scene.radius
-    corners = mesh.faces[face]
-    v = mesh.vertices[corners]  # (n, 3, 3)
-    vn = mesh.normals[corners]
-    position = away_from_edges(position, bary, v, EDGE_MARGIN_LIFTS * lift_length)
-    rel = position[:, None, :] - v
-    inward = np.minimum(0.0, np.einsum("nkd,nkd->nk", rel, vn))
-    smooth = np.einsum("nk,nkd->nd", bary, v + rel - inward[..., None] * vn)
-    side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
-    side[side == 0] = 1.0
-    lift = lift_length * side[:, None] * geo_normal
-    return (smooth - scene.center + lift).astype(np.float32)
-
-
-def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:
-    """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
-    (never past half the way to the centroid). position (n, 3), bary (n, 3), tri (n, 3, 3)."""
-    e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
-    area2 = np.linalg.norm(np.cross(e[1], e[2]), axis=1)
-    heights = np.stack([area2 / np.maximum(np.linalg.norm(ei, axis=1), 1e-300) for ei in e], axis=1)
-    nearest = (bary * heights).min(axis=1)
-    to_centre = tri.mean(axis=1) - position
-    dist = np.linalg.norm(to_centre, axis=1)
-    step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
-    return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]
-
-
-def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionScene | None = None):
+def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: OcclusionScene | None = None):
     """Trace rays for every point; returns (PointSums, TraceStats).
 
     Fixed budget: `settings.samples` rays per point. With `settings.target_error`, adaptive:
@@ -113,11 +62,10 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
     """
     scene = scene or OcclusionScene(mesh)
     n = len(texels)
-    state = _TraceState(scene, texels, settings, ray_origins(scene, mesh, texels))
+    state = _TraceState(scene, texels, settings, ray_origins(mesh, texels, scene.center, scene.radius))
     adaptive = settings.target_error is not None
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
-    if progress is not None:
-        progress.start("trace", n * (first_round if adaptive else settings.samples))
+    progress.start("trace", n * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=state.threads)
     try:
@@ -129,14 +77,13 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
             active = active[stopping_error(state.clear[active], state.total[active]) > settings.target_error]
             done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
             count = min(done, settings.samples - done)
-            if progress is not None and len(active):
+            if len(active):
                 progress.total += len(active) * count
     finally:
         # on Ctrl-C, drop the queued chunks instead of tracing them all before exiting
         pool.shutdown(wait=True, cancel_futures=True)
     seconds = time.perf_counter() - t0
-    if progress is not None:
-        progress.finish()
+    progress.finish()
     sums = PointSums(state.clear, state.total, state.direction, texels.normal)
     rays = int(state.total.sum())
     return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads)
@@ -181,5 +128,4 @@ class _TraceState:
         if s.bent_normal:
             # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64
             self.direction[idx] += np.matmul(ok.astype(np.float32)[:, None, :], dirs)[:, 0, :]
-        if progress is not None:
-            progress.advance(len(idx) * count)
+        progress.advance(len(idx) * count)

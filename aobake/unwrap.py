@@ -3,16 +3,23 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .atlas import Atlas, uv_double_areas
+from .cache import content_key
 from .errors import InputError
 from .mesh import Mesh
+from .progress import NULL_PROGRESS
+from .raster import center_coverage_count
 
 log = logging.getLogger("aobake")
 
+
 PACK_PADDING_TEXELS = 2  # conservative coverage of two charts must not meet in one texel
+
+
 FACES_PER_PIECE = 4096  # see xatlas_atlas: charting cost is superlinear in mesh size
 
 
@@ -34,40 +41,7 @@ class UnwrapOptions:
     texels_per_unit: float = 0.0
 
 
-@dataclass(frozen=True)
-class Atlas:
-    """A UV layout of a Mesh.
-
-    vmapping : (W,) int64
-        Mesh vertex each atlas vertex was copied from (atlas vertices split at UV seams):
-        any per-vertex attribute `a` of the mesh becomes `a[vmapping]`.
-    faces : (F, 3) int64
-        Mesh faces, same order, indexing atlas vertices.
-    uv : (W, 2) float64
-        Texture coordinates in [0, 1], OBJ convention (v = 0 is the image's bottom row).
-    source : str
-        'mesh' (the file's UVs) or 'xatlas'.
-    """
-
-    vmapping: np.ndarray
-    faces: np.ndarray
-    uv: np.ndarray
-    source: str
-    stats: dict = field(default_factory=dict, compare=False)  # packer's own figures (xatlas)
-
-    def utilization(self) -> float:
-        """Fraction of the unit square covered by charts (UV area, overlaps counted twice)."""
-        return float(uv_double_areas(self.uv, self.faces).sum() / 2)
-
-
-def uv_double_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F,) twice the unsigned UV-space area of each face."""
-    t = uv[faces]
-    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-    return np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-
-
-def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None, options: UnwrapOptions | None = None,
+def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None,
                cache=None) -> Atlas:
     """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`.
 
@@ -91,7 +65,6 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=None, options: U
 def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
     from importlib.metadata import version
 
-    from .cache import content_key
 
     arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
     return content_key("atlas", arrays, dict(asdict(options), resolution=resolution, xatlas=version("xatlas")))
@@ -103,8 +76,7 @@ def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOp
     if stored is not None:
         problem = atlas_inconsistency(mesh, stored)
         if problem is None:
-            if progress is not None:
-                progress.note(f"atlas from cache {cache.path('atlas', key)}")
+            progress.note(f"atlas from cache {cache.path('atlas', key)}")
             return Atlas(stored["vmapping"], stored["faces"], stored["uv"], "xatlas")
         cache.reject("atlas", key, problem)
     atlas = xatlas_atlas(mesh, resolution, progress, options)
@@ -139,7 +111,6 @@ def uv_problem(mesh: Mesh, resolution: int) -> str | None:
     flat = int((uv_double_areas(mesh.uv, mesh.faces) <= 1e-14).sum())
     if flat:
         return f"{flat} faces have zero area in UV space (nothing to bake them into)"
-    from .raster import center_coverage_count
 
     res = min(resolution, 1024)
     count = center_coverage_count(mesh.uv, mesh.faces, res)
@@ -168,7 +139,7 @@ def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
     return sorted(done, key=lambda g: int(g.min()))
 
 
-def xatlas_atlas(mesh: Mesh, resolution: int, progress=None, options: UnwrapOptions | None = None) -> Atlas:
+def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None) -> Atlas:
     """Unwrap and pack with xatlas for a `resolution`² texture.
 
     xatlas charting grows much faster than linearly with mesh size (the 69k-triangle bunny: 32 s
@@ -179,8 +150,7 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=None, options: UnwrapOpti
     import xatlas
 
     options = options or UnwrapOptions()
-    if progress is not None:
-        progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
+    progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
     pieces = spatial_pieces(mesh, options.piece_faces)
     atlas = xatlas.Atlas()
     piece_vertices = []

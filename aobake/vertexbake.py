@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .atomic import write_bytes
 from .maps import PointSums, unit
 from .mesh import Mesh
-from .raster import Texels, _surface_points
+from .surface import Texels, surface_points
 
 DUAL_CELL_CENTROID = np.array([11 / 18, 7 / 36, 7 / 36])
 
@@ -34,7 +33,7 @@ def vertex_points(mesh: Mesh) -> tuple[Texels, np.ndarray, np.ndarray]:
         bary[sel] = np.roll(DUAL_CELL_CENTROID, k)
     tri = mesh.vertices[mesh.faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    texels = _surface_points(mesh, None, np.arange(3 * n_faces, dtype=np.int64), face, bary, 1, 1)
+    texels = surface_points(mesh, np.arange(3 * n_faces, dtype=np.int64), face, bary, 1, 1)
     return texels, mesh.faces.reshape(-1), np.repeat(area / 3.0, 3)
 
 
@@ -52,24 +51,3 @@ def reduce_to_vertices(owner: np.ndarray, weight: np.ndarray, sums: PointSums, n
     var_point = F_point * (1 - F_point) / np.maximum(sums.total - 1, 1)
     var = np.bincount(owner, weights=weight**2 * var_point, minlength=n_vertices) / np.maximum(w_total, 1e-300) ** 2
     return F.astype(np.float32), B.astype(np.float32), np.sqrt(var).astype(np.float32)
-
-
-def write_ply(path: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray,
-              F: np.ndarray, B: np.ndarray) -> None:
-    """Binary PLY: position, normal, gray vertex colour = F (uchar), and float properties
-    `ao` (F) and `bent_x`, `bent_y`, `bent_z` (B, object space)."""
-    n = len(vertices)
-    header = ("ply\nformat binary_little_endian 1.0\ncomment written by aobake: ao = F, bent_* = B\n"
-              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
-              "property float nx\nproperty float ny\nproperty float nz\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-              "property float ao\nproperty float bent_x\nproperty float bent_y\nproperty float bent_z\n"
-              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
-    gray = np.round(np.clip(F, 0, 1) * 255).astype(np.uint8)
-    vdtype = np.dtype([("p", "<f4", 3), ("n", "<f4", 3), ("c", "u1", 3), ("ao", "<f4"), ("b", "<f4", 3)])
-    v = np.empty(n, dtype=vdtype)
-    v["p"], v["n"], v["c"], v["ao"], v["b"] = vertices, normals, np.repeat(gray[:, None], 3, 1), F, B
-    fdtype = np.dtype([("k", "u1"), ("i", "<i4", 3)])
-    f = np.empty(len(faces), dtype=fdtype)
-    f["k"], f["i"] = 3, faces
-    write_bytes(path, header.encode("ascii") + v.tobytes() + f.tobytes())

@@ -23,9 +23,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from aobake.animation import bake_keyframes, open_source  # noqa: E402
+from aobake.anim.bake import bake_keyframes
+from aobake.anim.sources import open_source  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 
 ASSETS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "animated")
 ANIMATIONS = [("AnimatedMorphCube.gltf", None), ("AnimatedMorphSphere.gltf", None),

@@ -34,10 +34,11 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from aobake.batch import run_batch  # noqa: E402
+from aobake import distributed as ad  # noqa: E402
+from aobake.batch import bake_folder, run_batch  # noqa: E402
 from aobake.config import AssetConfig, BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
+from aobake.exchange.bakedir import write_bake  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 
 MESHES = os.path.join(ROOT, "..", "shared", "assets", "meshes")
 BUNNY = os.path.join(MESHES, "stanford-bunny.obj")
@@ -69,14 +70,13 @@ def timed(fn):
 
 
 def tiled_rows(args, out: str) -> list[dict]:
-    from aobake import distributed as ad
 
     rows, ref = [], None
     base = BakeSettings(resolution=args.resolution, samples=args.samples, name="bunny", quiet=True, seed=1)
-    bake([BUNNY], os.path.join(out, "warm"), base.replace(samples=1))  # fills the atlas cache for all rows
+    bake_folder([BUNNY], os.path.join(out, "warm"), base.replace(samples=1))  # fills the atlas cache for all rows
     for threads in (1, 0):
         s = base.replace(threads=threads)
-        result, seconds, l0, l1 = timed(partial(bake, [BUNNY], os.path.join(out, f"untiled-j{threads}"), s))
+        result, seconds, l0, l1 = timed(partial(bake_folder, [BUNNY], os.path.join(out, f"untiled-j{threads}"), s))
         ref = ref or result
         rows.append(row("tiled bake", f"untiled -j{threads}", seconds, result.manifest, l0, l1, True))
     for workers, threads_list in ((1, (1, 0)), (2, (1, 0))):
@@ -84,8 +84,9 @@ def tiled_rows(args, out: str) -> list[dict]:
             warm_up(client, workers, out)
             for threads in threads_list:
                 s = base.replace(threads=threads)
-                result, seconds, l0, l1 = timed(partial(ad.bake_tiled, client, [BUNNY],
-                                                        os.path.join(out, f"local{workers}-j{threads}"), s, args.tiles))
+                folder = os.path.join(out, f"local{workers}-j{threads}")
+                job = partial(tiled_bake, client, folder, s, args.tiles)
+                result, seconds, l0, l1 = timed(job)
                 same = all(np.array_equal(getattr(ref.maps, f), getattr(result.maps, f))
                            for f in ("F", "B", "stderr", "coverage"))
                 rows.append(row("tiled bake", f"local:{workers} -j{threads}", seconds, result.manifest, l0, l1,
@@ -93,16 +94,19 @@ def tiled_rows(args, out: str) -> list[dict]:
     return rows
 
 
+def tiled_bake(client, folder: str, settings, tiles: int):
+    return write_bake(folder, ad.bake_tiled(client, [BUNNY], settings, tiles))
+
+
 def warm_up(client, workers: int, out: str) -> None:
     """Wait for the workers and let each import aobake and Embree (a one-off per process, not
     per bake) by a tiny tiled bake of another mesh, so the bunny's scene is still built in the
     timed run, once per worker, as in any bake."""
-    from aobake import distributed as ad
     from aobake.scenes import demo_scene
 
     client.wait_for_workers(workers)
     tiny = BakeSettings(resolution=32, samples=4, padding=1, quiet=True, name="warm")
-    ad.bake_tiled(client, [], os.path.join(out, "warm-up"), tiny, 4 * workers, mesh=demo_scene())
+    ad.bake_tiled(client, [], tiny, 4 * workers, mesh=demo_scene())
 
 
 def row(job, config, seconds, manifest, l0, l1, same, assets=None) -> dict:
@@ -129,7 +133,6 @@ def batch_assets(args, threads: int) -> list[AssetConfig]:
 
 
 def batch_rows(args, out: str) -> list[dict]:
-    from aobake import distributed as ad
 
     run_batch(batch_assets(args, 0), os.path.join(out, "warm"), echo=quiet)  # fills the atlas cache for all rows
     tiny = BakeSettings(resolution=32, samples=4, padding=1, quiet=True)

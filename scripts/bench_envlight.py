@@ -10,7 +10,7 @@ and venice_sunset_1k.hdr. For each pair: bake, shade every texel with aobake's p
 (cosine caps, envmap.mip_level) and, for comparison, with a plain area-weighted 2 x 2 box chain
 looked up at the textbook level log2(sqrt(omega / omega_texel)) (what glGenerateMipmap and the
 footprint formula give), then the reference (1/pi) int V L cos over the same texels
-(envref.reference_radiance: MIS of cosine and luminance rays through Embree). Relative errors
+(reference_radiance: MIS of cosine and luminance rays through Embree). Relative errors
 are of luminance per texel, over texels brighter than 1 % of the mean reference, also split by F.
 Prints a table and writes JSON with the machine, versions and settings.
 """
@@ -26,14 +26,17 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from aobake.env.chain import EnvChain, box_chain, error_report, lookup, prefilter, shade
+from aobake.env.envfile import load_env
+from aobake.env.latlong import HEMISPHERE_WIDTH, LOD_BIAS, cone_solid_angle, direction_to_uv, texel_footprint_level
+from aobake.env.reference import view_reference
+from aobake.exchange.bakedir import from_result
 
-from aobake import envmap as em  # noqa: E402
-from aobake import envref  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.mesh import from_arrays, load_meshes  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
 from aobake.scenes import combine, icosphere, quad  # noqa: E402
 
 ASSETS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets")
@@ -54,11 +57,11 @@ def sphere_alone():
 
 def box_lookup(env: np.ndarray, maps, weighting: str) -> np.ndarray:
     """(R, R, 3) F x box-chain(B, texel-footprint level): the naive lat-long mip chain."""
-    levels = tuple(lvl.astype(np.float32) for lvl in em.box_chain(env))
-    chain = em.EnvChain(levels, env)
-    omega = em.cone_solid_angle(maps.F, weighting).reshape(-1)
-    level = em.texel_footprint_level(omega, env.shape[1])
-    env_r = em.lookup(chain, em.direction_to_uv(maps.B.reshape(-1, 3)), np.nan_to_num(level, neginf=0.0))
+    levels = tuple(lvl.astype(np.float32) for lvl in box_chain(env))
+    chain = EnvChain(levels, env)
+    omega = cone_solid_angle(maps.F, weighting).reshape(-1)
+    level = texel_footprint_level(omega, env.shape[1])
+    env_r = lookup(chain, direction_to_uv(maps.B.reshape(-1, 3)), np.nan_to_num(level, neginf=0.0))
     return (maps.F.reshape(-1, 1) * env_r).reshape(maps.F.shape + (3,)).astype(np.float32)
 
 
@@ -66,20 +69,20 @@ def by_F(approx, ref, mask, F) -> dict:
     out = {}
     for lo, hi in F_BINS:
         sel = mask & (F >= lo) & (F < hi)
-        out[f"F {lo:g}-{min(hi, 1):g}"] = em.error_report(approx, ref.radiance, sel, ref.stderr)
+        out[f"F {lo:g}-{min(hi, 1):g}"] = error_report(approx, ref.radiance, sel, ref.stderr)
     return out
 
 
 def run_pair(result, name: str, env_name: str, args) -> dict:
-    env = em.load_env(os.path.join(ASSETS, "envmaps", env_name))
+    env = load_env(os.path.join(ASSETS, "envmaps", env_name))
     t = time.perf_counter()
-    chain = em.prefilter(env)
+    chain = prefilter(env)
     prefilter_s = time.perf_counter() - t
     t = time.perf_counter()
-    lit = em.shade(result.maps, chain)
+    lit = shade(result.maps, chain)
     shade_s = time.perf_counter() - t
     t = time.perf_counter()
-    ref = envref.view_reference(envref.from_result(result, name), env, args.reference_samples,
+    ref = view_reference(from_result(result, name), env, args.reference_samples,
                                 args.reference_texels or None, args.threads)
     reference_s = time.perf_counter() - t
     mask = ref.mask & result.maps.coverage
@@ -88,9 +91,9 @@ def run_pair(result, name: str, env_name: str, args) -> dict:
         "scene": name, "env": env_name, "texels": int(mask.sum()),
         "seconds": {"prefilter": round(prefilter_s, 3), "shade": round(shade_s, 3), "reference": round(reference_s, 3)},
         "reference_rays": int(ref.samples * mask.sum() * result.texels.supersample**2),
-        "aobake": em.error_report(lit, ref.radiance, mask, ref.stderr),
+        "aobake": error_report(lit, ref.radiance, mask, ref.stderr),
         "aobake_by_F": by_F(lit, ref, mask, result.maps.F),
-        "box_chain_footprint_level": em.error_report(naive, ref.radiance, mask, ref.stderr),
+        "box_chain_footprint_level": error_report(naive, ref.radiance, mask, ref.stderr),
     }
 
 
@@ -122,7 +125,7 @@ def main() -> None:
     for name, make in scenes:
         settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True, threads=args.threads,
                                 name=name)
-        result = bake([], os.path.join(out_root, name), settings, mesh=make())
+        result = bake_folder([], os.path.join(out_root, name), settings, mesh=make())
         for env_name in ENVS:
             results.append(run_pair(result, name, env_name, args))
             print(row(results[-1]), flush=True)
@@ -132,7 +135,7 @@ def main() -> None:
         "versions": versions(),
         "settings": {"bake": {"resolution": args.resolution, "samples": args.samples, "weighting": "cosine"},
                      "reference_samples": args.reference_samples, "reference_texels": args.reference_texels,
-                     "hemisphere_width": em.HEMISPHERE_WIDTH, "lod_bias": em.LOD_BIAS},
+                     "hemisphere_width": HEMISPHERE_WIDTH, "lod_bias": LOD_BIAS},
         "results": results,
     }
     os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)

@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from rt_vs_gl import MESHES, atlas_for  # noqa: E402
 
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.mesh import load_meshes  # noqa: E402
 from aobake.pipeline import compute_gl_maps, compute_maps  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
@@ -56,7 +56,7 @@ def main() -> None:
     gl = []
     for size in args.shadow:
         t0, c0 = time.perf_counter(), time.process_time()
-        maps, info = compute_gl_maps(mesh, atlas, texels, base.replace(shadow_resolution=size))
+        maps, info = compute_gl_maps(mesh, texels, base.replace(shadow_resolution=size))
         gl.append({"shadow_resolution": size, "seconds": time.perf_counter() - t0,
                    "cpu_seconds": time.process_time() - c0, "info": info, "maps": maps})
     ref_seconds = time.perf_counter()

@@ -18,8 +18,8 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings, estimated_bytes  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
 
 BUNNY = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
 
@@ -32,7 +32,8 @@ def main() -> None:
     args = ap.parse_args()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
-        result = bake([args.mesh], out, BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True))
+        settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
+        result = bake_folder([args.mesh], out, settings)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     rays = result.manifest["counts"]["rays"]
     print(json.dumps({"mesh": os.path.basename(args.mesh), "resolution": args.resolution, "samples": args.samples,

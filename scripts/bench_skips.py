@@ -25,12 +25,13 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.batch import bake_folder
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.mesh import from_arrays, load_meshes  # noqa: E402
-from aobake.pipeline import bake, trace_points  # noqa: E402
-from aobake.preview import bilinear  # noqa: E402
-from aobake.raster import _surface_points  # noqa: E402
+from aobake.pipeline import trace_points  # noqa: E402
+from aobake.preview.views import bilinear  # noqa: E402
 from aobake.scenes import combine, icosphere, quad  # noqa: E402
+from aobake.surface import surface_points as surface_points  # noqa: E402
 from aobake.trace import trace  # noqa: E402
 
 MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
@@ -44,8 +45,8 @@ def timed(fn):
 
 def uncovered_texels(samples: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        r = bake([os.path.join(MESH_DIR, "stanford-bunny.obj")], out, BakeSettings(resolution=512, samples=samples,
-                                                                                 quiet=True))
+        settings = BakeSettings(resolution=512, samples=samples, quiet=True)
+        r = bake_folder([os.path.join(MESH_DIR, "stanford-bunny.obj")], out, settings)
     covered = r.manifest["counts"]["texels_covered"]
     return {"texels": 512 * 512, "covered": covered, "rays": r.manifest["counts"]["rays"],
             "rays_if_every_texel": 512 * 512 * samples, "saved_fraction": 1 - covered / (512 * 512)}
@@ -57,7 +58,7 @@ def unoccludable_parts(samples: int) -> dict:
     mesh = from_arrays(*combine(sphere, floor))
     settings = BakeSettings(resolution=512, samples=samples, max_distance=0.5)
     with tempfile.TemporaryDirectory() as out:
-        r = bake([], out, settings.replace(quiet=True), mesh=mesh)
+        r = bake_folder([], out, settings.replace(quiet=True), mesh=mesh)
     texels = r.texels
     (_, stats, skipped), with_skip = timed(lambda: trace_points(mesh, texels, settings))
     (_, full_stats), without = timed(lambda: trace(mesh, texels, settings))
@@ -68,7 +69,7 @@ def unoccludable_parts(samples: int) -> dict:
 def bent_normal_cost(samples: int) -> dict:
     mesh = load_meshes([os.path.join(MESH_DIR, "stanford-bunny.obj")])
     with tempfile.TemporaryDirectory() as out:
-        texels = bake([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
+        texels = bake_folder([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
     s = BakeSettings(resolution=512, samples=samples)
     _, with_b = timed(lambda: trace(mesh, texels, s))
     _, without_b = timed(lambda: trace(mesh, texels, s.replace(bent_normal=False)))
@@ -80,13 +81,13 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
     rng = np.random.default_rng(7)
     face = rng.integers(0, len(mesh.faces), 2000)
     bary = rng.dirichlet([1, 1, 1], 2000)
-    pts = _surface_points(mesh, None, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
+    pts = surface_points(mesh, None, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
     ref, _ = trace(mesh, pts, BakeSettings(samples=8192, seed=4242))
     F_ref = ref.clear / ref.total
     with tempfile.TemporaryDirectory() as out:
-        vert, t_vert = timed(lambda: bake([], out, BakeSettings(per_vertex=True, samples=samples, quiet=True),
+        vert, t_vert = timed(lambda: bake_folder([], out, BakeSettings(per_vertex=True, samples=samples, quiet=True),
                                           mesh=mesh))
-        tex, t_tex = timed(lambda: bake([], out, BakeSettings(resolution=resolution, samples=samples, quiet=True,
+        tex, t_tex = timed(lambda: bake_folder([], out, BakeSettings(resolution=resolution, samples=samples, quiet=True,
                                                               name="tex"), mesh=mesh))
     F_vert = np.einsum("nk,nk->n", bary, vert.vertex_F[mesh.faces[face]])
     uv = np.einsum("nk,nkd->nd", bary, tex.atlas.uv[tex.atlas.faces[face]])

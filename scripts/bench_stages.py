@@ -26,11 +26,12 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.atlas import uv_double_areas  # noqa: E402
+from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.mesh import load_meshes  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
-from aobake.unwrap import UnwrapOptions, uv_double_areas, xatlas_atlas  # noqa: E402
+from aobake.unwrap import UnwrapOptions, xatlas_atlas
 
 MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
@@ -78,7 +79,7 @@ def stage_table(meshes, resolutions, samples: int, out: str):
                 for state in ("cold", "warm"):
                     settings = BakeSettings(resolution=res, samples=samples, quiet=True, cache_dir=cache)
                     t0 = time.perf_counter()
-                    result = bake([os.path.join(MESH_DIR, name)], out, settings)
+                    result = bake_folder([os.path.join(MESH_DIR, name)], out, settings)
                     wall = time.perf_counter() - t0
                     sec = result.manifest["seconds"]
                     rows.append({"mesh": name, "resolution": res, "cache": state, "wall": wall, **sec})

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.maps import unit  # noqa: E402
 from aobake.mesh import from_arrays, load_meshes  # noqa: E402
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
@@ -124,7 +124,7 @@ def run_gl(scene, resolution, lights):
     name, mesh, atlas, texels, idx, F_ref, B_ref = scene
     settings = BakeSettings(resolution=resolution, lights=lights, method="gl", quiet=True)
     t0 = time.perf_counter()
-    maps, info = bake_gl(mesh, atlas, texels, settings)
+    maps, info = bake_gl(mesh, texels, settings)
     seconds = time.perf_counter() - t0
     F = maps.F.ravel()[texels.texel[idx]]
     B = maps.B.reshape(-1, 3)[texels.texel[idx]]

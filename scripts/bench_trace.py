@@ -21,11 +21,12 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.sampling import hemisphere_directions  # noqa: E402
-from aobake.trace import RAYS_PER_CHUNK, OcclusionScene, ray_origins  # noqa: E402
+from aobake.surface import ray_origins  # noqa: E402
+from aobake.trace import RAYS_PER_CHUNK, OcclusionScene
 
 DEFAULT_MESH = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
 
@@ -34,7 +35,7 @@ def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]
     """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads."""
     scene = OcclusionScene(result.mesh)
     texels = result.texels
-    origins = ray_origins(scene, result.mesh, texels)
+    origins = ray_origins(result.mesh, texels, scene.center, scene.radius)
     per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
     batches = []
     for s in range(0, len(texels), per_chunk):
@@ -61,7 +62,7 @@ def main() -> None:
     ap.add_argument("--out", default="build/bench_trace")
     args = ap.parse_args()
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
-    result = bake([args.mesh], args.out, settings)
+    result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
     embree_s, rays = pure_embree_seconds(result, settings)
     trace_s = m["seconds"]["trace"]

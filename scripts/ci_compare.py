@@ -26,8 +26,8 @@ import numpy as np
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 sys.path.insert(0, ROOT)
 
-from aobake.compare import agreement_thresholds  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
+from aobake.crosscheck import agreement_thresholds  # noqa: E402
 
 MESHES = os.path.join(ROOT, "..", "shared", "assets", "meshes")
 SCENES = ("demo", "spot", "fandisk")
@@ -43,12 +43,12 @@ def texel_map(texels, values: np.ndarray) -> np.ndarray:
 
 def agreement(result, settings: BakeSettings, seed2: int = 1) -> dict:
     """Thresholds for result.maps (RT) against result.gl_maps (GL) of a method='both' bake."""
-    from aobake.gl.bake import shadow_band
+    from aobake.crosscheck import shadow_band
     from aobake.pipeline import compute_gl_maps, compute_maps
 
     other = settings.replace(seed=settings.seed + seed2)
     rt2, _ = compute_maps(result.mesh, result.texels, other)
-    gl2, _ = compute_gl_maps(result.mesh, result.atlas, result.texels, other)
+    gl2, _ = compute_gl_maps(result.mesh, result.texels, other)
     band = texel_map(result.texels, shadow_band(result.mesh, result.texels, settings))
     # the pipeline's maps are dilated: compare covered texels only, which dilation leaves alone
     return agreement_thresholds(result.maps, rt2, result.gl_maps, gl2, band, settings.weighting)
@@ -65,7 +65,7 @@ def scene_inputs(name: str):
 
 
 def run_scene(name: str, args) -> dict:
-    from aobake.pipeline import bake
+    from aobake.batch import bake_folder
 
     inputs = scene_inputs(name)
     if inputs is None:
@@ -74,7 +74,7 @@ def run_scene(name: str, args) -> dict:
     outdir = os.path.join(args.out, name)
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, method="both", name=name, quiet=True)
-    result = bake(inputs[0], outdir, settings, mesh=inputs[1])
+    result = bake_folder(inputs[0], outdir, settings, mesh=inputs[1])
     limits = agreement(result, settings)
     cmd = [sys.executable, "-m", "aobake.cli", "compare", result.files["ao_exr"], result.files["gl_ao_exr"],
            "--json", os.path.join(outdir, f"{name}_compare.json"),

@@ -23,13 +23,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.atlas import Atlas
 from aobake.compare import compare_maps  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
-from aobake.manifest import versions  # noqa: E402
+from aobake.exchange.manifest import versions  # noqa: E402
 from aobake.mesh import load_meshes  # noqa: E402
 from aobake.pipeline import compute_gl_maps, compute_maps  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
-from aobake.unwrap import Atlas, make_atlas  # noqa: E402
+from aobake.unwrap import make_atlas  # noqa: E402
 
 MESHES = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
 DEFAULT = ["spot", "stanford-bunny", "fandisk", "teapot"]
@@ -38,7 +39,7 @@ CACHE = os.path.join(os.path.dirname(__file__), "..", "build", "rt_vs_gl")
 
 def atlas_for(mesh, name: str, resolution: int) -> Atlas:
     """make_atlas, cached on disk per mesh file content and resolution."""
-    from aobake.manifest import sha256_file
+    from aobake.exchange.manifest import sha256_file
 
     key = f"{name}-{resolution}-{sha256_file(mesh.sources[0])[:12]}.npz"
     path = os.path.join(CACHE, key)
@@ -62,7 +63,7 @@ def run_mesh(name: str, args) -> dict:
     rt, rt_info = compute_maps(mesh, texels, settings)
     rt_seconds = time.perf_counter() - t0
     t0 = time.perf_counter()
-    gl, gl_info = compute_gl_maps(mesh, atlas, texels, settings)
+    gl, gl_info = compute_gl_maps(mesh, texels, settings)
     gl_seconds = time.perf_counter() - t0
     row = {"mesh": name, "triangles": int(len(mesh.faces)), "points": int(len(texels)),
            "rt_seconds": round(rt_seconds, 2), "gl_seconds": round(gl_seconds, 2),
@@ -72,7 +73,7 @@ def run_mesh(name: str, args) -> dict:
         drift = {}
         for accum in ("float32", "float16"):
             s = settings.replace(lights=args.drift_lights, accum=accum)
-            drift[accum], _ = compute_gl_maps(mesh, atlas, texels, s)
+            drift[accum], _ = compute_gl_maps(mesh, texels, s)
         row["float16_vs_float32"] = compare_maps(drift["float16"], drift["float32"], ("float16", "float32"))
         row["float32_vs_rt"] = compare_maps(drift["float32"], rt, ("float32", "rt"))
         row["float16_vs_rt"] = compare_maps(drift["float16"], rt, ("float16", "rt"))

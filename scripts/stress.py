@@ -20,9 +20,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.mesh import from_arrays  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
 from aobake.scenes import combine, quad  # noqa: E402
 
 
@@ -51,7 +51,7 @@ def main() -> None:
     build = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as out:
         settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True, use_cache=False)
-        result = bake([], out, settings, mesh=mesh)
+        result = bake_folder([], out, settings, mesh=mesh)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
     report = {"triangles": int(len(mesh.faces)), "mesh_build_seconds": build, "seconds": result.manifest["seconds"],
               "rays": result.manifest["counts"]["rays"], "peak_rss_gib": peak,

@@ -10,7 +10,7 @@ import pytest
 from aobake.config import BakeSettings
 from aobake.maps import PointSums
 from aobake.mesh import Mesh
-from aobake.raster import texels_for_points
+from aobake.surface import texels_for_points
 from aobake.trace import trace
 
 ASSETS = Path(__file__).resolve().parent.parent.parent / "shared" / "assets"

@@ -8,6 +8,7 @@ import pytest
 
 from aobake.cache import Cache
 from aobake.mesh import from_arrays
+from aobake.progress import NULL_PROGRESS
 from aobake.scenes import combine, icosphere, quad
 from aobake.unwrap import UnwrapOptions, atlas_key, make_atlas
 
@@ -18,7 +19,7 @@ def mesh():
 
 
 def unwrap(mesh, cache, options=None, resolution=128):
-    return make_atlas(mesh, "xatlas", resolution, None, options or UnwrapOptions(), cache)
+    return make_atlas(mesh, "xatlas", resolution, NULL_PROGRESS, options or UnwrapOptions(), cache)
 
 
 def test_second_unwrap_reuses_the_atlas(mesh, tmp_path, monkeypatch):

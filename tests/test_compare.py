@@ -14,14 +14,13 @@ from aobake.compare import (
     compare_maps,
     format_table,
     heatmap_rgb,
-    read_ao_exr,
     write_heatmap,
     write_report,
 )
 from aobake.errors import InputError
-from aobake.images import read_image, write_exr
+from aobake.exchange.bakedir import read_ao_exr, write_maps
+from aobake.exchange.images import read_image, write_exr
 from aobake.maps import Maps
-from aobake.pipeline import write_maps
 
 R = 8
 

@@ -21,11 +21,11 @@ distributed = pytest.importorskip("distributed")
 from test_batch import make_assets, mtimes  # noqa: E402  (after the skip: shared batch fixtures)
 
 from aobake import distributed as ad  # noqa: E402
-from aobake.batch import run_batch  # noqa: E402
+from aobake.batch import bake_folder, run_batch  # noqa: E402
 from aobake.cli import main  # noqa: E402
 from aobake.config import BakeSettings, load_config  # noqa: E402
+from aobake.exchange.bakedir import write_bake  # noqa: E402
 from aobake.mesh import from_arrays  # noqa: E402
-from aobake.pipeline import bake  # noqa: E402
 from aobake.scenes import combine, demo_scene, icosphere  # noqa: E402
 
 MAP_FILES = ("ao_exr", "stderr_exr", "F_png", "B_png")
@@ -129,8 +129,8 @@ def test_batch_of_three_assets_on_workers(client, tmp_path):
 def test_tiled_bake_equals_untiled_bit_for_bit(client, tmp_path, settings):
     s = BakeSettings(quiet=True, name="t", seed=7, **settings)
     mesh = scene_with_a_free_ball()
-    untiled = bake([], str(tmp_path / "untiled"), s, mesh=mesh)
-    tiled = ad.bake_tiled(client, [], str(tmp_path / "tiled"), s, 7, mesh=mesh)
+    untiled = bake_folder([], str(tmp_path / "untiled"), s, mesh=mesh)
+    tiled = write_bake(str(tmp_path / "tiled"), ad.bake_tiled(client, [], s, 7, mesh=mesh))
     assert_same_bake(untiled, tiled)
     for key in ("rays", "points_skipped_unoccludable"):
         assert tiled.manifest["trace"][key] == untiled.manifest["trace"][key], key
@@ -145,7 +145,7 @@ def test_scene_built_once_per_worker_not_per_tile(client, tmp_path):
     demo = demo_scene()
     mesh = from_arrays(demo.vertices * 1.5, demo.faces, name="fresh")  # geometry no other test traces
     s = BakeSettings(resolution=48, samples=16, quiet=True, name="s", padding=2)
-    result = ad.bake_tiled(client, [], str(tmp_path / "out"), s, 8, mesh=mesh)
+    result = write_bake(str(tmp_path / "out"), ad.bake_tiled(client, [], s, 8, mesh=mesh))
     info = result.manifest["distributed"]
     assert info["tiles"] == 8
     assert info["scenes_built"] == info["workers"]
@@ -192,12 +192,12 @@ def test_worker_killed_mid_bake_reruns_its_tile_and_stays_exact(client, tmp_path
     the scattered mesh and points survive on the other worker, and the maps are still exact."""
     s = BakeSettings(resolution=160, samples=96, quiet=True, name="k")
     mesh = demo_scene()
-    untiled = bake([], str(tmp_path / "untiled"), s, mesh=mesh)
+    untiled = bake_folder([], str(tmp_path / "untiled"), s, mesh=mesh)
     outcome = {}
 
     def run():
         try:
-            outcome["result"] = ad.bake_tiled(client, [], str(tmp_path / "tiled"), s, 6, mesh=mesh)
+            outcome["result"] = write_bake(str(tmp_path / "tiled"), ad.bake_tiled(client, [], s, 6, mesh=mesh))
         except BaseException as exc:  # re-raised below, in the test's thread
             outcome["error"] = exc
 

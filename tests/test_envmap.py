@@ -6,7 +6,24 @@ import numpy as np
 import pytest
 from conftest import asset
 
-from aobake import envmap as em
+from aobake.env.chain import COSINE_MIN_ALPHA, EnvChain, box_chain, cap_half_angle, lookup, prefilter, shade
+from aobake.env.envfile import load_env
+from aobake.env.latlong import (
+    LOD_BIAS,
+    bilinear,
+    cone_half_angle,
+    cone_solid_angle,
+    direction_to_uv,
+    exr_pixel_position,
+    hemisphere_level,
+    latlong_channels,
+    latlong_to_direction,
+    mip_level,
+    relative_level,
+    row_band_areas,
+    texel_footprint_level,
+    uv_to_direction,
+)
 from aobake.errors import InputError
 from aobake.maps import Maps
 
@@ -23,29 +40,29 @@ def unit_vectors(n, seed=0):
 def test_axes_land_where_openexr_puts_them():
     """OpenEXR LatLongMap: longitude atan2(x, z) runs from +pi on the left edge to -pi on the right,
     row 0 is latitude +pi/2: +x a quarter in, +z in the middle, -x at three quarters, -z on the seam."""
-    uv = em.direction_to_uv(np.array([[1, 0, 0], [0, 0, 1], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], float))
+    uv = direction_to_uv(np.array([[1, 0, 0], [0, 0, 1], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], float))
     np.testing.assert_allclose(uv[:3], [[0.25, 0.5], [0.5, 0.5], [0.75, 0.5]], atol=1e-15)
     np.testing.assert_allclose(uv[3:, 1], [0.0, 1.0], atol=1e-15)
-    assert em.direction_to_uv(np.array([[1e-9, 0, -1.0]]))[0, 0] < 1e-9  # -z, a hair towards +x: u = 0+
-    assert em.direction_to_uv(np.array([[-1e-9, 0, -1.0]]))[0, 0] > 1 - 1e-9
+    assert direction_to_uv(np.array([[1e-9, 0, -1.0]]))[0, 0] < 1e-9  # -z, a hair towards +x: u = 0+
+    assert direction_to_uv(np.array([[-1e-9, 0, -1.0]]))[0, 0] > 1 - 1e-9
 
 
 def test_texture_coordinates_are_openexrs_pixel_positions_normalized():
     d = unit_vectors(1000)
     w, h = 1024, 512
-    px = em.exr_pixel_position(d, w, h)
-    np.testing.assert_allclose(px / [w - 1, h - 1], em.direction_to_uv(d), atol=1e-12)
+    px = exr_pixel_position(d, w, h)
+    np.testing.assert_allclose(px / [w - 1, h - 1], direction_to_uv(d), atol=1e-12)
     # OpenEXR's direction() of those pixel positions is the direction again
     lat = -np.pi * (px[:, 1] / (h - 1) - 0.5)
     lon = -2 * np.pi * (px[:, 0] / (w - 1) - 0.5)
-    np.testing.assert_allclose(em.latlong_to_direction(lat, lon), d, atol=1e-12)
+    np.testing.assert_allclose(latlong_to_direction(lat, lon), d, atol=1e-12)
 
 
 def test_uv_round_trip():
     d = unit_vectors(1000, seed=1)
-    np.testing.assert_allclose(em.uv_to_direction(em.direction_to_uv(d)), d, atol=1e-12)
+    np.testing.assert_allclose(uv_to_direction(direction_to_uv(d)), d, atol=1e-12)
     uv = np.random.default_rng(2).uniform(0.001, 0.999, size=(1000, 2))
-    np.testing.assert_allclose(em.direction_to_uv(em.uv_to_direction(uv)), uv, atol=1e-12)
+    np.testing.assert_allclose(direction_to_uv(uv_to_direction(uv)), uv, atol=1e-12)
 
 
 # --- the six-axis orientation test ----------------------------------------------------------------
@@ -137,14 +154,14 @@ def label_problems(sample, templates) -> list[str]:
 
 @pytest.fixture(scope="module")
 def orientation():
-    return em.load_env(asset("envmaps", "OrientationLatLong.exr"))
+    return load_env(asset("envmaps", "OrientationLatLong.exr"))
 
 
 @pytest.fixture(scope="module")
 def sharp_chain(orientation):
     """A chain whose level 0 blurs by a third of a degree (hemisphere on the 4 x 2 level), so
     texels with a tiny F look the map up sharp enough to read its labels."""
-    return em.prefilter(orientation, hemisphere_width=4)
+    return prefilter(orientation, hemisphere_width=4)
 
 
 def shade_directions(chain, directions):
@@ -152,12 +169,12 @@ def shade_directions(chain, directions):
     n = len(directions)
     F = np.full((1, n), 1e-9, np.float32)
     maps = Maps(F, directions.reshape(1, n, 3).astype(np.float32), np.zeros_like(F), np.ones_like(F, bool))
-    return em.shade(maps, chain)[0].astype(np.float64) / 1e-9
+    return shade(maps, chain)[0].astype(np.float64) / 1e-9
 
 
 def test_each_face_picks_up_its_axis_label(orientation):
     """Through the convention and the lookup of the map itself (level 0, bilinear)."""
-    problems = label_problems(lambda d: em.bilinear(orientation, em.direction_to_uv(d)), letter_templates())
+    problems = label_problems(lambda d: bilinear(orientation, direction_to_uv(d)), letter_templates())
     assert not problems, problems
 
 
@@ -175,7 +192,7 @@ def test_shaded_faces_pick_up_their_axis_label(sharp_chain):
 ])
 def test_the_orientation_check_fails_for_a_wrong_convention(orientation, name, transform):
     """The check is not vacuous: looking directions up through a wrong convention fails it."""
-    problems = label_problems(lambda d: em.bilinear(orientation, em.direction_to_uv(d @ transform.T)),
+    problems = label_problems(lambda d: bilinear(orientation, direction_to_uv(d @ transform.T)),
                               letter_templates())
     assert problems, name
 
@@ -184,26 +201,26 @@ def test_the_orientation_check_fails_for_a_wrong_convention(orientation, name, t
 
 def test_cone_of_F_has_F_as_its_unoccluded_fraction():
     F = np.linspace(0, 1, 101)
-    alpha = em.cone_half_angle(F, "cosine")
+    alpha = cone_half_angle(F, "cosine")
     np.testing.assert_allclose(np.sin(alpha) ** 2, F, atol=1e-12)  # (1/pi) int_cone cos = sin^2 alpha
-    np.testing.assert_allclose(em.cone_solid_angle(F, "cosine"), 2 * np.pi * (1 - np.cos(alpha)), atol=1e-12)
-    alpha_u = em.cone_half_angle(F, "uniform")
-    np.testing.assert_allclose(em.cone_solid_angle(F, "uniform") / (2 * np.pi), 1 - np.cos(alpha_u), atol=1e-12)
-    np.testing.assert_allclose(em.cone_solid_angle(F, "uniform"), 2 * np.pi * F, atol=1e-12)
+    np.testing.assert_allclose(cone_solid_angle(F, "cosine"), 2 * np.pi * (1 - np.cos(alpha)), atol=1e-12)
+    alpha_u = cone_half_angle(F, "uniform")
+    np.testing.assert_allclose(cone_solid_angle(F, "uniform") / (2 * np.pi), 1 - np.cos(alpha_u), atol=1e-12)
+    np.testing.assert_allclose(cone_solid_angle(F, "uniform"), 2 * np.pi * F, atol=1e-12)
     with pytest.raises(ValueError):
-        em.cone_half_angle(F, "gaussian")
+        cone_half_angle(F, "gaussian")
 
 
 def test_mip_level_from_F_and_width():
     w = 1024
-    assert em.mip_level(2 * np.pi, w) == pytest.approx(math.log2(w / 64))  # F = 1: the 64 x 32 level
-    assert em.mip_level(2 * np.pi / 4, w) == pytest.approx(math.log2(w / 64) - 1)  # half the cone's width
-    assert em.mip_level(0.0, w) == 0.0
+    assert mip_level(2 * np.pi, w) == pytest.approx(math.log2(w / 64))  # F = 1: the 64 x 32 level
+    assert mip_level(2 * np.pi / 4, w) == pytest.approx(math.log2(w / 64) - 1)  # half the cone's width
+    assert mip_level(0.0, w) == 0.0
     omega = np.geomspace(1e-3, 2 * np.pi, 20)
-    np.testing.assert_allclose(em.texel_footprint_level(omega, w) - em.LOD_BIAS,
-                               em.hemisphere_level(w) + em.relative_level(omega), atol=1e-12)
+    np.testing.assert_allclose(texel_footprint_level(omega, w) - LOD_BIAS,
+                               hemisphere_level(w) + relative_level(omega), atol=1e-12)
     # the footprint formula: a cone as large as an equator texel (4 pi^2 / W^2 sr) is level 0
-    assert em.texel_footprint_level(4 * np.pi**2 / w**2, w) == pytest.approx(0.0, abs=1e-12)
+    assert texel_footprint_level(4 * np.pi**2 / w**2, w) == pytest.approx(0.0, abs=1e-12)
 
 
 # --- the chain -------------------------------------------------------------------------------------
@@ -212,7 +229,7 @@ def smooth_env(h=64, k=(0.3, 0.5, -0.2)):
     """A lat-long map of L(w) = 1 + k . w at texel centres, and k."""
     w = 2 * h
     uv = np.stack(np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h), axis=-1)
-    d = em.uv_to_direction(uv)
+    d = uv_to_direction(uv)
     k = np.asarray(k)
     L = 1.0 + d @ k
     return np.repeat(L[..., None], 3, axis=-1) * np.array([1.0, 0.8, 0.6]), k
@@ -221,14 +238,14 @@ def smooth_env(h=64, k=(0.3, 0.5, -0.2)):
 def test_box_chain_keeps_the_integral_over_the_sphere():
     env, _ = smooth_env()
     totals = []
-    for img in em.box_chain(env):
-        area = em.row_band_areas(img.shape[0])[:, None] * (2 * np.pi / img.shape[1])
+    for img in box_chain(env):
+        area = row_band_areas(img.shape[0])[:, None] * (2 * np.pi / img.shape[1])
         totals.append((img * area[..., None]).sum(axis=(0, 1)))
     np.testing.assert_allclose(totals, np.broadcast_to(totals[0], np.shape(totals)), rtol=1e-12)
 
 
 def test_constant_environment_stays_constant_in_every_level():
-    chain = em.prefilter(np.full((64, 128, 3), 2.5, np.float32))
+    chain = prefilter(np.full((64, 128, 3), 2.5, np.float32))
     assert len(chain.levels) == 2 and chain.levels[-1].shape == (32, 64, 3)
     for img in chain.levels:
         np.testing.assert_array_equal(img, 2.5)
@@ -242,16 +259,16 @@ def test_cap_averages_of_a_linear_environment():
     discretization misplaces weight by at most half a source texel (pi / H_source / 2) -- a
     first-order error, so 0.6 |k| pi / H0."""
     env, k = smooth_env(h=128)
-    chain = em.prefilter(env)
+    chain = prefilter(env)
     top = len(chain.levels) - 1
     tol = 0.6 * np.linalg.norm(k) * np.pi / env.shape[0]
     for level, img in enumerate(chain.levels):
         h, w = img.shape[:2]
         uv = np.stack(np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h), axis=-1)
-        n = em.uv_to_direction(uv)
-        alpha = em.cap_half_angle(level, top)
+        n = uv_to_direction(uv)
+        alpha = cap_half_angle(level, top)
         c = math.cos(alpha)
-        m = 2 * (1 - c**3) / (3 * (1 - c**2)) if alpha >= em.COSINE_MIN_ALPHA else (1 + c) / 2
+        m = 2 * (1 - c**3) / (3 * (1 - c**2)) if alpha >= COSINE_MIN_ALPHA else (1 + c) / 2
         expected = 1 + m * (n @ k)
         err = np.abs(img[..., 0] - expected)
         assert err.max() < tol, (level, err.max(), tol)
@@ -259,17 +276,17 @@ def test_cap_averages_of_a_linear_environment():
 
 def test_bilinear_wraps_in_longitude_and_clamps_in_latitude():
     img = np.arange(4 * 8, dtype=np.float64).reshape(4, 8, 1)
-    at_seam = em.bilinear(img, np.array([[0.0, 0.375]]))  # u = 0: halfway between the last and first column
+    at_seam = bilinear(img, np.array([[0.0, 0.375]]))  # u = 0: halfway between the last and first column
     assert at_seam[0, 0] == pytest.approx(0.5 * (img[1, 0, 0] + img[1, 7, 0]))
-    top = em.bilinear(img, np.array([[0.5 / 8, 0.0]]))  # v = 0: clamped to row 0's centre
+    top = bilinear(img, np.array([[0.5 / 8, 0.0]]))  # v = 0: clamped to row 0's centre
     assert top[0, 0] == img[0, 0, 0]
-    bottom = em.bilinear(img, np.array([[1.5 / 8, 1.0]]))
+    bottom = bilinear(img, np.array([[1.5 / 8, 1.0]]))
     assert bottom[0, 0] == img[3, 1, 0]
 
 
 def test_trilinear_lookup_blends_the_two_nearest_levels():
-    chain = em.EnvChain((np.full((64, 128, 3), 1.0), np.full((32, 64, 3), 3.0)), np.zeros((64, 128, 3)))
-    got = em.lookup(chain, np.array([[0.3, 0.4]] * 4), np.array([-1.0, 0.0, 0.25, 7.0]))
+    chain = EnvChain((np.full((64, 128, 3), 1.0), np.full((32, 64, 3), 3.0)), np.zeros((64, 128, 3)))
+    got = lookup(chain, np.array([[0.3, 0.4]] * 4), np.array([-1.0, 0.0, 0.25, 7.0]))
     np.testing.assert_allclose(got[:, 0], [1.0, 1.0, 1.5, 3.0])
 
 
@@ -286,7 +303,7 @@ def random_maps(res=48, seed=3):
 
 def test_white_environment_shades_to_F_texel_for_texel():
     maps = random_maps()
-    lit = em.shade(maps, em.prefilter(np.ones((64, 128, 3), np.float32)))
+    lit = shade(maps, prefilter(np.ones((64, 128, 3), np.float32)))
     for c in range(3):
         np.testing.assert_array_max_ulp(lit[..., c], maps.F, maxulp=1)
 
@@ -294,17 +311,17 @@ def test_white_environment_shades_to_F_texel_for_texel():
 def test_constant_environment_scales_F():
     maps = random_maps(seed=4)
     radiance = np.array([0.25, 2.0, 7.5], np.float32)
-    lit = em.shade(maps, em.prefilter(np.broadcast_to(radiance, (64, 128, 3)).copy()))
+    lit = shade(maps, prefilter(np.broadcast_to(radiance, (64, 128, 3)).copy()))
     np.testing.assert_allclose(lit, maps.F[..., None] * radiance, rtol=4 * np.finfo(np.float32).eps)
 
 
 def test_open_texel_gets_the_cosine_weighted_hemisphere():
     """F = 1 about B = n: exactly the diffuse irradiance / pi, here 1 + (2/3) k . n (texel centres)."""
     env, k = smooth_env(h=128)
-    chain = em.prefilter(env)
+    chain = prefilter(env)
     n = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1], [0.6, -0.8, 0]], np.float32)
     maps = Maps(np.ones((1, 4), np.float32), n[None], np.zeros((1, 4), np.float32), np.ones((1, 4), bool))
-    lit = em.shade(maps, chain)[0, :, 0]
+    lit = shade(maps, chain)[0, :, 0]
     # n on texel centres of the hemisphere level except +y (clamped to row 0: half a row, 2.8 deg)
     tol = 0.6 * np.linalg.norm(k) * np.pi / env.shape[0] + np.linalg.norm(k) * math.radians(180 / 32 / 2)
     np.testing.assert_allclose(lit, 1 + (2 / 3) * (n @ k), atol=tol)
@@ -312,50 +329,50 @@ def test_open_texel_gets_the_cosine_weighted_hemisphere():
 
 def test_latlong_channels_decode_to_B_and_the_cone():
     maps = random_maps(seed=5)
-    ll = em.latlong_channels(maps)
+    ll = latlong_channels(maps)
     assert ll.shape == maps.F.shape + (5,) and ll.dtype == np.float32
-    np.testing.assert_allclose(em.uv_to_direction(ll[..., :2]), maps.B, atol=1e-5)
-    omega = em.cone_solid_angle(maps.F)
-    np.testing.assert_allclose(ll[..., 2], em.relative_level(omega), atol=1e-6)
+    np.testing.assert_allclose(uv_to_direction(ll[..., :2]), maps.B, atol=1e-5)
+    omega = cone_solid_angle(maps.F)
+    np.testing.assert_allclose(ll[..., 2], relative_level(omega), atol=1e-6)
     np.testing.assert_allclose(ll[..., 3], np.arcsin(np.sqrt(maps.F)), atol=1e-6)
     np.testing.assert_allclose(ll[..., 4], omega, rtol=1e-6, atol=1e-7)
     # the shader's level: log2(W / 64) + channel B
-    np.testing.assert_allclose(np.clip(em.hemisphere_level(1024) + ll[..., 2], 0, 4), em.mip_level(omega, 1024),
+    np.testing.assert_allclose(np.clip(hemisphere_level(1024) + ll[..., 2], 0, 4), mip_level(omega, 1024),
                                atol=1e-5)
 
 
 # --- loading ----------------------------------------------------------------------------------------
 
 def test_load_env_refuses_what_is_not_a_lat_long_map(tmp_path):
-    from aobake.images import write_exr
+    from aobake.exchange.images import write_exr
 
     square = tmp_path / "square.exr"
     write_exr(str(square), np.ones((64, 64, 3), np.float32), ("R", "G", "B"))
     with pytest.raises(InputError, match="square.exr: a lat-long map is twice as wide"):
-        em.load_env(str(square))
+        load_env(str(square))
     bad = tmp_path / "nan.exr"
     pixels = np.ones((64, 128, 3), np.float32)
     pixels[3, 4, 1] = np.nan
     write_exr(str(bad), pixels, ("R", "G", "B"))
     with pytest.raises(InputError, match="nan.exr: environment map holds 1 NaN"):
-        em.load_env(str(bad))
+        load_env(str(bad))
     with pytest.raises(InputError, match="x.png: environment maps are lat-long"):
-        em.load_env(str(tmp_path / "x.png"))
+        load_env(str(tmp_path / "x.png"))
     with pytest.raises(InputError, match="missing.hdr: no such file"):
-        em.load_env(str(tmp_path / "missing.hdr"))
+        load_env(str(tmp_path / "missing.hdr"))
 
 
 def test_load_env_resizes_to_a_power_of_two(tmp_path):
-    from aobake.images import write_exr
+    from aobake.exchange.images import write_exr
 
     path = tmp_path / "odd.exr"
     write_exr(str(path), np.full((50, 100, 3), 0.5, np.float32), ("R", "G", "B"))
-    env = em.load_env(str(path))
+    env = load_env(str(path))
     assert env.shape == (64, 128, 3)
     np.testing.assert_allclose(env, 0.5, rtol=1e-5)
 
 
 def test_load_env_reads_the_shared_hdr_maps():
     for name in ("studio_small_03_1k.hdr", "venice_sunset_1k.hdr"):
-        env = em.load_env(asset("envmaps", name))
+        env = load_env(asset("envmaps", name))
         assert env.shape == (512, 1024, 3) and env.dtype == np.float32 and env.min() >= 0 and env.max() > 100

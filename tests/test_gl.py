@@ -33,8 +33,8 @@ from aobake.errors import BackendUnavailable, ConfigError
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, bake_gl, point_frame
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
-from aobake.raster import texels_for_points
 from aobake.scenes import box, combine, icosphere, quad
+from aobake.surface import texels_for_points
 
 L = 512
 ENSEMBLE = 64
@@ -310,7 +310,7 @@ def test_max_distance_is_refused():
     mesh = sphere_over_floor(0.6)
     texels = texels_for_points(mesh, [[0.0, 0.0, 0.0]])
     with pytest.raises(ConfigError, match="first surface"):
-        bake_gl(mesh, None, texels, BakeSettings(method="gl", max_distance=1.0))
+        bake_gl(mesh, texels, BakeSettings(method="gl", max_distance=1.0))
 
 
 # --- accumulation precision -----------------------------------------------------------------------
@@ -377,10 +377,11 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     texel point of spot: |F_GL - F_L| <= band, with F_L traced exactly for the same lights."""
     from conftest import asset
 
-    from aobake.gl.bake import shadow_band
+    from aobake.crosscheck import shadow_band
     from aobake.mesh import load_meshes
     from aobake.raster import rasterize
-    from aobake.trace import OcclusionScene, ray_origins
+    from aobake.surface import ray_origins
+    from aobake.trace import OcclusionScene
     from aobake.unwrap import make_atlas
 
     mesh = load_meshes([asset("meshes", "spot.obj")])
@@ -391,7 +392,7 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     total, _ = weight_sums(frame.normal, d, s.weighting)
     accum, _ = accumulate(mesh, frame, d, s)
     scene = OcclusionScene(mesh)
-    origins = ray_origins(scene, mesh, texels)
+    origins = ray_origins(mesh, texels, scene.center, scene.radius)
     w = light_weights(frame.normal, d, s.weighting)
     rays = np.broadcast_to(d[None].astype(np.float32), (len(texels), len(d), 3)).reshape(-1, 3)
     clear = scene.unoccluded(np.repeat(origins, len(d), axis=0), np.ascontiguousarray(rays), math.inf)
@@ -418,10 +419,10 @@ def ci_compare():
 
 
 def bake_both(tmp_path, mesh=None, inputs=(), **settings):
-    from aobake.pipeline import bake
+    from aobake.batch import bake_folder
 
     s = BakeSettings(method="both", quiet=True, padding=2, **settings)
-    return bake(list(inputs), str(tmp_path), s, mesh=mesh), s
+    return bake_folder(list(inputs), str(tmp_path), s, mesh=mesh), s
 
 
 def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
@@ -437,7 +438,7 @@ def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
     report = compare_maps(result.maps, result.gl_maps)
     assert check_thresholds(report, **{k: v for k, v in limits.items() if k != "terms"}) == []
     assert limits["max_f_mae"] < 0.06  # noise of 128 samples and 128 lights, not a free pass
-    wrong, _ = compute_gl_maps(result.mesh, result.atlas, result.texels, settings.replace(weighting="uniform"))
+    wrong, _ = compute_gl_maps(result.mesh, result.texels, settings.replace(weighting="uniform"))
     failures = check_thresholds(compare_maps(result.maps, wrong), max_f_mae=limits["max_f_mae"])
     assert failures and "F MAE" in failures[0]
 

@@ -8,9 +8,10 @@ import trimesh
 from conftest import asset
 from gltf_builder import SHORT, UBYTE, GltfBuilder, quat
 
-from aobake.animation import check_same_topology, read_mesh_file
+from aobake.anim.gltf import GltfFile
+from aobake.anim.rig import read_gltf, slerp_quaternion, trs_matrix
+from aobake.anim.sources import check_same_topology, read_mesh_file
 from aobake.errors import InputError
-from aobake.gltf_anim import GltfFile, read_gltf, slerp_quaternion, trs_matrix
 from aobake.mesh import load_meshes
 
 # A unit square in the xy plane (two triangles, facing +z); values exact in float32.

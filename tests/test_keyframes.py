@@ -11,13 +11,9 @@ from click.testing import CliRunner
 from conftest import asset, mc_tolerance
 from gltf_builder import GltfBuilder
 
-from aobake.animation import PoseBaker, bake_keyframes, open_source, read_keyframes, read_maps
-from aobake.cli import main
-from aobake.config import BakeSettings
-from aobake.errors import ConfigError, InputError
-from aobake.gltf_anim import Pose, RawMesh
-from aobake.images import read_image
-from aobake.keyframes import (
+from aobake.anim.bake import PoseBaker, bake_keyframes
+from aobake.anim.keyfile import read_keyframes
+from aobake.anim.keyframes import (
     OPPOSITE_DEG,
     frame_times,
     interpolate_maps,
@@ -30,6 +26,13 @@ from aobake.keyframes import (
     slerp_unit,
     texels_at_pose,
 )
+from aobake.anim.rig import Pose, RawMesh
+from aobake.anim.sources import open_source
+from aobake.cli import main
+from aobake.config import BakeSettings
+from aobake.errors import ConfigError, InputError
+from aobake.exchange.bakedir import read_maps
+from aobake.exchange.images import read_image
 from aobake.maps import Maps
 from aobake.mesh import from_arrays, load_meshes
 from aobake.raster import rasterize

@@ -8,11 +8,11 @@ import pytest
 import trimesh
 from click.testing import CliRunner
 
+from aobake.batch import bake_folder
 from aobake.cli import main
 from aobake.config import BakeSettings
-from aobake.images import read_image
+from aobake.exchange.images import read_image
 from aobake.mesh import from_arrays
-from aobake.pipeline import bake
 from aobake.scenes import combine, icosphere, quad
 
 SMALL = dict(resolution=64, samples=64, quiet=True)
@@ -38,9 +38,9 @@ def test_outputs_and_uv_convention(tmp_path):
     mesh = floor_with_wall_at_v0()
     fv, ff, fuv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], n=4)
     out = str(tmp_path / "out")
-    result = bake([], out, BakeSettings(uv="keep", name="floor", **SMALL), mesh=from_arrays(fv, ff, uv=fuv))
+    result = bake_folder([], out, BakeSettings(uv="keep", name="floor", **SMALL), mesh=from_arrays(fv, ff, uv=fuv))
     assert result.atlas.source == "mesh"  # valid UVs are kept
-    res = bake([], out, BakeSettings(uv="xatlas", name="scene", **SMALL), mesh=mesh)
+    res = bake_folder([], out, BakeSettings(uv="xatlas", name="scene", **SMALL), mesh=mesh)
     files = res.files
     for key in ("ao_exr", "F_png", "B_png", "stderr_exr", "obj", "glb", "manifest"):
         assert os.path.isfile(files[key]), key
@@ -59,7 +59,7 @@ def test_obj_vt_points_at_the_texel_that_holds_its_f(tmp_path):
     and compare with F traced at the vertex itself: the conventions of bake and file agree."""
     mesh = floor_with_wall_at_v0()
     out = str(tmp_path / "out")
-    res = bake([], out, BakeSettings(resolution=128, samples=256, uv="xatlas", name="s", quiet=True,
+    res = bake_folder([], out, BakeSettings(resolution=128, samples=256, uv="xatlas", name="s", quiet=True,
                                      padding=4), mesh=mesh)
     F_img, _ = read_image(res.files["F_png"])
     obj = trimesh.load(res.files["obj"], process=False, force="mesh")
@@ -78,7 +78,7 @@ def test_convex_object_is_open_everywhere_including_chart_borders(tmp_path):
     texel of a convex object, chart borders included, is exactly 1."""
     far = (np.array([[1e3, 0, 0], [1e3 + 1, 0, 0], [1e3, 1, 0]]), np.array([[0, 1, 2]]))
     mesh = from_arrays(*combine(icosphere([0, 0, 0], 1.0, 2), far))
-    res = bake([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
+    res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
     assert res.manifest["trace"]["points_skipped_unoccludable"] == 0
     F = res.maps.F[res.maps.coverage]
     assert F.size > 500 and np.all(F == 1.0)
@@ -86,7 +86,7 @@ def test_convex_object_is_open_everywhere_including_chart_borders(tmp_path):
 
 def test_unoccludable_parts_are_not_traced(tmp_path):
     sphere = icosphere([0, 0, 0], 1.0, 2)
-    alone = bake([], str(tmp_path / "a"), BakeSettings(**SMALL), mesh=from_arrays(*sphere))
+    alone = bake_folder([], str(tmp_path / "a"), BakeSettings(**SMALL), mesh=from_arrays(*sphere))
     assert alone.manifest["counts"]["rays"] == 0
     assert np.all(alone.maps.F[alone.maps.coverage] == 1) and np.all(alone.maps.stderr == 0)
     cov = alone.maps.coverage
@@ -96,8 +96,8 @@ def test_unoccludable_parts_are_not_traced(tmp_path):
     # a floor 0.5 below: the sphere is traced when the floor is within max distance, not beyond
     floor = quad([-3, -3, -1.5], [6, 0, 0], [0, 6, 0], 2)[:2]
     mesh = from_arrays(*combine(sphere, floor))
-    near = bake([], str(tmp_path / "b"), BakeSettings(max_distance=1.0, **SMALL), mesh=mesh)
-    far = bake([], str(tmp_path / "c"), BakeSettings(max_distance=0.4, **SMALL), mesh=mesh)
+    near = bake_folder([], str(tmp_path / "b"), BakeSettings(max_distance=1.0, **SMALL), mesh=mesh)
+    far = bake_folder([], str(tmp_path / "c"), BakeSettings(max_distance=0.4, **SMALL), mesh=mesh)
     assert near.manifest["trace"]["points_skipped_unoccludable"] == 0
     # beyond 0.4 neither sees the other, and both are convex (a plane is): nothing to trace
     assert far.manifest["trace"]["points_skipped_unoccludable"] == len(far.texels)
@@ -107,15 +107,15 @@ def test_unoccludable_parts_are_not_traced(tmp_path):
 
 def test_same_seed_same_maps_any_thread_count(tmp_path):
     mesh = floor_with_wall_at_v0()
-    one = bake([], str(tmp_path / "a"), BakeSettings(threads=1, **SMALL), mesh=mesh).maps
-    two = bake([], str(tmp_path / "b"), BakeSettings(threads=2, **SMALL), mesh=mesh).maps
+    one = bake_folder([], str(tmp_path / "a"), BakeSettings(threads=1, **SMALL), mesh=mesh).maps
+    two = bake_folder([], str(tmp_path / "b"), BakeSettings(threads=2, **SMALL), mesh=mesh).maps
     for a, b in ((one.F, two.F), (one.B, two.B), (one.stderr, two.stderr)):
         assert np.array_equal(a, b)
 
 
 def test_gutter_is_filled_within_padding(tmp_path):
     mesh = floor_with_wall_at_v0()
-    maps = bake([], str(tmp_path), BakeSettings(padding=3, **SMALL), mesh=mesh).maps
+    maps = bake_folder([], str(tmp_path), BakeSettings(padding=3, **SMALL), mesh=mesh).maps
     from scipy.ndimage import distance_transform_cdt
 
     d = distance_transform_cdt(~maps.coverage, metric="chessboard")
@@ -127,7 +127,7 @@ def test_gutter_is_filled_within_padding(tmp_path):
 
 def test_supersample_averages_points(tmp_path):
     mesh = floor_with_wall_at_v0()
-    res = bake([], str(tmp_path), BakeSettings(supersample=2, **SMALL), mesh=mesh)
+    res = bake_folder([], str(tmp_path), BakeSettings(supersample=2, **SMALL), mesh=mesh)
     assert len(res.texels) > res.maps.coverage.sum() * 2  # more points than texels
     assert res.manifest["counts"]["rays"] == len(res.texels) * 64
 
@@ -175,7 +175,7 @@ def test_cli_version_and_help():
 
 def test_glb_carries_uvs_and_occlusion_texture(tmp_path):
     mesh = floor_with_wall_at_v0()
-    res = bake([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
+    res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
     scene = trimesh.load(res.files["glb"])
     geom = next(iter(scene.geometry.values()))
     assert geom.visual.uv is not None and len(geom.visual.uv) == len(res.atlas.uv)

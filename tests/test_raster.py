@@ -4,9 +4,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aobake.atlas import Atlas
 from aobake.mesh import from_arrays
 from aobake.raster import center_coverage_count, rasterize
-from aobake.unwrap import Atlas
 
 
 def one_triangle_atlas(uv):

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from conftest import asset
 
+from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.pipeline import bake
-from aobake.preview import bilinear
+from aobake.preview.views import sample_map
 
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
 
@@ -26,7 +26,7 @@ def concavity(mesh):
 def baked(request, tmp_path_factory):
     path = asset("meshes", request.param)
     out = tmp_path_factory.mktemp(request.param.split(".")[0])
-    return bake([str(path)], str(out), BakeSettings(resolution=256, samples=64, quiet=True, padding=4))
+    return bake_folder([str(path)], str(out), BakeSettings(resolution=256, samples=64, quiet=True, padding=4))
 
 
 def test_bakes_without_error(baked):
@@ -40,7 +40,7 @@ def test_crevices_are_darker_than_bumps(baked):
     if "Cornell" in baked.mesh.sources[0]:
         pytest.skip("the Cornell box is flat panels: no vertex curvature to rank")
     mesh, atlas, maps = baked.mesh, baked.atlas, baked.maps
-    F_vertex = bilinear(maps.F, atlas.uv)  # per atlas vertex
+    F_vertex = sample_map(maps.F, atlas.uv)  # per atlas vertex
     c = concavity(mesh)[atlas.vmapping]
     lo, hi = np.quantile(c, [0.1, 0.9])
     assert F_vertex[c >= hi].mean() < F_vertex[c <= lo].mean() - 0.05
@@ -72,11 +72,12 @@ def points_inside_geometry(baked, pixels):
     """(k,) bool: the texel point's ray along its normal first meets a back face."""
     if len(pixels) == 0:
         return np.zeros(0, bool)
-    from aobake.trace import OcclusionScene, ray_origins
+    from aobake.surface import ray_origins
+    from aobake.trace import OcclusionScene
 
     scene = OcclusionScene(baked.mesh)
     sub = baked.texels.subset(np.searchsorted(baked.texels.pixel, pixels))
-    origins = ray_origins(scene, baked.mesh, sub)
+    origins = ray_origins(baked.mesh, sub, scene.center, scene.radius)
     d = sub.normal.astype(np.float32)
     hit = scene.scene.run(origins, d, output=1)
     backface = np.einsum("nd,nd->n", np.asarray(hit["Ng"]), d) > 0

@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from aobake import envmap as em
-from aobake import envref
+from aobake.batch import bake_folder
 from aobake.cli import main
 from aobake.config import BakeSettings
-from aobake.images import read_image, write_exr
+from aobake.env.chain import prefilter
+from aobake.env.envfile import load_env, read_chain_levels
+from aobake.env.latlong import LATLONG_CHANNELS, bilinear, latlong_channels, luminance, row_band_areas, uv_to_direction
+from aobake.env.reference import reference_radiance, view_reference
+from aobake.exchange.bakedir import from_result, read_bake, split_ao_path
+from aobake.exchange.images import read_image, write_exr
 from aobake.mesh import from_arrays
-from aobake.pipeline import bake
 from aobake.scenes import box, combine, icosphere, quad
 
 SMALL = dict(resolution=40, samples=64, quiet=True, padding=2)
@@ -28,7 +31,7 @@ def sphere_over_floor():
 @pytest.fixture(scope="module")
 def sphere_bake(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("sphere"))
-    return bake([], out, BakeSettings(name="sf", **SMALL), mesh=sphere_over_floor()), out
+    return bake_folder([], out, BakeSettings(name="sf", **SMALL), mesh=sphere_over_floor()), out
 
 
 def write_env(path, pixels):
@@ -40,7 +43,7 @@ def env_pixels(h, radiance):
     """(h, 2h, 3) lat-long map of radiance(directions (h, 2h, 3)) -> (h, 2h, 3) at texel centres."""
     w = 2 * h
     uv = np.stack(np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h), axis=-1)
-    return radiance(em.uv_to_direction(uv)).astype(np.float32)
+    return radiance(uv_to_direction(uv)).astype(np.float32)
 
 
 # --- NAME_latlong.exr ---------------------------------------------------------------------------
@@ -50,17 +53,17 @@ def test_bake_writes_the_latlong_map(sphere_bake):
     path = result.files["latlong_exr"]
     assert os.path.basename(path) == "sf_latlong.exr"
     pixels, names = read_image(path)
-    assert names == em.LATLONG_CHANNELS
+    assert names == LATLONG_CHANNELS
     ao, _ = read_image(result.files["ao_exr"])
     from aobake.maps import Maps
 
     maps = Maps(ao[..., 3], ao[..., :3], ao[..., 3] * 0, ao[..., 4] > 0.5)
-    np.testing.assert_array_equal(pixels, em.latlong_channels(maps, "cosine"))
+    np.testing.assert_array_equal(pixels, latlong_channels(maps, "cosine"))
 
 
 def test_uniform_bake_writes_the_uniform_cone(tmp_path):
     mesh = sphere_over_floor()
-    result = bake([], str(tmp_path), BakeSettings(name="u", weighting="uniform", **SMALL), mesh=mesh)
+    result = bake_folder([], str(tmp_path), BakeSettings(name="u", weighting="uniform", **SMALL), mesh=mesh)
     pixels, _ = read_image(result.files["latlong_exr"])
     cov = result.maps.coverage
     np.testing.assert_allclose(pixels[..., 4][cov], 2 * np.pi * result.maps.F[cov], rtol=1e-6)
@@ -71,10 +74,10 @@ def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
     decode to its axis within the noise of B (4 sigma of a mean of 64 cosine directions' tangential
     parts, sigma <= 1 / sqrt(2 N) per component, over at least 20 texels a face)."""
     v, f = box([-1, -1, -1], [1, 1, 1])
-    result = bake([], str(tmp_path), BakeSettings(name="box", **SMALL), mesh=from_arrays(v, f))
+    result = bake_folder([], str(tmp_path), BakeSettings(name="box", **SMALL), mesh=from_arrays(v, f))
     ll, _ = read_image(result.files["latlong_exr"])
     cov = result.maps.coverage
-    d = em.uv_to_direction(ll[..., :2][cov].astype(np.float64))
+    d = uv_to_direction(ll[..., :2][cov].astype(np.float64))
     major = np.argmax(np.abs(d), axis=1)
     faces = major * 2 + (d[np.arange(len(d)), major] < 0)  # 0: +x, 1: -x, 2: +y, ...
     for k in range(6):
@@ -91,7 +94,7 @@ def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
 
 def test_read_bake_rederives_the_bakes_texels(sphere_bake):
     result, out = sphere_bake
-    view = envref.read_bake(result.files["ao_exr"], geometry=True)
+    view = read_bake(result.files["ao_exr"], geometry=True)
     assert view.name == "sf" and view.weighting == "cosine"
     np.testing.assert_array_equal(view.maps.coverage, result.maps.coverage)
     np.testing.assert_array_equal(view.texels.pixel, result.texels.pixel)
@@ -100,10 +103,10 @@ def test_read_bake_rederives_the_bakes_texels(sphere_bake):
 
 
 def test_split_ao_path():
-    assert envref.split_ao_path("/a/b/spot_ao.exr") == ("/a/b", "spot", "")
-    assert envref.split_ao_path("x_gl_ao.exr") == ("", "x", "gl_")
+    assert split_ao_path("/a/b/spot_ao.exr") == ("/a/b", "spot", "")
+    assert split_ao_path("x_gl_ao.exr") == ("", "x", "gl_")
     with pytest.raises(Exception, match="not a NAME_ao.exr"):
-        envref.split_ao_path("spot_F.png")
+        split_ao_path("spot_F.png")
 
 
 # --- the reference -------------------------------------------------------------------------------
@@ -120,12 +123,12 @@ def floor_reference(env, samples=64):
 
     mesh = open_floor()
     texels = rasterize(mesh, make_atlas(mesh, "xatlas", 24), 24)
-    return envref.reference_radiance(mesh, texels, env, samples=samples, seed=3)
+    return reference_radiance(mesh, texels, env, samples=samples, seed=3)
 
 
 def check_mean(ref, expected, bias=0.0):
     """The texels' mean luminance against `expected` within 4 sigma of that mean (+ a known bias bound)."""
-    lum = em.luminance(ref.radiance[ref.mask])
+    lum = luminance(ref.radiance[ref.mask])
     sigma = math.sqrt((ref.stderr[ref.mask] ** 2).sum()) / ref.mask.sum()
     assert abs(lum.mean() - expected) < 4 * sigma + bias, (lum.mean(), expected, sigma)
     return sigma
@@ -153,9 +156,9 @@ def test_reference_finds_a_small_bright_sun():
     ref = floor_reference(env, samples=64)
     h, w = 512, 1024
     uv = np.stack(np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h), axis=-1).reshape(-1, 2)
-    d = em.uv_to_direction(uv)
-    area = np.repeat(em.row_band_areas(h) * 2 * np.pi / w, w)
-    truth = em.luminance((em.bilinear(env, uv) * (np.maximum(d[:, 1], 0) * area / np.pi)[:, None]).sum(axis=0))
+    d = uv_to_direction(uv)
+    area = np.repeat(row_band_areas(h) * 2 * np.pi / w, w)
+    truth = luminance((bilinear(env, uv) * (np.maximum(d[:, 1], 0) * area / np.pi)[:, None]).sum(axis=0))
     sigma = check_mean(ref, truth)
     assert sigma < 0.02 * truth  # and the estimate is a good one, not merely a wide one
 
@@ -165,10 +168,10 @@ def test_reference_agrees_with_F_under_a_white_sky(sphere_bake):
     the same cosine rays. Their mean difference stays within 4 sigma of the reference's noise
     plus the bake's (sqrt(F(1 - F) / N) per texel, conservative for correlated estimates)."""
     result, _ = sphere_bake
-    view = envref.from_result(result, "sf")
-    ref = envref.view_reference(view, np.ones((64, 128, 3), np.float32), samples=128)
+    view = from_result(result, "sf")
+    ref = view_reference(view, np.ones((64, 128, 3), np.float32), samples=128)
     m = ref.mask
-    diff = em.luminance(ref.radiance[m]) - result.maps.F[m]
+    diff = luminance(ref.radiance[m]) - result.maps.F[m]
     F = result.maps.F[m]
     sigma = math.sqrt((ref.stderr[m] ** 2 + F * (1 - F) / 64).sum()) / m.sum()
     assert abs(diff.mean()) < 4 * sigma
@@ -246,8 +249,8 @@ def test_shade_cli_saves_the_chain_as_a_mipmapped_exr(sphere_bake, tmp_path):
     r = CliRunner().invoke(main, ["shade", result.files["ao_exr"], "--env", env, "-o", str(tmp_path / "lit.exr"),
                                   "--save-env-mips", mips, "-q"])
     assert r.exit_code == 0, r.output
-    levels = em.read_chain_levels(mips)
-    chain = em.prefilter(em.load_env(env))
+    levels = read_chain_levels(mips)
+    chain = prefilter(load_env(env))
     assert [lvl.shape[:2] for lvl in levels] == [(max(64 >> k, 1), 128 >> k) for k in range(8)]
     for got, want in zip(levels, chain.levels):
         np.testing.assert_array_equal(got, want)

@@ -115,16 +115,17 @@ def test_inverted_normals_are_detected_and_F_is_the_inside_view(caplog):
 # --- 4. degenerate input -------------------------------------------------------------------------
 
 def test_non_manifold_isolated_and_single_triangle_bake(tmp_path):
-    from aobake.pipeline import bake
+    from aobake.batch import bake_folder
 
     # three faces on one edge (non-manifold), an isolated vertex, a duplicate and a zero-area face
     v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0], [0.5, 0, 1], [9, 9, 9], [2, 0, 0]], float)
     f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [0, 1, 2], [0, 1, 6]])
-    res = bake([], str(tmp_path / "a"), BakeSettings(resolution=32, samples=16, quiet=True), mesh=from_arrays(v, f))
+    settings = BakeSettings(resolution=32, samples=16, quiet=True)
+    res = bake_folder([], str(tmp_path / "a"), settings, mesh=from_arrays(v, f))
     assert len(res.mesh.faces) == 4 and res.maps.coverage.any()  # the zero-area face dropped
     assert len(res.mesh.vertices) < 2 * len(v)
     one = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
-    res = bake([], str(tmp_path / "b"), BakeSettings(resolution=16, samples=16, quiet=True), mesh=one)
+    res = bake_folder([], str(tmp_path / "b"), BakeSettings(resolution=16, samples=16, quiet=True), mesh=one)
     assert np.all(res.maps.F[res.maps.coverage] == 1.0)
 
 
@@ -229,7 +230,7 @@ def test_full_disk_leaves_no_partial_output(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot write" in r.stderr or "write failed" in r.stderr
     assert _no_partial_files(out)
     # whatever was written completely is whole: every EXR in the folder reads back
-    from aobake.images import read_image
+    from aobake.exchange.images import read_image
 
     for name in os.listdir(out):
         if name.endswith(".exr"):

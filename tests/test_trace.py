@@ -6,8 +6,8 @@ from conftest import mc_tolerance, point_F
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
-from aobake.raster import texels_for_points
 from aobake.scenes import box, combine, icosphere, quad
+from aobake.surface import texels_for_points
 from aobake.trace import trace
 
 N = 1024

@@ -6,9 +6,9 @@ import struct
 import numpy as np
 import trimesh
 
+from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
-from aobake.pipeline import bake
 from aobake.scenes import combine, icosphere, quad
 from aobake.vertexbake import DUAL_CELL_CENTROID, vertex_points
 
@@ -33,7 +33,7 @@ def test_floor_vertex_under_a_sphere(tmp_path):
     d, r = 2.0, 1.0
     floor = quad([-2, -2, 0], [4, 0, 0], [0, 4, 0], n=40)[:2]  # vertex at the origin, cells 0.1 wide
     mesh = from_arrays(*combine(floor, icosphere([0, 0, d], r, 4)))
-    res = bake([], str(tmp_path), BakeSettings(per_vertex=True, samples=1024, quiet=True), mesh=mesh)
+    res = bake_folder([], str(tmp_path), BakeSettings(per_vertex=True, samples=1024, quiet=True), mesh=mesh)
     v = np.argmin(np.linalg.norm(res.mesh.vertices, axis=1))
     # within the dual cell (radius ~0.05) F varies by O(0.05^2 / d^2): negligible against 4 sigma
     assert abs(res.vertex_F[v] - (1 - (r / d) ** 2)) < 4 * 0.5 / np.sqrt(1024 * 6) + 2e-3
@@ -42,7 +42,7 @@ def test_floor_vertex_under_a_sphere(tmp_path):
 
 def test_outputs_carry_F_and_B(tmp_path):
     mesh = from_arrays(*combine(quad([-2, -2, 0], [4, 0, 0], [0, 4, 0], n=4)[:2], icosphere([0, 0, 1], 0.5, 2)))
-    res = bake([], str(tmp_path), BakeSettings(per_vertex=True, samples=64, quiet=True, name="pv"), mesh=mesh)
+    res = bake_folder([], str(tmp_path), BakeSettings(per_vertex=True, samples=64, quiet=True, name="pv"), mesh=mesh)
     glb = (tmp_path / "pv.glb").read_bytes()
     length = struct.unpack("<I", glb[12:16])[0]
     doc = json.loads(glb[20:20 + length])

@@ -30,20 +30,37 @@ from importlib import resources
 import numpy as np
 
 from ..config import BakeSettings
-from ..errors import ConfigError
 from ..maps import Maps, PointSums, reduce_to_maps
 from ..mesh import Mesh
-from ..raster import Texels
-from .lights import light_directions, light_frames, light_weights, weight_sums
+from ..progress import NULL_PROGRESS
+from ..surface import Texels, ray_origins
+from .context import check, get_context, rest
+from .lights import light_directions, light_frames, weight_sums
 
 POINT_TARGET_WIDTH = 4096  # compact point target rows; height grows with the point count
+
+
 TILE_POINTS = 4096 * 4096  # points per target: 16M points hold 1 GiB of float32 textures
+
+
 MAX_BATCH = 8  # lights per accumulation pass (shaders/accumulate_frag.glsl has the same)
+
+
 SYNC_EVERY = 32  # lights between ctx.finish(): bounds queued work and keeps the ETA honest
+
+
 DEPTH_ULPS = 8 * 2.0**-24  # 24-bit depth quantization plus float32 rounding of dot products
+
+
 SUBPIXEL = 2.0**-8  # GL_SUBPIXEL_BITS = 8: snapping moves a vertex by at most sqrt(2) / 512 texel
+
+
 SPHERE_MARGIN = 1.001  # the fitted view keeps the bounding sphere's rim off the clip planes
+
+
 BAND_RAYS_PER_CHUNK = 1 << 20  # shadow_band: rays per Embree call
+
+
 BAND_OFFSETS = 8  # shadow_band: displaced rays per light, evenly round the farthest tap's circle
 
 
@@ -61,36 +78,17 @@ class PointFrame:
     geo: np.ndarray
 
 
-def check_settings(settings: BakeSettings) -> None:
-    """Refuse settings a shadow-map bake cannot honour."""
-    if not math.isinf(settings.max_distance):
-        raise ConfigError(
-            f"max_distance = {settings.max_distance:g} is not supported by the GL bake (method "
-            f"{settings.method!r}): a shadow map stores only the first surface towards each light, so "
-            "it cannot ignore occluders beyond a distance; use --method rt for a limited ray length")
-
-
 def point_frame(mesh: Mesh, texels: Texels) -> PointFrame:
     """The bake points, lifted exactly as the ray tracer lifts its ray origins.
 
     The same smooth-surface (shadow-terminator) lift as the RT path keeps the two bakes
     comparable on coarse meshes: both look from the surface the vertex normals describe.
     """
-    from ..trace import ray_origins
-
     side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
     side[side == 0] = 1.0
-    origins = ray_origins(_Sphere(mesh.center, max(mesh.radius, 1e-300)), mesh, texels)
+    origins = ray_origins(mesh, texels, mesh.center, max(mesh.radius, 1e-300))
     return PointFrame(origins, texels.normal.astype(np.float32),
                       (side[:, None] * texels.geo_normal).astype(np.float32))
-
-
-@dataclass(frozen=True)
-class _Sphere:
-    """Centre and radius the ray tracer recentres by (what trace.ray_origins reads)."""
-
-    center: np.ndarray
-    radius: float
 
 
 def bias_settings(shadow_resolution: int, radius: float, pcf: int) -> dict:
@@ -122,8 +120,6 @@ class ShadowAccumulator:
     """
 
     def __init__(self, ctx, mesh: Mesh, frame: PointFrame, settings: BakeSettings):
-        from .context import check
-
         self.ctx = ctx
         self.n = len(frame.position)
         self.radius = max(mesh.radius, 1e-300)
@@ -188,8 +184,6 @@ class ShadowAccumulator:
 
         l, t, b : (k, 3) float64 light directions and shadow-map axes, k <= batch.
         """
-        from .context import check
-
         ctx, k = self.ctx, len(l)
         ctx.disable(ctx.BLEND)
         ctx.enable(ctx.DEPTH_TEST)
@@ -221,8 +215,6 @@ class ShadowAccumulator:
 
     def read(self) -> np.ndarray:
         """(n, 4) float64 accumulated (sum w vis l, sum w vis) per point, read once."""
-        from .context import check
-
         out = np.zeros((self.n, 4))
         for tile in self.tiles:
             data = np.frombuffer(tile["target"].read(), dtype=self.dtype).reshape(-1, 4)
@@ -231,8 +223,6 @@ class ShadowAccumulator:
         return out
 
     def release(self) -> None:
-        from .context import rest
-
         rest(self.ctx)
         objects = [self.depth_vao, self.accum_vao, self.vbo, self.ibo, self.depth_prog, self.accum_prog]
         for tex, fbo in self.shadows:
@@ -244,20 +234,17 @@ class ShadowAccumulator:
 
 
 def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: BakeSettings,
-               progress=None, ctx=None) -> tuple[np.ndarray, dict]:
+               progress=NULL_PROGRESS, ctx=None) -> tuple[np.ndarray, dict]:
     """Run every light through the GPU; returns ((n, 4) float64 sums, timing info).
 
     directions : (L, 3) float64 unit vectors towards the lights.
     """
-    from .context import get_context
-
     ctx = ctx or get_context()
     t_setup = time.perf_counter()
     acc = ShadowAccumulator(ctx, mesh, frame, settings)
     t, b = light_frames(directions)
     L = len(directions)
-    if progress is not None:
-        progress.start("gl", L * acc.n, unit="point-lights")
+    progress.start("gl", L * acc.n, unit="point-lights")
     try:
         t0, c0 = time.perf_counter(), time.process_time()  # CPU time counts llvmpipe's threads too
         since_sync = 0
@@ -267,8 +254,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
             since_sync += e - s
             if since_sync >= SYNC_EVERY or e == L:
                 ctx.finish()
-                if progress is not None:
-                    progress.advance(since_sync * acc.n)
+                progress.advance(since_sync * acc.n)
                 since_sync = 0
         lights_seconds = time.perf_counter() - t0
         lights_cpu = time.process_time() - c0
@@ -276,8 +262,7 @@ def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: 
         read_seconds = time.perf_counter() - t0 - lights_seconds
     finally:
         acc.release()
-        if progress is not None:
-            progress.finish()
+        progress.finish()
     info = {"renderer": ctx.info.get("GL_RENDERER"), "gl_version": ctx.info.get("GL_VERSION"),
             "setup_seconds": round(t0 - t_setup, 4), "light_seconds": round(lights_seconds, 4),
             "read_seconds": round(read_seconds, 4), "seconds_per_light": round(lights_seconds / max(1, L), 6),
@@ -301,14 +286,13 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
     return PointSums(clear, n_eff, accum[:, :3] * scale[:, None], normal)
 
 
-def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=None) -> tuple[Maps, dict]:
+def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS) -> tuple[Maps, dict]:
     """Shadow-map bake of the texels; returns (Maps, info for the manifest).
 
-    The texels already carry their surface points, so `atlas` is not read (the pipeline's
-    interface passes it). Raises ConfigError for a finite max_distance, BackendUnavailable when
-    no GL context can be made or a pass sets a GL error.
+    The texels carry their surface points (the rasterization is shared with the ray tracer).
+    Raises BackendUnavailable when no GL context can be made, GLError when a pass sets a GL error.
+    (BakeSettings refuses a finite max_distance for the GL methods before any work.)
     """
-    check_settings(settings)
     t0 = time.perf_counter()
     directions = light_directions(settings.lights, settings.seed)
     frame = point_frame(mesh, texels)
@@ -320,58 +304,10 @@ def bake_gl(mesh: Mesh, atlas, texels: Texels, settings: BakeSettings, progress=
             "accum": settings.accum, "pcf": settings.pcf, "weighting": settings.weighting,
             "points": len(texels), "prepare_seconds": round(t_prepare, 4), **info,
             "seconds": round(time.perf_counter() - t0, 4)}
-    if progress is not None:
-        progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
-                      f"({1e3 * info['seconds_per_light']:.1f} ms per light, {info['renderer']})")
+    progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
+                  f"({1e3 * info['seconds_per_light']:.1f} ms per light, {info['renderer']})")
     return maps, info
 
 
 def _shader(name: str) -> str:
     return resources.files("aobake.gl").joinpath("shaders", name).read_text(encoding="utf-8")
-
-
-
-def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarray:
-    """(n,) float64 bound on |F_GL - F_L| per point, traced with Embree.
-
-    F_L is F with these lights and exact visibility. The depth test of light l at a point p is
-    the visibility of a ray towards l from q + s: q = p lifted by the normal offset, s a sideways
-    step (perpendicular to l) to the tap's texel centre, |s| <= (pcf + 1/2) sqrt(2) shadow
-    texels. Only lights whose visibility changes between the exact ray from p and such rays can
-    be decided differently. They are found by tracing, per light, the exact ray, the ray from q
-    and BAND_OFFSETS rays from q + s with |s| at its bound, evenly round the circle: a light is
-    in the band when they disagree. Returns the weight of band lights over the total weight,
-    the shadow map's own error at each point: an a priori bound, independent of any other
-    estimator it is compared with.
-    """
-    from ..trace import OcclusionScene
-
-    scene = OcclusionScene(mesh)
-    frame = point_frame(mesh, texels)
-    directions = light_directions(settings.lights, settings.seed)
-    t, b = light_frames(directions)
-    bias = bias_settings(settings.shadow_resolution, max(mesh.radius, 1e-300), settings.pcf)
-    step_len = bias["offset_texels"] * bias["texel_world"]  # the farthest tap, and the lift per sin(theta)
-    phi = 2 * np.pi * np.arange(BAND_OFFSETS) / BAND_OFFSETS
-    circle = np.concatenate([np.zeros((len(directions), 1, 3)), step_len * (
-        np.cos(phi)[None, :, None] * t[:, None, :] + np.sin(phi)[None, :, None] * b[:, None, :])], axis=1)  # (L, 9, 3)
-    rays = BAND_OFFSETS + 2
-    chunk = max(1, BAND_RAYS_PER_CHUNK // (rays * len(directions)))
-    out = np.zeros(len(texels))
-    for s in range(0, len(texels), chunk):
-        p = frame.position[s:s + chunk].astype(np.float64)  # (m, 3)
-        g = frame.geo[s:s + chunk].astype(np.float64)
-        w = light_weights(frame.normal[s:s + chunk], directions, settings.weighting)  # (m, L)
-        sin_g = np.sqrt(np.maximum(0.0, 1.0 - (g @ directions.T) ** 2))  # (m, L)
-        q = p[:, None, :] + (step_len * sin_g)[..., None] * g[:, None, :]  # (m, L, 3)
-        starts = np.concatenate([p[:, None, None, :].repeat(len(directions), axis=1),
-                                 q[:, :, None, :] + circle[None]], axis=2)  # (m, L, rays, 3)
-        active = w > 0
-        o = np.ascontiguousarray(starts[active].reshape(-1, 3), dtype=np.float32)
-        d = np.ascontiguousarray(np.broadcast_to(directions[None, :, None, :], starts.shape)[active].reshape(-1, 3),
-                                 dtype=np.float32)
-        clear = scene.unoccluded(o, d, math.inf).reshape(-1, rays)
-        flips = np.zeros(w.shape, dtype=bool)
-        flips[active] = clear.any(axis=1) & ~clear.all(axis=1)
-        out[s:s + chunk] = (w * flips).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
-    return out

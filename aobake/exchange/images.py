@@ -6,8 +6,8 @@ import os
 
 import numpy as np
 
+from ..errors import InputError, OutputError
 from .atomic import atomic_path
-from .errors import InputError, OutputError
 
 
 def write_exr(path: str, pixels: np.ndarray, channels: tuple[str, ...]) -> None:

@@ -42,129 +42,29 @@ of F < 0.8 % would want sharper.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import OutputError
+from .latlong import (
+    HEMISPHERE_WIDTH,
+    bilinear,
+    cone_solid_angle,
+    direction_to_uv,
+    luminance,
+    relative_level,
+    row_band_areas,
+)
 
-HEMISPHERE_WIDTH = 64  # the level holding the hemisphere is 64 x 32: see the module docstring
-LOD_BIAS = math.log2(HEMISPHERE_WIDTH / math.sqrt(2 * math.pi))  # relative to log2(sqrt(omega / omega_texel))
-MIN_RELATIVE_LEVEL = -16.0  # F = 0 has no cone: any map narrower than 2^22 texels clamps to level 0
-ENV_SUFFIXES = (".hdr", ".exr")
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709
 CAP_BANDS = 8  # latitude bands across a cap's diameter when prefiltering (the quadrature's rows)
+
+
 COSINE_CAP_ROWS = 48  # source rows across a cosine cap: its weight runs from 0 to 1 across it
+
+
 COSINE_MIN_ALPHA = math.radians(20.0)  # smaller caps weigh uniformly (cos theta within 6 % of 1)
 
-LATLONG_CHANNELS = ("R", "G", "B", "halfangle", "omega")  # EXR sorts names other than R, G, B, A
-LATLONG_DOC = ("R = u, G = v (lat-long texture coordinates of B), B = relative mip level "
-               "1/2 log2(omega / 2 pi) (add log2(W / 64)), halfangle = cone half-angle (radians), "
-               "omega = cone solid angle (steradians)")
-
-
-# --- the convention ---------------------------------------------------------------------------
-
-def direction_to_latlong(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(latitude, longitude) in radians of (n, 3) directions (any length > 0), as OpenEXR's
-    LatLongMap::latLong: latitude = asin(y / |d|), longitude = atan2(x, z) (0 where x = z = 0)."""
-    d = np.asarray(d, dtype=np.float64)
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    latitude = np.arctan2(y, np.hypot(x, z))  # = asin(y / |d|), accurate near the poles too
-    longitude = np.where((x == 0) & (z == 0), 0.0, np.arctan2(x, z))
-    return latitude, longitude
-
-
-def latlong_to_direction(latitude: np.ndarray, longitude: np.ndarray) -> np.ndarray:
-    """(..., 3) unit directions, as OpenEXR's LatLongMap::direction."""
-    c = np.cos(latitude)
-    return np.stack([np.sin(longitude) * c, np.sin(latitude), np.cos(longitude) * c], axis=-1)
-
-
-def direction_to_uv(d: np.ndarray) -> np.ndarray:
-    """(..., 2) lat-long texture coordinates (u, v) in [0, 1] of directions; v = 0 is row 0 (up)."""
-    latitude, longitude = direction_to_latlong(d)
-    return np.stack([0.5 - longitude / (2 * np.pi), 0.5 - latitude / np.pi], axis=-1)
-
-
-def uv_to_direction(uv: np.ndarray) -> np.ndarray:
-    """(..., 3) unit directions of lat-long texture coordinates (inverse of direction_to_uv)."""
-    uv = np.asarray(uv, dtype=np.float64)
-    return latlong_to_direction(np.pi * (0.5 - uv[..., 1]), 2 * np.pi * (0.5 - uv[..., 0]))
-
-
-def exr_pixel_position(d: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(..., 2) pixel (x, y) of directions in a width x height map, exactly as OpenEXR's
-    LatLongMap::pixelPosition for a data window (0, 0) - (width - 1, height - 1)."""
-    latitude, longitude = direction_to_latlong(d)
-    x = longitude / (-2 * np.pi) + 0.5
-    y = latitude / (-np.pi) + 0.5
-    return np.stack([x * (width - 1), y * (height - 1)], axis=-1)
-
-
-# --- F as a cone, the mip level ---------------------------------------------------------------
-
-def cone_half_angle(F: np.ndarray, weighting: str = "cosine") -> np.ndarray:
-    """Half-angle alpha (radians) of the cone about the normal whose unoccluded fraction is F:
-    sin^2(alpha) = F (cosine weighting) or 1 - cos(alpha) = F (uniform)."""
-    F = np.clip(np.asarray(F, dtype=np.float64), 0.0, 1.0)
-    if weighting == "cosine":
-        return np.arcsin(np.sqrt(F))
-    if weighting == "uniform":
-        return np.arccos(1.0 - F)
-    raise ValueError(f"unknown weighting {weighting!r}")
-
-
-def cone_solid_angle(F: np.ndarray, weighting: str = "cosine") -> np.ndarray:
-    """Solid angle (steradians) of that cone: 2 pi (1 - sqrt(1 - F)) (cosine) or 2 pi F (uniform)."""
-    F = np.clip(np.asarray(F, dtype=np.float64), 0.0, 1.0)
-    if weighting == "cosine":
-        return 2 * np.pi * (F / (1.0 + np.sqrt(1.0 - F)))  # = 1 - sqrt(1 - F) without cancellation
-    if weighting == "uniform":
-        return 2 * np.pi * F
-    raise ValueError(f"unknown weighting {weighting!r}")
-
-
-def relative_level(omega: np.ndarray) -> np.ndarray:
-    """1/2 log2(omega / 2 pi): the mip level of a cone relative to the hemisphere's level (<= 0)."""
-    omega = np.asarray(omega, dtype=np.float64)
-    with np.errstate(divide="ignore"):
-        level = 0.5 * np.log2(omega / (2 * np.pi))
-    return np.clip(level, MIN_RELATIVE_LEVEL, 0.0)
-
-
-def hemisphere_level(width: int) -> float:
-    """log2(width / 64): the level of a width-texel-wide chain that holds hemisphere caps."""
-    return math.log2(width / HEMISPHERE_WIDTH)
-
-
-def mip_level(omega: np.ndarray, width: int) -> np.ndarray:
-    """Level of the prefiltered chain of a width-texel map for cones of solid angle omega:
-    log2(width / 64) + 1/2 log2(omega / 2 pi), clamped to [0, log2(width / 64)]."""
-    return np.clip(hemisphere_level(width) + relative_level(omega), 0.0, hemisphere_level(width))
-
-
-def texel_footprint_level(omega: np.ndarray, width: int) -> np.ndarray:
-    """The textbook level log2(sqrt(omega / omega_texel)), omega_texel = 4 pi^2 / width^2 the solid
-    angle of an equator texel of a 2:1 map (for box-filtered chains; mip_level = this - LOD_BIAS)."""
-    with np.errstate(divide="ignore"):
-        return 0.5 * np.log2(np.asarray(omega, dtype=np.float64) * width**2 / (4 * np.pi**2))
-
-
-def latlong_channels(maps, weighting: str = "cosine") -> np.ndarray:
-    """(R, R, 5) float32 NAME_latlong.exr pixels, channels LATLONG_CHANNELS (see LATLONG_DOC).
-
-    Every texel gets values (gutter too: the maps are dilated), so the map mips like the others.
-    """
-    uv = direction_to_uv(maps.B)
-    omega = cone_solid_angle(maps.F, weighting)
-    out = np.concatenate([uv, relative_level(omega)[..., None], cone_half_angle(maps.F, weighting)[..., None],
-                          omega[..., None]], axis=-1)
-    return out.astype(np.float32)
-
-
-# --- environment maps and their chain ---------------------------------------------------------
 
 @dataclass(frozen=True)
 class EnvChain:
@@ -184,88 +84,10 @@ class EnvChain:
         return self.levels[0].shape[1]
 
 
-def load_env(path: str) -> np.ndarray:
-    """(H, W, 3) float32 linear radiance of a lat-long .hdr/.exr, resized to a 2:1 power of two.
-
-    Raises InputError naming the file when it is unreadable, too small or holds non-finite values.
-    """
-    from .images import read_image
-
-    if os.path.splitext(str(path))[1].lower() not in ENV_SUFFIXES:
-        raise InputError(f"{path}: environment maps are lat-long {' or '.join(ENV_SUFFIXES)} files")
-    pixels, _ = read_image(path)
-    h, w, c = pixels.shape
-    if w != 2 * h:
-        raise InputError(f"{path}: a lat-long map is twice as wide as high; this one is {w} x {h}")
-    if c < 3:
-        pixels = np.repeat(pixels[..., :1], 3, axis=-1)
-    pixels = pixels[..., :3]
-    if not np.isfinite(pixels).all():
-        raise InputError(f"{path}: environment map holds {int((~np.isfinite(pixels)).sum())} NaN or infinite values")
-    if w < HEMISPHERE_WIDTH or h < 2:
-        raise InputError(f"{path}: environment map is {w} x {h}; lat-long maps need at least "
-                         f"{HEMISPHERE_WIDTH} x {HEMISPHERE_WIDTH // 2} texels")
-    width = 1 << max(int(round(math.log2(w))), int(math.log2(HEMISPHERE_WIDTH)))
-    if (w, h) != (width, width // 2):
-        pixels = resize(pixels, width, width // 2)
-    return np.maximum(pixels, 0.0).astype(np.float32)  # negative radiance is a file's rounding
-
-
-def write_chain(path: str, chain: EnvChain) -> None:
-    """The chain as a tiled, MIP-mapped lat-long EXR (OpenImageIO), ready for an engine's texture
-    loader: levels 0..log2(W / 64) as prefiltered, then area-weighted box reductions down to
-    1 x 1, which OpenEXR's MIPMAP_LEVELS mode requires and the shader never reaches (its level
-    is at most log2(W / 64); set GL_TEXTURE_MAX_LEVEL there). Values are texel-centred at
-    (i + 1/2) / W as a GL texture samples them; OpenImageIO tags lat-long environments with
-    oiio:sampleborder 1 regardless (OpenEXR's centres, under half a texel away)."""
-    import OpenImageIO as oiio
-
-    from .atomic import atomic_path
-    from .errors import OutputError
-
-    levels = [np.asarray(lvl, dtype=np.float32) for lvl in chain.levels]
-    levels += [lvl.astype(np.float32) for lvl in box_chain(levels[-1])[1:]]
-    while levels[-1].shape[1] > 1:  # the 2 x 1 level's last step: one texel of both
-        levels.append(levels[-1].mean(axis=1, keepdims=True).astype(np.float32))
-    with atomic_path(path) as tmp:
-        out = oiio.ImageOutput.create(tmp)
-        if out is None:
-            raise OutputError(f"{path}: cannot create image writer ({oiio.geterror()})")
-        for level, img in enumerate(levels):
-            h, w = img.shape[:2]
-            spec = oiio.ImageSpec(w, h, 3, "float")
-            spec.tile_width = spec.tile_height = 64
-            spec.attribute("textureformat", "LatLong Environment")  # makes OpenEXR write MIPMAP_LEVELS
-            spec.attribute("compression", "zip")
-            if not (out.open(tmp, spec, "Create" if level == 0 else "AppendMIPLevel")
-                    and out.write_image(np.ascontiguousarray(img))):
-                raise OutputError(f"{path}: cannot write MIP level {level} ({out.geterror() or oiio.geterror()})")
-        if not out.close():
-            raise OutputError(f"{path}: write failed on close ({out.geterror()})")
-        del out  # the EXR library finishes the file when the writer goes
-
-
-def read_chain_levels(path: str) -> list:
-    """Every MIP level of an EXR as (h, w, c) float32, finest first (OpenImageIO)."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        raise InputError(f"{path}: cannot read image ({oiio.geterror()})")
-    levels = []
-    try:
-        while inp.seek_subimage(0, len(levels)):
-            levels.append(np.asarray(inp.read_image("float"), dtype=np.float32))
-    finally:
-        inp.close()
-    return levels
-
-
 def resize(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
     """OpenImageIO resize (its default filter) of (h, w, c) pixels to height x width."""
     import OpenImageIO as oiio
 
-    from .errors import OutputError
 
     h, w, c = pixels.shape
     src = oiio.ImageBuf(oiio.ImageSpec(w, h, c, "float"))
@@ -275,12 +97,6 @@ def resize(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
     if dst.has_error:
         raise OutputError(f"resize failed ({dst.geterror()})")
     return dst.get_pixels(oiio.FLOAT).reshape(height, width, c)
-
-
-def row_band_areas(height: int) -> np.ndarray:
-    """(height,) solid angle per radian of longitude of each row: sin(top) - sin(bottom)."""
-    edges = np.pi * (0.5 - np.arange(height + 1) / height)
-    return np.sin(edges[:-1]) - np.sin(edges[1:])
 
 
 def box_chain(env: np.ndarray) -> list:
@@ -405,27 +221,6 @@ def prefilter(env: np.ndarray, hemisphere_width: int = HEMISPHERE_WIDTH) -> EnvC
     return EnvChain(tuple(levels), env.astype(np.float32))
 
 
-# --- lookups and shading ----------------------------------------------------------------------
-
-def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(n, c) float64 bilinear samples of a (h, w, c) lat-long image at (n, 2) texture coordinates:
-    GL addressing (texel i centred at (i + 1/2) / w), longitude wraps, latitude clamps."""
-    h, w, c = image.shape
-    flat = image.reshape(h * w, c)
-    x = uv[:, 0] * w - 0.5
-    y = np.clip(uv[:, 1] * h - 0.5, 0.0, h - 1.0)
-    x0 = np.floor(x)
-    y0 = np.minimum(np.floor(y), max(h - 2.0, 0.0))
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    c0 = np.mod(x0, w).astype(np.int64)
-    c1 = np.where(c0 + 1 == w, 0, c0 + 1)
-    r0 = y0.astype(np.int64) * w
-    r1 = np.minimum(y0.astype(np.int64) + 1, h - 1) * w
-    top = flat.take(r0 + c0, axis=0) * (1 - fx) + flat.take(r0 + c1, axis=0) * fx
-    bottom = flat.take(r1 + c0, axis=0) * (1 - fx) + flat.take(r1 + c1, axis=0) * fx
-    return top * (1 - fy) + bottom * fy
-
-
 def lookup(chain: EnvChain, uv: np.ndarray, level: np.ndarray) -> np.ndarray:
     """(n, 3) float64 trilinear lookups (bilinear in the two levels about `level`, then linear),
     as textureLod with GL_LINEAR_MIPMAP_LINEAR. uv (n, 2), level (n,) clamped to the chain."""
@@ -461,19 +256,6 @@ def shade(maps, chain: EnvChain, weighting: str = "cosine") -> np.ndarray:
     omega = cone_solid_angle(F, weighting)
     env = env_radiance(chain, np.asarray(maps.B).reshape(-1, 3), omega.reshape(-1))
     return (F.reshape(-1, 1) * env).reshape(F.shape + (3,)).astype(np.float32)
-
-
-# --- the approximation's error ----------------------------------------------------------------
-
-def luminance(rgb: np.ndarray) -> np.ndarray:
-    """(...) Rec. 709 luminance of (..., 3) linear RGB."""
-    return np.asarray(rgb, dtype=np.float64) @ LUMINANCE
-
-
-def srgb(linear: np.ndarray) -> np.ndarray:
-    """sRGB encoding of linear values, clipped to [0, 1] (PNG previews)."""
-    x = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float64)), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def error_report(approx: np.ndarray, reference: np.ndarray, mask: np.ndarray,

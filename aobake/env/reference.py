@@ -19,98 +19,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .envmap import LUMINANCE, bilinear, direction_to_uv, latlong_to_direction, row_band_areas
-from .errors import InputError
-from .maps import Maps
-from .mesh import Mesh
-from .raster import Texels
-from .unwrap import Atlas
+from ..exchange.bakedir import BakeView
+from ..mesh import Mesh
+from ..sampling import hemisphere_directions, unit_square
+from ..surface import Texels, ray_origins
+from ..trace import OcclusionScene
+from .latlong import LUMINANCE, bilinear, direction_to_uv, latlong_to_direction, row_band_areas
 
 REFERENCE_SAMPLES = 1024
+
+
 RAYS_PER_CHUNK = 1 << 17
+
+
 ENV_SEED_OFFSET = 0x5EED  # the luminance-sampled rays draw from their own stream
-
-
-@dataclass(frozen=True)
-class BakeView:
-    """A finished bake as environment lighting needs it.
-
-    name : str                the bake's NAME
-    maps : Maps               F, B, coverage (from NAME_ao.exr or memory)
-    settings : dict           the bake's settings (BakeSettings.to_dict(): weighting, seed, ...)
-    mesh : Mesh or None       the traced mesh (None until needed when read from files)
-    atlas : Atlas or None
-    texels : Texels or None   the bake's surface points
-    """
-
-    name: str
-    maps: Maps
-    settings: dict
-    mesh: Mesh | None = None
-    atlas: Atlas | None = None
-    texels: Texels | None = None
-
-    @property
-    def weighting(self) -> str:
-        return self.settings.get("weighting", "cosine")
-
-
-def from_result(result, name: str = "bake") -> BakeView:
-    """BakeView of a pipeline.BakeResult (nothing re-read)."""
-    return BakeView(name, result.maps, result.manifest.get("settings", {}), result.mesh, result.atlas, result.texels)
-
-
-def split_ao_path(path: str) -> tuple[str, str, str]:
-    """(folder, NAME, prefix) of a NAME_ao.exr or NAME_gl_ao.exr path."""
-    folder, base = os.path.split(os.fspath(path))
-    for prefix in ("gl_", ""):
-        suffix = f"_{prefix}ao.exr"
-        if base.endswith(suffix) and len(base) > len(suffix):
-            return folder, base[: -len(suffix)], prefix
-    raise InputError(f"{path}: not a NAME_ao.exr (the name must end in _ao.exr)")
-
-
-def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
-    """BakeView of the output folder holding `ao_path` (NAME_ao.exr).
-
-    geometry : also load NAME.obj and re-rasterize the texels (needed by the reference only).
-    Raises InputError naming the file that is missing or unusable.
-    """
-    from .compare import read_ao_exr
-    from .manifest import read_manifest
-
-    folder, name, _ = split_ao_path(ao_path)
-    maps = read_ao_exr(ao_path)
-    manifest_path = os.path.join(folder, f"{name}_manifest.json")
-    settings = {}
-    if os.path.isfile(manifest_path):
-        try:
-            settings = read_manifest(manifest_path).get("settings", {})
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{manifest_path}: cannot read manifest ({exc})") from None
-    elif geometry:
-        raise InputError(f"{manifest_path}: no such file (the reference needs the bake's settings)")
-    view = BakeView(name, maps, settings)
-    if not geometry:
-        return view
-    mesh, atlas = read_obj_atlas(os.path.join(folder, f"{name}.obj"))
-    from .raster import rasterize
-
-    texels = rasterize(mesh, atlas, maps.resolution, int(settings.get("supersample", 1)))
-    return BakeView(name, maps, settings, mesh, atlas, texels)
-
-
-def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
-    """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
-    from .mesh import load_meshes
-
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
-    mesh = load_meshes([path])
-    if mesh.uv is None:
-        raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
-    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
-    return mesh, atlas
 
 
 @dataclass(frozen=True)
@@ -193,11 +115,9 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
     by the point's pixel, same max_distance): with the bake's seed and sampler, F's noise does
     not count as the approximation's error. max_texels : estimate only that many texels.
     """
-    from .trace import OcclusionScene, ray_origins
-
     scene = OcclusionScene(mesh)
     points = texels.subset(chosen_texels(texels, max_texels))
-    origins = ray_origins(scene, mesh, points)
+    origins = ray_origins(mesh, points, scene.center, scene.radius)
     env_sampler = EnvSampler(env)
     half = max(1, samples // 2)
     n = len(points)
@@ -219,8 +139,6 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
 def _mis_estimate(scene, env, env_sampler: EnvSampler, points: Texels, origins: np.ndarray, half: int,
                   seed: int, sampler: str, max_distance: float):
     """Per point (m, 3) estimate and (m,) variance of its luminance; `half` rays per technique."""
-    from .sampling import hemisphere_directions, unit_square
-
     m = len(points)
     normal = points.normal
     cos_dirs = hemisphere_directions(normal, points.pixel, half, sampler, "cosine", seed).reshape(-1, 3)
@@ -271,83 +189,3 @@ def view_reference(view: BakeView, env: np.ndarray, samples: int = REFERENCE_SAM
     md = s.get("max_distance", math.inf)
     return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), s.get("sampler", "sobol"),
                               math.inf if md is None else float(md), max_texels, threads)
-
-
-DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of seconds on two cores
-
-
-def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
-                reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
-                report_path: str | None = None, threads: int = 0, chain_path: str | None = None) -> dict:
-    """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure),
-    with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
-    `chain_path` the prefiltered chain as a MIP-mapped EXR (envmap.write_chain).
-
-    Everything is read and computed before the first file is written, so bad input leaves no output.
-    Returns {'files': {...}, 'report': dict or None}.
-    """
-    from .envmap import error_report, load_env, prefilter, shade
-
-    _check_suffix(out_exr, ".exr")
-    if png:
-        _check_suffix(png, ".png")
-    if report_path:
-        _check_suffix(report_path, ".json")
-    if chain_path:
-        _check_suffix(chain_path, ".exr")
-    stem = os.path.splitext(out_exr)[0]
-    files = {"lit_exr": out_exr}
-    if png:
-        files["lit_png"] = png
-    view = read_bake(ao_path, geometry=reference)
-    env = load_env(env_path)
-    chain = prefilter(env)
-    lit = shade(view.maps, chain, view.weighting)
-    report = ref = None
-    if reference:
-        ref = view_reference(view, env, samples, max_texels or None, threads)
-        mask = ref.mask & view.maps.coverage
-        report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
-                  "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
-                  "covered_texels": int(view.maps.coverage.sum()),
-                  "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
-        files["reference_exr"] = f"{stem}_reference.exr"
-        files["report_json"] = report_path or f"{stem}_error.json"
-    _write_shade_outputs(files, lit, ref, report, exposure)
-    if chain_path:
-        from .envmap import write_chain
-
-        write_chain(chain_path, chain)
-        files["env_mips"] = chain_path
-    return {"files": files, "report": report}
-
-
-def _check_suffix(path: str, suffix: str) -> None:
-    """An output path must end in `suffix` and sit in an existing, writable folder (checked
-    before any work, so a typo costs nothing and leaves nothing)."""
-    from .errors import OutputError
-
-    if not path.lower().endswith(suffix):
-        raise InputError(f"{path}: must end in {suffix}")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise OutputError(f"{path}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise OutputError(f"{path}: folder {folder} is not writable")
-
-
-def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, report: dict | None,
-                         exposure: float) -> None:
-    import json
-
-    from .atomic import write_text
-    from .envmap import srgb
-    from .images import write_exr, write_png8
-
-    write_exr(files["lit_exr"], lit, ("R", "G", "B"))
-    if "lit_png" in files:
-        write_png8(files["lit_png"], srgb(lit * 2.0**exposure))
-    if ref is not None:
-        pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
-        write_exr(files["reference_exr"], pixels, ("R", "G", "B", "stderr", "texel"))
-        write_text(files["report_json"], json.dumps(report, indent=2) + "\n")

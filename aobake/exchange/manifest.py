@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
+from importlib.metadata import PackageNotFoundError, version
 
+from .._version import __version__
 from .atomic import write_text
 
 
@@ -19,18 +22,21 @@ def sha256_file(path: str) -> str:
 
 def versions() -> dict:
     """Versions of aobake, Python and every backend that is importable."""
-    from . import __version__
-
     out = {"aobake": __version__, "python": platform.python_version()}
     for name, module in (("numpy", "numpy"), ("embreex", "embreex"), ("trimesh", "trimesh"),
                          ("xatlas", "xatlas"), ("OpenImageIO", "OpenImageIO"), ("moderngl", "moderngl")):
         try:
-            from importlib.metadata import version
-
             out[name] = version(module)
-        except Exception:
+        except PackageNotFoundError:
             out[name] = None
     return out
+
+
+def manifest_header(inputs, settings) -> dict:
+    """The fields every manifest starts with: versions, the inputs with their hashes, the settings."""
+    return {"aobake_version": __version__, "versions": versions(),
+            "inputs": [{"path": str(p), "sha256": sha256_file(p)} for p in inputs if os.path.isfile(p)],
+            "settings": settings.to_dict()}
 
 
 def write_manifest(path: str, data: dict) -> None:

@@ -10,25 +10,33 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import envmap as em
-from .errors import BackendUnavailable, InputError, OutputError
-from .maps import Maps
-from .mesh import Mesh
-from .unwrap import Atlas
+from ..atlas import Atlas
+from ..env.chain import EnvChain, lookup
+from ..errors import BackendUnavailable
+from ..exchange.images import write_png8
+from ..gl.context import check, get_context, renderer, rest
+from ..maps import Maps
+from ..mesh import Mesh
+from ..trace import OcclusionScene
 
 log = logging.getLogger("aobake")
 
+
 VIEWS = ((30.0, 20.0), (150.0, 25.0), (-90.0, 40.0))  # (azimuth, elevation) degrees; azimuth 0 looks from +z
+
+
 FOV_DEG = 35.0
+
+
 PANEL = 320
+
+
 SUPERSAMPLE = 2  # render 2 x 2 pixels per sheet pixel: silhouettes are antialiased by averaging
-BACKGROUND = 0.32  # gray behind the F views (F = 1 is white, the darkest creases near black)
-LABEL_HEIGHT = 22
+
 
 VERTEX_SHADER = """
 #version 330
@@ -41,6 +49,7 @@ void main() {
     uv = in_uv;
 }
 """
+
 
 # The README's lookup: NAME_latlong.exr (nearest: u wraps at the -z meridian) gives the lat-long
 # coordinates of B and the cone's level relative to the hemisphere; one textureLod does the rest.
@@ -76,40 +85,6 @@ class PreviewInputs:
     maps: Maps
     latlong: np.ndarray  # (R, R, >= 3) float32: u, v, relative level
 
-
-def find_ao(outdir: str) -> str:
-    """The one NAME_ao.exr of an output folder (InputError when there is none or several)."""
-    if not os.path.isdir(outdir):
-        raise InputError(f"{outdir}: no such folder")
-    names = sorted(f for f in os.listdir(outdir) if f.endswith("_ao.exr") and not f.endswith("_gl_ao.exr")
-                   and ".tmp-" not in f)
-    if not names:
-        raise InputError(f"{outdir}: no NAME_ao.exr in this folder (bake into it first)")
-    if len(names) > 1:
-        raise InputError(f"{outdir}: several bakes ({', '.join(names)}); pass one with --name")
-    return os.path.join(outdir, names[0])
-
-
-def read_inputs(outdir: str, name: str | None = None) -> PreviewInputs:
-    """Read NAME_ao.exr, NAME.obj and NAME_latlong.exr (computed from the maps when absent)."""
-    from .envref import read_bake, read_obj_atlas
-    from .images import read_image
-
-    ao = os.path.join(outdir, f"{name}_ao.exr") if name else find_ao(outdir)
-    view = read_bake(ao)
-    mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{view.name}.obj"))
-    ll_path = os.path.join(outdir, f"{view.name}_latlong.exr")
-    if os.path.isfile(ll_path):
-        latlong, names = read_image(ll_path)
-        if tuple(names[:3]) != em.LATLONG_CHANNELS[:3] or latlong.shape[:2] != view.maps.F.shape:
-            raise InputError(f"{ll_path}: not this bake's lat-long map (channels {', '.join(names)}, "
-                             f"{latlong.shape[1]} x {latlong.shape[0]})")
-    else:
-        latlong = em.latlong_channels(view.maps, view.weighting)
-    return PreviewInputs(view.name, mesh, atlas, view.maps, latlong)
-
-
-# --- cameras ----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Camera:
@@ -154,8 +129,6 @@ def pixel_directions(cam: Camera, size: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-# --- renderers --------------------------------------------------------------------------------
-
 @dataclass(frozen=True)
 class Render:
     """One view: F (size, size), lit radiance (size, size, 3) or None, coverage (size, size) float."""
@@ -165,11 +138,9 @@ class Render:
     coverage: np.ndarray
 
 
-def render_views(inputs: PreviewInputs, chain: em.EnvChain | None, size: int = PANEL, views=VIEWS,
+def render_views(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANEL, views=VIEWS,
                  supersample: int = SUPERSAMPLE, ctx=None) -> list[Render]:
     """Render every view offscreen with moderngl (ctx from gl/context.py unless given)."""
-    from .gl.context import check, get_context, rest
-
     ctx = ctx or get_context()
     full = size * supersample
     prog = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
@@ -215,7 +186,7 @@ def render_views(inputs: PreviewInputs, chain: em.EnvChain | None, size: int = P
     return out
 
 
-def _upload_textures(ctx, inputs: PreviewInputs, chain: em.EnvChain | None) -> dict:
+def _upload_textures(ctx, inputs: PreviewInputs, chain: EnvChain | None) -> dict:
     """ao_map (linear), latlong_map (nearest) and the env chain with its own mip levels."""
     res = inputs.maps.resolution
     ao = np.concatenate([inputs.maps.B, inputs.maps.F[..., None]], axis=-1).astype("f4")
@@ -244,12 +215,9 @@ def _downsample(img: np.ndarray, k: int) -> np.ndarray:
     return img.reshape(h // k, k, w // k, k, *img.shape[2:]).mean(axis=(1, 3))
 
 
-def render_views_cpu(inputs: PreviewInputs, chain: em.EnvChain | None, size: int = PANEL, views=VIEWS,
+def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANEL, views=VIEWS,
                      supersample: int = SUPERSAMPLE) -> list[Render]:
     """The same views ray cast with Embree: the fragment shader's arithmetic in numpy."""
-    from .preview import bilinear as uv_bilinear
-    from .trace import OcclusionScene
-
     scene = OcclusionScene(inputs.mesh)
     full = size * supersample
     res = inputs.maps.resolution
@@ -264,7 +232,7 @@ def render_views_cpu(inputs: PreviewInputs, chain: em.EnvChain | None, size: int
         bary = np.column_stack([1 - hit["u"][ok] - hit["v"][ok], hit["u"][ok], hit["v"][ok]])
         uv = np.einsum("nk,nkd->nd", bary, inputs.atlas.uv[inputs.atlas.faces[prim[ok]]])
         F = np.zeros(len(d))
-        F[ok] = uv_bilinear(inputs.maps.F, uv)
+        F[ok] = sample_map(inputs.maps.F, uv)
         lit = None
         if chain is not None:
             col = np.clip((uv[:, 0] * res).astype(np.int64), 0, res - 1)  # GL_NEAREST
@@ -272,18 +240,16 @@ def render_views_cpu(inputs: PreviewInputs, chain: em.EnvChain | None, size: int
             ll = inputs.latlong[row, col, :3].astype(np.float64)
             level = np.maximum(len(chain.levels) - 1 + ll[:, 2], 0.0)
             lit = np.zeros((len(d), 3))
-            lit[ok] = F[ok, None] * em.lookup(chain, ll[:, :2], level)
+            lit[ok] = F[ok, None] * lookup(chain, ll[:, :2], level)
             lit = _downsample(lit.reshape(full, full, 3), supersample)
         out.append(Render(_downsample(F.reshape(full, full), supersample),
                           lit, _downsample(ok.reshape(full, full).astype(np.float64), supersample)))
     return out
 
 
-def render(inputs: PreviewInputs, chain: em.EnvChain | None, size: int = PANEL, views=VIEWS) -> tuple[list, str]:
+def render(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANEL, views=VIEWS) -> tuple[list, str]:
     """(renders, 'gl: RENDERER' or 'embree') by GL when a context can be made, else by Embree."""
     try:
-        from .gl.context import get_context, renderer
-
         ctx = get_context()
         return render_views(inputs, chain, size, views, ctx=ctx), f"gl: {renderer(ctx)}"
     except BackendUnavailable as exc:
@@ -291,95 +257,62 @@ def render(inputs: PreviewInputs, chain: em.EnvChain | None, size: int = PANEL, 
         return render_views_cpu(inputs, chain, size, views), "embree"
 
 
-# --- the sheet --------------------------------------------------------------------------------
-
-def exposure_scale(renders: list, exposure: float = 0.0) -> float:
-    """Linear scale that puts the lit model's 98th-percentile luminance at 1, times 2^exposure."""
-    values = np.concatenate([em.luminance(r.lit[r.coverage > 0.99]) for r in renders if r.lit is not None])
-    peak = float(np.percentile(values, 98)) if values.size else 1.0
-    return (2.0**exposure) / peak if peak > 0 else 1.0
+DEMO_VIEWS = ((0.0, 20.0), (60.0, 25.0), (-120.0, 35.0))  # (azimuth, elevation) in degrees, +y up
 
 
-def view_panels(renders: list, chain: em.EnvChain | None, views, scale: float) -> tuple[list, list]:
-    """(size, size, 3) display panels: F over gray, shown as F itself (gray value = F, as NAME_F.png
-    looks: a display encoding would lift F = 0.9 to 0.95 and flatten the creases), and the lit
-    views over the environment, sRGB-encoded at one exposure."""
-    f_panels, lit_panels = [], []
-    for r in renders:
-        a = r.coverage[..., None]
-        f_panels.append(np.clip(r.F[..., None] * a + BACKGROUND * (1 - a), 0.0, 1.0) * np.ones(3))
-    if chain is None:
-        return f_panels, lit_panels
-    # dummy mesh radius: backgrounds only need directions, which do not depend on distance
-    for r, (az, el) in zip(renders, views):
-        size = r.F.shape[0]
-        d = pixel_directions(camera(np.zeros(3), 1.0, az, el), size).reshape(-1, 3)
-        sky = em.bilinear(chain.levels[0], em.direction_to_uv(d)).reshape(size, size, 3)
-        a = r.coverage[..., None]
-        lit_panels.append(em.srgb(scale * (r.lit * a + sky * (1 - a))))
-    return f_panels, lit_panels
+def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Sample (R, R[, c]) `image` at (n, 2) OBJ-convention uv (v = 0 bottom row), clamped."""
+    res = image.shape[0]
+    x = np.clip(uv[:, 0] * res - 0.5, 0, res - 1)
+    y = np.clip((1.0 - uv[:, 1]) * res - 0.5, 0, res - 1)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    x1, y1 = np.minimum(x0 + 1, res - 1), np.minimum(y0 + 1, res - 1)
+    fx, fy = x - x0, y - y0
+    if image.ndim == 3:
+        fx, fy = fx[:, None], fy[:, None]
+    top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
+    bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
 
 
-def map_panels(maps: Maps, size: int) -> list:
-    """The F map (gray value = F, like the views) and the B map (0.5 + 0.5 B), resized to size."""
-    from .envmap import resize
+def camera_rays(center, radius, azimuth, elevation, size: int):
+    """Pinhole camera on a sphere around the scene, looking at its centre, +y up.
 
-    F = np.clip(np.repeat(maps.F[..., None], 3, axis=-1), 0.0, 1.0)
-    B = np.clip(0.5 + 0.5 * maps.B, 0.0, 1.0)
-    return [resize(np.ascontiguousarray(m, dtype=np.float32), size, size) for m in (F, B)]
-
-
-def labelled(panel: np.ndarray, text: str) -> np.ndarray:
-    """The panel with a strip of text above it."""
-    import OpenImageIO as oiio
-
-    h, w = panel.shape[:2]
-    strip = oiio.ImageBuf(oiio.ImageSpec(w, LABEL_HEIGHT, 3, "float"))
-    oiio.ImageBufAlgo.fill(strip, (0.08, 0.08, 0.08))
-    if not oiio.ImageBufAlgo.render_text(strip, 6, LABEL_HEIGHT - 6, text, 15, textcolor=(0.92, 0.92, 0.92)):
-        log.warning("preview: cannot draw labels (%s)", strip.geterror() or oiio.geterror())
-    return np.concatenate([strip.get_pixels(oiio.FLOAT).reshape(LABEL_HEIGHT, w, 3), panel], axis=0)
-
-
-def sheet(inputs: PreviewInputs, renders: list, chain: em.EnvChain | None, env_name: str | None,
-          views=VIEWS, exposure: float = 0.0) -> np.ndarray:
-    """(h, w, 3) sRGB sheet: a row of F views and the F map; under it (with an environment) the
-    lit views and the B map; without one, the B map closes the first row."""
-    size = renders[0].F.shape[0]
-    scale = exposure_scale(renders, exposure) if chain is not None else 1.0
-    f_panels, lit_panels = view_panels(renders, chain, views, scale)
-    f_map, b_map = map_panels(inputs.maps, size)
-    names = [f"az {az:g}, el {el:g}" for az, el in views]
-    gap = np.full((LABEL_HEIGHT + size, 4, 3), 0.08)
-    rows = [[labelled(p, f"F   {n}") for p, n in zip(f_panels, names)] + [labelled(f_map, "F map")]]
-    if chain is not None:
-        rows.append([labelled(p, f"F x env(B, level(F))   {env_name}") for p in lit_panels]
-                    + [labelled(b_map, "B map (0.5 + 0.5 B)")])
-    else:
-        rows[0].append(labelled(b_map, "B map (0.5 + 0.5 B)"))
-    width = max(len(r) for r in rows)
-    lines = []
-    for r in rows:
-        r = r + [np.full_like(r[0], 0.08)] * (width - len(r))
-        lines.append(np.concatenate([x for p in r for x in (p, gap)][:-1], axis=1))
-        lines.append(np.full((4, lines[-1].shape[1], 3), 0.08))
-    return np.concatenate(lines[:-1], axis=0)
-
-
-def write_sheet(outdir: str, path: str, env_path: str | None = None, name: str | None = None,
-                size: int = PANEL, exposure: float = 0.0) -> dict:
-    """Read a bake's folder, render its views and write the contact sheet PNG at `path`.
-
-    Returns {'path', 'renderer', 'name'}. Everything is read and rendered before anything is written.
+    Returns origins (size*size, 3) and unit directions (size*size, 3), float64, row-major from the top.
     """
-    from .images import write_png8
+    az, el = np.radians(azimuth), np.radians(elevation)
+    forward = -np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+    right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    fov = np.radians(35.0)
+    eye = center - forward * (radius * 1.1 / np.sin(fov / 2))
+    s = (np.arange(size) + 0.5) / size * 2 - 1
+    px, py = np.meshgrid(s, -s)
+    t = np.tan(fov / 2)
+    d = forward + (px.ravel()[:, None] * t) * right + (py.ravel()[:, None] * t) * up
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.broadcast_to(eye, d.shape).copy(), d
 
-    if not path.lower().endswith(".png"):
-        raise OutputError(f"{path}: the contact sheet is a PNG; name it .png")
-    inputs = read_inputs(outdir, name)
-    chain = em.prefilter(em.load_env(env_path)) if env_path else None
-    renders, backend = render(inputs, chain, size)
-    env_name = os.path.splitext(os.path.basename(env_path))[0] if env_path else None
-    image = sheet(inputs, renders, chain, env_name, exposure=exposure)
-    write_png8(path, image)
-    return {"path": path, "renderer": backend, "name": inputs.name}
+
+def render_F(mesh: Mesh, atlas: Atlas, maps: Maps, size: int = 384, views=DEMO_VIEWS) -> np.ndarray:
+    """(size, size * len(views), 3) float image: the model shaded by F alone, gray background."""
+    scene = OcclusionScene(mesh)
+    panels = []
+    for az, el in views:
+        o, d = camera_rays(scene.center, scene.radius, az, el, size)
+        hit = scene.scene.run((o - scene.center).astype(np.float32), d.astype(np.float32), output=1)
+        prim = np.asarray(hit["primID"])
+        img = np.full((size * size, 3), 0.18)
+        ok = prim >= 0
+        u, v = np.asarray(hit["u"])[ok], np.asarray(hit["v"])[ok]
+        bary = np.column_stack([1 - u - v, u, v])
+        uv = np.einsum("nk,nkd->nd", bary, atlas.uv[atlas.faces[prim[ok]]])
+        img[ok] = sample_map(maps.F, uv)[:, None]
+        panels.append(img.reshape(size, size, 3))
+    return np.concatenate(panels, axis=1)
+
+
+def write_preview(path: str, mesh: Mesh, atlas: Atlas, maps: Maps, size: int = 384) -> str:
+    write_png8(path, render_F(mesh, atlas, maps, size) ** (1 / 2.2))
+    return path

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, InputError
-from .gltf_anim import Pose, RawMesh
-from .maps import Maps, unit
-from .mesh import Mesh, degenerate_faces, from_arrays
-from .raster import Texels
+from ..errors import ConfigError, InputError
+from ..maps import Maps, unit
+from ..mesh import Mesh, degenerate_faces, from_arrays
+from ..surface import Texels
+from .rig import Pose, RawMesh
 
 # Poses closer than this (x the rest pose's bounding radius) are one pose. float32 animation data
 # resolves about 6e-8 x radius, so two evaluations of one pose differ by a few ulps (below 1e-6),

@@ -7,7 +7,7 @@ import filecmp
 import os
 import uuid
 
-from .errors import OutputError
+from ..errors import OutputError
 
 
 @contextlib.contextmanager

@@ -1,0 +1,172 @@
+"""The keyframe bake: poses of a source baked on one atlas, interpolation error checked at
+mid-points (and mid-points inserted as keyframes where it is too large).
+
+The shell around `aobake.anim.keyframes` (pure) that traces; keyfile.py writes the results.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+
+from ..dilate import dilate
+from ..errors import ConfigError
+from ..exchange.bakedir import prepare_outdir
+from ..exchange.manifest import write_manifest
+from ..maps import Maps
+from ..mesh import Mesh
+from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare
+from ..progress import NULL_PROGRESS, Stopwatch
+from ..surface import Texels
+from .keyfile import write_keyframes
+from .keyframes import (
+    ERROR_METRICS,
+    POSE_TOLERANCE_REL,
+    RestLayout,
+    interpolate_maps,
+    interpolation_error,
+    keyframe_times,
+    posed_mesh,
+    rest_layout,
+    same_pose,
+    segment_pairs,
+    texels_at_pose,
+)
+
+log = logging.getLogger("aobake")
+
+
+@dataclass
+class Keyframe:
+    time: float
+    maps: Maps
+    reused_from: float | None = None  # time of the earlier pose whose maps these are
+    inserted: bool = False  # added by --max-error
+    seconds: float = 0.0
+    rays: int = 0
+
+
+@dataclass
+class AnimBake:
+    layout: RestLayout
+    atlas: object
+    texels: Texels
+    keyframes: list
+    segments: list = field(default_factory=list)
+    files: dict = field(default_factory=dict)
+    manifest: dict = field(default_factory=dict)
+
+
+class PoseBaker:
+    """Bakes poses on one layout and texel set; a pose equal to one baked before reuses its maps."""
+
+    def __init__(self, source, layout: RestLayout, atlas, texels: Texels, settings, progress=NULL_PROGRESS):
+        self.source, self.layout, self.atlas, self.texels = source, layout, atlas, texels
+        self.settings, self.progress = settings, progress
+        self.tolerance = POSE_TOLERANCE_REL * max(layout.mesh.radius, 1e-300)
+        self.baked: list[tuple[float, Mesh, Maps]] = []
+        self.rays = 0
+
+    def bake(self, t: float) -> Keyframe:
+        mesh = posed_mesh(self.layout, self.source.pose(t))
+        for t0, other, maps in self.baked:
+            if same_pose(mesh, other, self.tolerance):
+                return Keyframe(t, maps, reused_from=t0)
+        start = time.perf_counter()
+        self.progress.note(f"baking the pose at t = {t:g}")
+        maps, rays = self._trace(mesh)
+        self.baked.append((t, mesh, maps))
+        self.rays += rays
+        return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays)
+
+    def _trace(self, mesh: Mesh) -> tuple[Maps, int]:
+        texels = texels_at_pose(self.texels, mesh)
+        if self.settings.method == "gl":
+            maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress)
+        else:
+            maps, info = compute_maps(mesh, texels, self.settings, self.progress)
+        return dilate(maps, self.settings.padding), int(info.get("rays", 0))
+
+
+def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8, check_error: bool = False,
+                   max_error: float | None = None, error_metric: str = "F_mae", max_keyframes: int | None = None,
+                   loop: bool = False, progress=NULL_PROGRESS) -> AnimBake:
+    """Bake `source` (GltfSource or FileSource) at keyframes on one atlas and write the maps.
+
+    times : keyframe times, or None for `keyframes` evenly spaced over the animation.
+    check_error : also bake the mid-point of every segment and measure interpolation error there.
+    max_error : insert each over-threshold mid-point (of `error_metric`) as a keyframe, and check
+        the new segments, until none exceeds it or there are `max_keyframes` (default 4 x the
+        initial count).
+    """
+    if settings.method == "both":
+        raise ConfigError("bake-anim: --method both is not supported; choose rt or gl")
+    if getattr(settings, "per_vertex", False):
+        raise ConfigError("bake-anim bakes maps on one atlas; --per-vertex is not supported")
+    if error_metric not in ERROR_METRICS:
+        raise ConfigError(f"error metric must be one of {', '.join(ERROR_METRICS)}; got {error_metric!r}")
+    check_error = check_error or max_error is not None
+    if check_error and not source.continuous:
+        raise ConfigError("--check-error and --max-error need poses between keyframes; pose files only "
+                          "define the keyframes (give a glTF/GLB animation)")
+    check_memory(settings)
+    prepare_outdir(outdir)
+    watch = Stopwatch()
+    with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
+        layout = rest_layout(source.rest())
+    atlas, texels = prepare(layout.mesh, settings, progress, watch)
+    if times is None:
+        times = source.times if not source.continuous else keyframe_times(source.start, source.end, keyframes, loop)
+    times = sorted({float(t) for t in times})
+    period = (source.start, source.end)
+    baker = PoseBaker(source, layout, atlas, texels, settings, progress)
+    with watch("keyframes"):
+        keys = [baker.bake(t) for t in times]
+    segments: list = []
+    if check_error:
+        with watch("check_error"):
+            cap = max_keyframes if max_keyframes is not None else 4 * len(keys)
+            keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
+    name = settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0]
+    with watch("write"):
+        files, manifest = write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments,
+                                          loop, period, baker, dict(check_error=check_error, max_error=max_error,
+                                                                    error_metric=error_metric))
+    manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
+    write_manifest(files["manifest"], manifest)
+    return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
+
+
+def refine(keys: list, baker: PoseBaker, loop: bool, period: tuple, max_error, metric: str, cap: int):
+    """Measure interpolation error at every segment's mid-point; with `max_error`, turn the
+    mid-points that exceed it into keyframes (worst first, up to `cap` keyframes) and repeat.
+
+    Returns (keyframes sorted by time, segment reports of the final keyframes)."""
+    measured: dict[tuple[float, float], tuple[Keyframe, dict]] = {}
+    while True:
+        reports = []
+        for i, j, mid in segment_pairs([k.time for k in keys], loop, period):
+            span = (keys[i].time, keys[j].time)
+            if span not in measured:
+                ref = baker.bake(mid)
+                err = interpolation_error(interpolate_maps(keys[i].maps, keys[j].maps, 0.5), ref.maps)
+                measured[span] = (ref, err)
+            ref, err = measured[span]
+            reports.append({"from": keys[i].time, "to": keys[j].time, "mid": mid,
+                            "mid_reused_from": ref.reused_from, **err})
+        if max_error is None:
+            return keys, reports
+        over = sorted((r for r in reports if r[metric] > max_error), key=lambda r: -r[metric])
+        room = cap - len(keys)
+        if not over or room <= 0:
+            if over:
+                log.warning("--max-error %g: %d segment(s) still exceed it at the cap of %d keyframes",
+                            max_error, len(over), cap)
+            return keys, reports
+        for r in over[:room]:
+            ref, _ = measured[(r["from"], r["to"])]
+            keys.append(Keyframe(r["mid"], ref.maps, ref.reused_from, inserted=True, seconds=ref.seconds,
+                                 rays=ref.rays))
+        keys.sort(key=lambda k: k.time)

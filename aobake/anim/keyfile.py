@@ -1,0 +1,105 @@
+"""NAME_keyframes.json: keyframes' maps and the shared meshes written, and read back for interpolation."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshes
+from ..exchange.manifest import manifest_header, read_manifest
+from ..maps import Maps
+from .keyframes import (
+    interpolate_maps,
+    map_stats,
+    segment,
+)
+
+
+def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments, loop, period, baker,
+                    options):
+    """Write every keyframe's maps, the shared meshes; return (files, manifest dict)."""
+    files = {}
+    entries = []
+    index_of = {k.time: i for i, k in enumerate(keys)}
+    for i, key in enumerate(keys):
+        kf = write_maps(outdir, name, key.maps, prefix=f"k{i:03d}_")
+        files.update({f"k{i:03d}_{k}": v for k, v in kf.items()})
+        entries.append({"index": i, "time": key.time, "files": {k: os.path.basename(v) for k, v in kf.items()},
+                        "reused_from": index_of.get(key.reused_from) if key.reused_from is not None else None,
+                        "reused_from_time": key.reused_from, "inserted": key.inserted,
+                        "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
+    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"]))
+    files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
+    # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
+    reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],
+               "reuses_time": e["reused_from_time"]} for e in entries if e["reused_from_time"] is not None]
+    worst = {m: max((s[m] for s in segments), default=None) for m in ("F_mae", "F_p99", "B_median_deg")}
+    manifest = {
+        **manifest_header(source.inputs, settings),
+        "source": source.describe(),
+        "name": name,
+        "start": period[0], "end": period[1], "loop": bool(loop),
+        "atlas": atlas_summary(atlas),
+        "counts": {"triangles": int(len(layout.mesh.faces)), "points": int(len(texels)),
+                   "keyframes": len(keys), "poses_baked": len(baker.baked), "rays": baker.rays},
+        "times": [k.time for k in keys],
+        "keyframes": entries,
+        "reused": reused,
+        "pose_tolerance": baker.tolerance,
+        "error": dict(options, segments=segments, worst=worst) if options["check_error"] else None,
+        "files": {k: os.path.basename(v) for k, v in files.items() if not k.startswith("k")},
+    }
+    return files, manifest
+
+
+@dataclass
+class KeyframeSet:
+    """A NAME_keyframes.json and its keyframes' maps, read on demand."""
+
+    path: str
+    manifest: dict
+    times: np.ndarray
+    _maps: dict = field(default_factory=dict)
+
+    @property
+    def loop(self) -> bool:
+        return bool(self.manifest.get("loop", False))
+
+    @property
+    def period(self) -> tuple[float, float]:
+        return float(self.manifest["start"]), float(self.manifest["end"])
+
+    def maps(self, i: int) -> Maps:
+        if i not in self._maps:
+            if len(self._maps) >= 4:  # sequences walk forward: a few recent keyframes suffice
+                self._maps.pop(next(iter(self._maps)))
+            entry = self.manifest["keyframes"][i]["files"]
+            folder = os.path.dirname(self.path)
+            self._maps[i] = read_maps(os.path.join(folder, entry["ao_exr"]), os.path.join(folder, entry["stderr_exr"]))
+        return self._maps[i]
+
+    def at(self, t: float, loop: bool | None = None) -> Maps:
+        """Maps interpolated at time t (loop: None = as baked)."""
+        loop = self.loop if loop is None else loop
+        i, j, a = segment(self.times, t, loop, self.period)
+        return self.maps(i) if i == j else interpolate_maps(self.maps(i), self.maps(j), a)
+
+
+def read_keyframes(path: str) -> KeyframeSet:
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file")
+    try:
+        manifest = read_manifest(path)
+        times = np.array([float(k["time"]) for k in manifest["keyframes"]])
+        for k in manifest["keyframes"]:
+            k["files"]["ao_exr"], k["files"]["stderr_exr"]  # noqa: B018 - fail here, not mid-sequence
+        float(manifest["start"]), float(manifest["end"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: not a keyframes manifest ({type(exc).__name__}: {exc})") from None
+    if not len(times) or np.any(np.diff(times) <= 0):
+        raise InputError(f"{path}: keyframe times must be present and increasing")
+    return KeyframeSet(path, manifest, times)

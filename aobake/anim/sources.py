@@ -1,0 +1,104 @@
+"""Animated bakes: sources of poses (a glTF animation, or mesh files of one topology), the
+keyframe bake on one atlas, and keyframe manifests read back for interpolation.
+
+The shell around `aobake.keyframes` (pure): the only part that traces, reads and writes files.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import ConfigError, InputError
+from ..mesh import _unit, concat_pieces, read_pieces
+from .rig import Pose, RawMesh, read_gltf
+
+
+class GltfSource:
+    """Poses of one glTF animation clip."""
+
+    continuous = True
+
+    def __init__(self, path: str, animation: str | None = None):
+        self.anim = read_gltf(path)
+        self.clip = self.anim.clip(animation)
+        self.inputs = [os.fspath(path)]
+        self.start, self.end = self.clip.start, self.clip.end
+
+    def rest(self) -> RawMesh:
+        return self.anim.rest()
+
+    def pose(self, t: float) -> Pose:
+        return self.anim.pose(t, self.clip)
+
+    def describe(self) -> dict:
+        return {"kind": "gltf", "animation": self.clip.name, "index": self.clip.index,
+                "animations": [c.name for c in self.anim.clips]}
+
+
+class FileSource:
+    """Poses given as mesh files of one topology, one file per keyframe time."""
+
+    continuous = False
+
+    def __init__(self, paths, times):
+        if times is None or len(times) != len(paths):
+            raise ConfigError(f"{len(paths)} pose files need --times with {len(paths)} times"
+                              + (f", got {len(times)}" if times is not None else ""))
+        self.raws = [read_mesh_file(p) for p in paths]
+        for raw in self.raws[1:]:
+            check_same_topology(self.raws[0], raw)
+        self.times = [float(t) for t in times]
+        if len(set(self.times)) != len(self.times):
+            raise ConfigError(f"--times must be distinct, got {', '.join(f'{t:g}' for t in self.times)}")
+        self.inputs = [os.fspath(p) for p in paths]
+        self.start, self.end = min(self.times), max(self.times)
+
+    def rest(self) -> RawMesh:
+        return self.raws[0]
+
+    def pose(self, t: float) -> Pose:
+        if t not in self.times:
+            raise ConfigError(f"pose files define poses only at --times; no pose at t = {t:g}")
+        raw = self.raws[self.times.index(t)]
+        return Pose(raw.vertices, raw.normals)
+
+    def describe(self) -> dict:
+        return {"kind": "files", "files": self.inputs}
+
+
+def open_source(inputs, animation: str | None = None, times=None):
+    """A glTF/GLB animation (one input) or pose files (several, `times` one per file)."""
+    inputs = [os.fspath(p) for p in inputs]
+    if not inputs:
+        raise InputError("no input given")
+    if len(inputs) == 1:
+        if os.path.splitext(inputs[0])[1].lower() not in (".gltf", ".glb"):
+            raise InputError(f"{inputs[0]}: one input must be a glTF/GLB with an animation; give one mesh "
+                             "file per keyframe (with --times) for pose files")
+        return GltfSource(inputs[0], animation)
+    if animation is not None:
+        raise ConfigError("--animation applies to one glTF/GLB input, not to pose files")
+    return FileSource(inputs, times)
+
+
+def read_mesh_file(path: str) -> RawMesh:
+    """One mesh file's flattened triangles as stored (no welding, no dropping): the layout pose
+    files are compared by. Validation happens once, on the rest pose (keyframes.rest_layout)."""
+    path = os.fspath(path)
+    vertices, faces, normals, uv = concat_pieces(read_pieces(path))
+    return RawMesh(vertices, faces, None if normals is None else _unit(normals), uv, path)
+
+
+def check_same_topology(first: RawMesh, other: RawMesh) -> None:
+    """InputError naming `other` when its vertex count or faces differ from `first`'s."""
+    if len(other.vertices) != len(first.vertices) or other.faces.shape != first.faces.shape:
+        raise InputError(f"{other.source}: topology differs from {first.source} ({len(other.vertices)} vertices, "
+                         f"{len(other.faces)} faces; expected {len(first.vertices)} and {len(first.faces)})")
+    if not np.array_equal(other.faces, first.faces):
+        bad = int(np.any(other.faces != first.faces, axis=1).sum())
+        raise InputError(f"{other.source}: topology differs from {first.source} ({bad} faces index other vertices)")
+    if (other.normals is None) != (first.normals is None):
+        raise InputError(f"{other.source}: has {'no ' if other.normals is None else ''}vertex normals, "
+                         f"unlike {first.source}")

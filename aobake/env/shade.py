@@ -1,0 +1,96 @@
+"""The reference for environment lighting, and a bake read back from its output folder.
+[edge: embreex, files]
+
+The reference integral needs what the bake traced: the mesh and the texels' surface points.
+Both tools that need it get them the same way, as a `BakeView`: `from_result` takes them from a
+BakeResult in memory (benchmarks, tests); `read_bake` re-derives them from the output folder
+(the CLI): NAME.obj holds the traced triangles with their atlas UVs (split at seams, the same
+surface), NAME_manifest.json the settings, and rasterizing the OBJ's UVs at the bake's
+resolution and supersampling gives the bake's texels again (same conservative raster, same
+nearest surface points, to the OBJ's 9 significant digits).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import InputError, OutputError
+from ..exchange.atomic import write_text
+from ..exchange.bakedir import read_bake
+from ..exchange.images import write_exr, write_png8
+from .chain import error_report, prefilter, shade
+from .envfile import load_env, write_chain
+from .latlong import srgb
+from .reference import REFERENCE_SAMPLES, Reference, view_reference
+
+DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of seconds on two cores
+
+
+def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
+                reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
+                report_path: str | None = None, threads: int = 0, chain_path: str | None = None) -> dict:
+    """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure),
+    with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
+    `chain_path` the prefiltered chain as a MIP-mapped EXR (envmap.write_chain).
+
+    Everything is read and computed before the first file is written, so bad input leaves no output.
+    Returns {'files': {...}, 'report': dict or None}.
+    """
+    _check_suffix(out_exr, ".exr")
+    if png:
+        _check_suffix(png, ".png")
+    if report_path:
+        _check_suffix(report_path, ".json")
+    if chain_path:
+        _check_suffix(chain_path, ".exr")
+    stem = os.path.splitext(out_exr)[0]
+    files = {"lit_exr": out_exr}
+    if png:
+        files["lit_png"] = png
+    view = read_bake(ao_path, geometry=reference)
+    env = load_env(env_path)
+    chain = prefilter(env)
+    lit = shade(view.maps, chain, view.weighting)
+    report = ref = None
+    if reference:
+        ref = view_reference(view, env, samples, max_texels or None, threads)
+        mask = ref.mask & view.maps.coverage
+        report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
+                  "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
+                  "covered_texels": int(view.maps.coverage.sum()),
+                  "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
+        files["reference_exr"] = f"{stem}_reference.exr"
+        files["report_json"] = report_path or f"{stem}_error.json"
+    _write_shade_outputs(files, lit, ref, report, exposure)
+    if chain_path:
+        write_chain(chain_path, chain)
+        files["env_mips"] = chain_path
+    return {"files": files, "report": report}
+
+
+def _check_suffix(path: str, suffix: str) -> None:
+    """An output path must end in `suffix` and sit in an existing, writable folder (checked
+    before any work, so a typo costs nothing and leaves nothing)."""
+    if not path.lower().endswith(suffix):
+        raise InputError(f"{path}: must end in {suffix}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{path}: folder {folder} is not writable")
+
+
+def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, report: dict | None,
+                         exposure: float) -> None:
+    import json
+
+
+    write_exr(files["lit_exr"], lit, ("R", "G", "B"))
+    if "lit_png" in files:
+        write_png8(files["lit_png"], srgb(lit * 2.0**exposure))
+    if ref is not None:
+        pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
+        write_exr(files["reference_exr"], pixels, ("R", "G", "B", "stderr", "texel"))
+        write_text(files["report_json"], json.dumps(report, indent=2) + "\n")

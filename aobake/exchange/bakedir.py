@@ -1,0 +1,275 @@
+"""Animated bakes: sources of poses (a glTF animation, or mesh files of one topology), the
+keyframe bake on one atlas, and keyframe manifests read back for interpolation.
+
+The shell around `aobake.keyframes` (pure): the only part that traces, reads and writes files.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..atlas import Atlas
+from ..env.latlong import LATLONG_CHANNELS, latlong_channels
+from ..errors import InputError, OutputError
+from ..maps import Maps
+from ..mesh import Mesh, load_meshes
+from ..progress import Stopwatch
+from ..raster import rasterize
+from ..surface import Texels
+from .glb import write_glb
+from .images import read_image, write_exr, write_png16
+from .manifest import manifest_header, read_manifest, write_manifest
+from .obj import write_obj
+from .ply import write_ply
+
+
+def read_maps(ao_path: str, stderr_path: str) -> Maps:
+    """Maps from NAME_ao.exr (R, G, B = B, A = F, coverage) and NAME_stderr.exr."""
+    ao, names = read_image(ao_path)
+    if tuple(names[:5]) != ("R", "G", "B", "A", "coverage"):
+        raise InputError(f"{ao_path}: channels {names} are not an aobake AO map (R, G, B, A, coverage)")
+    err, _ = read_image(stderr_path)
+    if err.shape[:2] != ao.shape[:2]:
+        raise InputError(f"{stderr_path}: size {err.shape[:2]} differs from {ao_path}'s {ao.shape[:2]}")
+    return Maps(ao[..., 3].copy(), ao[..., :3].copy(), err[..., 0].copy(), ao[..., 4] > 0.5)
+
+
+def write_ao_exr(path: str, maps: Maps) -> None:
+    """NAME_ao.exr layout (R, G, B = B, A = F, coverage)."""
+    ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
+    write_exr(path, ao, AO_CHANNELS)
+
+
+@dataclass(frozen=True)
+class BakeView:
+    """A finished bake as environment lighting needs it.
+
+    name : str                the bake's NAME
+    maps : Maps               F, B, coverage (from NAME_ao.exr or memory)
+    settings : dict           the bake's settings (BakeSettings.to_dict(): weighting, seed, ...)
+    mesh : Mesh or None       the traced mesh (None until needed when read from files)
+    atlas : Atlas or None
+    texels : Texels or None   the bake's surface points
+    """
+
+    name: str
+    maps: Maps
+    settings: dict
+    mesh: Mesh | None = None
+    atlas: Atlas | None = None
+    texels: Texels | None = None
+
+    @property
+    def weighting(self) -> str:
+        return self.settings.get("weighting", "cosine")
+
+
+def from_result(result, name: str = "bake") -> BakeView:
+    """BakeView of a pipeline.BakeResult (nothing re-read)."""
+    return BakeView(name, result.maps, result.settings.to_dict(), result.mesh, result.atlas, result.texels)
+
+
+def split_ao_path(path: str) -> tuple[str, str, str]:
+    """(folder, NAME, prefix) of a NAME_ao.exr or NAME_gl_ao.exr path."""
+    folder, base = os.path.split(os.fspath(path))
+    for prefix in ("gl_", ""):
+        suffix = f"_{prefix}ao.exr"
+        if base.endswith(suffix) and len(base) > len(suffix):
+            return folder, base[: -len(suffix)], prefix
+    raise InputError(f"{path}: not a NAME_ao.exr (the name must end in _ao.exr)")
+
+
+def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
+    """BakeView of the output folder holding `ao_path` (NAME_ao.exr).
+
+    geometry : also load NAME.obj and re-rasterize the texels (needed by the reference only).
+    Raises InputError naming the file that is missing or unusable.
+    """
+    folder, name, _ = split_ao_path(ao_path)
+    maps = read_ao_exr(ao_path)
+    manifest_path = os.path.join(folder, f"{name}_manifest.json")
+    settings = {}
+    if os.path.isfile(manifest_path):
+        try:
+            settings = read_manifest(manifest_path).get("settings", {})
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{manifest_path}: cannot read manifest ({exc})") from None
+    elif geometry:
+        raise InputError(f"{manifest_path}: no such file (the reference needs the bake's settings)")
+    view = BakeView(name, maps, settings)
+    if not geometry:
+        return view
+    mesh, atlas = read_obj_atlas(os.path.join(folder, f"{name}.obj"))
+
+    texels = rasterize(mesh, atlas, maps.resolution, int(settings.get("supersample", 1)))
+    return BakeView(name, maps, settings, mesh, atlas, texels)
+
+
+def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
+    """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
+    mesh = load_meshes([path])
+    if mesh.uv is None:
+        raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
+    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
+    return mesh, atlas
+
+
+AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
+
+
+def prepare_outdir(outdir: str) -> None:
+    try:
+        os.makedirs(outdir, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{outdir}: cannot create output folder ({exc.strerror or exc})") from None
+    if not os.access(outdir, os.W_OK):
+        raise OutputError(f"{outdir}: output folder is not writable")
+
+
+def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine") -> dict:
+    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr and
+    NAME_latlong.exr (envmap.LATLONG_DOC: lat-long u, v of B, mip level, cone of F by `weighting`)."""
+    stem = os.path.join(outdir, f"{name}_{prefix}")
+    files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
+             "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
+    ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
+    in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
+        lambda: write_exr(files["ao_exr"], ao, AO_CHANNELS),
+        lambda: write_png16(files["F_png"], maps.F),
+        lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B),
+        lambda: write_exr(files["stderr_exr"], maps.stderr, ("Y",)),
+        lambda: write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS),
+    ])
+    return files
+
+
+def in_parallel(jobs) -> None:
+    """Run independent writes on a thread pool; the first error is raised after all finish."""
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        futures = [pool.submit(job) for job in jobs]
+    for future in futures:
+        future.result()
+
+
+def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -> dict:
+    """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs and NAME_F.png as occlusion."""
+    positions = mesh.vertices[atlas.vmapping]
+    normals = mesh.normals[atlas.vmapping]
+    files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
+             "glb": os.path.join(outdir, f"{name}.glb")}
+    with open(f_png, "rb") as f:
+        png = f.read()
+    in_parallel([
+        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png)),
+        lambda: write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png),
+    ])
+    return files
+
+
+def write_bake(outdir: str, result, manifest_extra: dict | None = None):
+    """Write a pipeline.BakeResult as a bake folder; returns the result with `files` and `manifest`.
+
+    Maps: NAME_ao.exr, NAME_F.png, NAME_B.png, NAME_stderr.exr, NAME_latlong.exr (and NAME_gl_*
+    with method 'both'), NAME.obj/.mtl and NAME.glb with the atlas. Per-vertex bakes: NAME.glb
+    (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply. NAME_manifest.json last.
+    `manifest_extra` is merged into the manifest (batch builds record their build key).
+    """
+    prepare_outdir(outdir)
+    watch = Stopwatch()
+    with watch("write"):
+        if result.maps is None:
+            files = write_vertex_bake(outdir, result.name, result)
+        else:
+            files = write_maps(outdir, result.name, result.maps, weighting=result.settings.weighting)
+            if result.gl_maps is not None:
+                gl_files = write_maps(outdir, result.name, result.gl_maps, prefix="gl_",
+                                      weighting=result.settings.weighting)
+                files.update({f"gl_{k}": v for k, v in gl_files.items()})
+            files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"]))
+    seconds = {**result.seconds, **watch.seconds}
+    manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
+                bake_manifest(result, seconds, files))
+    manifest.update(result.extra)
+    manifest.update(manifest_extra or {})
+    files["manifest"] = os.path.join(outdir, f"{result.name}_manifest.json")
+    write_manifest(files["manifest"], manifest)
+    return replace(result, files=files, manifest=manifest)
+
+
+def write_vertex_bake(outdir: str, name: str, result) -> dict:
+    """NAME.glb (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply of a per-vertex bake."""
+    mesh = result.mesh
+    files = {"glb": os.path.join(outdir, f"{name}.glb"), "ply": os.path.join(outdir, f"{name}.ply")}
+    color = np.repeat(result.vertex_F[:, None], 3, axis=1)
+    write_glb(files["glb"], mesh.vertices, mesh.normals, mesh.faces,
+              attributes={"COLOR_0": color, "_BENT_NORMAL": result.vertex_B})
+    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.vertex_F, result.vertex_B)
+    return files
+
+
+def bake_manifest(result, seconds: dict, files: dict) -> dict:
+    """NAME_manifest.json of a map bake."""
+    maps, atlas = result.maps, result.atlas
+    covered = maps.coverage
+    F = maps.F[covered]
+    return {
+        **manifest_header(result.inputs, result.settings),
+        "atlas": atlas_summary(atlas),
+        "counts": {"triangles": int(len(result.mesh.faces)), "texels_covered": int(covered.sum()),
+                   "points": int(len(result.texels)), "rays": int(result.info.get("rays", 0))},
+        "trace": result.info,
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
+        "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None,
+        "stderr_mean": float(maps.stderr[covered].mean()) if F.size else None,
+        "files": {k: os.path.basename(v) for k, v in files.items()},
+    }
+
+
+def vertex_manifest(result, seconds: dict, files: dict) -> dict:
+    """NAME_manifest.json of a per-vertex bake."""
+    F, mesh = result.vertex_F, result.mesh
+    header = manifest_header(result.inputs, result.settings)
+    return {"aobake_version": header.pop("aobake_version"), "versions": header.pop("versions"),
+            "mode": "per-vertex", **header,
+            "counts": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+                       "points": int(len(result.texels)), "rays": int(result.info["rays"]),
+                       "points_skipped_unoccludable": result.points_skipped},
+            "seconds": {k: round(v, 4) for k, v in seconds.items()},
+            "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())},
+            "stderr_mean": float(result.vertex_stderr.mean()),
+            "files": {k: os.path.basename(v) for k, v in files.items()}}
+
+
+def atlas_summary(atlas: Atlas) -> dict:
+    return {"source": atlas.source, "vertices": int(len(atlas.uv)), "utilization": round(atlas.utilization(), 4)}
+
+
+def read_ao_exr(path) -> Maps:
+    """Read a NAME_ao.exr (R, G, B = bent normal, A = F, coverage) into Maps.
+
+    The stderr of the returned Maps is zero (it lives in NAME_stderr.exr, not needed here).
+    Raises InputError naming the file when it is missing, unreadable, not square, lacks a
+    channel or holds non-finite values on covered texels.
+    """
+    pixels, names = read_image(path)
+    missing = [c for c in AO_CHANNELS if c not in names]
+    if missing:
+        raise InputError(f"{path}: not an aobake NAME_ao.exr: channels are ({', '.join(names)}), "
+                         f"missing {', '.join(missing)} (expected {', '.join(AO_CHANNELS)})")
+    h, w = pixels.shape[:2]
+    if h != w:
+        raise InputError(f"{path}: maps are square, this image is {w} x {h}")
+    channel = {c: pixels[..., names.index(c)] for c in AO_CHANNELS}
+    coverage = channel["coverage"] > 0.5
+    F = channel["A"].astype(np.float32)
+    B = np.stack([channel["R"], channel["G"], channel["B"]], axis=-1).astype(np.float32)
+    bad = coverage & ~(np.isfinite(F) & np.isfinite(B).all(axis=-1))
+    if bad.any():
+        raise InputError(f"{path}: {int(bad.sum())} covered texels hold NaN or infinite values")
+    return Maps(F, B, np.zeros_like(F), coverage)

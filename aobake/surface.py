@@ -1,0 +1,171 @@
+"""Surface points and where rays leave them: the Texels a bake evaluates, and their ray origins.
+
+`surface_points` evaluates a mesh at (face, barycentric) pairs: position, the interpolated
+shading normal and the face normal. `ray_origins` lifts those points off the surface exactly
+as every estimator needs it (the Embree trace, the GL bake's shadow tests, the environment
+reference), so the three look from the same points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import Mesh
+
+
+@dataclass(frozen=True)
+class Texels:
+    """Surface points to bake, one per covered sub-texel of the fine grid.
+
+    pixel : (n,) int64
+        Flat index r * R + c into the fine grid (R = resolution * supersample), ascending.
+    face : (n,) int64
+        Mesh face under each point.
+    bary : (n, 3) float64
+        Barycentric coordinates of the point in its face.
+    position : (n, 3) float64
+        Object-space surface point.
+    normal : (n, 3) float64
+        Unit interpolated shading normal.
+    geo_normal : (n, 3) float64
+        Unit geometric (face) normal.
+    resolution, supersample : int
+        Output resolution and K (K x K sub-texels per output texel).
+    """
+
+    pixel: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    geo_normal: np.ndarray
+    resolution: int
+    supersample: int
+
+    def __len__(self) -> int:
+        return len(self.pixel)
+
+    @property
+    def texel(self) -> np.ndarray:
+        """(n,) int64 flat index of the output texel each point belongs to."""
+        k, fine = self.supersample, self.resolution * self.supersample
+        r, c = np.divmod(self.pixel, fine)
+        return (r // k) * self.resolution + (c // k)
+
+    def coverage(self) -> np.ndarray:
+        """(resolution, resolution) bool: output texels with at least one surface point."""
+        mask = np.zeros(self.resolution * self.resolution, dtype=bool)
+        mask[self.texel] = True
+        return mask.reshape(self.resolution, self.resolution)
+
+    def subset(self, index) -> Texels:
+        """The points selected by `index` (a slice, mask or index array)."""
+        return Texels(self.pixel[index], self.face[index], self.bary[index], self.position[index],
+                      self.normal[index], self.geo_normal[index], self.resolution, self.supersample)
+
+
+def surface_points(mesh: Mesh, pixel: np.ndarray, face: np.ndarray, bary: np.ndarray, resolution: int,
+                   supersample: int) -> Texels:
+    """Texels at (face (n,), bary (n, 3)) of `mesh`, keyed by `pixel` (n,) on the fine grid."""
+    n = len(face)
+    position, normal = np.empty((n, 3)), np.empty((n, 3))
+    geo = mesh.face_normals()[face]
+    step = 1 << 20  # bounds the (n, 3, 3) corner arrays on large bakes
+    for s in range(0, n, step):
+        sl = slice(s, min(s + step, n))
+        corners = mesh.faces[face[sl]]  # atlas faces index atlas vertices; mesh faces index mesh vertices
+        position[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.vertices[corners])
+        normal[sl] = np.einsum("nk,nkd->nd", bary[sl], mesh.normals[corners])
+    # a shading normal that interpolates to zero (opposite corner normals) falls back to the face's
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-300), geo)
+    return Texels(pixel, face, bary, position, normal, geo, resolution, supersample)
+
+
+def texels_for_points(mesh: Mesh, points: np.ndarray, keys: np.ndarray | None = None) -> Texels:
+    """Texels at arbitrary surface points (the nearest surface point of each), one per point.
+
+    points : (n, 3) float64 points on or near the mesh. keys : (n,) int64 sample keys
+    (default 0..n-1). The result has resolution 1 and is meant for point queries (tests,
+    per-vertex bakes), not for images.
+    """
+    import trimesh
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tris = mesh.vertices[mesh.faces]
+    face = np.zeros(len(points), dtype=np.int64)
+    closest = np.zeros_like(points)
+    step = max(1, 2_000_000 // len(tris))  # exact: every triangle, in bounded chunks of points
+    for s in range(0, len(points), step):
+        p = points[s:s + step]
+        near = trimesh.triangles.closest_point(np.tile(tris, (len(p), 1, 1)), np.repeat(p, len(tris), axis=0))
+        near = near.reshape(len(p), len(tris), 3)
+        pick = np.argmin(np.linalg.norm(near - p[:, None, :], axis=2), axis=1)
+        face[s:s + step] = pick
+        closest[s:s + step] = near[np.arange(len(p)), pick]
+    bary = trimesh.triangles.points_to_barycentric(tris[face], closest)
+    bary = np.clip(bary, 0.0, 1.0)
+    bary /= bary.sum(axis=1, keepdims=True)
+    keys = np.arange(len(points), dtype=np.int64) if keys is None else np.asarray(keys, dtype=np.int64)
+    return surface_points(mesh, keys, face, bary, 1, 1)
+
+
+ORIGIN_CHUNK = 1 << 20  # points per block of ray_origins' set-up arrays
+
+
+OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
+
+
+EDGE_MARGIN_LIFTS = 8  # clears concave edges whose opening is down to about 7 degrees (cot < 8)
+
+
+def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float) -> np.ndarray:
+    """(n, 3) float32 origins relative to `center` (an Embree scene's recentring), lifted by a
+    multiple of `radius` (the scene's), lifted off the surface on the shading normal's side.
+
+    Two lifts. (1) The shadow-terminator offset of Hanika (Ray Tracing Gems II, ch. 4): the
+    point moves to the smooth surface the vertex normals describe (projections onto the
+    vertices' tangent planes, blended by barycentrics, outward only), so rays about a smooth
+    shading normal do not dive into the flat triangle and facet the map. (2) A scene-scaled lift
+    along the geometric normal: float32 resolution of recentred coordinates is about
+    6e-8 x radius, and 1e-5 x radius clears triangle-intersection error by two orders.
+    Points on or near a triangle edge (chart-border texels sit on edges) first move into the
+    triangle by a few lifts: at a concave edge whose opening is under 90 degrees, a point on the
+    edge lifted along one face's normal would land behind the other face.
+    """
+    out = np.empty((len(texels), 3), dtype=np.float32)
+    for s in range(0, len(texels), ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
+        sl = slice(s, min(s + ORIGIN_CHUNK, len(texels)))
+        out[sl] = _origins(center, radius, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
+                           texels.normal[sl], texels.geo_normal[sl])
+    return out
+
+
+def _origins(center, radius, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
+    lift_length = OFFSET_REL * radius
+    corners = mesh.faces[face]
+    v = mesh.vertices[corners]  # (n, 3, 3)
+    vn = mesh.normals[corners]
+    position = away_from_edges(position, bary, v, EDGE_MARGIN_LIFTS * lift_length)
+    rel = position[:, None, :] - v
+    inward = np.minimum(0.0, np.einsum("nkd,nkd->nk", rel, vn))
+    smooth = np.einsum("nk,nkd->nd", bary, v + rel - inward[..., None] * vn)
+    side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
+    side[side == 0] = 1.0
+    lift = lift_length * side[:, None] * geo_normal
+    return (smooth - center + lift).astype(np.float32)
+
+
+def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:
+    """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
+    (never past half the way to the centroid). position (n, 3), bary (n, 3), tri (n, 3, 3)."""
+    e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
+    area2 = np.linalg.norm(np.cross(e[1], e[2]), axis=1)
+    heights = np.stack([area2 / np.maximum(np.linalg.norm(ei, axis=1), 1e-300) for ei in e], axis=1)
+    nearest = (bary * heights).min(axis=1)
+    to_centre = tri.mean(axis=1) - position
+    dist = np.linalg.norm(to_centre, axis=1)
+    step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
+    return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]
