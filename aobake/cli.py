@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -17,7 +18,7 @@ from .anim.keyframes import format_segments, frame_times
 from .anim.sources import open_source
 from .batch import bake_folder, format_summary, run_batch
 from .compare import check_thresholds, compare_maps, format_table, write_heatmap, write_report
-from .config import ACCUMS, METHODS, SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings, load_config
+from .config import GROUPS, BakeSettings, Spec, load_config, specs
 from .distributed import bake_tiled, connect, parse_cluster
 from .distributed import run_batch as run_dask_batch
 from .env.shade import shade_files
@@ -74,82 +75,51 @@ def main():
     """
 
 
-def bake_options(func):
-    """Options shared by every command that bakes."""
-    options = [
-        click.option("--resolution", "-r", type=int, default=1024, show_default=True,
-                     help="Output maps are RESOLUTION x RESOLUTION texels."),
-        click.option("--samples", "-s", type=int, default=256, show_default=True,
-                     help="Rays per surface point (per sub-texel point with --supersample)."),
-        click.option("--weighting", type=click.Choice(WEIGHTINGS), default="cosine", show_default=True,
-                     help="cosine: F is the cosine-weighted unoccluded fraction (as Cycles bakes AO); "
-                          "uniform: the plain fraction of the hemisphere."),
-        click.option("--max-distance", type=float, default=None,
-                     help="Occluders farther than this (scene units) are ignored. [default: unlimited]"),
-        click.option("--target-error", type=float, default=None,
-                     help="Adaptive sampling: stop each point once the standard error of its F is below this; "
-                          "--samples is then the maximum. [default: off, fixed --samples]"),
-        click.option("--min-samples", type=int, default=32, show_default=True,
-                     help="Adaptive sampling: rays every point gets before it may stop."),
-        click.option("--sampler", type=click.Choice(SAMPLERS), default="sobol", show_default=True,
-                     help="Hemisphere point set; sobol converges fastest (see README, performance)."),
-        click.option("--seed", type=int, default=0, show_default=True,
-                     help="Same seed, same maps, bit for bit."),
-        click.option("--padding", type=int, default=16, show_default=True,
-                     help="Texels of gutter fill around each chart (0 = none)."),
-        click.option("--supersample", type=int, default=1, show_default=True,
-                     help="K: average K x K points per texel (anti-aliasing of F)."),
-        click.option("--uv", type=click.Choice(UV_MODES), default="auto", show_default=True,
-                     help="auto: keep the mesh's UVs when they lie in [0,1] without overlap, else unwrap; "
-                          "keep: the mesh's UVs or an error; xatlas: always unwrap."),
-        click.option("--threads", "-j", type=int, default=0, show_default=True,
-                     help="Trace threads, 0 = all cores. Never changes the result."),
-        click.option("--atlas-padding", type=int, default=2, show_default=True,
-                     help="xatlas: texels between charts at the bake resolution."),
-        click.option("--atlas-piece-faces", type=int, default=4096, show_default=True,
-                     help="xatlas: large meshes are charted in spatial pieces of about this many faces "
-                          "(charting time grows faster than the face count)."),
-        click.option("--atlas-max-iterations", type=int, default=1, show_default=True,
-                     help="xatlas: chart refinement iterations."),
-        click.option("--atlas-brute-force", is_flag=True, help="xatlas: brute-force packing (slower, tighter)."),
-        click.option("--cache-dir", type=click.Path(file_okay=False), default=None,
-                     help="Atlas cache folder. [default: $AOBAKE_CACHE or ~/.cache/aobake]"),
-        click.option("--no-cache", is_flag=True, help="Neither read nor write the atlas cache."),
-        click.option("--method", type=click.Choice(METHODS), default="rt", show_default=True,
-                     help="rt: Embree ray tracing; gl: shadow maps from many directional lights, "
-                          "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
-                          "comparison."),
-        click.option("--lights", type=int, default=512, show_default=True,
-                     help="GL bake: directional lights (spherical Fibonacci set, rotated by --seed)."),
-        click.option("--shadow-resolution", type=int, default=2048, show_default=True,
-                     help="GL bake: depth-map size per light."),
-        click.option("--accum", type=click.Choice(ACCUMS), default="float32", show_default=True,
-                     help="GL bake: accumulation target precision (float16 only to show its drift)."),
-        click.option("--pcf", type=int, default=0, show_default=True,
-                     help="GL bake: percentage-closer filtering radius in shadow-map texels (0 = off)."),
-        click.option("--name", default=None, help="Output name prefix. [default: the first mesh's stem]"),
-        click.option("--per-vertex", is_flag=True,
-                     help="Store F and B per vertex (NAME.glb COLOR_0 and _BENT_NORMAL, NAME.ply) instead of maps: "
-                          "enough for well-tessellated meshes, no atlas."),
-        click.option("--no-bent-normal", is_flag=True,
-                     help="Skip B: NAME_ao.exr's RGB holds the shading normal (saves the direction sums)."),
-        click.option("--quiet", "-q", is_flag=True, help="No progress or info messages."),
-    ]
-    for option in reversed(options):
-        func = option(func)
-    return func
+def bake_options(command: str):
+    """The options of every setting `command` takes, made from the BakeSettings declarations
+    (aobake.config.specs), grouped as GROUPS orders them: essentials first, speed last."""
+
+    def decorate(func):
+        defaults = {f.name: f.default for f in dataclasses.fields(BakeSettings)}
+        chosen = [(name, spec) for name, spec in specs().items() if spec.commands is None or command in spec.commands]
+        chosen.sort(key=lambda item: GROUPS.index(item[1].group))
+        for name, spec in reversed(chosen):
+            func = setting_option(name, spec, defaults[name], command)(func)
+        return func
+
+    return decorate
+
+
+def setting_option(name: str, spec: Spec, default, command: str):
+    """One click option for the setting `name`."""
+    help_text = spec.help
+    if spec.shown_default is not None:
+        help_text += f" [default: {spec.shown_default}]"
+    if isinstance(default, bool):
+        flag = spec.invert or f"--{name.replace('_', '-')}"
+        return click.option(flag, *([spec.short] if spec.short else []), is_flag=True, help=help_text)
+    decls = [f"--{name.replace('_', '-')}", *([spec.short] if spec.short else []), name]
+    if spec.choices is not None:
+        choices = dict(spec.choices_by_command).get(command, spec.choices)
+        return click.option(*decls, type=click.Choice(choices), default=default, show_default=True, help=help_text)
+    if spec.lo is not None:
+        return click.option(*decls, type=int, default=default, show_default=True, help=help_text)
+    if name == "cache_dir":
+        return click.option(*decls, type=click.Path(file_okay=False), default=None, help=help_text)
+    kind = float if name in ("max_distance", "target_error") else str
+    return click.option(*decls, type=kind, default=None, help=help_text)
 
 
 def option_values(opts: dict) -> dict:
-    """Command-line option values renamed to BakeSettings fields."""
+    """Command-line option values renamed to BakeSettings fields (off-switches inverted)."""
     values = dict(opts)
     if "max_distance" in values:
         md = values.pop("max_distance")
         values["max_distance"] = math.inf if md is None else md
-    if "no_cache" in values:
-        values["use_cache"] = not values.pop("no_cache")
-    if "no_bent_normal" in values:
-        values["bent_normal"] = not values.pop("no_bent_normal")
+    for name, spec in specs().items():
+        param = spec.invert[2:].replace("-", "_") if spec.invert else None
+        if param in values:
+            values[name] = not values.pop(param)
     return values
 
 
@@ -215,11 +185,11 @@ def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -
               help="Output folder (created if missing).")
 @click.option("--config", "-c", type=click.Path(dir_okay=False),
               help="A TOML config with one asset (see configs/default.toml); options given here override it.")
+@bake_options("bake")
 @click.option("--tiles", type=click.IntRange(1, 1 << 20), default=None,
               help="Split the texels into N tiles traced by Dask workers (with --scheduler or --cluster); "
                    "the maps are bit-identical to an untiled bake's.")
 @cluster_options
-@bake_options
 @click.pass_context
 @report_errors
 def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
@@ -325,7 +295,7 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
 @main.command()
 @click.option("--output", "-o", "outdir", default=os.path.join("build", "demo"), show_default=True,
               type=click.Path(file_okay=False), help="Output folder.")
-@bake_options
+@bake_options("demo")
 @report_errors
 def demo(outdir, **opts):
     """Bake the built-in procedural scene (objects on a ground plane) and write a preview."""
@@ -371,7 +341,7 @@ def _parse_times(text: str | None):
 @click.option("--max-keyframes", type=int, default=None, help="Cap for --max-error. [default: 4 x the initial count]")
 @click.option("--loop", is_flag=True, help="The animation loops: keyframes over [start, end), the last blends into "
                                            "the first.")
-@bake_options
+@bake_options("bake-anim")
 @report_errors
 def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max_error, error_metric, max_keyframes,
               loop, **opts):

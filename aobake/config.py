@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import ConfigError
 
@@ -17,81 +17,107 @@ UV_MODES = ("auto", "keep", "xatlas")
 METHODS = ("rt", "gl", "both")
 ACCUMS = ("float32", "float16")
 
-SPEED_ONLY = ("threads", "quiet", "cache_dir", "use_cache")  # never change a bake's bytes
 MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
+
+# Option groups, in the order `--help` lists them: what a user needs first comes first.
+GROUPS = ("essentials", "sampling", "atlas", "gl", "output", "speed")
+
+
+@dataclass(frozen=True)
+class Spec:
+    """How a setting is declared: its range or choices, its help text, group and command-line form.
+
+    lo, hi : inclusive range of an int setting (None: not an int range)
+    choices : allowed strings (choices_by_command: fewer for some commands)
+    flag : the command-line flag ('--resolution'); short: its one-letter alias ('-r')
+    invert : a bool shown as an off-switch ('--no-cache' sets use_cache = False)
+    commands : the commands that take it (None: every command that bakes)
+    speed_only : never changes a bake's bytes (left out of build keys)
+    shown_default : the default as --help shows it, where the value itself is not meant for people
+    """
+
+    help: str
+    group: str
+    lo: int | None = None
+    hi: int | None = None
+    choices: tuple[str, ...] | None = None
+    short: str | None = None
+    invert: str | None = None
+    commands: tuple[str, ...] | None = None
+    speed_only: bool = False
+    shown_default: str | None = None
+    in_config: bool = True
+    choices_by_command: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+
+def setting(default, help: str, group: str, **spec):
+    """A BakeSettings field: its default and its Spec, declared once (see `specs()`)."""
+    return field(default=default, metadata={"spec": Spec(help, group, **spec)})
 
 
 @dataclass(frozen=True)
 class BakeSettings:
     """Everything that decides a bake's result (and a few things that only decide its speed).
 
-    resolution : int
-        Output maps are resolution x resolution texels.
-    samples : int
-        Rays per surface point (per sub-texel point with supersampling).
-    weighting : str
-        'cosine' (F is the cosine-weighted unoccluded fraction, as Cycles bakes AO) or 'uniform'.
-    max_distance : float
-        Rays longer than this (scene units) count as unoccluded; inf = unlimited.
-    sampler : str
-        Hemisphere point set: 'sobol' (2-D Sobol, per-texel random shift), 'stratified', 'random'.
-    seed : int
-        Seeds every random choice; same seed, same maps, bit for bit, whatever `threads` is.
-    padding : int
-        Texels of gutter fill around charts (0 = none).
-    supersample : int
-        K: K x K sub-texel points per texel, averaged.
-    uv : str
-        'auto' (keep valid mesh UVs, else unwrap), 'keep' (mesh UVs or error), 'xatlas' (always unwrap).
-    threads : int
-        Trace threads; 0 = all cores. Does not change the result.
-    method : str
-        'rt' (Embree), 'gl' (shadow-map many-lights accumulation), 'both' (and compare).
-    atlas_padding, atlas_piece_faces, atlas_max_iterations, atlas_brute_force :
-        xatlas options (texels between charts, faces per separately charted piece, chart
-        iterations, brute-force packing).
-    per_vertex : bool
-        Bake F and B per vertex (GLB COLOR_0 / _BENT_NORMAL and PLY) instead of into maps.
-    target_error, min_samples :
-        Adaptive sampling: trace min_samples rays per point, then double the count of points
-        whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
-    bent_normal : bool
-        Accumulate B (off: B is the shading normal, and the trace skips the direction sums).
-    cache_dir, use_cache :
-        Atlas cache folder (None: $AOBAKE_CACHE or ~/.cache/aobake) and whether to use it.
-    lights, shadow_resolution, accum, pcf :
-        GL bake: number of directional lights, depth-map size, accumulation target precision
-        ('float32' or 'float16'), PCF kernel radius in shadow-map texels (0 = off).
+    Each field is declared once, with its default, range, help text and group: the command-line
+    options of `bake`, `bake-anim` and `demo`, the TOML keys and the value checks are made from
+    these declarations (`specs()`).
     """
 
-    resolution: int = 1024
-    samples: int = 256
-    weighting: str = "cosine"
-    max_distance: float = math.inf
-    sampler: str = "sobol"
-    seed: int = 0
-    padding: int = 16
-    supersample: int = 1
-    uv: str = "auto"
-    threads: int = 0
-    method: str = "rt"
-    lights: int = 512
-    shadow_resolution: int = 2048
-    accum: str = "float32"
-    pcf: int = 0
-    atlas_padding: int = 2
-    atlas_piece_faces: int = 4096
-    atlas_max_iterations: int = 1
-    atlas_brute_force: bool = False
-    cache_dir: str | None = None  # speed only: where atlases are cached (None = default folder)
-    use_cache: bool = True
-    bent_normal: bool = True
-    per_vertex: bool = False
-    target_error: float | None = None
-    min_samples: int = 32
-    quiet: bool = False
-    name: str | None = None
+    resolution: int = setting(1024, "Output maps are RESOLUTION x RESOLUTION texels.", "essentials",
+                              lo=1, hi=MAX_RESOLUTION, short="-r")
+    samples: int = setting(256, "Rays per surface point (per sub-texel point with --supersample).", "essentials",
+                           lo=1, hi=MAX_SAMPLES, short="-s")
+    weighting: str = setting("cosine", "cosine: F is the cosine-weighted unoccluded fraction (as Cycles bakes AO); "
+                             "uniform: the plain fraction of the hemisphere.", "essentials", choices=WEIGHTINGS)
+    max_distance: float = setting(math.inf, "Occluders farther than this (scene units) are ignored.",
+                                  "essentials", shown_default="unlimited")
+    sampler: str = setting("sobol", "Hemisphere point set; sobol converges fastest (see README, performance).",
+                           "sampling", choices=SAMPLERS)
+    seed: int = setting(0, "Same seed, same maps, bit for bit.", "sampling", lo=0, hi=2**63 - 1)
+    padding: int = setting(16, "Texels of gutter fill around each chart (0 = none).", "essentials", lo=0, hi=4096)
+    supersample: int = setting(1, "K: average K x K points per texel (anti-aliasing of F).", "sampling",
+                               lo=1, hi=16)
+    uv: str = setting("auto", "auto: keep the mesh's UVs when they lie in [0,1] without overlap, else unwrap; "
+                      "keep: the mesh's UVs or an error; xatlas: always unwrap.", "essentials", choices=UV_MODES)
+    threads: int = setting(0, "Trace threads, 0 = all cores. Never changes the result.", "speed",
+                           lo=0, hi=4096, short="-j", speed_only=True)
+    method: str = setting("rt", "rt: Embree ray tracing; gl: shadow maps from many directional lights, "
+                          "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
+                          "comparison.", "essentials", choices=METHODS,
+                          choices_by_command=(("bake-anim", ("rt", "gl")),))
+    lights: int = setting(512, "GL bake: directional lights (spherical Fibonacci set, rotated by --seed).", "gl",
+                          lo=1, hi=1 << 16)
+    shadow_resolution: int = setting(2048, "GL bake: depth-map size per light.", "gl", lo=16, hi=MAX_RESOLUTION)
+    accum: str = setting("float32", "GL bake: accumulation target precision (float16 only to show its drift).",
+                         "gl", choices=ACCUMS)
+    pcf: int = setting(0, "GL bake: percentage-closer filtering radius in shadow-map texels (0 = off).", "gl",
+                       lo=0, hi=8)
+    atlas_padding: int = setting(2, "xatlas: texels between charts at the bake resolution.", "atlas", lo=0, hi=64)
+    atlas_piece_faces: int = setting(4096, "xatlas: large meshes are charted in spatial pieces of about this many "
+                                     "faces (charting time grows faster than the face count).", "atlas",
+                                     lo=64, hi=1 << 31)
+    atlas_max_iterations: int = setting(1, "xatlas: chart refinement iterations.", "atlas", lo=1, hi=100)
+    atlas_brute_force: bool = setting(False, "xatlas: brute-force packing (slower, tighter).", "atlas")
+    cache_dir: str | None = setting(None, "Atlas cache folder.", "speed", speed_only=True,
+                                    shown_default="$AOBAKE_CACHE or ~/.cache/aobake")
+    use_cache: bool = setting(True, "Neither read nor write the atlas cache.", "speed", invert="--no-cache",
+                              speed_only=True)
+    bent_normal: bool = setting(True, "Skip B: NAME_ao.exr's RGB holds the shading normal (saves the direction "
+                                "sums).", "output", invert="--no-bent-normal")
+    per_vertex: bool = setting(False, "Store F and B per vertex (NAME.glb COLOR_0 and _BENT_NORMAL, NAME.ply) "
+                               "instead of maps: enough for well-tessellated meshes, no atlas.", "output",
+                               commands=("bake",))
+    target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
+                                         "F is below this; --samples is then the maximum.", "sampling",
+                                         shown_default="off, fixed --samples")
+    min_samples: int = setting(32, "Adaptive sampling: rays every point gets before it may stop.", "sampling",
+                               lo=1, hi=MAX_SAMPLES)
+    quiet: bool = setting(False, "No progress or info messages.", "speed", short="-q", speed_only=True,
+                          in_config=False)
+    name: str | None = setting(None, "Output name prefix.", "output", shown_default="the first mesh's stem",
+                               in_config=False)
 
     def __post_init__(self) -> None:
         res = self.resolution
@@ -99,34 +125,11 @@ class BakeSettings:
             need = estimated_bytes(res, self.supersample if isinstance(self.supersample, int) else 1)
             raise ConfigError(f"resolution {self.resolution} would need about {need / 2**30:,.0f} GiB of memory; "
                               f"resolution must be an integer in [1, {MAX_RESOLUTION}]")
-        _check_int("resolution", self.resolution, 1, MAX_RESOLUTION)
-        _check_int("samples", self.samples, 1, MAX_SAMPLES)
-        _check_int("supersample", self.supersample, 1, 16)
-        _check_int("padding", self.padding, 0, 4096)
-        _check_int("threads", self.threads, 0, 4096)
-        _check_int("lights", self.lights, 1, 1 << 16)
-        _check_int("shadow_resolution", self.shadow_resolution, 16, MAX_RESOLUTION)
-        _check_int("seed", self.seed, 0, 2**63 - 1)
-        _check_int("pcf", self.pcf, 0, 8)
-        _check_int("min_samples", self.min_samples, 1, MAX_SAMPLES)
+        for f in dataclasses.fields(self):
+            _check_declared(f.name, getattr(self, f.name), f.metadata["spec"], f.type)
         te = self.target_error
         if te is not None and (isinstance(te, bool) or not isinstance(te, (int, float)) or not 0 < te < 1):
             raise ConfigError(f"target_error must be a number in (0, 1), got {te!r}")
-        _check_int("atlas_padding", self.atlas_padding, 0, 64)
-        _check_int("atlas_piece_faces", self.atlas_piece_faces, 64, 1 << 31)
-        _check_int("atlas_max_iterations", self.atlas_max_iterations, 1, 100)
-        _check_choice("weighting", self.weighting, WEIGHTINGS)
-        _check_choice("sampler", self.sampler, SAMPLERS)
-        _check_choice("uv", self.uv, UV_MODES)
-        _check_choice("method", self.method, METHODS)
-        _check_choice("accum", self.accum, ACCUMS)
-        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "per_vertex", "quiet"):
-            if not isinstance(getattr(self, flag), bool):
-                raise ConfigError(f"{flag} must be true or false, got {getattr(self, flag)!r}")
-        for text in ("cache_dir", "name"):
-            value = getattr(self, text)
-            if value is not None and (not isinstance(value, str) or not value):
-                raise ConfigError(f"{text} must be a non-empty string, got {value!r}")
         md = self.max_distance
         if isinstance(md, bool) or not isinstance(md, (int, float)) or math.isnan(md) or md <= 0:
             raise ConfigError(f"max_distance must be a positive number (or inf), got {md!r}")
@@ -162,6 +165,24 @@ def estimated_bytes(resolution: int, supersample: int = 1) -> int:
     return (resolution * supersample) ** 2 * BYTES_PER_FINE_TEXEL
 
 
+def specs() -> dict[str, Spec]:
+    """Every setting's declaration, in field order: {field name: Spec}."""
+    return {f.name: f.metadata["spec"] for f in dataclasses.fields(BakeSettings)}
+
+
+def _check_declared(name: str, value, spec: Spec, annotation) -> None:
+    """The checks a declaration implies: int ranges, choices, booleans, optional strings."""
+    if spec.lo is not None:
+        _check_int(name, value, spec.lo, spec.hi)
+    elif spec.choices is not None:
+        _check_choice(name, value, spec.choices)
+    elif annotation == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+    elif annotation == "str | None" and value is not None and (not isinstance(value, str) or not value):
+        raise ConfigError(f"{name} must be a non-empty string, got {value!r}")
+
+
 def _check_int(name: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
@@ -176,7 +197,8 @@ def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
 
 ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides the settings
 SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
-SETTING_KEYS = tuple(f.name for f in dataclasses.fields(BakeSettings) if f.name not in ("quiet", "name"))
+SETTING_KEYS = tuple(name for name, spec in specs().items() if spec.in_config)
+SPEED_ONLY = tuple(name for name, spec in specs().items() if spec.speed_only)  # never change a bake's bytes
 
 
 @dataclass(frozen=True)

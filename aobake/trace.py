@@ -21,6 +21,22 @@ RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays p
 
 
 @dataclass(frozen=True)
+class Hits:
+    """First hits of n rays.
+
+    face : (n,) int64           mesh face hit, -1 for a miss
+    bary : (n, 3) float32       barycentrics of the hit point in its face (1 - u - v, u, v)
+    distance : (n,) float32     ray parameter of the hit (unit directions: the distance)
+    geo_normal : (n, 3) float32 unnormalized geometric normal of the face hit (Embree's Ng)
+    """
+
+    face: np.ndarray
+    bary: np.ndarray
+    distance: np.ndarray
+    geo_normal: np.ndarray
+
+
+@dataclass(frozen=True)
 class TraceStats:
     rays: int
     seconds: float
@@ -49,6 +65,15 @@ class OcclusionScene:
         dists = None if math.isinf(tfar) else np.full(len(origins), tfar, dtype=np.float32)
         hit = self.scene.run(origins, directions, dists=dists, query="OCCLUDED")
         return hit == -1  # embreex: 0 = occluded, -1 = clear
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
+        """The nearest surface along each ray: origins (n, 3) recentred (subtract self.center),
+        directions (n, 3); both float32."""
+        hit = self.scene.run(np.ascontiguousarray(origins, dtype=np.float32),
+                             np.ascontiguousarray(directions, dtype=np.float32), output=1)
+        u, v = np.asarray(hit["u"]), np.asarray(hit["v"])
+        return Hits(np.asarray(hit["primID"]).astype(np.int64), np.column_stack([1 - u - v, u, v]),
+                    np.asarray(hit["tfar"]), np.asarray(hit["Ng"]))
 
 
 def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: OcclusionScene | None = None):

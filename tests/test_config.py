@@ -1,13 +1,21 @@
 """TOML configs: defaults, overrides, and errors that name the file, the table and the key."""
 
 import math
+import sys
 
+import click
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aobake.config import SETTING_KEYS, BakeSettings, load_config
+from aobake.cli import main, option_values
+from aobake.config import SETTING_KEYS, BakeSettings, load_config, specs
 from aobake.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10: the same parser, as the tomli package (a dependency there)
+    import tomli as tomllib
 
 
 def write(tmp_path, text, name="c.toml"):
@@ -35,8 +43,6 @@ def test_default_toml_documents_every_setting():
     text = path.read_text()
     for key in SETTING_KEYS:
         assert f"{key} =" in text if getattr(BakeSettings(), key) is not None else f"# {key} =" in text, key
-    import tomllib
-
     doc = tomllib.loads(text)["defaults"]
     defaults = BakeSettings()
     for key, value in doc.items():
@@ -94,3 +100,26 @@ def _toml_value(v):
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return repr(v)
+
+
+@pytest.mark.parametrize("command", ["bake", "bake-anim", "demo"])
+def test_cli_defaults_equal_bake_settings(command):
+    """Every command that bakes takes its defaults from the one declaration: the values its
+    options default to, turned into settings, are BakeSettings() (demo names its bake)."""
+    cmd = main.commands[command]
+    ctx = click.Context(cmd)
+    defaults = {p.name: p.get_default(ctx) for p in cmd.params if isinstance(p, click.Option)}
+    fields = set(specs())
+    values = {k: v for k, v in option_values(defaults).items() if k in fields}
+    assert BakeSettings(**values) == BakeSettings()
+    taken = {s for s in specs() if specs()[s].commands is None or command in specs()[s].commands}
+    assert set(values) == taken
+
+
+def test_bake_anim_help_lists_only_what_it_accepts():
+    """bake-anim refuses --method both and --per-vertex, so its options do not offer them."""
+    cmd = main.commands["bake-anim"]
+    names = {n for p in cmd.params for n in p.opts}
+    assert "--per-vertex" not in names
+    method = next(p for p in cmd.params if p.name == "method")
+    assert tuple(method.type.choices) == ("rt", "gl")

@@ -79,6 +79,6 @@ def points_inside_geometry(baked, pixels):
     sub = baked.texels.subset(np.searchsorted(baked.texels.pixel, pixels))
     origins = ray_origins(baked.mesh, sub, scene.center, scene.radius)
     d = sub.normal.astype(np.float32)
-    hit = scene.scene.run(origins, d, output=1)
-    backface = np.einsum("nd,nd->n", np.asarray(hit["Ng"]), d) > 0
-    return (np.asarray(hit["primID"]) >= 0) & backface
+    hits = scene.first_hits(origins, d)
+    backface = np.einsum("nd,nd->n", hits.geo_normal, d) > 0
+    return (hits.face >= 0) & backface

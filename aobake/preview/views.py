@@ -226,11 +226,9 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
         cam = camera(inputs.mesh.center, inputs.mesh.radius, az, el)
         d = pixel_directions(cam, full).reshape(-1, 3)
         o = np.broadcast_to(cam.eye - scene.center, d.shape)
-        hit = scene.scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
-        prim = np.asarray(hit["primID"])
-        ok = prim >= 0
-        bary = np.column_stack([1 - hit["u"][ok] - hit["v"][ok], hit["u"][ok], hit["v"][ok]])
-        uv = np.einsum("nk,nkd->nd", bary, inputs.atlas.uv[inputs.atlas.faces[prim[ok]]])
+        hits = scene.first_hits(o, d)
+        ok = hits.face >= 0
+        uv = np.einsum("nk,nkd->nd", hits.bary[ok], inputs.atlas.uv[inputs.atlas.faces[hits.face[ok]]])
         F = np.zeros(len(d))
         F[ok] = sample_map(inputs.maps.F, uv)
         lit = None
@@ -301,13 +299,10 @@ def render_F(mesh: Mesh, atlas: Atlas, maps: Maps, size: int = 384, views=DEMO_V
     panels = []
     for az, el in views:
         o, d = camera_rays(scene.center, scene.radius, az, el, size)
-        hit = scene.scene.run((o - scene.center).astype(np.float32), d.astype(np.float32), output=1)
-        prim = np.asarray(hit["primID"])
+        hits = scene.first_hits(o - scene.center, d)
         img = np.full((size * size, 3), 0.18)
-        ok = prim >= 0
-        u, v = np.asarray(hit["u"])[ok], np.asarray(hit["v"])[ok]
-        bary = np.column_stack([1 - u - v, u, v])
-        uv = np.einsum("nk,nkd->nd", bary, atlas.uv[atlas.faces[prim[ok]]])
+        ok = hits.face >= 0
+        uv = np.einsum("nk,nkd->nd", hits.bary[ok], atlas.uv[atlas.faces[hits.face[ok]]])
         img[ok] = sample_map(maps.F, uv)[:, None]
         panels.append(img.reshape(size, size, 3))
     return np.concatenate(panels, axis=1)
