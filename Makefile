@@ -22,14 +22,17 @@ install: $(STAMP) ## create .venv and install aobake editable with the dev and d
 demo: $(STAMP) ## bake the built-in procedural scene into build/demo and say where the pictures are
 	$(PY) -m aobake.cli demo -o build/demo --resolution 512 --samples 128
 
-test: $(STAMP) ## run the test suite (what CI runs)
+test: $(STAMP) ## run the test suite (what CI runs after make lint)
 	$(PY) -m pytest -q
 
 test-all: $(STAMP) ## the suite including slow checks
 	$(PY) -m pytest -q -m ''
 
-lint: $(STAMP) ## ruff
+lint: $(STAMP) ## ruff, mypy (check_untyped_defs), import-linter (DESIGN.md's layers), the README's option table
 	$(PY) -m ruff check aobake tests scripts
+	$(PY) -m mypy
+	.venv/bin/lint-imports
+	$(PY) scripts/readme_options.py --check
 
 assets: $(STAMP) ## bake configs/*.toml into build/ (only what changed; see configs/examples.toml)
 	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build

@@ -1,4 +1,4 @@
-"""UV atlas: keep the mesh's own valid UVs or unwrap with xatlas."""
+"""A UV layout of a mesh (Atlas) and UV-space measures of it."""
 
 from __future__ import annotations
 

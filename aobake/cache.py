@@ -69,7 +69,7 @@ class Cache:
             os.makedirs(os.path.dirname(path), exist_ok=True)
             with atomic_path(path) as tmp:
                 with open(tmp, "wb") as f:
-                    np.savez(f, __key__=np.array(key), **arrays)
+                    np.savez(f, **{"__key__": np.array(key), **arrays})  # type: ignore[arg-type]
         except Exception as exc:  # the bake itself has succeeded; the cache is an optimisation
             log.warning("cache %s: cannot write (%s)", path, exc)
 

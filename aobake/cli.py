@@ -305,7 +305,7 @@ def demo(outdir, **opts):
     result = bake_folder([], outdir, settings, Progress(enabled=None if not settings.quiet else False),
                          mesh=demo_scene())
     _report(result, settings.quiet)
-
+    assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
     shot = write_preview(os.path.join(outdir, "demo_preview.png"), result.mesh, result.atlas, result.maps)
     click.echo(f"pictures: {os.path.relpath(shot)} (the scene shaded by F), "
                f"{os.path.relpath(result.files['F_png'])} (F), "

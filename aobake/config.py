@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field
 
 from .errors import ConfigError
@@ -172,7 +173,7 @@ def specs() -> dict[str, Spec]:
 
 def _check_declared(name: str, value, spec: Spec, annotation) -> None:
     """The checks a declaration implies: int ranges, choices, booleans, optional strings."""
-    if spec.lo is not None:
+    if spec.lo is not None and spec.hi is not None:
         _check_int(name, value, spec.lo, spec.hi)
     elif spec.choices is not None:
         _check_choice(name, value, spec.choices)
@@ -296,9 +297,9 @@ def _check_keys(path, label: str, table: dict, allowed: tuple) -> None:
 def _read_toml(path) -> dict:
     import os
 
-    try:
+    if sys.version_info >= (3, 11):
         import tomllib
-    except ModuleNotFoundError:  # Python 3.10
+    else:  # Python 3.10
         import tomli as tomllib
     if not os.path.isfile(path):
         raise ConfigError(f"{path}: no such config file")

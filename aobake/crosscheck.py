@@ -1,10 +1,5 @@
-"""Compare two bakes: masked statistics of F and of B's angle, heat maps, thresholds.  [pure core]
-
-Statistics are taken over the texels both bakes cover (gutter texels are dilated guesses, not
-bake results). B is compared only where both F > B_MIN_F: where almost nothing is open the bent
-normal is the mean of a handful of directions, or the shading normal when nothing is, and its
-angle says nothing about either estimator.
-"""
+"""The RT-vs-GL cross-check's theory: the shadow map's own error bound (the shadow band, traced
+with Embree) and agreement thresholds derived from the two estimators."""
 
 from __future__ import annotations
 

@@ -99,7 +99,7 @@ def connect(scheduler: str | None = None, cluster: str | None = None):
 
 def host_slots(client) -> dict[str, int]:
     """Dask threads per worker host: the tasks that may trace at the same time on that machine."""
-    slots = Counter()
+    slots: Counter[str] = Counter()
     for w in client.scheduler_info(n_workers=-1)["workers"].values():
         slots[w["host"]] += int(w["nthreads"])
     return dict(slots)
@@ -208,7 +208,8 @@ class TiledTracer:
     def __init__(self, client, tiles: int):
         if tiles < 1:
             raise ConfigError(f"--tiles must be at least 1, got {tiles}")
-        self.client, self.tiles, self.info = client, tiles, {}
+        self.client, self.tiles = client, tiles
+        self.info: dict = {}
 
     def __call__(self, mesh, texels, settings, progress=NULL_PROGRESS):
         """(PointSums, TraceStats) of every point of `texels`, as trace.trace returns them."""
@@ -251,7 +252,7 @@ class TiledTracer:
         futures = [submit(trace_tile, key, mesh_f, p, settings, slots, pure=False, key=f"aobake-tile-{token}-{i}")
                    for i, p in enumerate(points)]
         index = {f.key: i for i, f in enumerate(futures)}
-        records = [None] * len(bounds)
+        records: list[dict] = [{} for _ in bounds]
         progress.start("trace", len(texels), unit="points")
         try:
             for future in dd.as_completed(futures):
@@ -304,13 +305,12 @@ def worker_scene(key: str, mesh) -> tuple[OcclusionScene, bool]:
         scene = _SCENES.get(key)
         built = scene is None
         if built:
-            scene = OcclusionScene(mesh)
+            scene = _SCENES[key] = OcclusionScene(mesh)
             SCENE_BUILDS[key] += 1
-            _SCENES[key] = scene
             while len(_SCENES) > SCENE_CACHE_SIZE:
                 _SCENES.popitem(last=False)
         _SCENES.move_to_end(key)
-        return scene, built
+        return _SCENES[key], built
 
 
 def task_threads(slots: dict[str, int]) -> int:

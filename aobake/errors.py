@@ -4,8 +4,6 @@
 class AobakeError(Exception):
     """Base of every error aobake reports to a user (exit code 2 in the CLI)."""
 
-    exit_code = 2
-
 
 class InputError(AobakeError):
     """A mesh or image given as input cannot be read or is not usable."""
@@ -21,3 +19,8 @@ class BackendUnavailable(AobakeError):
 
 class OutputError(AobakeError):
     """An output file or folder cannot be written."""
+
+
+class BackendError(AobakeError):
+    """A backend that did start failed while working: a GL error after a pass, an OpenImageIO
+    operation on data already in memory."""

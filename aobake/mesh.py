@@ -109,6 +109,8 @@ def read_pieces(path: str) -> list[tuple]:
         raise InputError(f"{path}: permission denied") from None
     except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
         raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {_first_line(exc)})") from None
+    if not isinstance(scene, trimesh.Scene):  # force="scene" promises one
+        raise InputError(f"{path}: cannot read mesh (trimesh returned {type(scene).__name__})")
     pieces = []
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]

@@ -14,16 +14,16 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
-def mix64(x: np.ndarray) -> np.ndarray:
+def mix64(x: np.ndarray | np.uint64) -> np.ndarray:
     """splitmix64 finalizer: a bijective, well-mixed hash of uint64 values."""
     x = np.asarray(x, dtype=np.uint64)
     with np.errstate(over="ignore"):
         x = (x ^ (x >> np.uint64(30))) * _M1
         x = (x ^ (x >> np.uint64(27))) * _M2
-    return x ^ (x >> np.uint64(31))
+    return np.asarray(x ^ (x >> np.uint64(31)))
 
 
-def hash_uniform(seed: int, *keys: np.ndarray) -> np.ndarray:
+def hash_uniform(seed: int, *keys: np.ndarray | int) -> np.ndarray:
     """Uniform float32 in [0, 1) from a hash of seed and integer keys (broadcast together)."""
     with np.errstate(over="ignore"):
         h = mix64(np.uint64(seed) * _GOLDEN + _GOLDEN)

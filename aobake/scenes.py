@@ -12,8 +12,8 @@ def quad(corner, edge_u, edge_v, n: int = 1):
 
     Faces wind counter-clockwise seen from the side edge_u x edge_v points to.
     """
-    s, t = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))
-    s, t = s.ravel(), t.ravel()
+    grid_s, grid_t = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))
+    s, t = grid_s.ravel(), grid_t.ravel()
     v = np.asarray(corner, float) + s[:, None] * np.asarray(edge_u, float) + t[:, None] * np.asarray(edge_v, float)
     i = np.arange(n)[None, :] + (n + 1) * np.arange(n)[:, None]
     i = i.ravel()

@@ -131,7 +131,7 @@ class _TraceState:
         self.total = np.zeros(n, dtype=np.int64)
         self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
         self.threads = settings.threads or os.cpu_count() or 1
-        self.embree_time = []
+        self.embree_time: list[float] = []
 
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""

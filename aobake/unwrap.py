@@ -51,7 +51,7 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, o
     options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
         problem = uv_problem(mesh, resolution)
-        if problem is None:
+        if problem is None and mesh.uv is not None:
             n = len(mesh.vertices)
             return Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh")
         if mode == "keep":

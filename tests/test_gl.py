@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from aobake.config import BakeSettings
-from aobake.errors import BackendUnavailable, ConfigError
+from aobake.errors import BackendError, BackendUnavailable, ConfigError
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, bake_gl, point_frame
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
@@ -471,7 +471,7 @@ def test_gl_errors_are_raised_and_two_bakes_in_a_row_work():
         fbo.use()
         fbo.release()
         ctx.simple_framebuffer((4, 4)).clear()  # re-binds the deleted framebuffer
-        with pytest.raises(BackendUnavailable, match="after the test pass: GL_INVALID_OPERATION"):
+        with pytest.raises(BackendError, match="after the test pass: GL_INVALID_OPERATION"):
             check(ctx, "the test pass")
         check(ctx, "reading the flag again")  # reading clears it
     finally:

@@ -1,13 +1,5 @@
-"""glTF animation: a glTF's morph targets, skins and node animations evaluated at a time.
-
-trimesh reads a glTF's rest pose only, so the animation is read here with pygltflib (structure)
-and decoded by hand (pygltflib leaves accessors as bytes). Every pose keeps the rest pose's
-vertex and face layout - the flattened concatenation of every triangle primitive under the
-default scene, in node traversal order - so one atlas serves every pose.
-
-Rest pose: morph weights 0, the nodes' own transforms, no skinning (the bind shape placed by its
-node), which is what trimesh (and so `aobake.mesh.load_meshes`) reads.
-"""
+"""glTF files as pygltflib reads them, with their accessors decoded into numpy (pygltflib leaves
+them as bytes): component types, normalized integers, strides, embedded and external buffers."""
 
 from __future__ import annotations
 

@@ -85,10 +85,12 @@ def posed_mesh(layout: RestLayout, pose: Pose) -> Mesh:
     positions = np.asarray(pose.positions, np.float64)[layout.source]
     if not np.isfinite(positions).all():
         raise InputError(f"{layout.mesh.sources[0]}: the pose has non-finite vertex positions")
-    if layout.normal_group is None and pose.normals is not None:
+    if layout.normal_group is not None:
+        normals = group_normals(positions, layout.mesh.faces, layout.normal_group)
+    elif pose.normals is not None:
         normals = unit(np.asarray(pose.normals, np.float64)[layout.source])
     else:
-        normals = group_normals(positions, layout.mesh.faces, layout.normal_group)
+        raise InputError(f"{layout.mesh.sources[0]}: the pose has no normals, and the rest pose had its own")
     return Mesh(positions, layout.mesh.faces, normals, layout.mesh.uv, layout.mesh.sources)
 
 
@@ -148,6 +150,8 @@ def segment(times: np.ndarray, t: float, loop: bool = False, period: tuple | Non
     times = np.asarray(times, np.float64)
     k = len(times)
     if loop:
+        if period is None:
+            raise ValueError("segment: a looping animation needs its period")
         start, end = period
         length = end - start
         if length > 0:
@@ -156,7 +160,7 @@ def segment(times: np.ndarray, t: float, loop: bool = False, period: tuple | Non
         return 0, 0, 0.0
     if not loop and t >= times[-1]:
         return k - 1, k - 1, 0.0
-    if loop and (t < times[0] or t > times[-1]):
+    if loop and period is not None and (t < times[0] or t > times[-1]):
         gap = times[0] + (period[1] - period[0]) - times[-1]
         after = t - times[-1] if t > times[-1] else t + (period[1] - period[0]) - times[-1]
         a = after / gap if gap > 0 else 0.0

@@ -293,7 +293,8 @@ def read_gltf(path: str) -> AnimatedGltf:
         for c in reversed(doc.nodes[n].children or []):
             parents[c] = n
             stack.append(c)
-    local, trs = [], []
+    local: list[np.ndarray] = []
+    trs: list[tuple | None] = []
     for node in doc.nodes:
         if node.matrix is not None:
             local.append(np.asarray(node.matrix, np.float64).reshape(4, 4).T)  # column-major
@@ -312,9 +313,9 @@ def read_gltf(path: str) -> AnimatedGltf:
             continue
         mesh = doc.meshes[node.mesh]
         prims = [_read_primitive(g, n, p) for p in mesh.primitives]
-        prims = [p for p in prims if p is not None]
-        primitives += prims
-        n_targets = max([len(p.target_positions) for p in prims] + [0])
+        present = [p for p in prims if p is not None]
+        primitives += present
+        n_targets = max([len(p.target_positions) for p in present] + [0])
         if n_targets:
             w = raw_nodes[n].get("weights") if n < len(raw_nodes) else None
             w = w if w is not None else (mesh.weights or [])

@@ -1,8 +1,5 @@
-"""Animated bakes: sources of poses (a glTF animation, or mesh files of one topology), the
-keyframe bake on one atlas, and keyframe manifests read back for interpolation.
-
-The shell around `aobake.keyframes` (pure): the only part that traces, reads and writes files.
-"""
+"""Sources of poses for keyframe bakes: a glTF animation clip, or mesh files of one topology
+(one per keyframe time)."""
 
 from __future__ import annotations
 

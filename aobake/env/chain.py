@@ -1,23 +1,5 @@
-"""Lat-long environment lighting from the baked maps: radiance = F x env(B, level(F)).  [pure]
-
-The one place of the lat-long convention, OpenEXR's LATLONG (ImfEnvmap.cpp, LatLongMap):
-
-* +y is up; latitude = asin(y), longitude = atan2(x, z): longitude 0 is +z, +pi/2 is +x.
-* Longitude runs from +pi at the image's left edge to -pi at its right edge (OpenEXR:
-  x = (longitude / (-2 pi) + 0.5) (W - 1)), so +x lies a quarter of the way in, +z in the
-  middle, -x at three quarters and -z on the left/right seam.
-* Row 0 is latitude +pi/2 (up), the last row -pi/2.
-
-As texture coordinates (what a shader passes to textureLod; GL addressing, texel i centred at
-(i + 1/2) / W): u = 1/2 - longitude / (2 pi), v = 1/2 - latitude / pi, with v = 0 the image's
-first row. OpenEXR puts longitude +-pi on the centres of the first and last columns (the seam
-meridian twice); a periodic texture puts it on their outer edges: the two differ by less than
-half a texel, and only in where texel centres sit, never in direction or handedness.
-
-F as a cone (cosine weighting, F = (1/pi) int V cos): the visible set is modelled as the cone
-about the normal whose cosine-weighted fraction is F, sin^2(alpha) = F, of solid angle
-omega = 2 pi (1 - cos alpha) = 2 pi (1 - sqrt(1 - F)). Uniform weighting (F = omega / 2 pi):
-1 - cos alpha = F. The cone is then aimed along B.
+"""Environment lighting from the baked maps: radiance = F x env(B, level(F)), from a prefiltered
+lat-long chain (cosine-weighted caps), and its error against a reference.  [pure]
 
 The prefiltered chain: level l of a W x W/2 map is (W / 2^l) x (H / 2^l) texels holding the
 environment averaged over caps of solid angle omega_l = 2 pi 4^(l - L), L = log2(W / 64), about
@@ -46,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import OutputError
 from .latlong import (
     HEMISPHERE_WIDTH,
     bilinear,
@@ -82,21 +63,6 @@ class EnvChain:
     @property
     def width(self) -> int:
         return self.levels[0].shape[1]
-
-
-def resize(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
-    """OpenImageIO resize (its default filter) of (h, w, c) pixels to height x width."""
-    import OpenImageIO as oiio
-
-
-    h, w, c = pixels.shape
-    src = oiio.ImageBuf(oiio.ImageSpec(w, h, c, "float"))
-    if not src.set_pixels(oiio.ROI(), np.ascontiguousarray(pixels, dtype=np.float32)):
-        raise OutputError(f"resize: cannot set pixels ({src.geterror()})")
-    dst = oiio.ImageBufAlgo.resize(src, roi=oiio.ROI(0, width, 0, height, 0, 1, 0, c))
-    if dst.has_error:
-        raise OutputError(f"resize failed ({dst.geterror()})")
-    return dst.get_pixels(oiio.FLOAT).reshape(height, width, c)
 
 
 def box_chain(env: np.ndarray) -> list:

@@ -1,4 +1,4 @@
-"""Lat-long environment lighting from the baked maps: radiance = F x env(B, level(F)).  [pure]
+"""The lat-long convention and F as a cone: directions, texture coordinates, mip levels.  [pure]
 
 The one place of the lat-long convention, OpenEXR's LATLONG (ImfEnvmap.cpp, LatLongMap):
 
@@ -18,25 +18,6 @@ F as a cone (cosine weighting, F = (1/pi) int V cos): the visible set is modelle
 about the normal whose cosine-weighted fraction is F, sin^2(alpha) = F, of solid angle
 omega = 2 pi (1 - cos alpha) = 2 pi (1 - sqrt(1 - F)). Uniform weighting (F = omega / 2 pi):
 1 - cos alpha = F. The cone is then aimed along B.
-
-The prefiltered chain: level l of a W x W/2 map is (W / 2^l) x (H / 2^l) texels holding the
-environment averaged over caps of solid angle omega_l = 2 pi 4^(l - L), L = log2(W / 64), about
-each texel centre, with weight cos theta to the cap's axis: the hemisphere (F = 1) sits on the
-64 x 32 level and each finer level halves the cap's size. A cosine-weighted cap makes the
-approximation exact whenever the visible set is a cone about the normal (F = 1 included):
-F x (int_cone L cos / int_cone cos) = (1/pi) int_cone L cos. So
-
-    level(omega, W) = log2(W / 64) + 1/2 log2(omega / 2 pi),   clamped to [0, log2(W / 64)],
-
-which is the texel-footprint formula log2(sqrt(omega / omega_texel)) (omega_texel = 4 pi^2 / W^2,
-an equator texel of a 2:1 map) less LOD_BIAS = log2(64 / sqrt(2 pi)) = 4.67: every level's caps
-span about 14 of its texels' rows. Why the bias (measured against brute-force cosine integrals
-of the 1k maps in ../shared/assets/envmaps): lookups between texel centres interpolate, and a
-lookup beyond the first or last row centre clamps to it (up to half a row from the pole). With
-the plain formula the hemisphere lands on the 2 x 1 level, whose only row is the equator; with
-the hemisphere on 16 x 8 random directions err by up to 28 % and the poles by 50 %; on 64 x 32
-by 1.4 % and 7 %. The price: level 0 blurs over caps of 5 degrees at W = 1024, which only cones
-of F < 0.8 % would want sharper.
 """
 
 from __future__ import annotations

@@ -1,14 +1,9 @@
-"""The reference for environment lighting, and a bake read back from its output folder.
-[edge: embreex, files]
+"""The reference for environment lighting: per texel Monte Carlo radiance of a white diffuse
+surface under a lat-long map (MIS of cosine and luminance rays through Embree), from the bake's
+own surface points.  [edge: embreex]
 
-The reference integral needs what the bake traced: the mesh and the texels' surface points.
-Both tools that need it get them the same way, as a `BakeView`: `from_result` takes them from a
-BakeResult in memory (benchmarks, tests); `read_bake` re-derives them from the output folder
-(the CLI): NAME.obj holds the traced triangles with their atlas UVs (split at seams, the same
-surface), NAME_manifest.json the settings, and rasterizing the OBJ's UVs at the bake's
-resolution and supersampling gives the bake's texels again (same conservative raster, same
-nearest surface points, to the OBJ's 9 significant digits).
-"""
+Both tools that need it (shade --reference, the benchmarks) get the mesh and texels as an
+`exchange.bakedir.BakeView`: from memory, or re-derived from a bake folder."""
 
 from __future__ import annotations
 
@@ -185,6 +180,8 @@ def _reduce(points: Texels, mean: np.ndarray, variance: np.ndarray, samples: int
 def view_reference(view: BakeView, env: np.ndarray, samples: int = REFERENCE_SAMPLES,
                    max_texels: int | None = None, threads: int = 0) -> Reference:
     """reference_radiance of a BakeView with the bake's own seed, sampler and max distance."""
+    if view.mesh is None or view.texels is None:
+        raise ValueError("view_reference needs a BakeView read with geometry=True")
     s = view.settings
     md = s.get("max_distance", math.inf)
     return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), s.get("sampler", "sobol"),

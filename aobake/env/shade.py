@@ -1,14 +1,5 @@
-"""The reference for environment lighting, and a bake read back from its output folder.
-[edge: embreex, files]
-
-The reference integral needs what the bake traced: the mesh and the texels' surface points.
-Both tools that need it get them the same way, as a `BakeView`: `from_result` takes them from a
-BakeResult in memory (benchmarks, tests); `read_bake` re-derives them from the output folder
-(the CLI): NAME.obj holds the traced triangles with their atlas UVs (split at seams, the same
-surface), NAME_manifest.json the settings, and rasterizing the OBJ's UVs at the bake's
-resolution and supersampling gives the bake's texels again (same conservative raster, same
-nearest surface points, to the OBJ's 9 significant digits).
-"""
+"""`aobake shade`: a bake lit by an environment map (LIT.exr/.png), with the Monte Carlo reference
+and the approximation's error report when asked. Reads everything before it writes anything."""
 
 from __future__ import annotations
 

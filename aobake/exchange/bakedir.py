@@ -1,7 +1,11 @@
-"""Animated bakes: sources of poses (a glTF animation, or mesh files of one topology), the
-keyframe bake on one atlas, and keyframe manifests read back for interpolation.
+"""The bake folder: the names and layout of its NAME_* files, written and read in one place.
 
-The shell around `aobake.keyframes` (pure): the only part that traces, reads and writes files.
+Written (write_bake): NAME_ao.exr (R, G, B = B, A = F, coverage), NAME_F.png, NAME_B.png,
+NAME_stderr.exr, NAME_latlong.exr, NAME.obj/.mtl and NAME.glb, NAME_manifest.json last (or
+NAME.glb and NAME.ply for per-vertex bakes). Read back: NAME_ao.exr as Maps, a bake as a
+`BakeView` (maps, settings and, when asked, the traced mesh and texels re-derived from NAME.obj:
+the OBJ holds the traced triangles with their atlas UVs, and rasterizing them at the bake's
+resolution and supersampling gives the bake's texels again).
 """
 
 from __future__ import annotations

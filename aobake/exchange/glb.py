@@ -1,4 +1,5 @@
-"""Mesh outputs: OBJ (+ MTL) and GLB with the baked F as the glTF occlusionTexture."""
+"""NAME.glb: positions, normals, atlas UVs, the baked F as the glTF occlusionTexture; per-vertex
+attributes for per-vertex bakes."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..errors import BackendError, InputError, OutputError
 from .atomic import atomic_path
 
 
@@ -110,10 +110,38 @@ def fill_holes(pixels: np.ndarray, coverage: np.ndarray) -> np.ndarray:
     spec.alpha_channel = c
     buf = oiio.ImageBuf(spec)
     if not buf.set_pixels(oiio.ROI(), np.ascontiguousarray(rgba)):
-        raise OutputError(f"gutter fill: cannot set pixels ({buf.geterror()})")
+        raise BackendError(f"gutter fill: cannot set pixels ({buf.geterror()})")
     del rgba  # OpenImageIO holds its own copy
     out = oiio.ImageBuf()
     if not oiio.ImageBufAlgo.fillholes_pushpull(out, buf):
-        raise OutputError(f"gutter fill failed ({out.geterror() or oiio.geterror()})")
-    filled = out.get_pixels(oiio.FLOAT)[..., :c]
+        raise BackendError(f"gutter fill failed ({out.geterror() or oiio.geterror()})")
+    filled = pixels_of(out)[..., :c]
     return np.where(coverage[..., None], pixels, filled).astype(np.float32)
+
+
+def pixels_of(buf) -> np.ndarray:
+    """An ImageBuf's float pixels, or BackendError when OpenImageIO has none to give."""
+    import OpenImageIO as oiio
+
+    pixels = buf.get_pixels(oiio.FLOAT)
+    if pixels is None:
+        raise BackendError(f"OpenImageIO returned no pixels ({buf.geterror()})")
+    return pixels
+
+
+def resize(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
+    """OpenImageIO resize (its default filter) of (h, w, c) pixels to height x width."""
+    import OpenImageIO as oiio
+
+
+    h, w, c = pixels.shape
+    src = oiio.ImageBuf(oiio.ImageSpec(w, h, c, "float"))
+    if not src.set_pixels(oiio.ROI(), np.ascontiguousarray(pixels, dtype=np.float32)):
+        raise BackendError(f"resize: cannot set pixels ({src.geterror()})")
+    dst = oiio.ImageBufAlgo.resize(src, roi=oiio.ROI(0, width, 0, height, 0, 1, 0, c))
+    if dst.has_error:
+        raise BackendError(f"resize failed ({dst.geterror()})")
+    resized = dst.get_pixels(oiio.FLOAT)
+    if resized is None:
+        raise BackendError(f"resize: OpenImageIO returned no pixels ({dst.geterror()})")
+    return resized.reshape(height, width, c)

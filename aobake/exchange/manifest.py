@@ -22,7 +22,7 @@ def sha256_file(path: str) -> str:
 
 def versions() -> dict:
     """Versions of aobake, Python and every backend that is importable."""
-    out = {"aobake": __version__, "python": platform.python_version()}
+    out: dict[str, str | None] = {"aobake": __version__, "python": platform.python_version()}
     for name, module in (("numpy", "numpy"), ("embreex", "embreex"), ("trimesh", "trimesh"),
                          ("xatlas", "xatlas"), ("OpenImageIO", "OpenImageIO"), ("moderngl", "moderngl")):
         try:

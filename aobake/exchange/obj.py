@@ -1,4 +1,4 @@
-"""Mesh outputs: OBJ (+ MTL) and GLB with the baked F as the glTF occlusionTexture."""
+"""NAME.obj (+ NAME.mtl): the baked mesh with its atlas UVs, for re-bakes and OBJ viewers."""
 
 from __future__ import annotations
 

@@ -1,17 +1,9 @@
-"""Per-vertex bakes: F and B stored on the mesh's vertices, no atlas, no texels.
-
-The lecture's rule: with good tessellation per-vertex values are enough. Each vertex's value is
-the area-weighted average over its surroundings: every face contributes, for each of its
-corners, the point at the centroid of that corner's barycentric dual cell (the quad corner,
-edge mid-points and face centroid; barycentrics (11/18, 7/36, 7/36)), weighted by a third of
-the face's area.
-"""
+"""NAME.ply of a per-vertex bake: binary, with per-vertex `ao` (F) and `bent_x/y/z` (B)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..surface import surface_points as surface_points
 from .atomic import write_bytes
 
 

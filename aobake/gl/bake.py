@@ -310,4 +310,4 @@ def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PR
 
 
 def _shader(name: str) -> str:
-    return resources.files("aobake.gl").joinpath("shaders", name).read_text(encoding="utf-8")
+    return (resources.files("aobake.gl") / "shaders" / name).read_text(encoding="utf-8")

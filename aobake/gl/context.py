@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import threading
 
-from ..errors import BackendUnavailable
+from ..errors import BackendError, BackendUnavailable
 
 DEBIAN_PACKAGES = "libegl1 libgl1-mesa-dri libgles2"
 REQUIRE = 400  # GLSL 4.00: sampler arrays indexed in a loop (a batch of shadow maps per pass)
@@ -25,7 +25,7 @@ def create_context():
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise BackendUnavailable(f"moderngl is not installed ({exc}); run `make install`") from None
     try:
-        ctx = moderngl.create_standalone_context(require=REQUIRE, backend="egl")
+        ctx = moderngl.create_standalone_context(require=REQUIRE, backend="egl")  # type: ignore[arg-type]
     except Exception as exc:  # glcontext raises plain Exception for every EGL failure
         raise BackendUnavailable(
             f"headless OpenGL (EGL) cannot start: {_first_line(exc)}. The GL bake needs EGL and a "
@@ -67,7 +67,7 @@ def check(ctx, what: str) -> None:
     """Raise BackendUnavailable when the GL error flag is set after `what` (reading clears it)."""
     err = ctx.error
     if err != "GL_NO_ERROR":
-        raise BackendUnavailable(f"OpenGL error after {what}: {err} (renderer {renderer(ctx)})")
+        raise BackendError(f"OpenGL error after {what}: {err} (renderer {renderer(ctx)})")
 
 
 def _first_line(exc: Exception) -> str:

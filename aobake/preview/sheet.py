@@ -1,10 +1,5 @@
-"""Contact sheets of a bake: the model from a few views, shaded by F alone and lit by an
-environment map (F x env(B, level(F)), the README's GLSL), next to the F and B maps.
-
-Rendered offscreen with moderngl through gl/context.py (EGL: a GPU, or Mesa llvmpipe on the
-CPU). Where no GL context can be made the same pictures are ray cast with Embree, pixel for
-pixel the same arithmetic (render_views_cpu), so a sheet can always be drawn.
-"""
+"""Contact sheets of a bake folder: the model from three views, shaded by F alone and lit by an
+environment map (F x env(B, level(F)), the README's GLSL), next to the F and B maps."""
 
 from __future__ import annotations
 
@@ -13,12 +8,12 @@ import os
 
 import numpy as np
 
-from ..env.chain import EnvChain, prefilter, resize
+from ..env.chain import EnvChain, prefilter
 from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
 from ..exchange.bakedir import read_bake, read_obj_atlas
-from ..exchange.images import read_image, write_png8
+from ..exchange.images import pixels_of, read_image, resize, write_png8
 from ..maps import Maps
 from .views import PANEL, VIEWS, PreviewInputs, camera, pixel_directions, render
 
@@ -70,7 +65,8 @@ def view_panels(renders: list, chain: EnvChain | None, views, scale: float) -> t
     """(size, size, 3) display panels: F over gray, shown as F itself (gray value = F, as NAME_F.png
     looks: a display encoding would lift F = 0.9 to 0.95 and flatten the creases), and the lit
     views over the environment, sRGB-encoded at one exposure."""
-    f_panels, lit_panels = [], []
+    f_panels: list[np.ndarray] = []
+    lit_panels: list[np.ndarray] = []
     for r in renders:
         a = r.coverage[..., None]
         f_panels.append(np.clip(r.F[..., None] * a + BACKGROUND * (1 - a), 0.0, 1.0) * np.ones(3))
@@ -102,7 +98,7 @@ def labelled(panel: np.ndarray, text: str) -> np.ndarray:
     oiio.ImageBufAlgo.fill(strip, (0.08, 0.08, 0.08))
     if not oiio.ImageBufAlgo.render_text(strip, 6, LABEL_HEIGHT - 6, text, 15, textcolor=(0.92, 0.92, 0.92)):
         log.warning("preview: cannot draw labels (%s)", strip.geterror() or oiio.geterror())
-    return np.concatenate([strip.get_pixels(oiio.FLOAT).reshape(LABEL_HEIGHT, w, 3), panel], axis=0)
+    return np.concatenate([pixels_of(strip).reshape(LABEL_HEIGHT, w, 3), panel], axis=0)
 
 
 def sheet(inputs: PreviewInputs, renders: list, chain: EnvChain | None, env_name: str | None,

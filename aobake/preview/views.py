@@ -1,10 +1,6 @@
-"""Contact sheets of a bake: the model from a few views, shaded by F alone and lit by an
-environment map (F x env(B, level(F)), the README's GLSL), next to the F and B maps.
-
-Rendered offscreen with moderngl through gl/context.py (EGL: a GPU, or Mesa llvmpipe on the
-CPU). Where no GL context can be made the same pictures are ray cast with Embree, pixel for
-pixel the same arithmetic (render_views_cpu), so a sheet can always be drawn.
-"""
+"""Views of a bake: one camera (a pinhole on a sphere about the scene), rendered offscreen with
+moderngl through gl/context.py (EGL: a GPU, or Mesa llvmpipe on the CPU), or ray cast with Embree
+where no GL context can be made, pixel for pixel the same arithmetic (render_views_cpu)."""
 
 from __future__ import annotations
 
