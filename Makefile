@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev,distributed]'
 	@$(PY) -c "import moderngl; moderngl.create_standalone_context(backend='egl').release()" 2>/dev/null \
 	  || echo "note: headless GL (EGL) cannot start; for the GL bake install: apt-get install libegl1 libgl1-mesa-dri libgles2"
+	@command -v npm >/dev/null && npm install -s --prefix .venv/node gltf-validator >/dev/null 2>&1 \
+	  || echo "note: npm or the gltf-validator package is missing: the tests skip the Khronos glTF validation"
 	@touch $(STAMP)
 
 install: $(STAMP) ## create .venv and install aobake editable with the dev and distributed extras

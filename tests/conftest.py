@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +17,21 @@ from aobake.mesh import Mesh
 from aobake.surface import texels_for_points
 from aobake.trace import trace
 
-ASSETS = Path(__file__).resolve().parent.parent.parent / "shared" / "assets"
+ROOT = Path(__file__).resolve().parent.parent
+ASSETS = ROOT.parent / "shared" / "assets"
+VALIDATOR = ROOT / ".venv" / "node" / "node_modules" / "gltf-validator"  # make install puts it there
+
+
+def gltf_validator_available() -> bool:
+    return shutil.which("node") is not None and VALIDATOR.is_dir()
+
+
+def validate_glbs(paths) -> list[dict]:
+    """The Khronos glTF-Validator's report of each GLB: {'path', 'errors', 'warnings', 'messages'}."""
+    env = dict(os.environ, GLTF_VALIDATOR=str(VALIDATOR))
+    out = subprocess.run(["node", str(ROOT / "tests" / "gltf_validator.js"), *map(str, paths)], env=env,
+                         capture_output=True, text=True, timeout=600, check=True).stdout
+    return [json.loads(line) for line in out.splitlines() if line.strip()]
 
 
 def asset(*parts) -> Path:
@@ -46,3 +64,28 @@ def tmp_out(tmp_path):
 def _test_cache(monkeypatch, tmp_path_factory):
     """Atlas cache in a per-session temporary folder, never the user's ~/.cache."""
     monkeypatch.setenv("AOBAKE_CACHE", str(tmp_path_factory.getbasetemp() / "aobake-cache"))
+
+
+def written_by_aobake(path: Path) -> bool:
+    """Whether a GLB's asset.generator is aobake (test inputs built by gltf_builder.py are not)."""
+    with open(path, "rb") as f:
+        head = f.read(20)
+        if len(head) < 20 or head[:4] != b"glTF":
+            return False
+        length = int.from_bytes(head[12:16], "little")
+        try:
+            return json.loads(f.read(length)).get("asset", {}).get("generator") == "aobake"
+        except ValueError:
+            return False
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _every_glb_validated(tmp_path_factory):
+    """After the session, the Khronos glTF-Validator checks every GLB aobake wrote in the tests (as
+    trimesh's tests do); skipped where node or the validator is missing (`make install` installs it)."""
+    yield
+    if not gltf_validator_available():
+        return
+    glbs = [p for p in sorted(Path(tmp_path_factory.getbasetemp()).rglob("*.glb")) if written_by_aobake(p)]
+    bad = [r for r in validate_glbs(glbs) if r["errors"]] if glbs else []
+    assert not bad, f"glTF-Validator errors in {len(bad)} of {len(glbs)} GLBs: {bad[:3]}"

@@ -1,75 +1,84 @@
-"""NAME.glb: positions, normals, atlas UVs, the baked F as the glTF occlusionTexture; per-vertex
-attributes for per-vertex bakes."""
+"""NAME.glb: positions, normals, atlas UVs (and MikkTSpace tangents), the baked F as the glTF
+occlusionTexture; per-vertex attributes for per-vertex bakes. Built with pygltflib."""
 
 from __future__ import annotations
-
-import json
-import struct
 
 import numpy as np
 
 from .atomic import write_bytes
 
+FLOAT, UNSIGNED_INT = 5126, 5125
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE = 9729, 9987, 33071
+TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
+
+
+class _Buffer:
+    """One binary buffer of a GLB: aligned views and accessors appended to a pygltflib document."""
+
+    def __init__(self, doc):
+        self.doc, self.blob = doc, bytearray()
+
+    def view(self, data: bytes, target: int | None = None) -> int:
+        import pygltflib
+
+        self.blob.extend(b"\0" * (-len(self.blob) % 4))
+        self.doc.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=len(data),
+                                                         target=target))
+        self.blob.extend(data)
+        return len(self.doc.bufferViews) - 1
+
+    def accessor(self, array: np.ndarray, component: int, target: int, bounds: bool = False) -> int:
+        """An accessor of (n,) or (n, k) values (float32 or uint32 already)."""
+        import pygltflib
+
+        width = 1 if array.ndim == 1 else array.shape[1]
+        acc = pygltflib.Accessor(bufferView=self.view(np.ascontiguousarray(array).tobytes(), target),
+                                 componentType=component, count=int(len(array)), type=TYPES[width])
+        if bounds:
+            acc.min, acc.max = array.min(axis=0).tolist(), array.max(axis=0).tolist()
+        self.doc.accessors.append(acc)
+        return len(self.doc.accessors) - 1
+
 
 def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.ndarray,
               uv: np.ndarray | None = None, occlusion_png: bytes | None = None,
-              attributes: dict[str, np.ndarray] | None = None) -> None:
-    """Binary glTF 2.0: one mesh, optional TEXCOORD_0 (uv given in OBJ convention, flipped to
-    glTF's top-left origin) and an embedded PNG used as `occlusionTexture`.
+              attributes: dict[str, np.ndarray] | None = None, tangents: np.ndarray | None = None) -> None:
+    """Binary glTF 2.0: one mesh, optional TEXCOORD_0 (uv (V, 2) in OBJ convention, flipped to
+    glTF's top-left origin), TANGENT (V, 4: unit xyz, w = handedness) and an embedded PNG used
+    as `occlusionTexture` (the glTF reads F from its R channel).
 
+    positions, normals : (V, 3); faces : (F, 3) indices.
     attributes : extra vertex attributes, name -> (V, k) float32 (e.g. COLOR_0, _BENT_NORMAL).
     """
-    blob = bytearray()
-    views, accessors = [], []
+    import pygltflib
 
-    def add_view(data: bytes, target: int | None = None) -> int:
-        while len(blob) % 4:
-            blob.append(0)
-        view = {"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)}
-        if target:
-            view["target"] = target
-        blob.extend(data)
-        views.append(view)
-        return len(views) - 1
-
-    def add_accessor(array: np.ndarray, kind: str, component: int, target: int, bounds=False) -> int:
-        view = add_view(np.ascontiguousarray(array).tobytes(), target)
-        acc = {"bufferView": view, "componentType": component, "count": int(len(array)), "type": kind}
-        if bounds:
-            acc["min"] = array.min(axis=0).tolist()
-            acc["max"] = array.max(axis=0).tolist()
-        accessors.append(acc)
-        return len(accessors) - 1
-
-    f32, vec = 5126, {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
-    attrs = {
-        "POSITION": add_accessor(positions.astype(np.float32), "VEC3", f32, 34962, bounds=True),
-        "NORMAL": add_accessor(normals.astype(np.float32), "VEC3", f32, 34962),
-    }
+    doc = pygltflib.GLTF2(asset=pygltflib.Asset(version="2.0", generator="aobake"), scene=0,
+                          scenes=[pygltflib.Scene(nodes=[0])], nodes=[pygltflib.Node(mesh=0, name="aobake")])
+    buf = _Buffer(doc)
+    attrs = pygltflib.Attributes(
+        POSITION=buf.accessor(positions.astype(np.float32), FLOAT, ARRAY_BUFFER, bounds=True),
+        NORMAL=buf.accessor(normals.astype(np.float32), FLOAT, ARRAY_BUFFER))
+    if tangents is not None:
+        attrs.TANGENT = buf.accessor(np.asarray(tangents, dtype=np.float32), FLOAT, ARRAY_BUFFER)
     if uv is not None:
         gl_uv = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32)
-        attrs["TEXCOORD_0"] = add_accessor(gl_uv, "VEC2", f32, 34962)
+        attrs.TEXCOORD_0 = buf.accessor(gl_uv, FLOAT, ARRAY_BUFFER)
     for name, values in (attributes or {}).items():
         values = np.asarray(values, dtype=np.float32).reshape(len(positions), -1)
-        attrs[name] = add_accessor(values, vec[values.shape[1]], f32, 34962)
-    indices = add_accessor(faces.astype(np.uint32).reshape(-1), "SCALAR", 5125, 34963)
-    material = {"name": "aobake", "pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1],
-                                                            "metallicFactor": 0.0, "roughnessFactor": 1.0}}
-    doc = {"asset": {"version": "2.0", "generator": "aobake"}, "scene": 0,
-           "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0, "name": "aobake"}],
-           "meshes": [{"primitives": [{"attributes": attrs, "indices": indices, "material": 0}]}],
-           "materials": [material]}
+        setattr(attrs, name, buf.accessor(values, FLOAT, ARRAY_BUFFER))
+    indices = buf.accessor(faces.astype(np.uint32).reshape(-1), UNSIGNED_INT, ELEMENT_ARRAY_BUFFER)
+    material = pygltflib.Material(name="aobake", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+        baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
+    doc.meshes = [pygltflib.Mesh(primitives=[pygltflib.Primitive(attributes=attrs, indices=indices, material=0)])]
+    doc.materials = [material]
     if occlusion_png is not None and uv is not None:
-        image_view = add_view(occlusion_png)
-        doc["images"] = [{"bufferView": image_view, "mimeType": "image/png"}]
-        doc["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
-        doc["textures"] = [{"source": 0, "sampler": 0}]
-        material["occlusionTexture"] = {"index": 0, "texCoord": 0}
-    while len(blob) % 4:
-        blob.append(0)
-    doc["accessors"], doc["bufferViews"] = accessors, views
-    doc["buffers"] = [{"byteLength": len(blob)}]
-    text = json.dumps(doc, separators=(",", ":")).encode("utf-8")
-    text += b" " * (-len(text) % 4)
-    body = struct.pack("<II", len(text), 0x4E4F534A) + text + struct.pack("<II", len(blob), 0x004E4942) + bytes(blob)
-    write_bytes(path, struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+        doc.images = [pygltflib.Image(bufferView=buf.view(occlusion_png), mimeType="image/png")]
+        doc.samplers = [pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=CLAMP_TO_EDGE,
+                                          wrapT=CLAMP_TO_EDGE)]
+        doc.textures = [pygltflib.Texture(source=0, sampler=0)]
+        material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=0, texCoord=0)
+    buf.blob.extend(b"\0" * (-len(buf.blob) % 4))
+    doc.buffers = [pygltflib.Buffer(byteLength=len(buf.blob))]
+    doc.set_binary_blob(bytes(buf.blob))
+    write_bytes(path, b"".join(doc.save_to_bytes()))
