@@ -93,9 +93,10 @@ def tangent_space(positions, normals, uvs, faces) -> TangentSpace:
     Shapes as `mikktspace`; returns a `TangentSpace`.
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    pos = np.asarray(positions, dtype=_F32).reshape(-1, 3)[faces]  # (F, 3, 3)
-    nrm = np.asarray(normals, dtype=_F32).reshape(-1, 3)[faces]
-    tex = np.asarray(uvs, dtype=_F32).reshape(-1, 2)[faces]  # (F, 3, 2)
+    v_pos = np.asarray(positions, dtype=_F32).reshape(-1, 3)
+    v_nrm = np.asarray(normals, dtype=_F32).reshape(-1, 3)
+    v_tex = np.asarray(uvs, dtype=_F32).reshape(-1, 2)
+    pos, nrm, tex = v_pos[faces], v_nrm[faces], v_tex[faces]  # (F, 3, 3), (F, 3, 3), (F, 3, 2)
     n_faces = len(faces)
 
     tangent = np.zeros((n_faces, 3, 3), _F32)
@@ -109,7 +110,7 @@ def tangent_space(positions, normals, uvs, faces) -> TangentSpace:
     if n_faces == 0:
         return TangentSpace(*out)
 
-    weld = _weld(pos, nrm, tex)  # (F, 3) welded vertex of each corner
+    weld = _weld(v_pos, v_nrm, v_tex)[faces]  # (F, 3) welded vertex of each corner
     degenerate = (_eq3(pos[:, 0], pos[:, 1]) | _eq3(pos[:, 0], pos[:, 2]) | _eq3(pos[:, 1], pos[:, 2]))
     good = np.flatnonzero(~degenerate)
     if len(good):
@@ -305,10 +306,11 @@ def _copy_to_degenerate(weld, good, bad, out) -> None:
 
 
 def _weld(pos, nrm, tex) -> np.ndarray:
-    """(F, 3) int64: one id per distinct (position, normal, uv) bit pattern."""
-    key = np.ascontiguousarray(np.concatenate([pos, nrm, tex], axis=2).reshape(-1, 8))
+    """(V,) int64: one id per distinct (position, normal, uv) bit pattern of the vertices (a
+    corner's values are its vertex's, so welding vertices welds corners)."""
+    key = np.ascontiguousarray(np.concatenate([pos, nrm, tex], axis=1))
     _, inverse = np.unique(key.view(np.dtype((np.void, 32))).reshape(-1), return_inverse=True)
-    return inverse.reshape(-1, 3)
+    return inverse.reshape(-1)
 
 
 def _eq3(a, b) -> np.ndarray:
@@ -365,11 +367,17 @@ def vertex_tangents(corner_tangents, faces):
     a mesh without splits keeps its vertex order (unused vertices are dropped).
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    vertex = faces.reshape(-1)
     tan = np.ascontiguousarray(np.asarray(corner_tangents, dtype=_F32).reshape(-1, 4))
-    bits = tan.view(np.uint32).astype(np.int64)
-    key = np.column_stack([faces.reshape(-1), bits])
-    rows, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    return rows[:, 0].copy(), inverse.reshape(-1, 3), tan[first]
+    bits = tan.view(np.uint32)
+    order = np.lexsort((bits[:, 3], bits[:, 2], bits[:, 1], bits[:, 0], vertex))
+    v_s, b_s = vertex[order], bits[order]
+    new = np.r_[True, (v_s[1:] != v_s[:-1]) | (b_s[1:] != b_s[:-1]).any(axis=1)]
+    index = np.cumsum(new) - 1  # output vertex of each sorted corner
+    inverse = np.empty_like(index)
+    inverse[order] = index
+    first = order[new]
+    return vertex[first], inverse.reshape(-1, 3), tan[first]
 
 
 # --------------------------------------------------------------------------------------------
@@ -382,15 +390,22 @@ class TangentFrames:
     tangent-space vector t to object space as normalize(M t).
 
     tangent, bitangent, normal : (n, 3) float64
-        Not unit in general (see `texel_frames`).
+        Not unit in general (see `texel_frames`); bitangent = sign · cross(normal, tangent).
+    sign : (n,) float64
+        Handedness ±1.
     """
 
     tangent: np.ndarray
     bitangent: np.ndarray
     normal: np.ndarray
+    sign: np.ndarray
 
     def __len__(self) -> int:
         return len(self.tangent)
+
+    def take(self, index) -> TangentFrames:
+        """The frames at `index` (an int or bool array over the n points)."""
+        return TangentFrames(self.tangent[index], self.bitangent[index], self.normal[index], self.sign[index])
 
 
 def texel_frames(corner_tangents, corner_normals, face, bary, *, orthonormalize: bool = False) -> TangentFrames:
@@ -429,13 +444,40 @@ def texel_frames(corner_tangents, corner_normals, face, bary, *, orthonormalize:
     if orthonormalize:
         n = _unit(n)
         t = _unit(t - np.einsum("nd,nd->n", t, n)[:, None] * n)
+    return _frames(t, n, sign)
+
+
+def mean_frames(frames: TangentFrames, index, size: int) -> TangentFrames:
+    """Frames averaged over groups of points, e.g. the sub-texel points of each output texel.
+
+    index : (n,) int, the group of each point (aobake: Texels.texel); size : number of groups.
+    Returns `size` frames: T and N averaged (they are linear in barycentrics, so for points of one
+    face this is the frame at their mean barycentric), B = sign · cross(N̄, T̄), the sign of the
+    mean handedness. A group without points gets the singular-frame fallback about +z; use only
+    covered groups.
+    """
+    index = np.asarray(index, dtype=np.int64)
+    count = np.maximum(np.bincount(index, minlength=size), 1)[:, None]
+
+    def mean(v):
+        return np.stack([np.bincount(index, weights=v[:, k], minlength=size) for k in range(3)], 1) / count
+
+    n = mean(frames.normal)
+    empty = np.bincount(index, minlength=size) == 0
+    n[empty] = [0.0, 0.0, 1.0]
+    sign = np.where(np.bincount(index, weights=frames.sign, minlength=size) < 0, -1.0, 1.0)
+    return _frames(mean(frames.tangent), n, sign)
+
+
+def _frames(t, n, sign) -> TangentFrames:
+    """Frames from tangents and normals (n, 3) and signs (n,); singular ones replaced."""
     b = sign[:, None] * np.cross(n, t)
     singular = ~(np.abs(_det(t, b, n)) > 1e-12 * _norm(t) * _norm(b) * _norm(n)) | ~(_norm(t) > 0)
     if singular.any():
         nu = _unit(n[singular])
         t0, b0 = _onb(nu)
         t[singular], b[singular], n[singular] = t0, sign[singular, None] * b0, nu
-    return TangentFrames(t, b, n)
+    return TangentFrames(t, b, n, sign)
 
 
 def object_to_tangent(vectors, frames: TangentFrames, convention: str = "opengl") -> np.ndarray:
