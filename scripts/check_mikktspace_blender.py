@@ -23,10 +23,18 @@ up to ~1e-4 rad. Two comparisons are reported:
                  unquantised normals): adds the effect of Blender's normal compression.
 Meshes without file UVs get an xatlas atlas (aobake.unwrap.xatlas_atlas).
 
+Texel frames: a coarse smooth torus is baked by Cycles (NORMAL, tangent space, 256², 1 sample)
+with a material whose shading normal is normalize(N + offset); at every pixel centre inside a
+UV triangle, object_to_tangent(that normal, texel_frames(...)) is compared with Blender's
+pixel, for our default (MikkTSpace) frames and for three other conventions (Gram–Schmidt
+orthonormalised, unit interpolated normal, transpose instead of inverse), to show which one
+Blender's baker uses.
+
 --fixture writes a small reference for tests/test_tangents.py: Blender's result on a subset of
-spot.obj (file UVs with seams and mirrored faces) and on a procedural mesh with edge cases
+spot.obj (file UVs with seams and mirrored faces), on a procedural mesh with edge cases
 (mirrored UVs, zero-area UV triangles, a degenerate triangle, a non-manifold edge, a vertex
-duplicated by value), so the test compares against Blender without bpy installed.
+duplicated at another's position) and 1500 pixels of the torus bake, so the tests compare
+against Blender without bpy installed.
 """
 
 from __future__ import annotations
@@ -50,8 +58,14 @@ NAMES = {"spot": "spot.obj", "bunny": "stanford-bunny.obj", "fandisk": "fandisk.
 
 # ---------------------------------------------------------------- the bpy side (no aobake)
 
+BAKE_SIZE = 256
+BAKE_OFFSET = tuple(0.4 * np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0))  # bake material normal: normalize(N + offset)
+# (|offset| = 0.4 keeps the shading normal within 24° of N: Cycles bends normals far from N)
+
+
 def blender_worker(src: str, dst: str) -> None:
-    """Build each mesh in bpy, calc_tangents(), write Blender's per-loop results."""
+    """Build each mesh in bpy, calc_tangents(), write Blender's per-loop results; for a mesh
+    marked bake, also bake its tangent-space normal map with Cycles."""
     import bpy
 
     data = np.load(src)
@@ -77,6 +91,8 @@ def blender_worker(src: str, dst: str) -> None:
             me.shade_smooth()  # Blender's own per-vertex normals
         else:
             me.normals_split_custom_set([tuple(n) for n in nrm])
+        if f"{name}/bake" in data:
+            out[f"{name}/pixels"] = _bake_tangent_normals(bpy, me)
         me.calc_tangents(uvmap="UVMap")
         got_v = np.empty(n_loops, np.int32)
         me.loops.foreach_get("vertex_index", got_v)
@@ -98,9 +114,45 @@ def blender_worker(src: str, dst: str) -> None:
     np.savez(dst, **out)
 
 
+def _bake_tangent_normals(bpy, me) -> np.ndarray:
+    """Cycles NORMAL bake in tangent space of a material whose shading normal is
+    normalize(N + offset): (H, W, 3) float32, 0.5 + 0.5 n, row 0 at v = 0 (Blender's order)."""
+    scene = bpy.context.scene
+    for other in list(bpy.data.objects):
+        bpy.data.objects.remove(other)
+    ob = bpy.data.objects.new(me.name, me)
+    scene.collection.objects.link(ob)
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    image = bpy.data.images.new("bake", BAKE_SIZE, BAKE_SIZE, float_buffer=True)
+    mat = bpy.data.materials.new("bake")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    geometry = nodes.new("ShaderNodeNewGeometry")
+    add = nodes.new("ShaderNodeVectorMath")
+    add.operation = "ADD"
+    add.inputs[1].default_value = BAKE_OFFSET
+    unit = nodes.new("ShaderNodeVectorMath")
+    unit.operation = "NORMALIZE"
+    links.new(geometry.outputs["Normal"], add.inputs[0])
+    links.new(add.outputs[0], unit.inputs[0])
+    links.new(unit.outputs[0], bsdf.inputs["Normal"])
+    target = nodes.new("ShaderNodeTexImage")
+    target.image = image
+    nodes.active = target
+    me.materials.append(mat)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 1
+    bpy.ops.object.bake(type="NORMAL", normal_space="TANGENT", margin=0, use_clear=True)
+    return np.array(image.pixels[:], np.float32).reshape(BAKE_SIZE, BAKE_SIZE, 4)[..., :3]
+
+
 # ---------------------------------------------------------------- the aobake side
 
-def run_blender(meshes: dict, bpy_python: str) -> dict:
+def run_blender(meshes: dict, bpy_python: str, bake=()) -> dict:
     """meshes: name -> (positions (V,3), faces (F,3), loop_uv (3F,2), loop_normals (3F,3) or None:
     Blender's own smooth normals)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -110,6 +162,8 @@ def run_blender(meshes: dict, bpy_python: str) -> dict:
             arrays.update({f"{name}/positions": pos, f"{name}/faces": faces, f"{name}/loop_uv": uv})
             if nrm is not None:
                 arrays[f"{name}/loop_normals"] = nrm
+            if name in bake:
+                arrays[f"{name}/bake"] = np.array(True)
         np.savez(src, **arrays)
         subprocess.run([bpy_python, __file__, "--blender-worker", src, dst], check=True,
                        stdout=subprocess.DEVNULL)
@@ -201,6 +255,85 @@ def edge_case_mesh():
     return pos.astype(np.float32), faces.astype(np.int32), loop_uv.astype(np.float32), None
 
 
+def torus(n_around: int = 10, n_tube: int = 6, radius: float = 1.0, tube: float = 0.4):
+    """A coarse smooth torus (its vertex normals turn ~36-60° across a face: T and N skew a lot
+    after interpolation), UVs u, v along the two angles, seams welded in 3D (positions shared,
+    UVs per loop). For Blender: positions (V,3), faces (F,3), loop_uv (3F,2), None (its own
+    smooth normals)."""
+    ia, ib = np.meshgrid(np.arange(n_around + 1), np.arange(n_tube + 1), indexing="ij")
+    phi, psi = 2 * np.pi * ia / n_around, 2 * np.pi * ib / n_tube
+    ring = radius + tube * np.cos(psi)
+    pos = np.stack([ring * np.cos(phi), ring * np.sin(phi), tube * np.sin(psi)], -1).reshape(-1, 3)
+    uv = np.stack([ia / n_around, ib / n_tube], -1).reshape(-1, 2) * 0.9 + 0.05
+    idx = np.arange(len(pos)).reshape(n_around + 1, n_tube + 1)
+    faces = []
+    for i in range(n_around):
+        for j in range(n_tube):
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            faces += [[a, b, c], [a, c, d]]
+    faces = np.array(faces)
+    # the seam columns repeat positions: one vertex per position, as a modelling tool keeps it
+    wrap = idx.copy()
+    wrap[-1, :], wrap[:, -1] = wrap[0, :], wrap[:, 0]
+    wrap[-1, -1] = idx[0, 0]
+    used, welded = np.unique(wrap.reshape(-1)[faces], return_inverse=True)
+    return (pos[used].astype(np.float32), welded.reshape(-1, 3).astype(np.int32),
+            uv[faces].reshape(-1, 2).astype(np.float32), None)
+
+
+def pixel_barycentrics(loop_uv: np.ndarray, size: int, inset: float = 1e-3):
+    """Pixels whose centre lies inside a UV triangle (by more than `inset` in barycentrics):
+    (m,) flat pixel index (row 0 at v = 0, Blender's image order), (m,) face, (m, 3) bary."""
+    tri = loop_uv.reshape(-1, 3, 2).astype(np.float64)
+    ys, xs = np.mgrid[0:size, 0:size]
+    centre = np.stack([(xs.ravel() + 0.5) / size, (ys.ravel() + 0.5) / size], 1)
+    face = np.full(len(centre), -1)
+    bary = np.zeros((len(centre), 3))
+    for f, (a, b, c) in enumerate(tri):
+        l12 = np.linalg.solve(np.array([b - a, c - a]).T, (centre - a).T).T
+        bc = np.column_stack([1 - l12.sum(1), l12])
+        inside = bc.min(1) > inset
+        face[inside], bary[inside] = f, bc[inside]
+    pixel = np.flatnonzero(face >= 0)
+    return pixel, face[pixel], bary[pixel]
+
+
+def bake_comparison(res: dict, name: str, faces: np.ndarray) -> tuple[dict, dict]:
+    """Blender's tangent-space normal bake against object_to_tangent under four conventions."""
+    from aobake.tangents import TangentFrames, mikktspace, object_to_tangent, texel_frames
+
+    pos, normals, loop_uv, corners = unindexed(res, name, faces)
+    tangents = mikktspace(pos, normals, loop_uv, corners)
+    pixel, face, bary = pixel_barycentrics(loop_uv, BAKE_SIZE)
+    blender = 2 * res[f"{name}/pixels"].reshape(-1, 3)[pixel].astype(np.float64) - 1
+    corner_normals = normals.reshape(-1, 3, 3)
+    frames = texel_frames(tangents, corner_normals, face, bary)
+    unit_n = frames.normal / np.linalg.norm(frames.normal, axis=1, keepdims=True)
+    shading = unit_n + np.array(BAKE_OFFSET)  # the material's normal (Cycles' Geometry Normal is unit)
+    shading /= np.linalg.norm(shading, axis=1, keepdims=True)
+    m = np.stack([frames.tangent, frames.bitangent, frames.normal], axis=2)
+    variants = {
+        "mikktspace (default)": object_to_tangent(shading, frames),
+        "orthonormalize=True": object_to_tangent(shading, texel_frames(tangents, corner_normals, face, bary,
+                                                                       orthonormalize=True)),
+        "unit N, unnormalised T": object_to_tangent(shading, TangentFrames(
+            frames.tangent, frames.sign[:, None] * np.cross(unit_n, frames.tangent), unit_n, frames.sign)),
+        "transpose of [T B N]": np.einsum("nji,nj->ni", m, shading),
+    }
+    rows = {}
+    for label, ours in variants.items():
+        ang = angles_deg(ours, blender)
+        rows[label] = {"median_deg": float(np.median(ang)), "p99_deg": float(np.percentile(ang, 99)),
+                       "max_deg": float(ang.max())}
+    rows["pixels"] = int(len(pixel))
+    sample = np.sort(np.random.default_rng(0).choice(len(pixel), 1500, replace=False))
+    fixture = {f"{name}/positions": pos, f"{name}/normals": normals, f"{name}/uv": loop_uv,
+               f"{name}/pixel": pixel[sample].astype(np.int32),
+               f"{name}/baked": res[f"{name}/pixels"].reshape(-1, 3)[pixel[sample]],
+               f"{name}/bake_size": np.array(BAKE_SIZE), f"{name}/bake_offset": np.array(BAKE_OFFSET)}
+    return rows, fixture
+
+
 def spot_subset(mesh, max_faces: int = 1400):
     """Faces of spot.obj nearest to a point on a UV seam with mirrored faces nearby."""
     t = mesh.uv[mesh.faces]
@@ -239,7 +372,8 @@ def main(argv=None) -> int:
         _, spot, _ = cases["spot"] if "spot" in cases else load_case("spot")
         inputs["spot_subset"] = spot_subset(spot)
         inputs["edge_cases"] = edge_case_mesh()
-    res = run_blender(inputs, args.bpy_python)
+    inputs["torus_bake"] = torus()
+    res = run_blender(inputs, args.bpy_python, bake=("torus_bake",))
     print(f"Blender {res['blender_version']} Mesh.calc_tangents() vs aobake.tangents.mikktspace")
     fixture = {"blender_version": res["blender_version"]}
     for name, (_pos, faces, _uv, nrm) in inputs.items():
@@ -260,6 +394,9 @@ def main(argv=None) -> int:
             row["aobake-input_s"] = round(time.perf_counter() - t0, 3)
             row["aobake-input"] = agreement(ours, blender)
             row["mesh"] = label
+        if name == "torus_bake":
+            row["tangent-space bake, ours vs Blender's (angle)"], bake_fixture = bake_comparison(res, name, faces)
+            fixture.update(bake_fixture)
         print(json.dumps({name: row}, indent=1))
         if args.fixture and name in ("spot_subset", "edge_cases"):
             fixture.update({f"{name}/positions": p.astype(np.float32), f"{name}/normals": n,
