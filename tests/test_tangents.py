@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from aobake.tangents import (
+    mean_frames,
     mikktspace,
     object_to_tangent,
     tangent_space,
@@ -215,6 +216,44 @@ def test_matches_blender_calc_tangents(case):
     assert np.abs(ours[:, :3] - blender[:, :3]).max() <= FLOAT32_TOL
 
 
+def pixel_centres_in_triangles(loop_uv, pixel, size):
+    """(face, barycentrics) of the centres of pixels (flat index, row 0 at v = 0) in UV triangles."""
+    tri = loop_uv.reshape(-1, 3, 2).astype(np.float64)
+    centre = np.stack([(pixel % size + 0.5) / size, (pixel // size + 0.5) / size], 1)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    e1, e2 = b - a, c - a
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    d = centre[:, None, :] - a[None]
+    l1 = (d[..., 0] * e2[:, 1] - d[..., 1] * e2[:, 0]) / det
+    l2 = (e1[:, 0] * d[..., 1] - e1[:, 1] * d[..., 0]) / det
+    bary = np.stack([1 - l1 - l2, l1, l2], -1)  # (pixels, faces, 3)
+    face = np.argmax(bary.min(-1), axis=1)
+    return face, bary[np.arange(len(pixel)), face]
+
+
+def test_texel_frames_invert_blenders_tangent_space_normal_bake():
+    """Cycles baked (NORMAL, tangent space) a coarse smooth torus whose material normal is
+    normalize(N + offset); at those pixels object_to_tangent of the same normal in our default
+    frames is Blender's pixel (to float32: measured 0.004°), while a Gram–Schmidt frame is off by
+    about a degree on this mesh: Blender's baker keeps the interpolated frame's skew."""
+    with np.load(DATA / "mikktspace_blender.npz") as d:
+        pos, nrm, uv, pixel, baked, size, offset = (d[f"torus_bake/{k}"] for k in (
+            "positions", "normals", "uv", "pixel", "baked", "bake_size", "bake_offset"))
+    tangents = mikktspace(pos, nrm, uv, np.arange(len(pos)).reshape(-1, 3))
+    face, bary = pixel_centres_in_triangles(uv, pixel, int(size))
+    assert bary.min() > 0
+    frames = texel_frames(tangents, nrm.reshape(-1, 3, 3), face, bary)
+    shading = unit(unit(frames.normal) + offset)  # Cycles' Geometry Normal is unit
+    blender = unit(2 * baked.astype(np.float64) - 1)
+
+    def angles(x):
+        return np.degrees(np.arccos(np.clip(np.einsum("nd,nd->n", x, blender), -1, 1)))
+
+    assert angles(object_to_tangent(shading, frames)).max() < 0.01
+    ortho = texel_frames(tangents, nrm.reshape(-1, 3, 3), face, bary, orthonormalize=True)
+    assert np.median(angles(object_to_tangent(shading, ortho))) > 0.3
+
+
 # ------------------------------------------------------------------ per-vertex TANGENT
 
 def test_vertex_tangents_keep_an_unsplit_mesh():
@@ -322,6 +361,26 @@ def test_frame_at_a_corner_is_the_corner_frame():
         f = texel_frames(ct, cn, face, bary)
         assert_all_close(f.tangent, ct[:, k, :3], 1e-12)
         assert_all_close(f.normal, cn[:, k], 1e-12)
+
+
+def test_mean_frames_over_points_of_one_face_is_the_frame_at_their_mean():
+    """T and N are linear in barycentrics: the mean frame of a texel's points is the frame at
+    their mean barycentric; groups mix faces too, and an empty group gets some frame."""
+    rng = np.random.default_rng(9)
+    ct, cn, _, _ = random_frames(5, rng)
+    face = np.repeat(np.arange(5), 4)
+    bary = rng.dirichlet([1, 1, 1], size=20)
+    points = texel_frames(ct, cn, face, bary)
+    group = np.repeat(np.arange(5), 4)
+    mean = mean_frames(points, group, 6)
+    at_mean = texel_frames(ct, cn, np.arange(5), bary.reshape(5, 4, 3).mean(1))
+    for got, want in ((mean.tangent, at_mean.tangent), (mean.bitangent, at_mean.bitangent),
+                      (mean.normal, at_mean.normal), (mean.sign, at_mean.sign)):
+        assert_all_close(got[:5], want, 1e-12)
+    assert np.isfinite(mean.tangent[5]).all() and np.linalg.norm(mean.normal[5]) == 1.0
+    b = unit(rng.normal(size=(5, 3)))
+    first = mean.take(np.arange(5))
+    assert_all_close(tangent_to_object(object_to_tangent(b, first), first), b, 1e-9)
 
 
 def test_singular_frame_falls_back_to_an_orthonormal_frame_about_n():
