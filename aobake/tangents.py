@@ -362,9 +362,12 @@ def vertex_tangents(corner_tangents, faces):
     tangents : (V', 4) float32
         glTF TANGENT (xyz unit, w = ±1).
 
-    Corners are compared bit for bit in float32, as Blender's glTF exporter does (np.unique over
-    all of a loop's attributes). Output vertices are ordered by input vertex, then by tangent;
-    a mesh without splits keeps its vertex order (unused vertices are dropped).
+    Corners are compared bit for bit in float32: corners in one MikkTSpace group carry the very
+    same value, so a vertex splits only where its corners are in different groups. (Blender's
+    glTF exporter dedups loops the same way, np.unique over all attributes, but after rounding
+    tangents to a few decimals, so it can merge two nearly equal tangents that this keeps.)
+    Output vertices are ordered by input vertex, then by tangent; a mesh without splits keeps
+    its vertex order (unused vertices are dropped).
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     vertex = faces.reshape(-1)
