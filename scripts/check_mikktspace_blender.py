@@ -186,12 +186,12 @@ def agreement(ours: np.ndarray, blender: np.ndarray) -> dict:
             "max_abs_diff": float(np.abs(ours[:, :3] - blender[:, :3]).max())}
 
 
-def load_case(name: str):
+def load_case(name: str, folder: Path = MESHES):
     """(label, Mesh, atlas (vmapping, faces, uv)) for a shared mesh."""
     from aobake.mesh import load_meshes
     from aobake.unwrap import xatlas_atlas
 
-    mesh = load_meshes([str(MESHES / NAMES[name])])
+    mesh = load_meshes([str(folder / NAMES[name])])
     if mesh.uv is not None:
         return f"{name} (file UVs)", mesh, (np.arange(len(mesh.vertices)), mesh.faces, mesh.uv)
     atlas = xatlas_atlas(mesh, 1024)
@@ -353,6 +353,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--bpy-python", default=DEFAULT_BPY)
     ap.add_argument("--meshes", default="spot,teapot,fandisk,bunny")
+    ap.add_argument("--meshes-dir", type=Path, default=MESHES, help="the shared meshes (default: %(default)s)")
     ap.add_argument("--fixture", help="write the test reference (.npz) here")
     ap.add_argument("--blender-worker", nargs=2, metavar=("IN", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -365,11 +366,11 @@ def main(argv=None) -> int:
 
     cases, inputs = {}, {}
     for name in [n for n in args.meshes.split(",") if n]:
-        label, mesh, atlas = load_case(name)
+        label, mesh, atlas = load_case(name, args.meshes_dir)
         cases[name] = (label, mesh, atlas)
         inputs[name] = blender_input(mesh, atlas)
     if args.fixture:
-        _, spot, _ = cases["spot"] if "spot" in cases else load_case("spot")
+        _, spot, _ = cases["spot"] if "spot" in cases else load_case("spot", args.meshes_dir)
         inputs["spot_subset"] = spot_subset(spot)
         inputs["edge_cases"] = edge_case_mesh()
     inputs["torus_bake"] = torus()
