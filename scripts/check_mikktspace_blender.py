@@ -213,6 +213,13 @@ def unindexed(res: dict, name: str, faces: np.ndarray):
     return pos, res[f"{name}/corner_normals"], res[f"{name}/loop_uv"], corners
 
 
+def grid_faces(idx: np.ndarray) -> np.ndarray:
+    """(2 nx ny, 3) triangles of a grid of vertex indices idx (nx + 1, ny + 1), two per cell."""
+    a, b = idx[:-1, :-1].reshape(-1), idx[1:, :-1].reshape(-1)
+    c, d = idx[1:, 1:].reshape(-1), idx[:-1, 1:].reshape(-1)
+    return np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], 1).reshape(-1, 3)
+
+
 def edge_case_mesh():
     """A small procedural mesh with mikktspace's edge cases, per-loop data for Blender.
 
@@ -234,12 +241,7 @@ def edge_case_mesh():
     u[2] = u[3]  # zero-area strip between columns 2 and 3
     uv = np.stack([u, gy], -1).reshape(-1, 2) * 0.5 + 0.25
     idx = np.arange((nx + 1) * (ny + 1)).reshape(nx + 1, ny + 1)
-    faces = []
-    for i in range(nx):
-        for j in range(ny):
-            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
-            faces += [[a, b, c], [a, c, d]]
-    faces = np.array(faces)
+    faces = grid_faces(idx)
     loop_uv = uv[faces].copy()
     loop_uv[5, 1:] = [0.9, 0.1]  # its own UVs, two corners at one uv: zero area, no neighbours
     n = len(pos)
@@ -266,12 +268,7 @@ def torus(n_around: int = 10, n_tube: int = 6, radius: float = 1.0, tube: float 
     pos = np.stack([ring * np.cos(phi), ring * np.sin(phi), tube * np.sin(psi)], -1).reshape(-1, 3)
     uv = np.stack([ia / n_around, ib / n_tube], -1).reshape(-1, 2) * 0.9 + 0.05
     idx = np.arange(len(pos)).reshape(n_around + 1, n_tube + 1)
-    faces = []
-    for i in range(n_around):
-        for j in range(n_tube):
-            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
-            faces += [[a, b, c], [a, c, d]]
-    faces = np.array(faces)
+    faces = grid_faces(idx)
     # the seam columns repeat positions: one vertex per position, as a modelling tool keeps it
     wrap = idx.copy()
     wrap[-1, :], wrap[:, -1] = wrap[0, :], wrap[:, 0]
@@ -320,7 +317,7 @@ def bake_comparison(res: dict, name: str, faces: np.ndarray) -> tuple[dict, dict
             frames.tangent, frames.sign[:, None] * np.cross(unit_n, frames.tangent), unit_n, frames.sign)),
         "transpose of [T B N]": np.einsum("nji,nj->ni", m, shading),
     }
-    rows = {}
+    rows: dict = {}
     for label, ours in variants.items():
         ang = angles_deg(ours, blender)
         rows[label] = {"median_deg": float(np.median(ang)), "p99_deg": float(np.percentile(ang, 99)),
