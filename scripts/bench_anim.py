@@ -14,21 +14,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import tempfile
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
 from aobake.anim.bake import bake_keyframes
-from aobake.anim.sources import open_source  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
+from aobake.anim.sources import open_source
+from aobake.config import BakeSettings
 
-ASSETS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "animated")
+ASSETS = _bench.ANIMATED
 ANIMATIONS = [("AnimatedMorphCube.gltf", None), ("AnimatedMorphSphere.gltf", None),
               ("Fox.glb", "Survey"), ("Fox.glb", "Walk"), ("Fox.glb", "Run")]
 
@@ -72,9 +68,7 @@ def main() -> None:
             print(f"{label:<28} {k:>3} {row['poses_baked']:>5} {row['F_mae_mean']:8.5f} {row['F_mae_max']:8.5f} "
                   f"{row['F_p99_mean']:7.4f} {row['B_median_deg_mean']:7.3f} {row['noise']:7.4f} "
                   f"{row['seconds']:6.2f}", flush=True)
-    report = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
-                          "cpus": os.cpu_count()},
-              "versions": versions(), "settings": settings.to_dict(), "loop": args.loop, "rows": rows}
+    report = {"machine": _bench.machine(), "settings": settings.to_dict(), "loop": args.loop, "rows": rows}
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(report, f, indent=2)

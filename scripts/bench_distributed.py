@@ -22,25 +22,24 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import sys
 import tempfile
 import time
 from functools import partial
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from aobake import distributed as ad
+from aobake.batch import bake_folder, run_batch
+from aobake.config import AssetConfig, BakeSettings
+from aobake.exchange.bakedir import write_bake
+from aobake.exchange.manifest import versions
 
-from aobake import distributed as ad  # noqa: E402
-from aobake.batch import bake_folder, run_batch  # noqa: E402
-from aobake.config import AssetConfig, BakeSettings  # noqa: E402
-from aobake.exchange.bakedir import write_bake  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
+ROOT = _bench.ROOT
 
-MESHES = os.path.join(ROOT, "..", "shared", "assets", "meshes")
+MESHES = _bench.MESHES
 BUNNY = os.path.join(MESHES, "stanford-bunny.obj")
 BATCH_MESHES = ("spot.obj", "fandisk.obj", "teapot.obj", "stanford-bunny.obj")
 
@@ -196,7 +195,7 @@ def main() -> None:
     ups = speedups(rows)
     for k, v in ups.items():
         print(f"speed-up of local:2 over local:1, {k}: {v:.2f}x")
-    report = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0]},
+    report = {"machine": _bench.machine(),
               "versions": dict(versions(), dask=_version("dask"), distributed=_version("distributed")),
               "settings": vars(args), "rows": rows, "speedups": ups}
     os.makedirs(os.path.dirname(args.json), exist_ok=True)

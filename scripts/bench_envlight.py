@@ -20,26 +20,22 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
 from aobake.env.chain import EnvChain, box_chain, error_report, lookup, prefilter, shade
 from aobake.env.envfile import load_env
 from aobake.env.latlong import HEMISPHERE_WIDTH, LOD_BIAS, cone_solid_angle, direction_to_uv, texel_footprint_level
 from aobake.env.reference import view_reference
 from aobake.exchange.bakedir import from_result
+from aobake.mesh import from_arrays, load_meshes
+from aobake.scenes import combine, icosphere, quad
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from aobake.batch import bake_folder  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.mesh import from_arrays, load_meshes  # noqa: E402
-from aobake.scenes import combine, icosphere, quad  # noqa: E402
-
-ASSETS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets")
+ASSETS = _bench.ASSETS
 ENVS = ("studio_small_03_1k.hdr", "venice_sunset_1k.hdr")
 F_BINS = ((0.9, 1.01), (0.5, 0.9), (0.0, 0.5))
 
@@ -131,8 +127,7 @@ def main() -> None:
             print(row(results[-1]), flush=True)
     report = {
         "what": "relative error of luminance, F x env(B, level(F)) against (1/pi) int V L cos (Monte Carlo, MIS)",
-        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
-        "versions": versions(),
+        "machine": _bench.machine(),
         "settings": {"bake": {"resolution": args.resolution, "samples": args.samples, "weighting": "cosine"},
                      "reference_samples": args.reference_samples, "reference_texels": args.reference_texels,
                      "hemisphere_width": HEMISPHERE_WIDTH, "lod_bias": LOD_BIAS},

@@ -15,22 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
+from rt_vs_gl import MESHES, atlas_for
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-sys.path.insert(0, os.path.dirname(__file__))
-
-from rt_vs_gl import MESHES, atlas_for  # noqa: E402
-
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.mesh import load_meshes  # noqa: E402
-from aobake.pipeline import compute_gl_maps, compute_maps  # noqa: E402
-from aobake.raster import rasterize  # noqa: E402
+from aobake.config import BakeSettings
+from aobake.mesh import load_meshes
+from aobake.pipeline import compute_gl_maps, compute_maps
+from aobake.raster import rasterize
 
 
 def mae(a, b) -> float:
@@ -87,7 +81,7 @@ def main() -> None:
         del g["maps"]
     for r in rt:
         print(f"RT {r['samples']:<5d}      {r['seconds']:8.1f} {r['cpu_seconds']:7.1f} {'':8s} {r['mae']:13.4f}")
-    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()}, "versions": versions(),
+    out = {"machine": _bench.machine(),
            "settings": vars(args), "points": int(len(texels)), "reference_seconds": ref_seconds,
            "gl": gl, "rt": rt}
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)

@@ -12,16 +12,15 @@ import argparse
 import json
 import os
 import resource
-import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 
-from aobake.batch import bake_folder  # noqa: E402
-from aobake.config import BakeSettings, estimated_bytes  # noqa: E402
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings, estimated_bytes
 
-BUNNY = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
+BUNNY = _bench.BUNNY
 
 
 def main() -> None:

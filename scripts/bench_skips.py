@@ -17,24 +17,22 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import tempfile
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
 from aobake.batch import bake_folder
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.mesh import from_arrays, load_meshes  # noqa: E402
-from aobake.pipeline import trace_points  # noqa: E402
-from aobake.preview.views import bilinear  # noqa: E402
-from aobake.scenes import combine, icosphere, quad  # noqa: E402
-from aobake.surface import surface_points as surface_points  # noqa: E402
-from aobake.trace import trace  # noqa: E402
+from aobake.config import BakeSettings
+from aobake.mesh import from_arrays, load_meshes
+from aobake.pipeline import trace_points
+from aobake.preview.views import sample_map
+from aobake.scenes import combine, icosphere, quad
+from aobake.surface import surface_points as surface_points
+from aobake.trace import trace
 
-MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+MESH_DIR = _bench.MESHES
 
 
 def timed(fn):
@@ -91,7 +89,7 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
                                                               name="tex"), mesh=mesh))
     F_vert = np.einsum("nk,nk->n", bary, vert.vertex_F[mesh.faces[face]])
     uv = np.einsum("nk,nkd->nd", bary, tex.atlas.uv[tex.atlas.faces[face]])
-    F_tex = bilinear(tex.maps.F, uv)
+    F_tex = sample_map(tex.maps.F, uv)
     return {"mesh": name, "triangles": int(len(mesh.faces)), "samples": samples, "resolution": resolution,
             "per_vertex": {"seconds": t_vert, "rays": vert.manifest["counts"]["rays"],
                            "F_rmse": float(np.sqrt(np.mean((F_vert - F_ref) ** 2)))},

@@ -16,24 +16,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
-import sys
 import tempfile
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.atlas import uv_double_areas  # noqa: E402
-from aobake.batch import bake_folder  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.mesh import load_meshes  # noqa: E402
+from aobake.atlas import uv_double_areas
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
+from aobake.mesh import load_meshes
 from aobake.unwrap import UnwrapOptions, xatlas_atlas
 
-MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+MESH_DIR = _bench.MESHES
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
 UNWRAP_SETTINGS = [("one piece", UnwrapOptions(piece_faces=1 << 30)), ("16384", UnwrapOptions(piece_faces=16384)),
                    ("4096 (default)", UnwrapOptions()), ("1024", UnwrapOptions(piece_faces=1024)),
@@ -98,7 +94,7 @@ def main() -> None:
     ap.add_argument("--out", default="build/bench_stages")
     args = ap.parse_args()
     meshes = ["spot.obj", "stanford-bunny.obj"] if args.quick else MESHES
-    print(f"machine: {platform.platform()}, {os.cpu_count()} cores; versions: {versions()}")
+    print(f"machine: {_bench.describe_machine()}")
     print("\n| mesh | piece faces | unwrap s | charts | xatlas utilization (texels) | UV area used | "
           "density p95/p5 |\n|---|---|---|---|---|---|---|")
     unwrap_rows = unwrap_table(meshes, 1024, args.quick)
@@ -108,8 +104,7 @@ def main() -> None:
     stage_rows = stage_table(meshes, (512, 1024), args.samples, os.path.join(args.out, "bakes"))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "bench_stages.json"), "w") as f:
-        json.dump({"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
-                   "versions": versions(), "samples": args.samples, "unwrap": unwrap_rows, "stages": stage_rows},
+        json.dump({"machine": _bench.machine(), "samples": args.samples, "unwrap": unwrap_rows, "stages": stage_rows},
                   f, indent=2)
 
 

@@ -18,24 +18,21 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from aobake.config import BakeSettings
+from aobake.maps import unit
+from aobake.mesh import from_arrays, load_meshes
+from aobake.pipeline import atlas_cache, trace_points, unwrap_options
+from aobake.raster import rasterize
+from aobake.scenes import combine, icosphere, quad
+from aobake.trace import trace
+from aobake.unwrap import make_atlas
 
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.maps import unit  # noqa: E402
-from aobake.mesh import from_arrays, load_meshes  # noqa: E402
-from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
-from aobake.raster import rasterize  # noqa: E402
-from aobake.scenes import combine, icosphere, quad  # noqa: E402
-from aobake.trace import trace  # noqa: E402
-from aobake.unwrap import make_atlas  # noqa: E402
-
-MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+MESH_DIR = _bench.MESHES
 REF_SAMPLES = 16384
 REF_TEXELS = 3000
 SPHERE_R, SPHERE_D = 1.0, 1.5
@@ -235,8 +232,7 @@ def main() -> None:
     counts = [16, 64, 256] if args.quick else [16, 64, 256, 1024]
     targets = [0.04, 0.02, 0.01] if args.quick else [0.04, 0.02, 0.01, 0.005]
     lights = [64, 256] if args.quick else [64, 256, 1024]
-    header = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
-                          "cpu_count": os.cpu_count()}, "versions": versions(),
+    header = {"machine": _bench.machine(),
               "settings": {"scenes": scenes, "resolutions": resolutions, "samples": counts,
                            "adaptive_targets": targets, "gl_lights": lights, "reference_samples": REF_SAMPLES,
                            "reference_texels": REF_TEXELS}}

@@ -12,23 +12,19 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.batch import bake_folder  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.sampling import hemisphere_directions  # noqa: E402
-from aobake.surface import ray_origins  # noqa: E402
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
+from aobake.sampling import hemisphere_directions
+from aobake.surface import ray_origins
 from aobake.trace import RAYS_PER_CHUNK, OcclusionScene
 
-DEFAULT_MESH = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes", "stanford-bunny.obj")
+DEFAULT_MESH = _bench.BUNNY
 
 
 def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]:
@@ -67,8 +63,7 @@ def main() -> None:
     embree_s, rays = pure_embree_seconds(result, settings)
     trace_s = m["seconds"]["trace"]
     report = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
-        "versions": versions(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
+        "machine": _bench.machine(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
         "resolution": args.resolution, "samples": args.samples, "texels": m["counts"]["texels_covered"],
         "rays": rays, "seconds": m["seconds"], "trace_mrays_per_s": rays / trace_s / 1e6,
         "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,

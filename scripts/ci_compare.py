@@ -21,15 +21,15 @@ import os
 import subprocess
 import sys
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-sys.path.insert(0, ROOT)
+from aobake.config import BakeSettings
+from aobake.crosscheck import agreement_thresholds
 
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.crosscheck import agreement_thresholds  # noqa: E402
+ROOT = _bench.ROOT
 
-MESHES = os.path.join(ROOT, "..", "shared", "assets", "meshes")
+MESHES = _bench.MESHES
 SCENES = ("demo", "spot", "fandisk")
 
 

@@ -18,7 +18,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from aobake.config import GROUPS, BakeSettings, specs  # noqa: E402
+from aobake.config import GROUPS, BakeSettings, specs
 
 README = os.path.join(os.path.dirname(__file__), "..", "README.md")
 BEGIN, END = "<!-- options:begin -->", "<!-- options:end -->"

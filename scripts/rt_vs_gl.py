@@ -15,24 +15,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import sys
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
 from aobake.atlas import Atlas
-from aobake.compare import compare_maps  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.manifest import versions  # noqa: E402
-from aobake.mesh import load_meshes  # noqa: E402
-from aobake.pipeline import compute_gl_maps, compute_maps  # noqa: E402
-from aobake.raster import rasterize  # noqa: E402
-from aobake.unwrap import make_atlas  # noqa: E402
+from aobake.compare import compare_maps
+from aobake.config import BakeSettings
+from aobake.mesh import load_meshes
+from aobake.pipeline import compute_gl_maps, compute_maps
+from aobake.raster import rasterize
+from aobake.unwrap import make_atlas
 
-MESHES = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+MESHES = _bench.MESHES
 DEFAULT = ["spot", "stanford-bunny", "fandisk", "teapot"]
 CACHE = os.path.join(os.path.dirname(__file__), "..", "build", "rt_vs_gl")
 
@@ -107,8 +103,7 @@ def main() -> None:
             print(f"  {args.drift_lights} lights: float16 - float32 F MAE {d['mae']:.2e} max {d['max']:.2e} "
                   f"bias {d['bias']:+.2e}; vs RT: float32 MAE {r['float32_vs_rt']['F']['mae']:.4f}, "
                   f"float16 MAE {r['float16_vs_rt']['F']['mae']:.4f}")
-    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "processor": platform.processor()},
-           "versions": versions(), "settings": vars(args), "rows": rows}
+    out = {"machine": _bench.machine(), "settings": vars(args), "rows": rows}
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, "w") as f:
         json.dump(out, f, indent=2)

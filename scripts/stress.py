@@ -10,20 +10,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
-import sys
 import tempfile
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.batch import bake_folder  # noqa: E402
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.mesh import from_arrays  # noqa: E402
-from aobake.scenes import combine, quad  # noqa: E402
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
+from aobake.mesh import from_arrays
+from aobake.scenes import combine, quad
 
 
 def bumpy_sphere(triangles: int):

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from aobake.config import BakeSettings
+from aobake.errors import BackendUnavailable
+from aobake.gl.context import get_context
 from aobake.maps import PointSums
 from aobake.mesh import Mesh
 from aobake.surface import texels_for_points
@@ -52,6 +54,16 @@ def point_F(mesh: Mesh, points, samples: int = 256, **settings) -> tuple[np.ndar
 def mc_tolerance(samples: int, points: int = 1) -> float:
     """4 sigma of a mean of binary visibility (sigma <= 0.5 / sqrt(N)), averaged over points."""
     return 4 * 0.5 / np.sqrt(samples * points)
+
+
+@pytest.fixture(scope="session")
+def gl_ctx():
+    """The shared GL context (gl/context.py); a test that needs it skips, with the reason, when
+    EGL cannot start (`make install` names the Debian packages)."""
+    try:
+        return get_context()
+    except BackendUnavailable as exc:
+        pytest.skip(f"no GL context: {exc}")
 
 
 @pytest.fixture

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 import numpy as np
 import pytest
 
 from aobake.config import BakeSettings
-from aobake.errors import BackendError, BackendUnavailable, ConfigError
+from aobake.errors import BackendError, ConfigError
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, bake_gl, point_frame
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
@@ -41,15 +42,7 @@ ENSEMBLE = 64
 U32 = 2.0**-24  # unit roundoff of float32
 
 
-@pytest.fixture(scope="module", autouse=True)
-def gl_context():
-    """The shared context; every test here skips, with the reason, when EGL cannot start."""
-    from aobake.gl.context import get_context
-
-    try:
-        return get_context()
-    except BackendUnavailable as exc:
-        pytest.skip(str(exc))
+pytestmark = pytest.mark.usefixtures("gl_ctx")  # every test here skips, with the reason, without EGL
 
 
 def gl_bake_points(mesh: Mesh, points, **settings):
@@ -411,8 +404,10 @@ def ci_compare():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "scripts" / "ci_compare.py"
-    spec = importlib.util.spec_from_file_location("ci_compare", path)
+    scripts = Path(__file__).resolve().parent.parent / "scripts"
+    if str(scripts) not in sys.path:  # the scripts' shared _bench module
+        sys.path.insert(0, str(scripts))
+    spec = importlib.util.spec_from_file_location("ci_compare", scripts / "ci_compare.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -101,7 +101,7 @@ def test_measured_midpoint_error_is_the_true_interpolation_error(scene):
     layout = rest_layout(source.rest())
     atlas = make_atlas(layout.mesh, "auto", settings.resolution)
     texels = rasterize(layout.mesh, atlas, settings.resolution)
-    baker = PoseBaker(source, layout, atlas, texels, settings)
+    baker = PoseBaker(source, layout, texels, settings)
     k0, k1, mid = baker.bake(0.0), baker.bake(1.0), baker.bake(0.5)
     near = (np.abs(texels.position[:, 2]) < 1e-9) & (np.hypot(*texels.position[:, :2].T) < 0.3)
     texel, x = texels.texel[near], np.hypot(*texels.position[near, :2].T)

@@ -182,3 +182,16 @@ def test_glb_carries_uvs_and_occlusion_texture(tmp_path):
     # glTF's UV origin is the top-left: v_gltf = 1 - v_obj (trimesh flips it back on load)
     np.testing.assert_allclose(geom.visual.uv, res.atlas.uv, atol=1e-6)
     assert geom.visual.material.occlusionTexture is not None
+
+
+def test_demo_command_bakes_the_scene_and_writes_its_preview(tmp_path):
+    """`aobake demo` (what `make demo` runs, smaller): every output of a bake named demo and the
+    preview picture; the scene has open and occluded texels, so its mean F lies strictly inside (0, 1)."""
+    out = tmp_path / "demo"
+    r = CliRunner().invoke(main, ["demo", "-o", str(out), "--resolution", "64", "--samples", "16", "-q"])
+    assert r.exit_code == 0, r.output
+    for name in ("demo_ao.exr", "demo_F.png", "demo_B.png", "demo.glb", "demo.obj", "demo_manifest.json",
+                 "demo_preview.png"):
+        assert (out / name).is_file(), name
+    manifest = json.loads((out / "demo_manifest.json").read_text())
+    assert manifest["settings"]["name"] == "demo" and 0.0 < manifest["F"]["mean"] < 1.0

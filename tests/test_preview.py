@@ -9,7 +9,6 @@ from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.env.chain import prefilter
 from aobake.env.latlong import luminance, uv_to_direction
-from aobake.errors import BackendUnavailable
 from aobake.exchange.images import read_image, write_exr
 from aobake.mesh import from_arrays
 from aobake.preview.sheet import BACKGROUND, LABEL_HEIGHT, read_inputs
@@ -34,25 +33,15 @@ def sky_with_sun(h=64):
     return ((1.2 + d[..., 1:2]) * [1.0, 0.9, 0.7] + 5 * np.exp(-(1 - d @ sun) / 0.01)[..., None]).astype(np.float32)
 
 
-def gl_context():
-    from aobake.gl.context import get_context
-
-    try:
-        return get_context()
-    except BackendUnavailable as exc:
-        pytest.skip(f"no GL context: {exc}")
-
-
-def test_gl_render_is_the_ray_cast_render(baked):
+def test_gl_render_is_the_ray_cast_render(baked, gl_ctx):
     """The fragment shader (README's lookup: NAME_latlong.exr nearest, one textureLod of the chain)
     and its numpy twin agree. Both sample at pixel centres; they differ by float32 rounding
     (uv interpolated by GL vs barycentrics from Embree: about 1e-6 of a texel, so about 1e-5 in
     F and in the lit value) except where that rounding moves a nearest latlong texel or a
     silhouette pixel: allowed on 0.5 % of the pixels."""
-    ctx = gl_context()
     inputs = read_inputs(str(baked))
     chain = prefilter(sky_with_sun())
-    gl = render_views(inputs, chain, 96, supersample=1, ctx=ctx)
+    gl = render_views(inputs, chain, 96, supersample=1, ctx=gl_ctx)
     cpu = render_views_cpu(inputs, chain, 96, supersample=1)
     for a, b in zip(gl, cpu):
         assert ((a.coverage > 0.5) != (b.coverage > 0.5)).mean() < 0.005

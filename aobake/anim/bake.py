@@ -62,8 +62,8 @@ class AnimBake:
 class PoseBaker:
     """Bakes poses on one layout and texel set; a pose equal to one baked before reuses its maps."""
 
-    def __init__(self, source, layout: RestLayout, atlas, texels: Texels, settings, progress=NULL_PROGRESS):
-        self.source, self.layout, self.atlas, self.texels = source, layout, atlas, texels
+    def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS):
+        self.source, self.layout, self.texels = source, layout, texels
         self.settings, self.progress = settings, progress
         self.tolerance = POSE_TOLERANCE_REL * max(layout.mesh.radius, 1e-300)
         self.baked: list[tuple[float, Mesh, Maps]] = []
@@ -121,7 +121,7 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
         times = source.times if not source.continuous else keyframe_times(source.start, source.end, keyframes, loop)
     times = sorted({float(t) for t in times})
     period = (source.start, source.end)
-    baker = PoseBaker(source, layout, atlas, texels, settings, progress)
+    baker = PoseBaker(source, layout, texels, settings, progress)
     with watch("keyframes"):
         keys = [baker.bake(t) for t in times]
     segments: list = []
