@@ -8,7 +8,7 @@ Two kinds of task, both plain functions of picklable arguments:
 
 * `batch.process_asset`: one asset of a batch, run as is on a worker. The worker checks the
   build key against the manifest in the shared build folder (up-to-date assets are skipped
-  there, without loading the mesh) and writes its outputs atomically (aobake.atomic).
+  there, without loading the mesh) and writes its outputs atomically (aobake.exchange.atomic).
 * `trace_tile`: a contiguous range of one bake's traced points. The mesh is sent once (one
   task's result, fetched once by each worker that needs it), each tile's points once; each
   worker process builds the Embree scene once per mesh (cached by a content hash of the

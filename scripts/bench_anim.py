@@ -3,7 +3,7 @@
     .venv/bin/python scripts/bench_anim.py [--resolution 128] [--samples 64] [--k 3,5,9,17] [--out FILE]
 
 Bakes each shared animation (AnimatedMorphCube, AnimatedMorphSphere, Fox Survey/Walk/Run) with
-`aobake.animation.bake_keyframes(..., check_error=True)` for every K and reports, over the
+`aobake.anim.bake.bake_keyframes(..., check_error=True)` for every K and reports, over the
 segments, the mean and worst F MAE, the mean F p99, the mean B median angle, the noise floor
 (mean standard error of F at the mid-points) and the seconds spent. Prints a table and writes
 JSON with the machine, versions and settings.

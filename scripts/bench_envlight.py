@@ -7,7 +7,7 @@ Scenes: a unit sphere alone (F = 1: the cone model is exact, so only the chain's
 the reference's noise remain), the sphere 0.1 above a 6 x 6 floor (procedural) and the shared
 spot (../shared/assets/meshes/spot.obj). Environments: ../shared/assets/envmaps/studio_small_03_1k.hdr
 and venice_sunset_1k.hdr. For each pair: bake, shade every texel with aobake's prefiltered chain
-(cosine caps, envmap.mip_level) and, for comparison, with a plain area-weighted 2 x 2 box chain
+(cosine caps, env.latlong.mip_level) and, for comparison, with a plain area-weighted 2 x 2 box chain
 looked up at the textbook level log2(sqrt(omega / omega_texel)) (what glGenerateMipmap and the
 footprint formula give), then the reference (1/pi) int V L cos over the same texels
 (reference_radiance: MIS of cosine and luminance rays through Embree). Relative errors

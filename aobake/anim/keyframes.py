@@ -5,7 +5,7 @@ The atlas is unwrapped once, on the rest pose, and texels are rasterized once in
 texels' positions and normals (`texels_at_pose`) before it is traced. A texel is the same
 surface point at every keyframe, so keyframe maps blend texel by texel: F linearly, B along
 the great circle (`slerp_unit`). The bake itself, sources of poses and files are in
-`aobake.animation`.
+`aobake.anim.bake`.
 """
 
 from __future__ import annotations

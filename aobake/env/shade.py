@@ -24,7 +24,7 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
                 report_path: str | None = None, threads: int = 0, chain_path: str | None = None) -> dict:
     """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure),
     with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
-    `chain_path` the prefiltered chain as a MIP-mapped EXR (envmap.write_chain).
+    `chain_path` the prefiltered chain as a MIP-mapped EXR (env.envfile.write_chain).
 
     Everything is read and computed before the first file is written, so bad input leaves no output.
     Returns {'files': {...}, 'report': dict or None}.

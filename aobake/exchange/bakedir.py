@@ -138,7 +138,7 @@ def prepare_outdir(outdir: str) -> None:
 
 def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine") -> dict:
     """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr and
-    NAME_latlong.exr (envmap.LATLONG_DOC: lat-long u, v of B, mip level, cone of F by `weighting`)."""
+    NAME_latlong.exr (env.latlong.LATLONG_DOC: lat-long u, v of B, mip level, cone of F by `weighting`)."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}

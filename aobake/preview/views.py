@@ -53,7 +53,7 @@ FRAGMENT_SHADER = """
 #version 330
 uniform sampler2D ao_map;       // NAME_ao.exr: rgb = B, a = F (rows uploaded top row first)
 uniform sampler2D latlong_map;  // NAME_latlong.exr: r, g = lat-long (u, v) of B, b = relative level
-uniform sampler2D env;          // prefiltered lat-long chain (envmap.prefilter), repeat in s, clamp in t
+uniform sampler2D env;          // prefiltered lat-long chain (env.chain.prefilter), repeat in s, clamp in t
 uniform float hemisphere_level; // log2(env width / 64)
 uniform int lit;
 in vec2 uv;
