@@ -1,4 +1,4 @@
-"""NAME_latlong.exr, `aobake shade`, the Monte Carlo reference and the error report (aobake.env.reference, aobake.env.shade)."""
+"""NAME_latlong.exr, `aobake shade`, the Monte Carlo reference and the error report (aobake.env)."""
 
 import json
 import math
