@@ -145,3 +145,11 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
         local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
     frame = np.stack([t, b, nf], axis=1).astype(np.float32)  # (m, 3, 3): rows t, b, n
     return np.matmul(local, frame)
+
+
+def quaternion_matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) float64 rotation of the unit quaternion q = (x, y, z, w) (glTF's order)."""
+    x, y, z, w = np.asarray(q, np.float64)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

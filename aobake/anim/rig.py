@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..sampling import quaternion_matrix
 from .gltf import GltfFile
 
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
@@ -97,10 +98,7 @@ def slerp_quaternion(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
 
 def trs_matrix(t, r, s) -> np.ndarray:
     """(4, 4) T * R * S from translation (3,), quaternion (x, y, z, w) and scale (3,)."""
-    x, y, z, w = _unit(np.asarray(r, np.float64))
-    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    rot = quaternion_matrix(_unit(np.asarray(r, np.float64)))
     m = np.eye(4)
     m[:3, :3] = rot * np.asarray(s, np.float64)[None, :]
     m[:3, 3] = t

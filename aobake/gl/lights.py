@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..sampling import quaternion_matrix
+
 GOLDEN = (1.0 + 5.0**0.5) / 2.0
 WEIGHT_CHUNK = 1 << 22  # (points x lights) products per chunk: bounds memory of weight sums
 
@@ -31,13 +33,8 @@ def seed_rotation(seed: int) -> np.ndarray:
     A unit quaternion from four standard normals is uniform on the 3-sphere, hence its rotation
     uniform on SO(3) (Shoemake 1992).
     """
-    q = np.random.default_rng(np.random.SeedSequence([seed, 0x4C494748])).normal(size=4)  # 'LIGH'
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    q = np.random.default_rng(np.random.SeedSequence([seed, 0x4C494748])).normal(size=4)  # 'LIGH', as (w, x, y, z)
+    return quaternion_matrix(np.roll(q / np.linalg.norm(q), -1))
 
 
 def light_directions(n: int, seed: int) -> np.ndarray:
