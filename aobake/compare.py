@@ -17,9 +17,6 @@ from .exchange.atomic import write_text
 from .exchange.images import write_png8
 from .maps import Maps
 
-AO_CHANNELS = ("R", "G", "B", "A", "coverage")
-
-
 B_MIN_F = 0.05
 
 

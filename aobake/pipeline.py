@@ -70,8 +70,7 @@ class BakeResult:
 
 
 def unwrap_options(settings: BakeSettings) -> UnwrapOptions:
-    return UnwrapOptions(padding=settings.atlas_padding, piece_faces=settings.atlas_piece_faces,
-                         max_iterations=settings.atlas_max_iterations, brute_force=settings.atlas_brute_force)
+    return UnwrapOptions.from_settings(settings)
 
 
 def atlas_cache(settings: BakeSettings) -> Cache | None:

@@ -9,6 +9,7 @@ import numpy as np
 
 from .atlas import Atlas, uv_double_areas
 from .cache import content_key
+from .config import BakeSettings
 from .errors import InputError
 from .mesh import Mesh
 from .progress import NULL_PROGRESS
@@ -17,15 +18,14 @@ from .raster import center_coverage_count
 log = logging.getLogger("aobake")
 
 
-PACK_PADDING_TEXELS = 2  # conservative coverage of two charts must not meet in one texel
-
-
-FACES_PER_PIECE = 4096  # see xatlas_atlas: charting cost is superlinear in mesh size
+_DEFAULT = BakeSettings()  # the atlas_* settings' defaults are declared there, once
 
 
 @dataclass(frozen=True)
 class UnwrapOptions:
-    """xatlas chart and pack options that matter (defaults chosen by scripts/bench_stages.py).
+    """xatlas chart and pack options that matter (defaults: BakeSettings' atlas_* settings, chosen
+    by scripts/bench_stages.py; conservative coverage of two charts must not meet in one texel, and
+    charting cost is superlinear in mesh size, hence pieces).
 
     padding : texels between charts at the bake resolution
     piece_faces : faces per separately charted spatial piece (see xatlas_atlas)
@@ -34,11 +34,16 @@ class UnwrapOptions:
     texels_per_unit : 0 = fit the atlas to the resolution
     """
 
-    padding: int = PACK_PADDING_TEXELS
-    piece_faces: int = FACES_PER_PIECE
-    max_iterations: int = 1
-    brute_force: bool = False
+    padding: int = _DEFAULT.atlas_padding
+    piece_faces: int = _DEFAULT.atlas_piece_faces
+    max_iterations: int = _DEFAULT.atlas_max_iterations
+    brute_force: bool = _DEFAULT.atlas_brute_force
     texels_per_unit: float = 0.0
+
+    @classmethod
+    def from_settings(cls, settings: BakeSettings) -> UnwrapOptions:
+        return cls(padding=settings.atlas_padding, piece_faces=settings.atlas_piece_faces,
+                   max_iterations=settings.atlas_max_iterations, brute_force=settings.atlas_brute_force)
 
 
 def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None,

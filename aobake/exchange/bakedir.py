@@ -30,12 +30,14 @@ from .manifest import manifest_header, read_manifest, write_manifest
 from .obj import write_obj
 from .ply import write_ply
 
+AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
+
 
 def read_maps(ao_path: str, stderr_path: str) -> Maps:
     """Maps from NAME_ao.exr (R, G, B = B, A = F, coverage) and NAME_stderr.exr."""
     ao, names = read_image(ao_path)
-    if tuple(names[:5]) != ("R", "G", "B", "A", "coverage"):
-        raise InputError(f"{ao_path}: channels {names} are not an aobake AO map (R, G, B, A, coverage)")
+    if tuple(names[:5]) != AO_CHANNELS:
+        raise InputError(f"{ao_path}: channels {names} are not an aobake AO map ({', '.join(AO_CHANNELS)})")
     err, _ = read_image(stderr_path)
     if err.shape[:2] != ao.shape[:2]:
         raise InputError(f"{stderr_path}: size {err.shape[:2]} differs from {ao_path}'s {ao.shape[:2]}")
@@ -124,9 +126,6 @@ def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
     return mesh, atlas
 
 
-AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
-
-
 def prepare_outdir(outdir: str) -> None:
     try:
         os.makedirs(outdir, exist_ok=True)
@@ -142,9 +141,8 @@ def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: 
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
-    ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
     in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
-        lambda: write_exr(files["ao_exr"], ao, AO_CHANNELS),
+        lambda: write_ao_exr(files["ao_exr"], maps),
         lambda: write_png16(files["F_png"], maps.F),
         lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B),
         lambda: write_exr(files["stderr_exr"], maps.stderr, ("Y",)),
