@@ -7,7 +7,9 @@ import functools
 import logging
 import math
 import os
+import re
 import sys
+from contextvars import ContextVar
 
 import click
 
@@ -22,7 +24,7 @@ from .config import GROUPS, BakeSettings, Spec, load_config, specs
 from .distributed import bake_tiled, connect, parse_cluster
 from .distributed import run_batch as run_dask_batch
 from .env.shade import shade_files
-from .errors import AobakeError
+from .errors import AobakeError, ConfigError
 from .exchange.bakedir import prepare_outdir, read_ao_exr, write_ao_exr, write_bake
 from .preview.sheet import write_sheet
 from .preview.views import write_preview
@@ -66,7 +68,63 @@ def _setup_logging(quiet: bool) -> None:
     log.propagate = False
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+_ARGV: ContextVar[tuple[str, ...]] = ContextVar("aobake_argv", default=())  # the arguments as typed
+
+
+def typed_flag(opts, argv=None) -> str | None:
+    """Which of a parameter's spellings (`opts`: '--resolution', '-r') the command line used."""
+    argv = _ARGV.get() if argv is None else argv
+    for token in argv:
+        if token == "--":
+            break
+        for opt in opts:
+            if token == opt or token.startswith(opt + "="):
+                return opt
+            if not opt.startswith("--") and not token.startswith("--") and token.startswith(opt):
+                return opt  # '-r512
+    return None
+
+
+def usage_line(exc: click.UsageError, argv) -> str:
+    """A click usage error as one line: 'aobake bake: --resolution: 'x' is not a valid integer (...)'."""
+    ctx = exc.ctx
+    where = ctx.command_path if ctx is not None else "aobake"
+    if isinstance(exc, click.BadParameter) and exc.param is not None and not isinstance(exc, click.MissingParameter):
+        param = exc.param
+        flag = typed_flag([*param.opts, *param.secondary_opts], argv) or (
+            param.opts[0] if isinstance(param, click.Option) else (param.human_readable_name or "argument"))
+        message = f"{flag}: {exc.message}"
+    else:
+        message = exc.format_message()
+    message = " ".join(message.split()).rstrip(".")
+    return f"{where}: {message} (see {where} --help)"
+
+
+class Aobake(click.Group):
+    """The `aobake` group: usage errors are one line on stderr naming the flag as typed, exit 2."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        argv = tuple(sys.argv[1:] if args is None else args)
+        token = _ARGV.set(argv)
+        try:
+            rv = super().main(list(argv), prog_name or "aobake", complete_var, standalone_mode=False, **extra)
+        except click.UsageError as exc:
+            click.echo(usage_line(exc, argv), err=True)
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("aborted", err=True)
+            sys.exit(1)
+        finally:
+            _ARGV.reset(token)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+@click.group(cls=Aobake, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="aobake")
 def main():
     """aobake: bake ambient occlusion (accessibility F) and bent normals (B) into texture maps.
@@ -90,11 +148,15 @@ def bake_options(command: str):
     return decorate
 
 
+COMMAND_DEFAULTS = {("demo", "name"): "demo", ("bake-anim", "name"): "the input's stem"}  # (command, setting)
+
+
 def setting_option(name: str, spec: Spec, default, command: str):
     """One click option for the setting `name`."""
     help_text = spec.help
-    if spec.shown_default is not None:
-        help_text += f" [default: {spec.shown_default}]"
+    shown = COMMAND_DEFAULTS.get((command, name), spec.shown_default)
+    if shown is not None and not isinstance(default, bool):  # a flag is off unless given
+        help_text += f"  [default: {shown}]"
     if isinstance(default, bool):
         flag = spec.invert or f"--{name.replace('_', '-')}"
         return click.option(flag, *([spec.short] if spec.short else []), is_flag=True, help=help_text)
@@ -124,7 +186,31 @@ def option_values(opts: dict) -> dict:
 
 
 def settings_from_options(opts: dict) -> BakeSettings:
-    return BakeSettings(**option_values(opts))
+    """BakeSettings from command-line options; a bad value is an error naming the flag as typed."""
+    try:
+        return BakeSettings(**option_values(opts))
+    except ConfigError as exc:
+        raise ConfigError(flag_names(str(exc))) from None
+
+
+def setting_flags(name: str, spec: Spec) -> list[str]:
+    """The command-line spellings of a setting: ['--resolution', '-r'], ['--no-cache']."""
+    if spec.invert:
+        return [spec.invert]
+    return [f"--{name.replace('_', '-')}", *([spec.short] if spec.short else [])]
+
+
+def flag_names(message: str, argv=None) -> str:
+    """A settings error as the command line says it: max_distance -> --max-distance, resolution ->
+    -r when the user typed -r. A setting the user did not type keeps its plain name unless it is a
+    key (with an underscore) that reads as nothing else."""
+    for name, spec in specs().items():
+        flags = setting_flags(name, spec)
+        typed = typed_flag(flags, argv)
+        if typed is None and "_" not in name and not message.startswith(name + " "):
+            continue
+        message = re.sub(rf"(?<![\w-]){name}(?![\w-])", typed or flags[0], message)
+    return message
 
 
 def explicit_options(ctx: click.Context, opts: dict) -> dict:
@@ -213,6 +299,11 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
         click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
 
 
+def shown(path: str) -> str:
+    """A written path as the user spelled its folder (-o /abs/out gives /abs/out/NAME_ao.exr)."""
+    return os.fspath(path)
+
+
 def _report(result, quiet: bool) -> None:
     if quiet:
         return
@@ -224,7 +315,7 @@ def _report(result, quiet: bool) -> None:
                f"F mean {f.get('mean', float('nan')):.4f}; "
                + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
     for path in result.files.values():
-        click.echo(os.path.relpath(path))
+        click.echo(shown(path))
 
 
 @main.command()
@@ -240,7 +331,15 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     """Compare two bakes (NAME_ao.exr files) over the texels both cover.
 
     F: mean, RMS, 99th-percentile and max absolute difference; B: angle error (mean, median,
-    95th percentile) where both F > 0.05. Exit 0 within the thresholds, 1 outside, 2 on bad input.
+    95th percentile) where both F > 0.05.
+
+    Exit status: 0 when every threshold given (--max-f-mae, --max-f-p99, --max-b-angle-deg) holds,
+    1 when one does not, 2 on bad input. Without thresholds it only reports, and exits 0 however
+    far apart the bakes are.
+
+    The heat map (--heatmap) shows |F_A - F_B| per texel, dark violet (0) to yellow (0.1 and
+    above; viridis),
+    with a legend along its bottom edge; texels outside either bake's charts are dark grey.
     """
     maps_a, maps_b = read_ao_exr(a), read_ao_exr(b)
     report = compare_maps(maps_a, maps_b)
@@ -307,9 +406,9 @@ def demo(outdir, **opts):
     _report(result, settings.quiet)
     assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
     shot = write_preview(os.path.join(outdir, "demo_preview.png"), result.mesh, result.atlas, result.maps)
-    click.echo(f"pictures: {os.path.relpath(shot)} (the scene shaded by F), "
-               f"{os.path.relpath(result.files['F_png'])} (F), "
-               f"{os.path.relpath(result.files['B_png'])} (B); open {os.path.relpath(result.files['glb'])} "
+    click.echo(f"pictures: {shown(shot)} (the scene shaded by F), "
+               f"{shown(result.files['F_png'])} (F), "
+               f"{shown(result.files['B_png'])} (B); open {shown(result.files['glb'])} "
                "in any glTF viewer")
 
 
@@ -368,8 +467,8 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
                    f"(reused: {reused}); " + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
         if result.segments:
             click.echo(format_segments(result.segments), err=True)
-    click.echo(os.path.relpath(result.files["manifest"]))
-    click.echo(os.path.relpath(result.files["glb"]))
+    for path in result.files.values():
+        click.echo(path)
 
 
 @main.command()
@@ -379,7 +478,7 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
 @click.option("--output", "-o", required=True, type=click.Path(),
               help="OUT.exr with --time; a folder with --fps (NAME_fNNNN_ao.exr).")
 @click.option("--loop/--no-loop", default=None, help="Wrap times into the animation. [default: as baked]")
-@click.option("--quiet", "-q", is_flag=True)
+@click.option("--quiet", "-q", is_flag=True, help="No info messages; only the written path.")
 @report_errors
 def interpolate(manifest, at_time, fps, output, loop, quiet):
     """Maps at any time from a NAME_keyframes.json: F linear, B along the great circle between
@@ -393,7 +492,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     keys = read_keyframes(manifest)
     if at_time is not None:
         write_ao_exr(output, keys.at(at_time, loop))
-        click.echo(os.path.relpath(output))
+        click.echo(shown(output))
         return
     wrap = keys.loop if loop is None else loop
     prepare_outdir(output)
@@ -403,7 +502,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
         write_ao_exr(os.path.join(output, f"{name}_f{n:04d}_ao.exr"), keys.at(float(t), loop))
     if not quiet:
         click.echo(f"{len(frames)} frames at {fps:g} fps over [{keys.period[0]:g}, {keys.period[1]:g}] s", err=True)
-    click.echo(os.path.relpath(output))
+    click.echo(shown(output))
 
 
 @main.command()
@@ -425,7 +524,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
 @click.option("--threads", "-j", type=int, default=0, show_default=True, help="Reference trace threads, 0 = all.")
 @click.option("--save-env-mips", type=click.Path(dir_okay=False),
               help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the README's shader).")
-@click.option("--quiet", "-q", is_flag=True)
+@click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written paths.")
 @report_errors
 def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples, reference_texels, json_out,
           threads, save_env_mips, quiet):
@@ -446,7 +545,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                    f"median {e['rel_median']:.4f}, p95 {e['rel_p95']:.4f}; reference noise "
                    f"{e['reference_rel_stderr_mean']:.4f}", err=True)
     for path in result["files"].values():
-        click.echo(os.path.relpath(path))
+        click.echo(shown(path))
 
 
 @main.command()
@@ -458,7 +557,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
 @click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True, help="Panel size in pixels.")
 @click.option("--exposure", type=float, default=0.0, show_default=True,
               help="EV added to the automatic exposure of the lit views.")
-@click.option("--quiet", "-q", is_flag=True)
+@click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written path.")
 @report_errors
 def preview(outdir, env_path, output, name, size, exposure, quiet):
     """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (and lit by
@@ -467,7 +566,7 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     result = write_sheet(outdir, output, env_path, name, size, exposure)
     if not quiet:
         click.echo(f"{result['name']}: rendered by {result['renderer']}", err=True)
-    click.echo(os.path.relpath(result["path"]))
+    click.echo(shown(result["path"]))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -112,9 +112,50 @@ def heatmap_rgb(a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> np.
     return rgb
 
 
+LEGEND_HEIGHT = 44  # pixels under the map: the colour ramp with its scale
+LEGEND_MIN_WIDTH = 320
+LEGEND_BACKGROUND = 0.1
+
+
+def heatmap_legend(width: int, full_scale: float = HEATMAP_FULL_SCALE) -> np.ndarray:
+    """(LEGEND_HEIGHT, width, 3) strip: the ramp from |dF| = 0 (left) to full_scale and above
+    (right), ticks at 0, 1/4, 1/2, 3/4 and 1 of the scale, and their values."""
+    import OpenImageIO as oiio
+
+    strip = np.full((LEGEND_HEIGHT, width, 3), LEGEND_BACKGROUND)
+    x0, x1 = 8, width - 8
+    t = np.linspace(0.0, 1.0, x1 - x0) * (len(RAMP) - 1)
+    i = np.minimum(t.astype(np.int64), len(RAMP) - 2)
+    f = (t - i)[:, None]
+    strip[4:16, x0:x1] = ((1.0 - f) * RAMP[i] + f * RAMP[i + 1])[None]
+    ticks = [x0 + round(q * (x1 - x0 - 1)) for q in (0.0, 0.25, 0.5, 0.75, 1.0)]
+    for x in ticks:
+        strip[16:20, x] = 0.9
+    buf = oiio.ImageBuf(oiio.ImageSpec(width, LEGEND_HEIGHT, 3, "float"))
+    buf.set_pixels(oiio.ROI(), np.ascontiguousarray(strip, dtype=np.float32))
+    labels = [(ticks[0], "0"), (ticks[2] - 12, f"{full_scale / 2:g}"), (ticks[4] - 40, f">= {full_scale:g}")]
+    for x, text in labels:
+        oiio.ImageBufAlgo.render_text(buf, int(x), 33, text, 12, textcolor=(0.9, 0.9, 0.9))
+    oiio.ImageBufAlgo.render_text(buf, ticks[0] + 24, 33, "|F_A - F_B|", 12, textcolor=(0.9, 0.9, 0.9))
+    pixels = buf.get_pixels(oiio.FLOAT)
+    strip = np.asarray(pixels, dtype=np.float64).reshape(LEGEND_HEIGHT, width, 3) if pixels is not None else strip
+    return strip
+
+
+def heatmap_image(a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> np.ndarray:
+    """The heat map with its legend under it: (R + LEGEND_HEIGHT, max(R, 320), 3); the map sits at
+    the top left (image row r, column c = map texel (r, c)), padded on the right where narrower."""
+    rgb = heatmap_rgb(a, b, full_scale)
+    res = rgb.shape[0]
+    width = max(res, LEGEND_MIN_WIDTH)
+    top = np.full((res, width, 3), LEGEND_BACKGROUND)
+    top[:, :res] = rgb
+    return np.concatenate([top, heatmap_legend(width, full_scale)], axis=0)
+
+
 def write_heatmap(path, a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> None:
-    """Write the |dF| heat map (see heatmap_rgb) as an 8-bit PNG, image row 0 = map row 0."""
-    write_png8(path, heatmap_rgb(a, b, full_scale))
+    """Write the |dF| heat map with its legend (heatmap_image) as an 8-bit PNG."""
+    write_png8(path, heatmap_image(a, b, full_scale))
 
 
 def format_table(report: dict, name_a: str, name_b: str) -> str:

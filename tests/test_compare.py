@@ -9,6 +9,8 @@ from click.testing import CliRunner
 from aobake.cli import main
 from aobake.compare import (
     B_MIN_F,
+    LEGEND_HEIGHT,
+    LEGEND_MIN_WIDTH,
     angle_deg,
     check_thresholds,
     compare_maps,
@@ -148,8 +150,21 @@ def test_heatmap_ramp_ends_and_gutter(tmp_path):
     path = tmp_path / "heat.png"
     write_heatmap(str(path), maps(Fa, coverage=cov), maps(np.zeros((R, R))))
     pixels, _ = read_image(str(path))
-    assert pixels.shape == (R, R, 3)
+    assert pixels.shape == (R + LEGEND_HEIGHT, max(R, LEGEND_MIN_WIDTH), 3)
     assert np.allclose(pixels[0, 0], np.round(np.array(GUTTER_RGB) * 255) / 255, atol=1e-6)
+    assert np.allclose(pixels[2, 2], np.round(RAMP[2] * 255) / 255, atol=1e-6)
+
+
+def test_heatmap_carries_its_scale():
+    """Issue 16: the heat map's full scale (dF = 0.1) was only in the code; the PNG had no legend.
+    The legend's ramp runs from RAMP[0] at its left end to RAMP[-1] at its right end."""
+    from aobake.compare import RAMP, heatmap_legend
+
+    strip = heatmap_legend(LEGEND_MIN_WIDTH)
+    assert strip.shape == (LEGEND_HEIGHT, LEGEND_MIN_WIDTH, 3)
+    assert np.allclose(strip[10, 8], RAMP[0], atol=1e-6)
+    assert np.allclose(strip[10, LEGEND_MIN_WIDTH - 9], RAMP[-1], atol=0.01)
+    assert (strip[22:40].max(axis=-1) > 0.5).any()  # labels drawn under the ramp
 
 
 def test_report_is_json(tmp_path):
@@ -212,7 +227,7 @@ def test_cli_exit_codes_and_outputs(tmp_path):
     report = json.loads(out_json.read_text())
     assert report["failures"] == []
     assert report["F"]["mae"] == pytest.approx(0.03, abs=1e-6)
-    assert read_image(str(out_png))[0].shape == (R, R, 3)
+    assert read_image(str(out_png))[0].shape[0] == R + LEGEND_HEIGHT
     bad = runner.invoke(main, ["compare", a, b, "--max-f-mae", "0.01", "--max-b-angle-deg", "1"])
     assert bad.exit_code == 1
     assert "F MAE" in bad.output and "B median angle" in bad.output

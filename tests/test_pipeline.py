@@ -146,9 +146,9 @@ def test_cli_bake_writes_files(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["missing.obj"], "no such file"),
     (["{bad}"], "non-finite"),
-    (["{ok}", "-r", "0"], "resolution must be"),
-    (["{ok}", "-s", "0"], "samples must be"),
-    (["{ok}", "-r", "1000000"], "resolution must be"),
+    (["{ok}", "-r", "0"], "-r must be"),
+    (["{ok}", "-s", "0"], "-s must be"),
+    (["{ok}", "-r", "1000000"], "-r must be"),
     (["{ok}", "--uv", "keep"], "--uv keep"),
 ])
 def test_cli_bad_input_one_line_exit_2_no_output(tmp_path, args, message):
