@@ -195,3 +195,20 @@ def test_demo_command_bakes_the_scene_and_writes_its_preview(tmp_path):
         assert (out / name).is_file(), name
     manifest = json.loads((out / "demo_manifest.json").read_text())
     assert manifest["settings"]["name"] == "demo" and 0.0 < manifest["F"]["mean"] < 1.0
+
+
+def test_obj_material_shows_F_as_it_is(tmp_path):
+    """Issue 16: the OBJ's material used NAME_F.png (linear F) as its diffuse map; Blender reads
+    map_Kd as sRGB colour, so F = 0.5 showed as albedo 0.21. The MTL now names NAME_F_preview.png,
+    F sRGB-encoded: decoding it as a viewer does gives F back to 8-bit precision."""
+    res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=floor_with_wall_at_v0())
+    with open(res.files["mtl"]) as f:
+        assert f"map_Kd {res.name}_F_preview.png" in f.read()
+    pixels, _ = read_image(res.files["F_preview_png"])
+    encoded = pixels[..., 0].astype(np.float64)
+    decoded = np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4)
+    F = res.maps.F.astype(np.float64)
+    # 8-bit rounding moves the code by at most half a step, 0.5 / 255; the decoding's slope
+    # d(linear)/d(code) = 2.4 / 1.055 * ((code + 0.055) / 1.055)^1.4 is largest at code 1: 2.275
+    assert np.abs(decoded - F).max() <= 0.5 / 255 * 2.275 + 1e-6
+    assert res.manifest["files"]["F_preview_png"] == f"{res.name}_F_preview.png"

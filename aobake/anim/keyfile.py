@@ -31,7 +31,7 @@ def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys,
                         "reused_from": index_of.get(key.reused_from) if key.reused_from is not None else None,
                         "reused_from_time": key.reused_from, "inserted": key.inserted,
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
-    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"]))
+    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F))
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
     reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],

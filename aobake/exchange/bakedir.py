@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..atlas import Atlas
-from ..env.latlong import LATLONG_CHANNELS, latlong_channels
+from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import InputError, OutputError
 from ..maps import Maps
 from ..mesh import Mesh, load_meshes
@@ -25,7 +25,7 @@ from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
 from .glb import write_glb
-from .images import read_image, write_exr, write_png16
+from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import manifest_header, read_manifest, write_manifest
 from .obj import write_obj
 from .ply import write_ply
@@ -159,16 +159,21 @@ def in_parallel(jobs) -> None:
         future.result()
 
 
-def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str) -> dict:
-    """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs and NAME_F.png as occlusion."""
+def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray) -> dict:
+    """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs: the GLB takes NAME_F.png (linear data)
+    as its occlusionTexture; the OBJ's material takes NAME_F_preview.png, F sRGB-encoded, as its
+    diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
+    linear NAME_F.png, F = 0.5 would show as albedo 0.21."""
     positions = mesh.vertices[atlas.vmapping]
     normals = mesh.normals[atlas.vmapping]
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
-             "glb": os.path.join(outdir, f"{name}.glb")}
+             "glb": os.path.join(outdir, f"{name}.glb"), "F_preview_png": os.path.join(outdir, f"{name}_F_preview.png")}
     with open(f_png, "rb") as f:
         png = f.read()
     in_parallel([
-        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, texture=os.path.basename(f_png)),
+        lambda: write_png8(files["F_preview_png"], srgb(F)),
+        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces,
+                          texture=os.path.basename(files["F_preview_png"])),
         lambda: write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png),
     ])
     return files
@@ -193,7 +198,8 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
                 gl_files = write_maps(outdir, result.name, result.gl_maps, prefix="gl_",
                                       weighting=result.settings.weighting)
                 files.update({f"gl_{k}": v for k, v in gl_files.items()})
-            files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"]))
+            files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
+                                      result.maps.F))
     seconds = {**result.seconds, **watch.seconds}
     manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
                 bake_manifest(result, seconds, files))

@@ -14,7 +14,8 @@ def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndar
               faces: np.ndarray, texture: str | None = None) -> None:
     """OBJ with v/vt/vn; uv in the OBJ convention (v = 0 is the image's bottom row).
 
-    With `texture`, a sibling .mtl maps it as the diffuse colour so viewers show the bake.
+    With `texture` (an sRGB-encoded picture: viewers decode map_Kd as colour), a sibling .mtl
+    maps it as the diffuse colour so viewers show the bake.
     """
     out = io.StringIO()
     out.write("# written by aobake\n")
