@@ -18,7 +18,7 @@ from .anim.bake import bake_keyframes
 from .anim.keyfile import read_keyframes
 from .anim.keyframes import format_segments, frame_times
 from .anim.sources import open_source
-from .batch import bake_folder, format_summary, run_batch
+from .batch import bake_folder, format_summary, process_asset, run_batch
 from .compare import check_thresholds, compare_maps, format_table, write_heatmap, write_report
 from .config import GROUPS, BakeSettings, Spec, load_config, specs
 from .distributed import bake_tiled, connect, parse_cluster
@@ -58,10 +58,22 @@ class _WarningFormatter(logging.Formatter):
         return f"aobake: {level}{record.getMessage()}"
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to sys.stderr as it is at each message: while progress bars are drawn, rich's
+    stand-in, which prints the line above the bars instead of through them."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    def emit(self, record) -> None:
+        self.stream = sys.stderr
+        super().emit(record)
+
+
 def _setup_logging(quiet: bool) -> None:
     log = logging.getLogger("aobake")
     log.handlers.clear()
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     handler.setFormatter(_WarningFormatter())
     log.addHandler(handler)
     log.setLevel(logging.WARNING if quiet else logging.INFO)
@@ -385,8 +397,18 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
     if distributed:
         with connect(scheduler, cluster) as client:
             rows = run_dask_batch(client, assets, build, force=force, dry_run=dry_run, echo=echo)
-    else:
-        rows = run_batch(assets, build, force=force, dry_run=dry_run, echo=echo)
+    elif dry_run:
+        rows = run_batch(assets, build, force=force, dry_run=True, echo=echo)
+    else:  # run_batch's loop, with an overall line (assets done, ETA) above each asset's stages
+        progress = Progress(enabled=None if not quiet else False)
+        progress.overall("assets", len(assets), "assets")
+        rows = []
+        try:
+            for asset in assets:
+                rows.append(process_asset(asset, build, force=force, progress=progress, echo=echo))
+                progress.overall_advance()
+        finally:
+            progress.overall_finish()
     click.echo(format_summary(rows))
     sys.exit(1 if any(r.status == "failed" for r in rows) else 0)
 
@@ -536,7 +558,8 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
     """
     _setup_logging(quiet)
     result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
-                         reference_texels or None, json_out, threads, save_env_mips)
+                         reference_texels or None, json_out, threads, save_env_mips,
+                         Progress(enabled=None if not quiet else False))
     report = result["report"]
     if report is not None and not quiet:
         e = report["luminance"]

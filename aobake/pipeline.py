@@ -104,20 +104,21 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
-    with watch("load"):
+    with watch("load"), progress.stage("load", None, ""):
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
     gl_maps = None
     if settings.method in ("gl", "both"):
         with watch("gl"):
             gl_maps, gl_info = compute_gl_maps(mesh, texels, settings, progress)
-            gl_maps = dilate(gl_maps, settings.padding)
+            with progress.stage("dilate", None, ""):
+                gl_maps = dilate(gl_maps, settings.padding)
     if settings.method == "gl":
         maps, info = gl_maps, gl_info
     else:
         with watch("trace"):
             maps, info = compute_maps(mesh, texels, settings, progress, trace_fn)
-        with watch("dilate"):
+        with watch("dilate"), progress.stage("dilate", None, ""):
             maps = dilate(maps, settings.padding)
     if settings.method == "both":
         info = dict(info, gl=gl_info)
@@ -134,7 +135,7 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
         atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
                            atlas_cache(settings))
     with watch("raster"):
-        texels = rasterize(mesh, atlas, settings.resolution, settings.supersample)
+        texels = rasterize(mesh, atlas, settings.resolution, settings.supersample, progress)
     return atlas, texels
 
 

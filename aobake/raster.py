@@ -18,12 +18,13 @@ import numpy as np
 
 from .atlas import Atlas
 from .mesh import Mesh
+from .progress import NULL_PROGRESS
 from .surface import Texels, surface_points
 
 CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs per chunk); feeds threads
 
 
-def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -> Texels:
+def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, progress=NULL_PROGRESS) -> Texels:
     """Conservatively rasterize every atlas triangle into texels with surface attributes.
 
     Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
@@ -36,8 +37,9 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -
     best_dist = np.full(fine * fine, np.inf)
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))
+    progress.start("raster", len(atlas.faces), "triangles")
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for faces_idx, pix, dist, bary in pool.map(lambda job: _chunk_winners(*job),
+        for faces_idx, pix, dist, bary in pool.map(lambda job: _chunk_winners(*job, progress=progress),
                                                    _chunk_jobs(xy, atlas.faces, fine, conservative=True)):
             better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
             pix = pix[better]
@@ -48,12 +50,15 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1) -
     face = best_face[pixel]
     b12 = best_bary[pixel]
     bary = np.column_stack([b12, 1.0 - b12.sum(1)])
-    return surface_points(mesh, pixel, face, bary, resolution, supersample)
+    points = surface_points(mesh, pixel, face, bary, resolution, supersample)
+    progress.finish()
+    return points
 
 
-def _chunk_winners(*job):
+def _chunk_winners(*job, progress=NULL_PROGRESS):
     """Candidates of one chunk of triangles, reduced to the nearest (then lowest face) per pixel."""
     faces_idx, pix, dist, bary = _candidates(*job)
+    progress.advance(len(job[4]))  # job[4]: the chunk's face indices
     order = np.lexsort((faces_idx, dist, pix))
     pix, dist, faces_idx, bary = pix[order], dist[order], faces_idx[order], bary[order]
     first = np.ones(len(pix), dtype=bool)

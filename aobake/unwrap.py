@@ -172,7 +172,8 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
     pack.bilinear = True
     pack.bruteForce = options.brute_force
     pack.texels_per_unit = options.texels_per_unit
-    atlas.generate(chart, pack)
+    with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
+        atlas.generate(chart, pack)
     if atlas.atlas_count > 1:
         raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {atlas.atlas_count} pages")
     vmapping, uvs = [], []

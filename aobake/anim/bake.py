@@ -70,16 +70,18 @@ class PoseBaker:
         self.rays = 0
 
     def bake(self, t: float) -> Keyframe:
-        mesh = posed_mesh(self.layout, self.source.pose(t))
-        for t0, other, maps in self.baked:
-            if same_pose(mesh, other, self.tolerance):
-                return Keyframe(t, maps, reused_from=t0)
-        start = time.perf_counter()
-        self.progress.note(f"baking the pose at t = {t:g}")
-        maps, rays = self._trace(mesh)
-        self.baked.append((t, mesh, maps))
-        self.rays += rays
-        return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays)
+        try:
+            mesh = posed_mesh(self.layout, self.source.pose(t))
+            for t0, other, maps in self.baked:
+                if same_pose(mesh, other, self.tolerance):
+                    return Keyframe(t, maps, reused_from=t0)
+            start = time.perf_counter()
+            maps, rays = self._trace(mesh)
+            self.baked.append((t, mesh, maps))
+            self.rays += rays
+            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays)
+        finally:
+            self.progress.overall_advance(1)
 
     def _trace(self, mesh: Mesh) -> tuple[Maps, int]:
         texels = texels_at_pose(self.texels, mesh)
@@ -122,13 +124,19 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     times = sorted({float(t) for t in times})
     period = (source.start, source.end)
     baker = PoseBaker(source, layout, texels, settings, progress)
-    with watch("keyframes"):
-        keys = [baker.bake(t) for t in times]
-    segments: list = []
-    if check_error:
-        with watch("check_error"):
-            cap = max_keyframes if max_keyframes is not None else 4 * len(keys)
-            keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
+    # the overall line counts poses: keyframes, then (checking the error) one mid-point per segment
+    progress.overall("keyframes", len(times) * (2 if check_error else 1), "poses")
+    try:
+        with watch("keyframes"):
+            keys = [baker.bake(t) for t in times]
+        warn_unmarked_loop(keys, source, loop)
+        segments: list = []
+        if check_error:
+            with watch("check_error"):
+                cap = max_keyframes if max_keyframes is not None else 4 * len(keys)
+                keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
+    finally:
+        progress.overall_finish()
     name = settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0]
     with watch("write"):
         files, manifest = write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments,
@@ -137,6 +145,17 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
     write_manifest(files["manifest"], manifest)
     return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
+
+
+def warn_unmarked_loop(keys: list, source, loop: bool) -> None:
+    """Warn when a clip baked without --loop ends on its first pose: it loops, and the last
+    keyframe only repeats the first (reused, not traced) where --loop would spend it inside the clip."""
+    if loop or len(keys) < 2 or not source.continuous:
+        return
+    last = keys[-1]
+    if last.time == source.end and last.reused_from == keys[0].time:
+        log.warning("the clip ends on its first pose (it loops): the keyframe at t = %g repeats the one at "
+                    "t = %g; bake with --loop to place every keyframe inside [start, end)", last.time, keys[0].time)
 
 
 def refine(keys: list, baker: PoseBaker, loop: bool, period: tuple, max_error, metric: str, cap: int):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..progress import NULL_PROGRESS
 from .latlong import (
     HEMISPHERE_WIDTH,
     bilinear,
@@ -163,7 +164,7 @@ def cap_half_angle(level: int, top: int) -> float:
     return math.acos(max(0.0, 1.0 - 4.0 ** (level - top)))
 
 
-def prefilter(env: np.ndarray, hemisphere_width: int = HEMISPHERE_WIDTH) -> EnvChain:
+def prefilter(env: np.ndarray, hemisphere_width: int = HEMISPHERE_WIDTH, progress=NULL_PROGRESS) -> EnvChain:
     """The prefiltered chain of a (H, W, 3) 2:1 lat-long map (W a power of two >= hemisphere_width).
 
     Level l (W / 2^l wide) averages caps of half-angle cap_half_angle(l, L), L = log2(W / hemisphere_width),
@@ -175,6 +176,7 @@ def prefilter(env: np.ndarray, hemisphere_width: int = HEMISPHERE_WIDTH) -> EnvC
     top = int(round(math.log2(w / hemisphere_width)))
     boxes = box_chain(env)
     levels = []
+    progress.start("prefilter", top + 1, "levels")
     for level in range(top + 1):
         alpha = cap_half_angle(level, top)
         cosine = alpha >= COSINE_MIN_ALPHA
@@ -184,6 +186,8 @@ def prefilter(env: np.ndarray, hemisphere_width: int = HEMISPHERE_WIDTH) -> EnvC
             s += 1
         img = cap_level(boxes[s], w >> level, h >> level, alpha, cosine=cosine)
         levels.append(img.astype(np.float32))
+        progress.advance(1)
+    progress.finish()
     return EnvChain(tuple(levels), env.astype(np.float32))
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..exchange.bakedir import BakeView
 from ..mesh import Mesh
+from ..progress import NULL_PROGRESS
 from ..sampling import hemisphere_directions, unit_square
 from ..surface import Texels, ray_origins
 from ..trace import OcclusionScene
@@ -98,7 +99,7 @@ class EnvSampler:
 
 def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int = REFERENCE_SAMPLES,
                        seed: int = 0, sampler: str = "sobol", max_distance: float = math.inf,
-                       max_texels: int | None = None, threads: int = 0) -> Reference:
+                       max_texels: int | None = None, threads: int = 0, progress=NULL_PROGRESS) -> Reference:
     """(1/pi) int V(w) L(w) cos(theta) dw per texel, by rays through Embree.
 
     env : (H, W, 3) float32 lat-long radiance, sampled bilinearly at full resolution.
@@ -124,8 +125,10 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
     def work(chunk: slice) -> None:
         mean[chunk], variance[chunk] = _mis_estimate(scene, env, env_sampler, points.subset(chunk), origins[chunk],
                                                       half, seed, sampler, max_distance)
+        progress.advance((chunk.stop - chunk.start) * 2 * half)
 
-    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+    with progress.stage("reference", n * 2 * half, "rays"), \
+            ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
         for _ in pool.map(work, chunks):
             pass
     return _reduce(points, mean, variance, 2 * half)
@@ -178,11 +181,11 @@ def _reduce(points: Texels, mean: np.ndarray, variance: np.ndarray, samples: int
 
 
 def view_reference(view: BakeView, env: np.ndarray, samples: int = REFERENCE_SAMPLES,
-                   max_texels: int | None = None, threads: int = 0) -> Reference:
+                   max_texels: int | None = None, threads: int = 0, progress=NULL_PROGRESS) -> Reference:
     """reference_radiance of a BakeView with the bake's own seed, sampler and max distance."""
     if view.mesh is None or view.texels is None:
         raise ValueError("view_reference needs a BakeView read with geometry=True")
     s = view.settings
     md = s.get("max_distance", math.inf)
     return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), s.get("sampler", "sobol"),
-                              math.inf if md is None else float(md), max_texels, threads)
+                              math.inf if md is None else float(md), max_texels, threads, progress)

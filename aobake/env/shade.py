@@ -11,6 +11,7 @@ from ..errors import InputError, OutputError
 from ..exchange.atomic import write_text
 from ..exchange.bakedir import read_bake
 from ..exchange.images import write_exr, write_png8
+from ..progress import NULL_PROGRESS
 from .chain import error_report, prefilter, shade
 from .envfile import load_env, write_chain
 from .latlong import srgb
@@ -21,7 +22,8 @@ DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of se
 
 def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
                 reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
-                report_path: str | None = None, threads: int = 0, chain_path: str | None = None) -> dict:
+                report_path: str | None = None, threads: int = 0, chain_path: str | None = None,
+                progress=NULL_PROGRESS) -> dict:
     """`aobake shade`: LIT.exr (linear RGB radiance per texel), optionally LIT.png (sRGB, 2^exposure),
     with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
     `chain_path` the prefiltered chain as a MIP-mapped EXR (env.envfile.write_chain).
@@ -42,11 +44,11 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
         files["lit_png"] = png
     view = read_bake(ao_path, geometry=reference)
     env = load_env(env_path)
-    chain = prefilter(env)
+    chain = prefilter(env, progress=progress)
     lit = shade(view.maps, chain, view.weighting)
     report = ref = None
     if reference:
-        ref = view_reference(view, env, samples, max_texels or None, threads)
+        ref = view_reference(view, env, samples, max_texels or None, threads, progress)
         mask = ref.mask & view.maps.coverage
         report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
                   "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
