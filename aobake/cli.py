@@ -15,7 +15,7 @@ import click
 
 from ._version import __version__
 from .anim.bake import bake_keyframes
-from .anim.keyfile import read_keyframes
+from .anim.keyfile import keyframe_poser, read_keyframes
 from .anim.keyframes import format_segments, frame_times
 from .anim.sources import open_source
 from .batch import bake_folder, format_summary, process_asset, run_batch
@@ -25,9 +25,9 @@ from .distributed import bake_tiled, connect, parse_cluster
 from .distributed import run_batch as run_dask_batch
 from .env.shade import shade_files
 from .errors import AobakeError, ConfigError
-from .exchange.bakedir import prepare_outdir, read_ao_exr, write_ao_exr, write_bake
-from .preview.sheet import write_sheet
-from .preview.views import write_preview
+from .exchange.bakedir import prepare_outdir, read_ao_exr, read_obj_atlas, write_ao_exr, write_bake
+from .preview.sheet import KEYFRAME_MAP, Row, find_bake, write_image, write_sheet
+from .preview.views import PreviewInputs
 from .progress import Progress
 from .scenes import demo_scene
 
@@ -427,11 +427,12 @@ def demo(outdir, **opts):
                          mesh=demo_scene())
     _report(result, settings.quiet)
     assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
-    shot = write_preview(os.path.join(outdir, "demo_preview.png"), result.mesh, result.atlas, result.maps)
-    click.echo(f"pictures: {shown(shot)} (the scene shaded by F), "
+    shot = os.path.join(outdir, f"{result.name}_preview.png")
+    write_image(shot, [Row("", PreviewInputs(result.name, result.mesh, result.atlas, result.maps))])
+    click.echo(f"pictures: {shown(shot)} (the scene shaded by F x a key light), "
                f"{shown(result.files['F_png'])} (F), "
                f"{shown(result.files['B_png'])} (B); open {shown(result.files['glb'])} "
-               "in any glTF viewer")
+               "in a glTF viewer that renders occlusion (README: your first bake)")
 
 
 def _parse_times(text: str | None):
@@ -576,19 +577,35 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
 @click.option("--env", "env_path", type=click.Path(dir_okay=False),
               help="Lat-long environment map (.hdr or .exr): adds a row lit by F x env(B, level(F)).")
 @click.option("--output", "-o", required=True, type=click.Path(dir_okay=False), help="SHEET.png")
-@click.option("--name", default=None, help="Which bake of OUTDIR (NAME_ao.exr). [default: the only one]")
+@click.option("--name", default=None,
+              help="Which bake of OUTDIR: NAME of NAME_ao.exr, NAME_keyframes.json (or one keyframe, "
+                   "NAME_kNNN) or NAME.ply.  [default: the only one]")
 @click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True, help="Panel size in pixels.")
 @click.option("--exposure", type=float, default=0.0, show_default=True,
               help="EV added to the automatic exposure of the lit views.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written path.")
 @report_errors
 def preview(outdir, env_path, output, name, size, exposure, quiet):
-    """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (and lit by
-    --env), next to the F and B maps. Rendered offscreen with OpenGL (EGL), else ray cast."""
+    """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (times a key
+    light, no display gamma: gray = F on a lit face) and lit by --env, next to the F and B maps.
+
+    Any bake folder: one row for `aobake bake`; RT above GL for --method both; a row per
+    keyframe of `aobake bake-anim` (posed by the animation when its file is still there; --name
+    NAME_kNNN shows one keyframe); the per-vertex values of --per-vertex. Rendered offscreen with
+    OpenGL (EGL), else ray cast with Embree.
+    """
     _setup_logging(quiet)
-    result = write_sheet(outdir, output, env_path, name, size, exposure)
+    found, kind = find_bake(outdir, name)
+    poser = None
+    if kind in ("keyframes", "keyframe"):
+        base = found if kind == "keyframes" else KEYFRAME_MAP.match(found)["name"]
+        mesh, _ = read_obj_atlas(os.path.join(outdir, f"{base}.obj"))
+        poser = keyframe_poser(os.path.join(outdir, f"{base}_keyframes.json"), mesh)
+    result = write_sheet(outdir, output, env_path, found, size, exposure, poser,
+                         Progress(enabled=None if not quiet else False))
     if not quiet:
-        click.echo(f"{result['name']}: rendered by {result['renderer']}", err=True)
+        click.echo(f"{result['name']} ({result['kind']}, {result['rows']} row{'s' * (result['rows'] > 1)}): "
+                   f"rendered by {result['renderer']}", err=True)
     click.echo(shown(result["path"]))
 
 

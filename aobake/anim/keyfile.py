@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import AobakeError, InputError
 from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshes
 from ..exchange.manifest import manifest_header, read_manifest
 from ..maps import Maps
-from .keyframes import (
-    interpolate_maps,
-    map_stats,
-    segment,
-)
+from ..mesh import Mesh
+from .keyframes import interpolate_maps, map_stats, posed_mesh, rest_layout, segment
+from .sources import open_source
+
+log = logging.getLogger("aobake")
 
 
 def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments, loop, period, baker,
@@ -103,3 +104,38 @@ def read_keyframes(path: str) -> KeyframeSet:
     if not len(times) or np.any(np.diff(times) <= 0):
         raise InputError(f"{path}: keyframe times must be present and increasing")
     return KeyframeSet(path, manifest, times)
+
+
+def keyframe_poser(manifest_path: str, obj_mesh: Mesh):
+    """A callable t -> (positions, normals) of the bake's NAME.obj vertices at the pose of time t,
+    from the animation the keyframes manifest names, or None (logged) when that source is gone or
+    is not the mesh the OBJ holds.
+
+    NAME.obj is the rest layout's faces in order, its vertices split by the atlas; corner k of face
+    i is rest-layout corner k of face i, which maps every OBJ vertex to the vertex it was cut from.
+    """
+    try:
+        manifest = read_manifest(manifest_path)
+        inputs = [i["path"] for i in manifest["inputs"]]
+        kind = manifest["source"]["kind"]
+        source = open_source(inputs, manifest["source"].get("animation") if kind == "gltf" else None,
+                             None if kind == "gltf" else manifest["times"])
+        layout = rest_layout(source.rest())
+    except (AobakeError, OSError, ValueError, KeyError, TypeError) as exc:
+        log.warning("preview: keyframes shown on the rest pose: cannot reopen the animation (%s)", exc)
+        return None
+    if layout.mesh.faces.shape != obj_mesh.faces.shape:
+        log.warning("preview: keyframes shown on the rest pose: %s no longer matches the bake", inputs[0])
+        return None
+    index = np.zeros(len(obj_mesh.vertices), dtype=np.int64)
+    index[obj_mesh.faces.ravel()] = layout.mesh.faces.ravel()
+    gap = np.linalg.norm(layout.mesh.vertices[index] - obj_mesh.vertices, axis=1).max()
+    if not gap <= 1e-6 * max(layout.mesh.radius, 1e-300):
+        log.warning("preview: keyframes shown on the rest pose: %s no longer matches the bake", inputs[0])
+        return None
+
+    def pose(t: float):
+        mesh = posed_mesh(layout, source.pose(t))
+        return mesh.vertices[index], mesh.normals[index]
+
+    return pose

@@ -28,6 +28,9 @@ from .glb import write_glb
 from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import manifest_header, read_manifest, write_manifest
 from .obj import write_obj
+from .ply import COMMENT as PLY_COMMENT
+from .ply import FACE_DTYPE as PLY_FACE
+from .ply import VERTEX_DTYPE as PLY_VERTEX
 from .ply import write_ply
 
 AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
@@ -281,3 +284,24 @@ def read_ao_exr(path) -> Maps:
     if bad.any():
         raise InputError(f"{path}: {int(bad.sum())} covered texels hold NaN or infinite values")
     return Maps(F, B, np.zeros_like(F), coverage)
+
+
+def read_vertex_bake(path: str) -> tuple[Mesh, np.ndarray, np.ndarray]:
+    """(mesh, F (V,), B (V, 3)) of a per-vertex bake's NAME.ply (exchange.ply.write_ply's layout)."""
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file (a per-vertex bake writes NAME.ply)")
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.find(b"end_header\n")
+    header = data[:end].decode("ascii", "replace").splitlines() if end > 0 else []
+    counts = {line.split()[1]: int(line.split()[2]) for line in header if line.startswith("element ")}
+    if PLY_COMMENT not in header or set(counts) != {"vertex", "face"}:
+        raise InputError(f"{path}: not a per-vertex bake written by aobake (PLY with ao and bent_* properties)")
+    body = end + len(b"end_header\n")
+    nv, nf = counts["vertex"], counts["face"]
+    if len(data) != body + nv * PLY_VERTEX.itemsize + nf * PLY_FACE.itemsize:
+        raise InputError(f"{path}: truncated or not aobake's binary layout")
+    v = np.frombuffer(data, PLY_VERTEX, nv, body)
+    faces = np.frombuffer(data, PLY_FACE, nf, body + nv * PLY_VERTEX.itemsize)["i"].astype(np.int64)
+    mesh = Mesh(v["p"].astype(np.float64), faces, v["n"].astype(np.float64), None, (path,))
+    return mesh, v["ao"].astype(np.float64), v["b"].astype(np.float64)

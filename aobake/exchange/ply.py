@@ -6,23 +6,25 @@ import numpy as np
 
 from .atomic import write_bytes
 
+VERTEX_DTYPE = np.dtype([("p", "<f4", 3), ("n", "<f4", 3), ("c", "u1", 3), ("ao", "<f4"), ("b", "<f4", 3)])
+FACE_DTYPE = np.dtype([("k", "u1"), ("i", "<i4", 3)])
+COMMENT = "comment written by aobake: ao = F, bent_* = B"
+
 
 def write_ply(path: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray,
               F: np.ndarray, B: np.ndarray) -> None:
     """Binary PLY: position, normal, gray vertex colour = F (uchar), and float properties
     `ao` (F) and `bent_x`, `bent_y`, `bent_z` (B, object space)."""
     n = len(vertices)
-    header = ("ply\nformat binary_little_endian 1.0\ncomment written by aobake: ao = F, bent_* = B\n"
+    header = (f"ply\nformat binary_little_endian 1.0\n{COMMENT}\n"
               f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
               "property float nx\nproperty float ny\nproperty float nz\n"
               "property uchar red\nproperty uchar green\nproperty uchar blue\n"
               "property float ao\nproperty float bent_x\nproperty float bent_y\nproperty float bent_z\n"
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
     gray = np.round(np.clip(F, 0, 1) * 255).astype(np.uint8)
-    vdtype = np.dtype([("p", "<f4", 3), ("n", "<f4", 3), ("c", "u1", 3), ("ao", "<f4"), ("b", "<f4", 3)])
-    v = np.empty(n, dtype=vdtype)
+    v = np.empty(n, dtype=VERTEX_DTYPE)
     v["p"], v["n"], v["c"], v["ao"], v["b"] = vertices, normals, np.repeat(gray[:, None], 3, 1), F, B
-    fdtype = np.dtype([("k", "u1"), ("i", "<i4", 3)])
-    f = np.empty(len(faces), dtype=fdtype)
+    f = np.empty(len(faces), dtype=FACE_DTYPE)
     f["k"], f["i"] = 3, faces
     write_bytes(path, header.encode("ascii") + v.tobytes() + f.tobytes())

@@ -13,7 +13,6 @@ import numpy as np
 from ..atlas import Atlas
 from ..env.chain import EnvChain, lookup
 from ..errors import BackendUnavailable
-from ..exchange.images import write_png8
 from ..gl.context import check, get_context, renderer, rest
 from ..maps import Maps
 from ..mesh import Mesh
@@ -32,54 +31,6 @@ PANEL = 320
 
 
 SUPERSAMPLE = 2  # render 2 x 2 pixels per sheet pixel: silhouettes are antialiased by averaging
-
-
-VERTEX_SHADER = """
-#version 330
-uniform mat4 mvp;
-in vec3 in_position;
-in vec2 in_uv;
-out vec2 uv;
-void main() {
-    gl_Position = mvp * vec4(in_position, 1.0);
-    uv = in_uv;
-}
-"""
-
-
-# The README's lookup: NAME_latlong.exr (nearest: u wraps at the -z meridian) gives the lat-long
-# coordinates of B and the cone's level relative to the hemisphere; one textureLod does the rest.
-FRAGMENT_SHADER = """
-#version 330
-uniform sampler2D ao_map;       // NAME_ao.exr: rgb = B, a = F (rows uploaded top row first)
-uniform sampler2D latlong_map;  // NAME_latlong.exr: r, g = lat-long (u, v) of B, b = relative level
-uniform sampler2D env;          // prefiltered lat-long chain (env.chain.prefilter), repeat in s, clamp in t
-uniform float hemisphere_level; // log2(env width / 64)
-uniform int lit;
-in vec2 uv;
-out vec4 color;
-void main() {
-    vec2 st = vec2(uv.x, 1.0 - uv.y);  // OBJ v = 0 is the image's bottom row
-    float F = texture(ao_map, st).a;
-    if (lit == 0) {
-        color = vec4(vec3(F), 1.0);
-        return;
-    }
-    vec3 ll = texture(latlong_map, st).rgb;
-    color = vec4(F * textureLod(env, ll.xy, max(hemisphere_level + ll.z, 0.0)).rgb, 1.0);
-}
-"""
-
-
-@dataclass(frozen=True)
-class PreviewInputs:
-    """What a sheet shows: the mesh with its atlas, the maps, NAME_latlong.exr's pixels."""
-
-    name: str
-    mesh: Mesh
-    atlas: Atlas
-    maps: Maps
-    latlong: np.ndarray  # (R, R, >= 3) float32: u, v, relative level
 
 
 @dataclass(frozen=True)
@@ -125,11 +76,95 @@ def pixel_directions(cam: Camera, size: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
+KEY_AMBIENT = 0.3  # F x (KEY_AMBIENT + (1 - KEY_AMBIENT) max(0, n . l)): shape from a key light, dimmed by F
+
+
+def key_light(cam: Camera) -> np.ndarray:
+    """(3,) unit direction towards the key light: over the camera's left shoulder."""
+    d = -0.7 * cam.forward + 0.55 * cam.up - 0.45 * cam.right
+    return d / np.linalg.norm(d)
+
+
+VERTEX_SHADER = """
+#version 330
+uniform mat4 mvp;
+in vec3 in_position;
+in vec2 in_uv;
+in vec3 in_normal;
+in float in_f;
+out vec2 uv;
+out vec3 normal;
+out vec3 position;
+out float vertex_F;
+void main() {
+    gl_Position = mvp * vec4(in_position, 1.0);
+    uv = in_uv;
+    normal = in_normal;
+    position = in_position;
+    vertex_F = in_f;
+}
+"""
+
+
+# The README's lookup: NAME_latlong.exr (nearest: u wraps at the -z meridian) gives the lat-long
+# coordinates of B and the cone's level relative to the hemisphere; one textureLod does the rest.
+# Unlit views: r = F x key light (KEY_AMBIENT + (1 - KEY_AMBIENT) max(0, n.l), n turned to the
+# eye), g = F itself.
+FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D ao_map;       // NAME_ao.exr: rgb = B, a = F (rows uploaded top row first)
+uniform sampler2D latlong_map;  // NAME_latlong.exr: r, g = lat-long (u, v) of B, b = relative level
+uniform sampler2D env;          // prefiltered lat-long chain (env.chain.prefilter), repeat in s, clamp in t
+uniform float hemisphere_level; // log2(env width / 64)
+uniform int lit;
+uniform int per_vertex;         // F from the vertices (per-vertex bakes), not from ao_map
+uniform vec3 eye;
+uniform vec3 key;
+uniform float ambient;
+in vec2 uv;
+in vec3 normal;
+in vec3 position;
+in float vertex_F;
+out vec4 color;
+void main() {
+    vec2 st = vec2(uv.x, 1.0 - uv.y);  // OBJ v = 0 is the image's bottom row
+    float F = per_vertex == 1 ? vertex_F : texture(ao_map, st).a;
+    if (lit == 0) {
+        vec3 n = normalize(normal);
+        if (dot(n, eye - position) < 0.0) n = -n;
+        color = vec4(F * (ambient + (1.0 - ambient) * max(dot(n, key), 0.0)), F, 0.0, 1.0);
+        return;
+    }
+    vec3 ll = texture(latlong_map, st).rgb;
+    color = vec4(F * textureLod(env, ll.xy, max(hemisphere_level + ll.z, 0.0)).rgb, 1.0);
+}
+"""
+
+
+@dataclass(frozen=True)
+class PreviewInputs:
+    """What a row of a sheet shows: the mesh with its atlas and maps, or per-vertex F.
+
+    maps : Maps or None             None for per-vertex bakes (vertex_F instead)
+    latlong : (R, R, >= 3) or None  NAME_latlong.exr's u, v, relative level (lit views only)
+    vertex_F : (V,) or None         per-vertex bakes: F at each atlas vertex
+    """
+
+    name: str
+    mesh: Mesh
+    atlas: Atlas
+    maps: Maps | None
+    latlong: np.ndarray | None = None
+    vertex_F: np.ndarray | None = None
+
+
 @dataclass(frozen=True)
 class Render:
-    """One view: F (size, size), lit radiance (size, size, 3) or None, coverage (size, size) float."""
+    """One view: F (size, size) as it is, shaded = F x key light (size, size), lit radiance
+    (size, size, 3) or None, coverage (size, size) float."""
 
     F: np.ndarray
+    shaded: np.ndarray
     lit: np.ndarray | None
     coverage: np.ndarray
 
@@ -140,11 +175,13 @@ def render_views(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANE
     ctx = ctx or get_context()
     full = size * supersample
     prog = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
-    positions = inputs.mesh.vertices[inputs.atlas.vmapping]
-    vertices = np.concatenate([positions, inputs.atlas.uv], axis=1).astype("f4")
+    positions, normals = vertex_attributes(inputs)
+    vf = inputs.vertex_F if inputs.vertex_F is not None else np.zeros(len(positions))
+    vertices = np.concatenate([positions, inputs.atlas.uv, normals, vf[:, None]], axis=1).astype("f4")
     vbo = ctx.buffer(vertices.tobytes())
     ibo = ctx.buffer(inputs.atlas.faces.astype("i4").tobytes())
-    vao = ctx.vertex_array(prog, [(vbo, "3f 2f", "in_position", "in_uv")], index_buffer=ibo)
+    layout = [(vbo, "3f 2f 3f 1f", "in_position", "in_uv", "in_normal", "in_f")]
+    vao = ctx.vertex_array(prog, layout, index_buffer=ibo)
     textures = _upload_textures(ctx, inputs, chain)
     color = ctx.texture((full, full), 4, dtype="f4")
     depth = ctx.depth_texture((full, full))
@@ -153,13 +190,19 @@ def render_views(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANE
         if name in prog and name in textures:
             prog[name].value = unit
             textures[name].use(unit)
-    if "hemisphere_level" in prog and chain is not None:
-        prog["hemisphere_level"].value = float(len(chain.levels) - 1)
+    uniforms = {"hemisphere_level": float(len(chain.levels) - 1) if chain is not None else 0.0,
+                "per_vertex": int(inputs.maps is None), "ambient": KEY_AMBIENT}
+    for name, value in uniforms.items():
+        if name in prog:
+            prog[name].value = value
     out = []
     try:
         for az, el in views:
             cam = camera(inputs.mesh.center, inputs.mesh.radius, az, el)
             prog["mvp"].write(view_projection(cam).T.astype("f4").tobytes())  # GL reads column-major
+            for name, vec in (("eye", cam.eye), ("key", key_light(cam))):
+                if name in prog:
+                    prog[name].value = tuple(float(x) for x in vec)
             shots = []
             for lit in ((0, 1) if chain is not None else (0,)):
                 prog["lit"].value = lit
@@ -171,10 +214,11 @@ def render_views(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANE
                 check(ctx, "rendering a preview view")
                 pixels = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(full, full, 4)
                 shots.append(pixels[::-1])  # GL's first row is the bottom
-            F = _downsample(shots[0][..., 0], supersample)
+            shaded = _downsample(shots[0][..., 0], supersample)
+            F = _downsample(shots[0][..., 1], supersample)
             coverage = _downsample(shots[0][..., 3], supersample)
             lit_img = _downsample(shots[1][..., :3], supersample) if chain is not None else None
-            out.append(Render(F, lit_img, coverage))
+            out.append(Render(F, shaded, lit_img, coverage))
     finally:
         rest(ctx)
         for obj in (fbo, color, depth, vao, vbo, ibo, prog, *textures.values()):
@@ -182,14 +226,23 @@ def render_views(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANE
     return out
 
 
+def vertex_attributes(inputs: PreviewInputs) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) positions and unit normals of the atlas vertices."""
+    return inputs.mesh.vertices[inputs.atlas.vmapping], inputs.mesh.normals[inputs.atlas.vmapping]
+
+
 def _upload_textures(ctx, inputs: PreviewInputs, chain: EnvChain | None) -> dict:
     """ao_map (linear), latlong_map (nearest) and the env chain with its own mip levels."""
-    res = inputs.maps.resolution
-    ao = np.concatenate([inputs.maps.B, inputs.maps.F[..., None]], axis=-1).astype("f4")
-    textures = {"ao_map": ctx.texture((res, res), 4, ao.tobytes(), dtype="f4")}
-    ll = np.ascontiguousarray(inputs.latlong[..., :3], dtype="f4")
-    textures["latlong_map"] = ctx.texture((res, res), 3, ll.tobytes(), dtype="f4")
-    textures["latlong_map"].filter = (ctx.NEAREST, ctx.NEAREST)
+    textures = {}
+    if inputs.maps is not None:
+        res = inputs.maps.resolution
+        ao = np.concatenate([inputs.maps.B, inputs.maps.F[..., None]], axis=-1).astype("f4")
+        textures["ao_map"] = ctx.texture((res, res), 4, ao.tobytes(), dtype="f4")
+    if inputs.latlong is not None and chain is not None:
+        res = inputs.latlong.shape[0]
+        ll = np.ascontiguousarray(inputs.latlong[..., :3], dtype="f4")
+        textures["latlong_map"] = ctx.texture((res, res), 3, ll.tobytes(), dtype="f4")
+        textures["latlong_map"].filter = (ctx.NEAREST, ctx.NEAREST)
     for t in textures.values():
         t.repeat_x = t.repeat_y = False
     if chain is not None:
@@ -216,7 +269,7 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
     """The same views ray cast with Embree: the fragment shader's arithmetic in numpy."""
     scene = OcclusionScene(inputs.mesh)
     full = size * supersample
-    res = inputs.maps.resolution
+    positions, normals = vertex_attributes(inputs)
     out = []
     for az, el in views:
         cam = camera(inputs.mesh.center, inputs.mesh.radius, az, el)
@@ -224,11 +277,22 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
         o = np.broadcast_to(cam.eye - scene.center, d.shape)
         hits = scene.first_hits(o, d)
         ok = hits.face >= 0
-        uv = np.einsum("nk,nkd->nd", hits.bary[ok], inputs.atlas.uv[inputs.atlas.faces[hits.face[ok]]])
+        corners = inputs.atlas.faces[hits.face[ok]]
+        uv = np.einsum("nk,nkd->nd", hits.bary[ok], inputs.atlas.uv[corners])
         F = np.zeros(len(d))
-        F[ok] = sample_map(inputs.maps.F, uv)
+        if inputs.maps is None:
+            F[ok] = np.einsum("nk,nk->n", hits.bary[ok], inputs.vertex_F[corners])
+        else:
+            F[ok] = sample_map(inputs.maps.F, uv)
+        n = np.einsum("nk,nkd->nd", hits.bary[ok], normals[corners])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+        p = np.einsum("nk,nkd->nd", hits.bary[ok], positions[corners])
+        n[np.einsum("nd,nd->n", n, cam.eye - p) < 0] *= -1
+        shaded = np.zeros(len(d))
+        shaded[ok] = F[ok] * (KEY_AMBIENT + (1 - KEY_AMBIENT) * np.maximum(n @ key_light(cam), 0.0))
         lit = None
-        if chain is not None:
+        if chain is not None and inputs.latlong is not None:
+            res = inputs.latlong.shape[0]
             col = np.clip((uv[:, 0] * res).astype(np.int64), 0, res - 1)  # GL_NEAREST
             row = np.clip(((1 - uv[:, 1]) * res).astype(np.int64), 0, res - 1)
             ll = inputs.latlong[row, col, :3].astype(np.float64)
@@ -237,6 +301,7 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
             lit[ok] = F[ok, None] * lookup(chain, ll[:, :2], level)
             lit = _downsample(lit.reshape(full, full, 3), supersample)
         out.append(Render(_downsample(F.reshape(full, full), supersample),
+                          _downsample(shaded.reshape(full, full), supersample),
                           lit, _downsample(ok.reshape(full, full).astype(np.float64), supersample)))
     return out
 
@@ -249,9 +314,6 @@ def render(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANEL, vie
     except BackendUnavailable as exc:
         log.warning("preview: %s; ray casting with Embree instead", exc)
         return render_views_cpu(inputs, chain, size, views), "embree"
-
-
-DEMO_VIEWS = ((0.0, 20.0), (60.0, 25.0), (-120.0, 35.0))  # (azimuth, elevation) in degrees, +y up
 
 
 def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -267,43 +329,3 @@ def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
     bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
     return top * (1 - fy) + bottom * fy
-
-
-def camera_rays(center, radius, azimuth, elevation, size: int):
-    """Pinhole camera on a sphere around the scene, looking at its centre, +y up.
-
-    Returns origins (size*size, 3) and unit directions (size*size, 3), float64, row-major from the top.
-    """
-    az, el = np.radians(azimuth), np.radians(elevation)
-    forward = -np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
-    right = np.cross(forward, [0.0, 1.0, 0.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    fov = np.radians(35.0)
-    eye = center - forward * (radius * 1.1 / np.sin(fov / 2))
-    s = (np.arange(size) + 0.5) / size * 2 - 1
-    px, py = np.meshgrid(s, -s)
-    t = np.tan(fov / 2)
-    d = forward + (px.ravel()[:, None] * t) * right + (py.ravel()[:, None] * t) * up
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return np.broadcast_to(eye, d.shape).copy(), d
-
-
-def render_F(mesh: Mesh, atlas: Atlas, maps: Maps, size: int = 384, views=DEMO_VIEWS) -> np.ndarray:
-    """(size, size * len(views), 3) float image: the model shaded by F alone, gray background."""
-    scene = OcclusionScene(mesh)
-    panels = []
-    for az, el in views:
-        o, d = camera_rays(scene.center, scene.radius, az, el, size)
-        hits = scene.first_hits(o - scene.center, d)
-        img = np.full((size * size, 3), 0.18)
-        ok = hits.face >= 0
-        uv = np.einsum("nk,nkd->nd", hits.bary[ok], atlas.uv[atlas.faces[hits.face[ok]]])
-        img[ok] = sample_map(maps.F, uv)[:, None]
-        panels.append(img.reshape(size, size, 3))
-    return np.concatenate(panels, axis=1)
-
-
-def write_preview(path: str, mesh: Mesh, atlas: Atlas, maps: Maps, size: int = 384) -> str:
-    write_png8(path, render_F(mesh, atlas, maps, size) ** (1 / 2.2))
-    return path
