@@ -7,7 +7,7 @@ ASSETS  := ../shared/assets
 .PHONY: help install demo test test-all lint assets compare bench bench-quick clean
 
 help: ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv .venv
@@ -36,8 +36,8 @@ lint: $(STAMP) ## ruff, mypy (check_untyped_defs), import-linter (DESIGN.md's la
 	.venv/bin/lint-imports
 	$(PY) scripts/readme_options.py --check
 
-assets: $(STAMP) ## bake configs/*.toml into build/ (only what changed; see configs/examples.toml)
-	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build
+assets: $(STAMP) ## bake configs/*.toml into build/assets/NAME (only what changed; see configs/examples.toml)
+	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build/assets
 
 compare: $(STAMP) ## RT vs GL agreement on the demo scene, spot and fandisk (thresholds derived in README)
 	$(PY) scripts/ci_compare.py --out build/compare
