@@ -598,7 +598,8 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     found, kind = find_bake(outdir, name)
     poser = None
     if kind in ("keyframes", "keyframe"):
-        base = found if kind == "keyframes" else KEYFRAME_MAP.match(found)["name"]
+        key = KEYFRAME_MAP.match(found)
+        base = key["name"] if kind == "keyframe" and key is not None else found
         mesh, _ = read_obj_atlas(os.path.join(outdir, f"{base}.obj"))
         poser = keyframe_poser(os.path.join(outdir, f"{base}_keyframes.json"), mesh)
     result = write_sheet(outdir, output, env_path, found, size, exposure, poser,

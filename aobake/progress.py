@@ -21,6 +21,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 LOG_INTERVAL = 5.0  # seconds between the plain lines of a forced progress log
 
@@ -53,12 +54,13 @@ class Progress:
         self.enabled = is_tty if enabled is None else enabled
         self.mode = "off" if not self.enabled else ("rich" if is_tty else "plain")
         self._lock = threading.Lock()
-        self.label, self.unit, self.done, self._total = "", "", 0, 1
+        self.label, self.unit, self.done = "", "", 0
+        self._total: int | None = 1
         self.t0 = self._logged = time.perf_counter()
-        self._bar = None  # rich.progress.Progress while anything is shown
-        self._task = None
-        self._outer = None  # (label, total, unit, done, t0) of the overall line
-        self._outer_task = None
+        self._bar: Any = None  # rich.progress.Progress while anything is shown
+        self._task: Any = None
+        self._outer: list | None = None  # [label, total, unit, done, t0] of the overall line
+        self._outer_task: Any = None
 
     # --- stages -------------------------------------------------------------------------------
 

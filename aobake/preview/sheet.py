@@ -115,7 +115,7 @@ def read_rows(outdir: str, name: str | None = None, poser=None) -> tuple[str, li
         return keyframe_rows(outdir, name, kind, poser)
     view = read_bake(os.path.join(outdir, f"{name}_ao.exr"))
     mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{view.name}.obj"))
-    rows = []
+    rows: list[Row] = []
     for prefix in ("", "gl_"):
         ao = os.path.join(outdir, f"{name}_{prefix}ao.exr")
         if prefix and not os.path.isfile(ao):
@@ -132,8 +132,10 @@ def _has_gl(outdir: str, name: str) -> bool:
 
 def keyframe_rows(outdir: str, name: str, kind: str, poser) -> tuple[str, list[Row], str]:
     """A row per keyframe of NAME_keyframes.json (or the one keyframe NAME_kNNN), posed by `poser`."""
-    base, only = (name, None) if kind == "keyframes" else (KEYFRAME_MAP.match(name)["name"],
-                                                          int(KEYFRAME_MAP.match(name)["index"]))
+    base, only = name, None
+    key = KEYFRAME_MAP.match(name)
+    if kind == "keyframe" and key is not None:
+        base, only = key["name"], int(key["index"])
     manifest_path = os.path.join(outdir, f"{base}_keyframes.json")
     try:
         manifest = read_manifest(manifest_path)

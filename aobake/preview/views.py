@@ -281,6 +281,7 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
         uv = np.einsum("nk,nkd->nd", hits.bary[ok], inputs.atlas.uv[corners])
         F = np.zeros(len(d))
         if inputs.maps is None:
+            assert inputs.vertex_F is not None  # per-vertex inputs carry F at the vertices
             F[ok] = np.einsum("nk,nk->n", hits.bary[ok], inputs.vertex_F[corners])
         else:
             F[ok] = sample_map(inputs.maps.F, uv)
