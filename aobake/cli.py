@@ -26,6 +26,7 @@ from .distributed import run_batch as run_dask_batch
 from .env.shade import shade_files
 from .errors import AobakeError, ConfigError
 from .exchange.bakedir import prepare_outdir, read_ao_exr, read_obj_atlas, write_ao_exr, write_bake
+from .exchange.engines import read_pack_texture
 from .preview.sheet import KEYFRAME_MAP, Row, find_bake, write_image, write_sheet
 from .preview.views import PreviewInputs
 from .progress import Progress
@@ -300,6 +301,8 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
     _setup_logging(opts["quiet"])
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
+    if settings.pack_into is not None:
+        read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
     progress = Progress(enabled=None if not settings.quiet else False)
     if distributed:
         with connect(scheduler, cluster) as client:
@@ -429,9 +432,10 @@ def demo(outdir, **opts):
     assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
     shot = os.path.join(outdir, f"{result.name}_preview.png")
     write_image(shot, [Row("", PreviewInputs(result.name, result.mesh, result.atlas, result.maps))])
+    b_png = result.files.get("B_png") or result.files["Bt_png"]
     click.echo(f"pictures: {shown(shot)} (the scene shaded by F x a key light), "
                f"{shown(result.files['F_png'])} (F), "
-               f"{shown(result.files['B_png'])} (B); open {shown(result.files['glb'])} "
+               f"{shown(b_png)} (B); open {shown(result.files['glb'])} "
                "in a glTF viewer that renders occlusion (README: your first bake)")
 
 

@@ -17,12 +17,15 @@ SAMPLERS = ("sobol", "stratified", "random")
 UV_MODES = ("auto", "keep", "xatlas")
 METHODS = ("rt", "gl", "both")
 ACCUMS = ("float32", "float16")
+BENT_SPACES = ("object", "tangent", "both")
+NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangents.CONVENTIONS
+PRESETS = ("none", "gltf", "unreal", "godot", "unity-hdrp")  # aobake.exchange.engines.PRESETS
 
 MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
 # Option groups, in the order `--help` lists them: what a user needs first comes first.
-GROUPS = ("essentials", "sampling", "atlas", "gl", "output", "speed")
+GROUPS = ("essentials", "sampling", "atlas", "gl", "output", "engine", "speed")
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,18 @@ class BakeSettings:
     per_vertex: bool = setting(False, "Store F and B per vertex (NAME.glb COLOR_0 and _BENT_NORMAL, NAME.ply) "
                                "instead of maps: enough for well-tessellated meshes, no atlas.", "output",
                                commands=("bake",))
+    bent_space: str = setting("object", "object: B in object space (NAME_B.png); tangent: B in the MikkTSpace "
+                              "frame of NAME.glb's TANGENT (NAME_Bt.exr, NAME_Bt.png) instead; both: all three. "
+                              "NAME_ao.exr always holds the object-space B.", "engine", choices=BENT_SPACES)
+    normal_convention: str = setting("opengl", "Tangent-space maps: opengl (Y+, glTF, Blender, Godot, Unity) or "
+                                     "directx (green flipped, Unreal).", "engine", choices=NORMAL_CONVENTIONS)
+    preset: str = setting("none", "Also write the files an engine's material slots take, named for their slots, in "
+                          "its conventions (README, engines).", "engine", choices=PRESETS,
+                          commands=("bake", "demo"))
+    pack_into: str | None = setting(None, "Write F into the AO channel of a copy of this existing ORM / "
+                                    "metal-rough texture (R; G of a Unity HDRP mask map), keeping the other "
+                                    "channels: NAME_ORM.png (or the preset's name). Needs the mesh's own UVs.",
+                                    "engine", commands=("bake",), in_config=False, shown_default="none")
     target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
                                          "F is below this; --samples is then the maximum.", "sampling",
                                          shown_default="off, fixed --samples")
@@ -137,6 +152,15 @@ class BakeSettings:
         if self.method in ("gl", "both") and not math.isinf(md):
             raise ConfigError("max_distance is not supported by --method gl/both: a shadow map stores only the "
                               "first surface towards each light, so occluders beyond a distance cannot be dropped")
+        engine = self.bent_space != "object" or self.preset != "none" or self.pack_into is not None
+        if engine and self.per_vertex:
+            raise ConfigError("--bent-space tangent/both, --preset and --pack-into need a texture atlas, "
+                              "not --per-vertex")
+        if (self.bent_space != "object" or self.preset != "none") and not self.bent_normal:
+            raise ConfigError("--bent-space tangent/both and --preset write the bent normal: drop --no-bent-normal")
+        if self.preset != "none" and self.weighting != "cosine":
+            raise ConfigError(f"--preset {self.preset} needs --weighting cosine: engines take F and B as the "
+                              "cosine-weighted estimate (their occlusion cone comes from F about B)")
         if self.resolution * self.supersample > MAX_RESOLUTION:
             raise ConfigError(
                 f"resolution x supersample = {self.resolution * self.supersample} exceeds "

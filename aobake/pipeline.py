@@ -23,6 +23,7 @@ from .mesh import Mesh, load_meshes
 from .progress import NULL_PROGRESS, Stopwatch
 from .raster import rasterize
 from .surface import Texels
+from .tangentmaps import atlas_tangents, bent_tangent
 from .trace import trace as trace_texels
 from .unoccludable import unoccludable_faces
 from .unwrap import UnwrapOptions, make_atlas
@@ -45,6 +46,9 @@ class BakeResult:
     info : dict                     trace (or GL) figures for the manifest
     seconds : dict                  stage timings
     gl_maps : Maps or None          with method 'both': the GL bake beside the ray-traced one
+    tangents : (F, 3, 4) float32 or None  MikkTSpace per atlas face corner (NAME.glb's TANGENT)
+    Bt, gl_Bt : (R, R, 3) float32 or None  tangent-space B of maps / gl_maps (OpenGL convention),
+                                    when settings.bent_space or a preset asks for it
     vertex_F, vertex_B, vertex_stderr : per-vertex bakes: (V,), (V, 3), (V,)
     points_skipped : int          per-vertex bakes: points skipped as unoccludable
     files, manifest : filled in by write_bake
@@ -60,6 +64,9 @@ class BakeResult:
     info: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     gl_maps: Maps | None = None
+    tangents: np.ndarray | None = None
+    Bt: np.ndarray | None = None
+    gl_Bt: np.ndarray | None = None
     vertex_F: np.ndarray | None = None
     vertex_B: np.ndarray | None = None
     vertex_stderr: np.ndarray | None = None
@@ -107,6 +114,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     with watch("load"), progress.stage("load", None, ""):
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
+    check_pack_uvs(settings, atlas)
+    with watch("tangents"):
+        tangents = atlas_tangents(mesh, atlas)
     gl_maps = None
     if settings.method in ("gl", "both"):
         with watch("gl"):
@@ -122,8 +132,35 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             maps = dilate(maps, settings.padding)
     if settings.method == "both":
         info = dict(info, gl=gl_info)
+    Bt = gl_Bt = None
+    if wants_tangent_space(settings):
+        assert maps is not None
+        with watch("tangents"):
+            Bt = tangent_space_B(mesh, atlas, texels, maps, tangents, settings)
+            if gl_maps is not None and settings.method == "both":
+                gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     return BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
-                      watch.seconds, gl_maps if settings.method == "both" else None)
+                      watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+
+
+def wants_tangent_space(settings: BakeSettings) -> bool:
+    """Whether the bake writes tangent-space B (--bent-space tangent/both, or an engine preset)."""
+    return settings.bent_space != "object" or settings.preset != "none"
+
+
+def tangent_space_B(mesh: Mesh, atlas: Atlas, texels: Texels, maps: Maps, tangents: np.ndarray,
+                    settings: BakeSettings) -> np.ndarray:
+    """(R, R, 3) tangent-space B of `maps` in the MikkTSpace frames of `tangents` (OpenGL convention)."""
+    normals = mesh.normals[atlas.vmapping][atlas.faces]
+    return bent_tangent(maps, texels, tangents, normals, settings.padding)
+
+
+def check_pack_uvs(settings: BakeSettings, atlas: Atlas) -> None:
+    """--pack-into writes F into a texture laid out on the mesh's own UVs: refuse an unwrapped atlas."""
+    if settings.pack_into is not None and atlas.source != "mesh":
+        raise ConfigError(f"--pack-into {settings.pack_into}: the texture is laid out on the mesh's own UVs, but "
+                          f"this bake unwrapped the mesh ({atlas.source}); give a mesh with UVs in [0, 1] "
+                          "and --uv keep")
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,

@@ -11,15 +11,19 @@ import os
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
 from ..exchange.bakedir import prepare_outdir
 from ..exchange.manifest import write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
-from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare
+from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
+from ..tangentmaps import atlas_tangents
 from .keyfile import write_keyframes
 from .keyframes import (
     ERROR_METRICS,
@@ -46,6 +50,7 @@ class Keyframe:
     inserted: bool = False  # added by --max-error
     seconds: float = 0.0
     rays: int = 0
+    Bt: np.ndarray | None = None  # tangent-space B in the posed mesh's MikkTSpace frames (OpenGL convention)
 
 
 @dataclass
@@ -62,34 +67,46 @@ class AnimBake:
 class PoseBaker:
     """Bakes poses on one layout and texel set; a pose equal to one baked before reuses its maps."""
 
-    def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS):
-        self.source, self.layout, self.texels = source, layout, texels
+    def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS,
+                 atlas: Atlas | None = None):
+        """atlas : the layout's Atlas; needed for tangent-space maps (--bent-space tangent/both)."""
+        if atlas is None and wants_tangent_space(settings):
+            raise ValueError("PoseBaker: tangent-space maps need the atlas")
+        self.source, self.layout, self.texels, self.atlas = source, layout, texels, atlas
         self.settings, self.progress = settings, progress
         self.tolerance = POSE_TOLERANCE_REL * max(layout.mesh.radius, 1e-300)
-        self.baked: list[tuple[float, Mesh, Maps]] = []
+        self.baked: list[tuple[float, Mesh, Maps, np.ndarray | None]] = []
         self.rays = 0
 
     def bake(self, t: float) -> Keyframe:
         try:
             mesh = posed_mesh(self.layout, self.source.pose(t))
-            for t0, other, maps in self.baked:
+            for t0, other, maps, Bt in self.baked:
                 if same_pose(mesh, other, self.tolerance):
-                    return Keyframe(t, maps, reused_from=t0)
+                    return Keyframe(t, maps, reused_from=t0, Bt=Bt)
             start = time.perf_counter()
-            maps, rays = self._trace(mesh)
-            self.baked.append((t, mesh, maps))
+            maps, rays, Bt = self._trace(mesh)
+            self.baked.append((t, mesh, maps, Bt))
             self.rays += rays
-            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays)
+            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays, Bt=Bt)
         finally:
             self.progress.overall_advance(1)
 
-    def _trace(self, mesh: Mesh) -> tuple[Maps, int]:
+    def _trace(self, mesh: Mesh) -> tuple[Maps, int, np.ndarray | None]:
+        """The pose's maps, rays traced, and its tangent-space B when the settings ask for it: in
+        the MikkTSpace frames of the posed mesh (its positions and normals, the atlas's UVs), the
+        frames a skinned or morphed mesh carries in an engine (up to how it deforms tangents)."""
         texels = texels_at_pose(self.texels, mesh)
         if self.settings.method == "gl":
             maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress)
         else:
             maps, info = compute_maps(mesh, texels, self.settings, self.progress)
-        return dilate(maps, self.settings.padding), int(info.get("rays", 0))
+        maps = dilate(maps, self.settings.padding)
+        Bt = None
+        if wants_tangent_space(self.settings):
+            assert self.atlas is not None
+            Bt = tangent_space_B(mesh, self.atlas, texels, maps, atlas_tangents(mesh, self.atlas), self.settings)
+        return maps, int(info.get("rays", 0)), Bt
 
 
 def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8, check_error: bool = False,
@@ -123,7 +140,7 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
         times = source.times if not source.continuous else keyframe_times(source.start, source.end, keyframes, loop)
     times = sorted({float(t) for t in times})
     period = (source.start, source.end)
-    baker = PoseBaker(source, layout, texels, settings, progress)
+    baker = PoseBaker(source, layout, texels, settings, progress, atlas=atlas)
     # the overall line counts poses: keyframes, then (checking the error) one mid-point per segment
     progress.overall("keyframes", len(times) * (2 if check_error else 1), "poses")
     try:
@@ -141,7 +158,8 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     with watch("write"):
         files, manifest = write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments,
                                           loop, period, baker, dict(check_error=check_error, max_error=max_error,
-                                                                    error_metric=error_metric))
+                                                                    error_metric=error_metric),
+                                          tangents=atlas_tangents(layout.mesh, atlas))
     manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
     write_manifest(files["manifest"], manifest)
     return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
@@ -187,5 +205,5 @@ def refine(keys: list, baker: PoseBaker, loop: bool, period: tuple, max_error, m
         for r in over[:room]:
             ref, _ = measured[(r["from"], r["to"])]
             keys.append(Keyframe(r["mid"], ref.maps, ref.reused_from, inserted=True, seconds=ref.seconds,
-                                 rays=ref.rays))
+                                 rays=ref.rays, Bt=ref.Bt))
         keys.sort(key=lambda k: k.time)

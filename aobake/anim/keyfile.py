@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AobakeError, InputError
-from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshes
+from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshes, write_tangent_maps
 from ..exchange.manifest import manifest_header, read_manifest
 from ..maps import Maps
 from ..mesh import Mesh
@@ -20,19 +20,22 @@ log = logging.getLogger("aobake")
 
 
 def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments, loop, period, baker,
-                    options):
-    """Write every keyframe's maps, the shared meshes; return (files, manifest dict)."""
+                    options, tangents=None):
+    """Write every keyframe's maps (and tangent-space B with --bent-space tangent/both), the
+    shared meshes (NAME.glb with the rest pose's TANGENT, `tangents`); return (files, manifest dict)."""
     files = {}
     entries = []
     index_of = {k.time: i for i, k in enumerate(keys)}
     for i, key in enumerate(keys):
-        kf = write_maps(outdir, name, key.maps, prefix=f"k{i:03d}_")
+        kf = write_maps(outdir, name, key.maps, prefix=f"k{i:03d}_", b_png=settings.bent_space != "tangent")
+        if settings.bent_space != "object":
+            kf.update(write_tangent_maps(outdir, name, key.Bt, settings.normal_convention, prefix=f"k{i:03d}_"))
         files.update({f"k{i:03d}_{k}": v for k, v in kf.items()})
         entries.append({"index": i, "time": key.time, "files": {k: os.path.basename(v) for k, v in kf.items()},
                         "reused_from": index_of.get(key.reused_from) if key.reused_from is not None else None,
                         "reused_from_time": key.reused_from, "inserted": key.inserted,
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
-    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F))
+    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, tangents))
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
     reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],

@@ -24,9 +24,12 @@ from ..mesh import Mesh, load_meshes
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
+from ..tangentmaps import to_convention
+from ..tangents import vertex_tangents
+from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .images import read_image, write_exr, write_png8, write_png16
-from .manifest import manifest_header, read_manifest, write_manifest
+from .manifest import manifest_header, read_manifest, sha256_file, write_manifest
 from .obj import write_obj
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
@@ -138,19 +141,56 @@ def prepare_outdir(outdir: str) -> None:
         raise OutputError(f"{outdir}: output folder is not writable")
 
 
-def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine") -> dict:
-    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png, NAME_stderr.exr and
-    NAME_latlong.exr (env.latlong.LATLONG_DOC: lat-long u, v of B, mip level, cone of F by `weighting`)."""
+def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine",
+               b_png: bool = True) -> dict:
+    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png (unless not `b_png`),
+    NAME_stderr.exr and NAME_latlong.exr (env.latlong.LATLONG_DOC: lat-long u, v of B, mip level,
+    cone of F by `weighting`)."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
+    if not b_png:
+        del files["B_png"]
     in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
         lambda: write_ao_exr(files["ao_exr"], maps),
         lambda: write_png16(files["F_png"], maps.F),
-        lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B),
+        *([lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B)] if b_png else []),
         lambda: write_exr(files["stderr_exr"], maps.stderr, ("Y",)),
         lambda: write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS),
     ])
+    return files
+
+
+BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B
+
+
+def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "") -> dict:
+    """NAME_Bt.exr (float32 RGB = unit tangent-space B) and NAME_Bt.png (16-bit, 0.5 + 0.5 B).
+
+    Bt : (R, R, 3) in the OpenGL convention (aobake.tangentmaps); 'directx' flips green in both."""
+    stem = os.path.join(outdir, f"{name}_{prefix}")
+    files = {"Bt_exr": f"{stem}Bt.exr", "Bt_png": f"{stem}Bt.png"}
+    bt = to_convention(Bt, convention)
+    in_parallel([lambda: write_exr(files["Bt_exr"], bt, BT_CHANNELS),
+                 lambda: write_png16(files["Bt_png"], 0.5 + 0.5 * bt)])
+    return files
+
+
+def write_engine_files(outdir: str, name: str, result, texture: np.ndarray | None) -> dict:
+    """The --preset's images and --pack-into's packed texture (`texture`: read_pack_texture's)."""
+    settings = result.settings
+    packed = None if texture is None else pack(result.maps.F, texture, ao_channel(settings.preset))
+    files: dict = {}
+    jobs = []
+    if settings.preset != "none":
+        for key, (base, pixels) in preset_images(name, settings.preset, result.maps.F, result.maps.B, result.Bt,
+                                                 packed).items():
+            files[f"{settings.preset}_{key}"] = os.path.join(outdir, base)
+            jobs.append((files[f"{settings.preset}_{key}"], pixels))
+    if packed is not None:
+        files["packed_png"] = os.path.join(outdir, packed_name(name, settings.preset))
+        jobs.append((files["packed_png"], packed))
+    in_parallel([lambda path=path, pixels=pixels: write_png16(path, pixels) for path, pixels in jobs])
     return files
 
 
@@ -162,22 +202,31 @@ def in_parallel(jobs) -> None:
         future.result()
 
 
-def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray) -> dict:
+def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
+                 tangents: np.ndarray | None = None) -> dict:
     """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs: the GLB takes NAME_F.png (linear data)
     as its occlusionTexture; the OBJ's material takes NAME_F_preview.png, F sRGB-encoded, as its
     diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
-    linear NAME_F.png, F = 0.5 would show as albedo 0.21."""
+    linear NAME_F.png, F = 0.5 would show as albedo 0.21.
+
+    tangents : (F, 3, 4) MikkTSpace per atlas face corner (tangentmaps.atlas_tangents), written as
+        NAME.glb's TANGENT; the GLB's vertices split where a vertex's corners have different ones.
+    """
     positions = mesh.vertices[atlas.vmapping]
     normals = mesh.normals[atlas.vmapping]
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
              "glb": os.path.join(outdir, f"{name}.glb"), "F_preview_png": os.path.join(outdir, f"{name}_F_preview.png")}
     with open(f_png, "rb") as f:
         png = f.read()
+    glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
+    if tangents is not None:
+        glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
     in_parallel([
         lambda: write_png8(files["F_preview_png"], srgb(F)),
         lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces,
                           texture=os.path.basename(files["F_preview_png"])),
-        lambda: write_glb(files["glb"], positions, normals, atlas.faces, atlas.uv, occlusion_png=png),
+        lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
+                          occlusion_png=png, tangents=glb_tangents),
     ])
     return files
 
@@ -190,22 +239,35 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply. NAME_manifest.json last.
     `manifest_extra` is merged into the manifest (batch builds record their build key).
     """
+    settings = result.settings
+    texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
     prepare_outdir(outdir)
     watch = Stopwatch()
     with watch("write"):
         if result.maps is None:
             files = write_vertex_bake(outdir, result.name, result)
         else:
-            files = write_maps(outdir, result.name, result.maps, weighting=result.settings.weighting)
+            b_png = settings.bent_space != "tangent"
+            files = write_maps(outdir, result.name, result.maps, weighting=settings.weighting, b_png=b_png)
+            if settings.bent_space != "object":
+                files.update(write_tangent_maps(outdir, result.name, result.Bt, settings.normal_convention))
             if result.gl_maps is not None:
                 gl_files = write_maps(outdir, result.name, result.gl_maps, prefix="gl_",
-                                      weighting=result.settings.weighting)
+                                      weighting=settings.weighting, b_png=b_png)
+                if settings.bent_space != "object":
+                    gl_files.update(write_tangent_maps(outdir, result.name, result.gl_Bt, settings.normal_convention,
+                                                       prefix="gl_"))
                 files.update({f"gl_{k}": v for k, v in gl_files.items()})
+            files.update(write_engine_files(outdir, result.name, result, texture))
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
-                                      result.maps.F))
+                                      result.maps.F, result.tangents))
     seconds = {**result.seconds, **watch.seconds}
     manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
                 bake_manifest(result, seconds, files))
+    if texture is not None:
+        manifest["packed_from"] = {"path": os.path.abspath(settings.pack_into),
+                                   "sha256": sha256_file(settings.pack_into),
+                                   "channel": "RGBA"[ao_channel(settings.preset)]}
     manifest.update(result.extra)
     manifest.update(manifest_extra or {})
     files["manifest"] = os.path.join(outdir, f"{result.name}_manifest.json")

@@ -41,6 +41,19 @@ class _Buffer:
         return len(self.doc.accessors) - 1
 
 
+def to_gltf_uv(uv: np.ndarray) -> np.ndarray:
+    """(V, 2) float32 TEXCOORD_0 of OBJ-convention UVs: v flipped to glTF's top-left origin."""
+    uv = np.asarray(uv, dtype=np.float64)
+    return np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32)
+
+
+def from_gltf_uv(gl_uv: np.ndarray) -> np.ndarray:
+    """(V, 2) float32 OBJ-convention UVs of a TEXCOORD_0, flipped back in float32 as glTF readers
+    (Blender's importer) do: what MikkTSpace sees when a client computes tangents from the file."""
+    gl_uv = np.asarray(gl_uv, dtype=np.float32)
+    return np.column_stack([gl_uv[:, 0], np.float32(1.0) - gl_uv[:, 1]])
+
+
 def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.ndarray,
               uv: np.ndarray | None = None, occlusion_png: bytes | None = None,
               attributes: dict[str, np.ndarray] | None = None, tangents: np.ndarray | None = None) -> None:
@@ -62,8 +75,7 @@ def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.n
     if tangents is not None:
         attrs.TANGENT = buf.accessor(np.asarray(tangents, dtype=np.float32), FLOAT, ARRAY_BUFFER)
     if uv is not None:
-        gl_uv = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32)
-        attrs.TEXCOORD_0 = buf.accessor(gl_uv, FLOAT, ARRAY_BUFFER)
+        attrs.TEXCOORD_0 = buf.accessor(to_gltf_uv(uv), FLOAT, ARRAY_BUFFER)
     for name, values in (attributes or {}).items():
         values = np.asarray(values, dtype=np.float32).reshape(len(positions), -1)
         setattr(attrs, name, buf.accessor(values, FLOAT, ARRAY_BUFFER))
