@@ -34,10 +34,21 @@ def atlas_tangents(mesh: Mesh, atlas: Atlas) -> np.ndarray:
     their UVs as a glTF reader turns them back into OBJ's v-up convention (1 - (1 - v) in
     float32). w is therefore the handedness glTF wants (bitangent = w · N × T points along +v
     of the image, "up"), as Blender's glTF exporter writes it.
+
+    A corner whose MikkTSpace group summed to a zero tangent (every face of it degenerate in
+    UV space) gets a unit tangent orthogonal to its normal instead, w = +1: glTF requires unit
+    tangents, and the texel frames use what the file holds.
     """
     positions = mesh.vertices[atlas.vmapping].astype(np.float32)
     normals = mesh.normals[atlas.vmapping].astype(np.float32)
-    return mikktspace(positions, normals, glb_uv(atlas.uv), atlas.faces)
+    tangents = mikktspace(positions, normals, glb_uv(atlas.uv), atlas.faces)
+    zero = ~(np.abs(tangents[..., :3]).max(axis=-1) > 0)
+    if zero.any():
+        n = normals[atlas.faces][zero].astype(np.float64)
+        axis = np.eye(3)[np.argmin(np.abs(n), axis=1)]  # the axis least along n
+        t = np.cross(n, axis)
+        tangents[zero] = np.column_stack([unit(t), np.ones(len(t))]).astype(np.float32)
+    return tangents
 
 
 def glb_uv(uv: np.ndarray) -> np.ndarray:

@@ -95,7 +95,7 @@ def read_pack_texture(path: str) -> np.ndarray:
     """The texture --pack-into names, (h, w, c) float32 in [0, 1] with 3 or 4 channels.
 
     Raises InputError naming the file when it is missing, unreadable or not RGB / RGBA."""
-    pixels, _ = read_image(path)
+    pixels, _ = read_image(path, unassociated_alpha=True)
     if pixels.shape[2] not in (3, 4):
         raise InputError(f"{path}: --pack-into needs an RGB or RGBA texture (an ORM or mask map), "
                          f"this one has {pixels.shape[2]} channel(s)")

@@ -38,6 +38,7 @@ def write_png16(path: str, values: np.ndarray) -> None:
     del values
     h, w, c = data.shape
     spec = oiio.ImageSpec(w, h, c, "uint16")
+    spec.attribute("oiio:UnassociatedAlpha", 1)  # RGBA: write A as data, never divide colour by it
     spec.attribute("png:compressionLevel", 3)  # measured: 20% faster than 6, files 1% larger (noise)
     _write(path, spec, np.ascontiguousarray(data))
 
@@ -72,14 +73,19 @@ def _write(path: str, spec, pixels: np.ndarray) -> None:
             raise OutputError(f"{path}: write failed on close ({out.geterror() or oiio.geterror()})")
 
 
-def read_image(path: str) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Read an image as (h, w, c) float32 pixels and its channel names."""
+def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Read an image as (h, w, c) float32 pixels and its channel names.
+
+    unassociated_alpha : return a PNG's RGBA as stored (data textures), not colour x alpha."""
     import OpenImageIO as oiio
 
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file")
-    inp = oiio.ImageInput.open(path)
+    config = oiio.ImageSpec()
+    if unassociated_alpha:
+        config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(path, config)
     if inp is None:
         raise InputError(f"{path}: cannot read image ({oiio.geterror() or 'unknown format'})")
     try:
