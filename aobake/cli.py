@@ -296,7 +296,9 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
 
     Several meshes form one scene: they all occlude each other and are baked into one atlas.
     Writes NAME_ao.exr (RGB = bent normal B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr,
-    NAME.obj, NAME.glb (F as occlusionTexture) and NAME_manifest.json.
+    NAME.obj, NAME.glb (F as occlusionTexture, MikkTSpace TANGENT) and NAME_manifest.json; with
+    --bent-space tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --preset
+    the files of an engine's material slots (README, engines).
     """
     _setup_logging(opts["quiet"])
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
@@ -474,7 +476,8 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
     """Bake an animated model at keyframes on one atlas: INPUT is a glTF/GLB with a morph-target or
     skinned animation, or several mesh files of one topology (one per keyframe, with --times).
 
-    Writes NAME_kNNN_ao.exr (and the PNGs, stderr) per keyframe, the rest pose as NAME.glb/.obj
+    Writes NAME_kNNN_ao.exr (and the PNGs, stderr; NAME_kNNN_Bt.* with --bent-space tangent|both,
+    in each pose's MikkTSpace frames) per keyframe, the rest pose as NAME.glb/.obj
     and NAME_keyframes.json (times, files, settings, statistics, reused poses, errors).
     """
     _setup_logging(opts["quiet"])

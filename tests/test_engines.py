@@ -26,7 +26,7 @@ from aobake.config import BakeSettings
 from aobake.errors import ConfigError
 from aobake.exchange.engines import HDRP_MASK_DEFAULTS, PRESETS
 from aobake.exchange.images import read_image
-from aobake.mesh import from_arrays, load_meshes
+from aobake.mesh import from_arrays
 from aobake.scenes import demo_scene, quad
 from aobake.tangents import mikktspace
 
