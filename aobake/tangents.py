@@ -1,4 +1,4 @@
-"""MikkTSpace tangents and per-texel tangent frames: pure numpy, no files.
+"""MikkTSpace tangents per face corner, and TANGENT per vertex for glTF: pure numpy, no files.
 
 `mikktspace` mirrors Morten Mikkelsen's mikktspace.c (genTangSpaceDefault, the 180° threshold)
 as Blender (4.x, 5.x) runs it, intern/mikktspace/mikktspace.hh, in float32 with the same
@@ -34,7 +34,7 @@ Texel frames follow the convention the MikkTSpace header prescribes and Blender'
 (RE_bake_normal_world_to_tangent) and Cycles' normal-map node use: tangent and normal are
 interpolated with barycentrics and NOT renormalised, the bitangent is sign · cross(N, T) per
 pixel, a tangent-space vector t maps to normalize(t.x T + t.y B + t.z N), and a baker uses the
-exact inverse of that matrix (not its transpose). See `texel_frames`.
+exact inverse of that matrix (not its transpose). See `aobake.tangentmaps.texel_frames`.
 """
 
 from __future__ import annotations
@@ -44,9 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 
 _F32 = np.float32
+
+
 _FLT_MIN = np.finfo(np.float32).tiny  # FLT_MIN: mikktspace's not_zero() threshold
+
+
 _PI_F = np.float32(3.1415926535897932)
-CONVENTIONS = ("opengl", "directx")  # tangent-space normal maps: Y+ (glTF, Blender) or G flipped
 
 
 @dataclass(frozen=True)
@@ -344,10 +347,6 @@ def _fast_acos(x) -> np.ndarray:
     return np.where(x < 0, _PI_F - a, a)
 
 
-# --------------------------------------------------------------------------------------------
-# per-vertex tangents for a glTF file
-
-
 def vertex_tangents(corner_tangents, faces):
     """Per-vertex TANGENT, splitting a vertex only where its corners got different tangents.
 
@@ -381,161 +380,3 @@ def vertex_tangents(corner_tangents, faces):
     inverse[order] = index
     first = order[new]
     return vertex[first], inverse.reshape(-1, 3), tan[first]
-
-
-# --------------------------------------------------------------------------------------------
-# per-texel frames
-
-
-@dataclass(frozen=True)
-class TangentFrames:
-    """Tangent frames at surface points: the columns of the matrix M = [T B N] that takes a
-    tangent-space vector t to object space as normalize(M t).
-
-    tangent, bitangent, normal : (n, 3) float64
-        Not unit in general (see `texel_frames`); bitangent = sign · cross(normal, tangent).
-    sign : (n,) float64
-        Handedness ±1.
-    """
-
-    tangent: np.ndarray
-    bitangent: np.ndarray
-    normal: np.ndarray
-    sign: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.tangent)
-
-    def take(self, index) -> TangentFrames:
-        """The frames at `index` (an int or bool array over the n points)."""
-        return TangentFrames(self.tangent[index], self.bitangent[index], self.normal[index], self.sign[index])
-
-
-def texel_frames(corner_tangents, corner_normals, face, bary, *, orthonormalize: bool = False) -> TangentFrames:
-    """Tangent frames at points given by (face, barycentrics).
-
-    corner_tangents : (F, 3, 4), from `mikktspace` (or the TANGENT of each face's vertices)
-    corner_normals : (F, 3, 3) shading normals at the corners, the ones given to `mikktspace`
-        (for an aobake Atlas: mesh.normals[atlas.vmapping][atlas.faces])
-    face : (n,) int, bary : (n, 3) barycentrics of the points in their faces
-
-    orthonormalize=False (default), the MikkTSpace convention: T = Σ b_i T_i and N = Σ b_i N_i
-    are NOT renormalised, B = sign · cross(N, T) per point (sign: that of Σ b_i w_i, +1 at 0),
-    and `object_to_tangent` applies the exact inverse of [T B N]. This is what mikktspace.h asks
-    of a baker, what Blender's bake (RE_bake_normal_world_to_tangent) does and what Cycles' normal
-    map node undoes, so a map baked here renders unchanged there; glTF renderers that normalise
-    T, B and N per pixel (the Khronos sample viewer) differ from it only to the order of the
-    variation of the vertex frames across a triangle.
-
-    orthonormalize=True: Gram–Schmidt against the normal, N' = N/|N|,
-    T' = normalize(T - (T·N')N'), B' = sign · cross(N', T'): an orthonormal frame whose inverse
-    is its transpose. Interpolated T is not orthogonal to interpolated N where vertex normals
-    vary across a face; this option removes that skew rather than reproducing it, so its maps
-    are off from a MikkTSpace renderer by about the skew angle.
-
-    Either way tangent_to_object(object_to_tangent(b)) == b for unit b. Frames whose matrix is
-    singular (a zero tangent, a tangent along the normal) fall back to an orthonormal frame
-    about the normal (Duff et al. 2017), so every point gets some frame.
-    """
-    face = np.asarray(face, dtype=np.int64)
-    bary = np.asarray(bary, dtype=np.float64)
-    ct = np.asarray(corner_tangents, dtype=np.float64)[face]  # (n, 3, 4)
-    cn = np.asarray(corner_normals, dtype=np.float64)[face]  # (n, 3, 3)
-    t = np.einsum("nk,nkd->nd", bary, ct[..., :3])
-    n = np.einsum("nk,nkd->nd", bary, cn)
-    sign = np.where(np.einsum("nk,nk->n", bary, ct[..., 3]) < 0, -1.0, 1.0)
-    if orthonormalize:
-        n = _unit(n)
-        t = _unit(t - np.einsum("nd,nd->n", t, n)[:, None] * n)
-    return _frames(t, n, sign)
-
-
-def mean_frames(frames: TangentFrames, index, size: int) -> TangentFrames:
-    """Frames averaged over groups of points, e.g. the sub-texel points of each output texel.
-
-    index : (n,) int, the group of each point (aobake: Texels.texel); size : number of groups.
-    Returns `size` frames: T and N averaged (they are linear in barycentrics, so for points of one
-    face this is the frame at their mean barycentric), B = sign · cross(N̄, T̄), the sign of the
-    mean handedness. A group without points gets the singular-frame fallback about +z; use only
-    covered groups.
-    """
-    index = np.asarray(index, dtype=np.int64)
-    count = np.maximum(np.bincount(index, minlength=size), 1)[:, None]
-
-    def mean(v):
-        return np.stack([np.bincount(index, weights=v[:, k], minlength=size) for k in range(3)], 1) / count
-
-    n = mean(frames.normal)
-    empty = np.bincount(index, minlength=size) == 0
-    n[empty] = [0.0, 0.0, 1.0]
-    sign = np.where(np.bincount(index, weights=frames.sign, minlength=size) < 0, -1.0, 1.0)
-    return _frames(mean(frames.tangent), n, sign)
-
-
-def _frames(t, n, sign) -> TangentFrames:
-    """Frames from tangents and normals (n, 3) and signs (n,); singular ones replaced."""
-    b = sign[:, None] * np.cross(n, t)
-    singular = ~(np.abs(_det(t, b, n)) > 1e-12 * _norm(t) * _norm(b) * _norm(n)) | ~(_norm(t) > 0)
-    if singular.any():
-        nu = _unit(n[singular])
-        t0, b0 = _onb(nu)
-        t[singular], b[singular], n[singular] = t0, sign[singular, None] * b0, nu
-    return TangentFrames(t, b, n, sign)
-
-
-def object_to_tangent(vectors, frames: TangentFrames, convention: str = "opengl") -> np.ndarray:
-    """Object-space unit vectors (n, 3), e.g. bent normals B, to tangent space (n, 3) unit.
-
-    normalize(M⁻¹ v) with M = [T B N]: mikktspace.h's "exact inverse of the pixel shader",
-    computed by its rows cross(B, N), cross(N, T), cross(T, B) and the sign of det M.
-    convention 'opengl': +Y along the bitangent (glTF, Blender); 'directx': Y flipped (green
-    channel inverted), as DirectX-convention engines read normal maps.
-    """
-    flip = _convention_flip(convention)
-    v = np.asarray(vectors, dtype=np.float64)
-    t, b, n = frames.tangent, frames.bitangent, frames.normal
-    row0, row1, row2 = np.cross(b, n), np.cross(n, t), np.cross(t, b)
-    det_sign = np.where(np.einsum("nd,nd->n", t, row0) < 0, -1.0, 1.0)
-    out = det_sign[:, None] * np.stack([np.einsum("nd,nd->n", v, r) for r in (row0, row1, row2)], axis=1)
-    out = _unit(out)
-    out[:, 1] *= flip
-    return out
-
-
-def tangent_to_object(vectors, frames: TangentFrames, convention: str = "opengl") -> np.ndarray:
-    """Tangent-space unit vectors (n, 3) to object space (n, 3) unit: normalize(x T + y B + z N),
-    what a MikkTSpace renderer does with a sampled normal map (y flipped first for 'directx')."""
-    flip = _convention_flip(convention)
-    v = np.array(vectors, dtype=np.float64)
-    v[:, 1] *= flip
-    out = v[:, 0:1] * frames.tangent + v[:, 1:2] * frames.bitangent + v[:, 2:3] * frames.normal
-    return _unit(out)
-
-
-def _convention_flip(convention: str) -> float:
-    if convention not in CONVENTIONS:
-        raise ValueError(f"normal map convention {convention!r}: expected one of {', '.join(CONVENTIONS)}")
-    return 1.0 if convention == "opengl" else -1.0
-
-
-def _det(t, b, n) -> np.ndarray:
-    return np.einsum("nd,nd->n", t, np.cross(b, n))
-
-
-def _norm(v) -> np.ndarray:
-    return np.linalg.norm(v, axis=-1)
-
-
-def _unit(v) -> np.ndarray:
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(length > 0, length, 1.0)
-
-
-def _onb(n):
-    """Orthonormal tangent and bitangent about unit normals n (n, 3) (Duff et al. 2017)."""
-    s = np.where(n[:, 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (s + n[:, 2])
-    bb = n[:, 0] * n[:, 1] * a
-    t = np.stack([1 + s * n[:, 0] ** 2 * a, s * bb, -s * n[:, 0]], axis=1)
-    b = np.stack([bb, s + n[:, 1] ** 2 * a, -n[:, 1]], axis=1)
-    return t, b
