@@ -225,8 +225,8 @@ class TiledTracer:
         self.info.update({"tiles": len(records), "workers": len(threads),
                           "scenes_built": sum(r["scene_built"] for r in records),
                           "tile_records": records})
-        stats = TraceStats(int(total.sum()), seconds, float(sum(r["embree_seconds"] for r in records)),
-                           sum(threads.values()))
+        stats = TraceStats(sum(r["rays"] for r in records), seconds, float(sum(r["embree_seconds"] for r in records)),
+                           sum(threads.values()), sum(r.get("contact_points", 0) for r in records))
         return PointSums(clear, total, direction, texels.normal), stats
 
     def _run(self, mesh, texels, settings, progress, clear, total, direction) -> list[dict]:
@@ -339,4 +339,4 @@ def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
     return {"clear": sums.clear, "total": sums.total, "direction": sums.direction,
             "worker": get_worker().address, "threads": threads, "scene_built": built,
             "seconds": round(time.perf_counter() - t0, 4), "embree_seconds": round(stats.embree_seconds, 4),
-            "rays": stats.rays}
+            "rays": stats.rays, "contact_points": stats.contact_points}

@@ -206,7 +206,7 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
-            "points_skipped_unoccludable": skipped}
+            "points_skipped_unoccludable": skipped, "points_in_contact": stats.contact_points}
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
     return maps, info

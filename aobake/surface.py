@@ -144,7 +144,15 @@ def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float) -
 
 
 def _origins(center, radius, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
-    lift_length = OFFSET_REL * radius
+    start, lift_dir, smooth = lift_parts(mesh, face, bary, position, normal, geo_normal, OFFSET_REL * radius)
+    return (smooth - center + OFFSET_REL * radius * lift_dir).astype(np.float32)
+
+
+def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length: float):
+    """(start, lift direction, smooth point), each (n, 3) float64 object space, of ray_origins:
+    the surface point moved off its triangle's edges (by EDGE_MARGIN_LIFTS x lift_length), the
+    unit face normal on the shading normal's side, and the smooth-surface point of the
+    shadow-terminator offset. aobake.clearance checks the lifts between them."""
     corners = mesh.faces[face]
     v = mesh.vertices[corners]  # (n, 3, 3)
     vn = mesh.normals[corners]
@@ -154,8 +162,7 @@ def _origins(center, radius, mesh, face, bary, position, normal, geo_normal) -> 
     smooth = np.einsum("nk,nkd->nd", bary, v + rel - inward[..., None] * vn)
     side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
     side[side == 0] = 1.0
-    lift = lift_length * side[:, None] * geo_normal
-    return (smooth - center + lift).astype(np.float32)
+    return position, side[:, None] * geo_normal, smooth
 
 
 def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:

@@ -10,12 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clearance import ClearanceScene, cleared_origins
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
-from .surface import Texels, ray_origins
+from .surface import Texels
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 
@@ -42,6 +43,7 @@ class TraceStats:
     seconds: float
     embree_seconds: float  # summed over threads: time inside scene.run()
     threads: int
+    contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.clearance)
 
 
 class OcclusionScene:
@@ -59,6 +61,14 @@ class OcclusionScene:
         self.scene = rtcore_scene.EmbreeScene()
         vertices = (mesh.vertices - self.center).astype(np.float32)
         TriangleMesh(self.scene, vertices, mesh.faces.astype(np.int32))
+        self._clearance: ClearanceScene | None = None
+
+    def clearance(self, mesh: Mesh) -> ClearanceScene:
+        """The scene that checks ray-origin lifts (aobake.clearance), built on first use and kept
+        with this scene (a worker tracing many tiles builds it once)."""
+        if self._clearance is None:
+            self._clearance = ClearanceScene(mesh, self.center, self.radius)
+        return self._clearance
 
     def unoccluded(self, origins: np.ndarray, directions: np.ndarray, tfar: float) -> np.ndarray:
         """(n,) bool: rays (float32, recentred origins) that reach tfar without a hit."""
@@ -83,18 +93,22 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     `settings.min_samples` rays for every point, then rounds that double the count of the
     points whose standard error of F is still above the target, up to `settings.samples`.
     A point's rays depend only on (seed, point pixel, sample index) and its rounds only on its
-    own counts, so the result is bit-identical for any thread count or chunking.
+    own counts, so the result is bit-identical for any thread count or chunking. Ray origins are
+    surface.ray_origins' checked against nearby geometry (aobake.clearance); points in contact
+    get F = 0 (every sample counted blocked) without rays.
     """
     scene = scene or OcclusionScene(mesh)
-    n = len(texels)
-    state = _TraceState(scene, texels, settings, ray_origins(mesh, texels, scene.center, scene.radius))
+    origins, contact = cleared_origins(mesh, texels, scene.clearance(mesh))
+    state = _TraceState(scene, texels, settings, origins)
+    state.total[contact] = settings.samples  # in contact: every ray blocked, none traced
+    active = np.flatnonzero(~contact)
     adaptive = settings.target_error is not None
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
-    progress.start("trace", n * (first_round if adaptive else settings.samples))
+    progress.start("trace", len(active) * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=state.threads)
     try:
-        active, count = np.arange(n), first_round
+        count = first_round
         while len(active) and count > 0:
             state.run_round(pool, active, count, progress)
             if not adaptive:
@@ -110,8 +124,9 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     seconds = time.perf_counter() - t0
     progress.finish()
     sums = PointSums(state.clear, state.total, state.direction, texels.normal)
-    rays = int(state.total.sum())
-    return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads)
+    n_contact = int(contact.sum())
+    rays = int(state.total.sum()) - n_contact * settings.samples
+    return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads, n_contact)
 
 
 def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:

@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..clearance import cleared_origins
 from ..exchange.bakedir import BakeView
 from ..mesh import Mesh
 from ..progress import NULL_PROGRESS
 from ..sampling import hemisphere_directions, unit_square
-from ..surface import Texels, ray_origins
+from ..surface import Texels
 from ..trace import OcclusionScene
 from .latlong import LUMINANCE, bilinear, direction_to_uv, latlong_to_direction, row_band_areas
 
@@ -107,13 +108,13 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
     environment's luminance, combined by multiple importance sampling (balance heuristic,
     Veach 1997): cosine rays find what the normal sees, luminance rays find small bright lights
     (studio lamps, the sun) that cosine rays alone would need millions of rays to average.
-    The cosine rays are the bake's own (trace.ray_origins, sampling's hemisphere_directions keyed
+    The cosine rays are the bake's own (clearance.cleared_origins, sampling's hemisphere_directions keyed
     by the point's pixel, same max_distance): with the bake's seed and sampler, F's noise does
     not count as the approximation's error. max_texels : estimate only that many texels.
     """
     scene = OcclusionScene(mesh)
     points = texels.subset(chosen_texels(texels, max_texels))
-    origins = ray_origins(mesh, points, scene.center, scene.radius)
+    origins, contact = cleared_origins(mesh, points, scene.clearance(mesh))
     env_sampler = EnvSampler(env)
     half = max(1, samples // 2)
     n = len(points)
@@ -131,6 +132,7 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
             ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
         for _ in pool.map(work, chunks):
             pass
+    mean[contact], variance[contact] = 0.0, 0.0  # in contact (aobake.clearance): no light, as F = 0 says
     return _reduce(points, mean, variance, 2 * half)
 
 

@@ -29,11 +29,12 @@ from importlib import resources
 
 import numpy as np
 
+from ..clearance import ClearanceScene, cleared_origins
 from ..config import BakeSettings
 from ..maps import Maps, PointSums, reduce_to_maps
 from ..mesh import Mesh
 from ..progress import NULL_PROGRESS
-from ..surface import Texels, ray_origins
+from ..surface import Texels
 from .context import check, get_context, rest
 from .lights import light_directions, light_frames, weight_sums
 
@@ -76,19 +77,22 @@ class PointFrame:
     position: np.ndarray
     normal: np.ndarray
     geo: np.ndarray
+    contact: np.ndarray | None = None  # (n,) bool: no lift clears nearby geometry (F = 0, as in the RT bake)
 
 
 def point_frame(mesh: Mesh, texels: Texels) -> PointFrame:
     """The bake points, lifted exactly as the ray tracer lifts its ray origins.
 
     The same smooth-surface (shadow-terminator) lift as the RT path keeps the two bakes
-    comparable on coarse meshes: both look from the surface the vertex normals describe.
+    comparable on coarse meshes: both look from the surface the vertex normals describe, and
+    both check each lift against nearby geometry (aobake.clearance).
     """
     side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
     side[side == 0] = 1.0
-    origins = ray_origins(mesh, texels, mesh.center, max(mesh.radius, 1e-300))
+    clearance = ClearanceScene(mesh, mesh.center, max(mesh.radius, 1e-300))
+    origins, contact = cleared_origins(mesh, texels, clearance)
     return PointFrame(origins, texels.normal.astype(np.float32),
-                      (side[:, None] * texels.geo_normal).astype(np.float32))
+                      (side[:, None] * texels.geo_normal).astype(np.float32), contact)
 
 
 def bias_settings(shadow_resolution: int, radius: float, pcf: int) -> dict:
@@ -299,7 +303,10 @@ def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PR
     total, total_sq = weight_sums(frame.normal, directions, settings.weighting)
     t_prepare = time.perf_counter() - t0
     accum, info = accumulate(mesh, frame, directions, settings, progress)
-    maps = reduce_to_maps(texels.texel, point_sums(accum, total, total_sq, texels.normal), settings.resolution)
+    sums = point_sums(accum, total, total_sq, texels.normal)
+    sums.clear[frame.contact] = 0.0  # in contact: no light reaches them, as the ray tracer does not trace them
+    sums.direction[frame.contact] = 0.0
+    maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"method": "gl", "lights": settings.lights, "shadow_resolution": settings.shadow_resolution,
             "accum": settings.accum, "pcf": settings.pcf, "weighting": settings.weighting,
             "points": len(texels), "prepare_seconds": round(t_prepare, 4), **info,
