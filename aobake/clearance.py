@@ -52,12 +52,13 @@ def _cyclic_key(f: np.ndarray) -> np.ndarray:
 
 class ClearanceScene:
     """Embree scenes of the mesh with every triangle moved back by SHRINK_REL x radius (one scene
-    per lift side, built on first use), in the recentred frame of trace.OcclusionScene."""
+    per lift side, built on first use), in the frame of trace.OcclusionScene: (x - center) * scale."""
 
-    def __init__(self, mesh: Mesh, center: np.ndarray, radius: float):
+    def __init__(self, mesh: Mesh, center: np.ndarray, radius: float, scale: float = 1.0):
         self.center = np.asarray(center, dtype=np.float64)
         self.radius = float(radius)
-        self.shrink = SHRINK_REL * self.radius
+        self.scale = float(scale)
+        self.shrink = SHRINK_REL * self.radius * self.scale  # in the scene's frame
         self._mesh = mesh
         self._keep = ~reversed_duplicate_faces(mesh)
         self._scenes: dict[int, object] = {}
@@ -71,14 +72,14 @@ class ClearanceScene:
             mesh = self._mesh
             faces = mesh.faces[self._keep]
             normals = mesh.face_normals()[self._keep]
-            tri = mesh.vertices[faces] - self.center - (side * self.shrink) * normals[:, None, :]
+            tri = (mesh.vertices[faces] - self.center) * self.scale - (side * self.shrink) * normals[:, None, :]
             scene = rtcore_scene.EmbreeScene()
             TriangleMesh(scene, np.ascontiguousarray(tri, dtype=np.float32))
             self._scenes[side] = scene
         return self._scenes[side]
 
     def clear(self, start: np.ndarray, end: np.ndarray, side: np.ndarray) -> np.ndarray:
-        """(n,) bool: segments start -> end (recentred float32) that reach one shrink past `end`
+        """(n,) bool: segments start -> end (float32, the scene's frame) that reach one shrink past `end`
         without a hit. side : (n,) +1 or -1, the side of its face each point is lifted to."""
         out = np.ones(len(start), dtype=bool)
         if not self._keep.any():
@@ -99,7 +100,7 @@ class ClearanceScene:
 def first_clear(clearance: ClearanceScene, start: np.ndarray, candidates, side: np.ndarray):
     """Each point's first candidate origin whose lift from `start` is clear.
 
-    start : (n, 3) float32 recentred surface points; candidates : sequence of (n, 3) float32
+    start : (n, 3) float32 surface points in the scene's frame; candidates : sequence of (n, 3) float32
     origins, preferred first; side : (n,) +1 or -1.
     Returns (origins (n, 3) float32, contact (n,) bool: no candidate is clear; their origin is
     the last candidate, and they are not to be traced).
@@ -125,15 +126,15 @@ def cleared_origins(mesh: Mesh, texels: Texels, clearance: ClearanceScene) -> tu
     n = len(texels)
     out = np.empty((n, 3), dtype=np.float32)
     contact = np.zeros(n, dtype=bool)
-    center = clearance.center
+    center, scale = clearance.center, clearance.scale
     lift_length = OFFSET_REL * clearance.radius
     for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
         sl = slice(s, min(s + ORIGIN_CHUNK, n))
         start, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
                                              texels.normal[sl], texels.geo_normal[sl], lift_length)
         base = start - center
-        candidates = [(smooth - center + lift_length * lift_dir).astype(np.float32)]
-        candidates += [(base + k * lift_length * lift_dir).astype(np.float32) for k in FALLBACK_LIFTS]
+        candidates = [((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)]
+        candidates += [((base + k * lift_length * lift_dir) * scale).astype(np.float32) for k in FALLBACK_LIFTS]
         side = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
-        out[sl], contact[sl] = first_clear(clearance, base.astype(np.float32), candidates, side)
+        out[sl], contact[sl] = first_clear(clearance, (base * scale).astype(np.float32), candidates, side)
     return out, contact

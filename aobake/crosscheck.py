@@ -115,7 +115,8 @@ def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarra
         starts = np.concatenate([p[:, None, None, :].repeat(len(directions), axis=1),
                                  q[:, :, None, :] + circle[None]], axis=2)  # (m, L, rays, 3)
         active = w > 0
-        o = np.ascontiguousarray(starts[active].reshape(-1, 3), dtype=np.float32)
+        # the GPU's frame is recentred only; the Embree scene's is also scaled (trace.frame_scale)
+        o = np.ascontiguousarray(starts[active].reshape(-1, 3) * scene.scale, dtype=np.float32)
         d = np.ascontiguousarray(np.broadcast_to(directions[None, :, None, :], starts.shape)[active].reshape(-1, 3),
                                  dtype=np.float32)
         clear = scene.unoccluded(o, d, math.inf).reshape(-1, rays)

@@ -198,6 +198,9 @@ def _validate(path: str, pieces):
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         raise InputError(f"{path}: {int(bad.sum())} vertices have non-finite coordinates (NaN or inf)")
+    problem = size_problem(vertices[np.unique(faces)])
+    if problem:
+        raise InputError(f"{path}: {problem}")
     if uv is not None and not np.isfinite(uv).all():
         uv = None
     if normals is not None and not (np.isfinite(normals).all() and (np.linalg.norm(normals, axis=1) > 0).all()):
@@ -209,12 +212,41 @@ def _validate(path: str, pieces):
     if dropped:
         log.warning("%s: dropped %d degenerate face%s (zero area or repeated vertices)",
                     path, dropped, "" if dropped == 1 else "s")
+    repeats = duplicate_faces(vertices, faces[keep])
+    if repeats.any():
+        n = int(repeats.sum())
+        log.warning("%s: dropped %d duplicate face%s (the corners of an earlier face, in the same order)",
+                    path, n, "" if n == 1 else "s")
+        keep[np.flatnonzero(keep)[repeats]] = False
     faces = faces[keep]
     used = np.unique(faces)
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return (vertices[used], remap[faces], normals[used] if normals is not None else None,
             uv[used] if uv is not None else None)
+
+
+MAX_COORDINATE = 1e38  # float32's largest is 3.4e38
+MIN_SIZE = 1e-30  # a millionth of it is 1e-36, still a normal float32 (above 1.2e-38)
+
+
+def size_problem(vertices: np.ndarray) -> str | None:
+    """Why the mesh's size cannot be baked, or None. (V, 3) float64 vertices in use.
+
+    Inside, every scale works alike (xatlas, Embree and the crease test each see the mesh at
+    unit size); the outputs cannot: GLB positions are float32, so are the GL bake's. The
+    Stanford bunny at 1e200 units ended in an OverflowError traceback, in float64 squares of
+    its cross products.
+    """
+    largest = float(np.abs(vertices).max())
+    size = float(np.ptp(vertices, axis=0).max())
+    if largest > MAX_COORDINATE:
+        return (f"coordinates reach {largest:.3g}, beyond {MAX_COORDINATE:.0e}: float32 (GLB positions, the GL bake) "
+                "cannot hold them; scale the mesh down")
+    if 0 < size < MIN_SIZE:  # size 0: no area at all, which _validate reports as such
+        return (f"the mesh is {size:.3g} units across, below {MIN_SIZE:.0e}: float32 (GLB positions, the GL bake) "
+                "cannot resolve it; scale the mesh up")
+    return None
 
 
 def weld_index(vertices: np.ndarray) -> np.ndarray:
@@ -248,7 +280,9 @@ def inverted_parts(mesh: Mesh) -> tuple[int, int]:
     weld = weld_index(mesh.vertices)  # one sort of the vertices serves both
     labels = face_components(mesh, weld)
     f = weld[mesh.faces]
-    tri = mesh.vertices[mesh.faces]
+    # about the box centre: with the coordinates' own origin 1e6 sizes away, the signed volumes
+    # cancelled to noise and a fandisk there read as inside out
+    tri = mesh.vertices[mesh.faces] - mesh.center
     volume = np.einsum("nd,nd->n", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0  # signed, per face
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
     _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
@@ -277,6 +311,31 @@ def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return repeated | ~(double_area > (1e-12 * extent) ** 2)
 
 
+def duplicate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) bool: faces whose corner positions are an earlier face's in the same cyclic order.
+
+    A face on the same corners in the opposite winding is kept: two-sided geometry is modelled
+    so. (The Cornell box's relative indices repeat two quads: four triangles, which used to bake
+    twice over, unannounced, though the README promised a warning.)
+    """
+    if not len(faces):
+        return np.zeros(0, dtype=bool)
+    f = weld_index(vertices)[faces]
+    first = np.argmin(f, axis=1)
+    key = f[np.arange(len(f))[:, None], (first[:, None] + np.arange(3)[None, :]) % 3]
+    _, index = np.unique(key, axis=0, return_index=True)
+    out = np.ones(len(faces), dtype=bool)
+    out[index] = False  # np.unique's index is each key's first occurrence
+    return out
+
+
+def kept_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) bool: the faces _validate keeps (neither degenerate nor a duplicate), in order."""
+    keep = ~degenerate_faces(vertices, faces)
+    keep[np.flatnonzero(keep)[duplicate_faces(vertices, faces[keep])]] = False
+    return keep
+
+
 def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = CREASE_ANGLE_DEG):
     """Smooth shading normals that stay sharp across creases.
 
@@ -298,7 +357,11 @@ def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: fl
 
     _, first, weld = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
     weld = weld.reshape(-1)
-    welded = trimesh.Trimesh(vertices[first], weld[faces], process=False, validate=False)
+    # dihedral angles do not depend on scale, but trimesh's zero tolerances are absolute (1e-12 on
+    # face normals' lengths): a fandisk 1e-6 units across lost every crease. Measure it at unit size.
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    unit_size = (vertices[first] - (lo + hi) / 2) / max(float((hi - lo).max()), 1e-300)
+    welded = trimesh.Trimesh(unit_size, weld[faces], process=False, validate=False)
     pairs = welded.face_adjacency
     smooth = pairs[welded.face_adjacency_angles < np.radians(crease_deg)]
     n_faces = len(faces)

@@ -21,7 +21,7 @@ from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh, load_meshes
 from .progress import NULL_PROGRESS, Stopwatch
-from .raster import rasterize
+from .raster import rasterize, require_coverage
 from .surface import Texels
 from .tangentmaps import atlas_tangents, bent_tangent
 from .trace import trace as trace_texels
@@ -172,7 +172,8 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
         atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
                            atlas_cache(settings))
     with watch("raster"):
-        texels = rasterize(mesh, atlas, settings.resolution, settings.supersample, progress)
+        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
+                                                         progress))
     return atlas, texels
 
 

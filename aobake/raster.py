@@ -17,6 +17,7 @@ import os
 import numpy as np
 
 from .atlas import Atlas
+from .errors import InputError
 from .mesh import Mesh
 from .progress import NULL_PROGRESS
 from .surface import Texels, surface_points
@@ -53,6 +54,15 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
     points = surface_points(mesh, pixel, face, bary, resolution, supersample)
     progress.finish()
     return points
+
+
+def require_coverage(mesh: Mesh, atlas: Atlas, texels: Texels) -> Texels:
+    """The texels, or InputError when they are none: a bake that covers no texel has nothing in
+    its maps (it used to end with exit 0 and an empty atlas)."""
+    if len(texels) == 0:
+        raise InputError(f"{', '.join(mesh.sources)}: the {atlas.source} atlas covers no texel at "
+                         f"{texels.resolution}² ({len(atlas.faces)} faces, UV area {atlas.utilization():.3g})")
+    return texels
 
 
 def _chunk_winners(*job, progress=NULL_PROGRESS):

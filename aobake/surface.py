@@ -121,9 +121,10 @@ OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
 EDGE_MARGIN_LIFTS = 8  # clears concave edges whose opening is down to about 7 degrees (cot < 8)
 
 
-def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float) -> np.ndarray:
-    """(n, 3) float32 origins relative to `center` (an Embree scene's recentring), lifted by a
-    multiple of `radius` (the scene's), lifted off the surface on the shading normal's side.
+def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> np.ndarray:
+    """(n, 3) float32 origins in an Embree scene's frame, (x - `center`) * `scale` (its recentring
+    and its power-of-two scale, trace.frame_scale), lifted by a multiple of `radius` (the
+    scene's), lifted off the surface on the shading normal's side.
 
     Two lifts. (1) The shadow-terminator offset of Hanika (Ray Tracing Gems II, ch. 4): the
     point moves to the smooth surface the vertex normals describe (projections onto the
@@ -138,14 +139,14 @@ def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float) -
     out = np.empty((len(texels), 3), dtype=np.float32)
     for s in range(0, len(texels), ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
         sl = slice(s, min(s + ORIGIN_CHUNK, len(texels)))
-        out[sl] = _origins(center, radius, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
+        out[sl] = _origins(center, radius, scale, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
                            texels.normal[sl], texels.geo_normal[sl])
     return out
 
 
-def _origins(center, radius, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
+def _origins(center, radius, scale, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
     start, lift_dir, smooth = lift_parts(mesh, face, bary, position, normal, geo_normal, OFFSET_REL * radius)
-    return (smooth - center + OFFSET_REL * radius * lift_dir).astype(np.float32)
+    return ((smooth - center + OFFSET_REL * radius * lift_dir) * scale).astype(np.float32)
 
 
 def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length: float):

@@ -19,6 +19,7 @@ from .sampling import hemisphere_directions
 from .surface import Texels
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
+UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,24 @@ class TraceStats:
     contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.clearance)
 
 
+def frame_scale(radius: float) -> float:
+    """The power of two recentred coordinates are multiplied by before they become float32.
+
+    1 for radii within [1 / UNSCALED_RADII, UNSCALED_RADII], else 2^-round(log2 radius), which
+    brings the radius to about 1. Embree multiplies float32 coordinates together: they overflowed
+    for spot scaled by 1.7e14 (F off by 0.05 on average) and sank into denormals at 1.7e-12;
+    a power of two scales exactly, so F is the same bit for bit at every scale float64 holds.
+    """
+    if 1.0 / UNSCALED_RADII <= radius <= UNSCALED_RADII:
+        return 1.0
+    return float(2.0 ** -round(math.log2(radius)))
+
+
 class OcclusionScene:
     """An Embree scene of a mesh, recentred: embree works in float32, so coordinates are made
-    relative to the bounding-box centre to keep their low bits."""
+    relative to the bounding-box centre to keep their low bits, and scaled by `scale`
+    (frame_scale) so that their products stay in float32's range. Ray origins given to it are in
+    this frame, (x - center) * scale, as surface.ray_origins(..., scene.scale) makes them."""
 
     def __init__(self, mesh: Mesh):
         try:
@@ -58,8 +74,9 @@ class OcclusionScene:
             raise BackendUnavailable(f"embreex is not installed ({exc}); run `make install`") from None
         self.center = mesh.center
         self.radius = max(mesh.radius, 1e-300)
+        self.scale = frame_scale(self.radius)
         self.scene = rtcore_scene.EmbreeScene()
-        vertices = (mesh.vertices - self.center).astype(np.float32)
+        vertices = ((mesh.vertices - self.center) * self.scale).astype(np.float32)
         TriangleMesh(self.scene, vertices, mesh.faces.astype(np.int32))
         self._clearance: ClearanceScene | None = None
 
@@ -67,23 +84,27 @@ class OcclusionScene:
         """The scene that checks ray-origin lifts (aobake.clearance), built on first use and kept
         with this scene (a worker tracing many tiles builds it once)."""
         if self._clearance is None:
-            self._clearance = ClearanceScene(mesh, self.center, self.radius)
+            self._clearance = ClearanceScene(mesh, self.center, self.radius, self.scale)
         return self._clearance
 
+    def frame(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) float32: object-space points in this scene's frame, (x - center) * scale."""
+        return ((np.asarray(points, dtype=np.float64) - self.center) * self.scale).astype(np.float32)
+
     def unoccluded(self, origins: np.ndarray, directions: np.ndarray, tfar: float) -> np.ndarray:
-        """(n,) bool: rays (float32, recentred origins) that reach tfar without a hit."""
-        dists = None if math.isinf(tfar) else np.full(len(origins), tfar, dtype=np.float32)
+        """(n,) bool: rays (float32 origins in this scene's frame) that reach tfar (scene units) without a hit."""
+        dists = None if math.isinf(tfar) else np.full(len(origins), tfar * self.scale, dtype=np.float32)
         hit = self.scene.run(origins, directions, dists=dists, query="OCCLUDED")
         return hit == -1  # embreex: 0 = occluded, -1 = clear
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
-        """The nearest surface along each ray: origins (n, 3) recentred (subtract self.center),
-        directions (n, 3); both float32."""
+        """The nearest surface along each ray: origins (n, 3) in this scene's frame (see `frame`),
+        directions (n, 3); both float32. Distances are in scene units."""
         hit = self.scene.run(np.ascontiguousarray(origins, dtype=np.float32),
                              np.ascontiguousarray(directions, dtype=np.float32), output=1)
         u, v = np.asarray(hit["u"]), np.asarray(hit["v"])
         return Hits(np.asarray(hit["primID"]).astype(np.int64), np.column_stack([1 - u - v, u, v]),
-                    np.asarray(hit["tfar"]), np.asarray(hit["Ng"]))
+                    np.asarray(hit["tfar"]) / np.float32(self.scale), np.asarray(hit["Ng"]))
 
 
 def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: OcclusionScene | None = None):

@@ -21,6 +21,9 @@ log = logging.getLogger("aobake")
 _DEFAULT = BakeSettings()  # the atlas_* settings' defaults are declared there, once
 
 
+UNWRAP_EXTENT = 1024.0  # xatlas sees the mesh centred, its longest box side this long (see unwrap_frame)
+
+
 @dataclass(frozen=True)
 class UnwrapOptions:
     """xatlas chart and pack options that matter (defaults: BakeSettings' atlas_* settings, chosen
@@ -55,16 +58,41 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, o
     """
     options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
-        problem = uv_problem(mesh, resolution)
+        problem = uv_problem(mesh, resolution, flat_ok=mode == "keep")
         if problem is None and mesh.uv is not None:
             n = len(mesh.vertices)
-            return Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh")
+            return warn_flat_faces(mesh, Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh"))
         if mode == "keep":
             raise InputError(f"{', '.join(mesh.sources)}: --uv keep: {problem}")
         log.info("unwrapping with xatlas: %s", problem)
     if cache is None:
-        return xatlas_atlas(mesh, resolution, progress, options)
-    return cached_xatlas_atlas(mesh, resolution, progress, options, cache)
+        return warn_flat_faces(mesh, xatlas_atlas(mesh, resolution, progress, options))
+    return warn_flat_faces(mesh, cached_xatlas_atlas(mesh, resolution, progress, options, cache))
+
+
+FLAT_UV = 1e-14  # twice a UV area this small is none: a 16384² texel's is 7.5e-9
+FLAT_NAMED = 8  # faces named in the warning
+
+
+def flat_faces(atlas: Atlas) -> np.ndarray:
+    """(k,) int64 faces of the atlas with no UV area: no texel holds them, they are not baked."""
+    return np.flatnonzero(uv_double_areas(atlas.uv, atlas.faces) <= FLAT_UV)
+
+
+def warn_flat_faces(mesh: Mesh, atlas: Atlas) -> Atlas:
+    """The atlas, after a warning that counts and names its faces without UV area (if any).
+
+    xatlas drops faces under its float32 tolerances and gives them no UV area: the bunny lost 13
+    faces so at its own scale, at 0.3 times it 67,669 of 69,451, all silently. Unwrapping at one
+    size (unwrap_frame) keeps them; what remains is said here, never passed over.
+    """
+    flat = flat_faces(atlas)
+    if len(flat):
+        names = ", ".join(str(int(i)) for i in flat[:FLAT_NAMED]) + (", ..." if len(flat) > FLAT_NAMED else "")
+        log.warning("%s: %d of %d faces have no area in the %s atlas and are not baked (faces %s)",
+                    ", ".join(mesh.sources), len(flat), len(atlas.faces),
+                    "file's" if atlas.source == "mesh" else atlas.source, names)
+    return atlas
 
 
 def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
@@ -72,7 +100,9 @@ def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
 
 
     arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
-    return content_key("atlas", arrays, dict(asdict(options), resolution=resolution, xatlas=version("xatlas")))
+    # the frame enters the key: atlases unwrapped at the mesh's own size (before unwrap_frame) are not reused
+    return content_key("atlas", arrays, dict(asdict(options), resolution=resolution, xatlas=version("xatlas"),
+                                             unwrap_extent=UNWRAP_EXTENT))
 
 
 def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache) -> Atlas:
@@ -106,15 +136,21 @@ def atlas_inconsistency(mesh: Mesh, stored: dict) -> str | None:
     return None
 
 
-def uv_problem(mesh: Mesh, resolution: int) -> str | None:
-    """Why the mesh's own UVs cannot be baked into, or None when they can."""
+def uv_problem(mesh: Mesh, resolution: int, flat_ok: bool = False) -> str | None:
+    """Why the mesh's own UVs cannot be baked into, or None when they can.
+
+    flat_ok : faces with no UV area are not a reason (--uv keep: the user asked for these UVs;
+    the faces are counted by warn_flat_faces), unless no face has any.
+    """
     if mesh.uv is None:
         return "the mesh has no texture coordinates"
     if mesh.uv.min() < 0 or mesh.uv.max() > 1:
         return (f"texture coordinates leave [0, 1] (range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
                 f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g})")
-    flat = int((uv_double_areas(mesh.uv, mesh.faces) <= 1e-14).sum())
-    if flat:
+    flat = int((uv_double_areas(mesh.uv, mesh.faces) <= FLAT_UV).sum())
+    if flat == len(mesh.faces):
+        return f"all {flat} faces have zero area in UV space (nothing to bake them into)"
+    if flat and not flat_ok:
         return f"{flat} faces have zero area in UV space (nothing to bake them into)"
 
     res = min(resolution, 1024)
@@ -144,6 +180,23 @@ def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
     return sorted(done, key=lambda g: int(g.min()))
 
 
+def unwrap_frame(mesh: Mesh) -> tuple[np.ndarray, float]:
+    """(centre, scale) of the frame xatlas unwraps in: x -> (x - centre) * scale puts the mesh's
+    bounding box about the origin with its longest side UNWRAP_EXTENT long.
+
+    xatlas works in float32 with absolute tolerances (in xatlas.cpp, FLT_EPSILON for face areas,
+    1e-4 for edge lengths): meshes a few centimetres across lost their small faces to them (the
+    Stanford bunny scaled by 0.3 kept 1,782 of 69,451 faces, below 1e-3 units it kept none), and
+    meshes of 1e10 units never came back. UV charts do not depend on scale, so unwrapping every
+    mesh at one size makes the atlas the same at any scale and position. Measured on the bunny and
+    spot: the atlas is identical for longest sides 256 ... 4096 (charts, sizes, UVs); 1 and 65536
+    differ, as the tolerances start to matter.
+    """
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    center = (lo + hi) / 2
+    return center, UNWRAP_EXTENT / float((hi - lo).max())
+
+
 def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None) -> Atlas:
     """Unwrap and pack with xatlas for a `resolution`² texture.
 
@@ -156,14 +209,15 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
 
     options = options or UnwrapOptions()
     progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
+    center, scale = unwrap_frame(mesh)
     pieces = spatial_pieces(mesh, options.piece_faces)
     atlas = xatlas.Atlas()
     piece_vertices = []
     for g in pieces:
         used, local = np.unique(mesh.faces[g], return_inverse=True)
         piece_vertices.append(used)
-        atlas.add_mesh(mesh.vertices[used].astype(np.float32), local.reshape(-1, 3).astype(np.uint32),
-                       mesh.normals[used].astype(np.float32))
+        atlas.add_mesh(((mesh.vertices[used] - center) * scale).astype(np.float32),
+                       local.reshape(-1, 3).astype(np.uint32), mesh.normals[used].astype(np.float32))
     chart = xatlas.ChartOptions()
     chart.max_iterations = options.max_iterations
     pack = xatlas.PackOptions()
@@ -171,7 +225,7 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
     pack.padding = options.padding
     pack.bilinear = True
     pack.bruteForce = options.brute_force
-    pack.texels_per_unit = options.texels_per_unit
+    pack.texels_per_unit = options.texels_per_unit / scale  # texels per mesh unit -> per xatlas unit
     with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
         atlas.generate(chart, pack)
     if atlas.atlas_count > 1:

@@ -31,7 +31,7 @@ def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]
     """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads."""
     scene = OcclusionScene(result.mesh)
     texels = result.texels
-    origins = ray_origins(result.mesh, texels, scene.center, scene.radius)
+    origins = ray_origins(result.mesh, texels, scene.center, scene.radius, scene.scale)
     per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
     batches = []
     for s in range(0, len(texels), per_chunk):

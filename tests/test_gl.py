@@ -385,7 +385,7 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     total, _ = weight_sums(frame.normal, d, s.weighting)
     accum, _ = accumulate(mesh, frame, d, s)
     scene = OcclusionScene(mesh)
-    origins = ray_origins(mesh, texels, scene.center, scene.radius)
+    origins = ray_origins(mesh, texels, scene.center, scene.radius, scene.scale)
     w = light_weights(frame.normal, d, s.weighting)
     rays = np.broadcast_to(d[None].astype(np.float32), (len(texels), len(d), 3)).reshape(-1, 3)
     clear = scene.unoccluded(np.repeat(origins, len(d), axis=0), np.ascontiguousarray(rays), math.inf)

@@ -77,7 +77,7 @@ def points_inside_geometry(baked, pixels):
 
     scene = OcclusionScene(baked.mesh)
     sub = baked.texels.subset(np.searchsorted(baked.texels.pixel, pixels))
-    origins = ray_origins(baked.mesh, sub, scene.center, scene.radius)
+    origins = ray_origins(baked.mesh, sub, scene.center, scene.radius, scene.scale)
     d = sub.normal.astype(np.float32)
     hits = scene.first_hits(origins, d)
     backface = np.einsum("nd,nd->n", hits.geo_normal, d) > 0

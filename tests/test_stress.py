@@ -93,10 +93,21 @@ def test_single_sided_sheet_occludes_from_both_sides():
     assert F_under[0] < 1e-3 + mc_tolerance(1024) / 4  # the rim at 50 units: (1/50)^2 -> 4e-4
 
 
-def test_coplanar_duplicate_triangles_do_not_self_occlude():
+def test_coplanar_duplicate_triangles_do_not_self_occlude(caplog):
+    """Duplicates are dropped with a count on loading; traced as they are (a Mesh built
+    directly), they still do not shadow each other."""
+    import logging
+
+    from aobake.mesh import Mesh
+
     v, f, _ = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
-    mesh = from_arrays(np.concatenate([v, v]), np.concatenate([f, f + len(v)]))
-    F, _ = point_F(mesh, [[0.3, 0.4, 0.0], [0.7, 0.2, 0.0]], 512)
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        mesh = from_arrays(np.concatenate([v, v]), np.concatenate([f, f + len(v)]))
+    assert len(mesh.faces) == len(f) and f"dropped {len(f)} duplicate faces" in caplog.text
+    n = len(mesh.vertices)
+    doubled = Mesh(np.concatenate([mesh.vertices, mesh.vertices]), np.concatenate([mesh.faces, mesh.faces + n]),
+                   np.concatenate([mesh.normals, mesh.normals]), None)
+    F, _ = point_F(doubled, [[0.3, 0.4, 0.0], [0.7, 0.2, 0.0]], 512)
     assert np.all(F == 1.0)
 
 
@@ -122,7 +133,7 @@ def test_non_manifold_isolated_and_single_triangle_bake(tmp_path):
     f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [0, 1, 2], [0, 1, 6]])
     settings = BakeSettings(resolution=32, samples=16, quiet=True)
     res = bake_folder([], str(tmp_path / "a"), settings, mesh=from_arrays(v, f))
-    assert len(res.mesh.faces) == 4 and res.maps.coverage.any()  # the zero-area face dropped
+    assert len(res.mesh.faces) == 3 and res.maps.coverage.any()  # the zero-area face and the duplicate dropped
     assert len(res.mesh.vertices) < 2 * len(v)
     one = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
     res = bake_folder([], str(tmp_path / "b"), BakeSettings(resolution=16, samples=16, quiet=True), mesh=one)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..maps import Maps, unit
-from ..mesh import Mesh, degenerate_faces, from_arrays
+from ..mesh import Mesh, from_arrays, kept_faces
 from ..surface import Texels
 from .rig import Pose, RawMesh
 
@@ -43,8 +43,8 @@ class RestLayout:
     """The rest pose as the pipeline bakes it, and how each pose maps onto it.
 
     mesh : Mesh
-        `aobake.mesh.from_arrays` of the rest pose (degenerate faces dropped, vertices split at
-        creases when the file has no normals): what is unwrapped and rasterized.
+        `aobake.mesh.from_arrays` of the rest pose (degenerate and duplicate faces dropped,
+        vertices split at creases when the file has no normals): what is unwrapped and rasterized.
     source : (V,) int64
         Raw (file) vertex each mesh vertex was copied from: pose positions `p` become `p[source]`.
     normal_group : (V,) int64 or None
@@ -60,14 +60,15 @@ class RestLayout:
 def rest_layout(raw: RawMesh) -> RestLayout:
     """Validate the rest pose exactly as `from_arrays` does and keep the vertex mapping.
 
-    from_arrays keeps face order (it drops degenerate faces and renumbers vertices, and a crease
-    split copies vertices), so corner k of kept face i is raw corner k of that face.
+    from_arrays keeps face order (it drops degenerate and duplicate faces, mesh.kept_faces, and
+    renumbers vertices, and a crease split copies vertices), so corner k of kept face i is raw
+    corner k of that face.
     """
     mesh = from_arrays(raw.vertices, raw.faces, raw.normals, raw.uv, name=raw.source)
-    keep = ~degenerate_faces(np.asarray(raw.vertices, np.float64), np.asarray(raw.faces, np.int64))
+    keep = kept_faces(np.asarray(raw.vertices, np.float64), np.asarray(raw.faces, np.int64))
     kept = np.asarray(raw.faces, np.int64)[keep]
     if kept.shape != mesh.faces.shape:  # from_arrays changed its rules: fail, never misalign poses
-        raise RuntimeError("rest_layout: from_arrays no longer keeps one face per non-degenerate face")
+        raise RuntimeError("rest_layout: from_arrays no longer keeps the faces mesh.kept_faces keeps")
     source = np.zeros(len(mesh.vertices), dtype=np.int64)
     source[mesh.faces.reshape(-1)] = kept.reshape(-1)
     if not np.array_equal(mesh.vertices, np.asarray(raw.vertices, np.float64)[source]):

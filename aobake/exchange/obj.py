@@ -23,8 +23,10 @@ def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndar
         mtl = os.path.splitext(path)[0] + ".mtl"
         write_text(mtl, f"# written by aobake\nnewmtl aobake\nKd 1 1 1\nKa 1 1 1\nmap_Kd {texture}\n")
         out.write(f"mtllib {os.path.basename(mtl)}\nusemtl aobake\n")
-    out.write(_rows("v %.9g %.9g %.9g\n", positions))
-    out.write(_rows("vt %.9g %.9g\n", uv))
+    # 17 digits: float64 read back bit for bit, so that `aobake bake NAME.obj --uv keep` lands on the
+    # same texels (and a mesh far from its origin keeps its shape: 9 digits of 1e9 + x lose x)
+    out.write(_rows("v %.17g %.17g %.17g\n", positions))
+    out.write(_rows("vt %.17g %.17g\n", uv))
     out.write(_rows("vn %.6g %.6g %.6g\n", normals))
     out.write(_rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(faces + 1, 3, axis=1)))
     write_text(path, out.getvalue())

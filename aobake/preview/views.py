@@ -274,7 +274,7 @@ def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = 
     for az, el in views:
         cam = camera(inputs.mesh.center, inputs.mesh.radius, az, el)
         d = pixel_directions(cam, full).reshape(-1, 3)
-        o = np.broadcast_to(cam.eye - scene.center, d.shape)
+        o = np.broadcast_to(scene.frame(cam.eye[None]), d.shape)
         hits = scene.first_hits(o, d)
         ok = hits.face >= 0
         corners = inputs.atlas.faces[hits.face[ok]]
