@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import codecs
 import io
 import logging
 import os
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .gltfspec import spec_glb
 
 log = logging.getLogger("aobake")
 
@@ -98,10 +100,16 @@ def read_pieces(path: str) -> list[tuple]:
     suffix = os.path.splitext(path)[1].lower()
     if suffix not in SUFFIXES:
         raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
+    glb = spec_glb(path) if suffix in (".gltf", ".glb") and os.access(path, os.R_OK) else None
     try:
-        if suffix == ".obj" and _obj_needs_cleaning(path):
-            text = clean_obj_text(_read_text(path))
-            scene = trimesh.load(io.BytesIO(text.encode()), file_type="obj", force="scene", process=False,
+        if suffix == ".obj":
+            text = _read_text(path)
+            if _obj_needs_cleaning(text):
+                text = clean_obj_text(text)
+            scene = trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", force="scene", process=False,
+                                 resolver=_utf8_resolver(path))
+        elif glb is not None:
+            scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene", process=False,
                                  resolver=trimesh.resolvers.FilePathResolver(path))
         else:
             scene = trimesh.load(path, force="scene", process=False)
@@ -135,12 +143,50 @@ def concat_pieces(pieces) -> tuple:
 
 
 def _read_text(path: str) -> str:
-    with open(path, encoding="utf-8", errors="replace") as f:
-        return f.read()
+    with open(path, "rb") as f:
+        return decode_text(f.read())
 
 
-def _obj_needs_cleaning(path: str) -> bool:
-    text = _read_text(path)
+def decode_text(data: bytes) -> str:
+    """Text of an OBJ or MTL file in whatever byte encoding it was written.
+
+    trimesh decodes non-UTF-8 text through charset_normalizer, which is not installed: one
+    Latin-1 byte in a comment failed the whole file ("No module named 'charset_normalizer'").
+    OBJ and MTL keywords and numbers are ASCII, so any decoding that keeps ASCII keeps the
+    geometry: a byte-order mark decides (UTF-8, UTF-16, UTF-32), else UTF-8 when it decodes,
+    else UTF-16 when every other byte is zero, else Latin-1 (names may read wrongly; numbers
+    cannot).
+    """
+    boms = ((codecs.BOM_UTF8, "utf-8-sig"), (codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"),
+            (codecs.BOM_UTF16_LE, "utf-16"), (codecs.BOM_UTF16_BE, "utf-16"))  # UTF-32 LE before UTF-16 LE
+    for bom, codec in boms:
+        if data.startswith(bom):
+            return data.decode(codec, errors="replace")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        pass
+    half = len(data) // 2
+    if half and data[1::2].count(0) >= 0.9 * half:
+        return data.decode("utf-16-le", errors="replace")
+    if half and data[0::2].count(0) >= 0.9 * half:
+        return data.decode("utf-16-be", errors="replace")
+    return data.decode("latin-1")  # every byte is a character: never fails
+
+
+def _utf8_resolver(path: str):
+    """trimesh's file resolver, with MTL files handed over as UTF-8 (see decode_text)."""
+    import trimesh
+
+    class Utf8Resolver(trimesh.resolvers.FilePathResolver):
+        def get(self, name):
+            data = super().get(name)
+            return decode_text(data).encode("utf-8") if str(name).lower().endswith(".mtl") else data
+
+    return Utf8Resolver(path)
+
+
+def _obj_needs_cleaning(text: str) -> bool:
     return "\t" in text or re.search(r"^\s*f\s[^\n]*(?:\s|/)-\d", text, flags=re.MULTILINE) is not None
 
 

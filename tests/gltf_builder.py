@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-FLOAT, UBYTE, USHORT, UINT, SHORT = 5126, 5121, 5123, 5125, 5122
+FLOAT, UBYTE, USHORT, UINT, SHORT, BYTE = 5126, 5121, 5123, 5125, 5122, 5120
 TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
-DTYPES = {FLOAT: "<f4", UBYTE: "u1", USHORT: "<u2", UINT: "<u4", SHORT: "<i2"}
+DTYPES = {FLOAT: "<f4", UBYTE: "u1", USHORT: "<u2", UINT: "<u4", SHORT: "<i2", BYTE: "i1"}
 
 
 def quat(axis, degrees) -> list:
@@ -47,6 +47,18 @@ class GltfBuilder:
         width = width or (1 if array.ndim == 1 else array.shape[-1])
         data = np.ascontiguousarray(array.astype(DTYPES[component])).tobytes()
         return self._accessor(self.view(data), 0, component, len(array), width, normalized)
+
+    def padded_accessor(self, array, component: int, normalized: bool = False) -> int:
+        """A vertex attribute accessor with each element padded to 4 bytes (byteStride), as glTF
+        requires of attributes (KHR_mesh_quantization's BYTE VEC3 normals: stride 4)."""
+        array = np.asarray(array)
+        rows = np.ascontiguousarray(array.astype(DTYPES[component]))
+        size = rows.itemsize * rows.shape[1]
+        stride = size + (-size % 4)
+        data = np.zeros((len(rows), stride), np.uint8)
+        data[:, :size] = rows.view(np.uint8).reshape(len(rows), size)
+        return self._accessor(self.view(data.tobytes(), stride=stride), 0, component, len(rows), rows.shape[1],
+                              normalized)
 
     def _accessor(self, view, offset, component, count, width, normalized=False, **extra) -> int:
         acc = {"componentType": component, "count": int(count), "type": TYPES[width], **extra}

@@ -11,6 +11,7 @@ import struct
 import numpy as np
 
 from ..errors import InputError
+from ..gltfspec import required_extension_problem
 
 COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 
@@ -34,6 +35,9 @@ class GltfFile:
         if self.doc is None:
             raise InputError(f"{self.path}: cannot read glTF")
         self.raw = _raw_json(self.path)  # pygltflib drops node.weights
+        problem = required_extension_problem(self.raw)
+        if problem:
+            raise InputError(f"{self.path}: {problem}")
         self._buffers: dict[int, bytes] = {}
 
     def buffer(self, index: int) -> bytes:
