@@ -142,3 +142,38 @@ def test_obj_tabs_and_relative_indices(tmp_path):
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2
     assert len(mesh.faces) == 4 and np.isclose(area, 1 + 4)
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [2, 2, 5]])
+
+
+ASCII_TRIANGLES = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nusemtl {name}\nf 1 2 3\nf 2 4 3\n"
+
+
+@pytest.mark.parametrize("encoding", ["latin-1", "cp1252", "utf-8-sig", "utf-16", "utf-16-le", "utf-32", "shift_jis"])
+def test_obj_and_mtl_in_any_byte_encoding_load(tmp_path, encoding):
+    """Story: one Latin-1 byte in an OBJ comment failed the load with "No module named
+    'charset_normalizer'" (trimesh's encoding detection, not a dependency). Names and comments
+    in any encoding (byte-order marks, UTF-16 without one, legacy code pages) leave the geometry
+    as the ASCII file's; the MTL is read the same way."""
+    name = "caf\u00e9" if encoding != "shift_jis" else "\u6728\u6750"
+    obj = tmp_path / "scene.obj"
+    obj.write_bytes((f"# {name} \u00b0\nmtllib scene.mtl\n" + ASCII_TRIANGLES.format(name=name)).encode(encoding))
+    (tmp_path / "scene.mtl").write_bytes(f"# {name}\nnewmtl {name}\nKd 1 1 1\n".encode(encoding))
+    mesh = load_meshes([obj])
+    ascii_obj = tmp_path / "ascii.obj"
+    ascii_obj.write_text(ASCII_TRIANGLES.format(name="plain"))
+    reference = load_meshes([ascii_obj])
+    assert np.array_equal(mesh.vertices, reference.vertices) and np.array_equal(mesh.faces, reference.faces)
+
+
+def test_cornell_box_duplicates_are_dropped_with_a_count(caplog):
+    """Story: the Cornell box's relative indices repeat two quads (4 triangles); they baked twice
+    over without the warning the README promises. A reversed copy (a two-sided sheet) is kept."""
+    from conftest import asset
+
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        mesh = load_meshes([asset("meshes", "CornellBox-Original.obj")])
+    assert len(mesh.faces) == 32 and "dropped 4 duplicate faces" in caplog.text
+    caplog.clear()
+    v, f = box([0, 0, 0], [1, 1, 1])
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        two_sided = from_arrays(v, np.concatenate([f, f[:, ::-1], np.roll(f[:2], 1, axis=1)]))
+    assert len(two_sided.faces) == 24 and "dropped 2 duplicate faces" in caplog.text

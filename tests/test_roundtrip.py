@@ -1,0 +1,53 @@
+"""The atlas round trip: a bake's NAME.obj re-bakes with --uv keep onto the same texels.
+
+Users re-bake with the atlas they shipped (more samples, the GL method, another keyframe), so
+NAME.obj must carry the atlas exactly (17 significant digits: float64 read back bit for bit)
+and `--uv keep` must accept everything an aobake atlas can hold.
+"""
+
+import os
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import asset, mc_tolerance
+
+from aobake.cli import main
+from aobake.config import BakeSettings
+from aobake.exchange.bakedir import write_bake
+from aobake.mesh import load_meshes
+from aobake.pipeline import bake
+
+MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
+SAMPLES = 16
+
+
+@pytest.mark.parametrize("name", MESHES)
+def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
+    """Story: `aobake bake NAME.obj --uv keep` on a bunny bake's NAME.obj refused: "13 faces have
+    zero area in UV space" (xatlas had dropped them). Now the re-bake keeps the atlas: the same
+    texels (same faces, same points on them), and F within the noise of two bakes of them."""
+    settings = BakeSettings(resolution=128, samples=SAMPLES, quiet=True, padding=2)
+    first = write_bake(str(tmp_path / "a"), bake([str(asset("meshes", name))], settings))
+    obj = first.files["obj"]
+    second = bake([obj], settings.replace(uv="keep"))
+    assert second.atlas.source == "mesh"
+    np.testing.assert_array_equal(second.maps.coverage, first.maps.coverage)
+    np.testing.assert_array_equal(second.texels.pixel, first.texels.pixel)
+    np.testing.assert_array_equal(second.texels.face, first.texels.face)
+    np.testing.assert_allclose(second.texels.position, first.texels.position, rtol=0, atol=1e-12 * first.mesh.radius)
+    cov = first.maps.coverage
+    assert np.abs(second.maps.F[cov] - first.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))
+
+
+def test_cli_round_trip(tmp_path):
+    """The same through the command line, as a user runs it."""
+    src = asset("meshes", "spot.obj")
+    runner = CliRunner()
+    r = runner.invoke(main, ["bake", str(src), "-o", str(tmp_path / "a"), "-r", "64", "-s", "8", "-q"])
+    assert r.exit_code == 0, r.output
+    obj = tmp_path / "a" / "spot.obj"
+    r = runner.invoke(main, ["bake", str(obj), "-o", str(tmp_path / "b"), "-r", "64", "-s", "8", "--uv", "keep", "-q"])
+    assert r.exit_code == 0, r.output
+    assert os.path.isfile(tmp_path / "b" / "spot_ao.exr")
+    assert np.array_equal(load_meshes([obj]).vertices, load_meshes([tmp_path / "b" / "spot.obj"]).vertices)
