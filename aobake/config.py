@@ -84,7 +84,9 @@ class BakeSettings:
     supersample: int = setting(1, "K: average K x K points per texel (anti-aliasing of F).", "sampling",
                                lo=1, hi=16)
     uv: str = setting("auto", "auto: keep the mesh's UVs when they lie in [0,1] without overlap, else unwrap; "
-                      "keep: the mesh's UVs or an error; xatlas: always unwrap.", "essentials", choices=UV_MODES)
+                      "keep: the mesh's UVs or an error (faces without UV area are named, not baked; a bake's "
+                      "NAME.obj re-bakes onto the same texels); xatlas: always unwrap.", "essentials",
+                      choices=UV_MODES)
     threads: int = setting(0, "Trace threads, 0 = all cores. Never changes the result.", "speed",
                            lo=0, hi=4096, short="-j", speed_only=True)
     method: str = setting("rt", "rt: Embree ray tracing; gl: shadow maps from many directional lights, "
