@@ -62,23 +62,24 @@ def test_no_black_texels_at_chart_borders(baked):
     black = border & (F < 0.05) & (mean_cov_F > 0.5)
     assert border.sum() > 100
     # a point inside another closed part (the Newell teapot's spout and handle pierce its body)
-    # is black by right: its ray along the normal meets a back face
+    # is black by right: its ray along the normal meets a back face; so is a point in contact
+    # with another part, where no lift clears it (aobake.clearance: F = 0 without rays)
     black_pixels = np.flatnonzero(black.ravel())
     inside = points_inside_geometry(baked, black_pixels)
     assert int((~inside).sum()) == 0, f"{int((~inside).sum())} black border texels"
 
 
 def points_inside_geometry(baked, pixels):
-    """(k,) bool: the texel point's ray along its normal first meets a back face."""
+    """(k,) bool: the texel point is in contact, or its ray along its normal first meets a back face."""
     if len(pixels) == 0:
         return np.zeros(0, bool)
-    from aobake.surface import ray_origins
+    from aobake.clearance import cleared_origins
     from aobake.trace import OcclusionScene
 
     scene = OcclusionScene(baked.mesh)
     sub = baked.texels.subset(np.searchsorted(baked.texels.pixel, pixels))
-    origins = ray_origins(baked.mesh, sub, scene.center, scene.radius, scene.scale)
+    origins, contact = cleared_origins(baked.mesh, sub, scene.clearance(baked.mesh))
     d = sub.normal.astype(np.float32)
     hits = scene.first_hits(origins, d)
     backface = np.einsum("nd,nd->n", hits.geo_normal, d) > 0
-    return (hits.face >= 0) & backface
+    return contact | ((hits.face >= 0) & backface)
