@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
-import codecs
 import io
 import logging
 import os
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import InputError
-from .gltfspec import spec_glb
+from .exchange.gltfspec import spec_glb
+from .exchange.obj import clean_obj_text, obj_needs_cleaning, read_text, utf8_resolver
 
 log = logging.getLogger("aobake")
 
+
 SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
+
+
 CREASE_ANGLE_DEG = 60.0  # faces meeting at a sharper angle get separate shading normals
 
 
@@ -103,11 +105,11 @@ def read_pieces(path: str) -> list[tuple]:
     glb = spec_glb(path) if suffix in (".gltf", ".glb") and os.access(path, os.R_OK) else None
     try:
         if suffix == ".obj":
-            text = _read_text(path)
-            if _obj_needs_cleaning(text):
+            text = read_text(path)
+            if obj_needs_cleaning(text):
                 text = clean_obj_text(text)
             scene = trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", force="scene", process=False,
-                                 resolver=_utf8_resolver(path))
+                                 resolver=utf8_resolver(path))
         elif glb is not None:
             scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene", process=False,
                                  resolver=trimesh.resolvers.FilePathResolver(path))
@@ -140,82 +142,6 @@ def concat_pieces(pieces) -> tuple:
     normals = np.concatenate([p[2] for p in pieces]) if all(p[2] is not None for p in pieces) else None
     uv = np.concatenate([p[3] for p in pieces]) if all(p[3] is not None for p in pieces) else None
     return vertices, faces, normals, uv
-
-
-def _read_text(path: str) -> str:
-    with open(path, "rb") as f:
-        return decode_text(f.read())
-
-
-def decode_text(data: bytes) -> str:
-    """Text of an OBJ or MTL file in whatever byte encoding it was written.
-
-    trimesh decodes non-UTF-8 text through charset_normalizer, which is not installed: one
-    Latin-1 byte in a comment failed the whole file ("No module named 'charset_normalizer'").
-    OBJ and MTL keywords and numbers are ASCII, so any decoding that keeps ASCII keeps the
-    geometry: a byte-order mark decides (UTF-8, UTF-16, UTF-32), else UTF-8 when it decodes,
-    else UTF-16 when every other byte is zero, else Latin-1 (names may read wrongly; numbers
-    cannot).
-    """
-    boms = ((codecs.BOM_UTF8, "utf-8-sig"), (codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"),
-            (codecs.BOM_UTF16_LE, "utf-16"), (codecs.BOM_UTF16_BE, "utf-16"))  # UTF-32 LE before UTF-16 LE
-    for bom, codec in boms:
-        if data.startswith(bom):
-            return data.decode(codec, errors="replace")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError:
-        pass
-    half = len(data) // 2
-    if half and data[1::2].count(0) >= 0.9 * half:
-        return data.decode("utf-16-le", errors="replace")
-    if half and data[0::2].count(0) >= 0.9 * half:
-        return data.decode("utf-16-be", errors="replace")
-    return data.decode("latin-1")  # every byte is a character: never fails
-
-
-def _utf8_resolver(path: str):
-    """trimesh's file resolver, with MTL files handed over as UTF-8 (see decode_text)."""
-    import trimesh
-
-    class Utf8Resolver(trimesh.resolvers.FilePathResolver):
-        def get(self, name):
-            data = super().get(name)
-            return decode_text(data).encode("utf-8") if str(name).lower().endswith(".mtl") else data
-
-    return Utf8Resolver(path)
-
-
-def _obj_needs_cleaning(text: str) -> bool:
-    return "\t" in text or re.search(r"^\s*f\s[^\n]*(?:\s|/)-\d", text, flags=re.MULTILINE) is not None
-
-
-def clean_obj_text(text: str) -> str:
-    """OBJ text with tab separators turned into spaces and relative (negative) indices resolved.
-
-    trimesh 5 skips `v<TAB>x y z` lines, so CornellBox-Original.obj, which mixes tabs and
-    spaces and indexes faces relatively, loaded as eight copies of one small quad. Whitespace is
-    normalized and negative v/vt/vn indices are made absolute, counting v, vt and vn lines as
-    they come, as the OBJ format defines them.
-    """
-    counts = {"v": 0, "vt": 0, "vn": 0}
-    out = []
-    for line in text.splitlines():
-        line = " ".join(line.split()) if "\t" in line else line
-        head = line.split(None, 1)[0] if line.strip() else ""
-        if head in counts:
-            counts[head] += 1
-        elif head == "f":
-            corners = []
-            for corner in line.split()[1:]:
-                parts = corner.split("/")
-                for k, kind in enumerate(("v", "vt", "vn")[: len(parts)]):
-                    if parts[k].startswith("-"):
-                        parts[k] = str(counts[kind] + 1 + int(parts[k]))
-                corners.append("/".join(parts))
-            line = "f " + " ".join(corners)
-        out.append(line)
-    return "\n".join(out) + "\n"
 
 
 def _flatten_piece(geom, transform: np.ndarray):
@@ -273,6 +199,8 @@ def _validate(path: str, pieces):
 
 
 MAX_COORDINATE = 1e38  # float32's largest is 3.4e38
+
+
 MIN_SIZE = 1e-30  # a millionth of it is 1e-36, still a normal float32 (above 1.2e-38)
 
 

@@ -11,7 +11,7 @@ import struct
 import numpy as np
 
 from ..errors import InputError
-from ..gltfspec import required_extension_problem
+from ..exchange.gltfspec import required_extension_problem
 
 COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 

@@ -23,7 +23,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 FLOAT = 5126
 COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
