@@ -1,0 +1,442 @@
+"""Density functions of terrain: rock where the density is positive, air where it is negative,
+the surface where it is zero.  [pure numpy]
+
+Sign convention (each fact once: here): **d > 0 is rock**, as in the lecture and GPU Gems 3,
+ch. 1 (Geiss). Flat land is d = -y (rock below y = 0; +y is up everywhere in aobake), a planet
+d = R - |p - c|. The outward normal, towards air, is -grad d / |grad d|.
+
+Every density is a plain, picklable object (Dask ships it to workers) with
+
+* ``__call__(p, detail=0.0)``: (n, 3) float64 world points -> (n,) float64 densities. ``detail``
+  is the smallest wavelength the caller can resolve (its sample spacing): noise octaves finer
+  than that are left out, as they would only alias (the lecture's long-range samples read a
+  cheaper density). Densities without octaves ignore it.
+* ``distance(p, detail=0.0)``: an estimate of the signed distance to the surface (world units,
+  positive in rock), which the density AO's soft decision reads: d / ``gradient_scale`` for
+  functions (exact for flat land, the planet and the pit, close for noise); a volume is
+  redistanced when it is loaded (`signed_distance`), so any density scale or shape (a signed
+  distance, the same times 100, a binary rock mask) gives the same occlusion.
+* ``gradient_scale``: a typical |grad d| at the surface, in density units per world unit.
+* ``default_bounds``: (2, 3) the box the preset is polygonised in when no bounds are given.
+* ``describe()``: a JSON-able dict for the manifest.
+
+`Grid` is a density given as samples (a .npy file): trilinear inside its box and extended
+beyond it by its border values (clamp to edge), so that flat ground stays flat and open sky
+stays open where the volume ends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PRESETS = ("flat", "planet", "noise", "pit")
+NOISE_CHUNK = 16384  # points per noise evaluation
+
+# 12 cube-edge gradients of improved Perlin noise, padded to 16 so a 4-bit hash indexes them
+_GRADIENTS = np.array([[1, 1, 0], [-1, 1, 0], [1, -1, 0], [-1, -1, 0], [1, 0, 1], [-1, 0, 1], [1, 0, -1],
+                       [-1, 0, -1], [0, 1, 1], [0, -1, 1], [0, 1, -1], [0, -1, -1], [1, 1, 0], [-1, 1, 0],
+                       [0, -1, 1], [0, -1, -1]], dtype=np.float64)
+
+
+# --- shapes with exact answers ------------------------------------------------------------------
+
+class _Function:
+    """Densities given as functions: their distance estimate is d / gradient_scale."""
+
+    def distance(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        """(n,) estimated signed distance to the surface, world units, positive in rock."""
+        return self(p, detail) / self.gradient_scale
+
+
+@dataclass(frozen=True)
+class Flat(_Function):
+    """Flat land at y = height: d = height - y."""
+
+    height: float = 0.0
+    gradient_scale: float = 1.0
+
+    def __call__(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        return self.height - np.asarray(p, dtype=np.float64)[..., 1]
+
+    @property
+    def default_bounds(self) -> np.ndarray:
+        return np.array([[-1.0, self.height - 0.5, -1.0], [1.0, self.height + 0.5, 1.0]])
+
+    def describe(self) -> dict:
+        return {"kind": "flat", "height": self.height}
+
+
+@dataclass(frozen=True)
+class Planet(_Function):
+    """A ball of radius R about c: d = R - |p - c| (convex: F = 1 everywhere)."""
+
+    radius: float = 1.0
+    center: tuple = (0.0, 0.0, 0.0)
+    gradient_scale: float = 1.0
+
+    def __call__(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        q = np.asarray(p, dtype=np.float64) - np.asarray(self.center, dtype=np.float64)
+        return self.radius - np.sqrt(np.einsum("...d,...d->...", q, q))
+
+    @property
+    def default_bounds(self) -> np.ndarray:
+        c = np.asarray(self.center, dtype=np.float64)
+        return np.stack([c - 1.25 * self.radius, c + 1.25 * self.radius])
+
+    def describe(self) -> dict:
+        return {"kind": "planet", "radius": self.radius, "center": list(self.center)}
+
+
+@dataclass(frozen=True)
+class Pit(_Function):
+    """Flat ground at y = 0 with a hemispherical pit of radius r centred at c = (cx, 0, cz):
+    rock is below the ground and outside the ball, d = min(-y, |p - c| - r).
+
+    At the pit's bottom the opening is a 45-degree cone about the normal, so the cosine-weighted
+    F there is sin^2(45 deg) = 1/2 exactly; the ground around it has F = 1.
+    """
+
+    radius: float = 0.5
+    center: tuple = (0.0, 0.0)  # (x, z) of the pit's axis
+    gradient_scale: float = 1.0
+
+    def __call__(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        p = np.asarray(p, dtype=np.float64)
+        dx, dz = p[..., 0] - self.center[0], p[..., 2] - self.center[1]
+        ball = np.sqrt(dx * dx + p[..., 1] ** 2 + dz * dz) - self.radius
+        return np.minimum(-p[..., 1], ball)
+
+    @property
+    def bottom(self) -> np.ndarray:
+        return np.array([self.center[0], -self.radius, self.center[1]])
+
+    @property
+    def default_bounds(self) -> np.ndarray:
+        r, (cx, cz) = self.radius, self.center
+        return np.array([[cx - 2.5 * r, -1.5 * r, cz - 2.5 * r], [cx + 2.5 * r, 0.5 * r, cz + 2.5 * r]])
+
+    def describe(self) -> dict:
+        return {"kind": "pit", "radius": self.radius, "center_xz": list(self.center)}
+
+
+# --- noise --------------------------------------------------------------------------------------
+
+def perlin_table(seed: int) -> np.ndarray:
+    """(512,) int64: a seeded permutation of 0..255, repeated (improved Perlin noise's hash)."""
+    perm = np.random.default_rng(seed).permutation(256).astype(np.int64)
+    return np.concatenate([perm, perm])
+
+
+_GX, _GY, _GZ = (np.ascontiguousarray(_GRADIENTS[:, a], dtype=np.float32) for a in range(3))
+
+
+def perlin(p: np.ndarray, perm: np.ndarray, channels: int = 1) -> np.ndarray:
+    """Improved Perlin gradient noise (Perlin 2002) at (n, 3) points: (n,) values in about
+    [-1, 1] (zero at lattice points, period 256), or (n, channels) for up to 3 channels that
+    share the lattice hash but not the gradients (a cheap vector noise for warping).
+
+    float32 inside a cell (the fraction and the gradients; |error| < 2e-6), as the lecture's
+    noise textures are; the lattice index is taken in float64, so far coordinates stay exact.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    cell = np.floor(p)
+    f = (p - cell).astype(np.float32)
+    i = cell.astype(np.int64) & 255
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    fx1, fy1, fz1 = fx - 1, fy - 1, fz - 1
+    u, v, w = (c * c * c * (c * (c * 6 - 15) + 10) for c in (fx, fy, fz))
+    a0, a1 = perm[i[:, 0]] + i[:, 1], perm[i[:, 0] + 1] + i[:, 1]
+    b00, b01, b10, b11 = perm[a0] + i[:, 2], perm[a0 + 1] + i[:, 2], perm[a1] + i[:, 2], perm[a1 + 1] + i[:, 2]
+    corners = ((b00, fx, fy, fz), (b10, fx1, fy, fz), (b01, fx, fy1, fz), (b11, fx1, fy1, fz),
+               (b00 + 1, fx, fy, fz1), (b10 + 1, fx1, fy, fz1), (b01 + 1, fx, fy1, fz1), (b11 + 1, fx1, fy1, fz1))
+    hashes = [perm[b] for b, _, _, _ in corners]
+    out = []
+    for channel in range(channels):
+        n = []
+        for h, (_, x, y, z) in zip(hashes, corners):
+            g = (h >> (4 * channel)) & 15 if channel < 2 else perm[(h + 101) & 255] & 15
+            n.append(_GX[g] * x + _GY[g] * y + _GZ[g] * z)
+        x00, x10 = n[0] + u * (n[1] - n[0]), n[2] + u * (n[3] - n[2])
+        x01, x11 = n[4] + u * (n[5] - n[4]), n[6] + u * (n[7] - n[6])
+        y0, y1 = x00 + v * (x10 - x00), x01 + v * (x11 - x01)
+        out.append((y0 + w * (y1 - y0)).astype(np.float64))
+    return out[0] if channels == 1 else np.stack(out, axis=1)
+
+
+def _rotation(seed: int, k: int) -> np.ndarray:
+    """A fixed random rotation per octave: octave lattices never line up (no grid-aligned
+    artefacts when octaves add)."""
+    q = np.random.default_rng([seed, k, 7]).normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@dataclass(frozen=True)
+class Noisy(_Function):
+    """A base shape plus noise octaves, on warped coordinates (the lecture's recipe):
+
+        q = p + warp * (n_x(p / warp_wavelength), n_y(...), n_z(...))       (organic shapes)
+        d(p) = base(q) + sum_k amplitude * gain^k * noise(frequency * lacunarity^k * R_k q + o_k)
+
+    Octave 0 makes hills (wavelength 1 / frequency), the eighth crevices 2^-7 as wide; each
+    octave has its own rotation R_k and offset o_k. Amplitude halves as frequency doubles, so
+    each octave is about as steep as the next. Octaves whose wavelength is below `detail` are
+    skipped (the lecture: long-range samples read a cheaper density).
+    """
+
+    base: object = field(default_factory=Flat)
+    octaves: int = 8
+    seed: int = 0
+    warp: float = 0.0
+    amplitude: float = 0.25
+    frequency: float = 1.0
+    lacunarity: float = 2.03  # not 2: octave lattices do not coincide
+    gain: float = 0.5
+    warp_wavelength: float = 2.0
+
+    @property
+    def gradient_scale(self) -> float:
+        return float(self.base.gradient_scale)
+
+    @property
+    def default_bounds(self) -> np.ndarray:
+        if isinstance(self.base, Flat):
+            return np.array([[-2.0, -1.0, -2.0], [2.0, 1.0, 2.0]])
+        b = np.asarray(self.base.default_bounds, dtype=np.float64)
+        pad = 1.5 * self.amplitude / (1.0 - self.gain) + abs(self.warp)
+        return np.stack([b[0] - pad, b[1] + pad])
+
+    def wavelength(self, k: int) -> float:
+        return 1.0 / (self.frequency * self.lacunarity**k)
+
+    def warped(self, p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        if self.warp == 0.0:
+            return p
+        return p + self.warp * perlin(p / self.warp_wavelength + 17.0, perlin_table(self.seed + 7919), channels=3)
+
+    def __call__(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        p = np.asarray(p, dtype=np.float64)
+        shape = p.shape[:-1]
+        p = p.reshape(-1, 3)
+        if len(p) > NOISE_CHUNK:  # bounded temporaries (8 corners per point and octave), cache-friendly
+            return np.concatenate([self(p[s:s + NOISE_CHUNK], detail)
+                                   for s in range(0, len(p), NOISE_CHUNK)]).reshape(shape)
+        q = self.warped(p)
+        d = np.asarray(self.base(q), dtype=np.float64)
+        perm = perlin_table(self.seed)
+        for k in range(self.octaves):
+            if self.wavelength(k) < detail:
+                break
+            f = self.frequency * self.lacunarity**k
+            offset = np.random.default_rng([self.seed, k, 11]).uniform(0, 256, 3)
+            d = d + self.amplitude * self.gain**k * perlin(f * (q @ _rotation(self.seed, k).T) + offset, perm)
+        return d.reshape(shape)
+
+    def describe(self) -> dict:
+        return {"kind": "noise", "base": self.base.describe(), "octaves": self.octaves, "seed": self.seed,
+                "warp": self.warp, "amplitude": self.amplitude, "frequency": self.frequency,
+                "lacunarity": self.lacunarity, "gain": self.gain, "warp_wavelength": self.warp_wavelength}
+
+
+# --- sampled volumes ----------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """A density given as samples: values[i, j, k] is the density at
+    lo + (i, j, k) * (hi - lo) / (shape - 1), so the bounds are the first and last samples.
+
+    Trilinear in between; beyond the box each coordinate is clamped to it (the border values
+    extend outwards), so the volume reads as the function it samples would where that function
+    is constant across the border (flat ground, open sky). An extruded border is no distance
+    field (the air above the box's top stays as near the surface as the top row), so the
+    density AO makes a hard decision there (`outside`).
+    """
+
+    values: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    sdf: np.ndarray  # signed_distance(values): what the density AO reads
+    gradient_scale: float = 1.0
+    source: str = "<array>"
+
+    @classmethod
+    def from_array(cls, values: np.ndarray, bounds, source: str = "<array>") -> Grid:
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        bounds = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+        if values.ndim != 3 or min(values.shape) < 2:
+            raise ValueError(f"a density volume must be 3-D with at least 2 samples per axis, got shape "
+                             f"{values.shape}")
+        spacing = (bounds[1] - bounds[0]) / (np.asarray(values.shape) - 1)
+        return cls(values, bounds[0].copy(), bounds[1].copy(), signed_distance(values, spacing),
+                   grid_gradient_scale(values, bounds), source)
+
+    def __post_init__(self):
+        if not np.all(self.hi > self.lo):
+            raise ValueError(f"bounds must have x1 > x0, y1 > y0, z1 > z0, got {self.lo.tolist()}, {self.hi.tolist()}")
+
+    @property
+    def spacing(self) -> np.ndarray:
+        return (self.hi - self.lo) / (np.asarray(self.values.shape) - 1)
+
+    def lattice(self):
+        """The volume's own lattice: its samples are the lattice points."""
+        from .polygonise import Lattice
+
+        return Lattice.make(self.lo, self.spacing, np.asarray(self.values.shape) - 1)
+
+    @property
+    def default_bounds(self) -> np.ndarray:
+        return np.stack([self.lo, self.hi])
+
+    def __call__(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        p = np.asarray(p, dtype=np.float64)
+        shape = p.shape[:-1]
+        x = (p.reshape(-1, 3) - self.lo) / self.spacing
+        return trilinear(self.values, x).reshape(shape)
+
+    def distance(self, p: np.ndarray, detail: float = 0.0) -> np.ndarray:
+        """Trilinear in the redistanced volume (border values extended, like the density)."""
+        p = np.asarray(p, dtype=np.float64)
+        x = (p.reshape(-1, 3) - self.lo) / self.spacing
+        return trilinear(self.sdf, x).reshape(p.shape[:-1])
+
+    def outside(self, p: np.ndarray) -> np.ndarray:
+        """(n,) bool: points beyond the box, where the density is the border's, extruded."""
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        return ((p < self.lo) | (p > self.hi)).any(axis=1)
+
+    def lattice_values(self, index_lo: np.ndarray, shape, distance: bool = False) -> np.ndarray:
+        """Samples at lattice indices index_lo + (0..shape-1) per axis, clamped to the grid: the
+        volume's own values (or its signed distance), bit for bit, with the border extended."""
+        idx = [np.clip(np.arange(int(index_lo[a]), int(index_lo[a]) + int(shape[a])), 0, self.values.shape[a] - 1)
+               for a in range(3)]
+        return (self.sdf if distance else self.values)[np.ix_(*idx)]
+
+    def describe(self) -> dict:
+        return {"kind": "volume", "source": self.source, "shape": list(self.values.shape),
+                "bounds": [self.lo.tolist(), self.hi.tolist()], "gradient_scale": self.gradient_scale}
+
+
+def trilinear(values: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(n,) trilinear interpolation of a (nx, ny, nz) array at (n, 3) continuous index
+    coordinates, clamped to the array (border values extend outwards)."""
+    n = np.asarray(values.shape)
+    x = np.clip(x, 0.0, n - 1)
+    i = np.minimum(np.floor(x).astype(np.int64), n - 2)
+    i = np.maximum(i, 0)
+    f = x - i
+    sy, sz = values.shape[1] * values.shape[2], values.shape[2]
+    flat = values.reshape(-1)
+    base = i[:, 0] * sy + i[:, 1] * sz + i[:, 2]
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    c00 = flat[base] * (1 - fx) + flat[base + sy] * fx
+    c01 = flat[base + 1] * (1 - fx) + flat[base + sy + 1] * fx
+    c10 = flat[base + sz] * (1 - fx) + flat[base + sy + sz] * fx
+    c11 = flat[base + sy + sz + 1] * fx + flat[base + sz + 1] * (1 - fx)
+    c0 = c00 * (1 - fy) + c10 * fy
+    c1 = c01 * (1 - fy) + c11 * fy
+    return c0 * (1 - fz) + c1 * fz
+
+
+def signed_distance(values: np.ndarray, spacing) -> np.ndarray:
+    """(nx, ny, nz) float64 estimated signed distance (world units, positive in rock) to the
+    surface of a sampled density, whatever its scale or shape.
+
+    Samples next to a sign change (an interface sample) take the distance to the plane through
+    the crossings on their lattice edges: with the nearest crossing at t_a * h_a along each axis
+    a that has one (t = d0 / (d0 - d1), the crossing marching cubes puts a vertex on),
+    1 / sqrt(sum_a (t_a h_a)^-2). Every other sample takes its distance to the surface point
+    of the nearest interface sample on its side (found by scipy.ndimage's Euclidean distance
+    transform; that point lies the interface sample's distance along its outward normal,
+    -grad d / |grad d| by central differences). Exact for planes.
+    """
+    from scipy import ndimage
+
+    spacing = np.asarray(spacing, dtype=np.float64)
+    rock = values > 0
+    inv2 = np.zeros(values.shape)
+    for a in range(3):
+        best = np.full(values.shape, np.inf)
+        for shift in (1, -1):
+            other = np.roll(values, -shift, axis=a)
+            valid = np.ones(values.shape, dtype=bool)
+            edge = [slice(None)] * 3
+            edge[a] = slice(-1, None) if shift == 1 else slice(0, 1)
+            valid[tuple(edge)] = False  # np.roll wraps: the far border has no neighbour
+            cross = valid & (rock != (other > 0))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(cross, values / (values - other), np.inf)
+            best = np.minimum(best, np.where(cross, np.clip(t, 0.0, 1.0) * spacing[a], np.inf))
+        with np.errstate(divide="ignore"):
+            inv2 += np.where(np.isfinite(best), 1.0 / np.maximum(best, 1e-300) ** 2, 0.0)
+    interface = inv2 > 0
+    sign = np.where(rock, 1.0, -1.0)
+    if not interface.any():  # no surface: as far as the volume is wide
+        return sign * float(np.linalg.norm((np.asarray(values.shape) - 1) * spacing))
+    grad = np.stack(np.gradient(values, *spacing), axis=-1)
+    length = np.linalg.norm(grad, axis=-1)
+    near = 1.0 / np.sqrt(np.where(interface, inv2, 1.0))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a smooth density's own linear estimate
+        linear = np.where(length > 0, np.abs(values) / length, np.inf)
+    near = np.where(interface, np.minimum(near, linear), 0.0)
+    # each interface sample's surface point: `near` along the outward normal (towards air)
+    outward = -grad / np.where(length > 0, length, 1.0)[..., None]
+    position = np.indices(values.shape).transpose(1, 2, 3, 0) * spacing
+    surface = (position + (sign * near)[..., None] * outward).reshape(-1, 3)
+    # every other sample: the nearest of the surface points of its nearest interface sample
+    # (distance transform) and of those its 26 neighbours found
+    seed = ndimage.distance_transform_edt(~interface, sampling=spacing, return_distances=False,
+                                          return_indices=True)
+    seed = np.ravel_multi_index(tuple(seed), values.shape)
+    flat_pos = position.reshape(-1, 3)
+    best = np.linalg.norm(flat_pos - surface[seed.reshape(-1)], axis=1).reshape(values.shape)
+    chosen = seed
+    for offset in [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)]:
+        candidate = np.roll(chosen, offset, axis=(0, 1, 2))
+        d = np.linalg.norm(flat_pos - surface[candidate.reshape(-1)], axis=1).reshape(values.shape)
+        better = d < best
+        best = np.where(better, d, best)
+        seed = np.where(better, candidate, seed)
+    out = np.where(interface, near, best)
+    return sign * out
+
+
+def grid_gradient_scale(values: np.ndarray, bounds) -> float:
+    """Median |grad d| (central differences, world units) over the lattice points next to a sign
+    change: the density's scale at its surface. 1.0 when the grid has no surface."""
+    bounds = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+    spacing = (bounds[1] - bounds[0]) / (np.asarray(values.shape) - 1)
+    rock = values > 0
+    near = np.zeros_like(rock)
+    for a in range(3):
+        change = np.diff(rock, axis=a)
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[a], hi[a] = slice(0, -1), slice(1, None)
+        near[tuple(lo)] |= change
+        near[tuple(hi)] |= change
+    if not near.any():
+        return 1.0
+    grads = np.gradient(values, *spacing)
+    magnitude = np.sqrt(sum(g[near] ** 2 for g in grads))
+    magnitude = magnitude[np.isfinite(magnitude) & (magnitude > 0)]
+    return float(np.median(magnitude)) if magnitude.size else 1.0
+
+
+def preset(name: str, octaves: int | None = None, seed: int = 0, warp: float = 0.0):
+    """A preset density: 'flat' (d = -y), 'planet' (d = 1 - |p|), 'noise' (flat plus octaves,
+    8 by default) or 'pit' (flat ground with a hemispherical pit of radius 0.5). Octaves (and
+    warp) can be added to any of them."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}")
+    base = {"flat": Flat(), "planet": Planet(), "noise": Flat(), "pit": Pit()}[name]
+    if octaves is None:
+        octaves = 8 if name == "noise" else 0
+    if octaves == 0 and warp == 0.0:
+        return base
+    return Noisy(base=base, octaves=octaves, seed=seed, warp=warp)
