@@ -1,0 +1,71 @@
+"""The files of a terrain bake: the only place that knows their names and layout.
+
+| file | content |
+|---|---|
+| NAME.ply | binary PLY: position, normal, gray = F, `ao` = F, `bent_x/y/z` = B (RT with --ao rt or both) |
+| NAME.glb | the mesh, COLOR_0 = (F, F, F), `_BENT_NORMAL` = B (the same estimator) |
+| NAME_density.ply, NAME_density.glb | with --ao both: the same for the density estimator |
+| NAME_manifest.json | version, source density, lattice, settings, counts, seconds, F statistics, comparison |
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ._deps import OutputError, aobake_version, versions, write_glb, write_manifest, write_ply
+
+
+def prepare_outdir(outdir: str) -> None:
+    try:
+        os.makedirs(outdir, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{outdir}: cannot create output folder ({exc.strerror or exc})") from None
+    if not os.access(outdir, os.W_OK):
+        raise OutputError(f"{outdir}: output folder is not writable")
+
+
+def file_names(name: str, methods) -> dict:
+    """Output keys -> file names for the estimators baked (`methods`: 'rt' and/or 'density')."""
+    files = {"ply": f"{name}.ply", "glb": f"{name}.glb", "manifest": f"{name}_manifest.json"}
+    if "rt" in methods and "density" in methods:
+        files.update(density_ply=f"{name}_density.ply", density_glb=f"{name}_density.glb")
+    return files
+
+
+def write_terrain(outdir: str, name: str, result, manifest_extra: dict | None = None) -> dict:
+    """Write a TerrainResult into `outdir`; returns output key -> path."""
+    prepare_outdir(outdir)
+    names = file_names(name, result.ao)
+    files = {k: os.path.join(outdir, v) for k, v in names.items()}
+    mesh = result.mesh
+    outputs = [("", result.primary)]
+    if "density_ply" in files:
+        outputs.append(("density_", result.ao["density"]))
+    for prefix, ao in outputs:
+        write_ply(files[f"{prefix}ply"], mesh.vertices, mesh.normals, mesh.faces, ao.F, ao.B)
+        write_glb(files[f"{prefix}glb"], mesh.vertices, mesh.normals, mesh.faces,
+                  attributes={"COLOR_0": np.repeat(ao.F[:, None], 3, axis=1), "_BENT_NORMAL": ao.B})
+    manifest = make_manifest(result, {k: os.path.basename(v) for k, v in files.items()})
+    manifest.update(manifest_extra or {})
+    write_manifest(files["manifest"], manifest)
+    return files
+
+
+def make_manifest(result, files: dict) -> dict:
+    def stats(ao):
+        F = ao.F.astype(np.float64)
+        out = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max()),
+               "seconds": round(ao.seconds, 4), **ao.work}
+        if ao.stderr is not None:
+            out["stderr_mean"] = float(ao.stderr.mean())
+        return out
+
+    return {"aobake_version": aobake_version(), "versions": versions(), "mode": "terrain",
+            "density": result.source, "lattice": result.lattice.to_dict(),
+            "sign_convention": "rock where density > 0; normals and faces face the air (-grad d)",
+            "settings": result.settings.to_dict(), "density_pattern": result.pattern,
+            "counts": result.counts, "seconds": {k: round(v, 4) for k, v in result.seconds.items()},
+            "F": {method: stats(ao) for method, ao in result.ao.items()},
+            "primary": result.primary.method, "comparison": result.comparison, "files": files}
