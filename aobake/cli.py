@@ -521,5 +521,115 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     click.echo(os.path.relpath(result["path"]))
 
 
+@main.command()
+@click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
+              help="Output folder (created if missing).")
+@click.option("--volume", type=click.Path(dir_okay=False),
+              help="Density grid FILE.npy: a 3-D array indexed [i, j, k] = (x, y, z), rock where positive "
+                   "(give --bounds).")
+@click.option("--bounds", default=None, metavar="x0,y0,z0,x1,y1,z1",
+              help="With --volume: the positions of its first and last samples. With --preset: the box "
+                   "to polygonise. [default: the preset's own]")
+@click.option("--preset", type=click.Choice(("flat", "planet", "noise", "pit")), default=None,
+              help="flat: d = -y; planet: d = 1 - |p|; noise: flat plus noise octaves; pit: flat ground with a "
+                   "hemispherical pit of radius 0.5 (F = 1/2 at its bottom).")
+@click.option("--octaves", type=click.IntRange(0, 16), default=None,
+              help="Noise octaves added to the preset, amplitude halving as frequency doubles. "
+                   "[default: 8 for noise, else 0]")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seeds the noise and both estimators.")
+@click.option("--warp", type=float, default=0.0, show_default=True,
+              help="Amplitude of the low-frequency warp of the noise coordinates (organic shapes).")
+@click.option("--resolution", type=int, default=None,
+              help="Presets: cells along the bounds' longest side. [default: 96]")
+@click.option("--block", type=int, default=32, show_default=True,
+              help="Cells per block side: blocks are sampled, polygonised and density-AO'd one at a time "
+                   "(or as Dask tasks) and welded without seams.")
+@click.option("--ao", "ao_method", type=click.Choice(("rt", "density", "both")), default="density",
+              show_default=True,
+              help="rt: Embree on the polygonised mesh (as --per-vertex bakes); density: sampled from the density "
+                   "(GPU Gems 3, ch. 1); both: each, and the comparison.")
+@click.option("--samples", "-s", type=int, default=64, show_default=True,
+              help="rt: rays per surface point (about 6 points per vertex); density: rays per vertex.")
+@click.option("--steps", type=int, default=32, show_default=True,
+              help="Density AO: samples per ray, spaced geometrically from half a cell to the lattice's diagonal.")
+@click.option("--soft", type=click.Choice(("smooth", "inside", "hard")), default="smooth", show_default=True,
+              help="Density AO's decision per sample: a smoothstep centred on the surface, one inside the rock, "
+                   "or inside/outside.")
+@click.option("--texture", is_flag=True,
+              help="Also bake maps of the polygonised mesh with the atlas pipeline (NAME_tex_*).")
+@click.option("--texture-resolution", type=int, default=512, show_default=True, help="Map size for --texture.")
+@click.option("--preview", is_flag=True, help="Also NAME_preview.png: the terrain shaded by F (a row per estimator).")
+@click.option("--name", default=None, help="Output name prefix. [default: the preset, or the volume's stem]")
+@click.option("--threads", "-j", type=int, default=0, show_default=True, help="RT trace threads, 0 = all cores.")
+@cluster_options
+@click.option("--quiet", "-q", is_flag=True, help="No info messages.")
+@report_errors
+def terrain(outdir, volume, bounds, preset, octaves, seed, warp, resolution, block, ao_method, samples, steps,
+            soft, texture, texture_resolution, preview, name, threads, scheduler, cluster, quiet):
+    """Terrain from a density (rock where d > 0): marching cubes in blocks, AO per vertex.
+
+    Give --volume FILE.npy --bounds ..., or --preset. Writes NAME.ply (ao, bent_x/y/z), NAME.glb
+    (COLOR_0 = F, _BENT_NORMAL = B) and NAME_manifest.json; with --ao both, NAME.* hold RT and
+    NAME_density.* the density estimate, and the comparison is printed and kept in the manifest.
+    """
+    from dataclasses import replace
+
+    from .terrain import DensityAOSettings, TerrainSettings, bake_terrain, load_volume, parse_bounds, write_terrain
+    from .terrain import preset as make_preset
+    from .terrain.bake import format_comparison
+
+    _setup_logging(quiet)
+    if (volume is None) == (preset is None):
+        raise UserError("give --volume FILE.npy (with --bounds) or --preset NAME, one of them")
+    box = parse_bounds(bounds) if bounds is not None else None
+    if volume is not None:
+        if box is None:
+            raise UserError("--volume needs --bounds x0,y0,z0,x1,y1,z1 (its first and last samples)")
+        given = [opt for opt, value in (("--octaves", octaves), ("--resolution", resolution)) if value is not None]
+        if warp:
+            given.append("--warp")
+        if given:
+            raise UserError(f"{', '.join(given)}: only for --preset (a volume keeps its own samples)")
+        density = load_volume(volume, box)
+        box = None
+        default_name = os.path.splitext(os.path.basename(volume))[0]
+    else:
+        density = make_preset(preset, octaves=octaves, seed=seed, warp=warp)
+        default_name = preset
+    if texture and not 16 <= texture_resolution <= 16384:
+        raise UserError(f"--texture-resolution must be in [16, 16384], got {texture_resolution}")
+    settings = TerrainSettings(ao=ao_method, samples=samples, block=block, resolution=resolution or 96, seed=seed,
+                               threads=threads, density=replace(DensityAOSettings(), steps=steps, soft=soft))
+    name = name or default_name
+    if check_cluster_options(scheduler, cluster):
+        from .distributed import connect
+
+        with connect(scheduler, cluster) as client:
+            result = bake_terrain(density, settings, bounds=box, client=client)
+    else:
+        result = bake_terrain(density, settings, bounds=box)
+    files = write_terrain(outdir, name, result)
+    if preview:
+        from .terrain.preview import write_terrain_preview
+
+        files["preview"] = write_terrain_preview(os.path.join(outdir, f"{name}_preview.png"), result)
+    if not quiet:
+        c = result.counts
+        means = ", ".join(f"{m} F mean {a.F.mean():.4f} in {a.seconds:.2f}s" for m, a in result.ao.items())
+        click.echo(f"terrain: {c['vertices']} vertices, {c['faces']} faces from {c['blocks_with_surface']} of "
+                   f"{c['blocks']} blocks; {means}", err=True)
+    if result.comparison is not None:
+        click.echo(format_comparison(result.comparison))
+    if texture:  # the atlas pipeline on the polygonised mesh (aobake.pipeline writes NAME_tex_*)
+        from .config import BakeSettings
+        from .pipeline import bake as run_bake
+
+        maps = run_bake([], outdir, BakeSettings(name=f"{name}_tex", samples=samples, resolution=texture_resolution,
+                                                 seed=seed, threads=threads, quiet=True), mesh=result.mesh)
+        files.update({f"tex_{k}": v for k, v in maps.files.items()})
+    for path in files.values():
+        click.echo(os.path.relpath(path))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
