@@ -550,7 +550,7 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
                    "(GPU Gems 3, ch. 1); both: each, and the comparison.")
 @click.option("--samples", "-s", type=int, default=64, show_default=True,
               help="rt: rays per surface point (about 6 points per vertex); density: rays per vertex.")
-@click.option("--steps", type=int, default=32, show_default=True,
+@click.option("--steps", type=int, default=24, show_default=True,
               help="Density AO: samples per ray, spaced geometrically from half a cell to the lattice's diagonal.")
 @click.option("--soft", type=click.Choice(("smooth", "inside", "hard")), default="smooth", show_default=True,
               help="Density AO's decision per sample: a smoothstep centred on the surface, one inside the rock, "

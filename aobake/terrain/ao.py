@@ -63,6 +63,7 @@ SOFT_DECISIONS = ("smooth", "inside", "hard")
 COMBINES = ("min", "product")
 JITTER_DIMENSION = 5  # hash dimension of the per-ray distance jitter (Sobol uses 0 and 1)
 POINTS_PER_CHUNK = 1 << 20  # ray samples held at once (bounded memory)
+REFINE_GAIN = 0.02  # refine a segment where rock could add this much occlusion to its ray
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class DensityAOSettings:
     """
 
     rays: int = 64
-    steps: int = 32
+    steps: int = 24
     first: float = 0.5
     lift: float = 0.0
     near: float = 6.0
@@ -96,6 +97,7 @@ class DensityAOSettings:
     normalise: bool = False
     clearance: bool = True
     combine: str = "min"
+    refine: int = 3
     rotate: bool = True
     floor: float = 0.1
     jitter: bool = True
@@ -187,6 +189,14 @@ def density_ao(positions: np.ndarray, normals: np.ndarray, keys: np.ndarray, rea
     return F, B
 
 
+def _width(pattern: Pattern, settings: DensityAOSettings, t: np.ndarray, cos: np.ndarray) -> np.ndarray:
+    """Soft width of samples at distances t on rays with cos(theta) = cos to the normal."""
+    width = np.maximum(pattern.min_width, settings.width_per_step * (pattern.q - 1.0) * t)
+    if settings.clearance:  # never wider than twice the sample's height above the tangent plane
+        width = np.minimum(width, np.maximum(2.0 * (pattern.lift + t * cos), 1e-12 * pattern.t0))
+    return width
+
+
 def _chunk(p, n, keys, read, pattern: Pattern, settings: DensityAOSettings):
     m, k = len(p), settings.rays
     keys = np.asarray(keys, dtype=np.int64) if settings.rotate else np.zeros(m, dtype=np.int64)
@@ -199,11 +209,12 @@ def _chunk(p, n, keys, read, pattern: Pattern, settings: DensityAOSettings):
     origin = p + pattern.lift * n  # (m, 3)
     T = np.ones((m, k))
     T_plane = np.ones((m, k))
+    refine = settings.refine if settings.combine == "min" else 0
+    if refine:
+        delta = np.empty((pattern.steps, m, k))
     for j in range(pattern.steps):
         t = pattern.t0 * pattern.q ** (j + u)  # (m, k)
-        width = np.maximum(pattern.min_width, settings.width_per_step * (pattern.q - 1.0) * t)
-        if settings.clearance:  # never wider than twice the sample's height above the tangent plane
-            width = np.minimum(width, np.maximum(2.0 * (pattern.lift + t * cos), 1e-12 * pattern.t0))
+        width = _width(pattern, settings, t, cos)
         pts = origin[:, None, :] + t[..., None] * dirs
         d = read(pts.reshape(-1, 3), pattern.spacing(j), pattern.is_near(j)).reshape(m, k)
         o = occupancy(d, width, settings.soft)
@@ -211,11 +222,45 @@ def _chunk(p, n, keys, read, pattern: Pattern, settings: DensityAOSettings):
             np.minimum(T, 1.0 - o, out=T)
         else:
             T *= 1.0 - o
+        if refine:
+            delta[j] = d
         if settings.normalise:
             T_plane *= 1.0 - occupancy(-(pattern.lift + t * cos), width, settings.soft)
+    if refine:
+        _refine(T, delta, u, cos, origin, dirs, read, pattern, settings)
     V = np.minimum(1.0, T / np.maximum(T_plane, settings.floor)) if settings.normalise else T
     F = V.mean(axis=1)
     bent = np.einsum("mk,mkd->md", V, dirs)
     length = np.linalg.norm(bent, axis=1, keepdims=True)
     B = np.where(length > 1e-12, bent / np.maximum(length, 1e-300), n)
     return F.astype(np.float32), B.astype(np.float32)
+
+
+def _refine(T, delta, u, cos, origin, dirs, read, pattern: Pattern, settings: DensityAOSettings) -> None:
+    """Extra samples inside the segments between consecutive samples where rock could hide.
+
+    With delta a distance estimate (1-Lipschitz), the segment of length L between samples at
+    delta_a and delta_b reaches at most (delta_a + delta_b + L) / 2: where that bound would
+    occlude more than the ray already is (by `REFINE_GAIN`), the segment gets `refine` evenly
+    spaced samples. This is what finds the thin rock beyond a valley's rim, which samples
+    spaced (q - 1) t apart step over (the sharper the rim, the more).
+    """
+    for j in range(pattern.steps - 1):
+        a, b = delta[j], delta[j + 1]
+        with np.errstate(invalid="ignore"):  # +-inf: beyond a volume, no segment to refine
+            bound = 0.5 * (a + b + pattern.t0 * pattern.q ** (j + u) * (pattern.q - 1.0))
+        t_mid = pattern.t0 * pattern.q ** (j + 0.5 + u)
+        bound = np.where(np.isnan(bound), -np.inf, bound)
+        gain = occupancy(bound, _width(pattern, settings, t_mid, cos), settings.soft) - (1.0 - T)
+        flag = np.isfinite(a) & np.isfinite(b) & (gain > REFINE_GAIN)
+        if not flag.any():
+            continue
+        rows, cols = np.nonzero(flag)
+        near = pattern.is_near(j)
+        for i in range(1, settings.refine + 1):
+            f = (j + u[rows, cols] + i / (settings.refine + 1))
+            t = pattern.t0 * pattern.q ** f
+            pts = origin[rows] + t[:, None] * dirs[rows, cols]
+            d = read(pts, pattern.spacing(j) / (settings.refine + 1), near)
+            o = occupancy(d, _width(pattern, settings, t, cos[rows, cols]), settings.soft)
+            T[rows, cols] = np.minimum(T[rows, cols], 1.0 - o)

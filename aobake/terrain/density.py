@@ -33,6 +33,9 @@ import numpy as np
 
 PRESETS = ("flat", "planet", "noise", "pit")
 NOISE_CHUNK = 16384  # points per noise evaluation
+# a volume whose density / gradient_scale stays this close (median, in cells) to its redistanced
+# signed distance within this many cells of the surface is a signed distance already
+DISTANCE_LIKE_TOLERANCE, DISTANCE_LIKE_BAND = 0.2, 8.0
 
 # 12 cube-edge gradients of improved Perlin noise, padded to 16 so a 4-bit hash indexes them
 _GRADIENTS = np.array([[1, 1, 0], [-1, 1, 0], [1, -1, 0], [-1, -1, 0], [1, 0, 1], [-1, 0, 1], [1, 0, -1],
@@ -252,7 +255,12 @@ class Grid:
 
     Trilinear in between; beyond the box each coordinate is clamped to it (the border values
     extend outwards), so the volume reads as the function it samples would where that function
-    is constant across the border (flat ground, open sky). An extruded border is no distance
+    is constant across the border (flat ground, open sky).
+
+    The density AO reads a signed distance: the values divided by their gradient scale when
+    they already are one (within 0.2 cells of their redistanced version, median over the 8 cells
+    next to the surface), else `signed_distance(values)` (a rock mask, a quadratic, noise).
+    An extruded border is no distance
     field (the air above the box's top stays as near the surface as the top row), so the
     density AO makes a hard decision there (`outside`).
     """
@@ -260,7 +268,7 @@ class Grid:
     values: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    sdf: np.ndarray  # signed_distance(values): what the density AO reads
+    sdf: np.ndarray  # what the density AO reads: values / gradient_scale or signed_distance(values)
     gradient_scale: float = 1.0
     source: str = "<array>"
 
@@ -272,8 +280,13 @@ class Grid:
             raise ValueError(f"a density volume must be 3-D with at least 2 samples per axis, got shape "
                              f"{values.shape}")
         spacing = (bounds[1] - bounds[0]) / (np.asarray(values.shape) - 1)
-        return cls(values, bounds[0].copy(), bounds[1].copy(), signed_distance(values, spacing),
-                   grid_gradient_scale(values, bounds), source)
+        scale = grid_gradient_scale(values, bounds)
+        sdf = signed_distance(values, spacing)
+        h = spacing.min()
+        near = np.abs(sdf) <= DISTANCE_LIKE_BAND * h
+        if near.any() and np.median(np.abs(values[near] / scale - sdf[near])) <= DISTANCE_LIKE_TOLERANCE * h:
+            sdf = values / scale  # already a signed distance (up to scale): read as given, it is exact
+        return cls(values, bounds[0].copy(), bounds[1].copy(), sdf, scale, source)
 
     def __post_init__(self):
         if not np.all(self.hi > self.lo):
