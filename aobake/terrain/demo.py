@@ -6,20 +6,24 @@ from __future__ import annotations
 import os
 
 from .bake import TerrainSettings, bake_terrain
-from .density import preset
+from .density import Flat, Noisy
 from .preview import write_terrain_preview
 from .write import write_terrain
 
 DEMO_NAME = "terrain"
+# rougher than the noise preset (6 octaves of twice its amplitude, warped), so that the crevices,
+# overhangs and valley floors darken visibly in a small picture
+DEMO_DENSITY = dict(octaves=6, amplitude=0.7, frequency=0.6, warp=0.6)
+DEMO_BOUNDS = ((-2.0, -1.2, -2.0), (2.0, 1.2, 2.0))
 
 
 def demo_terrain(outdir: str, resolution: int = 48, samples: int = 32, seed: int = 0) -> dict:
-    """Bake the noise preset (8 octaves, a little warp) at `resolution` cells across with both
-    estimators into OUTDIR/terrain.{ply,glb}, terrain_density.*, terrain_manifest.json and
-    terrain_preview.png (RT views above density views). Returns output key -> path and the
-    comparison under 'comparison'."""
-    result = bake_terrain(preset("noise", seed=seed, warp=0.3),
-                          TerrainSettings(ao="both", samples=samples, resolution=resolution, seed=seed))
+    """Bake a warped noise terrain at `resolution` cells across with both estimators into
+    OUTDIR/terrain.{ply,glb}, terrain_density.*, terrain_manifest.json and terrain_preview.png
+    (RT views above density views). Returns {'files': output key -> path, 'comparison': ...}."""
+    result = bake_terrain(Noisy(base=Flat(), seed=seed, **DEMO_DENSITY),
+                          TerrainSettings(ao="both", samples=samples, resolution=resolution, seed=seed),
+                          bounds=DEMO_BOUNDS)
     files = write_terrain(outdir, DEMO_NAME, result)
     files["preview"] = write_terrain_preview(os.path.join(outdir, f"{DEMO_NAME}_preview.png"), result)
     return {"files": files, "comparison": result.comparison}
