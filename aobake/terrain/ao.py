@@ -171,21 +171,30 @@ class Pattern:
 
 
 def density_ao(positions: np.ndarray, normals: np.ndarray, keys: np.ndarray, read, pattern: Pattern,
-               settings: DensityAOSettings) -> tuple[np.ndarray, np.ndarray]:
+               settings: DensityAOSettings, stats: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """F (V,) float32 and unit B (V, 3) float32 at surface points from the density.
 
     positions : (V, 3) float64 points on the surface; normals : (V, 3) unit, towards air
     keys : (V,) int64 stable identities (lattice keys): they seed each vertex's rays
     read : callable(points (n, 3) float64, detail: float, near: bool) -> (n,) signed distance
         estimates (world units, positive in rock; +-inf for a hard decision)
+    stats : if given, stats['samples'] is increased by the density samples read (refinement included)
     """
     n_vertices = len(positions)
     F = np.empty(n_vertices, dtype=np.float32)
     B = np.empty((n_vertices, 3), dtype=np.float32)
     per_chunk = max(1, POINTS_PER_CHUNK // (settings.rays * settings.steps))
+    counted = [0]
+
+    def counting(points, detail, near):
+        counted[0] += len(points)
+        return read(points, detail, near)
+
     for s in range(0, n_vertices, per_chunk):
         sl = slice(s, min(s + per_chunk, n_vertices))
-        F[sl], B[sl] = _chunk(positions[sl], normals[sl], keys[sl], read, pattern, settings)
+        F[sl], B[sl] = _chunk(positions[sl], normals[sl], keys[sl], counting, pattern, settings)
+    if stats is not None:
+        stats["samples"] = stats.get("samples", 0) + counted[0]
     return F, B
 
 

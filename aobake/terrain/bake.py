@@ -97,6 +97,7 @@ class BlockResult:
     F: np.ndarray | None
     B: np.ndarray | None
     seconds: dict
+    density_samples: int = 0  # read by the density AO (border vertices are baked by each of their blocks)
 
 
 @dataclass(frozen=True)
@@ -128,11 +129,13 @@ def bake_block(density, lattice: Lattice, index, block: int, apron: int, ao: Den
     mesh = polygonise_block(volume, lattice, index, block, apron)
     t2 = time.perf_counter()
     F = B = None
+    stats = {"samples": 0}
     if ao is not None and len(mesh.keys):
-        F, B = density_ao(mesh.positions, mesh.normals, mesh.keys, _reader(density, lattice, volume), pattern, ao)
+        F, B = density_ao(mesh.positions, mesh.normals, mesh.keys, _reader(density, lattice, volume), pattern, ao,
+                          stats)
     t3 = time.perf_counter()
     return BlockResult(tuple(int(i) for i in index), mesh, F, B,
-                       {"sample": t1 - t0, "polygonise": t2 - t1, "density_ao": t3 - t2})
+                       {"sample": t1 - t0, "polygonise": t2 - t1, "density_ao": t3 - t2}, stats["samples"])
 
 
 def _reader(density, lattice: Lattice, volume: BlockVolume):
@@ -195,7 +198,7 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
         block_ao = sum(b.seconds["density_ao"] for b in blocks)
         results["density"] = VertexAO("density", F, B, None, block_ao,
                                       {"rays": int(len(F)) * ao.rays,
-                                       "density_samples": int(len(F)) * ao.rays * ao.steps})
+                                       "density_samples": int(sum(b.density_samples for b in blocks))})
     if settings.ao in ("rt", "both"):
         t = time.perf_counter()
         rt = BakeSettings(samples=settings.samples, seed=settings.seed, threads=settings.threads, quiet=True)
