@@ -81,9 +81,3 @@ def camera_rays(*args, **kwargs):
 
     return _camera_rays(*args, **kwargs)
 
-
-def connect(scheduler=None, cluster=None):
-    """A Dask client context (aobake.distributed.connect): a running scheduler or local:N."""
-    from ..distributed import connect as _connect
-
-    return _connect(scheduler, cluster)
