@@ -188,7 +188,8 @@ def test_demo_command_bakes_the_scene_and_writes_its_preview(tmp_path):
     """`aobake demo` (what `make demo` runs, smaller): every output of a bake named demo and the
     preview picture; the scene has open and occluded texels, so its mean F lies strictly inside (0, 1)."""
     out = tmp_path / "demo"
-    r = CliRunner().invoke(main, ["demo", "-o", str(out), "--resolution", "64", "--samples", "16", "-q"])
+    args = ["demo", "-o", str(out), "--resolution", "64", "--samples", "16", "-q", "--no-terrain"]
+    r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     for name in ("demo_ao.exr", "demo_F.png", "demo_B.png", "demo.glb", "demo.obj", "demo_manifest.json",
                  "demo_preview.png"):

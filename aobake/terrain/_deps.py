@@ -1,0 +1,59 @@
+"""The one place where aobake.terrain imports the rest of aobake.
+
+Everything terrain needs from the core: the mesh type, the Embree adapter and its per-vertex
+trace, the per-vertex bake's points and reduction, the writers, the sampler, the preview camera
+and the errors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._version import __version__
+from ..config import BakeSettings
+from ..errors import AobakeError, BackendUnavailable, ConfigError, InputError, OutputError
+from ..exchange.glb import write_glb
+from ..exchange.images import write_png8
+from ..exchange.manifest import versions, write_manifest
+from ..exchange.ply import write_ply
+from ..mesh import Mesh
+from ..preview.views import camera, pixel_directions
+from ..sampling import hash_uniform, hemisphere_directions
+from ..trace import OcclusionScene, trace
+from ..vertexbake import reduce_to_vertices, vertex_points
+
+__all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "InputError", "Mesh", "OutputError",
+           "aobake_version", "camera_rays", "first_hits", "hash_uniform", "hemisphere_directions",
+           "occlusion_scene", "trace_vertices", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
+
+
+def trace_vertices(mesh: Mesh, settings: BakeSettings):
+    """Per-vertex RT bake of `mesh` as `aobake bake --per-vertex` does it: dual-cell points,
+    Embree occlusion (aobake.trace), area-weighted reduction. Returns (F, B, stderr, rays)."""
+    points, owner, weight = vertex_points(mesh)
+    sums, stats = trace(mesh, points, settings)
+    F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
+    return F, B, err, int(stats.rays)
+
+
+def occlusion_scene(mesh: Mesh) -> OcclusionScene:
+    """The Embree adapter (aobake.trace.OcclusionScene) of a mesh."""
+    return OcclusionScene(mesh)
+
+
+def first_hits(scene: OcclusionScene, origins: np.ndarray, directions: np.ndarray):
+    """Face ids (-1: miss) and barycentric (u, v) of the first hits of rays (recentred origins)."""
+    hits = scene.first_hits(origins, directions)
+    return hits.face, hits.bary[:, 1], hits.bary[:, 2]
+
+
+def camera_rays(center: np.ndarray, radius: float, azimuth: float, elevation: float, size: int):
+    """The previews' one camera (aobake.preview.views): origins and unit directions (size², 3),
+    row-major from the top."""
+    cam = camera(center, radius, azimuth, elevation)
+    d = pixel_directions(cam, size).reshape(-1, 3)
+    return np.broadcast_to(cam.eye, d.shape).copy(), d
+
+
+def aobake_version() -> str:
+    return __version__
