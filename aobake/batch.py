@@ -14,7 +14,7 @@ from .errors import AobakeError, InputError
 from .exchange.bakedir import write_bake
 from .exchange.manifest import sha256_file
 from .mesh import Mesh
-from .pipeline import BakeResult, bake
+from .pipeline import BakeResult, bake, source_paths
 from .progress import NULL_PROGRESS
 from .scenes import demo_scene
 
@@ -41,7 +41,9 @@ def manifest_path(build: str, asset: AssetConfig) -> str:
 def input_hashes(asset: AssetConfig) -> list[dict]:
     """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError."""
     out = []
-    for path in asset.inputs:
+    # a high-to-low asset's sources and cage decide the bake as much as its inputs
+    extra = [*source_paths(asset.inputs, asset.settings), *([asset.settings.cage] if asset.settings.cage else [])]
+    for path in (*asset.inputs, *extra):
         if not os.path.isfile(path):
             raise InputError(f"{path}: no such file")
         out.append({"path": path, "sha256": sha256_file(path)})
@@ -72,6 +74,10 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
     if old.get("aobake_version") != __version__:
         return f"aobake version {old.get('aobake_version')} -> {__version__}"
     old_inputs = {i["path"]: i["sha256"] for i in old.get("inputs", [])}
+    old_inputs.update({i["path"]: i["sha256"] for i in (old.get("projection") or {}).get("sources", [])})
+    cage = (old.get("projection") or {}).get("cage_file")
+    if cage:
+        old_inputs[cage["path"]] = cage["sha256"]
     for h in hashes:
         if old_inputs.get(h["path"]) != h["sha256"]:
             return f"input changed: {os.path.relpath(h['path'])}"

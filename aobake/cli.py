@@ -178,7 +178,9 @@ def setting_option(name: str, spec: Spec, default, command: str):
     if isinstance(default, bool):
         flag = spec.invert or f"--{name.replace('_', '-')}"
         return click.option(flag, *([spec.short] if spec.short else []), is_flag=True, help=help_text)
-    decls = [f"--{name.replace('_', '-')}", *([spec.short] if spec.short else []), name]
+    decls = [spec.flag or f"--{name.replace('_', '-')}", *([spec.short] if spec.short else []), name]
+    if spec.multiple:
+        return click.option(*decls, multiple=True, default=(), metavar=spec.metavar, help=help_text)
     if spec.choices is not None:
         choices = dict(spec.choices_by_command).get(command, spec.choices)
         return click.option(*decls, type=click.Choice(choices), default=default, show_default=True, help=help_text)
@@ -186,7 +188,10 @@ def setting_option(name: str, spec: Spec, default, command: str):
         return click.option(*decls, type=int, default=default, show_default=True, help=help_text)
     if name == "cache_dir":
         return click.option(*decls, type=click.Path(file_okay=False), default=None, help=help_text)
-    kind = float if name in ("max_distance", "target_error") else str
+    if spec.real and default is not None:
+        return click.option(*decls, type=float, default=default, show_default=True, metavar=spec.metavar,
+                            help=help_text)
+    kind = float if name in ("max_distance", "target_error") or spec.real else str
     return click.option(*decls, type=kind, default=None, help=help_text)
 
 
@@ -200,6 +205,8 @@ def option_values(opts: dict) -> dict:
         param = spec.invert[2:].replace("-", "_") if spec.invert else None
         if param in values:
             values[name] = not values.pop(param)
+        if spec.multiple and name in values:
+            values[name] = tuple(values[name])
     return values
 
 

@@ -25,7 +25,7 @@ MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
 # Option groups, in the order `--help` lists them: what a user needs first comes first.
-GROUPS = ("essentials", "sampling", "atlas", "gl", "output", "engine", "speed")
+GROUPS = ("essentials", "projection", "sampling", "atlas", "gl", "output", "engine", "speed")
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,10 @@ class Spec:
     commands : the commands that take it (None: every command that bakes)
     speed_only : never changes a bake's bytes (left out of build keys)
     shown_default : the default as --help shows it, where the value itself is not meant for people
+    flag : the command-line flag when it is not --NAME ('--occluder' for occluders)
+    multiple : a list setting (a tuple of strings), its flag repeatable; metavar: its value's name
+    real : a float setting (with its range checked by the setting's own code)
+    key : its TOML key when it is not the field's name ('from' for sources: a Python keyword)
     """
 
     help: str
@@ -53,6 +57,11 @@ class Spec:
     shown_default: str | None = None
     in_config: bool = True
     choices_by_command: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    flag: str | None = None
+    multiple: bool = False
+    metavar: str | None = None
+    real: bool = False
+    key: str | None = None
 
 
 def setting(default, help: str, group: str, **spec):
@@ -132,6 +141,27 @@ class BakeSettings:
                                          shown_default="off, fixed --samples")
     min_samples: int = setting(32, "Adaptive sampling: rays every point gets before it may stop.", "sampling",
                                lo=1, hi=MAX_SAMPLES)
+    sources: tuple = setting((), "High-to-low: bake the AO of this detailed source mesh into the atlas of the "
+                             "target MESH (rays from the cage along the target's smooth normal); repeatable.",
+                             "projection", flag="--from", multiple=True, metavar="HIGH", commands=("bake",), key="from",
+                             shown_default="none: MESH bakes itself")
+    from_rule: str | None = setting(None, "High-to-low by name: each target NAME_low.* bakes from NAME_high.* beside "
+                                    "it (the rule LOW:HIGH, e.g. _low:_high).", "projection", metavar="LOW:HIGH",
+                                    commands=("bake",), shown_default="none")
+    cage_distance: float | None = setting(None, "Projection rays start D above the target and reach D below it.",
+                                          "projection", real=True, metavar="D", commands=("bake",),
+                                          shown_default="1% of the target's bounding-box diagonal")
+    cage_front: float | None = setting(None, "Projection rays start this far above the target (with --cage-back).",
+                                       "projection", real=True, metavar="D1", commands=("bake",),
+                                       shown_default="--cage-distance")
+    cage_back: float | None = setting(None, "Projection rays reach this far below the target (with --cage: below "
+                                      "it, past the cage's own offset mirrored).", "projection", real=True,
+                                      metavar="D2", commands=("bake",), shown_default="--cage-distance")
+    cage: str | None = setting(None, "A cage mesh (the target's faces in the same order, vertices pushed out): "
+                               "rays run from it through the target.", "projection", metavar="CAGE_MESH",
+                               commands=("bake",), shown_default="none")
+    low_occludes: bool = setting(False, "The target occludes the source's points too (by default only the source "
+                                 "does).", "projection", commands=("bake",))
     quiet: bool = setting(False, "No progress or info messages.", "speed", short="-q", speed_only=True,
                           in_config=False)
     name: str | None = setting(None, "Output name prefix.", "output", shown_default="the first mesh's stem",
@@ -163,11 +193,17 @@ class BakeSettings:
         if self.preset != "none" and self.weighting != "cosine":
             raise ConfigError(f"--preset {self.preset} needs --weighting cosine: engines take F and B as the "
                               "cosine-weighted estimate (their occlusion cone comes from F about B)")
+        _check_projection(self)
         if self.resolution * self.supersample > MAX_RESOLUTION:
             raise ConfigError(
                 f"resolution x supersample = {self.resolution * self.supersample} exceeds "
                 f"{MAX_RESOLUTION}; lower one of them"
             )
+
+    @property
+    def projects(self) -> bool:
+        """Whether this is a high-to-low bake (--from or --from-rule)."""
+        return bool(self.sources) or self.from_rule is not None
 
     def result_dict(self) -> dict:
         """The settings that decide the result (for build keys): speed-only ones left out."""
@@ -181,6 +217,7 @@ class BakeSettings:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
+        d["sources"] = list(d["sources"])
         return d
 
 
@@ -210,6 +247,49 @@ def _check_declared(name: str, value, spec: Spec, annotation) -> None:
         raise ConfigError(f"{name} must be a non-empty string, got {value!r}")
 
 
+def _check_projection(s: BakeSettings) -> None:
+    """Checks of the high-to-low settings (--from, --from-rule, the cage, --low-occludes); lists
+    become tuples."""
+    value = s.sources
+    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v
+                                                                                 for v in value):
+        raise ConfigError(f"sources (from) must be a list of mesh paths, got {value!r}")
+    object.__setattr__(s, "sources", tuple(value))
+    rule = s.from_rule
+    if rule is not None:
+        parts = rule.split(":") if isinstance(rule, str) else []
+        if len(parts) != 2 or not all(parts) or parts[0] == parts[1]:
+            raise ConfigError(f"from_rule must be LOW:HIGH, two different name endings (e.g. _low:_high), got {rule!r}")
+        if s.sources:
+            raise ConfigError("give --from HIGH or --from-rule LOW:HIGH, not both")
+    for key in ("cage_distance", "cage_front", "cage_back"):
+        d = getattr(s, key)
+        if d is None:
+            continue
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+            raise ConfigError(f"{key} must be a finite distance >= 0, got {d!r}")
+        object.__setattr__(s, key, float(d))
+    if s.cage is not None and (not isinstance(s.cage, str) or not s.cage):
+        raise ConfigError(f"cage must be a mesh path, got {s.cage!r}")
+    given = [f"--{k.replace('_', '-')}" for k in ("cage_distance", "cage_front", "cage_back", "cage")
+             if getattr(s, k) is not None] + (["--low-occludes"] if s.low_occludes else [])
+    if not s.projects:
+        if given:
+            raise ConfigError(f"{given[0]} shapes a high-to-low projection: give --from HIGH (or --from-rule) too")
+        return
+    if s.cage_distance is not None and (s.cage_front is not None or s.cage_back is not None):
+        raise ConfigError("give --cage-distance D or --cage-front D1 / --cage-back D2, not both")
+    if s.cage is not None and (s.cage_distance is not None or s.cage_front is not None):
+        raise ConfigError("--cage CAGE_MESH sets where rays start: drop --cage-distance / --cage-front "
+                          "(--cage-back still sets how far they reach below the target)")
+    if s.cage is None and s.cage_distance is None and (s.cage_front is None) != (s.cage_back is None):
+        raise ConfigError("--cage-front and --cage-back go together (or give --cage-distance D for both)")
+    if s.cage is None and (s.cage_distance == 0 or (s.cage_front == 0 and s.cage_back == 0)):
+        raise ConfigError("the cage has no depth: rays of length 0 find no source; give a cage distance > 0")
+    if s.per_vertex:
+        raise ConfigError("--from bakes a source into the target's texture atlas: not with --per-vertex")
+
+
 def _check_int(name: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
@@ -224,7 +304,9 @@ def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
 
 ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides the settings
 SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
-SETTING_KEYS = tuple(name for name, spec in specs().items() if spec.in_config)
+SETTING_KEYS = tuple(spec.key or name for name, spec in specs().items() if spec.in_config)
+FIELD_OF_KEY = {spec.key: name for name, spec in specs().items() if spec.key}  # TOML key -> field
+PATH_KEYS = ("from", "cage")  # mesh paths in a config, relative to it (command-line ones: to the working folder)
 SPEED_ONLY = tuple(name for name, spec in specs().items() if spec.speed_only)  # never change a bake's bytes
 
 
@@ -281,7 +363,7 @@ def load_config(path, overrides: dict | None = None) -> list[AssetConfig]:
 
 def settings_from_table(path, label: str, values: dict) -> BakeSettings:
     """BakeSettings from config values; a bad value becomes an error naming file and table."""
-    values = dict(values)
+    values = {FIELD_OF_KEY.get(k, k): v for k, v in values.items()}
     md = values.get("max_distance")
     if md in ("inf", "unlimited") or (isinstance(md, float) and math.isinf(md)):
         values["max_distance"] = math.inf
@@ -309,9 +391,29 @@ def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: 
     name = table.get("name") or (os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
     if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
         raise ConfigError(f"{path}: [{label}] name must be a plain file-name prefix, got {name!r}")
-    values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}, **overrides}
+    values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}}
+    for key in PATH_KEYS:
+        values[key] = _relative_to(base, values[key]) if key in values else None
+        if values[key] is None:
+            del values[key]
+    if isinstance(values.get("from"), str):
+        values["from"] = [values["from"]]
+    values = {FIELD_OF_KEY.get(k, k): v for k, v in values.items()}
+    values.update(overrides)
     settings = settings_from_table(path, label, values).replace(name=name)
     return AssetConfig(name, resolved, scene, settings, os.fspath(path))
+
+
+def _relative_to(base: str, value):
+    """Mesh path(s) of a config resolved against its folder; other values pass on to the checks."""
+    import os
+
+    def resolve(p):
+        return p if not isinstance(p, str) or not p or os.path.isabs(p) else os.path.normpath(os.path.join(base, p))
+
+    if isinstance(value, list):
+        return [resolve(p) for p in value]
+    return resolve(value)
 
 
 def _check_keys(path, label: str, table: dict, allowed: tuple) -> None:

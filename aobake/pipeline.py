@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,14 +17,17 @@ from .atlas import Atlas
 from .cache import Cache, default_cache_dir
 from .config import BakeSettings, estimated_bytes
 from .dilate import dilate
-from .errors import ConfigError
+from .errors import ConfigError, InputError
+from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
-from .mesh import Mesh, load_meshes
+from .mesh import SUFFIXES, Mesh, load_meshes
 from .progress import NULL_PROGRESS, Stopwatch
+from .projection import Cage, Projection, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
 from .surface import Texels
 from .tangentmaps import atlas_tangents, bent_tangent
+from .trace import OcclusionScene
 from .trace import trace as trace_texels
 from .unoccludable import unoccludable_faces
 from .unwrap import UnwrapOptions, make_atlas
@@ -49,6 +53,8 @@ class BakeResult:
     tangents : (F, 3, 4) float32 or None  MikkTSpace per atlas face corner (NAME.glb's TANGENT)
     Bt, gl_Bt : (R, R, 3) float32 or None  tangent-space B of maps / gl_maps (OpenGL convention),
                                     when settings.bent_space or a preset asks for it
+    misses : (R, R) float32 or None high-to-low bakes: fraction of each texel's points whose
+                                    projection ray found no source (NAME_misses.png)
     vertex_F, vertex_B, vertex_stderr : per-vertex bakes: (V,), (V, 3), (V,)
     points_skipped : int          per-vertex bakes: points skipped as unoccludable
     files, manifest : filled in by write_bake
@@ -67,6 +73,7 @@ class BakeResult:
     tangents: np.ndarray | None = None
     Bt: np.ndarray | None = None
     gl_Bt: np.ndarray | None = None
+    misses: np.ndarray | None = None
     vertex_F: np.ndarray | None = None
     vertex_B: np.ndarray | None = None
     vertex_stderr: np.ndarray | None = None
@@ -117,18 +124,27 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
+    # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
+    traced_mesh, traced, projected = mesh, texels, None
+    if settings.projects:
+        projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
+        traced_mesh, traced = projected.occluding, projected.projection.texels
     gl_maps = None
     if settings.method in ("gl", "both"):
         with watch("gl"):
-            gl_maps, gl_info = compute_gl_maps(mesh, texels, settings, progress)
+            gl_maps, gl_info = compute_gl_maps(traced_mesh, traced, settings, progress)
             with progress.stage("dilate", None, ""):
+                if projected is not None:
+                    gl_maps = fill_misses(gl_maps, projected.projection.coverage)
                 gl_maps = dilate(gl_maps, settings.padding)
     if settings.method == "gl":
         maps, info = gl_maps, gl_info
     else:
         with watch("trace"):
-            maps, info = compute_maps(mesh, texels, settings, progress, trace_fn)
+            maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn)
         with watch("dilate"), progress.stage("dilate", None, ""):
+            if projected is not None:
+                maps = fill_misses(maps, projected.projection.coverage)
             maps = dilate(maps, settings.padding)
     if settings.method == "both":
         info = dict(info, gl=gl_info)
@@ -139,8 +155,12 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             Bt = tangent_space_B(mesh, atlas, texels, maps, tangents, settings)
             if gl_maps is not None and settings.method == "both":
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
-    return BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
-                      watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+    result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
+                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+    if projected is not None:
+        result.misses = projected.projection.missed
+        result.extra["projection"] = projected.report(info)
+    return result
 
 
 def wants_tangent_space(settings: BakeSettings) -> bool:
@@ -161,6 +181,126 @@ def check_pack_uvs(settings: BakeSettings, atlas: Atlas) -> None:
         raise ConfigError(f"--pack-into {settings.pack_into}: the texture is laid out on the mesh's own UVs, but "
                           f"this bake unwrapped the mesh ({atlas.source}); give a mesh with UVs in [0, 1] "
                           "and --uv keep")
+
+
+@dataclass(frozen=True)
+class Projected:
+    """A high-to-low bake's projection: the source, what occludes, the source points traced.
+
+    source : Mesh           the detailed mesh (every --from file, one scene)
+    occluding : Mesh        what the trace sees: the source, with --low-occludes the source then
+                            the target (source faces first, so the points' faces index both)
+    projection : Projection the source points of the target's texel points, and the misses
+    cage : Cage
+    paths : list of str     the source files
+    seconds : float         wall time of the projection (rays, hits, source points)
+    embree_seconds : float  of which inside Embree's INTERSECT queries, summed over threads
+    """
+
+    source: Mesh
+    occluding: Mesh
+    projection: Projection
+    cage: Cage
+    paths: list
+    seconds: float
+    embree_seconds: float
+
+    def report(self, trace_info: dict) -> dict:
+        """The manifest's `projection` entry: sources, cage, misses, the projection rays' cost."""
+        out = {"sources": [{"path": p, "sha256": sha256_file(p) if os.path.isfile(p) else None}
+                           for p in self.paths],
+               "source_triangles": int(len(self.source.faces)), "cage": self.cage.describe(),
+               "low_occludes": len(self.occluding.faces) != len(self.source.faces),
+               **self.projection.summary(), "seconds": round(self.seconds, 4),
+               "embree_seconds": round(self.embree_seconds, 4)}
+        cage_path = self.cage.mesh.sources[0] if self.cage.mesh is not None and self.cage.mesh.sources else None
+        if cage_path is not None and os.path.isfile(cage_path):
+            out["cage_file"] = {"path": cage_path, "sha256": sha256_file(cage_path)}
+        ao_rays, ao_seconds = trace_info.get("rays"), trace_info.get("embree_seconds")
+        if ao_rays and ao_seconds and out["rays"]:
+            # Embree time of one projection ray (INTERSECT) against one AO ray (OCCLUDED), and of
+            # all projection rays against all AO rays
+            out["cost_per_ray_vs_ao_ray"] = round((self.embree_seconds / out["rays"]) / (ao_seconds / ao_rays), 3)
+            out["cost_vs_ao_rays"] = round(self.embree_seconds / ao_seconds, 5)
+        return out
+
+
+def source_paths(inputs, settings: BakeSettings) -> list[str]:
+    """The source meshes of a high-to-low bake: --from, or --from-rule's namesakes of the inputs.
+
+    With the rule LOW:HIGH, each input whose name (without extension) ends in LOW bakes from the
+    file beside it whose name ends in HIGH instead (same extension first, then any mesh format).
+    InputError names an input the rule does not fit or whose namesake is missing.
+    """
+    if settings.sources:
+        return list(settings.sources)
+    if settings.from_rule is None:
+        return []
+    low, high = settings.from_rule.split(":")
+    out = []
+    for path in map(str, inputs):
+        folder, base = os.path.split(path)
+        stem, ext = os.path.splitext(base)
+        if not stem.endswith(low) or stem == low:
+            raise InputError(f"{path}: its name does not end in {low!r} (--from-rule {settings.from_rule})")
+        twin = stem[: -len(low)] + high
+        candidates = [os.path.join(folder, twin + e) for e in (ext, *SUFFIXES, *(x.upper() for x in SUFFIXES))]
+        found = next((c for c in candidates if os.path.isfile(c)), None)
+        if found is None:
+            raise InputError(f"{path}: --from-rule {settings.from_rule} finds no {twin}.* beside it")
+        out.append(found)
+    return out
+
+
+def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                     watch: Stopwatch | None = None) -> Projected:
+    """Load the source (and cage), cast one projection ray per target texel point; times
+    'load_source' and 'projection'. InputError when no ray reaches the source (every texel a miss)."""
+    watch = watch or Stopwatch()
+    paths = source_paths(inputs, settings)
+    with watch("load_source"):
+        source = load_meshes(paths)
+        cage = make_cage(target, settings)
+    with watch("projection"):
+        progress.start("projection", len(texels))
+        t0 = time.perf_counter()
+        rays = cage_rays(target, texels, cage)
+        face, bary, t, embree_seconds = intersect(OcclusionScene(source), rays, settings.threads)
+        seconds = time.perf_counter() - t0
+        projection = project(source, texels, rays, face, bary, t)
+        progress.advance(len(texels))
+        progress.finish()
+    summary = projection.summary()
+    where = f"cage front {cage.front:g}, back {cage.back:g}" if cage.mesh is None else f"cage {settings.cage}"
+    if not projection.hit.any():
+        raise InputError(f"{', '.join(paths)}: no projection ray from the target's texels reached the source "
+                         f"within the cage ({where}): every texel is a miss; widen the cage (--cage-distance)")
+    if summary["texels_missed"]:
+        log.warning("%d of %d texels (%.2f%%) found no source within the cage (%s): filled from their "
+                    "neighbours, shown in NAME_misses.png", summary["texels_missed"], summary["texels"],
+                    100 * summary["miss_fraction"], where)
+    occluding = source
+    if settings.low_occludes:
+        occluding = Mesh(np.concatenate([source.vertices, target.vertices]),
+                         np.concatenate([source.faces, target.faces + len(source.vertices)]),
+                         np.concatenate([source.normals, target.normals]), None, source.sources + target.sources)
+    return Projected(source, occluding, projection, cage, paths, seconds, embree_seconds)
+
+
+def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
+    """The Cage the settings describe; a cage mesh must have the target's faces, in order."""
+    if settings.cage is not None:
+        cage_mesh = load_meshes([settings.cage])
+        if len(cage_mesh.faces) != len(target.faces):
+            raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
+                             f"faces, the target {len(target.faces)}")
+        return Cage(0.0, settings.cage_back, cage_mesh)
+    if settings.cage_distance is not None:
+        return Cage(settings.cage_distance, settings.cage_distance)
+    if settings.cage_front is not None and settings.cage_back is not None:
+        return Cage(settings.cage_front, settings.cage_back)
+    d = auto_cage_distance(target)
+    return Cage(d, d)
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,

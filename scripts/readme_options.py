@@ -18,7 +18,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from aobake.config import GROUPS, BakeSettings, specs
+from aobake.config import GROUPS, BakeSettings, specs  # noqa: E402
 
 README = os.path.join(os.path.dirname(__file__), "..", "README.md")
 BEGIN, END = "<!-- options:begin -->", "<!-- options:end -->"
@@ -38,7 +38,9 @@ def flag_of(name: str, spec, default) -> str:
     if isinstance(default, bool) and spec.invert:
         flag = spec.invert
     else:
-        flag = f"--{name.replace('_', '-')}"
+        flag = spec.flag or f"--{name.replace('_', '-')}"
+        if spec.metavar:
+            flag += f" {spec.metavar}"
         if spec.choices:
             flag += " " + "\\|".join(spec.choices)
     return f"`{spec.short}, {flag}`" if spec.short else f"`{flag}`"
@@ -51,7 +53,7 @@ def table() -> str:
     for name, spec in rows:
         only = f" (only `{'`, `'.join(spec.commands)}`)" if spec.commands else ""
         help_text = spec.help.replace("|", "\\|")
-        key = f"`{name}`" if spec.in_config else "-"
+        key = f"`{spec.key or name}`" if spec.in_config else "-"
         lines.append(f"| {flag_of(name, spec, defaults[name])} | {spec.group} | {help_text}{only} | "
                      f"{shown_default(name, defaults[name], spec)} | {key} |")
     return "\n".join(lines)

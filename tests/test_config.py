@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aobake.cli import main, option_values
-from aobake.config import SETTING_KEYS, BakeSettings, load_config, specs
+from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, load_config, specs
 from aobake.errors import ConfigError
 
 if sys.version_info >= (3, 11):
@@ -42,7 +42,8 @@ def test_default_toml_documents_every_setting():
     path = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
     text = path.read_text()
     for key in SETTING_KEYS:
-        assert f"{key} =" in text if getattr(BakeSettings(), key) is not None else f"# {key} =" in text, key
+        field = FIELD_OF_KEY.get(key, key)  # 'from' is the TOML key of sources
+        assert f"{key} =" in text if getattr(BakeSettings(), field) is not None else f"# {key} =" in text, key
     doc = tomllib.loads(text)["defaults"]
     defaults = BakeSettings()
     for key, value in doc.items():

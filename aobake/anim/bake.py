@@ -124,6 +124,9 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
         raise ConfigError("bake-anim: --method both is not supported; choose rt or gl")
     if getattr(settings, "per_vertex", False):
         raise ConfigError("bake-anim bakes maps on one atlas; --per-vertex is not supported")
+    if settings.projects:
+        raise ConfigError("bake-anim: high-to-low projection (--from, --from-rule) is not supported for keyframes "
+                          "(a source animated with the target); bake each pose with `aobake bake LOW --from HIGH`")
     if error_metric not in ERROR_METRICS:
         raise ConfigError(f"error metric must be one of {', '.join(ERROR_METRICS)}; got {error_metric!r}")
     check_error = check_error or max_error is not None

@@ -1,7 +1,8 @@
 """The bake folder: the names and layout of its NAME_* files, written and read in one place.
 
 Written (write_bake): NAME_ao.exr (R, G, B = B, A = F, coverage), NAME_F.png, NAME_B.png,
-NAME_stderr.exr, NAME_latlong.exr, NAME.obj/.mtl and NAME.glb, NAME_manifest.json last (or
+NAME_stderr.exr, NAME_latlong.exr, NAME_misses.png (high-to-low bakes), NAME.obj/.mtl and
+NAME.glb, NAME_manifest.json last (or
 NAME.glb and NAME.ply for per-vertex bakes). Read back: NAME_ao.exr as Maps, a bake as a
 `BakeView` (maps, settings and, when asked, the traced mesh and texels re-derived from NAME.obj:
 the OBJ holds the traced triangles with their atlas UVs, and rasterizing them at the bake's
@@ -194,6 +195,14 @@ def write_engine_files(outdir: str, name: str, result, texture: np.ndarray | Non
     return files
 
 
+def write_misses(outdir: str, name: str, missed: np.ndarray) -> str:
+    """NAME_misses.png of a high-to-low bake: 16-bit gray, the fraction of each texel's points
+    whose projection ray found no source (1 = a miss, filled from its neighbours; 0 elsewhere)."""
+    path = os.path.join(outdir, f"{name}_misses.png")
+    write_png16(path, missed)
+    return path
+
+
 def in_parallel(jobs) -> None:
     """Run independent writes on a thread pool; the first error is raised after all finish."""
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
@@ -259,6 +268,8 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
                                                        prefix="gl_"))
                 files.update({f"gl_{k}": v for k, v in gl_files.items()})
             files.update(write_engine_files(outdir, result.name, result, texture))
+            if getattr(result, "misses", None) is not None:
+                files["misses_png"] = write_misses(outdir, result.name, result.misses)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
                                       result.maps.F, result.tangents))
     seconds = {**result.seconds, **watch.seconds}

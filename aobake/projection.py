@@ -1,0 +1,228 @@
+"""High-to-low projection: which point of a detailed source mesh each texel of a target stands for.
+
+The job of Substance's, Marmoset's and xNormal's bakers and Blender's "Selected to Active": the
+target (a game mesh, its atlas) gets the AO of the source (a sculpt, a scan). For every texel
+point p of the target, with the target's smooth normal n there (angle-weighted over every face
+at p's corners' positions: no crease split, so rays of the faces either side of a hard edge do
+not part and leave a gap), one ray is cast from the cage inwards:
+
+* `--cage-distance D` (or `--cage-front D1 --cage-back D2`): from p + D1 n along -n, up to
+  D1 + D2 long, so it finds a source surface between D1 above and D2 below the target;
+* `--cage CAGE`: from the cage point c (the same face and barycentrics on the cage mesh, the
+  target's faces with their vertices pushed out) through p, |c - p| + D2 long (D2 = |c - p|
+  unless --cage-back gives it).
+
+The first source surface the ray meets (either side of it) is the point that is baked: its
+F and B, occluded by the source, and by the target too with `--low-occludes`. A ray that
+meets nothing is a **miss**: the texel keeps no value of its own; `fill_misses` fills it from
+its neighbours (push-pull, like the gutter), and the bake reports and shows every one.
+
+Pure: the Embree query is the caller's scene, passed to `intersect` (aobake.trace.OcclusionScene).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .exchange.images import fill_holes
+from .maps import Maps, unit
+from .mesh import Mesh, weld_index
+from .surface import Texels, surface_points
+
+RAYS_PER_CHUNK = 1 << 18  # projection rays per Embree call (one INTERSECT each)
+AUTO_CAGE_REL = 0.01  # default cage distance: this fraction of the target's bounding-box diagonal
+
+
+@dataclass(frozen=True)
+class Cage:
+    """Where projection rays start and how far they reach (scene units).
+
+    front : float          start distance above the target along its smooth normal (no cage mesh)
+    back : float or None   reach below the target; None with a cage mesh: the cage's own offset
+    mesh : Mesh or None    an explicit cage: the target's faces (same order), vertices pushed out
+    """
+
+    front: float
+    back: float | None
+    mesh: Mesh | None = None
+
+    def describe(self) -> dict:
+        return {"front": None if self.mesh is not None else self.front,
+                "back": self.back, "mesh": self.mesh.sources[0] if self.mesh is not None and self.mesh.sources
+                else None, "directions": "averaged smooth normals" if self.mesh is None else "cage point to target"}
+
+
+@dataclass(frozen=True)
+class CageRays:
+    """One projection ray per target texel point.
+
+    origin : (n, 3) float64    world-space start (on the cage)
+    direction : (n, 3) float64 unit direction, inwards
+    length : (n,) float64      how far the ray may go
+    front : (n,) float64       distance from the origin to the target point along the ray
+    """
+
+    origin: np.ndarray
+    direction: np.ndarray
+    length: np.ndarray
+    front: np.ndarray
+
+
+@dataclass(frozen=True)
+class Projection:
+    """The source points that the target's texel points stand for.
+
+    texels : Texels          one per hit, on the SOURCE (face, bary, position, normal of the
+                             source), keyed by the target point's fine-grid pixel: the trace
+                             samples them exactly as it would the target's own points
+    index : (k,) int64       the target point each source point belongs to
+    hit : (n,) bool          per target point: its ray met the source within the cage
+    height : (n,) float64    per target point: how far the source lies above the target along
+                             the outward normal (negative: below), NaN for misses
+    missed : (R, R) float32  per output texel: fraction of its target points that missed
+                             (0 outside charts); 1 where the texel is a miss
+    coverage : (R, R) bool   the target's texels (those with at least one point)
+    rays : int               projection rays cast
+    """
+
+    texels: Texels
+    index: np.ndarray
+    hit: np.ndarray
+    height: np.ndarray
+    missed: np.ndarray
+    coverage: np.ndarray
+    rays: int
+
+    @property
+    def missed_texels(self) -> np.ndarray:
+        """(R, R) bool: texels none of whose points found the source."""
+        return self.missed >= 1.0
+
+    def summary(self) -> dict:
+        """Counts for the manifest."""
+        partly = (self.missed > 0) & (self.missed < 1)
+        h = self.height[self.hit]
+        texels = int(self.coverage.sum())
+        missed = int(self.missed_texels.sum())
+        return {"points": int(len(self.hit)), "points_missed": int((~self.hit).sum()), "texels": texels,
+                "texels_missed": missed, "texels_partly_missed": int(partly.sum()),
+                "miss_fraction": missed / texels if texels else 0.0,
+                "rays": int(self.rays),
+                "height": ({"min": float(h.min()), "max": float(h.max()), "mean": float(h.mean())}
+                           if h.size else None)}
+
+
+def smooth_normals(mesh: Mesh) -> np.ndarray:
+    """(V, 3) unit vertex normals shared by every vertex at one position (crease and UV splits
+    welded), each face weighted by its corner angle (so a cube's corner gets the diagonal, however
+    its squares are split): the "averaged normals" bakers cast projection rays along."""
+    weld = weld_index(mesh.vertices)
+    tri = mesh.vertices[mesh.faces]
+    face_normal = mesh.face_normals()
+    sums = np.zeros((int(weld.max()) + 1, 3))
+    for k in range(3):
+        e1 = tri[:, (k + 1) % 3] - tri[:, k]
+        e2 = tri[:, (k + 2) % 3] - tri[:, k]
+        cos = np.einsum("nd,nd->n", e1, e2) / np.maximum(np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1),
+                                                          1e-300)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        np.add.at(sums, weld[mesh.faces[:, k]], angle[:, None] * face_normal)
+    return unit(sums)[weld]
+
+
+def auto_cage_distance(target: Mesh) -> float:
+    """The default cage distance: AUTO_CAGE_REL of the target's bounding-box diagonal."""
+    return AUTO_CAGE_REL * float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
+
+
+def cage_rays(target: Mesh, texels: Texels, cage: Cage) -> CageRays:
+    """The projection ray of every target texel point (see the module's docstring)."""
+    corners = target.faces[texels.face]
+    p = texels.position
+    if cage.mesh is None:
+        n = unit(np.einsum("nk,nkd->nd", texels.bary, smooth_normals(target)[corners]))
+        bad = ~(np.linalg.norm(n, axis=1) > 0.5)  # opposite normals average to nothing: the face's own
+        n[bad] = texels.geo_normal[bad]
+        front = np.full(len(p), float(cage.front))
+        reach = front + float(cage.front if cage.back is None else cage.back)
+        return CageRays(p + front[:, None] * n, -n, reach, front)
+    c = np.einsum("nk,nkd->nd", texels.bary, cage.mesh.vertices[cage.mesh.faces[texels.face]])
+    offset = p - c
+    front = np.linalg.norm(offset, axis=1)
+    direction = np.where(front[:, None] > 0, offset / np.maximum(front, 1e-300)[:, None], -texels.normal)
+    below = front if cage.back is None else np.full(len(p), float(cage.back))
+    return CageRays(c, direction, front + below, front)
+
+
+def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """First hits of the rays in `scene` (an OcclusionScene of the source): (face (n,) int64, -1
+    where nothing lies within the ray's length; bary (n, 3) float64; t (n,) float64; seconds
+    inside Embree, summed over threads, as trace.TraceStats counts them).
+
+    One INTERSECT query per ray, in chunks on `threads` threads (0: all cores); embreex
+    releases the GIL inside its queries.
+    """
+    n = len(rays.length)
+    face = np.full(n, -1, dtype=np.int64)
+    bary = np.zeros((n, 3))
+    t = np.full(n, np.inf)
+    origins = (rays.origin - scene.center).astype(np.float32)
+    directions = rays.direction.astype(np.float32)
+    embree: list[float] = []
+
+    def run(s: int) -> None:
+        sl = slice(s, min(s + RAYS_PER_CHUNK, n))
+        t0 = time.perf_counter()
+        hits = scene.first_hits(origins[sl], directions[sl])
+        embree.append(time.perf_counter() - t0)
+        dist = np.asarray(hits.distance, dtype=np.float64)
+        ok = (hits.face >= 0) & (dist <= rays.length[sl])
+        face[sl] = np.where(ok, hits.face, -1)
+        bary[sl] = hits.bary
+        t[sl] = np.where(ok, dist, np.inf)
+
+    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+        for _ in pool.map(run, range(0, n, RAYS_PER_CHUNK)):
+            pass
+    return face, bary, t, float(sum(embree))
+
+
+def project(source: Mesh, texels: Texels, rays: CageRays, face: np.ndarray, bary: np.ndarray,
+            t: np.ndarray) -> Projection:
+    """The Projection of target `texels` given their rays' first hits on `source` (intersect's)."""
+    hit = face >= 0
+    index = np.flatnonzero(hit)
+    b = np.clip(bary[index], 0.0, 1.0)
+    b /= np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
+    points = surface_points(source, texels.pixel[index], face[index], b, texels.resolution, texels.supersample)
+    height = np.full(len(hit), np.nan)
+    height[index] = rays.front[index] - t[index]
+    size = texels.resolution * texels.resolution
+    total = np.bincount(texels.texel, minlength=size)
+    missed = np.bincount(texels.texel, weights=~hit, minlength=size)
+    fraction = np.divide(missed, total, out=np.zeros(size), where=total > 0)
+    shape = (texels.resolution, texels.resolution)
+    return Projection(points, index, hit, height, fraction.reshape(shape).astype(np.float32),
+                      (total > 0).reshape(shape), len(hit))
+
+
+def fill_misses(maps: Maps, coverage: np.ndarray) -> Maps:
+    """Maps of the hit texels (`maps.coverage`) extended to every target texel (`coverage`):
+    misses take push-pull fills of their neighbours (as the gutter does), B renormalized; the
+    result covers `coverage`. Raises ValueError when no texel was hit."""
+    misses = coverage & ~maps.coverage
+    if not misses.any():
+        return Maps(maps.F, maps.B, maps.stderr, coverage)
+    if not maps.coverage.any():
+        raise ValueError("fill_misses: no texel holds a value to fill from")
+    stack = np.concatenate([maps.F[..., None], maps.B, maps.stderr[..., None]], axis=-1)
+    filled = fill_holes(stack, maps.coverage)
+    F = np.where(misses, np.clip(filled[..., 0], 0.0, 1.0), maps.F).astype(np.float32)
+    B = np.where(misses[..., None], unit(filled[..., 1:4].astype(np.float32)), maps.B).astype(np.float32)
+    err = np.where(misses, filled[..., 4], maps.stderr).astype(np.float32)
+    return Maps(F, B, err, coverage)
