@@ -195,6 +195,7 @@ class Projected:
     paths : list of str     the source files
     seconds : float         wall time of the projection (rays, hits, source points)
     embree_seconds : float  of which inside Embree's INTERSECT queries, summed over threads
+    bvh_seconds : float     of which building the source's BVH
     """
 
     source: Mesh
@@ -204,6 +205,7 @@ class Projected:
     paths: list
     seconds: float
     embree_seconds: float
+    bvh_seconds: float
 
     def report(self, trace_info: dict) -> dict:
         """The manifest's `projection` entry: sources, cage, misses, the projection rays' cost."""
@@ -212,14 +214,14 @@ class Projected:
                "source_triangles": int(len(self.source.faces)), "cage": self.cage.describe(),
                "low_occludes": len(self.occluding.faces) != len(self.source.faces),
                **self.projection.summary(), "seconds": round(self.seconds, 4),
-               "embree_seconds": round(self.embree_seconds, 4)}
+               "embree_seconds": round(self.embree_seconds, 4), "bvh_seconds": round(self.bvh_seconds, 4)}
         cage_path = self.cage.mesh.sources[0] if self.cage.mesh is not None and self.cage.mesh.sources else None
         if cage_path is not None and os.path.isfile(cage_path):
             out["cage_file"] = {"path": cage_path, "sha256": sha256_file(cage_path)}
         ao_rays, ao_seconds = trace_info.get("rays"), trace_info.get("embree_seconds")
         if ao_rays and ao_seconds and out["rays"]:
             # Embree time of one projection ray (INTERSECT) against one AO ray (OCCLUDED), and of
-            # all projection rays against all AO rays
+            # all projection rays against all AO rays (the AO figure holds its own BVH build)
             out["cost_per_ray_vs_ao_ray"] = round((self.embree_seconds / out["rays"]) / (ao_seconds / ao_rays), 3)
             out["cost_vs_ao_rays"] = round(self.embree_seconds / ao_seconds, 5)
         return out
@@ -265,7 +267,7 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
         progress.start("projection", len(texels))
         t0 = time.perf_counter()
         rays = cage_rays(target, texels, cage)
-        face, bary, t, embree_seconds = intersect(OcclusionScene(source), rays, settings.threads)
+        face, bary, t, embree_seconds, bvh_seconds = intersect(OcclusionScene(source), rays, settings.threads)
         seconds = time.perf_counter() - t0
         projection = project(source, texels, rays, face, bary, t)
         progress.advance(len(texels))
@@ -284,7 +286,7 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
         occluding = Mesh(np.concatenate([source.vertices, target.vertices]),
                          np.concatenate([source.faces, target.faces + len(source.vertices)]),
                          np.concatenate([source.normals, target.normals]), None, source.sources + target.sources)
-    return Projected(source, occluding, projection, cage, paths, seconds, embree_seconds)
+    return Projected(source, occluding, projection, cage, paths, seconds, embree_seconds, bvh_seconds)
 
 
 def make_cage(target: Mesh, settings: BakeSettings) -> Cage:

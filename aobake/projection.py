@@ -159,10 +159,11 @@ def cage_rays(target: Mesh, texels: Texels, cage: Cage) -> CageRays:
     return CageRays(c, direction, front + below, front)
 
 
-def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """First hits of the rays in `scene` (an OcclusionScene of the source): (face (n,) int64, -1
     where nothing lies within the ray's length; bary (n, 3) float64; t (n,) float64; seconds
-    inside Embree, summed over threads, as trace.TraceStats counts them).
+    inside Embree's queries, summed over threads, as trace.TraceStats counts them; seconds of
+    the BVH build, which embree does on the first query and is timed apart here).
 
     One INTERSECT query per ray, in chunks on `threads` threads (0: all cores); embreex
     releases the GIL inside its queries.
@@ -174,6 +175,10 @@ def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.n
     origins = (rays.origin - scene.center).astype(np.float32)
     directions = rays.direction.astype(np.float32)
     embree: list[float] = []
+    t0 = time.perf_counter()
+    if n:  # commits the BVH: one ray, so the build is not counted as the queries' time
+        scene.first_hits(origins[:1], directions[:1])
+    build = time.perf_counter() - t0
 
     def run(s: int) -> None:
         sl = slice(s, min(s + RAYS_PER_CHUNK, n))
@@ -189,7 +194,7 @@ def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.n
     with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
         for _ in pool.map(run, range(0, n, RAYS_PER_CHUNK)):
             pass
-    return face, bary, t, float(sum(embree))
+    return face, bary, t, float(sum(embree)), build
 
 
 def project(source: Mesh, texels: Texels, rays: CageRays, face: np.ndarray, bary: np.ndarray,

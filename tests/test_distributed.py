@@ -141,6 +141,22 @@ def test_tiled_bake_equals_untiled_bit_for_bit(client, tmp_path, settings):
     assert info["tiles"] == 7 and 1 <= info["workers"] <= 2
 
 
+@pytest.mark.parametrize("low_occludes", [False, True], ids=["source", "source+target"])
+def test_tiled_projection_equals_untiled_bit_for_bit(client, tmp_path, low_occludes):
+    """High-to-low: the tiles trace the projected source points (in the target's texels) against
+    what occludes (the source, or source and target), exactly as the untiled bake does."""
+    from test_projection import disk, floor, write_mesh, write_target
+
+    high = write_mesh(tmp_path / "high.obj", *combine(floor(-0.05, 3.0), disk(0.8, 1.0, 64)))
+    low = write_target(tmp_path / "low.obj")
+    s = BakeSettings(quiet=True, name="p", resolution=32, samples=32, uv="keep", sources=(high,),
+                     cage_distance=0.1, low_occludes=low_occludes)
+    untiled = bake_folder([low], str(tmp_path / "untiled"), s)
+    tiled = write_bake(str(tmp_path / "tiled"), ad.bake_tiled(client, [low], s, 5))
+    assert_same_bake(untiled, tiled)
+    assert tiled.manifest["projection"]["texels_missed"] == untiled.manifest["projection"]["texels_missed"] == 0
+
+
 def test_scene_built_once_per_worker_not_per_tile(client, tmp_path):
     demo = demo_scene()
     mesh = from_arrays(demo.vertices * 1.5, demo.faces, name="fresh")  # geometry no other test traces

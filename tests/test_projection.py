@@ -432,3 +432,19 @@ def test_gl_bake_projects_too(tmp_path, gl_ctx):
     assert result.extra["projection"]["texels_missed"] == 0
     # 256 lights: a Fibonacci set's quadrature error of a disk's cosine-weighted cap is a few 1e-2
     assert np.abs(result.maps.F.ravel() - expected).mean() < 0.02
+
+
+def test_reference_refuses_a_projected_bake_folder(tmp_path):
+    """`aobake shade --reference` re-traces a bake's texels from NAME.obj, the target: a high-to-low
+    bake's F was traced on the source, so the folder cannot give them; one clear error."""
+    from aobake.exchange.bakedir import read_bake
+
+    high = write_mesh(tmp_path / "high.obj", *floor(0.05, 3.0))
+    low = write_target(tmp_path / "low.obj")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["bake", low, "--from", high, "--cage-distance", "0.1", "-o", str(out), "-r", "8",
+                                  "-s", "8", "--uv", "keep", "-q", "--no-cache"])
+    assert r.exit_code == 0, r.output
+    read_bake(str(out / "low_ao.exr"))  # the maps alone are fine
+    with pytest.raises(InputError, match="high-to-low bake"):
+        read_bake(str(out / "low_ao.exr"), geometry=True)

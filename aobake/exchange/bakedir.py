@@ -116,6 +116,9 @@ def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
     view = BakeView(name, maps, settings)
     if not geometry:
         return view
+    if settings.get("sources") or settings.get("from_rule"):
+        raise InputError(f"{ao_path}: a high-to-low bake: its F was traced on the source mesh, which {name}.obj "
+                         "(the target) does not hold, so its texels cannot be traced again from this folder")
     mesh, atlas = read_obj_atlas(os.path.join(folder, f"{name}.obj"))
 
     texels = rasterize(mesh, atlas, maps.resolution, int(settings.get("supersample", 1)))
