@@ -23,7 +23,7 @@ from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes
 from .progress import NULL_PROGRESS, Stopwatch
-from .projection import Cage, Projection, auto_cage_distance, cage_rays, fill_misses, intersect, project
+from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
 from .surface import Texels
 from .tangentmaps import atlas_tangents, bent_tangent
@@ -129,8 +129,16 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     if settings.projects:
         projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
         traced_mesh, traced = projected.occluding, projected.projection.texels
-    gl_maps = None
-    if settings.method in ("gl", "both"):
+    gl_maps: Maps | None = None
+    maps: Maps | None = None
+    info: dict = {}
+    gl_info: dict = {}
+    if projected is not None and not projected.projection.hit.any():
+        # every texel a miss: nothing to trace or fill from; F = 0 and the target's normal, flagged
+        maps, info = dilate(all_missed(texels), settings.padding), {"rays": 0}
+        gl_maps = maps if settings.method != "rt" else None
+        gl_info = {"method": "gl", "points": 0}
+    if settings.method in ("gl", "both") and gl_maps is None:
         with watch("gl"):
             gl_maps, gl_info = compute_gl_maps(traced_mesh, traced, settings, progress)
             with progress.stage("dilate", None, ""):
@@ -139,7 +147,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                 gl_maps = dilate(gl_maps, settings.padding)
     if settings.method == "gl":
         maps, info = gl_maps, gl_info
-    else:
+    elif projected is None or projected.projection.hit.any():
         with watch("trace"):
             maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn)
         with watch("dilate"), progress.stage("dilate", None, ""):
@@ -257,7 +265,8 @@ def source_paths(inputs, settings: BakeSettings) -> list[str]:
 def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
                      watch: Stopwatch | None = None) -> Projected:
     """Load the source (and cage), cast one projection ray per target texel point; times
-    'load_source' and 'projection'. InputError when no ray reaches the source (every texel a miss)."""
+    'load_source' and 'projection'. Misses are logged as a warning (all of them too: the bake then
+    holds F = 0 and says so)."""
     watch = watch or Stopwatch()
     paths = source_paths(inputs, settings)
     with watch("load_source"):
@@ -275,9 +284,10 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
     summary = projection.summary()
     where = f"cage front {cage.front:g}, back {cage.back:g}" if cage.mesh is None else f"cage {settings.cage}"
     if not projection.hit.any():
-        raise InputError(f"{', '.join(paths)}: no projection ray from the target's texels reached the source "
-                         f"within the cage ({where}): every texel is a miss; widen the cage (--cage-distance)")
-    if summary["texels_missed"]:
+        log.warning("%s: no projection ray from the target's texels reached the source within the cage (%s): "
+                    "every texel is a miss (F = 0, B = the target's normal; NAME_misses.png is white); widen the "
+                    "cage (--cage-distance)", ", ".join(paths), where)
+    elif summary["texels_missed"]:
         log.warning("%d of %d texels (%.2f%%) found no source within the cage (%s): filled from their "
                     "neighbours, shown in NAME_misses.png", summary["texels_missed"], summary["texels"],
                     100 * summary["miss_fraction"], where)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exchange.images import fill_holes
-from .maps import Maps, unit
+from .maps import Maps, PointSums, reduce_to_maps, unit
 from .mesh import Mesh, weld_index
 from .surface import Texels, surface_points
 
@@ -231,3 +231,11 @@ def fill_misses(maps: Maps, coverage: np.ndarray) -> Maps:
     B = np.where(misses[..., None], unit(filled[..., 1:4].astype(np.float32)), maps.B).astype(np.float32)
     err = np.where(misses, filled[..., 4], maps.stderr).astype(np.float32)
     return Maps(F, B, err, coverage)
+
+
+def all_missed(texels: Texels) -> Maps:
+    """Maps of a projection whose every ray missed: F = 0, B = the target's shading normal,
+    stderr = 0, over the target's texels (NAME_misses.png and the manifest flag every one)."""
+    n = len(texels)
+    sums = PointSums(np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64), np.zeros((n, 3)), texels.normal)
+    return reduce_to_maps(texels.texel, sums, texels.resolution)

@@ -177,16 +177,25 @@ def test_cage_too_short_for_half_the_source_reports_those_misses(tmp_path):
     assert np.all(F[x > 0] < 0.6) and abs(F[x > 0].mean() - F[x < 0].mean()) < 0.1
 
 
-def test_cage_that_reaches_no_source_is_an_error_and_writes_nothing(tmp_path):
+def test_cage_that_reaches_no_source_reports_every_texel_missed(tmp_path):
+    """A source 0.3 above the target and a cage of 0.1: every texel is a miss. The bake is still
+    written, and says so: a warning, the manifest's counts, a white NAME_misses.png, and F = 0
+    with B the target's normal (nothing to fill from), never F = 1."""
     high = write_mesh(tmp_path / "high.obj", *floor(0.3, 3.0))
     low = write_target(tmp_path / "low.obj")
     out = tmp_path / "out"
     r = CliRunner().invoke(main, ["bake", low, "--from", high, "--cage-distance", "0.1", "-o", str(out), "-r",
-                                  "8", "-s", "8", "--uv", "keep", "-q", "--no-cache"])
-    assert r.exit_code == 2
-    lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "high.obj" in lines[0] and "every texel is a miss" in lines[0]
-    assert not out.exists() or not any(out.iterdir())
+                                  "8", "-s", "8", "--uv", "keep", "--no-cache"])
+    assert r.exit_code == 0, r.output
+    assert "every texel is a miss" in r.output and "high.obj" in r.output
+    manifest = json.loads((out / "low_manifest.json").read_text())
+    assert manifest["projection"]["texels_missed"] == manifest["projection"]["texels"] == 64
+    assert manifest["projection"]["miss_fraction"] == 1.0 and manifest["counts"]["texels_missed"] == 64
+    assert manifest["counts"]["rays"] == 0
+    mask, _ = read_image(str(out / "low_misses.png"))
+    assert np.all(mask == 1.0)
+    ao, _ = read_image(str(out / "low_ao.exr"))
+    assert np.all(ao[..., 3] == 0.0) and np.allclose(ao[..., 1], 1.0)
 
 
 def test_front_and_back_distances_are_separate(tmp_path):
@@ -196,8 +205,8 @@ def test_front_and_back_distances_are_separate(tmp_path):
     low = write_target(tmp_path / "low.obj")
     hit = bake([low], settings(resolution=8, samples=8, sources=(high,), cage_front=0.01, cage_back=0.15))
     assert hit.extra["projection"]["texels_missed"] == 0
-    with pytest.raises(InputError, match="every texel is a miss"):
-        bake([low], settings(resolution=8, samples=8, sources=(high,), cage_front=1.0, cage_back=0.05))
+    miss = bake([low], settings(resolution=8, samples=8, sources=(high,), cage_front=1.0, cage_back=0.05))
+    assert miss.extra["projection"]["texels_missed"] == 64
 
 
 # --- an independent Embree reference -----------------------------------------------------------------

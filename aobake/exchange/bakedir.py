@@ -309,7 +309,9 @@ def bake_manifest(result, seconds: dict, files: dict) -> dict:
         **manifest_header(result.inputs, result.settings),
         "atlas": atlas_summary(atlas),
         "counts": {"triangles": int(len(result.mesh.faces)), "texels_covered": int(covered.sum()),
-                   "points": int(len(result.texels)), "rays": int(result.info.get("rays", 0))},
+                   "points": int(len(result.texels)), "rays": int(result.info.get("rays", 0)),
+                   **({"texels_missed": int((result.misses >= 1).sum())}
+                      if getattr(result, "misses", None) is not None else {})},
         "trace": result.info,
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
         "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None,
