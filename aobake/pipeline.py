@@ -55,6 +55,8 @@ class BakeResult:
                                     when settings.bent_space or a preset asks for it
     misses : (R, R) float32 or None high-to-low bakes: fraction of each texel's points whose
                                     projection ray found no source (NAME_misses.png)
+    projection : Projection or None high-to-low bakes: the source points traced (keyed by the
+                                    target's texels, which `texels` holds), hits and heights
     vertex_F, vertex_B, vertex_stderr : per-vertex bakes: (V,), (V, 3), (V,)
     points_skipped : int          per-vertex bakes: points skipped as unoccludable
     files, manifest : filled in by write_bake
@@ -74,6 +76,7 @@ class BakeResult:
     Bt: np.ndarray | None = None
     gl_Bt: np.ndarray | None = None
     misses: np.ndarray | None = None
+    projection: Projection | None = None
     vertex_F: np.ndarray | None = None
     vertex_B: np.ndarray | None = None
     vertex_stderr: np.ndarray | None = None
@@ -167,6 +170,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                         watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
     if projected is not None:
         result.misses = projected.projection.missed
+        result.projection = projected.projection
         result.extra["projection"] = projected.report(info)
     return result
 
