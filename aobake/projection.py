@@ -2,9 +2,10 @@
 
 The job of Substance's, Marmoset's and xNormal's bakers and Blender's "Selected to Active": the
 target (a game mesh, its atlas) gets the AO of the source (a sculpt, a scan). For every texel
-point p of the target, with the target's smooth normal n there (angle-weighted over every face
-at p's corners' positions: no crease split, so rays of the faces either side of a hard edge do
-not part and leave a gap), one ray is cast from the cage inwards:
+point p of the target, with the target's smooth normal n there (its shading normals, with the
+several normals of a crease- or UV-split position averaged into one, so rays of the faces either
+side of a hard edge do not part and leave a gap; `smooth_normals`), one ray is cast from the cage
+inwards:
 
 * `--cage-distance D` (or `--cage-front D1 --cage-back D2`): from p + D1 n along -n, up to
   D1 + D2 long, so it finds a source surface between D1 above and D2 below the target;
@@ -118,12 +119,13 @@ class Projection:
 
 
 def smooth_normals(mesh: Mesh) -> np.ndarray:
-    """(V, 3) unit vertex normals shared by every vertex at one position (crease and UV splits
-    welded), each face weighted by its corner angle (so a cube's corner gets the diagonal, however
-    its squares are split): the "averaged normals" bakers cast projection rays along."""
+    """(V, 3) the mesh's shading normals made smooth: every vertex at one position gets the mean
+    of the normals of all the face corners there, weighted by corner angle. Where a position has
+    one normal (a smooth file) it is kept as it is; where crease or UV splits gave it several, they
+    are welded (a cube's corner gets the diagonal, however its squares are split): the "averaged
+    normals" bakers cast projection rays along, so rays either side of a hard edge do not part."""
     weld = weld_index(mesh.vertices)
     tri = mesh.vertices[mesh.faces]
-    face_normal = mesh.face_normals()
     sums = np.zeros((int(weld.max()) + 1, 3))
     for k in range(3):
         e1 = tri[:, (k + 1) % 3] - tri[:, k]
@@ -131,8 +133,11 @@ def smooth_normals(mesh: Mesh) -> np.ndarray:
         cos = np.einsum("nd,nd->n", e1, e2) / np.maximum(np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1),
                                                           1e-300)
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
-        np.add.at(sums, weld[mesh.faces[:, k]], angle[:, None] * face_normal)
-    return unit(sums)[weld]
+        np.add.at(sums, weld[mesh.faces[:, k]], angle[:, None] * mesh.normals[mesh.faces[:, k]])
+    out = unit(sums)[weld]
+    single = np.bincount(weld, minlength=len(sums))[weld] == 1  # one vertex at its position: exactly its own
+    out[single] = mesh.normals[single]
+    return out
 
 
 def auto_cage_distance(target: Mesh) -> float:

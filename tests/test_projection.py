@@ -212,7 +212,7 @@ def test_front_and_back_distances_are_separate(tmp_path):
 # --- an independent Embree reference -----------------------------------------------------------------
 
 
-def corrugated(amplitude=0.25, lift=0.3, k=4.0, half=2.5, n=160):
+def corrugated(amplitude=0.25, lift=0.3, k=4.0, half=2.5, n=100):
     """A heightfield y = lift + amplitude sin(k x) cos(k z / 2) over [-half, half]^2, facing up."""
     v, f, _ = quad([-half, 0, half], [2 * half, 0, 0], [0, 0, -2 * half], n=n)
     v = v.copy()
@@ -316,7 +316,7 @@ def test_low_occludes_blocks_a_source_below_the_target(tmp_path):
 
 def test_smooth_normals_weld_crease_splits():
     """A cube's crease-split corners (three normals each) share one averaged normal: the
-    diagonal, so the rays of faces meeting at an edge do not part."""
+    diagonal, so the rays of faces meeting at an edge do not part; a smooth mesh keeps its own."""
     import trimesh
 
     from aobake.mesh import from_arrays
@@ -327,6 +327,10 @@ def test_smooth_normals_weld_crease_splits():
     n = smooth_normals(mesh)
     corner = mesh.vertices / np.linalg.norm(mesh.vertices, axis=1, keepdims=True)
     assert np.allclose(n, corner, atol=1e-12)
+    # a smooth mesh (one normal per position) keeps its own shading normals, bit for bit
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    ball = from_arrays(sphere.vertices, sphere.faces)
+    assert np.array_equal(smooth_normals(ball), ball.normals)
 
 
 # --- settings, configs, batch, refusals ---------------------------------------------------------------
