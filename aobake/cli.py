@@ -192,7 +192,7 @@ def setting_option(name: str, spec: Spec, default, command: str):
         return click.option(*decls, type=float, default=default, show_default=True, metavar=spec.metavar,
                             help=help_text)
     kind = float if name in ("max_distance", "target_error") or spec.real else str
-    return click.option(*decls, type=kind, default=None, help=help_text)
+    return click.option(*decls, type=kind, default=None, metavar=spec.metavar, help=help_text)
 
 
 def option_values(opts: dict) -> dict:

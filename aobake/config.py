@@ -154,9 +154,9 @@ class BakeSettings:
     cage_front: float | None = setting(None, "Projection rays start this far above the target (with --cage-back).",
                                        "projection", real=True, metavar="D1", commands=("bake",),
                                        shown_default="--cage-distance")
-    cage_back: float | None = setting(None, "Projection rays reach this far below the target (with --cage: below "
-                                      "it, past the cage's own offset mirrored).", "projection", real=True,
-                                      metavar="D2", commands=("bake",), shown_default="--cage-distance")
+    cage_back: float | None = setting(None, "Projection rays reach this far below the target.", "projection",
+                                      real=True, metavar="D2", commands=("bake",),
+                                      shown_default="--cage-distance; with --cage, the cage's offset")
     cage: str | None = setting(None, "A cage mesh (the target's faces in the same order, vertices pushed out): "
                                "rays run from it through the target.", "projection", metavar="CAGE_MESH",
                                commands=("bake",), shown_default="none")
