@@ -310,6 +310,11 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
         if len(cage_mesh.faces) != len(target.faces):
             raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
                              f"faces, the target {len(target.faces)}")
+        offset = (cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).mean(axis=1)
+        inside = int((np.einsum("fd,fd->f", offset, target.face_normals()) < 0).sum())
+        if inside:
+            log.warning("%s: %d of %d cage faces lie inside the target (a cage is the target pushed outwards; are "
+                        "its faces in the target's order?)", settings.cage, inside, len(target.faces))
         return Cage(0.0, settings.cage_back, cage_mesh)
     if settings.cage_distance is not None:
         return Cage(settings.cage_distance, settings.cage_distance)

@@ -7,6 +7,7 @@ Tolerances are 4 sigma of the binary estimator (2 / sqrt(N) at worst) unless a t
 from __future__ import annotations
 
 import json
+import logging
 
 import numpy as np
 import pytest
@@ -296,6 +297,16 @@ def test_cage_mesh_equals_the_same_cage_distance(tmp_path):
     assert b.extra["projection"]["texels_missed"] == 0
     assert np.abs(a.maps.F - b.maps.F).max() <= 1 / 64
     assert b.extra["projection"]["cage"]["mesh"] == cage
+    inner = write_target(tmp_path / "inner.obj", y=-0.2, n=3)
+    records: list = []
+    handler = logging.Handler()
+    handler.emit = records.append  # type: ignore[method-assign]
+    logging.getLogger("aobake").addHandler(handler)
+    try:
+        bake([low], settings(resolution=8, samples=8, sources=(high,), cage=inner, cage_back=0.5))
+    finally:
+        logging.getLogger("aobake").removeHandler(handler)
+    assert any("18 of 18 cage faces lie inside the target" in r.getMessage() for r in records)
     other = write_target(tmp_path / "other.obj", y=0.2, n=2)
     with pytest.raises(InputError, match="other.obj: a cage needs the target's topology"):
         bake([low], settings(resolution=8, samples=8, sources=(high,), cage=other))
