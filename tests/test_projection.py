@@ -472,3 +472,19 @@ def test_reference_refuses_a_projected_bake_folder(tmp_path):
     read_bake(str(out / "low_ao.exr"))  # the maps alone are fine
     with pytest.raises(InputError, match="high-to-low bake"):
         read_bake(str(out / "low_ao.exr"), geometry=True)
+
+
+def test_tangent_space_B_of_a_projection_is_in_the_target_frame(tmp_path):
+    """--bent-space tangent on a high-to-low bake converts B in the TARGET's MikkTSpace frames:
+    on write_target's plane (u along +x, v along -z, normal +y) the frame is T = +x, bitangent
+    = +v = -z, N = +y, so Bt = (B.x, -B.z, B.y) at every texel, while the corrugated source
+    bends B texel by texel: the flat low-poly's tangent-space map carries the source's detail."""
+    v, f = corrugated()
+    high = write_mesh(tmp_path / "high.obj", v, f)
+    low = write_target(tmp_path / "low.obj")
+    result = bake([low], settings(resolution=16, samples=64, sources=(high,), cage_distance=0.7,
+                                  bent_space="tangent"))
+    B = result.maps.B[result.maps.coverage]
+    Bt = result.Bt[result.maps.coverage]
+    assert np.allclose(Bt, np.column_stack([B[:, 0], -B[:, 2], B[:, 1]]), atol=1e-5)
+    assert np.degrees(np.arccos(np.clip(Bt[:, 2], -1, 1))).max() > 10  # the detail is there
