@@ -488,3 +488,31 @@ def test_tangent_space_B_of_a_projection_is_in_the_target_frame(tmp_path):
     Bt = result.Bt[result.maps.coverage]
     assert np.allclose(Bt, np.column_stack([B[:, 0], -B[:, 2], B[:, 1]]), atol=1e-5)
     assert np.degrees(np.arccos(np.clip(Bt[:, 2], -1, 1))).max() > 10  # the detail is there
+
+
+def test_supersampled_texels_count_partial_misses(tmp_path):
+    """With --supersample 2 on an odd resolution (15), the step of the source at x = 0 (reached
+    over x < 0, out of reach 0.3 below over x > 0) runs through the middle column of texels: 2 of
+    its 4 points miss there (fraction 0.5, a partial miss that keeps the value of its hit points),
+    the 7 columns beyond are whole misses: 105 texels. Nothing occludes the floor that is hit."""
+    high = write_mesh(tmp_path / "high.obj", *combine(floor(0.05, 3.0, x1=0.0), floor(-0.3, 3.0, x0=0.0)))
+    low = write_target(tmp_path / "low.obj")
+    result = bake([low], settings(resolution=15, samples=16, supersample=2, sources=(high,), cage_distance=0.1))
+    p = result.extra["projection"]
+    assert p["texels_missed"] == 105 and p["texels_partly_missed"] == 15 and p["points_missed"] == 105 * 4 + 15 * 2
+    assert np.all(result.misses[:, 7] == 0.5) and np.all(result.misses[:, 8:] == 1.0)
+    assert np.all(result.misses[:, :7] == 0)
+    assert np.all(result.maps.F == 1.0)  # an open floor; the misses filled from it
+
+
+def test_method_both_projects_both_bakes(tmp_path, gl_ctx):
+    high = write_mesh(tmp_path / "high.obj", *combine(floor(0.05, 3.0), disk(0.8, 1.0, 64)))
+    low = write_target(tmp_path / "low.obj")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["bake", low, "--from", high, "--cage-distance", "0.2", "-o", str(out), "-r", "16",
+                                  "-s", "64", "--method", "both", "--lights", "64", "--shadow-resolution", "512",
+                                  "--uv", "keep", "-q", "--no-cache"])
+    assert r.exit_code == 0, r.output
+    manifest = json.loads((out / "low_manifest.json").read_text())
+    assert manifest["projection"]["texels_missed"] == 0
+    assert (out / "low_gl_ao.exr").is_file() and (out / "low_misses.png").is_file()
