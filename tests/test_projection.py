@@ -502,7 +502,8 @@ def test_supersampled_texels_count_partial_misses(tmp_path):
     assert p["texels_missed"] == 105 and p["texels_partly_missed"] == 15 and p["points_missed"] == 105 * 4 + 15 * 2
     assert np.all(result.misses[:, 7] == 0.5) and np.all(result.misses[:, 8:] == 1.0)
     assert np.all(result.misses[:, :7] == 0)
-    assert np.all(result.maps.F == 1.0)  # an open floor; the misses filled from it
+    assert np.all(result.maps.F[:, :8] == 1.0)  # an open floor, and the misses filled from it (push-pull
+    assert np.all(result.maps.F[:, 8:] > 1 - 1e-6)  # averages in float32)
 
 
 def test_method_both_projects_both_bakes(tmp_path, gl_ctx):
