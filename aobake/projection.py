@@ -177,7 +177,7 @@ def intersect(scene, rays: CageRays, threads: int = 0) -> tuple[np.ndarray, np.n
     face = np.full(n, -1, dtype=np.int64)
     bary = np.zeros((n, 3))
     t = np.full(n, np.inf)
-    origins = (rays.origin - scene.center).astype(np.float32)
+    origins = scene.frame(rays.origin)  # recentred (and scaled) as the scene's own coordinates
     directions = rays.direction.astype(np.float32)
     embree: list[float] = []
     t0 = time.perf_counter()

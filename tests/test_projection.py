@@ -517,3 +517,27 @@ def test_method_both_projects_both_bakes(tmp_path, gl_ctx):
     manifest = json.loads((out / "low_manifest.json").read_text())
     assert manifest["projection"]["texels_missed"] == 0
     assert (out / "low_gl_ao.exr").is_file() and (out / "low_misses.png").is_file()
+
+
+@pytest.mark.parametrize("scale", [1e-12, 1e12])
+def test_projection_at_extreme_scales(tmp_path, scale):
+    """Regression: the projection rays must be put in the Embree scene's own frame (recentred and
+    power-of-two scaled, trace.frame_scale, which main gained while this was written); recentred
+    only, at 1e12 and 1e-12 every ray missed the scaled source. The lifted floor scaled by
+    `scale` projects as at scale 1: no misses, height 0.05 scale, and the same F."""
+    v, f = combine(floor(0.05, 3.0), disk(0.8, 1.0, 64))
+    high = str(tmp_path / "high.obj")
+    with open(high, "w") as out:  # full precision: trimesh's OBJ writer rounds to 8 decimals
+        out.writelines(f"v {x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in np.asarray(v) * scale)
+        out.writelines(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f)
+    tv, tf, uv = quad([-HALF * scale, 0, HALF * scale], [2 * HALF * scale, 0, 0], [0, 0, -2 * HALF * scale], n=1)
+    low = str(tmp_path / "low.obj")
+    write_obj(low, tv, np.tile([0.0, 1.0, 0.0], (len(tv), 1)), uv, tf)
+    result = bake([low], settings(resolution=8, samples=64, sources=(high,), cage_distance=0.2 * scale))
+    p = result.extra["projection"]
+    assert p["texels_missed"] == 0
+    assert abs(p["height"]["mean"] / scale - 0.05) < 1e-6
+    plain = write_mesh(tmp_path / "plain.obj", v, f)
+    ref = bake([write_target(tmp_path / "low1.obj")], settings(resolution=8, samples=64, sources=(plain,),
+                                                               cage_distance=0.2))
+    assert np.abs(result.maps.F - ref.maps.F).max() <= 2 / 64
