@@ -39,7 +39,8 @@ from aobake.terrain import (
     write_terrain,
 )
 from aobake.terrain.ao import Pattern, density_ao, occupancy
-from aobake.terrain.density import Noisy, perlin, perlin_table, signed_distance
+from aobake.terrain.density import Noisy, signed_distance
+from aobake.terrain.noise import perlin, perlin_table
 from aobake.terrain.polygonise import Lattice, block_indices, lattice_of, polygonise_block, sample_block, weld
 
 DENSITY_BOUND = 0.1  # the acceptance bound for density sampling
