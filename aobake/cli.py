@@ -77,6 +77,10 @@ def bake_options(func):
                           "--samples is then the maximum. [default: off, fixed --samples]"),
         click.option("--min-samples", type=int, default=32, show_default=True,
                      help="Adaptive sampling: rays every point gets before it may stop."),
+        click.option("--denoise", is_flag=True,
+                     help="Denoise F, B and the stderr map over the surface (neighbours found in 3-D, same part of "
+                          "the mesh; never the gutter or another part). NAME_stderr.exr then holds the denoised "
+                          "error estimate."),
         click.option("--sampler", type=click.Choice(SAMPLERS), default="sobol", show_default=True,
                      help="Hemisphere point set; sobol converges fastest (see README, performance)."),
         click.option("--seed", type=int, default=0, show_default=True,

@@ -56,6 +56,9 @@ class BakeSettings:
     target_error, min_samples :
         Adaptive sampling: trace min_samples rays per point, then double the count of points
         whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
+    denoise : bool
+        Denoise F, B and stderr over the surface after tracing (aobake.denoise): neighbours in
+        3-D on the same part of the mesh, never across parts, the gutter or uncovered texels.
     bent_normal : bool
         Accumulate B (off: B is the shading normal, and the trace skips the direction sums).
     cache_dir, use_cache :
@@ -90,6 +93,7 @@ class BakeSettings:
     per_vertex: bool = False
     target_error: float | None = None
     min_samples: int = 32
+    denoise: bool = False
     quiet: bool = False
     name: str | None = None
 
@@ -120,7 +124,7 @@ class BakeSettings:
         _check_choice("uv", self.uv, UV_MODES)
         _check_choice("method", self.method, METHODS)
         _check_choice("accum", self.accum, ACCUMS)
-        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "per_vertex", "quiet"):
+        for flag in ("atlas_brute_force", "use_cache", "bent_normal", "per_vertex", "quiet", "denoise"):
             if not isinstance(getattr(self, flag), bool):
                 raise ConfigError(f"{flag} must be true or false, got {getattr(self, flag)!r}")
         for text in ("cache_dir", "name"):

@@ -186,6 +186,12 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=No
             "points_skipped_unoccludable": skipped}
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
+    if settings.denoise:
+        from .denoise import denoise_maps
+
+        t = time.perf_counter()
+        maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
+        info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
     return maps, info
 
 

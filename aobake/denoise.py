@@ -1,0 +1,293 @@
+"""Surface-space denoising of baked F and B (`--denoise`).  [pure numeric core; scipy KD-tree]
+
+An image-space denoiser sees an atlas as many small islands: a texel near a chart border has
+few neighbours in the image, and those across the border belong to other parts of the surface.
+This filter works on the surface instead. Each covered texel is a point with a 3-D position and
+a shading normal; its neighbours are the texels nearest in 3-D on the same connected part of
+the mesh that face the same way. So a texel takes values across a UV seam (where the image has
+a cut and the surface has none) but never from another part (an object resting on a floor,
+another chart packed next to it in the image), never from the gutter or an uncovered texel.
+
+The estimate at a texel is a local polynomial fit of F over its neighbours (LPA; Katkovnik,
+Foi, Egiazarian and Astola 2004), in the texel's tangent plane (u, v), with the neighbours'
+normal tilt (two components) and height above the tangent plane as extra regressors: at 256²
+a real scan's F changes from texel to texel mostly with the normal, which a plain spatial
+smoother averages away (measured on the bunny: the bias of a 2.3-texel kernel falls from
+0.016 to 0.005 RMSE with them). The bandwidth is chosen per texel by the
+intersection-of-confidence-intervals rule (ICI, Goldenshluger and Nemirovski 1997): fits of
+growing radius are accepted while their intervals (estimate +- gamma * sigma) all overlap, so
+the widening stops where F bends faster than the noise can hide.
+
+Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
+where a pilot estimate is darker than the part's typical F the fit is quadratic in (u, v) (it
+reproduces a minimum instead of averaging it away) and gamma shrinks with the darkness
+(bias allowed only in proportion to F: a relative-error criterion, as the eye judges shading);
+elsewhere the fit is linear (less variance). The two are blended by the pilot's darkness.
+
+Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
+data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
+the binomial bound, and the ICI intervals must use the real one. The denoised standard error
+is the chosen fits' propagated sigma (the variance part; ICI keeps the bias below gamma sigma).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SCALES = (1.5, 2.0, 2.7, 3.6, 5.0, 7.0)  # kernel radii in texel spacings, smallest first
+MAX_NEIGHBOURS = 160  # about pi * 7^2 texels: the largest kernel's support
+NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
+GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
+DARK_LO, DARK_HI = 0.6, 0.9
+SHRINK_FLOOR, SHRINK_POWER = 0.3, 1.0  # measured on the bunny and a floor under a disk  # pilot / median F: quadratic below LO, linear above HI, blended between
+CHUNK = 8000  # texels per block: bounds the (chunk, K, p) design arrays
+CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
+RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
+RIDGE = 1e-3  # on the non-constant terms: one-sided neighbourhoods (chart ends) stay solvable
+
+
+@dataclass(frozen=True)
+class Denoised:
+    """Per texel: F (n,), stderr (n,), B (n, 3) unit, scale (n,) radius of the linear fit
+    in texel spacings, noise_factor (measured noise variance / binomial variance)."""
+
+    F: np.ndarray
+    stderr: np.ndarray
+    B: np.ndarray
+    scale: np.ndarray
+    noise_factor: float
+
+
+def tangent_frames(normal: np.ndarray):
+    """Orthonormal (t, b) about unit normals (n, 3) (Duff et al. 2017)."""
+    nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+    sign = np.where(nz >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=-1)
+    bt = np.stack([b, sign + ny * ny * a, -ny], axis=-1)
+    return t, bt
+
+
+def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: int = MAX_NEIGHBOURS):
+    """(n, k) neighbour indices (-1 = none) and the texel spacing h.
+
+    Neighbours lie within SCALES[-1] * h in 3-D, on the same part, facing alike (normals within
+    about 45 degrees). The texel itself is its own first neighbour. h is the median distance to
+    the four nearest texels (an atlas has one texel density).
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(position)
+    d4, _ = tree.query(position, k=min(5, len(position)), workers=-1)
+    h = float(np.median(d4[:, 1:])) if len(position) > 1 else 1.0
+    h = h if h > 0 else 1.0
+    k = min(k, len(position))
+    d, j = tree.query(position, k=k, distance_upper_bound=SCALES[-1] * h, workers=-1)
+    j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
+    jj = np.where(j >= 0, j, 0)
+    ok = (j >= 0) & (part[jj] == part[:, None])
+    ok &= np.einsum("nd,nkd->nk", normal, normal[jj]) > NORMAL_COS
+    return np.where(ok, j, -1), h
+
+
+class _Block:
+    """Regressors of one block of texels against their neighbours (float32: memory bound)."""
+
+    def __init__(self, sl, position, normal, t, b, nbr, h):
+        j = nbr[sl]
+        self.ok = j >= 0
+        self.jj = np.where(self.ok, j, 0)
+        rel = ((position[self.jj] - position[sl, None, :]) / h).astype(np.float32)
+        u = np.einsum("nkd,nd->nk", rel, t[sl].astype(np.float32))
+        v = np.einsum("nkd,nd->nk", rel, b[sl].astype(np.float32))
+        height = np.einsum("nkd,nd->nk", rel, normal[sl].astype(np.float32))
+        self.r2 = u * u + v * v + height * height
+        dn = (normal[self.jj] - normal[sl, None, :]).astype(np.float32)
+        c = np.float32(1.0 / SCALES[2])  # regressors in units of a middle radius: A stays well scaled
+        u, v = u * c, v * c
+        cols = [np.ones_like(u), u, v, np.einsum("nkd,nd->nk", dn, t[sl].astype(np.float32)),
+                np.einsum("nkd,nd->nk", dn, b[sl].astype(np.float32)), height * c, u * u, u * v, v * v]
+        self.phi = np.stack(cols, axis=-1)  # (m, k, 9): linear fits use the first 6
+
+    def weights(self, radius: float) -> np.ndarray:
+        return np.where(self.ok, np.maximum(0.0, 1.0 - self.r2 / np.float32(radius * radius)), 0.0).astype(np.float32)
+
+
+DEGREE = np.array([0, 1, 1, 0, 0, 1, 2, 2, 2])  # of each regressor in the kernel radius
+
+
+def equivalent_kernel(phi: np.ndarray, w: np.ndarray, radius: float = SCALES[2], drop_self: bool = False) -> np.ndarray:
+    """(m, k) weights l with intercept = sum_k l F_k for the weighted least-squares fit.
+
+    The ridge on each regressor follows its size at this radius (regressors are in units of
+    SCALES[2]), so it is the same relative regularisation at every radius."""
+    if drop_self:
+        w = w.copy()
+        w[:, 0] = 0.0
+    p = phi.shape[-1]
+    wp = phi * w[..., None]
+    A = np.matmul(np.swapaxes(wp, 1, 2), phi).astype(np.float64)  # (m, p, p)
+    idx = np.arange(1, p)
+    size = (radius / SCALES[2]) ** (2.0 * DEGREE[1:p])
+    A[:, idx, idx] += RIDGE * w.sum(axis=1, dtype=np.float64)[:, None] * size + 1e-12
+    A[:, 0, 0] += 1e-12
+    e0 = np.zeros((len(A), p, 1))
+    e0[:, 0, 0] = 1.0
+    z = np.linalg.solve(A, e0)[..., 0].astype(np.float32)
+    return np.matmul(wp, z[..., None])[..., 0]
+
+
+def noise_factor(position, normal, F, binom, nbr, h) -> float:
+    """Measured noise variance over binomial variance, from leave-one-out residuals.
+
+    r = F_i - (fit of the neighbours, the texel left out): E[r^2] = s^2 (1 + sum l^2) + bias^2,
+    so the estimate errs on the high side where F has structure (a conservative sigma).
+    """
+    t, b = tangent_frames(normal)
+    num = den = 0.0
+    step = max(1, len(F) // 20000)  # a sample of texels is plenty for one global factor
+    rows = np.arange(0, len(F), step)
+    for s in range(0, len(rows), CHUNK):
+        sl = rows[s:s + CHUNK]
+        blk = _Block(sl, position, normal, t, b, nbr, h)
+        w = blk.weights(SCALES[2])
+        lk = equivalent_kernel(blk.phi, w, SCALES[2], drop_self=True)
+        r = F[sl] - np.einsum("mk,mk->m", lk, F[blk.jj])
+        good = w[:, 1:].sum(axis=1) > 3.0
+        num += float((r[good] ** 2).sum())
+        den += float((binom[sl][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum())
+    return float(np.clip(num / den, 0.02, 1.0)) if den > 0 else 1.0
+
+
+class _ICI:
+    """Running intersection of confidence intervals over growing radii, for one block."""
+
+    def __init__(self, F0, v0, k):
+        m = len(F0)
+        self.lo, self.hi = np.full(m, -np.inf), np.full(m, np.inf)
+        self.alive = np.ones(m, dtype=bool)
+        self.est, self.sig = F0.astype(np.float64), np.sqrt(v0)
+        self.pick = np.zeros(m, dtype=np.int64)
+        self.self_weight = np.ones(m)
+        self.w = np.zeros((m, k), dtype=np.float32)
+        self.w[:, 0] = 1.0
+
+    def step(self, si, lk, w, Fj, vj, ij, gamma):
+        e = np.einsum("mk,mk->m", lk, Fj)
+        l2 = lk * lk
+        sd = np.sqrt(np.einsum("mk,mk->m", l2, vj))
+        width = gamma * np.sqrt(np.einsum("mk,mk->m", l2, ij))
+        self.lo = np.maximum(self.lo, e - width)
+        self.hi = np.minimum(self.hi, e + width)
+        self.alive &= (self.lo <= self.hi) & np.isfinite(e)
+        a = self.alive
+        self.est = np.where(a, e, self.est)
+        self.sig = np.where(a, sd, self.sig)
+        self.pick = np.where(a, si, self.pick)
+        self.self_weight = np.where(a, lk[:, 0], self.self_weight)
+        self.w = np.where(a[:, None], w, self.w)
+
+
+def denoise(position, normal, F, binom, part, B=None) -> Denoised:
+    """Denoise per-texel F (n,) (and B (n, 3)) given positions (n, 3), unit shading normals,
+    binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh)."""
+    position = np.asarray(position, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    F = np.asarray(F, dtype=np.float64)
+    n = len(F)
+    if n == 0:
+        return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
+    nbr, h = neighbours(position, normal, part)
+    kappa = noise_factor(position, normal, F, binom, nbr, h)
+    var = kappa * binom
+    flat = np.full(n, var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
+    t, b = tangent_frames(normal)
+    out_F, out_s, scale, lself = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    out_B = None if B is None else np.empty((n, 3))
+    # per part: "dark" is relative to the part's own typical F (the median of the raw F is robust)
+    labels, inverse = np.unique(part, return_inverse=True)
+    med = np.array([np.median(F[inverse == i]) for i in range(len(labels))])[inverse]
+    for s in range(0, n, CHUNK):
+        sl = slice(s, min(s + CHUNK, n))
+        blk = _Block(sl, position, normal, t, b, nbr, h)
+        Fj, vj, fj = F[blk.jj], var[blk.jj], flat[blk.jj]
+        kernels = []
+        pilot = _ICI(F[sl], var[sl], nbr.shape[1])
+        for si, radius in enumerate(SCALES):
+            w = blk.weights(radius)
+            lin = equivalent_kernel(blk.phi[..., :6], w, radius)
+            quad = equivalent_kernel(blk.phi, w, radius)
+            kernels.append((w, lin, quad))
+            pilot.step(si, lin, w, Fj, vj, vj, GAMMA_PILOT)
+        rel = pilot.est / np.maximum(med[sl], 1e-6)
+        g = np.clip(rel, SHRINK_FLOOR, 1.0) ** SHRINK_POWER  # gamma shrinks with darkness
+        a = np.clip((rel - DARK_LO) / (DARK_HI - DARK_LO), 0.0, 1.0)  # 1 = linear, 0 = quadratic
+        linear, quadratic = _ICI(F[sl], var[sl], nbr.shape[1]), _ICI(F[sl], var[sl], nbr.shape[1])
+        for si, (w, lin, quad) in enumerate(kernels):
+            linear.step(si, lin, w, Fj, vj, fj, GAMMA_LINEAR * g)
+            quadratic.step(si, quad, w, Fj, vj, fj, GAMMA_QUADRATIC * g)
+        est = a * linear.est + (1 - a) * quadratic.est
+        # never farther from the texel's own value than its noise can explain (a fit that
+        # extrapolates over a one-sided neighbourhood is caught here)
+        reach = CLAMP_SIGMAS * np.sqrt(var[sl])
+        out_F[sl] = np.clip(np.clip(est, F[sl] - reach, F[sl] + reach), 0.0, 1.0)
+        out_s[sl] = a * linear.sig + (1 - a) * quadratic.sig  # >= the blend's sigma, any correlation
+        lself[sl] = a * linear.self_weight + (1 - a) * quadratic.self_weight
+        scale[sl] = np.asarray(SCALES)[linear.pick]
+        if B is not None:  # B: the linear fit's (positive) kernel weights, renormalised
+            acc = np.einsum("mk,mkd->md", linear.w, B[blk.jj])
+            length = np.linalg.norm(acc, axis=1, keepdims=True)
+            out_B[sl] = np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B[sl])
+    # the error estimate: Stein's unbiased risk of a linear smoother per texel,
+    # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
+    risk = (out_F - F) ** 2 - var + 2.0 * lself * var
+    near = nbr[:, :RISK_NEIGHBOURS]
+    ok = near >= 0
+    risk = np.where(ok, risk[np.where(ok, near, 0)], 0.0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)
+    out_s = np.sqrt(np.maximum(risk, out_s ** 2))
+    return Denoised(out_F, out_s, out_B, scale, kappa)
+
+
+def denoise_maps(maps, texels, sums, mesh):
+    """Maps with F, B and stderr denoised over the covered texels (gutter untouched).
+
+    maps : Maps from reduce_to_maps; texels : the Texels traced; sums : their PointSums;
+    mesh : the Mesh (its connected parts bound the neighbourhoods).
+    Returns (Maps, info dict for the manifest).
+    """
+    from .maps import Maps
+    from .mesh import face_components
+
+    R = maps.resolution
+    size = R * R
+    tex = texels.texel
+    covered = np.flatnonzero(maps.coverage.ravel())
+    count = np.bincount(tex, minlength=size)[covered].astype(np.float64)
+    position = np.stack([np.bincount(tex, weights=texels.position[:, d], minlength=size)[covered]
+                         for d in range(3)], axis=1) / count[:, None]
+    normal = np.stack([np.bincount(tex, weights=texels.normal[:, d], minlength=size)[covered]
+                       for d in range(3)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    part_of_face = face_components(mesh)
+    part = np.zeros(size, dtype=np.int64)
+    part[tex] = part_of_face[texels.face]  # supersampled texels: any of their points' parts
+    part = part[covered]
+    total = np.bincount(tex, weights=sums.total, minlength=size)[covered]
+    F = maps.F.ravel()[covered].astype(np.float64)
+    # binomial variance, floored at a quarter ray so an all-clear or all-blocked texel still
+    # owes some noise (a thin occluder every ray missed)
+    binom = np.maximum(F * (1.0 - F), 0.25 / np.maximum(total, 1)) / np.maximum(total, 1)
+    B = maps.B.reshape(-1, 3)[covered].astype(np.float64)
+    d = denoise(position, normal, F, binom, part, B)
+    Fo, So, Bo = maps.F.copy().ravel(), maps.stderr.copy().ravel(), maps.B.copy().reshape(-1, 3)
+    Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
+    out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),
+               So.reshape(R, R).astype(np.float32), maps.coverage)
+    info = {"method": "surface LPA-ICI", "noise_factor": round(d.noise_factor, 4),
+            "stderr_mean_before": float(maps.stderr.ravel()[covered].mean()) if len(covered) else None,
+            "stderr_mean_after": float(d.stderr.mean()) if len(covered) else None,
+            "median_radius_texels": float(np.median(d.scale)) if len(covered) else None}
+    return out, info

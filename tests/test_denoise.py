@@ -1,0 +1,118 @@
+"""Surface denoiser: parts never mix, the gutter stays, an analytic floor comes out closer to
+the exact F with no lightened contact and a truthful error estimate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aobake.config import BakeSettings
+from aobake.denoise import denoise
+from aobake.mesh import from_arrays
+from aobake.pipeline import compute_maps, unwrap_options
+from aobake.raster import rasterize
+from aobake.scenes import combine, quad
+from aobake.unwrap import make_atlas
+
+RADIUS, HEIGHT, OFFSET, THICK = 1.0, 0.5, 0.7, 1e-3
+
+
+def disk_scene():
+    """A floor (z = 0, 6 x 6) under a thin closed disk of radius 1 whose underside is at 0.5."""
+    import trimesh
+
+    floor = quad([-3, -3, 0], [6, 0, 0], [0, 6, 0], n=24)[:2]
+    disk = trimesh.creation.cylinder(radius=RADIUS, height=THICK, sections=96)
+    disk.apply_translation([OFFSET, 0, HEIGHT + THICK / 2])
+    return from_arrays(*combine(floor, (np.asarray(disk.vertices), np.asarray(disk.faces))))
+
+
+def exact_floor_F(p):
+    """1 - view factor from a floor point to the parallel disk above it (cosine-weighted F).
+
+    View factor of a differential element to a parallel coaxial disk of radius a at height h,
+    offset r: (1 - (h^2 + r^2 - a^2) / sqrt((h^2 + r^2 + a^2)^2 - 4 r^2 a^2)) / 2. The 96-gon
+    disk is the circle to 0.05% of its area.
+    """
+    r = np.hypot(p[:, 0] - OFFSET, p[:, 1])
+    h, a = HEIGHT, RADIUS
+    view = 0.5 * (1 - (h * h + r * r - a * a) / np.sqrt((h * h + r * r + a * a) ** 2 - 4 * r * r * a * a))
+    return 1 - view
+
+
+@pytest.fixture(scope="module")
+def disk_bake():
+    mesh = disk_scene()
+    settings = BakeSettings(resolution=128, samples=64, quiet=True)
+    atlas = make_atlas(mesh, "xatlas", 128, None, unwrap_options(settings), None)
+    texels = rasterize(mesh, atlas, 128)
+    raw, _ = compute_maps(mesh, texels, settings)
+    den, info = compute_maps(mesh, texels, settings.replace(denoise=True))
+    floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
+    return texels, raw, den, info, floor
+
+
+def test_analytic_floor_closer_to_exact(disk_bake):
+    texels, raw, den, info, floor = disk_bake
+    tex = texels.texel[floor]
+    exact = exact_floor_F(texels.position[floor])
+    e_raw = raw.F.ravel()[tex] - exact
+    e_den = den.F.ravel()[tex] - exact
+    rmse_raw, rmse_den = np.sqrt(np.mean(e_raw ** 2)), np.sqrt(np.mean(e_den ** 2))
+    assert rmse_den < 0.75 * rmse_raw
+    assert rmse_den < 0.02  # the issue's bar for the denoised analytic scene
+    # contacts: the darkest 2% (by the exact F) do not come out lighter. The mean of m texels'
+    # raw errors has sigma <= rms(raw error) / sqrt(m): the denoised mean stays within 4 of them
+    dark = exact <= np.quantile(exact, 0.02)
+    assert e_den[dark].mean() < 4 * rmse_raw / np.sqrt(dark.sum())
+    assert info["denoise"]["noise_factor"] < 1.0  # Sobol beats the binomial bound
+
+
+def test_denoised_stderr_is_truthful(disk_bake):
+    """The claimed error of the denoised map matches its real error within a factor of 2."""
+    texels, raw, den, info, floor = disk_bake
+    tex = texels.texel[floor]
+    err2 = np.mean((den.F.ravel()[tex] - exact_floor_F(texels.position[floor])) ** 2)
+    claimed2 = np.mean(den.stderr.ravel()[tex] ** 2)
+    assert 0.25 * claimed2 < err2 < 4.0 * claimed2
+    assert np.mean(den.stderr[den.coverage]) < np.mean(raw.stderr[raw.coverage])
+
+
+def test_gutter_untouched_and_B_unit(disk_bake):
+    texels, raw, den, info, floor = disk_bake
+    assert np.array_equal(raw.coverage, den.coverage)
+    gutter = ~raw.coverage
+    assert np.array_equal(raw.F[gutter], den.F[gutter]) and np.array_equal(raw.B[gutter], den.B[gutter])
+    length = np.linalg.norm(den.B[den.coverage], axis=1)
+    assert np.allclose(length, 1.0, atol=1e-5)
+    assert ((den.F >= 0) & (den.F <= 1)).all()
+
+
+def test_parts_never_mix():
+    """Two parts on the very same points, one all open (F = 1), one all blocked (F = 0): each
+    keeps its value exactly, though every texel's 3-D neighbours include the other part's."""
+    rng = np.random.default_rng(0)
+    xy = rng.random((4000, 2))
+    position = np.concatenate([np.c_[xy, np.zeros(4000)]] * 2)
+    normal = np.tile([0.0, 0.0, 1.0], (8000, 1))
+    part = np.repeat([0, 1], 4000)
+    F = np.repeat([1.0, 0.0], 4000)
+    binom = np.full(8000, 0.25 / 64 / 64)
+    out = denoise(position, normal, F, binom, part)
+    assert np.allclose(out.F, F, atol=1e-5)  # float32 kernels; a mix would be off by ~0.5
+
+
+def test_noisy_plane_mean_kept():
+    """A plane of constant F = 0.7 with independent noise of known sigma: the denoised mean is
+    within 4 sigma of 0.7 and the denoised spread is well below the input's."""
+    rng = np.random.default_rng(1)
+    n, samples = 6000, 64
+    side = int(np.sqrt(n))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2).astype(float)
+    position = np.c_[g, np.zeros(len(g))]
+    F = rng.binomial(samples, 0.7, len(g)) / samples
+    binom = np.maximum(F * (1 - F), 0.25 / samples) / samples
+    out = denoise(position, np.tile([0.0, 0.0, 1.0], (len(g), 1)), F, binom, np.zeros(len(g), dtype=int))
+    sigma = np.sqrt(0.7 * 0.3 / samples)
+    assert abs(out.F.mean() - 0.7) < 4 * sigma / np.sqrt(len(g))  + 4 * sigma / 7  # kernel-correlated mean
+    assert out.F.std() < 0.5 * F.std()
