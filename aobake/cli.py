@@ -11,7 +11,7 @@ import sys
 import click
 
 from . import __version__
-from .config import ACCUMS, METHODS, SAMPLERS, UV_MODES, WEIGHTINGS, BakeSettings
+from .config import ACCUMS, METHODS, SAMPLERS, STOPPING_RULES, UV_MODES, WEIGHTINGS, BakeSettings
 from .errors import AobakeError
 
 
@@ -77,6 +77,10 @@ def bake_options(func):
                           "--samples is then the maximum. [default: off, fixed --samples]"),
         click.option("--min-samples", type=int, default=32, show_default=True,
                      help="Adaptive sampling: rays every point gets before it may stop."),
+        click.option("--stopping", type=click.Choice(STOPPING_RULES), default="qmc", show_default=True,
+                     help="Adaptive sampling's error estimate: qmc, the spread of 2 independently shifted Sobol "
+                          "replicates per point, pooled into one measured ratio to the binomial variance (all-agreeing points keep the binomial guard); binomial, "
+                          "sqrt(p(1-p)/n), which overstates Sobol's error several times."),
         click.option("--denoise", is_flag=True,
                      help="Denoise F, B and the stderr map over the surface (neighbours found in 3-D, same part of "
                           "the mesh; never the gutter or another part). NAME_stderr.exr then holds the denoised "

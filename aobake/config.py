@@ -16,6 +16,7 @@ SAMPLERS = ("sobol", "stratified", "random")
 UV_MODES = ("auto", "keep", "xatlas")
 METHODS = ("rt", "gl", "both")
 ACCUMS = ("float32", "float16")
+STOPPING_RULES = ("qmc", "binomial")
 
 SPEED_ONLY = ("threads", "quiet", "cache_dir", "use_cache")  # never change a bake's bytes
 MAX_RESOLUTION = 16384
@@ -56,6 +57,10 @@ class BakeSettings:
     target_error, min_samples :
         Adaptive sampling: trace min_samples rays per point, then double the count of points
         whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
+    stopping : str
+        Adaptive sampling's error estimate: 'qmc' (the spread of K independently shifted Sobol
+        replicates per point, aobake.adaptive; with other samplers the binomial rule) or 'binomial' (sqrt(p (1 - p) / n), which
+        overstates Sobol's error several times).
     denoise : bool
         Denoise F, B and stderr over the surface after tracing (aobake.denoise): neighbours in
         3-D on the same part of the mesh, never across parts, the gutter or uncovered texels.
@@ -93,6 +98,7 @@ class BakeSettings:
     per_vertex: bool = False
     target_error: float | None = None
     min_samples: int = 32
+    stopping: str = "qmc"
     denoise: bool = False
     quiet: bool = False
     name: str | None = None
@@ -124,6 +130,7 @@ class BakeSettings:
         _check_choice("uv", self.uv, UV_MODES)
         _check_choice("method", self.method, METHODS)
         _check_choice("accum", self.accum, ACCUMS)
+        _check_choice("stopping", self.stopping, STOPPING_RULES)
         for flag in ("atlas_brute_force", "use_cache", "bent_normal", "per_vertex", "quiet", "denoise"):
             if not isinstance(getattr(self, flag), bool):
                 raise ConfigError(f"{flag} must be true or false, got {getattr(self, flag)!r}")

@@ -115,7 +115,15 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
     n = len(texels)
     state = _TraceState(scene, texels, settings, ray_origins(scene, mesh, texels))
     adaptive = settings.target_error is not None
+    qmc = adaptive and getattr(settings, "stopping", "binomial") == "qmc" and settings.sampler == "sobol"
+    if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
+        from .adaptive import REPLICATES, qmc_stopping_error
+
+        state.replicates = REPLICATES
+        state.rep_clear = np.zeros((n, REPLICATES), dtype=np.int64)
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
+    if qmc:
+        first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
     if progress is not None:
         progress.start("trace", n * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
@@ -126,9 +134,15 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
             state.run_round(pool, active, count, progress)
             if not adaptive:
                 break
-            active = active[stopping_error(state.clear[active], state.total[active]) > settings.target_error]
+            if qmc:
+                err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES)
+            else:
+                err = stopping_error(state.clear[active], state.total[active])
+            active = active[err > settings.target_error]
             done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
             count = min(done, settings.samples - done)
+            if qmc:
+                count -= count % REPLICATES
             if progress is not None and len(active):
                 progress.total += len(active) * count
     finally:
@@ -160,6 +174,8 @@ class _TraceState:
         self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
         self.threads = settings.threads or os.cpu_count() or 1
         self.embree_time = []
+        self.replicates = 1  # > 1: the adaptive QMC rule's independent randomisations
+        self.rep_clear = None
 
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
@@ -171,12 +187,20 @@ class _TraceState:
     def _chunk(self, idx: np.ndarray, count: int, progress) -> None:
         t, s = self.texels, self.settings
         first = int(self.total[idx[0]])
-        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
+        if self.replicates > 1:
+            from .adaptive import replicate_directions
+
+            K = self.replicates
+            dirs = replicate_directions(t.normal[idx], t.pixel[idx], count // K, s.weighting, s.seed, first // K, K)
+        else:
+            dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
         o = np.repeat(self.origins[idx], count, axis=0)
         t0 = time.perf_counter()
         ok = self.scene.unoccluded(o, dirs.reshape(-1, 3), s.max_distance).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
         self.clear[idx] += ok.sum(axis=1)
+        if self.replicates > 1:
+            self.rep_clear[idx] += ok.reshape(len(idx), self.replicates, -1).sum(axis=2)
         self.total[idx] += count
         if s.bent_normal:
             # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64

@@ -144,7 +144,7 @@ def test_adaptive_stops_open_points_early_and_keeps_error_bound():
     near = np.column_stack([np.full(8, 50 + 1e-3), np.linspace(-5, 5, 8), np.zeros(8)])
     open_pts = np.column_stack([np.linspace(-5, 5, 8), np.zeros(8), np.full(8, 100.0)])
     texels = texels_for_points(mesh, np.concatenate([near, open_pts]))
-    settings = BakeSettings(samples=4096, target_error=0.02, min_samples=64)
+    settings = BakeSettings(samples=4096, target_error=0.02, min_samples=64, stopping="binomial")
     sums, stats = trace(mesh, texels, settings)
     assert np.all(sums.total[:8] == 1024)
     # an open point: p = 64.5/65, error sqrt(p (1-p) / 64) = 0.011 < 0.02: stops at 64
