@@ -179,7 +179,12 @@ class _TraceState:
 
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
+        # equal chunks, a multiple of the thread count (at least 4 per thread): with chunks of
+        # RAYS_PER_CHUNK rays a small bake ends with one thread tracing the last chunk alone
         per_chunk = max(1, RAYS_PER_CHUNK // count)
+        n_chunks = max(-(-len(points) // per_chunk), 4 * self.threads)
+        n_chunks = -(-n_chunks // self.threads) * self.threads
+        per_chunk = max(1, -(-len(points) // n_chunks))
         chunks = [points[s:s + per_chunk] for s in range(0, len(points), per_chunk)]
         for _ in pool.map(lambda c: self._chunk(c, count, progress), chunks):
             pass
