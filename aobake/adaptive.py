@@ -10,6 +10,10 @@ whatever the point set's convergence rate:
 
     var(F) ~= sum_r (F_r - F)^2 / (K (K - 1))
 
+With K = 2 that is one degree of freedom per point: too few (points stop early by luck). So the
+measured quantity is the ratio of that variance to the binomial one, pooled over the points of
+a fine-grid row, and each point's error is the ratio times its own binomial variance.
+
 A point whose rays so far all agree (all clear or all blocked) has no spread to show and may
 yet hide a thin occluder; it keeps the binomial rule with p = (k + 1/2) / (n + 1) (about
 0.7 / n), so it cannot stop before about 0.7 / target rays.
@@ -23,7 +27,6 @@ import numpy as np
 
 from .sampling import hemisphere_directions, mix64
 
-POOL = "global"
 REPLICATES = 2  # K: measured on the bunny at 256², 2 beat 4 (less loss of Sobol's rate per replicate)
 
 
@@ -43,23 +46,34 @@ def replicate_directions(normals, keys, per_replicate: int, weighting: str, seed
                            for r in range(replicates)], axis=1)
 
 
-def qmc_stopping_error(rep_clear: np.ndarray, per_replicate: np.ndarray) -> np.ndarray:
+def qmc_stopping_error(rep_clear: np.ndarray, per_replicate: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
     """(n,) error of F from replicate clear counts (n, K) after per_replicate (n,) rays each.
 
-    Points whose rays all agree fall back to the binomial rule (the thin-occluder guard)."""
+    group : (n,) int, optional
+        Pools of points (aobake.trace passes the fine-grid row): within a pool, the ratio of
+        the replicate variance to the binomial variance is measured over its mixed points
+        (many degrees of freedom instead of K - 1 per point, which stop points early by luck),
+        and each point's error is that ratio times its own binomial variance. Pools are rows so
+        that the result depends on no chunking, thread count or tiling (tiles are cut at rows).
+    Points whose rays all agree fall back to the binomial rule (the thin-occluder guard).
+    """
     K = rep_clear.shape[1]
     m = np.maximum(per_replicate, 1)[:, None]
     means = rep_clear / m
-    spread = np.sqrt(((means - means.mean(axis=1, keepdims=True)) ** 2).sum(axis=1) / (K * (K - 1)))
+    spread2 = ((means - means.mean(axis=1, keepdims=True)) ** 2).sum(axis=1) / (K * (K - 1))
     clear = rep_clear.sum(axis=1)
     total = K * np.maximum(per_replicate, 1)
     p = (clear + 0.5) / (total + 1.0)
-    binomial = np.sqrt(p * (1.0 - p) / total)
+    binomial2 = p * (1.0 - p) / total
     unanimous = (clear == 0) | (clear == total)
-    if POOL == "global":
-        # one measured ratio of real to binomial variance over the round's mixed points: many
-        # degrees of freedom instead of K - 1 per point, and each point keeps its own p (1 - p)
+    if group is None:
+        err2 = spread2
+    else:
         mixed = ~unanimous
-        kappa = (spread[mixed] ** 2).sum() / max((binomial[mixed] ** 2).sum(), 1e-300) if mixed.any() else 1.0
-        spread = np.sqrt(kappa) * binomial
-    return np.where(unanimous, binomial, spread)
+        _, g = np.unique(group, return_inverse=True)
+        num = np.bincount(g, weights=np.where(mixed, spread2, 0.0))
+        den = np.bincount(g, weights=np.where(mixed, binomial2, 0.0))
+        # a pool with no mixed point has nothing to measure: the binomial bound (ratio 1)
+        ratio = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+        err2 = ratio[g] * binomial2
+    return np.sqrt(np.where(unanimous, binomial2, err2))

@@ -190,13 +190,21 @@ def bake_tiled(client, inputs, outdir: str, settings, tiles: int, progress=None,
     return bake(inputs, outdir, settings, progress, mesh=mesh, manifest_extra=extra, trace_fn=tracer)
 
 
-def tile_bounds(n: int, tiles: int) -> list[tuple[int, int]]:
+def tile_bounds(n: int, tiles: int, row: np.ndarray | None = None) -> list[tuple[int, int]]:
     """Up to `tiles` contiguous, non-empty (start, stop) ranges covering 0..n, sizes within one.
 
     Contiguous ranges of the pixel-ordered points are bands of the atlas: neighbouring texels
-    trace neighbouring rays, which keeps Embree's traversal coherent.
+    trace neighbouring rays, which keeps Embree's traversal coherent. With `row` (n,) (each
+    point's fine-grid row, ascending), cuts move to the nearest row start: the adaptive QMC rule
+    pools its error estimate over a row, so a tile must hold whole rows.
     """
     edges = np.linspace(0, n, min(tiles, n) + 1).round().astype(np.int64)
+    if row is not None and n:
+        starts = np.r_[0, np.flatnonzero(np.diff(row)) + 1, n]
+        nearest = np.clip(np.searchsorted(starts, edges), 1, len(starts) - 1)
+        lower, upper = starts[nearest - 1], starts[nearest]
+        edges = np.where(edges - lower <= upper - edges, lower, upper)
+        edges[0], edges[-1] = 0, n
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
@@ -242,7 +250,7 @@ class TiledTracer:
         all to the one worker that holds the mesh.
         """
         dd = _distributed()
-        bounds = tile_bounds(len(texels), self.tiles)
+        bounds = tile_bounds(len(texels), self.tiles, texels.pixel // (texels.resolution * texels.supersample))
         key = mesh_key(mesh)
         slots = host_slots(self.client)
         token = uuid.uuid4().hex[:8]

@@ -217,8 +217,17 @@ def _validate(path: str, pieces):
 
 def weld_index(vertices: np.ndarray) -> np.ndarray:
     """(V,) int64 index of each vertex's position among the distinct positions."""
-    _, weld = np.unique(vertices, axis=0, return_inverse=True)
-    return weld.reshape(-1)
+    # np.unique(axis=0) gives the same labels (rows in lexicographic order) about 10x slower
+    vertices = np.asarray(vertices)
+    if len(vertices) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.lexsort(vertices.T[::-1])
+    v = vertices[order]
+    new = np.ones(len(v), dtype=bool)
+    new[1:] = (v[1:] != v[:-1]).any(axis=1)
+    weld = np.empty(len(v), dtype=np.int64)
+    weld[order] = np.cumsum(new) - 1
+    return weld
 
 
 def face_components(mesh: Mesh, weld: np.ndarray | None = None) -> np.ndarray:

@@ -78,6 +78,10 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
     prepare_outdir(outdir)
     seconds = {}
     mesh = load_timed(inputs, mesh, seconds)
+    if settings.method != "gl" and trace_fn is None:
+        from . import prefetch
+
+        prefetch.start(mesh, settings.max_distance)  # scene and skip test overlap unwrap and raster
     t = time.perf_counter()
     atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
                        atlas_cache(settings))
@@ -108,6 +112,8 @@ def bake(inputs, outdir: str, settings: BakeSettings, progress=None, mesh: Mesh 
         gl_files = write_maps(outdir, name, gl_maps, prefix="gl_", weighting=settings.weighting)
         files.update({f"gl_{k}": v for k, v in gl_files.items()})
         trace_info = dict(trace_info, gl=gl_info)
+    if settings.method != "gl" and trace_fn is None:
+        prefetch.release(mesh)
     files.update(write_meshes(outdir, name, mesh, atlas, files["F_png"]))
     seconds["write"] = time.perf_counter() - t
     manifest = make_manifest(inputs, settings, mesh, atlas, texels, maps, trace_info, seconds, files)
@@ -207,7 +213,10 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=No
 
     trace = trace_fn or trace
 
-    free = unoccludable_faces(mesh, settings.max_distance)[texels.face]
+    from .prefetch import free_faces_for
+
+    free = free_faces_for(mesh, settings.max_distance)
+    free = (unoccludable_faces(mesh, settings.max_distance) if free is None else free)[texels.face]
     if not free.any():
         sums, stats = trace(mesh, texels, settings, progress)
         return sums, stats, 0

@@ -7,6 +7,8 @@ never change a bake.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -45,6 +47,14 @@ def sobol_2d(n: int) -> np.ndarray:
         x1[on] ^= v
         v ^= v >> np.uint64(1)  # primitive polynomial x + 1, m_1 = 1
     return np.column_stack([x0, x1]).astype(np.float64) / 2.0**32
+
+
+@functools.lru_cache(maxsize=64)
+def _sobol_table(n: int) -> np.ndarray:
+    """sobol_2d(n), computed once per count (every trace chunk asks for the same one); read-only."""
+    table = sobol_2d(n)
+    table.flags.writeable = False
+    return table
 
 
 def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 0) -> np.ndarray:
@@ -130,7 +140,7 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
     t, b = frames(normals)
     nf = np.asarray(normals, dtype=np.float32)
     if sampler == "sobol":
-        base = sobol_2d(first + n)[first:]
+        base = _sobol_table(first + n)[first:]
         keys = np.asarray(keys, dtype=np.int64)
         theta = (2.0 * np.pi) * hash_uniform(seed, keys, 1)[:, None]
         c, s = np.cos(theta), np.sin(theta)

@@ -111,7 +111,10 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
     A point's rays depend only on (seed, point pixel, sample index) and its rounds only on its
     own counts, so the result is bit-identical for any thread count or chunking.
     """
-    scene = scene or OcclusionScene(mesh)
+    if scene is None:
+        from .prefetch import scene_for
+
+        scene = scene_for(mesh) or OcclusionScene(mesh)
     n = len(texels)
     state = _TraceState(scene, texels, settings, ray_origins(scene, mesh, texels))
     adaptive = settings.target_error is not None
@@ -135,7 +138,8 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=None, scene: OcclusionS
             if not adaptive:
                 break
             if qmc:
-                err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES)
+                row = texels.pixel[active] // (texels.resolution * texels.supersample)  # pools: fine-grid rows
+                err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES, row)
             else:
                 err = stopping_error(state.clear[active], state.total[active])
             active = active[err > settings.target_error]

@@ -1,10 +1,14 @@
 """Trace-stage throughput against pure embreex on the same rays, and seconds per stage.
 
-    .venv/bin/python scripts/bench_trace.py [MESH] [--resolution 1024] [--samples 256]
+    .venv/bin/python scripts/bench_trace.py [MESH] [--sizes 256 512 1024 2048] [--samples 256] [--repeats 3]
 
-Bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake, then replays the
-exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` alone, with the
-same chunking and thread count, timing only the run() calls. Prints a table and writes JSON.
+For each size, bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake,
+then replays the exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')`
+alone, with the same chunking and thread count, timing only the run() calls. Both are repeated
+and the best of each kept (a shared machine's noise only ever adds time); the ratio is taken
+within one run. The Embree scene build and the skip test start in the background when the
+mesh is loaded (aobake.prefetch) and overlap the unwrap and raster stages; their own time is
+printed beside the trace stage's. Prints a table with the load average and writes JSON.
 """
 
 from __future__ import annotations
@@ -53,32 +57,51 @@ def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]
     return best, sum(len(b[0]) for b in batches)
 
 
+def one_size(mesh_path: str, resolution: int, samples: int, repeats: int, out: str) -> dict:
+    from aobake import prefetch
+
+    settings = BakeSettings(resolution=resolution, samples=samples, quiet=True)
+    trace_s, prefetch_s, result = float("inf"), None, None
+    for _ in range(repeats):
+        result = bake([mesh_path], out, settings)
+        if result.manifest["seconds"]["trace"] < trace_s:
+            trace_s = result.manifest["seconds"]["trace"]
+            prefetch_s = prefetch.last_seconds()
+    m = result.manifest
+    embree_s, rays = pure_embree_seconds(result, settings, repeats)
+    return {"mesh": os.path.basename(mesh_path), "triangles": m["counts"]["triangles"],
+            "resolution": resolution, "samples": samples, "texels": m["counts"]["texels_covered"],
+            "rays": rays, "seconds": m["seconds"], "trace_seconds": trace_s,
+            "trace_mrays_per_s": rays / trace_s / 1e6, "prefetch_seconds": prefetch_s,
+            "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
+            "trace_share_in_embree": embree_s / trace_s, "load_average": os.getloadavg()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mesh", nargs="?", default=DEFAULT_MESH)
-    ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[256, 512, 1024, 2048])
+    ap.add_argument("--resolution", type=int, help="one size (same as --sizes N)")
     ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="build/bench_trace")
     args = ap.parse_args()
-    settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
-    result = bake([args.mesh], args.out, settings)
-    m = result.manifest
-    embree_s, rays = pure_embree_seconds(result, settings)
-    trace_s = m["seconds"]["trace"]
-    report = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
-        "versions": versions(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
-        "resolution": args.resolution, "samples": args.samples, "texels": m["counts"]["texels_covered"],
-        "rays": rays, "seconds": m["seconds"], "trace_mrays_per_s": rays / trace_s / 1e6,
-        "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
-        "trace_share_in_embree": embree_s / trace_s,
-    }
-    print(f"{report['mesh']} ({report['triangles']} tris) {args.resolution}² x {args.samples}: "
-          f"{report['texels']} texels, {rays / 1e6:.1f} M rays")
-    print("stage seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in m["seconds"].items()))
-    print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s")
-    print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s "
-          f"(ray tracing is {100 * report['trace_share_in_embree']:.0f}% of the trace stage)")
+    sizes = [args.resolution] if args.resolution else args.sizes
+    rows = []
+    print(f"machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}; "
+          f"load average at start {os.getloadavg()[0]:.2f}")
+    print("| mesh | size | texels | M rays | trace s | trace Mrays/s | pure embreex Mrays/s | efficiency | "
+          "scene+skip s (overlapped) | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for size in sizes:
+        r = one_size(args.mesh, size, args.samples, args.repeats, args.out)
+        rows.append(r)
+        pre = f"{r['prefetch_seconds']:.3f}" if r["prefetch_seconds"] is not None else "-"
+        print(f"| {r['mesh']} | {size}² | {r['texels']} | {r['rays'] / 1e6:.1f} | {r['trace_seconds']:.3f} | "
+              f"{r['trace_mrays_per_s']:.2f} | {r['pure_embree_mrays_per_s']:.2f} | "
+              f"{100 * r['trace_share_in_embree']:.0f}% | {pre} | {r['load_average'][0]:.2f} |", flush=True)
+    report = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                          "processor": platform.processor()}, "versions": versions(), "rows": rows}
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "bench_trace.json"), "w") as f:
         json.dump(report, f, indent=2)
