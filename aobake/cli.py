@@ -79,7 +79,8 @@ def bake_options(func):
                      help="Adaptive sampling: rays every point gets before it may stop."),
         click.option("--stopping", type=click.Choice(STOPPING_RULES), default="qmc", show_default=True,
                      help="Adaptive sampling's error estimate: qmc, the spread of 2 independently shifted Sobol "
-                          "replicates per point, pooled into one measured ratio to the binomial variance (all-agreeing points keep the binomial guard); binomial, "
+                          "replicates per point, pooled per texel row into a measured ratio to the binomial "
+                          "variance (all-agreeing points keep the binomial guard); binomial, "
                           "sqrt(p(1-p)/n), which overstates Sobol's error several times."),
         click.option("--denoise", is_flag=True,
                      help="Denoise F, B and the stderr map over the surface (neighbours found in 3-D, same part of "

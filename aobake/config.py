@@ -59,8 +59,8 @@ class BakeSettings:
         whose standard error of F exceeds target_error, up to `samples` (None = fixed count).
     stopping : str
         Adaptive sampling's error estimate: 'qmc' (the spread of K independently shifted Sobol
-        replicates per point, aobake.adaptive; with other samplers the binomial rule) or 'binomial' (sqrt(p (1 - p) / n), which
-        overstates Sobol's error several times).
+        replicates per point, aobake.adaptive; with other samplers the binomial rule) or
+        'binomial' (sqrt(p (1 - p) / n), which overstates Sobol's error several times).
     denoise : bool
         Denoise F, B and stderr over the surface after tracing (aobake.denoise): neighbours in
         3-D on the same part of the mesh, never across parts, the gutter or uncovered texels.

@@ -12,8 +12,8 @@ The estimate at a texel is a local polynomial fit of F over its neighbours (LPA;
 Foi, Egiazarian and Astola 2004), in the texel's tangent plane (u, v), with the neighbours'
 normal tilt (two components) and height above the tangent plane as extra regressors: at 256²
 a real scan's F changes from texel to texel mostly with the normal, which a plain spatial
-smoother averages away (measured on the bunny: the bias of a 2.3-texel kernel falls from
-0.016 to 0.005 RMSE with them). The bandwidth is chosen per texel by the
+smoother averages away (measured on the bunny at 256², noise-free input: the bias of a linear
+fit over 2.3 texels falls from 0.016 to 0.006 RMSE with them, of a quadratic from 0.008 to 0.005). The bandwidth is chosen per texel by the
 intersection-of-confidence-intervals rule (ICI, Goldenshluger and Nemirovski 1997): fits of
 growing radius are accepted while their intervals (estimate +- gamma * sigma) all overlap, so
 the widening stops where F bends faster than the noise can hide.
@@ -23,6 +23,9 @@ where a pilot estimate is darker than the part's typical F the fit is quadratic 
 reproduces a minimum instead of averaging it away) and gamma shrinks with the darkness
 (bias allowed only in proportion to F: a relative-error criterion, as the eye judges shading);
 elsewhere the fit is linear (less variance). The two are blended by the pilot's darkness.
+Finally the result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over a
+one-sided neighbourhood is caught), and where the pilot is dark within 0.5 sigma above it: the
+darkest texels then keep the undenoised map's (zero) bias, measured on the bunny over 3 seeds.
 
 Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
 data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
@@ -41,9 +44,11 @@ MAX_NEIGHBOURS = 160  # about pi * 7^2 texels: the largest kernel's support
 NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
 DARK_LO, DARK_HI = 0.6, 0.9
-SHRINK_FLOOR, SHRINK_POWER = 0.3, 1.0  # measured on the bunny and a floor under a disk  # pilot / median F: quadratic below LO, linear above HI, blended between
+# pilot / median F: quadratic below LO, linear above HI, blended between; gamma x clip(rel, FLOOR, 1)^POWER
+SHRINK_FLOOR, SHRINK_POWER = 0.3, 1.0  # measured on the bunny and a floor under a disk
 CHUNK = 8000  # texels per block: bounds the (chunk, K, p) design arrays
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
+CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 RIDGE = 1e-3  # on the non-constant terms: one-sided neighbourhoods (chart ends) stay solvable
 
@@ -176,6 +181,8 @@ class _ICI:
         self.w[:, 0] = 1.0
 
     def step(self, si, lk, w, Fj, vj, ij, gamma):
+        ks = lk.shape[1]  # this radius's neighbours: the first ks (sorted by distance)
+        Fj, vj, ij = Fj[:, :ks], vj[:, :ks], ij[:, :ks]
         e = np.einsum("mk,mk->m", lk, Fj)
         l2 = lk * lk
         sd = np.sqrt(np.einsum("mk,mk->m", l2, vj))
@@ -188,7 +195,8 @@ class _ICI:
         self.sig = np.where(a, sd, self.sig)
         self.pick = np.where(a, si, self.pick)
         self.self_weight = np.where(a, lk[:, 0], self.self_weight)
-        self.w = np.where(a[:, None], w, self.w)
+        self.w[:, :ks] = np.where(a[:, None], w, self.w[:, :ks])
+        self.w[a, ks:] = 0.0
 
 
 def denoise(position, normal, F, binom, part, B=None) -> Denoised:
@@ -217,9 +225,10 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
         kernels = []
         pilot = _ICI(F[sl], var[sl], nbr.shape[1])
         for si, radius in enumerate(SCALES):
-            w = blk.weights(radius)
-            lin = equivalent_kernel(blk.phi[..., :6], w, radius)
-            quad = equivalent_kernel(blk.phi, w, radius)
+            ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)  # twice the disk's texels
+            w = blk.weights(radius)[:, :ks]
+            lin = equivalent_kernel(blk.phi[:, :ks, :6], w, radius)
+            quad = equivalent_kernel(blk.phi[:, :ks], w, radius)
             kernels.append((w, lin, quad))
             pilot.step(si, lin, w, Fj, vj, vj, GAMMA_PILOT)
         rel = pilot.est / np.maximum(med[sl], 1e-6)
@@ -232,8 +241,9 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
         est = a * linear.est + (1 - a) * quadratic.est
         # never farther from the texel's own value than its noise can explain (a fit that
         # extrapolates over a one-sided neighbourhood is caught here)
-        reach = CLAMP_SIGMAS * np.sqrt(var[sl])
-        out_F[sl] = np.clip(np.clip(est, F[sl] - reach, F[sl] + reach), 0.0, 1.0)
+        sigma = np.sqrt(var[sl])
+        up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma  # dark texels: little room to lighten
+        out_F[sl] = np.clip(np.clip(est, F[sl] - CLAMP_SIGMAS * sigma, F[sl] + up), 0.0, 1.0)
         out_s[sl] = a * linear.sig + (1 - a) * quadratic.sig  # >= the blend's sigma, any correlation
         lself[sl] = a * linear.self_weight + (1 - a) * quadratic.self_weight
         scale[sl] = np.asarray(SCALES)[linear.pick]

@@ -1,0 +1,119 @@
+"""Time to equal error against Blender Cycles' AO bake, on an analytic atlas.  [needs bpy]
+
+    .venv/bin/python scripts/bench_blender.py [--bpy /work/bpy-venv/bin/python] [--resolution 256]
+
+Runs only where Blender's Python module is installed in a venv of its own (never a dependency:
+`python3 -m venv /work/bpy-venv && /work/bpy-venv/bin/pip install bpy`); without it, says so and
+exits 0. The scene is the floor under a thin disk of tests/test_denoise.py, whose floor texels
+have an exact F. aobake unwraps it (xatlas) and writes the OBJ with its atlas UVs; Blender
+imports that OBJ and bakes AO into the same atlas (scripts/_blender_ao.py, 2 threads, as aobake).
+For each sample count, both errors are measured over the floor texels both cover against the
+exact F; the figure is aobake's trace seconds to reach Blender's RMSE at its largest count
+(interpolated log-log between aobake's runs), against Blender's bake seconds there. Cycles jitters
+its samples over each texel's footprint (an area average) and aobake samples the texel's point:
+on this smooth floor the two differ by under 1e-4.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+
+from aobake.config import BakeSettings  # noqa: E402
+from aobake.export import write_obj  # noqa: E402
+from aobake.pipeline import compute_maps, unwrap_options  # noqa: E402
+from aobake.raster import center_coverage_count, rasterize  # noqa: E402
+from aobake.unwrap import make_atlas  # noqa: E402
+from test_denoise import disk_scene, exact_floor_F  # noqa: E402
+
+BLENDER_SIDE = os.path.join(os.path.dirname(__file__), "_blender_ao.py")
+
+
+def interpolate_seconds(points, target):
+    """Seconds at which RMSE reaches target on a log-log line through (seconds, rmse) points."""
+    pts = sorted(points)
+    for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
+        if e0 >= target >= e1:
+            f = (np.log(e0) - np.log(target)) / (np.log(e0) - np.log(e1))
+            return float(np.exp(np.log(t0) + f * (np.log(t1) - np.log(t0))))
+    (t0, e0), (t1, e1) = pts[-2:]
+    slope = (np.log(e1) - np.log(e0)) / (np.log(t1) - np.log(t0))
+    return float(t1 * (target / e1) ** (1 / slope))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bpy", default="/work/bpy-venv/bin/python", help="a Python with bpy importable")
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--blender-samples", type=int, nargs="+", default=[16, 64, 256])
+    ap.add_argument("--aobake-samples", type=int, nargs="+", default=[8, 16, 32, 64, 128, 256])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join("build", "bench_blender"))
+    args = ap.parse_args()
+    check = subprocess.run([args.bpy, "-c", "import bpy"], capture_output=True) if os.path.exists(args.bpy) else None
+    if check is None or check.returncode != 0:
+        print(f"bpy not importable from {args.bpy}: Blender comparison skipped")
+        return
+    R = args.resolution
+    mesh = disk_scene()
+    settings = BakeSettings(resolution=R, quiet=True, threads=args.threads, padding=0)
+    atlas = make_atlas(mesh, "xatlas", R, None, unwrap_options(settings), None)
+    texels = rasterize(mesh, atlas, R)
+    floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
+    # texels whose centre lies inside a triangle: Blender bakes texel centres, aobake's coverage
+    # is conservative (every texel a triangle touches)
+    floor &= (center_coverage_count(atlas.uv, atlas.faces, R) > 0).ravel()[texels.texel]
+    tex, exact = texels.texel[floor], exact_floor_F(texels.position[floor])
+    rows = []
+    print(f"load average {os.getloadavg()[0]:.2f}; {R}², {floor.sum()} floor texels, {args.threads} threads")
+    for n in args.aobake_samples:
+        best = None
+        for _ in range(2):
+            t0 = time.perf_counter()
+            maps, _ = compute_maps(mesh, texels, settings.replace(samples=n))
+            seconds = time.perf_counter() - t0
+            best = seconds if best is None else min(best, seconds)
+        e = maps.F.ravel()[tex] - exact
+        rows.append({"who": "aobake", "samples": n, "seconds": best, "F_rmse": float(np.sqrt(np.mean(e ** 2)))})
+        print(rows[-1], flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = os.path.join(tmp, "disk.obj")
+        write_obj(obj, mesh.vertices[atlas.vmapping], mesh.normals[atlas.vmapping], atlas.uv, atlas.faces)
+        for n in args.blender_samples:
+            out = os.path.join(tmp, f"ao_{n}.npy")
+            run = subprocess.run([args.bpy, BLENDER_SIDE, obj, out, str(R), str(n), str(args.threads)],
+                                 capture_output=True, text=True)
+            if run.returncode != 0:
+                print(run.stdout[-2000:], run.stderr[-2000:])
+                raise SystemExit("Blender bake failed")
+            seconds = float([ln for ln in run.stdout.splitlines() if ln.startswith("SECONDS")][-1].split()[1])
+            F = np.load(out).ravel()[tex]
+            baked = F >= 0
+            e = F[baked] - exact[baked]
+            rows.append({"who": "blender", "samples": n, "seconds": seconds, "F_rmse": float(np.sqrt(np.mean(e ** 2))),
+                         "F_mean_error": float(e.mean()), "texels_compared": int(baked.sum())})
+            print(rows[-1], flush=True)
+    top = max((r for r in rows if r["who"] == "blender"), key=lambda r: r["samples"])
+    ao = [(r["seconds"], r["F_rmse"]) for r in rows if r["who"] == "aobake"]
+    t_equal = interpolate_seconds(ao, top["F_rmse"])
+    summary = {"blender_samples": top["samples"], "blender_rmse": top["F_rmse"], "blender_seconds": top["seconds"],
+               "aobake_seconds_at_equal_rmse": t_equal, "speedup": top["seconds"] / t_equal,
+               "load_average": os.getloadavg()}
+    print(json.dumps(summary, indent=1))
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "blender.json"), "w") as f:
+        json.dump({"rows": rows, "summary": summary}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
