@@ -13,9 +13,10 @@ Foi, Egiazarian and Astola 2004), in the texel's tangent plane (u, v), with the 
 normal tilt (two components) and height above the tangent plane as extra regressors: at 256²
 a real scan's F changes from texel to texel mostly with the normal, which a plain spatial
 smoother averages away (measured on the bunny at 256², noise-free input: the bias of a linear
-fit over 2.3 texels falls from 0.016 to 0.006 RMSE with them, of a quadratic from 0.008 to 0.005). The bandwidth is chosen per texel by the
-intersection-of-confidence-intervals rule (ICI, Goldenshluger and Nemirovski 1997): fits of
-growing radius are accepted while their intervals (estimate +- gamma * sigma) all overlap, so
+fit over 2.3 texels falls from 0.016 to 0.006 RMSE with them, of a quadratic from 0.008 to
+0.005). The bandwidth is chosen per texel by the intersection-of-confidence-intervals rule
+(ICI, Goldenshluger and Nemirovski 1997): fits of growing radius are accepted while their
+intervals (estimate +- gamma * sigma) all overlap, so
 the widening stops where F bends faster than the noise can hide.
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So

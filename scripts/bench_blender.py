@@ -29,12 +29,13 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
+from test_denoise import disk_scene, exact_floor_F  # noqa: E402
+
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.export import write_obj  # noqa: E402
 from aobake.pipeline import compute_maps, unwrap_options  # noqa: E402
 from aobake.raster import center_coverage_count, rasterize  # noqa: E402
 from aobake.unwrap import make_atlas  # noqa: E402
-from test_denoise import disk_scene, exact_floor_F  # noqa: E402
 
 BLENDER_SIDE = os.path.join(os.path.dirname(__file__), "_blender_ao.py")
 
