@@ -71,7 +71,8 @@ def prepare(name: str, resolution: int):
 
 
 def seam_pairs(atlas, texels, idx):
-    """(i, j) pairs (indices into idx) of different UV charts within one texel spacing in 3-D."""
+    """(i, j) pairs (indices into idx) of different UV charts within one texel spacing in 3-D
+    (the median distance between neighbouring texels of the whole map), normals within 25°."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -83,7 +84,8 @@ def seam_pairs(atlas, texels, idx):
     chart = vlabel[f[texels.face[idx], 0]]
     pos = texels.position[idx]
     tree = cKDTree(pos)
-    h = float(np.median(tree.query(pos, k=5)[0][:, 1:]))
+    every = texels.position[:: max(1, len(texels) // 20000)]  # the texel spacing of the whole map
+    h = float(np.median(cKDTree(texels.position).query(every, k=5)[0][:, 1:]))
     pairs = tree.query_pairs(1.0 * h, output_type="ndarray")
     nrm = texels.normal[idx]
     alike = np.einsum("nd,nd->n", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) > 0.9

@@ -7,7 +7,12 @@ texels have an analytic answer (F = 1 - r^2 d / D^3 for a floor point at distanc
 centre of a sphere of radius r at height d; B from the cap integrals, see analytic_floor).
 For the shared meshes the reference is a 16384-ray bake (Sobol, another seed) of a fixed random
 subset of texels, cached under build/. Each configuration times the trace stage alone (the mesh,
-atlas and texels are shared) and measures F RMSE and p99 absolute error, and B median angle.
+atlas and texels are shared) and measures F RMSE and p99 absolute error, the contact bias
+(mean signed F error over the evaluated texels darkest 2% by the reference; > 0 = lightened),
+the seam excess (mean |F_i - F_j| over evaluated pairs of different UV charts within a texel
+spacing in 3-D, less the reference's) and B median angle. Adaptive rows: 'sobol+adaptive' is
+the QMC stopping rule (the default, aobake.adaptive), 'sobol+adaptive-binomial' the binomial
+one; 'sobol+denoise' is fixed Sobol then --denoise, timed together.
 Writes OUT/time_error.json, prints a markdown table, and plots OUT/time_error.png (log-log
 error against seconds, one curve per configuration) when matplotlib is installed.
 """
@@ -24,6 +29,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(__file__))  # bench_denoise's seam pairs
 
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.manifest import versions  # noqa: E402
@@ -114,8 +120,55 @@ def run_rt(scene, resolution, label, settings):
     seconds = time.perf_counter() - t0
     F = sums.clear[idx] / sums.total[idx]
     B = sums.direction[idx]
+    F_map = np.zeros(resolution * resolution)
+    F_map[texels.texel] = sums.clear / sums.total
     return {"scene": name, "resolution": resolution, "config": label, "seconds": seconds, "rays": stats.rays,
-            "samples": settings.samples, **errors(F, B, F_ref, B_ref)}
+            "samples": settings.samples, **errors(F, B, F_ref, B_ref), "contact_bias": contact_bias(F, F_ref),
+            "seam_excess": seam_excess(scene, F_map)}
+
+
+def run_denoised(scene, resolution, samples):
+    """Fixed Sobol, then --denoise (aobake.denoise) on the whole map; timed together."""
+    from aobake.denoise import denoise_maps
+    from aobake.maps import reduce_to_maps
+
+    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    settings = BakeSettings(resolution=resolution, samples=samples)
+    t0 = time.perf_counter()
+    sums, stats, _ = trace_points(mesh, texels, settings)
+    maps, _ = denoise_maps(reduce_to_maps(texels.texel, sums, resolution), texels, sums, mesh)
+    seconds = time.perf_counter() - t0
+    F = maps.F.ravel()[texels.texel[idx]]
+    B = maps.B.reshape(-1, 3)[texels.texel[idx]]
+    return {"scene": name, "resolution": resolution, "config": "sobol+denoise", "seconds": seconds,
+            "rays": stats.rays, "samples": samples, **errors(F, B, F_ref, B_ref),
+            "contact_bias": contact_bias(F, F_ref), "seam_excess": seam_excess(scene, maps.F)}
+
+
+def contact_bias(F, F_ref) -> float:
+    """Mean signed error over the texels darkest 2% by the reference (> 0: contacts lightened)."""
+    dark = F_ref <= np.quantile(F_ref, 0.02)
+    return float((F - F_ref)[dark].mean())
+
+
+_SEAMS: dict = {}
+
+
+def seam_excess(scene, F_map) -> float | None:
+    """Mean |F_i - F_j| over pairs of evaluated texels of different UV charts within one texel
+    spacing in 3-D, minus the reference's: what a map adds across UV seams. None: no pairs."""
+    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    key = (name, texels.resolution)
+    if key not in _SEAMS:
+        from bench_denoise import seam_pairs
+
+        pairs = seam_pairs(atlas, texels, idx)
+        _SEAMS[key] = (pairs, np.abs(F_ref[pairs[:, 0]] - F_ref[pairs[:, 1]]).mean() if len(pairs) else None)
+    pairs, ref = _SEAMS[key]
+    if ref is None:
+        return None
+    F = F_map.ravel()[texels.texel[idx]]
+    return float(np.abs(F[pairs[:, 0]] - F[pairs[:, 1]]).mean() - ref)
 
 
 def run_gl(scene, resolution, lights):
@@ -183,6 +236,7 @@ def time_to_error(rows, scene, resolution, config, target=0.01):
 
 
 COLORS = {"random": "tab:green", "stratified": "tab:brown", "sobol": "tab:red", "sobol+adaptive": "tab:purple",
+          "sobol+adaptive-binomial": "tab:pink", "sobol+denoise": "tab:olive",
           "gl": "tab:orange", "diy-trimesh-random": "tab:blue"}
 
 
@@ -241,15 +295,18 @@ def main() -> None:
                            "adaptive_targets": targets, "gl_lights": lights, "reference_samples": REF_SAMPLES,
                            "reference_texels": REF_TEXELS}}
     print(json.dumps(header))
-    print("| scene | res | config | samples | seconds | Mrays | F RMSE | F p99 | B median ° |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| scene | res | config | samples | seconds | Mrays | F RMSE | F p99 | contact bias | seam excess | "
+          "B median ° |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
 
     def show(r):
         rows.append(r)
         b = f"{r['B_median_deg']:.2f}" if r["B_median_deg"] is not None else "-"
+        cb = f"{r['contact_bias']:+.4f}" if r.get("contact_bias") is not None else "-"
+        se = f"{r['seam_excess']:+.4f}" if r.get("seam_excess") is not None else "-"
         print(f"| {r['scene']} | {r['resolution']} | {r['config']} | {r['samples']} | {r['seconds']:.2f} | "
-              f"{r['rays'] / 1e6:.1f} | {r['F_rmse']:.4f} | {r['F_p99']:.4f} | {b} |", flush=True)
+              f"{r['rays'] / 1e6:.1f} | {r['F_rmse']:.4f} | {r['F_p99']:.4f} | {cb} | {se} | {b} |", flush=True)
 
     for name in scenes:
         for res in resolutions:
@@ -260,6 +317,11 @@ def main() -> None:
             for e in targets:
                 show(run_rt(scene, res, "sobol+adaptive", BakeSettings(resolution=res, samples=4096, min_samples=32,
                                                                         target_error=e)))
+                show(run_rt(scene, res, "sobol+adaptive-binomial",
+                            BakeSettings(resolution=res, samples=4096, min_samples=32, target_error=e,
+                                         stopping="binomial")))
+            for n in counts[:3]:
+                show(run_denoised(scene, res, n))
             if res == resolutions[0]:
                 for n in counts[:3]:
                     show(run_diy(scene, res, n))
@@ -273,10 +335,18 @@ def main() -> None:
     for name in scenes:
         for res in resolutions:
             t_random, how_random = time_to_error(rows, name, res, "random")
-            best = [(time_to_error(rows, name, res, c), c) for c in ("stratified", "sobol", "sobol+adaptive")]
+            best = [(time_to_error(rows, name, res, c), c)
+                    for c in ("stratified", "sobol", "sobol+adaptive", "sobol+adaptive-binomial", "sobol+denoise")]
             best = [((t, how), c) for (t, how), c in best if t]
             (t_best, how_best), config = min(best) if best else ((None, None), None)
-            summary[f"{name}@{res}"] = {"seconds_to_F_rmse_0.01_random": t_random, "random": how_random,
+            t_sobol, _ = time_to_error(rows, name, res, "sobol")
+            t_adaptive, how_adaptive = time_to_error(rows, name, res, "sobol+adaptive")
+            summary[f"{name}@{res}"] = {"seconds_to_F_rmse_0.01_sobol": t_sobol,
+                                        "seconds_to_F_rmse_0.01_adaptive_qmc": t_adaptive,
+                                        "adaptive_qmc_how": how_adaptive,
+                                        "adaptive_qmc_over_sobol": (t_adaptive / t_sobol) if t_adaptive and t_sobol
+                                        else None,
+                                        "seconds_to_F_rmse_0.01_random": t_random, "random": how_random,
                                         "seconds_to_F_rmse_0.01_best": t_best, "best": config, "best_how": how_best,
                                         "speedup": (t_random / t_best) if t_random and t_best else None}
     print(json.dumps(summary, indent=1))
