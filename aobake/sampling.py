@@ -149,7 +149,10 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
         a -= np.floor(a)
         r, z = _radial_height(a, weighting)
         phi = (2.0 * np.pi) * base[:, 1]
-        local = np.stack([r * np.cos(phi).astype(np.float32), r * np.sin(phi).astype(np.float32), z], axis=-1)
+        local = np.empty(r.shape + (3,), dtype=np.float32)  # written in place: no stack copy
+        np.multiply(r, np.cos(phi).astype(np.float32), out=local[..., 0])
+        np.multiply(r, np.sin(phi).astype(np.float32), out=local[..., 1])
+        local[..., 2] = z
     else:
         u = unit_square(sampler, keys, n, seed, first)
         local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
