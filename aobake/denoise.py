@@ -20,13 +20,16 @@ intervals (estimate +- gamma * sigma) all overlap, so
 the widening stops where F bends faster than the noise can hide.
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
-where a pilot estimate is darker than the part's typical F the fit is quadratic in (u, v) (it
-reproduces a minimum instead of averaging it away) and gamma shrinks with the darkness
-(bias allowed only in proportion to F: a relative-error criterion, as the eye judges shading);
-elsewhere the fit is linear (less variance). The two are blended by the pilot's darkness.
-Finally the result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over a
-one-sided neighbourhood is caught), and where the pilot is dark within 0.5 sigma above it: the
-darkest texels then keep the undenoised map's (zero) bias, measured on the bunny over 3 seeds.
+a pilot (the linear fit) ranks each part's texels: its darkest 4% get a quadratic fit in (u, v)
+(it reproduces a minimum instead of averaging it away), a tighter ICI (0.3 gamma) and may end at
+most 0.5 noise sigma above their own F; the ordinary linear fit takes over by the 10% rank.
+Ranks, not a darkness threshold: a broad smooth shadow (a floor under a disk) is dark without
+being a contact, and is smoothed as widely as anything else. Everywhere the result stays within
+3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided neighbourhood is
+caught). Beyond 7 texel spacings the fits run over cells of about 2.5 x 2.5 texels (their mean
+position, normal and F), out to 20 spacings, at the cost of a 7-spacing fit.
+Measured (bunny 256², 64 rays, 3 seeds): RMSE 0.59x the undenoised map's, the darkest 2%'s
+mean error within 0.0007 of the undenoised map's.
 
 Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
 data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
@@ -44,9 +47,11 @@ SCALES = (1.5, 2.0, 2.7, 3.6, 5.0, 7.0)  # kernel radii in texel spacings, small
 MAX_NEIGHBOURS = 160  # about pi * 7^2 texels: the largest kernel's support
 NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
-DARK_LO, DARK_HI = 0.6, 0.9
-# pilot / median F: quadratic below LO, linear above HI, blended between; gamma x clip(rel, FLOOR, 1)^POWER
-SHRINK_FLOOR, SHRINK_POWER = 0.3, 1.0  # measured on the bunny and a floor under a disk
+SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
+DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are contacts, blended out by 10%
+CELL = 2.5  # coarse cells' size in texel spacings
+COARSE_SCALES = (10.0, 14.0, 20.0)  # wider radii, fitted over cells
+COARSE_NEIGHBOURS = 160  # about pi (20 / 2.5)^2 cells
 CHUNK = 8000  # texels per block: bounds the (chunk, K, p) design arrays
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
@@ -102,16 +107,19 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
 class _Block:
     """Regressors of one block of texels against their neighbours (float32: memory bound)."""
 
-    def __init__(self, sl, position, normal, t, b, nbr, h):
+    def __init__(self, sl, position, normal, t, b, nbr, h, npos=None, nnorm=None):
+        """Neighbours nbr[sl] index npos / nnorm (other texels by default, or coarse cells)."""
+        npos = position if npos is None else npos
+        nnorm = normal if nnorm is None else nnorm
         j = nbr[sl]
         self.ok = j >= 0
         self.jj = np.where(self.ok, j, 0)
-        rel = ((position[self.jj] - position[sl, None, :]) / h).astype(np.float32)
+        rel = ((npos[self.jj] - position[sl, None, :]) / h).astype(np.float32)
         u = np.einsum("nkd,nd->nk", rel, t[sl].astype(np.float32))
         v = np.einsum("nkd,nd->nk", rel, b[sl].astype(np.float32))
         height = np.einsum("nkd,nd->nk", rel, normal[sl].astype(np.float32))
         self.r2 = u * u + v * v + height * height
-        dn = (normal[self.jj] - normal[sl, None, :]).astype(np.float32)
+        dn = (nnorm[self.jj] - normal[sl, None, :]).astype(np.float32)
         c = np.float32(1.0 / SCALES[2])  # regressors in units of a middle radius: A stays well scaled
         u, v = u * c, v * c
         cols = [np.ones_like(u), u, v, np.einsum("nkd,nd->nk", dn, t[sl].astype(np.float32)),
@@ -181,7 +189,8 @@ class _ICI:
         self.w = np.zeros((m, k), dtype=np.float32)
         self.w[:, 0] = 1.0
 
-    def step(self, si, lk, w, Fj, vj, ij, gamma):
+    def step(self, si, lk, w, Fj, vj, ij, gamma, own=None):
+        """own: (m, ks) share of each neighbour that is the texel itself (coarse cells)."""
         ks = lk.shape[1]  # this radius's neighbours: the first ks (sorted by distance)
         Fj, vj, ij = Fj[:, :ks], vj[:, :ks], ij[:, :ks]
         e = np.einsum("mk,mk->m", lk, Fj)
@@ -195,9 +204,42 @@ class _ICI:
         self.est = np.where(a, e, self.est)
         self.sig = np.where(a, sd, self.sig)
         self.pick = np.where(a, si, self.pick)
-        self.self_weight = np.where(a, lk[:, 0], self.self_weight)
-        self.w[:, :ks] = np.where(a[:, None], w, self.w[:, :ks])
-        self.w[a, ks:] = 0.0
+        self.self_weight = np.where(a, lk[:, 0] if own is None else (lk * own[:, :ks]).sum(axis=1), self.self_weight)
+        if own is None:  # B keeps the finest level's weights
+            self.w[:, :ks] = np.where(a[:, None], w, self.w[:, :ks])
+            self.w[a, ks:] = 0.0
+
+
+class _Coarse:
+    """Cells of about CELL x CELL texels (3-D grid cells, split by part and by the normal's main
+    axis) with their mean position, normal and F: the wide fits regress on cell means, whose
+    variance is the mean of their texels' over the count, so a 20-texel radius costs no more
+    than a 7-texel one."""
+
+    def __init__(self, position, normal, part, F, var, h):
+        from scipy.spatial import cKDTree
+
+        axis = np.argmax(np.abs(normal), axis=1)
+        side = axis * 2 + (normal[np.arange(len(normal)), axis] > 0)
+        key = np.column_stack([part, side, np.floor(position / (CELL * h)).astype(np.int64)])
+        _, self.label = np.unique(key, axis=0, return_inverse=True)
+        self.label = self.label.reshape(-1)
+        self.count = np.bincount(self.label).astype(np.float64)
+        mean = lambda x: np.bincount(self.label, weights=x) / self.count  # noqa: E731
+        self.position = np.stack([mean(position[:, d]) for d in range(3)], axis=1)
+        nsum = np.stack([mean(normal[:, d]) for d in range(3)], axis=1)
+        self.normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
+        self.F = mean(F)
+        self.var = mean(var) / self.count
+        cell_part = np.zeros(len(self.count), dtype=np.int64)
+        cell_part[self.label] = part
+        k = min(COARSE_NEIGHBOURS, len(self.count))
+        d, j = cKDTree(self.position).query(position, k=k, distance_upper_bound=COARSE_SCALES[-1] * h, workers=-1)
+        j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
+        jj = np.where(j >= 0, j, 0)
+        ok = (j >= 0) & (cell_part[jj] == part[:, None])
+        ok &= np.einsum("nd,nkd->nk", normal, self.normal[jj]) > NORMAL_COS
+        self.nbr = np.where(ok, j, -1)
 
 
 def denoise(position, normal, F, binom, part, B=None) -> Denoised:
@@ -218,27 +260,52 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     out_B = None if B is None else np.empty((n, 3))
     # per part: "dark" is relative to the part's own typical F (the median of the raw F is robust)
     labels, inverse = np.unique(part, return_inverse=True)
-    med = np.array([np.median(F[inverse == i]) for i in range(len(labels))])[inverse]
+    coarse = _Coarse(position, normal, part, F, var, h)
+    pilot_all = np.empty(n)
+    for s in range(0, n, CHUNK):  # the pilot (a linear ICI fit) everywhere, for the darkness ranks
+        sl = slice(s, min(s + CHUNK, n))
+        blk = _Block(sl, position, normal, t, b, nbr, h)
+        pilot = _ICI(F[sl], var[sl], nbr.shape[1])
+        for si, radius in enumerate(SCALES):
+            ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)
+            w = blk.weights(radius)[:, :ks]
+            pilot.step(si, equivalent_kernel(blk.phi[:, :ks, :6], w, radius), w, F[blk.jj], var[blk.jj],
+                       var[blk.jj], GAMMA_PILOT)
+        pilot_all[sl] = pilot.est
+    # per part, the pilot's darkest DARK_QUANTILES[0] are contacts (quadratic fit, tight clamp),
+    # blending to the ordinary linear fit at DARK_QUANTILES[1]
+    lo_q, hi_q = np.empty(n), np.empty(n)
+    for i in range(len(labels)):
+        sel = inverse == i
+        lo_q[sel], hi_q[sel] = np.quantile(pilot_all[sel], DARK_QUANTILES)
     for s in range(0, n, CHUNK):
         sl = slice(s, min(s + CHUNK, n))
         blk = _Block(sl, position, normal, t, b, nbr, h)
         Fj, vj, fj = F[blk.jj], var[blk.jj], flat[blk.jj]
+        cblk = _Block(sl, position, normal, t, b, coarse.nbr, h, coarse.position, coarse.normal)
+        cF, cv, cf = coarse.F[cblk.jj], coarse.var[cblk.jj], np.full(cblk.jj.shape, flat[0]) / coarse.count[cblk.jj]
+        own = (np.where(cblk.ok, cblk.jj, -1) == coarse.label[sl, None]) / coarse.count[cblk.jj]
+        coarse_kernels = []
+        for radius in COARSE_SCALES:
+            w = cblk.weights(radius) * coarse.count[cblk.jj].astype(np.float32)  # a cell weighs its texels
+            coarse_kernels.append((w, equivalent_kernel(cblk.phi[..., :6], w, radius),
+                                   equivalent_kernel(cblk.phi, w, radius)))
         kernels = []
-        pilot = _ICI(F[sl], var[sl], nbr.shape[1])
-        for si, radius in enumerate(SCALES):
+        for radius in SCALES:
             ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)  # twice the disk's texels
             w = blk.weights(radius)[:, :ks]
             lin = equivalent_kernel(blk.phi[:, :ks, :6], w, radius)
             quad = equivalent_kernel(blk.phi[:, :ks], w, radius)
             kernels.append((w, lin, quad))
-            pilot.step(si, lin, w, Fj, vj, vj, GAMMA_PILOT)
-        rel = pilot.est / np.maximum(med[sl], 1e-6)
-        g = np.clip(rel, SHRINK_FLOOR, 1.0) ** SHRINK_POWER  # gamma shrinks with darkness
-        a = np.clip((rel - DARK_LO) / (DARK_HI - DARK_LO), 0.0, 1.0)  # 1 = linear, 0 = quadratic
+        a = np.clip((pilot_all[sl] - lo_q[sl]) / np.maximum(hi_q[sl] - lo_q[sl], 1e-9), 0.0, 1.0)  # 0 = contact
+        g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a  # gamma shrinks at contacts
         linear, quadratic = _ICI(F[sl], var[sl], nbr.shape[1]), _ICI(F[sl], var[sl], nbr.shape[1])
         for si, (w, lin, quad) in enumerate(kernels):
             linear.step(si, lin, w, Fj, vj, fj, GAMMA_LINEAR * g)
             quadratic.step(si, quad, w, Fj, vj, fj, GAMMA_QUADRATIC * g)
+        for ci, (w, lin, quad) in enumerate(coarse_kernels):  # wider still, over cells of texels
+            linear.step(len(SCALES) + ci, lin, w, cF, cv, cf, GAMMA_LINEAR * g, own)
+            quadratic.step(len(SCALES) + ci, quad, w, cF, cv, cf, GAMMA_QUADRATIC * g, own)
         est = a * linear.est + (1 - a) * quadratic.est
         # never farther from the texel's own value than its noise can explain (a fit that
         # extrapolates over a one-sided neighbourhood is caught here)
@@ -247,7 +314,7 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
         out_F[sl] = np.clip(np.clip(est, F[sl] - CLAMP_SIGMAS * sigma, F[sl] + up), 0.0, 1.0)
         out_s[sl] = a * linear.sig + (1 - a) * quadratic.sig  # >= the blend's sigma, any correlation
         lself[sl] = a * linear.self_weight + (1 - a) * quadratic.self_weight
-        scale[sl] = np.asarray(SCALES)[linear.pick]
+        scale[sl] = np.asarray(SCALES + COARSE_SCALES)[linear.pick]
         if B is not None:  # B: the linear fit's (positive) kernel weights, renormalised
             acc = np.einsum("mk,mkd->md", linear.w, B[blk.jj])
             length = np.linalg.norm(acc, axis=1, keepdims=True)
