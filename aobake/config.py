@@ -17,6 +17,7 @@ SAMPLERS = ("sobol", "stratified", "random")
 UV_MODES = ("auto", "keep", "xatlas")
 METHODS = ("rt", "gl", "both")
 ACCUMS = ("float32", "float16")
+STOPPING_RULES = ("qmc", "binomial")
 BENT_SPACES = ("object", "tangent", "both")
 NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangents.CONVENTIONS
 PRESETS = ("none", "gltf", "unreal", "godot", "unity-hdrp")  # aobake.exchange.engines.PRESETS
@@ -139,6 +140,14 @@ class BakeSettings:
     target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
                                          "F is below this; --samples is then the maximum.", "sampling",
                                          shown_default="off, fixed --samples")
+    stopping: str = setting("qmc", "Adaptive sampling's error estimate: qmc, the spread of 2 independently shifted "
+                            "Sobol replicates per point, pooled per texel row into a measured ratio to the binomial "
+                            "variance (all-agreeing points keep the binomial guard; other samplers use binomial); "
+                            "binomial, sqrt(p(1-p)/n), which overstates Sobol's error several times.", "sampling",
+                            choices=STOPPING_RULES)
+    denoise: bool = setting(False, "Denoise F, B and the stderr map over the surface (neighbours found in 3-D on the "
+                            "same part of the mesh; never the gutter or another part); NAME_stderr.exr then holds "
+                            "the denoised error estimate.", "sampling")
     min_samples: int = setting(32, "Adaptive sampling: rays every point gets before it may stop.", "sampling",
                                lo=1, hi=MAX_SAMPLES)
     sources: tuple = setting((), "High-to-low: bake the AO of this detailed source mesh into the atlas of the "

@@ -16,6 +16,7 @@ import numpy as np
 from .atlas import Atlas
 from .cache import Cache, default_cache_dir
 from .config import BakeSettings, estimated_bytes
+from .denoise import denoise_maps
 from .dilate import dilate
 from .errors import ConfigError, InputError
 from .exchange.manifest import sha256_file
@@ -371,6 +372,10 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
             "points_skipped_unoccludable": skipped, "points_in_contact": stats.contact_points}
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
+    if settings.denoise:
+        t = time.perf_counter()
+        maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
+        info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
     return maps, info
 
 

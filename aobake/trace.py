@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .adaptive import REPLICATES, qmc_stopping_error, replicate_directions
 from .clearance import ClearanceScene, cleared_origins
 from .errors import BackendUnavailable
 from .maps import PointSums
@@ -124,7 +125,13 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     state.total[contact] = settings.samples  # in contact: every ray blocked, none traced
     active = np.flatnonzero(~contact)
     adaptive = settings.target_error is not None
+    qmc = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
+    if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
+        state.replicates = REPLICATES
+        state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=np.int64)
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
+    if qmc:
+        first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
     progress.start("trace", len(active) * (first_round if adaptive else settings.samples))
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=state.threads)
@@ -134,9 +141,16 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
             state.run_round(pool, active, count, progress)
             if not adaptive:
                 break
-            active = active[stopping_error(state.clear[active], state.total[active]) > settings.target_error]
+            if state.rep_clear is not None:
+                row = texels.pixel[active] // (texels.resolution * texels.supersample)  # pools: fine-grid rows
+                err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES, row)
+            else:
+                err = stopping_error(state.clear[active], state.total[active])
+            active = active[err > settings.target_error]
             done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
             count = min(done, settings.samples - done)
+            if qmc:
+                count -= count % REPLICATES
             if len(active):
                 progress.total += len(active) * count
     finally:
@@ -168,10 +182,17 @@ class _TraceState:
         self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
         self.threads = settings.threads or os.cpu_count() or 1
         self.embree_time: list[float] = []
+        self.replicates = 1  # > 1: the adaptive QMC rule's independent randomisations
+        self.rep_clear: np.ndarray | None = None
 
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
+        # equal chunks, a multiple of the thread count (at least 4 per thread): with chunks of
+        # RAYS_PER_CHUNK rays a small bake ends with one thread tracing the last chunk alone
         per_chunk = max(1, RAYS_PER_CHUNK // count)
+        n_chunks = max(-(-len(points) // per_chunk), 4 * self.threads)
+        n_chunks = -(-n_chunks // self.threads) * self.threads
+        per_chunk = max(1, -(-len(points) // n_chunks))
         chunks = [points[s:s + per_chunk] for s in range(0, len(points), per_chunk)]
         for _ in pool.map(lambda c: self._chunk(c, count, progress), chunks):
             pass
@@ -179,12 +200,18 @@ class _TraceState:
     def _chunk(self, idx: np.ndarray, count: int, progress) -> None:
         t, s = self.texels, self.settings
         first = int(self.total[idx[0]])
-        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
+        if self.replicates > 1:
+            K = self.replicates
+            dirs = replicate_directions(t.normal[idx], t.pixel[idx], count // K, s.weighting, s.seed, first // K, K)
+        else:
+            dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
         o = np.repeat(self.origins[idx], count, axis=0)
         t0 = time.perf_counter()
         ok = self.scene.unoccluded(o, dirs.reshape(-1, 3), s.max_distance).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
         self.clear[idx] += ok.sum(axis=1)
+        if self.rep_clear is not None:
+            self.rep_clear[idx] += ok.reshape(len(idx), self.replicates, -1).sum(axis=2)
         self.total[idx] += count
         if s.bent_normal:
             # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64
