@@ -104,15 +104,44 @@ def uniform_hemisphere(u: np.ndarray) -> np.ndarray:
     return _polar(u[..., 0], 2.0 * np.pi * u[..., 1], "uniform")
 
 
-def _radial_height(a: np.ndarray, weighting: str):
-    """Disk radius and height of the hemisphere point for the first coordinate a in [0, 1)."""
+def cone_directions(u: np.ndarray, weighting: str, spread: float) -> np.ndarray:
+    """(..., 3) float32 directions in the cone of full opening `spread` degrees about +z, with
+    pdf cone_pdf: the hemisphere's warps restricted to the cone and renormalised to it."""
+    return _polar(u[..., 0], 2.0 * np.pi * u[..., 1], weighting, spread)
+
+
+def cone_pdf(cos_theta: np.ndarray, weighting: str, spread: float = 180.0) -> np.ndarray:
+    """Density (per steradian) of cone_directions (spread 180: of the hemisphere warps) at
+    directions cos_theta from the axis: cosine, cos / (pi sin^2 a); uniform, 1 / (2 pi (1 - cos a)),
+    with a = spread / 2; 0 outside the cone."""
+    cos_theta = np.asarray(cos_theta, dtype=np.float64)
+    half = np.radians(spread) / 2.0
+    inside = cos_theta >= np.cos(half) - 1e-12
+    if weighting == "cosine":
+        pdf = np.maximum(cos_theta, 0.0) / (np.pi * np.sin(half) ** 2)
+    else:
+        pdf = np.full(cos_theta.shape, 1.0 / (4.0 * np.pi * np.sin(half / 2.0) ** 2))  # 1 - cos a = 2 sin^2(a/2)
+    return np.where(inside, pdf, 0.0)
+
+
+def _radial_height(a: np.ndarray, weighting: str, spread: float = 180.0):
+    """Disk radius and height of the hemisphere point for the first coordinate a in [0, 1);
+    with spread < 180 degrees, of the point in the cone of half-angle spread / 2 (the same
+    warps restricted: cosine, r = sin(half) sqrt(a); uniform, 1 - z = a (1 - cos(half)))."""
+    if spread != 180.0:
+        half = np.radians(spread) / 2.0
+        if weighting == "cosine":
+            r = np.float32(np.sin(half)) * np.sqrt(a)
+            return r, np.sqrt(np.maximum(0.0, 1.0 - r * r))
+        z = 1.0 - a * np.float32(2.0 * np.sin(half / 2.0) ** 2)  # 1 - cos(half), without cancellation
+        return np.sqrt(np.maximum(0.0, 1.0 - z * z)), z
     if weighting == "cosine":
         return np.sqrt(a), np.sqrt(np.maximum(0.0, 1.0 - a))
     return np.sqrt(np.maximum(0.0, 1.0 - a * a)), a
 
 
-def _polar(a: np.ndarray, phi: np.ndarray, weighting: str) -> np.ndarray:
-    r, z = _radial_height(a.astype(np.float32), weighting)
+def _polar(a: np.ndarray, phi: np.ndarray, weighting: str, spread: float = 180.0) -> np.ndarray:
+    r, z = _radial_height(a.astype(np.float32), weighting, spread)
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1).astype(np.float32)
 
 
@@ -129,10 +158,11 @@ def frames(n: np.ndarray):
 
 
 def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler: str,
-                          weighting: str, seed: int, first: int = 0) -> np.ndarray:
+                          weighting: str, seed: int, first: int = 0, spread: float = 180.0) -> np.ndarray:
     """(m, n, 3) float32 world directions about each unit normal (m, 3).
 
-    Samples (u0, u1) map by the polar map (cosine_hemisphere / uniform_hemisphere). For Sobol,
+    Samples (u0, u1) map by the polar map (cosine_hemisphere / uniform_hemisphere; with
+    spread < 180 degrees, cone_directions: the cone of that full opening about the normal). For Sobol,
     the per-point random shift of u1 is a rotation of phi, so it is folded into the point's
     tangent frame and cos/sin of the base points are computed once for all points: about 8x
     cheaper than mapping every shifted sample, which matters next to embree's speed.
@@ -147,7 +177,7 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
         t, b = c * t + s * b, c * b - s * t
         a = base[None, :, 0].astype(np.float32) + hash_uniform(seed, keys, 0)[:, None]
         a -= np.floor(a)
-        r, z = _radial_height(a, weighting)
+        r, z = _radial_height(a, weighting, spread)
         phi = (2.0 * np.pi) * base[:, 1]
         local = np.empty(r.shape + (3,), dtype=np.float32)  # written in place: no stack copy
         np.multiply(r, np.cos(phi).astype(np.float32), out=local[..., 0])
@@ -155,7 +185,10 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
         local[..., 2] = z
     else:
         u = unit_square(sampler, keys, n, seed, first)
-        local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
+        if spread != 180.0:
+            local = cone_directions(u, weighting, spread)
+        else:
+            local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
     frame = np.stack([t, b, nf], axis=1).astype(np.float32)  # (m, 3, 3): rows t, b, n
     return np.matmul(local, frame)
 
