@@ -86,12 +86,13 @@ def _load_file(path: str):
     return _validate(path, read_pieces(path))
 
 
-def read_pieces(path: str) -> list[tuple]:
+def read_pieces(path: str, names: list | None = None) -> list[tuple]:
     """One file's triangle pieces in world space, as stored: no welding, no validation.
 
     Returns a list of (vertices (V, 3) float64, faces (F, 3) int64, normals (V, 3) or None,
     uv (V, 2) or None), one per scene-graph node holding triangles. InputError names the file
     when it is missing, has an unsupported extension, cannot be parsed or holds no triangles.
+    names : a list that receives each piece's scene-graph node name, when given.
     """
     import trimesh
 
@@ -128,6 +129,8 @@ def read_pieces(path: str) -> list[tuple]:
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
             continue
         pieces.append(_flatten_piece(geom, np.asarray(transform, dtype=np.float64)))
+        if names is not None:
+            names.append(str(node))
     if not pieces:
         raise InputError(f"{path}: no triangles in file")
     return pieces
@@ -142,6 +145,31 @@ def concat_pieces(pieces) -> tuple:
     normals = np.concatenate([p[2] for p in pieces]) if all(p[2] is not None for p in pieces) else None
     uv = np.concatenate([p[3] for p in pieces]) if all(p[3] is not None for p in pieces) else None
     return vertices, faces, normals, uv
+
+
+def mesh_parts(paths) -> tuple[np.ndarray, tuple]:
+    """The input meshes of load_meshes(paths): (F,) int64 part of each of its faces, and each
+    part's name. A part is a file (named by its stem), or one mesh node of a glTF/GLB (named by
+    the node). Faces are counted as load_meshes keeps them (degenerate ones dropped, order kept).
+    """
+    labels, names = [], []
+    for path in paths:
+        path = os.fspath(path)
+        node_names: list = []
+        pieces = read_pieces(path, node_names)
+        vertices, faces, _, _ = concat_pieces(pieces)
+        keep = ~degenerate_faces(vertices, faces)
+        stem = os.path.splitext(os.path.basename(path))[0]
+        if os.path.splitext(path)[1].lower() in (".gltf", ".glb"):
+            piece = np.repeat(np.arange(len(pieces)), [len(p[1]) for p in pieces])[keep]
+            used, piece = np.unique(piece, return_inverse=True)
+            labels.append(len(names) + piece.reshape(-1))
+            names += [node_names[i] for i in used]
+        else:
+            labels.append(np.full(int(keep.sum()), len(names), dtype=np.int64))
+            names.append(stem)
+    return np.concatenate(labels).astype(np.int64), tuple(names)
+
 
 
 def _flatten_piece(geom, transform: np.ndarray):
