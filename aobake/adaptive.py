@@ -38,11 +38,12 @@ def replicate_seed(seed: int, r: int) -> int:
 
 
 def replicate_directions(normals, keys, per_replicate: int, weighting: str, seed: int, first: int,
-                         replicates: int = REPLICATES) -> np.ndarray:
+                         replicates: int = REPLICATES, spread: float = 180.0) -> np.ndarray:
     """(m, K * per_replicate, 3) directions: K blocks of `per_replicate`, replicate r's Sobol
-    samples first..first + per_replicate under its own random shift."""
+    samples first..first + per_replicate under its own random shift (in the cone of full opening
+    `spread` degrees, as hemisphere_directions)."""
     return np.concatenate([hemisphere_directions(normals, keys, per_replicate, "sobol", weighting,
-                                                 replicate_seed(seed, r), first)
+                                                 replicate_seed(seed, r), first, spread=spread)
                            for r in range(replicates)], axis=1)
 
 

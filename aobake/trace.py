@@ -15,12 +15,14 @@ from .clearance import ClearanceScene, cleared_origins
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
+from .occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
-from .surface import Texels
+from .surface import OFFSET_REL, Texels
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
+MAX_BACKFACE_PASSES = 4096  # back faces one ray may pass through (re-traced from just past each)
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,7 @@ class TraceStats:
     embree_seconds: float  # summed over threads: time inside scene.run()
     threads: int
     contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.clearance)
+    scene: dict | None = None  # the occluding scene's account (aobake.occluders.describe), when it has one
 
 
 def frame_scale(radius: float) -> float:
@@ -65,9 +68,18 @@ class OcclusionScene:
     """An Embree scene of a mesh, recentred: embree works in float32, so coordinates are made
     relative to the bounding-box centre to keep their low bits, and scaled by `scale`
     (frame_scale) so that their products stay in float32's range. Ray origins given to it are in
-    this frame, (x - center) * scale, as surface.ray_origins(..., scene.scale) makes them."""
+    this frame, (x - center) * scale, as surface.ray_origins(..., scene.scale) makes them.
 
-    def __init__(self, mesh: Mesh):
+    The baked mesh `mesh` frames the scene (its centre, radius and scale: where rays start and how
+    far they are lifted); what occludes may be other triangles:
+
+    parts : list of (vertices (V, 3) float64, faces (T, 3) int64), or None
+        The triangles that occlude (world space); None: the mesh's own. One Embree geometry each.
+    ground : float or None
+        Height of a solid ground half-space y <= ground (world space), tested exactly.
+    """
+
+    def __init__(self, mesh: Mesh, parts=None, ground: float | None = None):
         try:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
@@ -77,8 +89,14 @@ class OcclusionScene:
         self.radius = max(mesh.radius, 1e-300)
         self.scale = frame_scale(self.radius)
         self.scene = rtcore_scene.EmbreeScene()
-        vertices = ((mesh.vertices - self.center) * self.scale).astype(np.float32)
-        TriangleMesh(self.scene, vertices, mesh.faces.astype(np.int32))
+        self.triangles = 0
+        for part_vertices, part_faces in ([(mesh.vertices, mesh.faces)] if parts is None else parts):
+            if len(part_faces):
+                vertices = ((part_vertices - self.center) * self.scale).astype(np.float32)
+                TriangleMesh(self.scene, vertices, part_faces.astype(np.int32))
+                self.triangles += len(part_faces)
+        # the ground's height in this frame
+        self.ground = None if ground is None else (float(ground) - float(self.center[1])) * self.scale
         self._clearance: ClearanceScene | None = None
 
     def clearance(self, mesh: Mesh) -> ClearanceScene:
@@ -92,11 +110,78 @@ class OcclusionScene:
         """(n, 3) float32: object-space points in this scene's frame, (x - center) * scale."""
         return ((np.asarray(points, dtype=np.float64) - self.center) * self.scale).astype(np.float32)
 
-    def unoccluded(self, origins: np.ndarray, directions: np.ndarray, tfar: float) -> np.ndarray:
-        """(n,) bool: rays (float32 origins in this scene's frame) that reach tfar (scene units) without a hit."""
-        dists = None if math.isinf(tfar) else np.full(len(origins), tfar * self.scale, dtype=np.float32)
-        hit = self.scene.run(origins, directions, dists=dists, query="OCCLUDED")
-        return hit == -1  # embreex: 0 = occluded, -1 = clear
+    def unoccluded(self, origins: np.ndarray, directions: np.ndarray, tfar: float,
+                   ignore_backfaces: bool = False) -> np.ndarray:
+        """(n,) bool: rays (float32 origins in this scene's frame) that reach tfar (scene units) without a hit.
+
+        ignore_backfaces : a triangle met from its back passes the ray (hit_distance); without
+            it, one OCCLUDED query, which cannot tell the sides apart but is faster.
+        """
+        if ignore_backfaces:
+            return ~np.isfinite(self.hit_distance(origins, directions, tfar, ignore_backfaces=True))
+        if self.triangles:
+            dists = None if math.isinf(tfar) else np.full(len(origins), tfar * self.scale, dtype=np.float32)
+            hit = self.scene.run(origins, directions, dists=dists, query="OCCLUDED")
+            clear = hit == -1  # embreex: 0 = occluded, -1 = clear
+        else:
+            clear = np.ones(len(origins), dtype=bool)
+        if self.ground is not None:
+            clear &= ~(self.ground_distance(origins, directions) < tfar * self.scale)
+        return clear
+
+    def hit_distance(self, origins: np.ndarray, directions: np.ndarray, tfar: float,
+                     ignore_backfaces: bool = False) -> np.ndarray:
+        """(n,) float64 distance (scene units) along each ray (float32 origins in this scene's
+        frame) to the first occluding surface closer than tfar (scene units); inf where none is.
+
+        With ignore_backfaces, a hit on a triangle's back (the ray runs along its winding's
+        normal, Embree's Ng) is passed: the ray is traced again from a lift (OFFSET_REL x radius)
+        past it, with what is left of tfar, up to MAX_BACKFACE_PASSES times.
+        """
+        n = len(origins)
+        out = np.full(n, np.inf)  # in this frame's units until the end
+        far = tfar * self.scale
+        if self.triangles:
+            step = OFFSET_REL * self.radius * self.scale
+            d64 = directions.astype(np.float64)
+            travelled = np.zeros(n)
+            active = np.arange(n)
+            o = origins
+            for _ in range(MAX_BACKFACE_PASSES):
+                left = far - travelled[active]
+                dists = None if math.isinf(far) else left.astype(np.float32)
+                r = self.scene.run(np.ascontiguousarray(o, dtype=np.float32), directions[active], dists=dists,
+                                   query="INTERSECT", output=1)
+                hit = r["primID"] != -1
+                t = r["tfar"].astype(np.float64)
+                back = np.zeros(len(active), dtype=bool)
+                if ignore_backfaces:
+                    back = hit & (np.einsum("nd,nd->n", r["Ng"].astype(np.float64), d64[active]) > 0)
+                front = hit & ~back
+                out[active[front]] = travelled[active[front]] + t[front]
+                again = active[back]
+                travelled[again] += t[back] + step
+                again = again[travelled[again] < far]
+                if not len(again):
+                    break
+                active = again
+                o = origins[active].astype(np.float64) + travelled[active, None] * d64[active]
+        if self.ground is not None:
+            out = np.minimum(out, self.ground_distance(origins, directions))
+        out[out >= far] = np.inf
+        return out / self.scale
+
+    def ground_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(n,) float64 distance (this frame's units) to the ground half-space y <= ground: 0 from
+        inside it (it is solid, not a triangle, so ignore_backfaces does not open it),
+        (y - ground) / -d_y for rays from above heading down, inf otherwise."""
+        assert self.ground is not None
+        y = origins[:, 1].astype(np.float64) - self.ground
+        dy = directions[:, 1].astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where((y >= 0) & (dy < 0), y / -dy, np.inf)
+        t[y < 0] = 0.0
+        return t
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """The nearest surface along each ray: origins (n, 3) in this scene's frame (see `frame`),
@@ -108,7 +193,20 @@ class OcclusionScene:
                     np.asarray(hit["tfar"]) / np.float32(self.scale), np.asarray(hit["Ng"]))
 
 
-def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: OcclusionScene | None = None):
+def occluding_scene(mesh: Mesh, occ: SceneOccluders | None, oset: OccludingSet) -> OcclusionScene:
+    """The Embree scene of one OccludingSet: its baked faces of `mesh`, its kept occluder faces
+    and the ground, framed by `mesh` (the mesh whose texels are baked). Issue 19's high-to-low
+    bake passes other meshes as `parts` to OcclusionScene the same way."""
+    parts = [(mesh.vertices, mesh.faces[oset.baked_faces])]
+    if occ is not None and len(oset.occluder_faces):
+        # only the vertices the kept faces use: a culled scene's vertex buffer stays small too
+        used, local = np.unique(occ.faces[oset.occluder_faces], return_inverse=True)
+        parts.append((occ.vertices[used], local.reshape(-1, 3)))
+    return OcclusionScene(mesh, parts, oset.ground)
+
+
+def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: OcclusionScene | None = None,
+          occluders: SceneOccluders | None = None):
     """Trace rays for every point; returns (PointSums, TraceStats).
 
     Fixed budget: `settings.samples` rays per point. With `settings.target_error`, adaptive:
@@ -118,7 +216,13 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     own counts, so the result is bit-identical for any thread count or chunking. Ray origins are
     surface.ray_origins' checked against nearby geometry (aobake.clearance); points in contact
     get F = 0 (every sample counted blocked) without rays.
+
+    occluders : the occluding scene beyond the mesh (aobake.occluders): occluder meshes, the
+        ground, same-mesh groups; traced by trace_occluded. `settings` decide the rest:
+        ignore_backfaces, falloff (clear then sums 1 - w per ray, float64) and spread_angle.
     """
+    if occluders is not None and scene is None:
+        return trace_occluded(mesh, texels, settings, progress, occluders)
     scene = scene or OcclusionScene(mesh)
     origins, contact = cleared_origins(mesh, texels, scene.clearance(mesh))
     state = _TraceState(scene, texels, settings, origins)
@@ -128,7 +232,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     qmc = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
     if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
         state.replicates = REPLICATES
-        state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=np.int64)
+        state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=state.clear.dtype)
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
     if qmc:
         first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
@@ -164,6 +268,34 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads, n_contact)
 
 
+def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOccluders):
+    """trace() with an occluding scene: one Embree scene per group of the points (one group
+    unless self_occlusion is 'same-mesh'), occluder triangles out of reach culled from each;
+    the stats carry the scene's account for the manifest (culled triangles included). The lift
+    checks (aobake.clearance) are against the baked mesh, one clearance scene for every group."""
+    labels = occ.groups[texels.face] if occ.groups is not None else np.zeros(len(texels), np.int64)
+    lift = OFFSET_REL * max(mesh.radius, 1e-300)
+    sets = occluding_sets(mesh, occ, settings.max_distance, lift, np.unique(labels))
+    n = len(texels)
+    clear = np.zeros(n, dtype=np.float64 if settings.falloff != "none" else np.int64)
+    total = np.zeros(n, dtype=np.int64)
+    direction = np.zeros((n, 3), dtype=np.float64)
+    rays, seconds, embree, contact, threads = 0, 0.0, 0.0, 0, settings.threads or os.cpu_count() or 1
+    shared: ClearanceScene | None = None
+    for oset in sets:
+        sel = np.flatnonzero(labels == oset.group)
+        scene = occluding_scene(mesh, occ, oset)
+        scene._clearance = shared  # the same frame for every group: build the clearance scene once
+        part, stats = trace(mesh, texels.subset(sel), settings, progress, scene=scene)
+        shared = scene.clearance(mesh)
+        clear[sel], total[sel], direction[sel] = part.clear, part.total, part.direction
+        rays, seconds, embree, contact, threads = (rays + stats.rays, seconds + stats.seconds,
+                                                   embree + stats.embree_seconds, contact + stats.contact_points,
+                                                   stats.threads)
+    return (PointSums(clear, total, direction, texels.normal),
+            TraceStats(rays, seconds, embree, threads, contact, scene=describe(occ, sets)))
+
+
 def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
     """Standard error of F used to stop sampling: binomial with p = (k + 1/2) / (n + 1), so
     that an all-clear or all-blocked start still owes error (it cannot stop a point early)."""
@@ -177,7 +309,8 @@ class _TraceState:
     def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray):
         n = len(texels)
         self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
-        self.clear = np.zeros(n, dtype=np.int64)
+        # with a falloff a ray counts 1 - w(t) as clear: float sums; else exact counts
+        self.clear = np.zeros(n, dtype=np.float64 if settings.falloff != "none" else np.int64)
         self.total = np.zeros(n, dtype=np.int64)
         self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
         self.threads = settings.threads or os.cpu_count() or 1
@@ -202,12 +335,14 @@ class _TraceState:
         first = int(self.total[idx[0]])
         if self.replicates > 1:
             K = self.replicates
-            dirs = replicate_directions(t.normal[idx], t.pixel[idx], count // K, s.weighting, s.seed, first // K, K)
+            dirs = replicate_directions(t.normal[idx], t.pixel[idx], count // K, s.weighting, s.seed, first // K, K,
+                                        spread=s.spread_angle)
         else:
-            dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first)
+            dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first,
+                                         spread=s.spread_angle)
         o = np.repeat(self.origins[idx], count, axis=0)
         t0 = time.perf_counter()
-        ok = self.scene.unoccluded(o, dirs.reshape(-1, 3), s.max_distance).reshape(len(idx), count)
+        ok = self._clear(o, dirs.reshape(-1, 3)).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
         self.clear[idx] += ok.sum(axis=1)
         if self.rep_clear is not None:
@@ -217,3 +352,11 @@ class _TraceState:
             # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64
             self.direction[idx] += np.matmul(ok.astype(np.float32)[:, None, :], dirs)[:, 0, :]
         progress.advance(len(idx) * count)
+
+    def _clear(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(n,) what each ray counts as unoccluded: bool, or 1 - w(t) with a falloff."""
+        s = self.settings
+        if s.falloff == "none":
+            return self.scene.unoccluded(origins, directions, s.max_distance, s.ignore_backfaces)
+        t = self.scene.hit_distance(origins, directions, s.max_distance, s.ignore_backfaces)
+        return 1.0 - falloff_weight(t, s.max_distance, s.falloff)
