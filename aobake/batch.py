@@ -43,6 +43,7 @@ def input_hashes(asset: AssetConfig) -> list[dict]:
     out = []
     # a high-to-low asset's sources and cage decide the bake as much as its inputs
     extra = [*source_paths(asset.inputs, asset.settings), *([asset.settings.cage] if asset.settings.cage else [])]
+    extra += list(asset.settings.occluders)  # an occluder's bytes decide the bake too
     for path in (*asset.inputs, *extra):
         if not os.path.isfile(path):
             raise InputError(f"{path}: no such file")
@@ -78,6 +79,8 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
     cage = (old.get("projection") or {}).get("cage_file")
     if cage:
         old_inputs[cage["path"]] = cage["sha256"]
+    scene = (old.get("trace") or {}).get("scene") or old.get("scene") or {}
+    old_inputs.update({i["path"]: i["sha256"] for i in scene.get("occluders", [])})  # occluder files
     for h in hashes:
         if old_inputs.get(h["path"]) != h["sha256"]:
             return f"input changed: {os.path.relpath(h['path'])}"

@@ -21,12 +21,14 @@ STOPPING_RULES = ("qmc", "binomial")
 BENT_SPACES = ("object", "tangent", "both")
 NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangents.CONVENTIONS
 PRESETS = ("none", "gltf", "unreal", "godot", "unity-hdrp")  # aobake.exchange.engines.PRESETS
+SELF_OCCLUSION = ("all", "same-mesh")
+FALLOFFS = ("none", "linear", "smooth")
 
 MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
 # Option groups, in the order `--help` lists them: what a user needs first comes first.
-GROUPS = ("essentials", "projection", "sampling", "atlas", "gl", "output", "engine", "speed")
+GROUPS = ("essentials", "projection", "scene", "sampling", "atlas", "gl", "output", "engine", "speed")
 
 
 @dataclass(frozen=True)
@@ -171,6 +173,25 @@ class BakeSettings:
                                commands=("bake",), shown_default="none")
     low_occludes: bool = setting(False, "The target occludes the source's points too (by default only the source "
                                  "does).", "projection", commands=("bake",))
+    occluders: tuple = setting((), "A mesh that occludes but is not baked (no texels, charts or output faces); "
+                               "repeatable.", "scene", flag="--occluder", multiple=True, metavar="MESH",
+                               shown_default="none")
+    ground_plane: bool = setting(False, "An infinite solid ground below y = the lowest y of the baked meshes: it "
+                                 "occludes from below.", "scene")
+    ground_height: float | None = setting(None, "The ground's height y (implies --ground-plane).", "scene",
+                                          real=True, shown_default="the lowest y of the baked meshes")
+    ignore_backfaces: bool = setting(False, "A ray that meets a triangle from its back side passes through it "
+                                     "(floating and interpenetrating parts).", "scene")
+    self_occlusion: str = setting("all", "same-mesh: each input mesh (a file, or a glTF mesh node) is occluded only "
+                                  "by itself and the occluders.", "scene", choices=SELF_OCCLUSION)
+    same_mesh_suffixes: tuple = setting((), "same-mesh: meshes whose names agree without this suffix (e.g. _low, "
+                                        "_high) are one mesh, and an occluder so named occludes only it; "
+                                        "repeatable.", "scene", flag="--same-mesh-suffix", multiple=True,
+                                        metavar="SUFFIX", shown_default="none")
+    falloff: str = setting("none", "Weight of an occluder at distance t < --max-distance D: none 1, linear "
+                           "1 - t/D, smooth 1 - (3s^2 - 2s^3) with s = t/D.", "scene", choices=FALLOFFS)
+    spread_angle: float = setting(180.0, "Full opening in degrees of the cone of directions about the normal "
+                                  "(180 = the hemisphere).", "scene", real=True, metavar="DEG")
     quiet: bool = setting(False, "No progress or info messages.", "speed", short="-q", speed_only=True,
                           in_config=False)
     name: str | None = setting(None, "Output name prefix.", "output", shown_default="the first mesh's stem",
@@ -203,6 +224,7 @@ class BakeSettings:
             raise ConfigError(f"--preset {self.preset} needs --weighting cosine: engines take F and B as the "
                               "cosine-weighted estimate (their occlusion cone comes from F about B)")
         _check_projection(self)
+        _check_scene(self)
         if self.resolution * self.supersample > MAX_RESOLUTION:
             raise ConfigError(
                 f"resolution x supersample = {self.resolution * self.supersample} exceeds "
@@ -213,6 +235,12 @@ class BakeSettings:
     def projects(self) -> bool:
         """Whether this is a high-to-low bake (--from or --from-rule)."""
         return bool(self.sources) or self.from_rule is not None
+
+    @property
+    def scene_controls(self) -> bool:
+        """Whether any control of the occluding scene (aobake.occluders) differs from the default."""
+        return (bool(self.occluders) or self.ground_plane or self.ignore_backfaces
+                or self.self_occlusion != "all" or self.falloff != "none" or self.spread_angle != 180.0)
 
     def result_dict(self) -> dict:
         """The settings that decide the result (for build keys): speed-only ones left out."""
@@ -227,6 +255,8 @@ class BakeSettings:
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
         d["sources"] = list(d["sources"])
+        for key in ("occluders", "same_mesh_suffixes"):
+            d[key] = list(d[key])
         return d
 
 
@@ -299,6 +329,44 @@ def _check_projection(s: BakeSettings) -> None:
         raise ConfigError("--from bakes a source into the target's texture atlas: not with --per-vertex")
 
 
+def _check_scene(s: BakeSettings) -> None:
+    """Checks of the scene controls (occluders, ground, back faces, self-occlusion, falloff, spread);
+    lists become tuples and a ground_height turns the ground plane on."""
+    for key in ("occluders", "same_mesh_suffixes"):
+        value = getattr(s, key)
+        if isinstance(value, str) or not isinstance(value, (list, tuple)) or \
+                not all(isinstance(v, str) and v for v in value):
+            raise ConfigError(f"{key} must be a list of non-empty strings, got {value!r}")
+        object.__setattr__(s, key, tuple(value))
+    gh = s.ground_height
+    if gh is not None:
+        if isinstance(gh, bool) or not isinstance(gh, (int, float)) or not math.isfinite(gh):
+            raise ConfigError(f"ground_height must be a finite number, got {gh!r}")
+        object.__setattr__(s, "ground_height", float(gh))
+        object.__setattr__(s, "ground_plane", True)
+    sa = s.spread_angle
+    if isinstance(sa, bool) or not isinstance(sa, (int, float)) or not 0 < sa <= 180:
+        raise ConfigError(f"spread_angle must be a number of degrees in (0, 180], got {sa!r}")
+    object.__setattr__(s, "spread_angle", float(sa))
+    if s.self_occlusion != "all" and s.projects:
+        raise ConfigError("self_occlusion same-mesh groups the meshes whose texels are traced; a high-to-low bake "
+                          "traces one source: drop --self-occlusion or --from")
+    if s.falloff != "none" and math.isinf(s.max_distance):
+        raise ConfigError(f"falloff {s.falloff!r} weighs occluders by their distance over max_distance: "
+                          "give max_distance too")
+    if s.method in ("gl", "both"):
+        why = {"ignore_backfaces": "its depth map keeps the nearest surface, not the side it faces",
+               "self_occlusion same-mesh": "its depth map holds every mesh at once",
+               f"falloff {s.falloff}": "its depth test tells occluded from not, not how far the occluder is",
+               f"spread_angle {sa:g}": "its lights weigh the whole hemisphere"}
+        on = {"ignore_backfaces": s.ignore_backfaces, "self_occlusion same-mesh": s.self_occlusion != "all",
+              f"falloff {s.falloff}": s.falloff != "none", f"spread_angle {sa:g}": s.spread_angle != 180.0}
+        for name, reason in why.items():
+            if on[name]:
+                raise ConfigError(f"{name} is not supported by --method gl/both: {reason} (the GL bake supports "
+                                  "occluders and the ground plane); use --method rt")
+
+
 def _check_int(name: str, value, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
@@ -315,7 +383,7 @@ ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides t
 SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
 SETTING_KEYS = tuple(spec.key or name for name, spec in specs().items() if spec.in_config)
 FIELD_OF_KEY = {spec.key: name for name, spec in specs().items() if spec.key}  # TOML key -> field
-PATH_KEYS = ("from", "cage")  # mesh paths in a config, relative to it (command-line ones: to the working folder)
+PATH_KEYS = ("from", "cage", "occluders")  # mesh paths in a config, relative to it (command-line ones: to the working folder)
 SPEED_ONLY = tuple(name for name, spec in specs().items() if spec.speed_only)  # never change a bake's bytes
 
 

@@ -182,6 +182,10 @@ def bake_tiled(client, inputs, settings, tiles: int, progress=NULL_PROGRESS, mes
         raise ConfigError("--tiles splits texel maps; per-vertex bakes are not tiled")
     if settings.method == "gl":
         raise ConfigError("--tiles splits the ray-traced bake; --method gl traces nothing")
+    if settings.scene_controls:
+        raise ConfigError("--tiles: the scene controls (--occluder, --ground-plane, --ignore-backfaces, "
+                          "--self-occlusion, --falloff, --spread-angle) are not traced on Dask tiles yet; "
+                          "bake without --tiles")
     tracer = TiledTracer(client, tiles)
     result = bake(inputs, settings, progress, mesh=mesh, trace_fn=tracer)
     result.extra["distributed"] = tracer.info

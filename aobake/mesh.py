@@ -152,7 +152,8 @@ def mesh_parts(paths) -> tuple[np.ndarray, tuple]:
     part's name. A part is a file (named by its stem), or one mesh node of a glTF/GLB (named by
     the node). Faces are counted as load_meshes keeps them (degenerate ones dropped, order kept).
     """
-    labels, names = [], []
+    labels: list = []
+    names: list = []
     for path in paths:
         path = os.fspath(path)
         node_names: list = []

@@ -99,7 +99,9 @@ def occluders_from(meshes=(), ground: float | None = None, groups: np.ndarray | 
         offset += len(m.vertices)
         g = -1 if face_groups is None or face_groups[k] is None else int(face_groups[k])
         owner.append(np.full(len(m.faces), g, dtype=np.int64))
-    names = tuple(group_names) or (("all",) if groups is None else tuple(f"mesh{i}" for i in range(int(groups.max()) + 1)))
+    names = tuple(group_names)
+    if not names:
+        names = ("all",) if groups is None else tuple(f"mesh{i}" for i in range(int(np.max(groups)) + 1))
     return SceneOccluders(np.concatenate(vertices) if vertices else np.zeros((0, 3)),
                           np.concatenate(faces).astype(np.int64) if faces else np.zeros((0, 3), np.int64),
                           np.concatenate(owner) if owner else np.zeros(0, np.int64), ground,
@@ -120,7 +122,8 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
     """
     if not needs_occluders(settings):
         return None
-    groups, group_names, name_index = None, ("all",), {}
+    groups, name_index = None, {}
+    group_names: tuple = ("all",)
     if settings.self_occlusion == "same-mesh":
         labels, names = parts if parts is not None else (np.zeros(len(mesh.faces), np.int64), ("mesh",))
         if len(labels) != len(mesh.faces):
@@ -143,7 +146,8 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
             face_group.append(np.full(len(occ.faces), -1, dtype=np.int64))
     ground = None
     if settings.ground_plane:
-        ground = float(settings.ground_height) if settings.ground_height is not None else float(mesh.vertices[:, 1].min())
+        lowest = float(mesh.vertices[:, 1].min())
+        ground = float(settings.ground_height) if settings.ground_height is not None else lowest
     return SceneOccluders(
         np.concatenate(vertices) if vertices else np.zeros((0, 3)),
         np.concatenate(faces).astype(np.int64) if faces else np.zeros((0, 3), np.int64),
@@ -398,7 +402,7 @@ def falloff_weight(t: np.ndarray, max_distance: float, falloff: str) -> np.ndarr
 def describe(occ: SceneOccluders | None, sets: list[OccludingSet], hashes: bool = True) -> dict:
     """The manifest's account of the occluding scene: occluders (files, triangles), ground, groups
     and the culled triangles."""
-    out = {"occluder_triangles": int(len(occ.faces)) if occ is not None else 0,
+    out: dict = {"occluder_triangles": int(len(occ.faces)) if occ is not None else 0,
            "occluder_triangles_culled": int(sum(s.culled for s in sets)),
            "ground_height": occ.ground if occ is not None else None}
     if occ is not None and occ.sources:

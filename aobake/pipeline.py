@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import time
@@ -22,11 +23,12 @@ from .errors import ConfigError, InputError
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
-from .mesh import SUFFIXES, Mesh, load_meshes
+from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
+from .occluders import SceneOccluders, faces_clear_of_occluders, scene_occluders
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
-from .surface import Texels
+from .surface import OFFSET_REL, Texels
 from .tangentmaps import atlas_tangents, bent_tangent
 from .trace import OcclusionScene
 from .trace import trace as trace_texels
@@ -133,6 +135,8 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     if settings.projects:
         projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
         traced_mesh, traced = projected.occluding, projected.projection.texels
+    # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
+    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch)
     gl_maps: Maps | None = None
     maps: Maps | None = None
     info: dict = {}
@@ -144,7 +148,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         gl_info = {"method": "gl", "points": 0}
     if settings.method in ("gl", "both") and gl_maps is None:
         with watch("gl"):
-            gl_maps, gl_info = compute_gl_maps(traced_mesh, traced, settings, progress)
+            gl_maps, gl_info = compute_gl_maps(traced_mesh, traced, settings, progress, occluders)
             with progress.stage("dilate", None, ""):
                 if projected is not None:
                     gl_maps = fill_misses(gl_maps, projected.projection.coverage)
@@ -153,7 +157,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         maps, info = gl_maps, gl_info
     elif projected is None or projected.projection.hit.any():
         with watch("trace"):
-            maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn)
+            maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn, occluders)
         with watch("dilate"), progress.stage("dilate", None, ""):
             if projected is not None:
                 maps = fill_misses(maps, projected.projection.coverage)
@@ -339,6 +343,16 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     return atlas, texels
 
 
+def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch) -> SceneOccluders | None:
+    """The occluding scene beyond `mesh` (aobake.occluders): occluder files, the ground, the input
+    meshes for same-mesh; None when the settings ask for none. Timed as 'occluders'."""
+    if not (settings.occluders or settings.ground_plane or settings.self_occlusion != "all"):
+        return None
+    with watch("occluders"):
+        parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None
+        return scene_occluders(settings, mesh, parts)
+
+
 def output_name(settings: BakeSettings, inputs) -> str:
     """NAME of the output files: --name, else the first input's stem, else 'bake'."""
     return settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
@@ -351,25 +365,31 @@ def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: 
     watch = Stopwatch()
     with watch("load"):
         mesh = mesh if mesh is not None else load_meshes(inputs)
+    occluders = load_occluders(inputs, mesh, settings, watch)
     with watch("trace"):
         points, owner, weight = vertex_points(mesh)
-        sums, stats, skipped = trace_points(mesh, points, settings, progress)
+        sums, stats, skipped = trace_points(mesh, points, settings, progress, occluders=occluders)
         F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
+    info = {"rays": int(stats.rays)} if stats.scene is None else {"rays": int(stats.rays), "scene": stats.scene}
     return BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, None, points, None,
-                      {"rays": int(stats.rays)}, watch.seconds, vertex_F=F, vertex_B=B, vertex_stderr=err,
+                      info, watch.seconds, vertex_F=F, vertex_B=B, vertex_stderr=err,
                       points_skipped=skipped)
 
 
-def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None):
+def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None,
+                 occluders: SceneOccluders | None = None):
     """Ray-trace the texels into Maps; returns (maps, trace info for the manifest).
 
     Points on faces that nothing can occlude (aobake.unoccludable) get F = 1, B = n without rays.
+    occluders : the occluding scene beyond the mesh (aobake.occluders), or None.
     """
-    sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn)
+    sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn, occluders)
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
             "points_skipped_unoccludable": skipped, "points_in_contact": stats.contact_points}
+    if stats.scene is not None:
+        info["scene"] = stats.scene
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
     if settings.denoise:
@@ -379,16 +399,24 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     return maps, info
 
 
-def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None):
+def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None,
+                 occluders: SceneOccluders | None = None):
     """PointSums for every texel point, tracing only those an occluder could reach.
 
     trace_fn : callable like trace.trace(mesh, texels, settings, progress) -> (PointSums,
         TraceStats), or None for trace.trace itself.
+    occluders : the occluding scene beyond the mesh, passed to the tracer (and to the skip: a
+        face within reach of an occluder or the ground is traced).
     Returns (sums, TraceStats, number of points skipped).
     """
     trace = trace_fn or trace_texels
+    if occluders is not None:  # the occluding scene goes to trace.trace (tiles refuse scene controls)
+        trace = functools.partial(trace_texels, occluders=occluders)
 
-    free = unoccludable_faces(mesh, settings.max_distance)[texels.face]
+    free = unoccludable_faces(mesh, settings.max_distance)
+    if occluders is not None and free.any():
+        free &= faces_clear_of_occluders(mesh, occluders, settings.max_distance, OFFSET_REL * max(mesh.radius, 1e-300))
+    free = free[texels.face]
     if not free.any():
         sums, stats = trace(mesh, texels, settings, progress)
         return sums, stats, 0
@@ -397,7 +425,7 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     n = len(texels)
     total = np.full(n, settings.samples, dtype=np.int64)  # an exact F = 1: as if every ray were clear
     total[traced] = part.total
-    clear = total.copy()
+    clear = total.astype(part.clear.dtype)  # counts, or weights with a falloff
     clear[traced] = part.clear
     direction = texels.normal * total[:, None] if settings.bent_normal else np.zeros((n, 3))
     direction[traced] = part.direction
@@ -419,6 +447,7 @@ def adaptive_report(sums, maps: Maps, settings: BakeSettings, rays: int) -> dict
             "points_by_samples": {str(int(c)): int(k) for c, k in zip(counts, n)}}
 
 
-def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS):
+def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                    occluders: SceneOccluders | None = None):
     """Shadow-map many-lights bake of the same texels; returns (maps, info for the manifest)."""
-    return bake_gl(mesh, texels, settings, progress)
+    return bake_gl(mesh, texels, settings, progress, occluders)

@@ -20,6 +20,7 @@ from ..exchange.bakedir import prepare_outdir
 from ..exchange.manifest import write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
+from ..occluders import scene_occluders
 from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
@@ -38,6 +39,7 @@ from .keyframes import (
     segment_pairs,
     texels_at_pose,
 )
+from .sources import source_parts
 
 log = logging.getLogger("aobake")
 
@@ -51,6 +53,7 @@ class Keyframe:
     seconds: float = 0.0
     rays: int = 0
     Bt: np.ndarray | None = None  # tangent-space B in the posed mesh's MikkTSpace frames (OpenGL convention)
+    scene: dict | None = None  # the occluding scene's account of this pose's trace (culled triangles)
 
 
 @dataclass
@@ -68,12 +71,14 @@ class PoseBaker:
     """Bakes poses on one layout and texel set; a pose equal to one baked before reuses its maps."""
 
     def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS,
-                 atlas: Atlas | None = None):
-        """atlas : the layout's Atlas; needed for tangent-space maps (--bent-space tangent/both)."""
+                 atlas: Atlas | None = None, occluders=None):
+        """atlas : the layout's Atlas; needed for tangent-space maps (--bent-space tangent/both).
+        occluders : static occluders, the ground and same-mesh groups (aobake.occluders), or None."""
         if atlas is None and wants_tangent_space(settings):
             raise ValueError("PoseBaker: tangent-space maps need the atlas")
         self.source, self.layout, self.texels, self.atlas = source, layout, texels, atlas
         self.settings, self.progress = settings, progress
+        self.occluders = occluders
         self.tolerance = POSE_TOLERANCE_REL * max(layout.mesh.radius, 1e-300)
         self.baked: list[tuple[float, Mesh, Maps, np.ndarray | None]] = []
         self.rays = 0
@@ -85,28 +90,29 @@ class PoseBaker:
                 if same_pose(mesh, other, self.tolerance):
                     return Keyframe(t, maps, reused_from=t0, Bt=Bt)
             start = time.perf_counter()
-            maps, rays, Bt = self._trace(mesh)
+            maps, info, Bt = self._trace(mesh)
+            rays = int(info.get("rays", 0))
             self.baked.append((t, mesh, maps, Bt))
             self.rays += rays
-            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays, Bt=Bt)
+            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays, Bt=Bt, scene=info.get("scene"))
         finally:
             self.progress.overall_advance(1)
 
-    def _trace(self, mesh: Mesh) -> tuple[Maps, int, np.ndarray | None]:
-        """The pose's maps, rays traced, and its tangent-space B when the settings ask for it: in
+    def _trace(self, mesh: Mesh) -> tuple[Maps, dict, np.ndarray | None]:
+        """The pose's maps, the trace's info (rays, the occluding scene), and its tangent-space B when the settings ask for it: in
         the MikkTSpace frames of the posed mesh (its positions and normals, the atlas's UVs), the
         frames a skinned or morphed mesh carries in an engine (up to how it deforms tangents)."""
         texels = texels_at_pose(self.texels, mesh)
         if self.settings.method == "gl":
-            maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress)
+            maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress, self.occluders)
         else:
-            maps, info = compute_maps(mesh, texels, self.settings, self.progress)
+            maps, info = compute_maps(mesh, texels, self.settings, self.progress, occluders=self.occluders)
         maps = dilate(maps, self.settings.padding)
         Bt = None
         if wants_tangent_space(self.settings):
             assert self.atlas is not None
             Bt = tangent_space_B(mesh, self.atlas, texels, maps, atlas_tangents(mesh, self.atlas), self.settings)
-        return maps, int(info.get("rays", 0)), Bt
+        return maps, info, Bt
 
 
 def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8, check_error: bool = False,
@@ -143,7 +149,9 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
         times = source.times if not source.continuous else keyframe_times(source.start, source.end, keyframes, loop)
     times = sorted({float(t) for t in times})
     period = (source.start, source.end)
-    baker = PoseBaker(source, layout, texels, settings, progress, atlas=atlas)
+    parts = source_parts(source) if settings.self_occlusion == "same-mesh" else None
+    occluders = scene_occluders(settings, layout.mesh, parts)  # the ground: the rest pose's lowest y
+    baker = PoseBaker(source, layout, texels, settings, progress, atlas=atlas, occluders=occluders)
     # the overall line counts poses: keyframes, then (checking the error) one mid-point per segment
     progress.overall("keyframes", len(times) * (2 if check_error else 1), "poses")
     try:
@@ -208,5 +216,5 @@ def refine(keys: list, baker: PoseBaker, loop: bool, period: tuple, max_error, m
         for r in over[:room]:
             ref, _ = measured[(r["from"], r["to"])]
             keys.append(Keyframe(r["mid"], ref.maps, ref.reused_from, inserted=True, seconds=ref.seconds,
-                                 rays=ref.rays, Bt=ref.Bt))
+                                 rays=ref.rays, Bt=ref.Bt, scene=ref.scene))
         keys.sort(key=lambda k: k.time)

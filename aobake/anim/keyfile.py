@@ -35,6 +35,8 @@ def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys,
                         "reused_from": index_of.get(key.reused_from) if key.reused_from is not None else None,
                         "reused_from_time": key.reused_from, "inserted": key.inserted,
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
+        if key.scene is not None:
+            entries[-1]["scene"] = key.scene
     files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, tangents))
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point

@@ -8,7 +8,8 @@ import os
 import numpy as np
 
 from ..errors import ConfigError, InputError
-from ..mesh import _unit, concat_pieces, read_pieces
+from ..mesh import _unit, concat_pieces, degenerate_faces, mesh_parts, read_pieces
+from .gltf import _raw_json
 from .rig import Pose, RawMesh, read_gltf
 
 
@@ -99,3 +100,19 @@ def check_same_topology(first: RawMesh, other: RawMesh) -> None:
     if (other.normals is None) != (first.normals is None):
         raise InputError(f"{other.source}: has {'no ' if other.normals is None else ''}vertex normals, "
                          f"unlike {first.source}")
+
+
+def source_parts(source) -> tuple[np.ndarray, tuple]:
+    """(labels (F,), names) of the input meshes of the rest layout's faces, for 'same-mesh': a
+    glTF's mesh nodes (in the order its primitives are flattened, degenerate faces dropped as
+    keyframes.rest_layout drops them), or the parts of the first pose file (mesh.mesh_parts)."""
+    if not isinstance(source, GltfSource):
+        return mesh_parts(source.inputs[:1])
+    raw = source.rest()
+    keep = ~degenerate_faces(np.asarray(raw.vertices, np.float64), np.asarray(raw.faces, np.int64))
+    prims = source.anim.primitives
+    node = np.repeat([p.node for p in prims], [len(p.faces) for p in prims])[keep]
+    used, labels = np.unique(node, return_inverse=True)
+    nodes = _raw_json(source.anim.path).get("nodes", [])
+    names = tuple(str(nodes[n].get("name") or f"node{n}") if n < len(nodes) else f"node{n}" for n in used)
+    return labels.reshape(-1).astype(np.int64), names

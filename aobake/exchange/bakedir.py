@@ -332,6 +332,7 @@ def vertex_manifest(result, seconds: dict, files: dict) -> dict:
             "seconds": {k: round(v, 4) for k, v in seconds.items()},
             "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())},
             "stderr_mean": float(result.vertex_stderr.mean()),
+            **({"scene": result.info["scene"]} if "scene" in result.info else {}),  # the occluding scene
             "files": {k: os.path.basename(v) for k, v in files.items()}}
 
 

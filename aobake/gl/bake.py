@@ -17,7 +17,12 @@ target needs memory for covered points only, not for the whole fine grid.
 
 What a shadow map cannot do: it stores only the first surface towards each light, so an
 occluder farther than --max-distance cannot be told from a nearer one behind it; max_distance
-is refused (ConfigError) rather than approximated.
+is refused (ConfigError) rather than approximated, and so are the scene controls that need a
+hit's side, distance or mesh (ignore_backfaces, falloff, same-mesh) and the spread angle
+(aobake.config). Occluder meshes are drawn into the depth maps with the baked mesh (the light
+view is fitted to the sphere about the baked mesh's centre that holds them all), and the ground
+half-space is exact: it blocks every light below the horizon (l_y < 0) of the points above it
+and every light of the points below it, so those lights are left out of the accumulation.
 """
 
 from __future__ import annotations
@@ -123,10 +128,11 @@ class ShadowAccumulator:
     take one light per blend, as the lecture's 16-bit accumulation would.
     """
 
-    def __init__(self, ctx, mesh: Mesh, frame: PointFrame, settings: BakeSettings):
+    def __init__(self, ctx, mesh: Mesh, frame: PointFrame, settings: BakeSettings, extra=None):
+        """extra : (vertices (V, 3), faces (T, 3)) of occluder triangles drawn with the mesh, or None."""
         self.ctx = ctx
         self.n = len(frame.position)
-        self.radius = max(mesh.radius, 1e-300)
+        self.radius = max(mesh.radius, 1e-300) if extra is None else view_radius(mesh, extra[0])
         self.inv_radius = 1.0 / (SPHERE_MARGIN * self.radius)
         self.settings = settings
         self.batch = MAX_BATCH if settings.accum == "float32" else 1
@@ -137,8 +143,12 @@ class ShadowAccumulator:
                                       fragment_shader=_shader("accumulate_frag.glsl"))
         # GL works in float32: recentre so coordinates keep their low bits
         vertices = (mesh.vertices - mesh.center).astype(np.float32)
+        faces = mesh.faces
+        if extra is not None:
+            faces = np.concatenate([faces, np.asarray(extra[1], np.int64) + len(vertices)])
+            vertices = np.concatenate([vertices, (np.asarray(extra[0], np.float64) - mesh.center).astype(np.float32)])
         self.vbo = ctx.buffer(vertices.tobytes())
-        self.ibo = ctx.buffer(mesh.faces.astype(np.uint32).tobytes())
+        self.ibo = ctx.buffer(faces.astype(np.uint32).tobytes())
         self.depth_vao = ctx.vertex_array(self.depth_prog, [(self.vbo, "3f", "in_position")], self.ibo)
         self.shadows = [self._depth_map(size) for _ in range(self.batch)]
         self.accum_vao = ctx.vertex_array(self.accum_prog, [])
@@ -237,15 +247,22 @@ class ShadowAccumulator:
             obj.release()
 
 
+def view_radius(mesh: Mesh, extra_vertices: np.ndarray) -> float:
+    """Radius about the baked mesh's centre of the sphere that holds it and the occluders."""
+    far = np.linalg.norm(np.asarray(extra_vertices, np.float64) - mesh.center, axis=1).max(initial=0.0)
+    return max(mesh.radius, float(far), 1e-300)
+
+
 def accumulate(mesh: Mesh, frame: PointFrame, directions: np.ndarray, settings: BakeSettings,
-               progress=NULL_PROGRESS, ctx=None) -> tuple[np.ndarray, dict]:
+               progress=NULL_PROGRESS, ctx=None, extra=None) -> tuple[np.ndarray, dict]:
     """Run every light through the GPU; returns ((n, 4) float64 sums, timing info).
 
     directions : (L, 3) float64 unit vectors towards the lights.
+    extra : (vertices, faces) of occluder triangles drawn into the depth maps too, or None.
     """
     ctx = ctx or get_context()
     t_setup = time.perf_counter()
-    acc = ShadowAccumulator(ctx, mesh, frame, settings)
+    acc = ShadowAccumulator(ctx, mesh, frame, settings, extra)
     t, b = light_frames(directions)
     L = len(directions)
     progress.start("gl", L * acc.n, unit="point-lights")
@@ -290,23 +307,36 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
     return PointSums(clear, n_eff, accum[:, :3] * scale[:, None], normal)
 
 
-def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS) -> tuple[Maps, dict]:
+def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+            occluders=None) -> tuple[Maps, dict]:
     """Shadow-map bake of the texels; returns (Maps, info for the manifest).
 
     The texels carry their surface points (the rasterization is shared with the ray tracer).
     Raises BackendUnavailable when no GL context can be made, GLError when a pass sets a GL error.
     (BakeSettings refuses a finite max_distance for the GL methods before any work.)
+    occluders : aobake.occluders.SceneOccluders (occluder meshes, the ground), or None.
     """
     t0 = time.perf_counter()
     directions = light_directions(settings.lights, settings.seed)
     frame = point_frame(mesh, texels)
     total, total_sq = weight_sums(frame.normal, directions, settings.weighting)
     t_prepare = time.perf_counter() - t0
-    accum, info = accumulate(mesh, frame, directions, settings, progress)
+    extra = None
+    if occluders is not None and len(occluders.faces):
+        extra = (occluders.vertices, occluders.faces)
+    drawn, under = directions, None
+    if occluders is not None and occluders.ground is not None:
+        drawn, under = ground_lights(frame, directions, occluders.ground - float(mesh.center[1]))
+    accum, info = accumulate(mesh, frame, drawn, settings, progress, extra=extra)
+    if under is not None:
+        accum[under] = 0.0  # inside the solid ground: every light is blocked
     sums = point_sums(accum, total, total_sq, texels.normal)
     sums.clear[frame.contact] = 0.0  # in contact: no light reaches them, as the ray tracer does not trace them
     sums.direction[frame.contact] = 0.0
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
+    if occluders is not None:
+        info = dict(info, scene={"occluder_triangles": int(len(occluders.faces)), "occluder_triangles_culled": 0,
+                                 "ground_height": occluders.ground, "lights_drawn": int(len(drawn))})
     info = {"method": "gl", "lights": settings.lights, "shadow_resolution": settings.shadow_resolution,
             "accum": settings.accum, "pcf": settings.pcf, "weighting": settings.weighting,
             "points": len(texels), "prepare_seconds": round(t_prepare, 4), **info,
@@ -314,6 +344,13 @@ def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PR
     progress.note(f"gl: {settings.lights} lights in {info['light_seconds']:.1f} s "
                   f"({1e3 * info['seconds_per_light']:.1f} ms per light, {info['renderer']})")
     return maps, info
+
+
+def ground_lights(frame: PointFrame, directions: np.ndarray, ground: float):
+    """(lights to draw, (n,) bool points under the ground) for the ground half-space y <= ground
+    (recentred): from a point above it a light at l_y < 0 is always behind the ground, from a
+    point below it every light is, so those are exact without a depth map."""
+    return directions[directions[:, 1] >= 0.0], frame.position[:, 1].astype(np.float64) < ground
 
 
 def _shader(name: str) -> str:
