@@ -48,6 +48,7 @@ def test_default_toml_documents_every_setting():
     defaults = BakeSettings()
     for key, value in doc.items():
         expected = getattr(defaults, key)
+        expected = list(expected) if isinstance(expected, tuple) else expected  # TOML arrays are lists
         assert value == ("inf" if expected == math.inf else expected), key
 
 
