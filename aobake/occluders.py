@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -66,6 +67,12 @@ class SceneOccluders:
     def triangles(self) -> np.ndarray:
         """(T, 3, 3) float64 occluder triangles."""
         return self.vertices[self.faces]
+
+    @cached_property
+    def face_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """((T, 3), (T, 3)) float64 bounding boxes of the occluder faces (computed once: the
+        occluders do not move from pose to pose)."""
+        return triangle_boxes(self.vertices, self.faces)
 
 
 @dataclass(frozen=True)
@@ -202,8 +209,12 @@ def occluding_sets(mesh: Mesh, occ: SceneOccluders | None, max_distance: float, 
         keep = mine
         if math.isfinite(max_distance) and len(mine):
             reach = max_distance + float(origin_lift_bound(mesh, baked, lift).max())
-            far = far_triangles(occ.triangles[mine], mesh.vertices[mesh.faces[baked]], reach)
-            keep = mine[~far]
+            baked_tri = mesh.vertices[mesh.faces[baked]]
+            lo, hi = occ.face_boxes
+            if len(mine) < len(occ.faces):
+                lo, hi = lo[mine], hi[mine]
+            near = mine[box_gaps(lo, hi, baked_tri.min(axis=(0, 1)), baked_tri.max(axis=(0, 1))) <= reach]
+            keep = near[~far_triangles(occ.vertices[occ.faces[near]], baked_tri, reach)]
         culled = len(mine) - len(keep)
         out.append(OccludingSet(int(g), baked, keep, culled, occ.ground))
     return out
@@ -234,14 +245,14 @@ def far_triangles(tri: np.ndarray, baked: np.ndarray, reach: float) -> np.ndarra
     """(T,) bool: triangles `tri` (T, 3, 3) farther than `reach` from every triangle of `baked`
     (B, 3, 3), decided exactly (float64).
 
-    Bounds first: centroids lie on their triangles, so a centroid pair within reach keeps a
+    Bounds first: a triangle whose bounding box is farther than reach from the box of all of
+    `baked` is far (one vectorized test culls most of a large scene around a small part);
+    centroids lie on their triangles, so a centroid pair within reach keeps a
     triangle at once; a triangle lies within its bounding sphere (centroid c, radius r), so only
     baked triangles with |c_t - c_b| <= reach + r_t + r_b can be within reach (found with a
     KD-tree per power-of-two class of r_b, so one large baked triangle does not widen every
     query). The pairs left are measured exactly (triangle_distance).
     """
-    from scipy.spatial import cKDTree
-
     tri = np.asarray(tri, dtype=np.float64)
     baked = np.asarray(baked, dtype=np.float64)
     far = np.ones(len(tri), dtype=bool)
@@ -249,6 +260,35 @@ def far_triangles(tri: np.ndarray, baked: np.ndarray, reach: float) -> np.ndarra
         return ~far  # nothing is out of reach
     if not len(tri) or not len(baked):
         return far
+    t_lo, t_hi = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2]), np.maximum(np.maximum(tri[:, 0], tri[:, 1]),
+                                                                                     tri[:, 2])
+    near_box = np.flatnonzero(box_gaps(t_lo, t_hi, baked.min(axis=(0, 1)), baked.max(axis=(0, 1))) <= reach)
+    if not len(near_box):
+        return far
+    far[near_box] = _far_near_box(tri[near_box], baked, reach)
+    return far
+
+
+def triangle_boxes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((T, 3), (T, 3)) bounding boxes of triangles `faces` of `vertices`."""
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
+
+
+def box_gaps(lo: np.ndarray, hi: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarray:
+    """(T,) distance from each box (lo, hi (T, 3)) to the box (box_lo, box_hi): a lower bound of
+    the distance between anything inside them."""
+    gap = box_lo - hi
+    np.maximum(gap, lo - box_hi, out=gap)
+    np.maximum(gap, 0.0, out=gap)
+    return np.sqrt(np.einsum("td,td->t", gap, gap))
+
+
+def _far_near_box(tri: np.ndarray, baked: np.ndarray, reach: float) -> np.ndarray:
+    """far_triangles for triangles whose boxes are within reach of the baked box."""
+    from scipy.spatial import cKDTree
+
+    far = np.ones(len(tri), dtype=bool)
     c_t, r_t = _spheres(tri)
     c_b, r_b = _spheres(baked)
     tree = cKDTree(c_b)

@@ -17,15 +17,15 @@ from click.testing import CliRunner
 from conftest import asset
 
 from aobake.cli import main
-from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
-from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.config import BakeSettings, load_config
 from aobake.errors import BackendUnavailable, ConfigError
+from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
+from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import from_arrays, load_meshes, mesh_parts
 from aobake.occluders import occluders_from
 from aobake.pipeline import bake as run_bake
-from aobake.raster import texels_for_points
 from aobake.scenes import quad
+from aobake.surface import texels_for_points
 
 SMALL = ["-r", "32", "-s", "16", "--padding", "2", "--no-cache", "-q"]
 
@@ -67,7 +67,8 @@ def test_occluder_has_no_texels_charts_or_output_faces(tmp_path):
     assert m["settings"]["occluders"] == [str(disk_obj), str(far)]
     scene = m["trace"]["scene"]
     assert scene["occluder_triangles"] == 128 and scene["occluder_triangles_culled"] == 64  # far.obj is 10 up
-    assert [o["path"] for o in scene["occluders"]] == [str(disk_obj), str(far)] and all(o["sha256"] for o in scene["occluders"])
+    assert [o["path"] for o in scene["occluders"]] == [str(disk_obj), str(far)]
+    assert all(o["sha256"] for o in scene["occluders"])
     obj = (out / "floor.obj").read_text()
     assert sum(line.startswith("f ") for line in obj.splitlines()) == 8
     glb = trimesh.load(out / "floor.glb", force="mesh", process=False)
@@ -85,7 +86,7 @@ def test_ground_plane_and_height_from_the_command_line_and_a_config(tmp_path):
     assert m["settings"]["ground_plane"] is True and m["trace"]["scene"]["ground_height"] == 1.0
     assert m["F"]["max"] == 0.0  # facing down into the ground it lies on
     cfg = tmp_path / "c.toml"
-    cfg.write_text(f'inputs = ["ceiling.obj"]\nground_height = -1.0\nmax_distance = 1.5\n'
+    cfg.write_text('inputs = ["ceiling.obj"]\nground_height = -1.0\nmax_distance = 1.5\n'
                    'resolution = 32\nsamples = 64\npadding = 2\nuse_cache = false\n')
     r = CliRunner().invoke(main, ["bake", "--config", str(cfg), "-o", str(tmp_path / "o2"), "-q"])
     assert r.exit_code == 0, r.output
@@ -152,7 +153,7 @@ def test_same_mesh_by_file_and_by_gltf_node(tmp_path):
     assert sorted(names) == ["ground_node", "lid_node"] and len(labels) == len(mesh.faces)
     lid = names.index("lid_node")
     assert np.all(mesh.vertices[mesh.faces[labels == lid]][:, :, 1] > 0.99)
-    result = run_bake([tmp_path / "pair.glb"], str(tmp_path / "o3"), BakeSettings(
+    result = run_bake([tmp_path / "pair.glb"], BakeSettings(
         resolution=32, samples=16, padding=2, use_cache=False, self_occlusion="same-mesh"))
     up = result.texels.normal[:, 1] > 0.99  # floor texels (the lid faces down)
     F = result.maps.F.reshape(-1)[result.texels.texel[up]]
@@ -196,7 +197,7 @@ def test_tiles_refuse_scene_controls(tmp_path):
     from aobake.distributed import bake_tiled
 
     with pytest.raises(ConfigError, match="not traced on Dask tiles"):
-        bake_tiled(None, [], str(tmp_path), BakeSettings(ground_plane=True), 2)
+        bake_tiled(None, [], BakeSettings(ground_plane=True), 2)
 
 
 # --- GL: occluders in the depth maps, the ground exact ---------------------------------------------
@@ -290,7 +291,8 @@ def test_gl_bake_of_occluder_and_ground_through_the_cli(tmp_path, gl_context):
     m = manifest(out, "floor")
     assert m["trace"]["scene"]["occluder_triangles"] == 64
     assert m["trace"]["gl"]["scene"]["occluder_triangles"] == 64 and m["trace"]["gl"]["scene"]["lights_drawn"] < 128
-    from aobake.compare import compare_maps, read_ao_exr
+    from aobake.compare import compare_maps
+    from aobake.exchange.bakedir import read_ao_exr
 
     report = compare_maps(read_ao_exr(out / "floor_ao.exr"), read_ao_exr(out / "floor_gl_ao.exr"))
     assert report["F"]["mae"] < 0.05  # 256 rays (sigma <= 0.031) against 128 lights: a coarse, loud check

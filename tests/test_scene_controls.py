@@ -19,21 +19,21 @@ from conftest import mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.mesh import Mesh, from_arrays
-from aobake.pipeline import trace_points
 from aobake.occluders import (
-    far_triangles,
     faces_clear_of_occluders,
     falloff_weight,
+    far_triangles,
     occluders_from,
     occluding_sets,
     point_triangle_distance,
     scene_occluders,
     triangle_distance,
 )
-from aobake.raster import texels_for_points
+from aobake.pipeline import trace_points
 from aobake.sampling import cone_directions, cone_pdf, hemisphere_directions
 from aobake.scenes import box, combine, quad
-from aobake.trace import OFFSET_REL, OcclusionScene, occluding_scene, ray_origins, trace
+from aobake.surface import OFFSET_REL, ray_origins, texels_for_points
+from aobake.trace import OcclusionScene, occluding_scene, trace
 
 N = 4096
 SEGMENTS = 512
@@ -329,7 +329,7 @@ def test_falloff_weights_each_ray_and_its_direction():
     settings = BakeSettings(samples=1024, max_distance=D, falloff="smooth")
     sums, _ = trace(base, texels, settings, occluders=occ)
     d = hemisphere_directions(texels.normal, texels.pixel, 1024, "sobol", "cosine", 0)[0].astype(np.float64)
-    o = ray_origins(OcclusionScene(base), base, texels)[0].astype(np.float64) + base.center
+    o = ray_origins(base, texels, base.center, base.radius)[0].astype(np.float64) + base.center
     t = (h - o[1]) / np.maximum(d[:, 1], 1e-300)
     t[(d[:, 1] <= 0) | (o[0] + t * d[:, 0] < 0)] = np.inf
     clear = 1.0 - falloff_weight(t, D, "smooth")
@@ -361,7 +361,10 @@ def test_cone_warp_matches_its_pdf(weighting, spread):
     d = cone_directions(u, weighting, spread).astype(np.float64)
     c = np.sort(d[:, 2])
     assert np.allclose(np.linalg.norm(d, axis=1), 1, atol=1e-6) and c[0] >= math.cos(a) - 1e-6
-    cdf = (c * c - math.cos(a) ** 2) / math.sin(a) ** 2 if weighting == "cosine" else (c - math.cos(a)) / (1 - math.cos(a))
+    if weighting == "cosine":
+        cdf = (c * c - math.cos(a) ** 2) / math.sin(a) ** 2
+    else:
+        cdf = (c - math.cos(a)) / (1 - math.cos(a))
     emp = np.arange(1, len(c) + 1) / len(c)
     assert np.abs(cdf - emp).max() < 1.95 / math.sqrt(len(c))
     x = np.linspace(math.cos(a), 1, 20001)
@@ -390,7 +393,8 @@ def test_spread_renormalises_to_the_cone(weighting, sampler):
     beta = math.radians(20.0)
     r = h * math.tan(beta)
     occ = occluders_from([from_arrays(*disk([0, h, 0], r))])
-    F, _, _ = baked_F(mesh_of(floor()), floor_points(), N, occ, spread_angle=spread, weighting=weighting, sampler=sampler)
+    F, _, _ = baked_F(mesh_of(floor()), floor_points(), N, occ, spread_angle=spread, weighting=weighting,
+                      sampler=sampler)
 
     def occlusion(b):
         return math.sin(b) ** 2 / math.sin(a) ** 2 if weighting == "cosine" else (1 - math.cos(b)) / (1 - math.cos(a))
