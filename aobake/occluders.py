@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -53,6 +52,9 @@ class SceneOccluders:
         Name of each group.
     sources : tuple of str
         The occluder files.
+    blocks : (M, 4) int64 or None
+        (first face, end face, first vertex, end vertex) of each occluder mesh: faces of a block
+        index only its vertices, so a block whose vertex box is out of reach is culled whole.
     """
 
     vertices: np.ndarray
@@ -62,17 +64,18 @@ class SceneOccluders:
     groups: np.ndarray | None
     group_names: tuple
     sources: tuple
+    blocks: np.ndarray | None = None
 
     @property
     def triangles(self) -> np.ndarray:
         """(T, 3, 3) float64 occluder triangles."""
         return self.vertices[self.faces]
 
-    @cached_property
-    def face_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """((T, 3), (T, 3)) float64 bounding boxes of the occluder faces (computed once: the
-        occluders do not move from pose to pose)."""
-        return triangle_boxes(self.vertices, self.faces)
+    def block_ranges(self) -> np.ndarray:
+        """(M, 4) int64 blocks (one block of everything when none are recorded)."""
+        if self.blocks is not None:
+            return self.blocks
+        return np.array([[0, len(self.faces), 0, len(self.vertices)]], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -112,7 +115,14 @@ def occluders_from(meshes=(), ground: float | None = None, groups: np.ndarray | 
     return SceneOccluders(np.concatenate(vertices) if vertices else np.zeros((0, 3)),
                           np.concatenate(faces).astype(np.int64) if faces else np.zeros((0, 3), np.int64),
                           np.concatenate(owner) if owner else np.zeros(0, np.int64), ground,
-                          None if groups is None else np.asarray(groups, np.int64), names, ())
+                          None if groups is None else np.asarray(groups, np.int64), names, (),
+                          _blocks([len(f) for f in faces], [len(v) for v in vertices]))
+
+
+def _blocks(face_counts, vertex_counts) -> np.ndarray:
+    f = np.cumsum([0, *face_counts])
+    v = np.cumsum([0, *vertex_counts])
+    return np.column_stack([f[:-1], f[1:], v[:-1], v[1:]]).astype(np.int64)
 
 
 def needs_occluders(settings) -> bool:
@@ -159,7 +169,8 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
         np.concatenate(vertices) if vertices else np.zeros((0, 3)),
         np.concatenate(faces).astype(np.int64) if faces else np.zeros((0, 3), np.int64),
         np.concatenate(face_group).astype(np.int64) if face_group else np.zeros(0, np.int64),
-        ground, groups, group_names, tuple(os.fspath(p) for p in settings.occluders))
+        ground, groups, group_names, tuple(os.fspath(p) for p in settings.occluders),
+        _blocks([len(f) for f in faces], [len(v) for v in vertices]))
 
 
 def strip_suffix(name: str, suffixes) -> str:
@@ -210,14 +221,31 @@ def occluding_sets(mesh: Mesh, occ: SceneOccluders | None, max_distance: float, 
         if math.isfinite(max_distance) and len(mine):
             reach = max_distance + float(origin_lift_bound(mesh, baked, lift).max())
             baked_tri = mesh.vertices[mesh.faces[baked]]
-            lo, hi = occ.face_boxes
-            if len(mine) < len(occ.faces):
-                lo, hi = lo[mine], hi[mine]
-            near = mine[box_gaps(lo, hi, baked_tri.min(axis=(0, 1)), baked_tri.max(axis=(0, 1))) <= reach]
+            near = reachable_faces(occ, mine, baked_tri.min(axis=(0, 1)), baked_tri.max(axis=(0, 1)), reach)
             keep = near[~far_triangles(occ.vertices[occ.faces[near]], baked_tri, reach)]
         culled = len(mine) - len(keep)
         out.append(OccludingSet(int(g), baked, keep, culled, occ.ground))
     return out
+
+
+def reachable_faces(occ: SceneOccluders, mine: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    reach: float) -> np.ndarray:
+    """The faces of `mine` whose bounding boxes lie within reach of the box (lo, hi): whole
+    occluder meshes out of reach are dropped by their vertex boxes first (contiguous ranges,
+    no per-face gather), then the faces of the others by their own boxes."""
+    wanted = np.zeros(len(occ.faces), dtype=bool)
+    wanted[mine] = True
+    pieces = []
+    for f0, f1, v0, v1 in occ.block_ranges():
+        if f1 == f0 or v1 == v0:
+            continue
+        block = occ.vertices[v0:v1]
+        if box_gaps(block.min(axis=0)[None], block.max(axis=0)[None], lo, hi)[0] > reach:
+            continue  # the whole mesh is out of reach
+        faces = np.arange(f0, f1)[wanted[f0:f1]]
+        f_lo, f_hi = triangle_boxes(occ.vertices, occ.faces[faces])
+        pieces.append(faces[box_gaps(f_lo, f_hi, lo, hi) <= reach])
+    return np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int64)
 
 
 def faces_clear_of_occluders(mesh: Mesh, occ: SceneOccluders | None, max_distance: float, lift: float) -> np.ndarray:
@@ -234,7 +262,10 @@ def faces_clear_of_occluders(mesh: Mesh, occ: SceneOccluders | None, max_distanc
     if occ.ground is not None:
         clear &= mesh.vertices[mesh.faces][:, :, 1].min(axis=1) - occ.ground > reach
     if len(occ.faces):
-        clear &= far_triangles(mesh.vertices[mesh.faces], occ.triangles, float(reach.max()))
+        tri = mesh.vertices[mesh.faces]
+        r = float(reach.max())
+        near = reachable_faces(occ, np.arange(len(occ.faces)), tri.min(axis=(0, 1)), tri.max(axis=(0, 1)), r)
+        clear &= far_triangles(tri, occ.vertices[occ.faces[near]], r)
     return clear
 
 
