@@ -160,6 +160,45 @@ def test_same_mesh_by_file_and_by_gltf_node(tmp_path):
     assert np.all(F == 1.0)
 
 
+def test_per_vertex_bakes_take_occluders(tmp_path):
+    """--per-vertex: the occluder darkens the floor's vertices and adds none of its own."""
+    floor, disk_obj, _ = write_scene(tmp_path)
+    out = tmp_path / "pv"
+    bake([floor, "-o", out, "--per-vertex", "--occluder", disk_obj, "-s", "256", "-q"])
+    m = manifest(out, "floor")
+    assert m["counts"]["vertices"] == 9 and m["scene"]["occluder_triangles"] == 64
+    assert m["F"]["min"] < 0.6  # the centre vertex, under the disk: 1/2 by the form factor
+    assert len(trimesh.load(out / "floor.glb", force="mesh", process=False).faces) == 8
+
+
+def test_name_rule_gives_a_named_occluder_to_its_mesh_only(tmp_path):
+    """same-mesh with suffixes _low / _high: the occluder panel_high.obj shadows panel_low only;
+    a differently named occluder shadows every mesh."""
+    from aobake.occluders import scene_occluders
+
+    v, f, _ = quad([-1, 0, 1], [2, 0, 0], [0, 0, -2])
+    trimesh.Trimesh(v, f, process=False).export(tmp_path / "panel_low.obj")
+    trimesh.Trimesh(v + [5, 0, 0], f, process=False).export(tmp_path / "knob.obj")
+    trimesh.Trimesh(*disk([0, 1.0, 0], 1.0), process=False).export(tmp_path / "panel_high.obj")
+    trimesh.Trimesh(*disk([5, 1.0, 0], 1.0), process=False).export(tmp_path / "lid.obj")
+    paths = [tmp_path / "panel_low.obj", tmp_path / "knob.obj"]
+    settings = BakeSettings(self_occlusion="same-mesh", same_mesh_suffixes=("_low", "_high"),
+                            occluders=(str(tmp_path / "panel_high.obj"), str(tmp_path / "lid.obj")))
+    occ = scene_occluders(settings, load_meshes(paths), mesh_parts(paths))
+    assert occ.group_names == ("panel", "knob")
+    assert np.unique(occ.face_group).tolist() == [-1, 0]
+    assert (occ.face_group[:64] == 0).all() and (occ.face_group[64:] == -1).all()
+
+
+def test_bake_anim_same_mesh_groups_by_gltf_node():
+    from aobake.anim.keyframes import rest_layout
+    from aobake.anim.sources import GltfSource, source_parts
+
+    source = GltfSource(str(asset("animated", "AnimatedMorphCube.gltf")))
+    labels, names = source_parts(source)
+    assert len(labels) == len(rest_layout(source.rest()).mesh.faces) and len(names) == labels.max() + 1
+
+
 def test_bake_anim_with_an_occluder_and_the_ground(tmp_path):
     """bake-anim: the rest pose's lowest y is the ground, the occluder stays put, and each
     keyframe's manifest entry reports the occluding scene."""
