@@ -20,24 +20,19 @@ are compared: they must be equal, ray for ray.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import time
 
+import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.mesh import Mesh, load_meshes  # noqa: E402
-from aobake.occluders import occluders_from, occluding_sets  # noqa: E402
-from aobake.pipeline import prepare  # noqa: E402
-from aobake.surface import OFFSET_REL  # noqa: E402
-from aobake.trace import OcclusionScene, trace  # noqa: E402
-
-MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
+from aobake.config import BakeSettings
+from aobake.mesh import Mesh, load_meshes
+from aobake.occluders import occluders_from, occluding_sets
+from aobake.pipeline import prepare
+from aobake.surface import OFFSET_REL
+from aobake.trace import OcclusionScene, trace
 
 
 def placed(mesh: Mesh, size: float, at) -> Mesh:
@@ -60,8 +55,8 @@ def main() -> None:
     ap.add_argument("--out", default=os.path.join("build", "bench"))
     args = ap.parse_args()
 
-    bunny = load_meshes([os.path.join(MESH_DIR, "stanford-bunny.obj")])
-    spot = load_meshes([os.path.join(MESH_DIR, "spot.obj")])
+    bunny = load_meshes([_bench.BUNNY])
+    spot = load_meshes([os.path.join(_bench.MESHES, "spot.obj")])
     bunnies = [placed(bunny, 1.0, (2.0 * i, 0.0, 2.0 * j)) for i in range(args.copies) for j in range(args.copies)]
     part = placed(spot, 0.2, (0.5, 0.0, 0.0))  # against the first bunny's side, 0.2 units tall
     occ = occluders_from(bunnies)
@@ -91,7 +86,6 @@ def main() -> None:
                   "max_distance": args.max_distance, "points": int(len(texels)), "rays": int(stats.rays)},
         "rows": rows, "equal_sums": same,
         "speedup_bake": round(rows["full"]["bake_seconds"] / rows["culled"]["bake_seconds"], 2),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load": os.getloadavg()},
     }
     print(f"{report['scene']['occluder_triangles']:,} occluder triangles, {len(part.faces):,} baked; "
           f"max distance {args.max_distance}: {oset.culled:,} culled, {len(oset.occluder_faces):,} kept; "
@@ -100,11 +94,9 @@ def main() -> None:
     for name, r in rows.items():
         print(f"{name:8} {r['triangles_in_bvh']:>10,} {r['cull_seconds']:>8.2f} {r['bake_seconds']:>8.2f} "
               f"{r['trace_seconds']:>8.2f}")
-    print(f"sums equal: {same}; bake (cull + build + trace) {report['speedup_bake']}x faster culled; "
-          f"load {report['machine']['load'][0]:.1f}")
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "culling.json"), "w") as f:
-        json.dump(report, f, indent=1)
+    print(f"sums equal: {same}; bake (cull + build + trace) {report['speedup_bake']}x faster culled")
+    print(_bench.describe_machine())
+    _bench.write_report(os.path.join(args.out, "culling.json"), report)
     if not same:
         sys.exit("culled and full bakes differ")
 

@@ -18,7 +18,7 @@ from conftest import asset
 
 from aobake.cli import main
 from aobake.config import BakeSettings, load_config
-from aobake.errors import BackendUnavailable, ConfigError
+from aobake.errors import ConfigError
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import from_arrays, load_meshes, mesh_parts
@@ -242,16 +242,6 @@ def test_tiles_refuse_scene_controls(tmp_path):
 # --- GL: occluders in the depth maps, the ground exact ---------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def gl_context():
-    from aobake.gl.context import get_context
-
-    try:
-        return get_context()
-    except BackendUnavailable as exc:
-        pytest.skip(str(exc))
-
-
 def gl_point_F(mesh, points, occ, lights=512, seed=0, weighting="cosine", shadow_resolution=2048):
     """GL F at surface points with an occluding scene, as bake_gl computes it: occluder triangles
     in the depth maps, lights behind the ground left out, points under it closed."""
@@ -274,7 +264,7 @@ def quadrature(normal, visible, weighting, seed, lights=512):
     return float((w * visible(d)).sum() / w.sum())
 
 
-def test_gl_ground_is_exact_per_light(gl_context):
+def test_gl_ground_is_exact_per_light(gl_ctx):
     """A plate tilted 60 degrees above the ground: the GL value equals the quadrature of the
     exact visibility (l_y >= 0) to float32 rounding, and the truth (1 + cos theta) / 2 within
     4 sigma_Q."""
@@ -290,7 +280,7 @@ def test_gl_ground_is_exact_per_light(gl_context):
     assert abs(F[0] - (1 + math.cos(t)) / 2) <= 4 * np.std(values, ddof=1) + 1e-4
 
 
-def test_gl_occluder_disk_over_a_floor_point(gl_context):
+def test_gl_occluder_disk_over_a_floor_point(gl_ctx):
     """An occluder-only disk in the depth maps: within the shadow band (lights whose ray meets the
     disk's plane within delta / l_y of its rim) of the exact-visibility quadrature, and within
     4 sigma_Q + band of the form factor."""
@@ -318,7 +308,7 @@ def test_gl_occluder_disk_over_a_floor_point(gl_context):
     assert abs(F[0] - h * h / (h * h + r * r)) <= 4 * sigma + band + 1e-4
 
 
-def test_gl_bake_of_occluder_and_ground_through_the_cli(tmp_path, gl_context):
+def test_gl_bake_of_occluder_and_ground_through_the_cli(tmp_path, gl_ctx):
     """--method both with an occluder and the ground: both bakes run, the manifest reports the
     scene, and the maps agree within the GL bake's own error at this size."""
     floor, disk_obj, _ = write_scene(tmp_path)
