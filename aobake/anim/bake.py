@@ -94,7 +94,8 @@ class PoseBaker:
             rays = int(info.get("rays", 0))
             self.baked.append((t, mesh, maps, Bt))
             self.rays += rays
-            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays, Bt=Bt, scene=info.get("scene"))
+            return Keyframe(t, maps, seconds=time.perf_counter() - start, rays=rays, Bt=Bt,
+                            scene=info.get("scene"))
         finally:
             self.progress.overall_advance(1)
 
