@@ -100,9 +100,10 @@ class PoseBaker:
             self.progress.overall_advance(1)
 
     def _trace(self, mesh: Mesh) -> tuple[Maps, dict, np.ndarray | None]:
-        """The pose's maps, the trace's info (rays, the occluding scene), and its tangent-space B when the settings ask for it: in
-        the MikkTSpace frames of the posed mesh (its positions and normals, the atlas's UVs), the
-        frames a skinned or morphed mesh carries in an engine (up to how it deforms tangents)."""
+        """The pose's maps, the trace's info (rays, the occluding scene), and its tangent-space B
+        when the settings ask for it: in the MikkTSpace frames of the posed mesh (its positions and
+        normals, the atlas's UVs), the frames a skinned or morphed mesh carries in an engine (up to
+        how it deforms tangents)."""
         texels = texels_at_pose(self.texels, mesh)
         if self.settings.method == "gl":
             maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress, self.occluders)
