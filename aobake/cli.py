@@ -222,7 +222,7 @@ def setting_flags(name: str, spec: Spec) -> list[str]:
     """The command-line spellings of a setting: ['--resolution', '-r'], ['--no-cache']."""
     if spec.invert:
         return [spec.invert]
-    return [f"--{name.replace('_', '-')}", *([spec.short] if spec.short else [])]
+    return [spec.flag or f"--{name.replace('_', '-')}", *([spec.short] if spec.short else [])]
 
 
 def flag_names(message: str, argv=None) -> str:

@@ -237,9 +237,14 @@ class BakeSettings:
         return bool(self.sources) or self.from_rule is not None
 
     @property
+    def wants_ground(self) -> bool:
+        """The ground plane is on: ground_plane, or a ground_height (which implies it)."""
+        return self.ground_plane or self.ground_height is not None
+
+    @property
     def scene_controls(self) -> bool:
         """Whether any control of the occluding scene (aobake.occluders) differs from the default."""
-        return (bool(self.occluders) or self.ground_plane or self.ignore_backfaces
+        return (bool(self.occluders) or self.wants_ground or self.ignore_backfaces
                 or self.self_occlusion != "all" or self.falloff != "none" or self.spread_angle != 180.0)
 
     def result_dict(self) -> dict:
@@ -331,7 +336,7 @@ def _check_projection(s: BakeSettings) -> None:
 
 def _check_scene(s: BakeSettings) -> None:
     """Checks of the scene controls (occluders, ground, back faces, self-occlusion, falloff, spread);
-    lists become tuples and a ground_height turns the ground plane on."""
+    lists become tuples."""
     for key in ("occluders", "same_mesh_suffixes"):
         value = getattr(s, key)
         if isinstance(value, str) or not isinstance(value, (list, tuple)) or \
@@ -343,7 +348,6 @@ def _check_scene(s: BakeSettings) -> None:
         if isinstance(gh, bool) or not isinstance(gh, (int, float)) or not math.isfinite(gh):
             raise ConfigError(f"ground_height must be a finite number, got {gh!r}")
         object.__setattr__(s, "ground_height", float(gh))
-        object.__setattr__(s, "ground_plane", True)
     sa = s.spread_angle
     if isinstance(sa, bool) or not isinstance(sa, (int, float)) or not 0 < sa <= 180:
         raise ConfigError(f"spread_angle must be a number of degrees in (0, 180], got {sa!r}")

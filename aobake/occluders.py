@@ -127,7 +127,7 @@ def _blocks(face_counts, vertex_counts) -> np.ndarray:
 
 def needs_occluders(settings) -> bool:
     """Whether the settings add geometry or groups to the occluding scene."""
-    return bool(settings.occluders) or settings.ground_plane or settings.self_occlusion != "all"
+    return bool(settings.occluders) or settings.wants_ground or settings.self_occlusion != "all"
 
 
 def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None = None) -> SceneOccluders | None:
@@ -162,7 +162,7 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
         else:
             face_group.append(np.full(len(occ.faces), -1, dtype=np.int64))
     ground = None
-    if settings.ground_plane:
+    if settings.wants_ground:
         lowest = float(mesh.vertices[:, 1].min())
         ground = float(settings.ground_height) if settings.ground_height is not None else lowest
     return SceneOccluders(

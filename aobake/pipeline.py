@@ -24,7 +24,7 @@ from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
-from .occluders import SceneOccluders, faces_clear_of_occluders, scene_occluders
+from .occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
@@ -346,7 +346,7 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch) -> SceneOccluders | None:
     """The occluding scene beyond `mesh` (aobake.occluders): occluder files, the ground, the input
     meshes for same-mesh; None when the settings ask for none. Timed as 'occluders'."""
-    if not (settings.occluders or settings.ground_plane or settings.self_occlusion != "all"):
+    if not needs_occluders(settings):
         return None
     with watch("occluders"):
         parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None

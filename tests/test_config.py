@@ -89,6 +89,7 @@ def test_fuzzed_asset_tables_load_or_raise_config_error(tmp_path_factory, table)
     for k, v in table.items():
         if k != "name":
             got = getattr(asset.settings, k)
+            got = list(got) if isinstance(got, tuple) else got  # list settings are held as tuples
             assert got == v or (k == "max_distance" and float(got) == float(v)), k
 
 

@@ -91,7 +91,7 @@ def test_ground_plane_and_height_from_the_command_line_and_a_config(tmp_path):
     r = CliRunner().invoke(main, ["bake", "--config", str(cfg), "-o", str(tmp_path / "o2"), "-q"])
     assert r.exit_code == 0, r.output
     m = manifest(tmp_path / "o2", "ceiling")
-    assert m["settings"]["ground_plane"] is True and m["trace"]["scene"]["ground_height"] == -1.0
+    assert m["settings"]["ground_height"] == -1.0 and m["trace"]["scene"]["ground_height"] == -1.0
     # 2 above the ground, max distance 1.5: the ground is out of reach, F = 1 everywhere
     assert m["F"]["min"] == 1.0
 
@@ -113,11 +113,11 @@ def test_config_occluders_are_relative_to_the_config(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--occluder", "missing.obj"], "missing.obj: no such file"),
-    (["--falloff", "linear"], "give max_distance too"),
-    (["--spread-angle", "200"], "spread_angle must be a number of degrees in (0, 180]"),
-    (["--method", "gl", "--ignore-backfaces"], "ignore_backfaces is not supported by --method gl/both"),
+    (["--falloff", "linear"], "give --max-distance too"),
+    (["--spread-angle", "200"], "--spread-angle must be a number of degrees in (0, 180]"),
+    (["--method", "gl", "--ignore-backfaces"], "--ignore-backfaces is not supported by --method gl/both"),
     (["--method", "gl", "--self-occlusion", "same-mesh"], "same-mesh is not supported by --method gl/both"),
-    (["--method", "both", "--spread-angle", "90"], "spread_angle 90 is not supported by --method gl/both"),
+    (["--method", "both", "--spread-angle", "90"], "--spread-angle 90 is not supported by --method gl/both"),
 ])
 def test_bad_scene_controls_are_one_line_and_exit_2(tmp_path, args, message):
     floor, _, _ = write_scene(tmp_path)
