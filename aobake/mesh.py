@@ -172,7 +172,6 @@ def mesh_parts(paths) -> tuple[np.ndarray, tuple]:
     return np.concatenate(labels).astype(np.int64), tuple(names)
 
 
-
 def _flatten_piece(geom, transform: np.ndarray):
     vertices = np.asarray(geom.vertices, dtype=np.float64)
     faces = np.asarray(geom.faces, dtype=np.int64)

@@ -19,17 +19,9 @@ from conftest import mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.mesh import Mesh, from_arrays
-from aobake.occluders import (
-    faces_clear_of_occluders,
-    falloff_weight,
-    far_triangles,
-    occluders_from,
-    occluding_sets,
-    point_triangle_distance,
-    scene_occluders,
-    triangle_distance,
-)
+from aobake.occluders import faces_clear_of_occluders, falloff_weight, occluders_from, occluding_sets, scene_occluders
 from aobake.pipeline import trace_points
+from aobake.proximity import far_triangles, point_triangle_distance, triangle_distance
 from aobake.sampling import cone_directions, cone_pdf, hemisphere_directions
 from aobake.scenes import box, combine, quad
 from aobake.surface import OFFSET_REL, ray_origins, texels_for_points
