@@ -387,7 +387,8 @@ ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides t
 SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
 SETTING_KEYS = tuple(spec.key or name for name, spec in specs().items() if spec.in_config)
 FIELD_OF_KEY = {spec.key: name for name, spec in specs().items() if spec.key}  # TOML key -> field
-PATH_KEYS = ("from", "cage", "occluders")  # mesh paths in a config, relative to it (command-line ones: to the working folder)
+# mesh paths in a config, relative to it (command-line ones: to the working folder)
+PATH_KEYS = ("from", "cage", "occluders")
 SPEED_ONLY = tuple(name for name, spec in specs().items() if spec.speed_only)  # never change a bake's bytes
 
 

@@ -199,6 +199,23 @@ def test_bake_anim_same_mesh_groups_by_gltf_node():
     assert len(labels) == len(rest_layout(source.rest()).mesh.faces) and len(names) == labels.max() + 1
 
 
+def test_high_to_low_bakes_take_occluders_and_the_ground(tmp_path):
+    """--from HIGH: the source's points are traced in the occluding scene too (occluder and ground
+    framed by the source); same-mesh is refused, a projection traces one source."""
+    floor, disk_obj, _ = write_scene(tmp_path)
+    v, f, _ = quad([-1, 0, 1], [2, 0, 0], [0, 0, -2], n=4)
+    trimesh.Trimesh(v, f, process=False).export(tmp_path / "floor_high.obj")
+    out = tmp_path / "h2l"
+    bake([floor, "--from", tmp_path / "floor_high.obj", "-o", out, "--occluder", disk_obj, "--ground-plane",
+          *SMALL])
+    m = manifest(out, "floor")
+    assert m["trace"]["scene"]["occluder_triangles"] == 64 and m["trace"]["scene"]["ground_height"] == 0.0
+    assert m["F"]["mean"] < 0.8
+    r = CliRunner().invoke(main, ["bake", str(floor), "--from", str(tmp_path / "floor_high.obj"), "-o", str(out),
+                                  "--self-occlusion", "same-mesh", *SMALL])
+    assert r.exit_code == 2 and "a high-to-low bake traces one source" in r.output, r.output
+
+
 def test_bake_anim_with_an_occluder_and_the_ground(tmp_path):
     """bake-anim: the rest pose's lowest y is the ground, the occluder stays put, and each
     keyframe's manifest entry reports the occluding scene."""
