@@ -310,6 +310,25 @@ def test_falloff_under_a_plane(falloff, weighting):
     assert abs(F.mean() - (1 - plane_occlusion(h / D, falloff, weighting))) <= mc_tolerance(N, 16)
 
 
+@pytest.mark.parametrize("stopping", ["qmc", "binomial"])
+def test_falloff_and_spread_with_adaptive_sampling(stopping):
+    """Adaptive rounds keep the weighted sums (float replicate sums for the QMC rule) and draw
+    every replicate in the cone: a plane at height h under linear falloff, seen through a
+    120-degree cone, has occlusion = integral over u = cos(theta) in [cos a, 1] of
+    (1 - h / (u D)) 2u du / sin^2 a (where h / u < D), integrated here by the trapezoid rule."""
+    h, D, spread = 1.0, 2.5, 120.0
+    w, f, _ = quad([-3 * D, h, -3 * D], [6 * D, 0, 0], [0, 0, 6 * D])
+    occ = occluders_from([from_arrays(w, f)])
+    F, sums, _ = baked_F(mesh_of(floor()), floor_points(), N, occ, max_distance=D, falloff="linear",
+                         spread_angle=spread, target_error=0.004, min_samples=64, stopping=stopping)
+    assert sums.clear.dtype == np.float64 and (sums.total <= N).all()
+    a = math.radians(spread) / 2
+    u = np.linspace(math.cos(a), 1.0, 200001)
+    w_of_u = np.where(u > h / D, 1 - h / (u * D), 0.0)  # t = h / u < D
+    occlusion = np.trapezoid(w_of_u * 2 * u, u) / math.sin(a) ** 2  # cosine weights renormalised to the cone
+    assert abs(F.mean() - (1 - occlusion)) <= mc_tolerance(int(sums.total.min()), 16) + 1e-6
+
+
 def test_falloff_weights_each_ray_and_its_direction():
     """Ray by ray: clear sums 1 - w(t) and B sums (1 - w(t)) d, t = h / d_y to the plane, for the
     very directions the sampler draws (a half-plane occluder, so B leans away from it)."""
