@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config import BakeSettings
+from .maps import Maps
 from .sampling import hemisphere_directions, mix64
 
 REPLICATES = 2  # K: measured on the bunny at 256², 2 beat 4 (less loss of Sobol's rate per replicate)
@@ -78,3 +80,18 @@ def qmc_stopping_error(rep_clear: np.ndarray, per_replicate: np.ndarray, group: 
         ratio = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
         err2 = ratio[g] * binomial2
     return np.sqrt(np.where(unanimous, binomial2, err2))
+
+
+def adaptive_report(sums, maps: Maps, settings: BakeSettings, rays: int) -> dict:
+    """Rays saved against the fixed budget and the achieved standard-error distribution."""
+    budget = int(len(sums.total)) * settings.samples
+    err = maps.stderr[maps.coverage]
+    q = np.quantile(err, [0.5, 0.95, 0.99]) if err.size else [0.0, 0.0, 0.0]
+    counts, n = np.unique(sums.total, return_counts=True)
+    return {"target_error": settings.target_error, "min_samples": settings.min_samples,
+            "max_samples": settings.samples, "rays_fixed_budget": budget,
+            "rays_saved": budget - rays, "saved_fraction": 1 - rays / budget,
+            "stderr_median": float(q[0]), "stderr_p95": float(q[1]), "stderr_p99": float(q[2]),
+            "stderr_max": float(err.max()) if err.size else 0.0,
+            "texels_above_target": int((err > settings.target_error).sum()),
+            "points_by_samples": {str(int(c)): int(k) for c, k in zip(counts, n)}}

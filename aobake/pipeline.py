@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .adaptive import adaptive_report
 from .atlas import Atlas
 from .cache import Cache, default_cache_dir
 from .config import BakeSettings, estimated_bytes
@@ -24,15 +25,15 @@ from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
-from .occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
+from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
+from .occlusion.unoccludable import unoccludable_faces
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
-from .tangentmaps import atlas_tangents, bent_tangent
+from .tangent.maps import atlas_tangents, bent_tangent
 from .trace import OcclusionScene
 from .trace import trace as trace_texels
-from .unoccludable import unoccludable_faces
 from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
 
@@ -430,21 +431,6 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     direction = texels.normal * total[:, None] if settings.bent_normal else np.zeros((n, 3))
     direction[traced] = part.direction
     return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
-
-
-def adaptive_report(sums, maps: Maps, settings: BakeSettings, rays: int) -> dict:
-    """Rays saved against the fixed budget and the achieved standard-error distribution."""
-    budget = int(len(sums.total)) * settings.samples
-    err = maps.stderr[maps.coverage]
-    q = np.quantile(err, [0.5, 0.95, 0.99]) if err.size else [0.0, 0.0, 0.0]
-    counts, n = np.unique(sums.total, return_counts=True)
-    return {"target_error": settings.target_error, "min_samples": settings.min_samples,
-            "max_samples": settings.samples, "rays_fixed_budget": budget,
-            "rays_saved": budget - rays, "saved_fraction": 1 - rays / budget,
-            "stderr_median": float(q[0]), "stderr_p95": float(q[1]), "stderr_p99": float(q[2]),
-            "stderr_max": float(err.max()) if err.size else 0.0,
-            "texels_above_target": int((err > settings.target_error).sum()),
-            "points_by_samples": {str(int(c)): int(k) for c, k in zip(counts, n)}}
 
 
 def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .adaptive import REPLICATES, qmc_stopping_error, replicate_directions
-from .clearance import ClearanceScene, cleared_origins
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
-from .occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
+from .occlusion.clearance import ClearanceScene, cleared_origins
+from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
 from .surface import OFFSET_REL, Texels

@@ -33,10 +33,10 @@ from scipy.stats import binom
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from aobake.clearance import cleared_origins  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.maps import PointSums, reduce_to_maps  # noqa: E402
 from aobake.mesh import from_arrays  # noqa: E402
+from aobake.occlusion.clearance import cleared_origins  # noqa: E402
 from aobake.progress import Progress  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
 from aobake.sampling import hemisphere_directions  # noqa: E402

@@ -29,7 +29,7 @@ import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.mesh import Mesh, load_meshes
-from aobake.occluders import occluders_from, occluding_sets
+from aobake.occlusion.occluders import occluders_from, occluding_sets
 from aobake.pipeline import prepare
 from aobake.surface import OFFSET_REL
 from aobake.trace import OcclusionScene, trace

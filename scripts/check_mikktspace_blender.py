@@ -297,8 +297,8 @@ def pixel_barycentrics(loop_uv: np.ndarray, size: int, inset: float = 1e-3):
 
 def bake_comparison(res: dict, name: str, faces: np.ndarray) -> tuple[dict, dict]:
     """Blender's tangent-space normal bake against object_to_tangent under four conventions."""
-    from aobake.tangentmaps import TangentFrames, object_to_tangent, texel_frames
-    from aobake.tangents import mikktspace
+    from aobake.tangent.maps import TangentFrames, object_to_tangent, texel_frames
+    from aobake.tangent.mikktspace import mikktspace
 
     pos, normals, loop_uv, corners = unindexed(res, name, faces)
     tangents = mikktspace(pos, normals, loop_uv, corners)
@@ -360,7 +360,7 @@ def main(argv=None) -> int:
         return 0
 
     sys.path.insert(0, str(ROOT))
-    from aobake.tangents import mikktspace
+    from aobake.tangent.mikktspace import mikktspace
 
     cases, inputs = {}, {}
     for name in [n for n in args.meshes.split(",") if n]:

@@ -28,7 +28,7 @@ from aobake.exchange.engines import HDRP_MASK_DEFAULTS, PRESETS
 from aobake.exchange.images import read_image
 from aobake.mesh import from_arrays
 from aobake.scenes import demo_scene, quad
-from aobake.tangents import mikktspace
+from aobake.tangent.mikktspace import mikktspace
 
 DATA = Path(__file__).resolve().parent / "data"
 README = Path(__file__).resolve().parent.parent / "README.md"

@@ -73,7 +73,7 @@ def points_inside_geometry(baked, pixels):
     """(k,) bool: the texel point is in contact, or its ray along its normal first meets a back face."""
     if len(pixels) == 0:
         return np.zeros(0, bool)
-    from aobake.clearance import cleared_origins
+    from aobake.occlusion.clearance import cleared_origins
     from aobake.trace import OcclusionScene
 
     scene = OcclusionScene(baked.mesh)

@@ -22,7 +22,7 @@ from aobake.errors import ConfigError
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import from_arrays, load_meshes, mesh_parts
-from aobake.occluders import occluders_from
+from aobake.occlusion.occluders import occluders_from
 from aobake.pipeline import bake as run_bake
 from aobake.scenes import quad
 from aobake.surface import texels_for_points
@@ -174,7 +174,7 @@ def test_per_vertex_bakes_take_occluders(tmp_path):
 def test_name_rule_gives_a_named_occluder_to_its_mesh_only(tmp_path):
     """same-mesh with suffixes _low / _high: the occluder panel_high.obj shadows panel_low only;
     a differently named occluder shadows every mesh."""
-    from aobake.occluders import scene_occluders
+    from aobake.occlusion.occluders import scene_occluders
 
     v, f, _ = quad([-1, 0, 1], [2, 0, 0], [0, 0, -2])
     trimesh.Trimesh(v, f, process=False).export(tmp_path / "panel_low.obj")

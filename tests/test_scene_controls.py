@@ -19,9 +19,15 @@ from conftest import mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.mesh import Mesh, from_arrays
-from aobake.occluders import faces_clear_of_occluders, falloff_weight, occluders_from, occluding_sets, scene_occluders
+from aobake.occlusion.occluders import (
+    faces_clear_of_occluders,
+    falloff_weight,
+    occluders_from,
+    occluding_sets,
+    scene_occluders,
+)
+from aobake.occlusion.proximity import far_triangles, point_triangle_distance, triangle_distance
 from aobake.pipeline import trace_points
-from aobake.proximity import far_triangles, point_triangle_distance, triangle_distance
 from aobake.sampling import cone_directions, cone_pdf, hemisphere_directions
 from aobake.scenes import box, combine, quad
 from aobake.surface import OFFSET_REL, ray_origins, texels_for_points
@@ -472,7 +478,7 @@ def test_culling_reaches_as_far_as_the_smooth_surface_lift():
     """Rays of a coarse curved face start on the smooth surface of its vertex normals, off the
     flat triangle: the reach grows by that lift, so a triangle just beyond D from the facet but
     within D of where rays start is kept."""
-    from aobake.occluders import origin_lift_bound
+    from aobake.occlusion.occluders import origin_lift_bound
 
     v = np.array([[-1.0, 0, -1], [1, 0, -1], [0, 0, 1]])
     n = np.array([[-0.3, 1, 0], [0.3, 1, 0], [0, 1, 0.3]])

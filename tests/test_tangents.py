@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aobake.tangentmaps import mean_frames, object_to_tangent, tangent_to_object, texel_frames
-from aobake.tangents import mikktspace, tangent_space, vertex_tangents
+from aobake.tangent.maps import mean_frames, object_to_tangent, tangent_to_object, texel_frames
+from aobake.tangent.mikktspace import mikktspace, tangent_space, vertex_tangents
 
 DATA = Path(__file__).resolve().parent / "data"
 FLOAT32_TOL = 1e-6  # a few float32 ulps of a unit vector

@@ -20,11 +20,11 @@ from ..exchange.bakedir import prepare_outdir
 from ..exchange.manifest import write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
-from ..occluders import scene_occluders
+from ..occlusion.occluders import scene_occluders
 from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
-from ..tangentmaps import atlas_tangents
+from ..tangent.maps import atlas_tangents
 from .keyfile import write_keyframes
 from .keyframes import (
     ERROR_METRICS,

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..clearance import cleared_origins
 from ..exchange.bakedir import BakeView
 from ..mesh import Mesh
+from ..occlusion.clearance import cleared_origins
 from ..progress import NULL_PROGRESS
 from ..sampling import hemisphere_directions, unit_square
 from ..surface import Texels

@@ -25,8 +25,8 @@ from ..mesh import Mesh, load_meshes
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
-from ..tangentmaps import to_convention
-from ..tangents import vertex_tangents
+from ..tangent.maps import to_convention
+from ..tangent.mikktspace import vertex_tangents
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .images import read_image, write_exr, write_png8, write_png16

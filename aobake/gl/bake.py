@@ -34,10 +34,10 @@ from importlib import resources
 
 import numpy as np
 
-from ..clearance import ClearanceScene, cleared_origins
 from ..config import BakeSettings
 from ..maps import Maps, PointSums, reduce_to_maps
 from ..mesh import Mesh
+from ..occlusion.clearance import ClearanceScene, cleared_origins
 from ..progress import NULL_PROGRESS
 from ..surface import Texels
 from .context import check, get_context, rest

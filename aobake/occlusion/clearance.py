@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh, weld_index
-from .surface import OFFSET_REL, ORIGIN_CHUNK, Texels, lift_parts
+from ..mesh import Mesh, weld_index
+from ..surface import OFFSET_REL, ORIGIN_CHUNK, Texels, lift_parts
 
 SHRINK_REL = 1e-6  # x radius: 8 float32 ulps of recentred coordinates, a tenth of the smallest lift
 FALLBACK_LIFTS = (1.0, 0.1)  # face-normal lifts tried after the full one, in units of the standard lift

@@ -17,13 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .atlas import Atlas
-from .exchange.glb import from_gltf_uv, to_gltf_uv
-from .exchange.images import fill_holes
-from .maps import Maps, unit
-from .mesh import Mesh
-from .surface import Texels
-from .tangents import mikktspace
+from ..atlas import Atlas
+from ..exchange.glb import from_gltf_uv, to_gltf_uv
+from ..exchange.images import fill_holes
+from ..maps import Maps, unit
+from ..mesh import Mesh
+from ..surface import Texels
+from .mikktspace import mikktspace
 
 NEUTRAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # "no bend": texels no chart reaches
 BLOCK = 1 << 20  # points per block of frame evaluation (bounds the temporaries at 4096²)

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exchange.manifest import sha256_file
-from .mesh import Mesh, load_meshes, mesh_parts
+from ..exchange.manifest import sha256_file
+from ..mesh import Mesh, load_meshes, mesh_parts
 from .proximity import box_gaps, far_triangles, triangle_boxes
 
 FACE_CHUNK = 1 << 18  # faces per block of origin_lift_bound (bounds its (k, 3, 3, 3) differences)

@@ -1,0 +1,1 @@
+"""MikkTSpace tangents (mikktspace.py, pure) and tangent-space maps in those frames (maps.py)."""
