@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -10,10 +11,11 @@ from dataclasses import dataclass
 
 from ._version import __version__
 from .config import AssetConfig, BakeSettings
-from .errors import AobakeError, InputError
-from .exchange.bakedir import write_bake
+from .errors import AobakeError, OutputError
+from .exchange.bakedir import verify_checksums, write_bake
 from .exchange.manifest import sha256_file
 from .mesh import Mesh
+from .paths import check_regular
 from .pipeline import BakeResult, bake, source_paths
 from .progress import NULL_PROGRESS
 from .scenes import demo_scene
@@ -45,8 +47,7 @@ def input_hashes(asset: AssetConfig) -> list[dict]:
     extra = [*source_paths(asset.inputs, asset.settings), *([asset.settings.cage] if asset.settings.cage else [])]
     extra += list(asset.settings.occluders)  # an occluder's bytes decide the bake too
     for path in (*asset.inputs, *extra):
-        if not os.path.isfile(path):
-            raise InputError(f"{path}: no such file")
+        check_regular(path)
         out.append({"path": path, "sha256": sha256_file(path)})
     return out
 
@@ -66,12 +67,14 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
             old = json.load(f)
     except FileNotFoundError:
         return "never baked"
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
+        return "previous manifest unreadable"
+    if not isinstance(old, dict):
         return "previous manifest unreadable"
     if old.get("build_key") == key:
-        missing = [n for n in old.get("files", {}).values()
-                   if not os.path.isfile(os.path.join(asset_dir(build, asset), n))]
-        return f"output missing: {missing[0]}" if missing else None
+        # trusted only when every file the manifest lists is the one it wrote (size and sha256):
+        # a failed or killed rebake must not pass for the old, complete set
+        return verify_checksums(asset_dir(build, asset), old)
     if old.get("aobake_version") != __version__:
         return f"aobake version {old.get('aobake_version')} -> {__version__}"
     old_inputs = {i["path"]: i["sha256"] for i in old.get("inputs", [])}
@@ -99,27 +102,58 @@ def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_ru
 
 def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: bool = False,
                   progress=NULL_PROGRESS, echo=print) -> Row:
-    """One asset of a batch: check its build key, bake it when needed; a failure is a row.
+    """One asset of a batch: check its build key, bake it when needed; any failure is a row.
 
+    Holds the asset's lock (BUILD/.NAME.lock) from the check to the last rename, so two batches
+    baking one asset with different settings take turns instead of mixing their files.
     A plain function of picklable arguments, so aobake.distributed runs it on Dask workers.
     """
     t0 = time.perf_counter()
     try:
-        hashes = input_hashes(asset)
-        key = build_key(asset, hashes)
-        reason = "forced" if force else why_rebuild(asset, build, key, hashes)
-        if reason is None:
-            return Row(asset.name, "up to date", time.perf_counter() - t0, _old_f_mean(build, asset))
-        if dry_run:
-            echo(f"{asset.name}: would bake ({reason})")
-            return Row(asset.name, "would bake", 0.0, None, reason)
-        echo(f"{asset.name}: baking ({reason})")
-        result = bake_asset(asset, build, key, progress)
+        with asset_lock(build, asset, echo) if not dry_run else contextlib.nullcontext():
+            hashes = input_hashes(asset)
+            key = build_key(asset, hashes)
+            reason = "forced" if force else why_rebuild(asset, build, key, hashes)
+            if reason is None:
+                return Row(asset.name, "up to date", time.perf_counter() - t0, _old_f_mean(build, asset))
+            if dry_run:
+                echo(f"{asset.name}: would bake ({reason})")
+                return Row(asset.name, "would bake", 0.0, None, reason)
+            echo(f"{asset.name}: baking ({reason})")
+            result = bake_asset(asset, build, key, progress)
         f = result.manifest.get("F") or {}
         return Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason)
     except AobakeError as exc:
-        echo(f"{asset.name}: failed: {exc}")
-        return Row(asset.name, "failed", time.perf_counter() - t0, None, str(exc))
+        message = str(exc)
+    except (KeyboardInterrupt, SystemExit, GeneratorExit):
+        raise
+    except BaseException as exc:  # a bug or an exhausted resource in one asset must not stop the batch
+        message = f"unexpected {type(exc).__name__}: {exc}"
+    message = " ".join(message.split())
+    echo(f"{asset.name}: failed: {message}")
+    return Row(asset.name, "failed", time.perf_counter() - t0, None, message)
+
+
+@contextlib.contextmanager
+def asset_lock(build: str, asset: AssetConfig, echo=print):
+    """An exclusive lock per asset of a build folder (fcntl.flock on BUILD/.NAME.lock): released
+    when the holder exits or dies. A second batch waits its turn (and says so)."""
+    import fcntl
+
+    try:
+        os.makedirs(build, exist_ok=True)
+        fd = os.open(os.path.join(build, f".{asset.name}.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise OutputError(f"{build}: cannot create the lock of {asset.name} ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            echo(f"{asset.name}: another batch is baking it; waiting")
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS):

@@ -9,6 +9,7 @@ import math
 import os
 import re
 import sys
+from collections import Counter
 from contextvars import ContextVar
 
 import click
@@ -21,12 +22,14 @@ from .anim.sources import open_source
 from .batch import bake_folder, format_summary, process_asset, run_batch
 from .compare import check_thresholds, compare_maps, format_table, write_heatmap, write_report
 from .config import GROUPS, BakeSettings, Spec, load_config, specs
-from .distributed import bake_tiled, connect, parse_cluster
+from .distributed import TlsFiles, bake_tiled, check_address, connect, parse_cluster
 from .distributed import run_batch as run_dask_batch
-from .env.shade import shade_files
+from .env.shade import check_exposure, shade_files
 from .errors import AobakeError, ConfigError
+from .exchange.atomic import transaction
 from .exchange.bakedir import prepare_outdir, read_ao_exr, read_obj_atlas, write_ao_exr, write_bake
 from .exchange.engines import read_pack_texture
+from .paths import check_name
 from .preview.sheet import KEYFRAME_MAP, Row, find_bake, write_image, write_sheet
 from .preview.views import PreviewInputs
 from .progress import Progress
@@ -42,20 +45,73 @@ class UserError(click.ClickException):
     exit_code = 2
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what `timeout`, batch systems and process managers send), raised like Ctrl-C so
+    that the same clean-up runs: temporaries removed, queued work cancelled."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def report_errors(func):
-    """Turn library errors into clean exits: AobakeError -> 2, Ctrl-C -> 130."""
+    """Every way a command can fail ends in one line on stderr and an exit code, never a traceback:
+    AobakeError (bad input, settings, output) -> 2; anything else -> 2 with its type named (a
+    bug: AOBAKE_DEBUG=1 shows the traceback); Ctrl-C -> 130, SIGTERM -> 143, after the clean-up."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        previous = _honour_sigterm()
         try:
             return func(*args, **kwargs)
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
         except AobakeError as exc:
-            raise UserError(str(exc)) from None
+            raise UserError(_one_line(str(exc))) from None
+        except Terminated:
+            click.echo("aobake: terminated", err=True)
+            sys.exit(143)
         except KeyboardInterrupt:
             click.echo("aobake: interrupted", err=True)
             sys.exit(130)
+        except (SystemExit, GeneratorExit):
+            raise
+        except RecursionError:
+            raise UserError("input nested too deeply (recursion limit)") from None
+        except MemoryError:
+            raise UserError("out of memory (the input or the settings ask for more than this machine has)") from None
+        except Exception as exc:
+            if os.environ.get("AOBAKE_DEBUG"):
+                raise
+            raise UserError(_one_line(f"unexpected {type(exc).__name__}: {exc} (AOBAKE_DEBUG=1 shows where)")) \
+                from None
+        finally:
+            _restore_sigterm(previous)
 
     return wrapper
+
+
+def _one_line(text: str) -> str:
+    """A message as one line (a library's multi-line error text joined)."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip()) or "error"
+
+
+def _honour_sigterm():
+    """SIGTERM raises Terminated in the main thread (elsewhere signals cannot be set); returns the
+    handler it replaced (None off the main thread)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _terminate)
+
+
+def _restore_sigterm(previous) -> None:
+    import signal
+
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class _WarningFormatter(logging.Formatter):
@@ -267,7 +323,12 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
 
 
 def cluster_options(func):
-    """--scheduler and --cluster: run on Dask (the optional extra; imported only when given)."""
+    """--scheduler and --cluster: run on Dask (the optional extra; imported only when given); the
+    --tls-* files of a tls:// scheduler."""
+    for flag, what in (("--tls-key", "private key"), ("--tls-cert", "certificate"), ("--tls-ca", "CA certificate")):
+        func = click.option(flag, default=None, type=click.Path(dir_okay=False),
+                            help=f"With a tls:// scheduler: this client's {what} file (PEM). "
+                                 "[default: the Dask config's distributed.comm.tls]")(func)
     func = click.option("--cluster", default=None, metavar="local:N",
                         help="Start a local Dask cluster of N worker processes for this run.")(func)
     return click.option("--scheduler", default=None, metavar="ADDRESS",
@@ -287,6 +348,8 @@ def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -
         raise UserError("--scheduler/--cluster split one bake into tiles: give --tiles N too")
     if cluster is not None:
         parse_cluster(cluster)
+    if scheduler is not None:
+        check_address(scheduler)
     return distributed
 
 
@@ -303,7 +366,7 @@ def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -
 @cluster_options
 @click.pass_context
 @report_errors
-def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
+def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cert, tls_key, **opts):
     """Bake F and B for MESH... (OBJ, PLY, STL, OFF, glTF/GLB) into OUTDIR.
 
     Several meshes form one scene: they all occlude each other and are baked into one atlas.
@@ -319,7 +382,7 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, **opts):
         read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
     progress = Progress(enabled=None if not settings.quiet else False)
     if distributed:
-        with connect(scheduler, cluster) as client:
+        with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
             result = write_bake(outdir, bake_tiled(client, meshes, settings, tiles, progress))
     else:
         result = bake_folder(meshes, outdir, settings, progress)
@@ -375,10 +438,11 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     failures = check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99,
                                     max_b_angle_deg=max_b_angle_deg)
     report["failures"] = failures
-    if json_out:
-        write_report(json_out, report)
-    if heatmap:
-        write_heatmap(heatmap, maps_a, maps_b)
+    with transaction() as tx:  # both outputs or neither
+        if json_out:
+            write_report(tx.path(json_out), report)
+        if heatmap:
+            write_heatmap(tx.path(heatmap), maps_a, maps_b)
     click.echo(format_table(report, os.path.basename(a), os.path.basename(b)))
     for failure in failures:
         click.echo(f"aobake: compare: {failure}", err=True)
@@ -394,7 +458,7 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
 @click.option("--quiet", "-q", is_flag=True, help="Only the summary table.")
 @cluster_options
 @report_errors
-def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
+def batch(configs, build, force, dry_run, quiet, scheduler, cluster, tls_ca, tls_cert, tls_key):
     """Bake every asset of the TOML CONFIG files into BUILD, skipping those that are up to date.
 
     An asset is up to date when the hash of its inputs' bytes, its effective settings and the
@@ -406,13 +470,12 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster):
     _setup_logging(quiet)
     distributed = check_cluster_options(scheduler, cluster)
     assets = [a for path in configs for a in load_config(path)]
-    names = [a.name for a in assets]
-    dupes = sorted({n for n in names if names.count(n) > 1})
+    dupes = sorted(name for name, n in Counter(a.name for a in assets).items() if n > 1)
     if dupes:
         raise UserError(f"asset names must be unique across configs: {', '.join(dupes)}")
     echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
     if distributed:
-        with connect(scheduler, cluster) as client:
+        with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
             rows = run_dask_batch(client, assets, build, force=force, dry_run=dry_run, echo=echo)
     elif dry_run:
         rows = run_batch(assets, build, force=force, dry_run=True, echo=echo)
@@ -538,20 +601,33 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     _setup_logging(quiet)
     if (at_time is None) == (fps is None):
         raise UserError("give exactly one of --time T or --fps N")
-    keys = read_keyframes(manifest)
+    if at_time is not None and not math.isfinite(at_time):
+        raise UserError(f"--time must be a finite number of seconds, got {at_time}")
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise UserError(f"--fps must be a positive finite number, got {fps}")
+    keys = read_keyframes(manifest)  # checks the name, every keyframe file and the times first
     if at_time is not None:
         write_ao_exr(output, keys.at(at_time, loop))
         click.echo(shown(output))
         return
     wrap = keys.loop if loop is None else loop
+    start, end = keys.period
+    count = math.floor((end - start) * fps + 1e-9) + 1
+    if count > MAX_FRAMES:
+        raise UserError(f"--fps {fps:g} over [{start:g}, {end:g}] s makes {count:,} frames; at most {MAX_FRAMES:,}")
     prepare_outdir(output)
     name = keys.manifest.get("name", "anim")
-    frames = frame_times(*keys.period, fps, wrap)
-    for n, t in enumerate(frames):
-        write_ao_exr(os.path.join(output, f"{name}_f{n:04d}_ao.exr"), keys.at(float(t), loop))
+    frames = frame_times(start, end, fps, wrap)
+    with transaction() as tx:  # all frames or none
+        tx.folder(output)
+        for n, t in enumerate(frames):
+            write_ao_exr(tx.path(os.path.join(output, f"{name}_f{n:04d}_ao.exr")), keys.at(float(t), loop))
     if not quiet:
-        click.echo(f"{len(frames)} frames at {fps:g} fps over [{keys.period[0]:g}, {keys.period[1]:g}] s", err=True)
+        click.echo(f"{len(frames)} frames at {fps:g} fps over [{start:g}, {end:g}] s", err=True)
     click.echo(shown(output))
+
+
+MAX_FRAMES = 100_000  # an hour at 24 fps, plenty; a bound on what --fps may ask for
 
 
 @main.command()
@@ -621,6 +697,9 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     OpenGL (EGL), else ray cast with Embree.
     """
     _setup_logging(quiet)
+    check_exposure(exposure)
+    if name is not None:
+        check_name(name, "--name", UserError)
     found, kind = find_bake(outdir, name)
     poser = None
     if kind in ("keyframes", "keyframe"):

@@ -11,6 +11,7 @@ import sys
 from dataclasses import dataclass, field
 
 from .errors import ConfigError
+from .paths import check_regular, name_problem
 
 WEIGHTINGS = ("cosine", "uniform")
 SAMPLERS = ("sobol", "stratified", "random")
@@ -214,6 +215,10 @@ class BakeSettings:
         if self.method in ("gl", "both") and not math.isinf(md):
             raise ConfigError("max_distance is not supported by --method gl/both: a shadow map stores only the "
                               "first surface towards each light, so occluders beyond a distance cannot be dropped")
+        if self.name is not None:
+            problem = name_problem(self.name)
+            if problem is not None:
+                raise ConfigError(f"name {problem}")
         engine = self.bent_space != "object" or self.preset != "none" or self.pack_into is not None
         if engine and self.per_vertex:
             raise ConfigError("--bent-space tangent/both, --preset and --pack-into need a texture atlas, "
@@ -385,6 +390,7 @@ def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
 
 ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides the settings
 SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of inputs
+MAX_CONFIG_BYTES = 64 << 20  # far above any hand-written config; a bound on what the reader holds
 SETTING_KEYS = tuple(spec.key or name for name, spec in specs().items() if spec.in_config)
 FIELD_OF_KEY = {spec.key: name for name, spec in specs().items() if spec.key}  # TOML key -> field
 # mesh paths in a config, relative to it (command-line ones: to the working folder)
@@ -423,7 +429,7 @@ def load_config(path, overrides: dict | None = None) -> list[AssetConfig]:
     top = {k: v for k, v in doc.items() if k not in ("defaults", "asset")}
     defaults = doc.get("defaults", {})
     assets = doc.get("asset", [])
-    if not isinstance(defaults, dict) or not isinstance(assets, list):
+    if not isinstance(defaults, dict) or not isinstance(assets, list) or not all(isinstance(a, dict) for a in assets):
         raise ConfigError(f"{path}: [defaults] must be a table and [[asset]] an array of tables")
     _check_keys(path, "defaults", defaults, SETTING_KEYS)
     if assets and top:
@@ -447,7 +453,7 @@ def settings_from_table(path, label: str, values: dict) -> BakeSettings:
     """BakeSettings from config values; a bad value becomes an error naming file and table."""
     values = {FIELD_OF_KEY.get(k, k): v for k, v in values.items()}
     md = values.get("max_distance")
-    if md in ("inf", "unlimited") or (isinstance(md, float) and math.isinf(md)):
+    if md in ("inf", "unlimited") or (isinstance(md, float) and md == math.inf):  # -inf is refused
         values["max_distance"] = math.inf
     elif isinstance(md, int) and not isinstance(md, bool):
         values["max_distance"] = float(md)
@@ -471,8 +477,9 @@ def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: 
         raise ConfigError(f"{path}: [{label}] give either inputs (mesh files) or scene (one of {', '.join(SCENES)})")
     resolved = tuple(p if os.path.isabs(p) else os.path.normpath(os.path.join(base, p)) for p in inputs)
     name = table.get("name") or (os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise ConfigError(f"{path}: [{label}] name must be a plain file-name prefix, got {name!r}")
+    problem = name_problem(name)
+    if problem is not None:
+        raise ConfigError(f"{path}: [{label}] name {problem}")
     values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}}
     for key in PATH_KEYS:
         values[key] = _relative_to(base, values[key]) if key in values else None
@@ -511,12 +518,20 @@ def _read_toml(path) -> dict:
         import tomllib
     else:  # Python 3.10
         import tomli as tomllib
-    if not os.path.isfile(path):
-        raise ConfigError(f"{path}: no such config file")
+    check_regular(path, " (a config file)", ConfigError)
     try:
+        if os.path.getsize(path) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: {os.path.getsize(path):,} bytes; config files are limited to "
+                              f"{MAX_CONFIG_BYTES:,} (split it: batch takes many configs)")
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            data = f.read(MAX_CONFIG_BYTES + 1)
+        text = data.decode("utf-8")
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); TOML files are UTF-8") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML (nested too deeply)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None

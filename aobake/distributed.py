@@ -20,6 +20,7 @@ Two kinds of task, both plain functions of picklable arguments:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import threading
@@ -33,6 +34,7 @@ from .batch import Row, process_asset
 from .cache import content_key
 from .errors import BackendUnavailable, ConfigError
 from .maps import PointSums
+from .paths import check_regular
 from .pipeline import bake
 from .progress import NULL_PROGRESS
 from .trace import OcclusionScene, TraceStats, trace
@@ -66,10 +68,56 @@ def _distributed():
     return distributed
 
 
+CONNECT_TIMEOUT_S = 20  # a bad or unreachable address fails after this, never hangs
+SCHEMES = ("tcp", "tls")  # what --scheduler takes (tcp: trusted networks only, see README, scale out)
+
+
+def check_address(address) -> str:
+    """A scheduler address as Dask takes it: tcp://HOST:PORT or tls://HOST:PORT (a bare HOST:PORT
+    is tcp); anything else raises ConfigError before any connection is tried."""
+    text = str(address).strip() if address is not None else ""
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    if (scheme not in SCHEMES or not colon or not host.strip("[]") or not port.isdigit()
+            or not 0 < int(port) < 65536 or "/" in rest or any(c.isspace() or c == "\x00" for c in rest)):
+        raise ConfigError(f"--scheduler {text!r}: expected tcp://HOST:PORT or tls://HOST:PORT "
+                          "(for example tls://head:8786)")
+    return f"{scheme}://{rest}"
+
+
+@dataclasses.dataclass(frozen=True)
+class TlsFiles:
+    """Certificate files for a tls:// scheduler (--tls-ca, --tls-cert, --tls-key). Unset ones come
+    from the Dask config (distributed.comm.tls.*), as `dask worker` reads them."""
+
+    ca: str | None = None
+    cert: str | None = None
+    key: str | None = None
+
+    def security(self, dd):
+        """A distributed.Security requiring encryption with these files (and the config's)."""
+        for what, path in (("--tls-ca", self.ca), ("--tls-cert", self.cert), ("--tls-key", self.key)):
+            if path is not None:
+                check_regular(path, f" ({what})", ConfigError)
+        given = {k: v for k, v in (("tls_ca_file", self.ca), ("tls_client_cert", self.cert),
+                                   ("tls_client_key", self.key)) if v is not None}
+        return dd.Security(require_encryption=True, **given)
+
+    @property
+    def given(self) -> bool:
+        return any((self.ca, self.cert, self.key))
+
+
 @contextlib.contextmanager
-def connect(scheduler: str | None = None, cluster: str | None = None):
-    """Yield a dask Client: of the running scheduler at `scheduler` (tcp://host:8786), or of a
-    LocalCluster started for `cluster` ('local:N': N worker processes) and closed afterwards.
+def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFiles | None = None):
+    """Yield a dask Client: of the running scheduler at `scheduler` (tcp:// or tls://host:8786), or
+    of a LocalCluster started for `cluster` ('local:N': N worker processes) and closed afterwards.
+
+    The local cluster is locked down: TLS on 127.0.0.1 with a temporary certificate that only this
+    process and its workers hold (Security.temporary(): a process that connects to one of its
+    ports gets no further than the handshake), no dashboard and no HTTP endpoints.
 
     Local workers get one Dask thread each: a tile's trace threads itself (trace_tile gives each
     task its share of the host's cores), and separate processes sidestep the GIL held between
@@ -78,23 +126,55 @@ def connect(scheduler: str | None = None, cluster: str | None = None):
     if (scheduler is None) == (cluster is None):
         raise ConfigError("give a scheduler address or a local:N cluster, one of them")
     n = parse_cluster(cluster) if cluster is not None else 0
+    tls = tls or TlsFiles()
+    if scheduler is not None:
+        address = check_address(scheduler)
+        if tls.given and not address.startswith("tls://"):
+            raise ConfigError(f"--scheduler {scheduler}: --tls-ca/--tls-cert/--tls-key need a tls:// address")
     dd = _distributed()
     if scheduler is not None:
         try:
-            client = dd.Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise BackendUnavailable(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            security = tls.security(dd) if address.startswith("tls://") else None
+            client = dd.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s", security=security)
+        except ConfigError:
+            raise
+        except Exception as exc:  # OSError, TimeoutError, ValueError (a bad certificate), ssl.SSLError ...
+            raise BackendUnavailable(f"--scheduler {scheduler}: cannot connect within {CONNECT_TIMEOUT_S} s "
+                                     f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
         with client:
             yield client
         return
     import dask
 
+    try:
+        security = dd.Security.temporary()
+    except ImportError as exc:  # Security.temporary needs the cryptography package
+        raise BackendUnavailable(f"--cluster needs the cryptography package for its TLS certificate ({exc}); "
+                                 f"{INSTALL_HINT}") from None
     # silence the workers' logs: their failures reach the client as task errors, and a loaded
     # machine makes them log heartbeat errors while the cluster shuts down
-    with dask.config.set({NANNY_TRIM: None}), dd.LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-            silence_logs=logging.CRITICAL) as local, dd.Client(local) as client:
-        yield client
+    config: dict = {NANNY_TRIM: None, "distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    with dask.config.set(config), dd.LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, protocol="tls://", host="127.0.0.1",
+            security=security, dashboard_address=None, worker_dashboard_address=None,
+            silence_logs=logging.CRITICAL) as local:
+        _stop_http(local.scheduler)
+        with dd.Client(local, security=security) as client:
+            client.run(_stop_worker_http)
+            yield client
+
+
+def _stop_http(server) -> None:
+    """Close a Dask server's HTTP listener (the scheduler's starts on :8787 even without a
+    dashboard; its routes are emptied by the config, and nothing should listen at all)."""
+    http = getattr(server, "http_server", None)
+    if http is not None:
+        http.stop()
+
+
+def _stop_worker_http(dask_worker=None) -> None:
+    """On each local worker: close its HTTP listener (metrics and health routes, plain HTTP)."""
+    _stop_http(dask_worker)
 
 
 def host_slots(client) -> dict[str, int]:
@@ -141,7 +221,6 @@ def _input_kib(asset) -> int:
 def batch_asset(asset, build: str, force: bool, dry_run: bool, slots: dict[str, int]):
     """batch.process_asset on a worker; an asset left to all cores (threads = 0) gets this
     task's share of them instead (threads are speed-only: the build key does not change)."""
-    import dataclasses
 
     if asset.settings.threads == 0:
         asset = dataclasses.replace(asset, settings=asset.settings.replace(threads=task_threads(slots)))

@@ -23,4 +23,5 @@ class OutputError(AobakeError):
 
 class BackendError(AobakeError):
     """A backend that did start failed while working: a GL error after a pass, an OpenImageIO
-    operation on data already in memory."""
+    operation on data already in memory, a C extension that crashed in its worker process
+    (xatlas, see aobake.unwrap)."""

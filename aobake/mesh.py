@@ -12,6 +12,7 @@ import numpy as np
 from .errors import InputError
 from .exchange.gltfspec import spec_glb
 from .exchange.obj import clean_obj_text, obj_needs_cleaning, read_text, utf8_resolver
+from .paths import check_regular
 
 log = logging.getLogger("aobake")
 
@@ -96,10 +97,7 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
     """
     import trimesh
 
-    if not os.path.exists(path):
-        raise InputError(f"{path}: no such file")
-    if os.path.isdir(path):
-        raise InputError(f"{path}: is a folder, not a mesh file")
+    check_regular(path)  # before opening: a FIFO blocks a reader, a link to /dev/zero never ends
     suffix = os.path.splitext(path)[1].lower()
     if suffix not in SUFFIXES:
         raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
@@ -110,12 +108,12 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
             if obj_needs_cleaning(text):
                 text = clean_obj_text(text)
             scene = trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", force="scene", process=False,
-                                 resolver=utf8_resolver(path))
+                                 resolver=regular_file_resolver(path, utf8_resolver(path)))
         elif glb is not None:
             scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene", process=False,
-                                 resolver=trimesh.resolvers.FilePathResolver(path))
+                                 resolver=regular_file_resolver(path))
         else:
-            scene = trimesh.load(path, force="scene", process=False)
+            scene = trimesh.load(path, force="scene", process=False, resolver=regular_file_resolver(path))
     except PermissionError:
         raise InputError(f"{path}: permission denied") from None
     except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad bytes
@@ -134,6 +132,30 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
     if not pieces:
         raise InputError(f"{path}: no triangles in file")
     return pieces
+
+
+def regular_file_resolver(path: str, resolver=None):
+    """`resolver` (trimesh's resolver of the files a mesh file names: MTL, textures, glTF buffers;
+    by default a FilePathResolver of `path`) reading regular files only: a FIFO or a link to a
+    device named by a mesh would hang its loading."""
+    import trimesh
+
+    resolver = resolver if resolver is not None else trimesh.resolvers.FilePathResolver(path)
+    get = resolver.get
+
+    def regular_get(name: str):
+        for candidate in (name.strip(), name.strip().lstrip("/"), os.path.split(name)[-1]):
+            try:
+                target = str(resolver.absolute(candidate))
+            except (ValueError, AttributeError):
+                continue
+            if os.path.lexists(target):
+                check_regular(target, f" (named by {path})")
+                break
+        return get(name)
+
+    resolver.get = regular_get
+    return resolver
 
 
 def concat_pieces(pieces) -> tuple:

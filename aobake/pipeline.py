@@ -27,6 +27,7 @@ from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
 from .occlusion.unoccludable import unoccludable_faces
+from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
@@ -121,6 +122,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices).
     """
+    check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)

@@ -39,7 +39,8 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))
     progress.start("raster", len(atlas.faces), "triangles")
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+    pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
+    try:
         for faces_idx, pix, dist, bary in pool.map(lambda job: _chunk_winners(*job, progress=progress),
                                                    _chunk_jobs(xy, atlas.faces, fine, conservative=True)):
             better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
@@ -47,6 +48,8 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
             best_dist[pix] = dist[better]
             best_face[pix] = faces_idx[better]
             best_bary[pix] = bary[better, :2]
+    finally:  # on Ctrl-C or SIGTERM, drop the queued chunks instead of rasterizing them all first
+        pool.shutdown(wait=True, cancel_futures=True)
     pixel = np.flatnonzero(best_face >= 0)
     face = best_face[pixel]
     b12 = best_bary[pixel]

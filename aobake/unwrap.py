@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -10,7 +11,8 @@ import numpy as np
 from .atlas import Atlas, uv_double_areas
 from .cache import content_key
 from .config import BakeSettings
-from .errors import InputError
+from .errors import BackendError, InputError
+from .exchange.atomic import deferred_signals
 from .mesh import Mesh
 from .progress import NULL_PROGRESS
 from .raster import center_coverage_count
@@ -204,20 +206,46 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
     as one mesh, 3.2 s as 32 pieces, same utilization), and it charts separate meshes on
     separate threads, so large meshes are cut into spatial pieces of about `faces_per_piece`
     faces, charted separately and packed into one atlas. Charts never cross a cut.
-    """
-    import xatlas
 
+    xatlas holds the GIL for the whole unwrap (measured: a 13 s unwrap in a thread starved the
+    main thread for 12.9 s), so Ctrl-C and SIGTERM would wait for it; it runs in a forked child
+    process instead (see `run_interruptibly`), which the main thread kills on an interrupt.
+    """
     options = options or UnwrapOptions()
     progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
     center, scale = unwrap_frame(mesh)
     pieces = spatial_pieces(mesh, options.piece_faces)
-    atlas = xatlas.Atlas()
-    piece_vertices = []
+    inputs, piece_vertices = [], []
     for g in pieces:
         used, local = np.unique(mesh.faces[g], return_inverse=True)
         piece_vertices.append(used)
-        atlas.add_mesh(((mesh.vertices[used] - center) * scale).astype(np.float32),
-                       local.reshape(-1, 3).astype(np.uint32), mesh.normals[used].astype(np.float32))
+        inputs.append((((mesh.vertices[used] - center) * scale).astype(np.float32),
+                       local.reshape(-1, 3).astype(np.uint32), mesh.normals[used].astype(np.float32)))
+    with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
+        count, stats, meshes = run_interruptibly(xatlas_generate, inputs, resolution, options, scale,
+                                                 what=f"{', '.join(mesh.sources)}: xatlas")
+    if count > 1:
+        raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {count} pages")
+    vmapping, uvs = [], []
+    faces = np.zeros_like(mesh.faces)
+    offset = 0
+    for (vm, idx, uv), g, used in zip(meshes, pieces, piece_vertices):
+        vmapping.append(used[vm.astype(np.int64)])
+        uvs.append(uv.astype(np.float64))
+        faces[g] = idx.astype(np.int64).reshape(-1, 3) + offset
+        offset += len(vm)
+    return Atlas(np.concatenate(vmapping), faces, np.concatenate(uvs), "xatlas", stats)
+
+
+def xatlas_generate(inputs: list, resolution: int, options: UnwrapOptions, scale: float = 1.0):
+    """xatlas on pieces [(vertices (V, 3) float32, faces (F, 3) uint32, normals (V, 3) float32)],
+    vertices in the unwrap frame (`scale` xatlas units per mesh unit): returns (atlas count,
+    stats, [(vmapping, indices, uv)] per piece)."""
+    import xatlas
+
+    atlas = xatlas.Atlas()
+    for vertices, faces, normals in inputs:
+        atlas.add_mesh(vertices, faces, normals)
     chart = xatlas.ChartOptions()
     chart.max_iterations = options.max_iterations
     pack = xatlas.PackOptions()
@@ -226,19 +254,71 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
     pack.bilinear = True
     pack.bruteForce = options.brute_force
     pack.texels_per_unit = options.texels_per_unit / scale  # texels per mesh unit -> per xatlas unit
-    with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
-        atlas.generate(chart, pack)
-    if atlas.atlas_count > 1:
-        raise InputError(f"{', '.join(mesh.sources)}: xatlas split the atlas into {atlas.atlas_count} pages")
-    vmapping, uvs = [], []
-    faces = np.zeros_like(mesh.faces)
-    offset = 0
-    for i, (g, used) in enumerate(zip(pieces, piece_vertices)):
-        vm, idx, uv = atlas.get_mesh(i)
-        vmapping.append(used[vm.astype(np.int64)])
-        uvs.append(uv.astype(np.float64))
-        faces[g] = idx.astype(np.int64).reshape(-1, 3) + offset
-        offset += len(vm)
+    atlas.generate(chart, pack)
     stats = {"charts": int(atlas.chart_count), "width": int(atlas.width), "height": int(atlas.height),
              "texel_utilization": float(atlas.utilization)}
-    return Atlas(np.concatenate(vmapping), faces, np.concatenate(uvs), "xatlas", stats)
+    return int(atlas.atlas_count), stats, [atlas.get_mesh(i) for i in range(len(inputs))]
+
+
+def run_interruptibly(fn, *args, what: str = "worker"):
+    """fn(*args) in a forked child process, so that the main thread can honour Ctrl-C and SIGTERM
+    within a fraction of a second while a C extension that holds the GIL runs: the child is
+    killed and the interrupt raised. A child that dies (a crash in the extension) is a
+    BackendError. Runs fn in this process where a child cannot be forked (not the main thread,
+    a daemonic Dask worker process, no fork on this platform)."""
+    import multiprocessing
+
+    if (threading.current_thread() is not threading.main_thread() or multiprocessing.current_process().daemon
+            or "fork" not in multiprocessing.get_all_start_methods()):
+        return fn(*args)
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_child_main, args=(send, fn, args), daemon=True)
+    with deferred_signals():  # a signal during fork() would land in an at-fork hook, which swallows it
+        child.start()
+    send.close()
+    try:
+        while not receive.poll(0.1):
+            if not child.is_alive() and not receive.poll(0):
+                child.join()
+                raise BackendError(f"{what} died (exit code {child.exitcode}) without a result")
+        try:
+            kind, value = receive.recv()
+        except EOFError:
+            child.join()
+            raise BackendError(f"{what} died (exit code {child.exitcode}) without a result") from None
+    except BaseException:
+        if child.is_alive():
+            child.kill()
+        child.join()
+        raise
+    finally:
+        receive.close()
+    child.join()
+    if kind == "error":
+        raise value
+    return value
+
+
+def _child_main(send, fn, args) -> None:
+    """The forked child: interrupts are the parent's to handle (it kills this process); die with
+    the parent (Linux); send ('ok', result) or ('error', exception)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # blocked by the fork
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    try:
+        result = ("ok", fn(*args))
+    except Exception as exc:
+        result = ("error", exc)
+    try:
+        send.send(result)
+    except Exception as exc:  # an exception that does not pickle
+        send.send(("error", BackendError(f"{type(result[1]).__name__}: {result[1]} ({exc})")))

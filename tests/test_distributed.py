@@ -177,16 +177,22 @@ def test_cli_tiled_bake_and_batch_through_a_scheduler(client, tmp_path):
     common = [str(mesh), "-r", "48", "-s", "16", "--padding", "2", "-q"]
     r = CliRunner().invoke(main, ["bake", *common, "-o", str(tmp_path / "plain")])
     assert r.exit_code == 0, r.output
-    address = client.scheduler.address
+    address = client.scheduler.address  # tls://: the local cluster's temporary certificate, written out
+    sec = client.security
+    tls = []
+    for flag, pem in (("--tls-ca", sec.tls_ca_file), ("--tls-cert", sec.tls_client_cert),
+                      ("--tls-key", sec.tls_client_key)):
+        (tmp_path / flag[2:]).write_text(pem)
+        tls += [flag, str(tmp_path / flag[2:])]
     r = CliRunner().invoke(main, ["bake", *common, "-o", str(tmp_path / "tiled"), "--tiles", "3",
-                                  "--scheduler", address])
+                                  "--scheduler", address, *tls])
     assert r.exit_code == 0, r.output
     for name in ("scene_ao.exr", "scene_stderr.exr", "scene_F.png"):
         assert file_bytes(str(tmp_path / "plain" / name)) == file_bytes(str(tmp_path / "tiled" / name)), name
     manifest = json.load(open(tmp_path / "tiled" / "scene_manifest.json"))
     assert manifest["distributed"]["tiles"] == 3
     cfg = make_assets(tmp_path)
-    r = CliRunner().invoke(main, ["batch", str(cfg), "-o", str(tmp_path / "build"), "--scheduler", address, "-q"])
+    r = CliRunner().invoke(main, ["batch", str(cfg), "-o", str(tmp_path / "build"), "--scheduler", address, "-q", *tls])
     assert r.exit_code == 0, r.output
     assert r.output.strip().splitlines()[-1] == "3 baked"
 

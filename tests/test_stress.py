@@ -239,13 +239,7 @@ def test_full_disk_leaves_no_partial_output(tmp_path):
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot write" in r.stderr or "write failed" in r.stderr
-    assert _no_partial_files(out)
-    # whatever was written completely is whole: every EXR in the folder reads back
-    from aobake.exchange.images import read_image
-
-    for name in os.listdir(out):
-        if name.endswith(".exr"):
-            read_image(str(out / name))
+    assert not out.exists()  # all or nothing: no file, no temporary, not even the new folder
 
 
 def test_ctrl_c_during_the_trace_exits_130_with_no_output(tmp_path):

@@ -16,11 +16,13 @@ import numpy as np
 from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
-from ..exchange.bakedir import prepare_outdir
+from ..exchange.atomic import transaction
+from ..exchange.bakedir import checksums, prepare_outdir
 from ..exchange.manifest import write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
 from ..occlusion.occluders import scene_occluders
+from ..paths import check_name
 from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
@@ -142,6 +144,8 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
         raise ConfigError("--check-error and --max-error need poses between keyframes; pose files only "
                           "define the keyframes (give a glTF/GLB animation)")
     check_memory(settings)
+    name = check_name(settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0], "the output name",
+                      ConfigError)
     prepare_outdir(outdir)
     watch = Stopwatch()
     with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
@@ -167,14 +171,17 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
                 keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
     finally:
         progress.overall_finish()
-    name = settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0]
-    with watch("write"):
-        files, manifest = write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments,
+    with watch("write"), transaction() as tx:  # all or nothing, NAME_keyframes.json last
+        stage = tx.staging(outdir)
+        files, manifest = write_keyframes(stage, name, source, settings, layout, atlas, texels, keys, segments,
                                           loop, period, baker, dict(check_error=check_error, max_error=max_error,
                                                                     error_metric=error_metric),
                                           tangents=atlas_tangents(layout.mesh, atlas))
-    manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
-    write_manifest(files["manifest"], manifest)
+        manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
+        manifest["checksums"] = checksums(tx)
+        tx.last(files["manifest"])
+        write_manifest(files["manifest"], manifest)
+    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
     return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
 
 

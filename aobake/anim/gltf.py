@@ -12,11 +12,21 @@ import numpy as np
 
 from ..errors import InputError
 from ..exchange.gltfspec import required_extension_problem
+from ..paths import check_regular
 
 COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 
 
 WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+MAX_ACCESSOR_VALUES = 1 << 28  # count x width of one accessor: a bound on what a file may make us allocate
+
+
+def item(path: str, seq, index, what: str):
+    """seq[index] for an index read from a glTF, or InputError naming the file and what is wrong."""
+    n = len(seq) if seq is not None else 0
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+        raise InputError(f"{path}: {what} index {index!r} out of range (the file has {n})")
+    return seq[index]
 
 
 class GltfFile:
@@ -25,9 +35,7 @@ class GltfFile:
     def __init__(self, path: str):
         import pygltflib
 
-        self.path = os.fspath(path)
-        if not os.path.isfile(self.path):
-            raise InputError(f"{self.path}: no such file")
+        self.path = check_regular(os.fspath(path))
         try:
             self.doc = pygltflib.GLTF2().load(self.path)
         except Exception as exc:  # pygltflib raises anything from KeyError to struct.error on bad bytes
@@ -42,7 +50,7 @@ class GltfFile:
 
     def buffer(self, index: int) -> bytes:
         if index not in self._buffers:
-            buf = self.doc.buffers[index]
+            buf = item(self.path, self.doc.buffers, index, "buffer")
             if buf.uri is None:
                 data = self.doc.binary_blob()
                 if data is None:
@@ -53,6 +61,11 @@ class GltfFile:
                 from urllib.parse import unquote
 
                 name = os.path.join(os.path.dirname(self.path), unquote(buf.uri))
+                try:
+                    check_regular(name)
+                except InputError as exc:
+                    reason = str(exc).split(": ", 1)[-1]
+                    raise InputError(f"{self.path}: cannot read buffer {buf.uri} ({reason})") from None
                 try:
                     with open(name, "rb") as f:
                         data = f.read()
@@ -67,9 +80,16 @@ class GltfFile:
     def accessor(self, index: int) -> np.ndarray:
         """(count, width) float64 values of an accessor (normalized integers mapped to [0, 1] or
         [-1, 1], plain integers kept as int64)."""
-        acc = self.doc.accessors[index]
+        acc = item(self.path, self.doc.accessors, index, "accessor")
+        if acc.type not in WIDTH or acc.componentType not in COMPONENT:
+            raise InputError(f"{self.path}: accessor {index}: unknown type {acc.type!r} or component type "
+                             f"{acc.componentType!r}")
         width = WIDTH[acc.type]
         dtype = np.dtype(COMPONENT[acc.componentType]).newbyteorder("<")
+        count = acc.count
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count * width <= MAX_ACCESSOR_VALUES:
+            raise InputError(f"{self.path}: accessor {index}: count {count!r} out of range "
+                             f"(at most {MAX_ACCESSOR_VALUES // width:,} {acc.type} values)")
         if acc.bufferView is None:  # all zeros, maybe with sparse substitutions
             values = np.zeros((acc.count, width), dtype=dtype)
         else:
@@ -78,8 +98,12 @@ class GltfFile:
             values = values.copy()
             s = acc.sparse
             idx_dtype = np.dtype(COMPONENT[s.indices.componentType]).newbyteorder("<")
+            if not isinstance(s.count, int) or not 0 < s.count <= acc.count:
+                raise InputError(f"{self.path}: accessor {index}: sparse count {s.count!r} out of range")
             idx = self._view_bytes(s.indices.bufferView, s.indices.byteOffset or 0, s.count, idx_dtype.itemsize,
                                    idx_dtype.itemsize).view(idx_dtype).reshape(-1).astype(np.int64)
+            if idx.min() < 0 or idx.max() >= acc.count:
+                raise InputError(f"{self.path}: accessor {index}: sparse indices out of range")
             size = dtype.itemsize * width
             sub = self._view_bytes(s.values.bufferView, s.values.byteOffset or 0, s.count, size, size)
             values[idx] = sub.view(dtype).reshape(s.count, width)
@@ -88,7 +112,7 @@ class GltfFile:
         return values.astype(np.int64 if dtype.kind in "iu" else np.float64)
 
     def _strided(self, acc, width: int, dtype: np.dtype) -> np.ndarray:
-        view = self.doc.bufferViews[acc.bufferView]
+        view = item(self.path, self.doc.bufferViews, acc.bufferView, "bufferView")
         size = dtype.itemsize * width
         stride = view.byteStride or size
         raw = self._view_bytes(acc.bufferView, acc.byteOffset or 0, acc.count, size, stride)
@@ -96,8 +120,10 @@ class GltfFile:
 
     def _view_bytes(self, view_index: int, offset: int, count: int, size: int, stride: int) -> np.ndarray:
         """(count, size) uint8: `count` elements of `size` bytes, `stride` apart, from a bufferView."""
-        view = self.doc.bufferViews[view_index]
+        view = item(self.path, self.doc.bufferViews, view_index, "bufferView")
         data = self.buffer(view.buffer)
+        if min(offset, view.byteOffset or 0, view.byteLength or 0, size, stride) < 0 or stride < size:
+            raise InputError(f"{self.path}: bufferView {view_index}: negative offset, length or stride")
         start = (view.byteOffset or 0) + offset
         end = start + (count - 1) * stride + size if count else start
         if end > (view.byteOffset or 0) + view.byteLength or end > len(data):

@@ -13,6 +13,7 @@ from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshe
 from ..exchange.manifest import manifest_header, read_manifest
 from ..maps import Maps
 from ..mesh import Mesh
+from ..paths import check_name, check_regular, inside
 from .keyframes import interpolate_maps, map_stats, posed_mesh, rest_layout, segment
 from .sources import open_source
 
@@ -84,7 +85,8 @@ class KeyframeSet:
                 self._maps.pop(next(iter(self._maps)))
             entry = self.manifest["keyframes"][i]["files"]
             folder = os.path.dirname(self.path)
-            self._maps[i] = read_maps(os.path.join(folder, entry["ao_exr"]), os.path.join(folder, entry["stderr_exr"]))
+            what = f"{self.path}: keyframe file"
+            self._maps[i] = read_maps(inside(folder, entry["ao_exr"], what), inside(folder, entry["stderr_exr"], what))
         return self._maps[i]
 
     def at(self, t: float, loop: bool | None = None) -> Maps:
@@ -95,19 +97,29 @@ class KeyframeSet:
 
 
 def read_keyframes(path: str) -> KeyframeSet:
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file")
+    """A NAME_keyframes.json, checked before anything is interpolated or written: its `name` is a
+    plain file-name prefix, every keyframe's files are names inside the manifest's folder and
+    exist as regular files, times are finite and increasing, the period finite."""
+    path = check_regular(path)
+    folder = os.path.dirname(path)
     try:
         manifest = read_manifest(path)
-        times = np.array([float(k["time"]) for k in manifest["keyframes"]])
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("keyframes"), list):
+            raise TypeError("no list of keyframes")
+        times = np.array([float(k["time"]) for k in manifest["keyframes"]], dtype=np.float64)
         for k in manifest["keyframes"]:
-            k["files"]["ao_exr"], k["files"]["stderr_exr"]  # noqa: B018 - fail here, not mid-sequence
-        float(manifest["start"]), float(manifest["end"])
-    except (ValueError, KeyError, TypeError) as exc:
+            for key in ("ao_exr", "stderr_exr"):
+                check_regular(inside(folder, k["files"][key], f"{path}: keyframe file"),
+                              f" (listed by {path})")
+        start, end = float(manifest["start"]), float(manifest["end"])
+    except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
         raise InputError(f"{path}: not a keyframes manifest ({type(exc).__name__}: {exc})") from None
-    if not len(times) or np.any(np.diff(times) <= 0):
-        raise InputError(f"{path}: keyframe times must be present and increasing")
+    if "name" in manifest:
+        check_name(manifest["name"], f"{path}: name")
+    if not len(times) or not np.isfinite(times).all() or not np.all(np.diff(times) > 0):
+        raise InputError(f"{path}: keyframe times must be present, finite and increasing")
+    if not (np.isfinite(start) and np.isfinite(end) and start <= end):
+        raise InputError(f"{path}: start {start!r} and end {end!r} must be finite, start <= end")
     return KeyframeSet(path, manifest, times)
 
 

@@ -11,13 +11,14 @@ node), which is what trimesh (and so `aobake.mesh.load_meshes`) reads.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError
 from ..sampling import quaternion_matrix
-from .gltf import GltfFile
+from .gltf import GltfFile, item
 
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 
@@ -275,20 +276,35 @@ def linear_blend_skinning(positions, normals, joints, weights, joint_matrices):
 
 
 def read_gltf(path: str) -> AnimatedGltf:
-    """Read a glTF/GLB's default scene, its triangle primitives, skins and animations."""
+    """Read a glTF/GLB's default scene, its triangle primitives, skins and animations.
+
+    Every index the file holds (nodes, children, meshes, skins, joints, accessors, samplers) is
+    checked before use, and whatever else a malformed file trips is an InputError naming it."""
+    try:
+        return _read_gltf(path)
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError, struct.error) as exc:
+        raise InputError(f"{path}: malformed glTF ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+
+
+def _read_gltf(path: str) -> AnimatedGltf:
     g = GltfFile(path)
     doc = g.doc
-    n_nodes = len(doc.nodes)
+    nodes = doc.nodes or []
+    n_nodes = len(nodes)
     parents = np.full(n_nodes, -1, dtype=np.int64)
-    scene = doc.scenes[doc.scene or 0] if doc.scenes else None
-    roots = scene.nodes if scene is not None else [n for n in range(n_nodes)]
-    order, stack = [], list(reversed(roots))
+    scene = item(g.path, doc.scenes, doc.scene or 0, "scene") if doc.scenes else None
+    roots = (scene.nodes or []) if scene is not None else [n for n in range(n_nodes)]
+    for r in roots:
+        item(g.path, nodes, r, "scene node")
+    order, seen, stack = [], set(), list(reversed(roots))
     while stack:  # depth first, parents before children
         n = stack.pop()
-        if n in order:
+        if n in seen:
             raise InputError(f"{g.path}: node {n} is reached twice (the node graph is not a tree)")
+        seen.add(n)
         order.append(n)
-        for c in reversed(doc.nodes[n].children or []):
+        for c in reversed(nodes[n].children or []):
+            item(g.path, nodes, c, f"node {n}: child")
             parents[c] = n
             stack.append(c)
     local: list[np.ndarray] = []
@@ -309,7 +325,7 @@ def read_gltf(path: str) -> AnimatedGltf:
         node = doc.nodes[n]
         if node.mesh is None:
             continue
-        mesh = doc.meshes[node.mesh]
+        mesh = item(g.path, doc.meshes, node.mesh, f"node {n}: mesh")
         prims = [_read_primitive(g, n, p) for p in mesh.primitives]
         present = [p for p in prims if p is not None]
         primitives += present
@@ -320,6 +336,11 @@ def read_gltf(path: str) -> AnimatedGltf:
             default_weights[n] = np.pad(np.asarray(w, np.float64), (0, max(0, n_targets - len(w))))[:n_targets]
         if node.skin is not None:
             skins[n] = _read_skin(g, node.skin)
+            for p in prims:
+                j = p.joints
+                if j is not None and len(j) and (j.min() < 0 or j.max() >= len(skins[n][0])):
+                    raise InputError(f"{g.path}: node {n}: JOINTS_0 index out of range (skin {node.skin} has "
+                                     f"{len(skins[n][0])} joints)")
     if not primitives:
         raise InputError(f"{g.path}: no triangles in the default scene")
     anim = AnimatedGltf(g.path, parents, order, local, trs, primitives, skins, default_weights)
@@ -373,8 +394,10 @@ def _triangles(index: np.ndarray, mode: int) -> np.ndarray:
 
 
 def _read_skin(g: GltfFile, index: int):
-    skin = g.doc.skins[index]
-    joints = np.asarray(skin.joints, dtype=np.int64)
+    skin = item(g.path, g.doc.skins, index, "skin")
+    for j in skin.joints or []:
+        item(g.path, g.doc.nodes, j, f"skin {index}: joint")
+    joints = np.asarray(skin.joints or [], dtype=np.int64)
     if skin.inverseBindMatrices is None:
         ibm = np.tile(np.eye(4), (len(joints), 1, 1))
     else:
@@ -390,7 +413,8 @@ def _read_clip(g: GltfFile, index: int, a) -> Clip:
         target = c.target
         if target.node is None or target.path not in ("translation", "rotation", "scale", "weights"):
             continue  # e.g. KHR_animation_pointer targets: nothing we bake moves
-        s = a.samplers[c.sampler]
+        item(g.path, g.doc.nodes, target.node, f"animation {a.name or index}: target node")
+        s = item(g.path, a.samplers, c.sampler, f"animation {a.name or index}: sampler")
         times = g.accessor(s.input).reshape(-1).astype(np.float64)
         values = g.accessor(s.output).astype(np.float64)
         interp = s.interpolation or "LINEAR"
@@ -402,7 +426,10 @@ def _read_clip(g: GltfFile, index: int, a) -> Clip:
         if len(times) == 0 or len(values) != len(times) * per_key:
             raise InputError(f"{g.path}: animation {a.name or index}: sampler {c.sampler} has "
                              f"{len(times)} times and {len(values)} values")
-        if np.any(np.diff(times) <= 0):
+        if not np.isfinite(times).all() or not np.isfinite(values).all():
+            raise InputError(f"{g.path}: animation {a.name or index}: sampler {c.sampler} holds NaN or "
+                             "infinite times or values")
+        if not np.all(np.diff(times) > 0):
             raise InputError(f"{g.path}: animation {a.name or index}: key times do not increase")
         channels.append((int(target.node), target.path, Sampler(times, values, interp, target.path == "rotation")))
         start, end = min(start, times[0]), max(end, times[-1])

@@ -128,10 +128,13 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
                                                       half, seed, sampler, max_distance)
         progress.advance((chunk.stop - chunk.start) * 2 * half)
 
-    with progress.stage("reference", n * 2 * half, "rays"), \
-            ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
-        for _ in pool.map(work, chunks):
-            pass
+    pool = ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1)
+    try:
+        with progress.stage("reference", n * 2 * half, "rays"):
+            for _ in pool.map(work, chunks):
+                pass
+    finally:  # on Ctrl-C or SIGTERM, drop the queued chunks
+        pool.shutdown(wait=True, cancel_futures=True)
     mean[contact], variance[contact] = 0.0, 0.0  # in contact (aobake.clearance): no light, as F = 0 says
     return _reduce(points, mean, variance, 2 * half)
 

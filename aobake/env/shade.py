@@ -3,12 +3,13 @@ and the approximation's error report when asked. Reads everything before it writ
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
 
-from ..errors import InputError, OutputError
-from ..exchange.atomic import write_text
+from ..errors import ConfigError, InputError, OutputError
+from ..exchange.atomic import Transaction, transaction, write_text
 from ..exchange.bakedir import read_bake
 from ..exchange.images import write_exr, write_png8
 from ..progress import NULL_PROGRESS
@@ -31,6 +32,7 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
     Everything is read and computed before the first file is written, so bad input leaves no output.
     Returns {'files': {...}, 'report': dict or None}.
     """
+    check_exposure(exposure)
     _check_suffix(out_exr, ".exr")
     if png:
         _check_suffix(png, ".png")
@@ -56,11 +58,21 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
                   "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
         files["reference_exr"] = f"{stem}_reference.exr"
         files["report_json"] = report_path or f"{stem}_error.json"
-    _write_shade_outputs(files, lit, ref, report, exposure)
-    if chain_path:
-        write_chain(chain_path, chain)
-        files["env_mips"] = chain_path
+    with transaction() as tx:  # every output or none
+        _write_shade_outputs(files, lit, ref, report, exposure, tx)
+        if chain_path:
+            write_chain(tx.path(chain_path), chain)
+            files["env_mips"] = chain_path
     return {"files": files, "report": report}
+
+
+MAX_EXPOSURE = 64.0  # EV: 2^64 scales any radiance past what an 8-bit PNG can tell apart
+
+
+def check_exposure(exposure: float) -> None:
+    """--exposure is a finite EV within +-MAX_EXPOSURE (2^2000 overflows a float)."""
+    if not (isinstance(exposure, (int, float)) and math.isfinite(exposure) and abs(exposure) <= MAX_EXPOSURE):
+        raise ConfigError(f"--exposure must be a finite EV in [-{MAX_EXPOSURE:g}, {MAX_EXPOSURE:g}], got {exposure}")
 
 
 def _check_suffix(path: str, suffix: str) -> None:
@@ -76,14 +88,13 @@ def _check_suffix(path: str, suffix: str) -> None:
 
 
 def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, report: dict | None,
-                         exposure: float) -> None:
+                         exposure: float, tx: Transaction) -> None:
     import json
 
-
-    write_exr(files["lit_exr"], lit, ("R", "G", "B"))
+    write_exr(tx.path(files["lit_exr"]), lit, ("R", "G", "B"))
     if "lit_png" in files:
-        write_png8(files["lit_png"], srgb(lit * 2.0**exposure))
+        write_png8(tx.path(files["lit_png"]), srgb(lit * 2.0**exposure))
     if ref is not None:
         pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
-        write_exr(files["reference_exr"], pixels, ("R", "G", "B", "stderr", "texel"))
-        write_text(files["report_json"], json.dumps(report, indent=2) + "\n")
+        write_exr(tx.path(files["reference_exr"]), pixels, ("R", "G", "B", "stderr", "texel"))
+        write_text(tx.path(files["report_json"]), json.dumps(report, indent=2) + "\n")

@@ -12,7 +12,7 @@ resolution and supersampling gives the bake's texels again).
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,11 +22,13 @@ from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import InputError, OutputError
 from ..maps import Maps
 from ..mesh import Mesh, load_meshes
+from ..paths import check_name, inside
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
 from ..tangent.maps import to_convention
 from ..tangent.mikktspace import vertex_tangents
+from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .images import read_image, write_exr, write_png8, write_png16
@@ -109,8 +111,8 @@ def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
     if os.path.isfile(manifest_path):
         try:
             settings = read_manifest(manifest_path).get("settings", {})
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{manifest_path}: cannot read manifest ({exc})") from None
+        except (OSError, ValueError, RecursionError, AttributeError) as exc:
+            raise InputError(f"{manifest_path}: cannot read manifest ({type(exc).__name__}: {exc})") from None
     elif geometry:
         raise InputError(f"{manifest_path}: no such file (the reference needs the bake's settings)")
     view = BakeView(name, maps, settings)
@@ -137,12 +139,22 @@ def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
 
 
 def prepare_outdir(outdir: str) -> None:
-    try:
-        os.makedirs(outdir, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{outdir}: cannot create output folder ({exc.strerror or exc})") from None
-    if not os.access(outdir, os.W_OK):
-        raise OutputError(f"{outdir}: output folder is not writable")
+    """Check that `outdir` is, or can be made, a writable folder, without making it (a failed
+    run leaves no empty folder): the nearest existing ancestor must be a writable folder."""
+    path = os.path.abspath(os.fspath(outdir))
+    if "\x00" in path:
+        raise OutputError(f"{outdir!r}: holds a NUL character")
+    head = path
+    while not os.path.exists(head):
+        parent = os.path.dirname(head)
+        if parent == head:
+            break
+        head = parent
+    if not os.path.isdir(head):
+        raise OutputError(f"{outdir}: cannot create output folder ({head} is not a folder)")
+    if not os.access(head, os.W_OK | os.X_OK):
+        raise OutputError(f"{outdir}: output folder is not writable" if head == path else
+                          f"{outdir}: cannot create output folder ({head} is not writable)")
 
 
 def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine",
@@ -207,11 +219,31 @@ def write_misses(outdir: str, name: str, missed: np.ndarray) -> str:
 
 
 def in_parallel(jobs) -> None:
-    """Run independent writes on a thread pool; the first error is raised after all finish."""
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        futures = [pool.submit(job) for job in jobs]
-    for future in futures:
-        future.result()
+    """Run independent writes on a thread pool; the first error is raised after all finish.
+
+    On an error or an interrupt the jobs not started are cancelled and the running ones are
+    waited for (a second Ctrl-C does not cut that wait short), so that no thread writes a file
+    after the caller has removed its temporaries.
+    """
+    pool = ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1) or 1)
+    futures: list = []
+    try:
+        for job in jobs:  # an interrupt may come between two submissions: those running are waited for
+            futures.append(pool.submit(job))
+        for future in futures:
+            future.result()
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        while True:
+            try:
+                wait(futures)
+                break
+            except KeyboardInterrupt:
+                continue
+        raise
+    finally:
+        pool.shutdown(wait=False)
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
@@ -250,10 +282,24 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     with method 'both'), NAME.obj/.mtl and NAME.glb with the atlas. Per-vertex bakes: NAME.glb
     (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply. NAME_manifest.json last.
     `manifest_extra` is merged into the manifest (batch builds record their build key).
+
+    All or nothing: every file is written into a staging folder inside `outdir` and checked, and
+    all are moved into place only when all are complete, the manifest (which lists each file's
+    size and sha256 under 'checksums') last. A failure or an interrupt leaves the folder's
+    previous complete set, or nothing (not even the folder, when this made it).
     """
     settings = result.settings
+    check_name(result.name, "the output name", OutputError)
     texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
     prepare_outdir(outdir)
+    with transaction() as tx:
+        files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
+    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
+    return replace(result, files=files, manifest=manifest)
+
+
+def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):
+    """Every file of the bake folder into `outdir` (the transaction's staging folder), the manifest last."""
     watch = Stopwatch()
     with watch("write"):
         if result.maps is None:
@@ -284,9 +330,39 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
                                    "channel": "RGBA"[ao_channel(settings.preset)]}
     manifest.update(result.extra)
     manifest.update(manifest_extra or {})
+    manifest["checksums"] = checksums(tx)
     files["manifest"] = os.path.join(outdir, f"{result.name}_manifest.json")
+    tx.last(files["manifest"])
     write_manifest(files["manifest"], manifest)
-    return replace(result, files=files, manifest=manifest)
+    return files, manifest
+
+
+def checksums(tx: Transaction) -> dict:
+    """{file name: {'size', 'sha256'}} of the files `tx` wrote so far (for the manifest)."""
+    return {os.path.basename(f): record for f, record in tx.records().items()}
+
+
+def verify_checksums(folder: str, manifest: dict) -> str | None:
+    """Why the files of a bake folder are not the ones its manifest lists, or None when they
+    all are (each present, of the recorded size and sha256)."""
+    records = manifest.get("checksums")
+    if not isinstance(records, dict) or not records:
+        return "manifest lists no checksums"
+    for name, record in records.items():
+        try:
+            path = inside(folder, name, "manifest file entry")
+        except InputError as exc:
+            return str(exc)
+        if not isinstance(record, dict):
+            return f"checksum of {name} unreadable"
+        try:
+            if os.path.getsize(path) != record.get("size"):
+                return f"output changed: {name} (size)"
+            if file_record(path)["sha256"] != record.get("sha256"):
+                return f"output changed: {name} (sha256)"
+        except OSError:
+            return f"output missing: {name}"
+    return None
 
 
 def write_vertex_bake(outdir: str, name: str, result) -> dict:

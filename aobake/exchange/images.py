@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import struct
+import zlib
 
 import numpy as np
 
 from ..errors import BackendError, InputError, OutputError
-from .atomic import atomic_path
+from ..paths import check_regular
+from .atomic import atomic_path, write_checked
 
 
 def write_exr(path: str, pixels: np.ndarray, channels: tuple[str, ...]) -> None:
@@ -27,20 +30,77 @@ def write_exr(path: str, pixels: np.ndarray, channels: tuple[str, ...]) -> None:
     _write(path, spec, pixels)
 
 
-def write_png16(path: str, values: np.ndarray) -> None:
-    """Write (h, w) or (h, w, 3) values in [0, 1] as a 16-bit PNG (gray or RGB)."""
-    import OpenImageIO as oiio
+PNG_COLOUR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}  # channels -> gray, gray + alpha, RGB, RGBA (alpha unassociated)
 
+
+def write_png16(path: str, values: np.ndarray) -> None:
+    """Write (h, w) or (h, w, c) values in [0, 1], c = 1..4, as a 16-bit PNG (gray, gray + alpha,
+    RGB or RGBA, alpha stored as data as PNG defines it) of linear data.
+
+    Encoded here rather than by OpenImageIO, whose PNG writer tags the file sRGB (sRGB, gAMA
+    and cHRM chunks: a viewer or engine would then decode F and B as colour) and does not notice
+    a short write (a full disk left a truncated PNG under its final name). The file holds
+    IHDR, IDAT and IEND only; rows use PNG's Sub filter (sizes within 1 % of libpng's adaptive
+    choice on bakes) and zlib level 3.
+    """
     values = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float32)), 0.0, 1.0)  # float32: half the temporaries
     if values.ndim == 2:
         values = values[..., None]
-    data = np.round(values * np.float32(65535.0)).astype(np.uint16)
+    h, w, c = values.shape
+    if c not in PNG_COLOUR_TYPES or h < 1 or w < 1:
+        raise OutputError(f"{path}: a 16-bit PNG has 1 to 4 channels, got shape {values.shape}")
+    data = np.round(values * np.float32(65535.0)).astype(">u2")
     del values
-    h, w, c = data.shape
-    spec = oiio.ImageSpec(w, h, c, "uint16")
-    spec.attribute("oiio:UnassociatedAlpha", 1)  # RGBA: write A as data, never divide colour by it
-    spec.attribute("png:compressionLevel", 3)  # measured: 20% faster than 6, files 1% larger (noise)
-    _write(path, spec, np.ascontiguousarray(data))
+    with atomic_path(path) as tmp:
+        write_checked(tmp, png_bytes(data.reshape(h, w * c).view(np.uint8), w, h, 16, PNG_COLOUR_TYPES[c], 2 * c))
+
+
+def png_bytes(rows: np.ndarray, width: int, height: int, depth: int, colour: int, bpp: int) -> bytes:
+    """A PNG file of `rows` ((height, row bytes) uint8, unfiltered): IHDR, one IDAT, IEND."""
+    filtered = rows.copy()
+    filtered[:, bpp:] -= rows[:, :-bpp]  # Sub: each byte minus the one a pixel before (mod 256)
+    body = np.empty((height, rows.shape[1] + 1), dtype=np.uint8)
+    body[:, 0] = 1
+    body[:, 1:] = filtered
+    del filtered
+    idat = zlib.compress(body.data, 3)
+    del body
+    ihdr = struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0)
+    return PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def png_chunks(path: str) -> list[bytes]:
+    """The chunk types of a PNG file in order; OutputError when the file is truncated or a chunk's
+    CRC is wrong (the check every written PNG passes before it is renamed into place)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    if not data.startswith(PNG_SIGNATURE):
+        raise OutputError(f"{path}: not a PNG file")
+    kinds, i = [], len(PNG_SIGNATURE)
+    while i < len(data):
+        if i + 12 > len(data):
+            raise OutputError(f"{path}: PNG truncated at byte {len(data)}")
+        (n,) = struct.unpack(">I", data[i:i + 4])
+        kind, end = data[i + 4:i + 8], i + 12 + n
+        if end > len(data):
+            raise OutputError(f"{path}: PNG truncated at byte {len(data)} (chunk {kind!r} needs {end})")
+        (crc,) = struct.unpack(">I", data[end - 4:end])
+        if zlib.crc32(data[i + 4:end - 4]) & 0xFFFFFFFF != crc:
+            raise OutputError(f"{path}: PNG chunk {kind!r} is damaged (CRC)")
+        kinds.append(kind)
+        i = end
+        if kind == b"IEND":
+            break
+    if not kinds or kinds[-1] != b"IEND":
+        raise OutputError(f"{path}: PNG truncated (no IEND chunk)")
+    return kinds
 
 
 def write_png8(path: str, values: np.ndarray) -> None:
@@ -71,6 +131,51 @@ def _write(path: str, spec, pixels: np.ndarray) -> None:
             ok = out.close()
         if not ok:
             raise OutputError(f"{path}: write failed on close ({out.geterror() or oiio.geterror()})")
+        check_image(path, tmp, spec)
+
+
+def check_image(path: str, tmp: str, spec) -> None:
+    """The written file `tmp` is whole: a PNG's chunks all there with good CRCs, an EXR that
+    opens with the size and channels written and whose last rows decode (a short write
+    truncates the end). OpenImageIO's PNG writer ignores short writes; this is what notices."""
+    import OpenImageIO as oiio
+
+    if tmp.lower().endswith(".png"):
+        png_chunks(tmp)
+        return
+    inp = oiio.ImageInput.open(tmp)
+    if inp is None:
+        raise OutputError(f"{path}: written file does not read back ({oiio.geterror()})")
+    try:
+        got = inp.spec()
+        if (got.width, got.height, got.nchannels) != (spec.width, spec.height, spec.nchannels):
+            raise OutputError(f"{path}: written file reads back as {got.width} x {got.height} x {got.nchannels}")
+        last = max(0, spec.height - 32)
+        rows = inp.read_scanlines(0, 0, last, spec.height, 0, 0, spec.nchannels, "float")
+        if rows is None or isinstance(rows, bool):
+            raise OutputError(f"{path}: written file is truncated ({inp.geterror() or oiio.geterror()})")
+    finally:
+        inp.close()
+
+
+MAX_IMAGE_PIXELS = 16384 * 16384  # the largest map aobake bakes; lat-long maps of 16k x 8k fit too
+
+
+def check_declared_size(path: str, width: int, height: int, channels: int) -> None:
+    """Refuse, before reading, an image whose declared size would need more memory than a map
+    aobake bakes (or than half this machine has): a 3 MB file may declare 32768 x 16384."""
+    pixels = int(width) * int(height)
+    need = pixels * max(int(channels), 1) * 4
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        have = 1 << 40
+    if width < 1 or height < 1 or channels < 1:
+        raise InputError(f"{path}: declares an empty image ({width} x {height}, {channels} channels)")
+    if pixels > MAX_IMAGE_PIXELS or need > have // 2:
+        raise InputError(f"{path}: declares {width} x {height} x {channels} channels, {need / 2**30:.1f} GiB as "
+                         f"float; at most {MAX_IMAGE_PIXELS:,} pixels and half of this machine's "
+                         f"{have / 2**30:.0f} GiB are read")
 
 
 def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -79,9 +184,7 @@ def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray,
     unassociated_alpha : return a PNG's RGBA as stored (data textures), not colour x alpha."""
     import OpenImageIO as oiio
 
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError(f"{path}: no such file")
+    path = check_regular(path)
     config = oiio.ImageSpec()
     if unassociated_alpha:
         config.attribute("oiio:UnassociatedAlpha", 1)
@@ -90,6 +193,7 @@ def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray,
         raise InputError(f"{path}: cannot read image ({oiio.geterror() or 'unknown format'})")
     try:
         spec = inp.spec()
+        check_declared_size(path, spec.width, spec.height, spec.nchannels)
         pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None or isinstance(pixels, bool):
             raise InputError(f"{path}: cannot read pixels ({inp.geterror() or oiio.geterror()})")

@@ -14,17 +14,20 @@ from .atomic import write_text
 
 
 def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndarray,
-              faces: np.ndarray, texture: str | None = None) -> None:
+              faces: np.ndarray, texture: str | None = None, final: str | None = None,
+              mtl_path: str | None = None) -> None:
     """OBJ with v/vt/vn; uv in the OBJ convention (v = 0 is the image's bottom row).
 
     With `texture` (an sRGB-encoded picture: viewers decode map_Kd as colour), a sibling .mtl
     maps it as the diffuse colour so viewers show the bake.
+    final, mtl_path : when `path` is a temporary name (a bake folder's transaction), the OBJ's
+    final path (which names the .mtl) and where to write the .mtl meanwhile.
     """
     out = io.StringIO()
     out.write("# written by aobake\n")
     if texture:
-        mtl = os.path.splitext(path)[0] + ".mtl"
-        write_text(mtl, f"# written by aobake\nnewmtl aobake\nKd 1 1 1\nKa 1 1 1\nmap_Kd {texture}\n")
+        mtl = os.path.splitext(final or path)[0] + ".mtl"
+        write_text(mtl_path or mtl, f"# written by aobake\nnewmtl aobake\nKd 1 1 1\nKa 1 1 1\nmap_Kd {texture}\n")
         out.write(f"mtllib {os.path.basename(mtl)}\nusemtl aobake\n")
     # 17 digits: float64 read back bit for bit, so that `aobake bake NAME.obj --uv keep` lands on the
     # same texels (and a mesh far from its origin keeps its shape: 9 digits of 1e9 + x lose x)
