@@ -440,7 +440,7 @@ def load_config(path, overrides: dict | None = None) -> list[AssetConfig]:
     base = os.path.dirname(os.path.abspath(os.fspath(path)))
     out, names = [], set()
     for i, table in enumerate(assets):
-        label = f"asset {table.get('name', i + 1)!s}"
+        label = f"asset {table['name']}" if name_problem(table.get("name")) is None else f"asset {i + 1}"
         _check_keys(path, label, table, SETTING_KEYS + ASSET_KEYS)
         out.append(_asset(path, base, label, table, defaults, overrides or {}))
         if out[-1].name in names:
@@ -478,7 +478,7 @@ def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: 
     resolved = tuple(p if os.path.isabs(p) else os.path.normpath(os.path.join(base, p)) for p in inputs)
     name = table.get("name") or (os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
     problem = name_problem(name)
-    if problem is not None:
+    if problem is not None or not isinstance(name, str):
         raise ConfigError(f"{path}: [{label}] name {problem}")
     values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}}
     for key in PATH_KEYS:

@@ -336,7 +336,7 @@ def _read_gltf(path: str) -> AnimatedGltf:
             default_weights[n] = np.pad(np.asarray(w, np.float64), (0, max(0, n_targets - len(w))))[:n_targets]
         if node.skin is not None:
             skins[n] = _read_skin(g, node.skin)
-            for p in prims:
+            for p in present:
                 j = p.joints
                 if j is not None and len(j) and (j.min() < 0 or j.max() >= len(skins[n][0])):
                     raise InputError(f"{g.path}: node {n}: JOINTS_0 index out of range (skin {node.skin} has "

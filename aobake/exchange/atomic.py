@@ -59,7 +59,7 @@ def _owner_alive(pid: int, mtime: float) -> bool:
 def remove_stale(folder: str) -> list[str]:
     """Remove the temporary files and staging folders in `folder` that a dead process left;
     returns their paths."""
-    removed = []
+    removed: list[str] = []
     try:
         entries = list(os.scandir(folder))
     except OSError:
