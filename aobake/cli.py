@@ -759,7 +759,8 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
 @click.option("--quiet", "-q", is_flag=True, help="No info messages.")
 @report_errors
 def terrain(outdir, volume, bounds, preset, octaves, seed, warp, resolution, block, ao_method, samples, steps,
-            soft, texture, texture_resolution, preview, name, threads, scheduler, cluster, quiet):
+            soft, texture, texture_resolution, preview, name, threads, scheduler, cluster, tls_ca, tls_cert, tls_key,
+            quiet):
     """Terrain from a density (rock where d > 0): marching cubes in blocks, AO per vertex.
 
     Give --volume FILE.npy --bounds ..., or --preset. Writes NAME.ply (ao, bent_x/y/z), NAME.glb
@@ -789,15 +790,22 @@ def terrain(outdir, volume, bounds, preset, octaves, seed, warp, resolution, blo
     density_settings = dataclasses.replace(DensityAOSettings(), steps=steps, soft=soft)
     settings = TerrainSettings(ao=ao_method, samples=samples, block=block, resolution=resolution or 96, seed=seed,
                                threads=threads, density=density_settings)
-    name = name or default_name
+    name = check_name(name or default_name, "--name", UserError)
+    prepare_outdir(outdir)
     if check_cluster_options(scheduler, cluster):
-        with connect(scheduler, cluster) as client:
+        with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
             result = bake_terrain(density, settings, bounds=box, client=client)
     else:
         result = bake_terrain(density, settings, bounds=box)
-    files = write_terrain(outdir, name, result)
-    if preview:
-        files["preview"] = write_terrain_preview(os.path.join(outdir, f"{name}_preview.png"), result)
+    with transaction() as tx:  # all or nothing, as a bake folder: staged, moved up when complete
+        stage = tx.staging(outdir)
+        files = write_terrain(stage, name, result)
+        if preview:
+            files["preview"] = write_terrain_preview(os.path.join(stage, f"{name}_preview.png"), result)
+        manifests = [f for f in files.values() if str(f).endswith("_manifest.json")]
+        for f in manifests:
+            tx.last(f)
+    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
     if not quiet:
         c = result.counts
         means = ", ".join(f"{m} F mean {a.F.mean():.4f} in {a.seconds:.2f}s" for m, a in result.ao.items())

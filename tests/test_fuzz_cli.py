@@ -230,3 +230,28 @@ def test_fuzz_argument_lists(tmp_path_factory, argv):
     assert r.exception is None or isinstance(r.exception, SystemExit), (argv, r.exc_info)
     assert r.exit_code in (0, 1, 2) and "Traceback" not in r.output, (argv, r.output)
     assert not list(work.iterdir())
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzz_terrain(tmp_path, data):
+    """terrain with odd presets, volumes (random, truncated, 2-D, NaN) and names."""
+    work = tmp_path / "w"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir()
+    out = work / "out"
+    args = ["terrain", "-o", str(out), "-q", "--resolution", data.draw(st.sampled_from(["8", "0", "-3"])),
+            "-s", "4", "--ao", data.draw(st.sampled_from(["rt", "density"]))]
+    if data.draw(st.booleans()):
+        args += ["--preset", data.draw(st.sampled_from(["flat", "pit", "planet"]))]
+    else:
+        vol = work / "v.npy"
+        grid = data.draw(st.sampled_from([np.linspace(-1, 1, 6 ** 3).reshape(6, 6, 6), np.zeros((4, 4)),
+                                          np.full((5, 5, 5), np.nan)]))
+        np.save(vol, grid)
+        vol.write_bytes(mutate(vol.read_bytes(), data.draw))
+        args += ["--volume", str(vol), "--bounds", data.draw(st.sampled_from(["-1,-1,-1,1,1,1", "0,0,0,0,0,0", "x"]))]
+    if data.draw(st.booleans()):
+        args += ["--name", data.draw(st.sampled_from(["t", "../t", "a\u0000", "x" * 240]))]
+    check_run(work, out, args)
