@@ -68,7 +68,19 @@ def _distributed():
     return distributed
 
 
-CONNECT_TIMEOUT_S = 20  # a bad or unreachable address fails after this, never hangs
+CONNECT_TIMEOUT_S = 20  # a bad or unreachable address fails after this, never hangs ($AOBAKE_CONNECT_TIMEOUT)
+
+
+def connect_timeout() -> float:
+    """Seconds a connection to a scheduler may take: $AOBAKE_CONNECT_TIMEOUT, else CONNECT_TIMEOUT_S."""
+    try:
+        value = float(os.environ.get("AOBAKE_CONNECT_TIMEOUT", CONNECT_TIMEOUT_S))
+    except ValueError:
+        raise ConfigError(f"AOBAKE_CONNECT_TIMEOUT={os.environ['AOBAKE_CONNECT_TIMEOUT']!r}: not a number of "
+                          "seconds") from None
+    if not 0 < value <= 3600:
+        raise ConfigError(f"AOBAKE_CONNECT_TIMEOUT={value:g}: seconds in (0, 3600]")
+    return value
 SCHEMES = ("tcp", "tls")  # what --scheduler takes (tcp: trusted networks only, see README, scale out)
 
 
@@ -135,11 +147,12 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     if scheduler is not None:
         try:
             security = tls.security(dd) if address.startswith("tls://") else None
-            client = dd.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s", security=security)
+            timeout = connect_timeout()
+            client = dd.Client(address, timeout=f"{timeout}s", security=security)
         except ConfigError:
             raise
         except Exception as exc:  # OSError, TimeoutError, ValueError (a bad certificate), ssl.SSLError ...
-            raise BackendUnavailable(f"--scheduler {scheduler}: cannot connect within {CONNECT_TIMEOUT_S} s "
+            raise BackendUnavailable(f"--scheduler {scheduler}: cannot connect within {connect_timeout():g} s "
                                      f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
         with client:
             yield client

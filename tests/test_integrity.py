@@ -52,7 +52,7 @@ def cli(args, limit_bytes: int | None = None, **kw):
     if limit_bytes is not None:
         code = (f"import resource; resource.setrlimit(resource.RLIMIT_FSIZE, ({limit_bytes}, {limit_bytes})); "
                 + code)
-    env = dict(os.environ, PYTHONPATH=REPO)
+    env = kw.pop("env", dict(os.environ, PYTHONPATH=REPO))
     kw.setdefault("timeout", 180)
     return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env=env,
                           **kw)
@@ -541,14 +541,13 @@ def test_bad_scheduler_addresses_are_one_line(tmp_path, address):
 
 def test_an_unreachable_scheduler_fails_in_bounded_time(tmp_path):
     pytest.importorskip("distributed")
-    from aobake.distributed import CONNECT_TIMEOUT_S
-
     cfg = tmp_path / "c.toml"
     cfg.write_text('scene = "demo"\n')
     t0 = time.perf_counter()
-    r = cli(["batch", cfg, "-o", tmp_path / "b", "--scheduler", "tcp://127.0.0.1:9"], timeout=120)
-    assert r.returncode == 2 and "cannot connect" in r.stderr and one_line_error(r.stderr), r.stderr
-    assert time.perf_counter() - t0 < CONNECT_TIMEOUT_S + 15
+    r = cli(["batch", cfg, "-o", tmp_path / "b", "--scheduler", "tcp://127.0.0.1:9"], timeout=120,
+            env=dict(os.environ, PYTHONPATH=REPO, AOBAKE_CONNECT_TIMEOUT="3"))
+    assert r.returncode == 2 and "cannot connect within 3 s" in r.stderr and one_line_error(r.stderr), r.stderr
+    assert time.perf_counter() - t0 < 3 + 15  # the timeout plus start-up (imports), never a hang
 
 
 def listening_ports() -> list[int]:
