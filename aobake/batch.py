@@ -10,9 +10,10 @@ import time
 from dataclasses import dataclass
 
 from ._version import __version__
-from .config import AssetConfig, BakeSettings
+from .config import BakeSettings
 from .errors import AobakeError, OutputError
 from .exchange.bakedir import verify_checksums, write_bake
+from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
 from .mesh import Mesh
 from .paths import check_regular

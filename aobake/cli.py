@@ -21,13 +21,14 @@ from .anim.keyframes import format_segments, frame_times
 from .anim.sources import open_source
 from .batch import bake_folder, format_summary, process_asset, run_batch
 from .compare import check_thresholds, compare_maps, format_table, write_heatmap, write_report
-from .config import GROUPS, BakeSettings, Spec, load_config, specs
+from .config import GROUPS, BakeSettings, Spec, specs
 from .distributed import TlsFiles, bake_tiled, check_address, connect, parse_cluster
 from .distributed import run_batch as run_dask_batch
 from .env.shade import check_exposure, shade_files
 from .errors import AobakeError, ConfigError
 from .exchange.atomic import transaction
 from .exchange.bakedir import prepare_outdir, read_ao_exr, read_obj_atlas, write_ao_exr, write_bake
+from .exchange.configfile import load_config
 from .exchange.engines import read_pack_texture
 from .paths import check_name
 from .preview.sheet import KEYFRAME_MAP, Row, find_bake, write_image, write_sheet

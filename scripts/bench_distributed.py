@@ -33,8 +33,9 @@ import numpy as np
 
 from aobake import distributed as ad
 from aobake.batch import bake_folder, run_batch
-from aobake.config import AssetConfig, BakeSettings
+from aobake.config import BakeSettings
 from aobake.exchange.bakedir import write_bake
+from aobake.exchange.configfile import AssetConfig
 from aobake.exchange.manifest import versions
 
 ROOT = _bench.ROOT

@@ -7,7 +7,7 @@ from click.testing import CliRunner
 
 from aobake.batch import run_batch
 from aobake.cli import main
-from aobake.config import load_config
+from aobake.exchange.configfile import load_config
 from aobake.scenes import box, combine, icosphere, quad
 
 SMALL = "[defaults]\nresolution = 32\nsamples = 16\npadding = 2\n"

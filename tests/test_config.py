@@ -9,8 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aobake.cli import main, option_values
-from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, load_config, specs
+from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, specs
 from aobake.errors import ConfigError
+from aobake.exchange.configfile import load_config
 
 if sys.version_info >= (3, 11):
     import tomllib

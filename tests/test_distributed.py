@@ -23,8 +23,9 @@ from test_batch import make_assets, mtimes  # noqa: E402  (after the skip: share
 from aobake import distributed as ad  # noqa: E402
 from aobake.batch import bake_folder, run_batch  # noqa: E402
 from aobake.cli import main  # noqa: E402
-from aobake.config import BakeSettings, load_config  # noqa: E402
+from aobake.config import BakeSettings  # noqa: E402
 from aobake.exchange.bakedir import write_bake  # noqa: E402
+from aobake.exchange.configfile import load_config  # noqa: E402
 from aobake.mesh import from_arrays  # noqa: E402
 from aobake.scenes import combine, demo_scene, icosphere  # noqa: E402
 

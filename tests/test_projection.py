@@ -16,8 +16,9 @@ from conftest import mc_tolerance
 
 from aobake.batch import run_batch
 from aobake.cli import main
-from aobake.config import BakeSettings, load_config
+from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
+from aobake.exchange.configfile import load_config
 from aobake.exchange.images import read_image
 from aobake.exchange.obj import write_obj
 from aobake.mesh import load_meshes

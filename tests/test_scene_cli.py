@@ -17,8 +17,9 @@ from click.testing import CliRunner
 from conftest import asset
 
 from aobake.cli import main
-from aobake.config import BakeSettings, load_config
+from aobake.config import BakeSettings
 from aobake.errors import ConfigError
+from aobake.exchange.configfile import load_config
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import from_arrays, load_meshes, mesh_parts

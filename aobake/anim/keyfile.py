@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AobakeError, InputError
-from ..exchange.bakedir import atlas_summary, read_maps, write_maps, write_meshes, write_tangent_maps
-from ..exchange.manifest import manifest_header, read_manifest
+from ..exchange.bakedir import read_maps, write_maps, write_meshes, write_tangent_maps
+from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
 from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name, check_regular, inside

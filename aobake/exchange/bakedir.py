@@ -32,7 +32,13 @@ from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .images import read_image, write_exr, write_png8, write_png16
-from .manifest import manifest_header, read_manifest, sha256_file, write_manifest
+from .manifest import (
+    bake_manifest,
+    read_manifest,
+    sha256_file,
+    vertex_manifest,
+    write_manifest,
+)
 from .obj import write_obj
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
@@ -374,46 +380,6 @@ def write_vertex_bake(outdir: str, name: str, result) -> dict:
               attributes={"COLOR_0": color, "_BENT_NORMAL": result.vertex_B})
     write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.vertex_F, result.vertex_B)
     return files
-
-
-def bake_manifest(result, seconds: dict, files: dict) -> dict:
-    """NAME_manifest.json of a map bake."""
-    maps, atlas = result.maps, result.atlas
-    covered = maps.coverage
-    F = maps.F[covered]
-    return {
-        **manifest_header(result.inputs, result.settings),
-        "atlas": atlas_summary(atlas),
-        "counts": {"triangles": int(len(result.mesh.faces)), "texels_covered": int(covered.sum()),
-                   "points": int(len(result.texels)), "rays": int(result.info.get("rays", 0)),
-                   **({"texels_missed": int((result.misses >= 1).sum())}
-                      if getattr(result, "misses", None) is not None else {})},
-        "trace": result.info,
-        "seconds": {k: round(v, 4) for k, v in seconds.items()},
-        "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None,
-        "stderr_mean": float(maps.stderr[covered].mean()) if F.size else None,
-        "files": {k: os.path.basename(v) for k, v in files.items()},
-    }
-
-
-def vertex_manifest(result, seconds: dict, files: dict) -> dict:
-    """NAME_manifest.json of a per-vertex bake."""
-    F, mesh = result.vertex_F, result.mesh
-    header = manifest_header(result.inputs, result.settings)
-    return {"aobake_version": header.pop("aobake_version"), "versions": header.pop("versions"),
-            "mode": "per-vertex", **header,
-            "counts": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
-                       "points": int(len(result.texels)), "rays": int(result.info["rays"]),
-                       "points_skipped_unoccludable": result.points_skipped},
-            "seconds": {k: round(v, 4) for k, v in seconds.items()},
-            "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())},
-            "stderr_mean": float(result.vertex_stderr.mean()),
-            **({"scene": result.info["scene"]} if "scene" in result.info else {}),  # the occluding scene
-            "files": {k: os.path.basename(v) for k, v in files.items()}}
-
-
-def atlas_summary(atlas: Atlas) -> dict:
-    return {"source": atlas.source, "vertices": int(len(atlas.uv)), "utilization": round(atlas.utilization(), 4)}
 
 
 def read_ao_exr(path) -> Maps:
