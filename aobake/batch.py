@@ -85,8 +85,9 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
         old_inputs[cage["path"]] = cage["sha256"]
     scene = (old.get("trace") or {}).get("scene") or old.get("scene") or {}
     old_inputs.update({i["path"]: i["sha256"] for i in scene.get("occluders", [])})  # occluder files
-    for h in hashes:
-        if old_inputs.get(h["path"]) != h["sha256"]:
+    same_file = {os.path.realpath(p): sha for p, sha in old_inputs.items()}
+    for h in hashes:  # the same bytes under another spelling of the path are the same input
+        if h["sha256"] not in (old_inputs.get(h["path"]), same_file.get(os.path.realpath(h["path"]))):
             return f"input changed: {os.path.relpath(h['path'])}"
     new_settings = asset.settings.result_dict()
     for k, v in new_settings.items():

@@ -114,3 +114,18 @@ def test_bake_config_flag_and_command_line_override(tmp_path):
 
     manifest = json.load(open(out / "ball_manifest.json"))
     assert manifest["settings"]["resolution"] == 32 and manifest["settings"]["samples"] == 4
+
+
+def test_dry_run_names_the_setting_when_the_same_file_is_spelled_another_way(tmp_path):
+    """Regression (issue 16): with only `samples` changed and the same mesh named through a
+    symlinked folder, `--dry-run` said "input changed"; the old manifest's input is the same file
+    with the same bytes, so the reason is the setting."""
+    cfg = make_assets(tmp_path)
+    build = str(tmp_path / "build")
+    run_batch(load_config(cfg), build, echo=lambda m: None)
+    (tmp_path / "linked").symlink_to(tmp_path / "meshes", target_is_directory=True)
+    cfg.write_text(cfg.read_text().replace('inputs = ["meshes/ball.obj"]\n',
+                                           'inputs = ["linked/ball.obj"]\nsamples = 32\n'))
+    rows = run_batch(load_config(cfg), build, dry_run=True, echo=lambda m: None)
+    assert [r.status for r in rows] == ["would bake", "up to date", "up to date"]
+    assert rows[0].reason == "setting changed: samples 16 -> 32"
