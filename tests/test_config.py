@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from aobake.cli import main, option_values
 from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, specs
 from aobake.errors import ConfigError
-from aobake.exchange.configfile import load_config
+from aobake.exchange.configfile import PATH_KEYS, load_config
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -88,8 +88,8 @@ def test_fuzzed_asset_tables_load_or_raise_config_error(tmp_path_factory, table)
         assert str(exc).startswith(str(p)) and "\n" not in str(exc)
         return
     for k, v in table.items():
-        if k != "name":
-            got = getattr(asset.settings, k)
+        if k != "name" and k not in PATH_KEYS:  # mesh paths are resolved against the config's folder
+            got = getattr(asset.settings, FIELD_OF_KEY.get(k, k))  # TOML `from` is the field `sources`
             got = list(got) if isinstance(got, tuple) else got  # list settings are held as tuples
             assert got == v or (k == "max_distance" and float(got) == float(v)), k
 
