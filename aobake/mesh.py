@@ -12,6 +12,7 @@ import numpy as np
 from .errors import InputError
 from .exchange.gltfspec import spec_glb
 from .exchange.obj import clean_obj_text, obj_needs_cleaning, read_text, utf8_resolver
+from .maps import unit
 from .paths import check_regular
 
 log = logging.getLogger("aobake")
@@ -60,7 +61,7 @@ class Mesh:
 
     def face_normals(self) -> np.ndarray:
         """(F, 3) unit geometric normals."""
-        return _unit(_face_cross(self.vertices, self.faces))
+        return unit(_face_cross(self.vertices, self.faces))
 
 
 def load_meshes(paths) -> Mesh:
@@ -74,7 +75,7 @@ def load_meshes(paths) -> Mesh:
     vertices, faces, normals, uv = concat_pieces(parts)
     has_normals = normals is not None
     if has_normals:
-        mesh = Mesh(vertices, faces, _unit(normals), uv, tuple(map(str, paths)))
+        mesh = Mesh(vertices, faces, unit(normals), uv, tuple(map(str, paths)))
     else:
         vertices, faces, normals, keep = crease_split_normals(vertices, faces)
         mesh = Mesh(vertices, faces, normals, uv[keep] if uv is not None else None, tuple(map(str, paths)))
@@ -415,17 +416,13 @@ def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: fl
     np.add.at(group_normals, normal_group, area_normals)
     normals = np.zeros((len(source), 3))
     normals[corner_vertex] = group_normals[normal_group]
-    return vertices[source], new_faces, _unit(normals), source
+    return vertices[source], new_faces, unit(normals), source
 
 
 def _face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     tri = vertices[faces]
     return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
 
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
 
 
 def _first_line(exc: Exception) -> str:
@@ -441,6 +438,6 @@ def from_arrays(vertices, faces, normals=None, uv=None, name: str = "<arrays>") 
     if n is None:
         v, f, n, keep = crease_split_normals(v, f)
         t = t[keep] if t is not None else None
-    mesh = Mesh(v, f, _unit(n), t, (name,))
+    mesh = Mesh(v, f, unit(n), t, (name,))
     warn_if_inverted(mesh)
     return mesh

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..maps import unit
 from ..sampling import quaternion_matrix
 from .gltf import GltfFile, item
 
@@ -66,9 +67,9 @@ class Sampler:
         cubic = self.interpolation == "CUBICSPLINE"
         value = (lambda i: self.values[3 * i + 1]) if cubic else (lambda i: self.values[i])
         if n == 1 or t <= times[0]:
-            return _unit(value(0)) if self.rotation else value(0).copy()
+            return unit(value(0)) if self.rotation else value(0).copy()
         if t >= times[-1]:
-            return _unit(value(n - 1)) if self.rotation else value(n - 1).copy()
+            return unit(value(n - 1)) if self.rotation else value(n - 1).copy()
         i = int(np.searchsorted(times, t, side="right")) - 1
         dt = times[i + 1] - times[i]
         s = (t - times[i]) / dt
@@ -82,33 +83,29 @@ class Sampler:
             return slerp_quaternion(value(i), value(i + 1), s)
         else:
             out = (1 - s) * value(i) + s * value(i + 1)
-        return _unit(out) if self.rotation else out
+        return unit(out) if self.rotation else out
 
 
 def slerp_quaternion(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
     """(4,) unit quaternion on the shorter arc from q0 to q1 (x, y, z, w order) at fraction s."""
-    q0, q1 = _unit(q0), _unit(q1)
+    q0, q1 = unit(q0), unit(q1)
     d = float(np.dot(q0, q1))
     if d < 0:  # q and -q are one rotation: take the shorter way round
         q1, d = -q1, -d
     if d > 1 - 1e-12:  # nearly equal: the arc is a line to float64 precision
-        return _unit((1 - s) * q0 + s * q1)
+        return unit((1 - s) * q0 + s * q1)
     theta = np.arccos(d)
-    return _unit((np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta))
+    return unit((np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta))
 
 
 def trs_matrix(t, r, s) -> np.ndarray:
     """(4, 4) T * R * S from translation (3,), quaternion (x, y, z, w) and scale (3,)."""
-    rot = quaternion_matrix(_unit(np.asarray(r, np.float64)))
+    rot = quaternion_matrix(unit(np.asarray(r, np.float64)))
     m = np.eye(4)
     m[:3, :3] = rot * np.asarray(s, np.float64)[None, :]
     m[:3, 3] = t
     return m
 
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
 
 
 @dataclass(frozen=True)
@@ -238,7 +235,7 @@ def _wind(p: Primitive, flip: bool) -> np.ndarray:
 def place(positions, normals, matrix):
     """(positions, normals, flipped) under a node's world matrix (normals by inverse transpose)."""
     pos = positions @ matrix[:3, :3].T + matrix[:3, 3]
-    nrm = None if normals is None else _unit(normals @ np.linalg.inv(matrix[:3, :3]))
+    nrm = None if normals is None else unit(normals @ np.linalg.inv(matrix[:3, :3]))
     return pos, nrm, bool(np.linalg.det(matrix[:3, :3]) < 0)  # a mirroring node flips winding
 
 
@@ -250,7 +247,7 @@ def morph(positions, normals, target_positions, target_normals, weights):
     w = np.asarray(weights, np.float64)[: len(target_positions)]
     pos = positions + np.einsum("t,tnd->nd", w, target_positions[: len(w)])
     if normals is not None and target_normals is not None:
-        normals = _unit(normals + np.einsum("t,tnd->nd", w, target_normals[: len(w)]))
+        normals = unit(normals + np.einsum("t,tnd->nd", w, target_normals[: len(w)]))
     return pos, normals
 
 
@@ -271,7 +268,7 @@ def linear_blend_skinning(positions, normals, joints, weights, joint_matrices):
         a = m[:, :3, :3]
         cof = np.stack([np.cross(a[:, 1], a[:, 2]), np.cross(a[:, 2], a[:, 0]), np.cross(a[:, 0], a[:, 1])], axis=1)
         sign = np.sign(np.linalg.det(a))[:, None]
-        nrm = _unit(sign * np.einsum("nij,nj->ni", cof, normals))  # rows r1 x r2, ...: det * A^-T
+        nrm = unit(sign * np.einsum("nij,nj->ni", cof, normals))  # rows r1 x r2, ...: det * A^-T
     return pos, nrm, False
 
 

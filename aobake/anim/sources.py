@@ -8,7 +8,8 @@ import os
 import numpy as np
 
 from ..errors import ConfigError, InputError
-from ..mesh import _unit, concat_pieces, degenerate_faces, mesh_parts, read_pieces
+from ..maps import unit
+from ..mesh import concat_pieces, degenerate_faces, mesh_parts, read_pieces
 from .gltf import _raw_json
 from .rig import Pose, RawMesh, read_gltf
 
@@ -86,7 +87,7 @@ def read_mesh_file(path: str) -> RawMesh:
     files are compared by. Validation happens once, on the rest pose (keyframes.rest_layout)."""
     path = os.fspath(path)
     vertices, faces, normals, uv = concat_pieces(read_pieces(path))
-    return RawMesh(vertices, faces, None if normals is None else _unit(normals), uv, path)
+    return RawMesh(vertices, faces, None if normals is None else unit(normals), uv, path)
 
 
 def check_same_topology(first: RawMesh, other: RawMesh) -> None:

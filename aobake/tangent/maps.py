@@ -180,8 +180,8 @@ def texel_frames(corner_tangents, corner_normals, face, bary, *, orthonormalize:
     n = np.einsum("nk,nkd->nd", bary, cn)
     sign = np.where(np.einsum("nk,nk->n", bary, ct[..., 3]) < 0, -1.0, 1.0)
     if orthonormalize:
-        n = _unit(n)
-        t = _unit(t - np.einsum("nd,nd->n", t, n)[:, None] * n)
+        n = unit(n)
+        t = unit(t - np.einsum("nd,nd->n", t, n)[:, None] * n)
     return _frames(t, n, sign)
 
 
@@ -212,7 +212,7 @@ def _frames(t, n, sign) -> TangentFrames:
     b = sign[:, None] * np.cross(n, t)
     singular = ~(np.abs(_det(t, b, n)) > 1e-12 * _norm(t) * _norm(b) * _norm(n)) | ~(_norm(t) > 0)
     if singular.any():
-        nu = _unit(n[singular])
+        nu = unit(n[singular])
         t0, b0 = _onb(nu)
         t[singular], b[singular], n[singular] = t0, sign[singular, None] * b0, nu
     return TangentFrames(t, b, n, sign)
@@ -232,7 +232,7 @@ def object_to_tangent(vectors, frames: TangentFrames, convention: str = "opengl"
     row0, row1, row2 = np.cross(b, n), np.cross(n, t), np.cross(t, b)
     det_sign = np.where(np.einsum("nd,nd->n", t, row0) < 0, -1.0, 1.0)
     out = det_sign[:, None] * np.stack([np.einsum("nd,nd->n", v, r) for r in (row0, row1, row2)], axis=1)
-    out = _unit(out)
+    out = unit(out)
     out[:, 1] *= flip
     return out
 
@@ -244,7 +244,7 @@ def tangent_to_object(vectors, frames: TangentFrames, convention: str = "opengl"
     v = np.array(vectors, dtype=np.float64)
     v[:, 1] *= flip
     out = v[:, 0:1] * frames.tangent + v[:, 1:2] * frames.bitangent + v[:, 2:3] * frames.normal
-    return _unit(out)
+    return unit(out)
 
 
 def _convention_flip(convention: str) -> float:
@@ -260,10 +260,6 @@ def _det(t, b, n) -> np.ndarray:
 def _norm(v) -> np.ndarray:
     return np.linalg.norm(v, axis=-1)
 
-
-def _unit(v) -> np.ndarray:
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(length > 0, length, 1.0)
 
 
 def _onb(n):
