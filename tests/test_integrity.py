@@ -269,9 +269,7 @@ def test_signal_during_the_writes_leaves_nothing(tmp_path, sig, code):
     removed, and a fresh folder disappears."""
     mesh = ball(tmp_path, subdivisions=4)
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=REPO)
-    p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, "-r", "1024", "-s", "1",
-                          "-q", "--no-cache"], env=env, stderr=subprocess.PIPE, text=True)
+    p = start_bake(mesh, out, "-r", "1024", "-s", "1", "-q", progress=False)
     assert wait_for(lambda: out.is_dir() and any(".tmp-" in n for n in os.listdir(out))), p.stderr.read()
     assert_prompt_exit(p, sig, code, within=3.0)
     assert not out.exists(), os.listdir(out)
@@ -283,15 +281,26 @@ def test_sigterm_during_the_trace_exits_143_with_nothing(tmp_path):
     m = sphere_over_floor()
     trimesh.Trimesh(m.vertices, m.faces, process=False).export(mesh)
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=REPO, AOBAKE_PROGRESS="1")
-    p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, "-r", "256", "-s", "4096",
-                          "--no-cache"], env=env, stderr=subprocess.PIPE, text=True)
-    seen = ""
-    while "rays/s" not in seen:
-        seen += p.stderr.read(1)
-        assert p.poll() is None, seen
+    p = start_bake(mesh, out, "-r", "256", "-s", "4096")
+    read_until(p, "rays/s")
     assert_prompt_exit(p, signal.SIGTERM, 143)
     assert not out.exists()
+
+
+def start_bake(mesh, out, *args, progress: bool = True) -> subprocess.Popen:
+    """`aobake bake MESH -o OUT ARGS --no-cache` in a child process, stderr piped as text (with
+    progress lines forced on, so a test can tell which stage it has reached)."""
+    env = dict(os.environ, PYTHONPATH=REPO, **({"AOBAKE_PROGRESS": "1"} if progress else {}))
+    return subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, *args, "--no-cache"],
+                            env=env, stderr=subprocess.PIPE, text=True)
+
+
+def read_until(p: subprocess.Popen, marker: str) -> None:
+    """Read the child's stderr until `marker` appears; the child must still be running then."""
+    seen = ""
+    while marker not in seen:
+        seen += p.stderr.read(1)
+        assert p.poll() is None, seen
 
 
 def assert_prompt_exit(p, sig, code, within: float = 1.0):
@@ -310,14 +319,8 @@ def test_ctrl_c_during_the_unwrap_does_not_wait_for_xatlas(tmp_path):
     the GIL throughout. It runs in a forked child now, killed on the interrupt."""
     mesh = ball(tmp_path, subdivisions=5)  # 20k triangles in one piece: several seconds of xatlas
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=REPO, AOBAKE_PROGRESS="1")
-    p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, "-r", "64", "-s", "4",
-                          "--uv", "xatlas", "--no-cache", "--atlas-piece-faces", "100000"], env=env,
-                         stderr=subprocess.PIPE, text=True)
-    seen = ""
-    while "unwrapping" not in seen:
-        seen += p.stderr.read(1)
-        assert p.poll() is None, seen
+    p = start_bake(mesh, out, "-r", "64", "-s", "4", "--uv", "xatlas", "--atlas-piece-faces", "100000")
+    read_until(p, "unwrapping")
     time.sleep(0.5)
     assert_prompt_exit(p, signal.SIGINT, 130)
     assert not out.exists()
