@@ -288,7 +288,8 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
         progress.start("projection", len(texels))
         t0 = time.perf_counter()
         rays = cage_rays(target, texels, cage)
-        face, bary, t, embree_seconds, bvh_seconds = intersect(OcclusionScene(source), rays, settings.threads)
+        face, bary, t, embree_seconds, bvh_seconds = intersect(OcclusionScene(source, robust=True), rays,
+                                                                 settings.threads)
         seconds = time.perf_counter() - t0
         projection = project(source, texels, rays, face, bary, t)
         progress.advance(len(texels))

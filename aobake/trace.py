@@ -23,6 +23,14 @@ from .surface import OFFSET_REL, Texels
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
 MAX_BACKFACE_PASSES = 4096  # back faces one ray may pass through (re-traced from just past each)
+# Embree's robust (watertight) triangle test costs a third of the OCCLUDED rate here (bunny, one
+# thread: 5.6 -> 7.6 Mrays/s). Without it, rays that graze an edge within float32 rounding can
+# pass between its two triangles: 1 in 10^7 of the AO rays of the shared meshes at 256 rays per
+# texel (Cornell box 4 of 13 M, teapot 1 of 10 M, bunny, spot and fandisk none), one ray at one
+# texel each time, far under the estimator's noise. Rays aimed exactly at vertices and edges do leak
+# (8% of them on an icosphere), so single first-hit queries whose miss is a visible hole (the
+# high-to-low projection) ask for the robust test.
+ROBUST_OCCLUSION = False
 
 
 @dataclass(frozen=True)
@@ -77,9 +85,10 @@ class OcclusionScene:
         The triangles that occlude (world space); None: the mesh's own. One Embree geometry each.
     ground : float or None
         Height of a solid ground half-space y <= ground (world space), tested exactly.
+    robust : Embree's watertight triangle test (see ROBUST_OCCLUSION).
     """
 
-    def __init__(self, mesh: Mesh, parts=None, ground: float | None = None):
+    def __init__(self, mesh: Mesh, parts=None, ground: float | None = None, robust: bool = ROBUST_OCCLUSION):
         try:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
@@ -88,7 +97,7 @@ class OcclusionScene:
         self.center = mesh.center
         self.radius = max(mesh.radius, 1e-300)
         self.scale = frame_scale(self.radius)
-        self.scene = rtcore_scene.EmbreeScene()
+        self.scene = rtcore_scene.EmbreeScene(robust=robust)
         self.triangles = 0
         for part_vertices, part_faces in ([(mesh.vertices, mesh.faces)] if parts is None else parts):
             if len(part_faces):

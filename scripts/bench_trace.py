@@ -4,7 +4,10 @@
 
 Bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake, then replays the
 exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` alone, with the
-same chunking and thread count, timing only the run() calls. Prints a table and writes JSON.
+same chunking and thread count, timing only the run() calls (the BVH is built before). Two
+references: embreex's default scene (robust, watertight triangle test: what plain embreex gives)
+and a scene with aobake's own flags (trace.ROBUST_OCCLUSION), so the share of the trace stage
+spent outside Embree shows on its own. Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -22,14 +25,15 @@ from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.sampling import hemisphere_directions
 from aobake.surface import ray_origins
-from aobake.trace import RAYS_PER_CHUNK, OcclusionScene
+from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
 
 DEFAULT_MESH = _bench.BUNNY
 
 
-def pure_embree_seconds(result, settings, repeats: int = 1) -> tuple[float, int]:
-    """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads."""
-    scene = OcclusionScene(result.mesh)
+def pure_embree_seconds(result, settings, robust: bool, repeats: int = 1) -> tuple[float, int]:
+    """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads,
+    in an embreex scene of the mesh with or without the robust flag."""
+    scene = OcclusionScene(result.mesh, robust=robust)
     texels = result.texels
     origins = ray_origins(result.mesh, texels, scene.center, scene.radius, scene.scale)
     per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
@@ -60,7 +64,8 @@ def main() -> None:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
-    embree_s, rays = pure_embree_seconds(result, settings)
+    embree_s, rays = pure_embree_seconds(result, settings, robust=True)
+    same_s, _ = pure_embree_seconds(result, settings, robust=ROBUST_OCCLUSION)
     trace_s = m["seconds"]["trace"]
     report = {
         "machine": _bench.machine(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
@@ -68,13 +73,18 @@ def main() -> None:
         "rays": rays, "seconds": m["seconds"], "trace_mrays_per_s": rays / trace_s / 1e6,
         "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
         "trace_share_in_embree": embree_s / trace_s,
+        "aobake_flags_embree_seconds": same_s, "aobake_flags_embree_mrays_per_s": rays / same_s / 1e6,
+        "trace_share_in_embree_same_flags": same_s / trace_s, "robust_occlusion": ROBUST_OCCLUSION,
     }
     print(f"{report['mesh']} ({report['triangles']} tris) {args.resolution}² x {args.samples}: "
           f"{report['texels']} texels, {rays / 1e6:.1f} M rays")
     print("stage seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in m["seconds"].items()))
     print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s")
-    print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s "
-          f"(ray tracing is {100 * report['trace_share_in_embree']:.0f}% of the trace stage)")
+    print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s  default scene "
+          f"(robust): the trace stage runs at {100 * report['trace_share_in_embree']:.0f}% of its rate")
+    print(f"pure embreex {same_s:7.2f} s  {report['aobake_flags_embree_mrays_per_s']:6.2f} Mrays/s  aobake's flags "
+          f"(robust={ROBUST_OCCLUSION}): ray queries are {100 * report['trace_share_in_embree_same_flags']:.0f}% "
+          f"of the trace stage")
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "bench_trace.json"), "w") as f:
         json.dump(report, f, indent=2)

@@ -166,3 +166,22 @@ def test_adaptive_is_deterministic_and_unbiased(sampler):
     # points within 2 units of a wall 500 tall and 1000 wide: F = 0.5 to within 2e-3
     F = a.clear / a.total
     assert abs(F.mean() - 0.5) < mc_tolerance(512, 64) + 3e-3
+
+
+def test_fast_triangle_test_leaks_no_random_rays_out_of_a_closed_shell():
+    """OcclusionScene drops Embree's robust flag (trace.ROBUST_OCCLUSION): rays that graze an edge
+    within float32 rounding may pass between its triangles. From inside a closed icosphere every
+    ray is blocked; of 10^6 randomly directed rays (the AO rays' situation: directions that no edge
+    is aimed at) the robust scene lets none out, and the fast one at most 10 (the measured rate on
+    the shared meshes is 1e-7)."""
+    from aobake.trace import OcclusionScene
+
+    v, f = icosphere((0.0, 0.0, 0.0), 1.0, 4)
+    mesh = from_arrays(v, f)
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(1_000_000, 3))
+    d = (d / np.linalg.norm(d, axis=1)[:, None]).astype(np.float32)
+    o = np.repeat(OcclusionScene(mesh).frame(rng.uniform(-0.3, 0.3, (1000, 3))), 1000, axis=0)
+    fast, robust = OcclusionScene(mesh), OcclusionScene(mesh, robust=True)
+    assert int(robust.unoccluded(o, d, np.inf).sum()) == 0
+    assert int(fast.unoccluded(o, d, np.inf).sum()) <= 10

@@ -82,7 +82,7 @@ class ClearanceScene:
             faces = mesh.faces[self._keep]
             normals = mesh.face_normals()[self._keep]
             tri = (mesh.vertices[faces] - self.center) * self.scale - (side * self.shrink) * normals[:, None, :]
-            scene = rtcore_scene.EmbreeScene()
+            scene = rtcore_scene.EmbreeScene(robust=True)  # a lift must not slip between two triangles
             TriangleMesh(scene, np.ascontiguousarray(tri, dtype=np.float32))
             self._scenes[side] = scene
         return self._scenes[side]
