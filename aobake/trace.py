@@ -14,7 +14,7 @@ from .adaptive import REPLICATES, qmc_stopping_error, replicate_directions
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
-from .occlusion.clearance import ClearanceScene, cleared_origins
+from .occlusion.clearance import ClearanceScene, cleared_origins, lift_points
 from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
@@ -232,28 +232,40 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     """
     if occluders is not None and scene is None:
         return trace_occluded(mesh, texels, settings, progress, occluders)
-    scene = scene or OcclusionScene(mesh)
-    origins, contact = cleared_origins(mesh, texels, scene.clearance(mesh))
-    state = _TraceState(scene, texels, settings, origins)
-    state.total[contact] = settings.samples  # in contact: every ray blocked, none traced
-    active = np.flatnonzero(~contact)
-    adaptive = settings.target_error is not None
-    qmc = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
-    if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
-        state.replicates = REPLICATES
-        state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=state.clear.dtype)
-    first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
-    if qmc:
-        first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
-    progress.start("trace", len(active) * (first_round if adaptive else settings.samples))
+    # the lifts are checked (aobake.clearance) on a worker while this thread builds the scene and
+    # the first round traces from the unchecked origins; the few points the check moves or finds
+    # in contact are traced again
+    radius = max(mesh.radius, 1e-300)
+    clearance = scene.clearance(mesh) if scene is not None else ClearanceScene(mesh, mesh.center, radius,
+                                                                               frame_scale(radius))
+    lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
+    first_round = settings.samples
+    if settings.target_error is not None:
+        first_round = min(settings.min_samples, settings.samples)
+        if settings.stopping == "qmc" and settings.sampler == "sobol":
+            first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
+    progress.start("trace", len(texels) * first_round)
     t0 = time.perf_counter()
-    pool = ThreadPoolExecutor(max_workers=state.threads)
+    pool = ThreadPoolExecutor(max_workers=settings.threads or os.cpu_count() or 1)
     try:
+        checking = pool.submit(cleared_origins, mesh, texels, clearance, lifts)
+        if scene is None:
+            scene = OcclusionScene(mesh)
+            scene._clearance = clearance  # the same frame
+        state = _TraceState(scene, texels, settings, lifts.origin)
+        adaptive = settings.target_error is not None
+        if adaptive and settings.stopping == "qmc" and settings.sampler == "sobol":
+            # replicates: every round traces the same count in each (see aobake.adaptive)
+            state.replicates = REPLICATES
+            state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=state.clear.dtype)
+        state.run_round(pool, np.arange(len(texels)), first_round, progress)
+        origins, contact = checking.result()
+        redo = state.move_origins(origins, contact)
+        progress.total += len(redo) * first_round
+        state.run_round(pool, redo, first_round, progress)
+        active = np.flatnonzero(~contact)
         count = first_round
-        while len(active) and count > 0:
-            state.run_round(pool, active, count, progress)
-            if not adaptive:
-                break
+        while adaptive and len(active) and count > 0:
             if state.rep_clear is not None:
                 row = texels.pixel[active] // (texels.resolution * texels.supersample)  # pools: fine-grid rows
                 err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES, row)
@@ -262,17 +274,18 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
             active = active[err > settings.target_error]
             done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
             count = min(done, settings.samples - done)
-            if qmc:
+            if state.replicates > 1:
                 count -= count % REPLICATES
-            if len(active):
+            if len(active) and count > 0:
                 progress.total += len(active) * count
+                state.run_round(pool, active, count, progress)
     finally:
         # on Ctrl-C, drop the queued chunks instead of tracing them all before exiting
         pool.shutdown(wait=True, cancel_futures=True)
     seconds = time.perf_counter() - t0
     progress.finish()
     sums = PointSums(state.clear, state.total, state.direction, texels.normal)
-    n_contact = int(contact.sum())
+    n_contact = int(contact.sum())  # their totals are `samples`, none traced
     rays = int(state.total.sum()) - n_contact * settings.samples
     return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads, n_contact)
 
@@ -327,8 +340,22 @@ class _TraceState:
         self.replicates = 1  # > 1: the adaptive QMC rule's independent randomisations
         self.rep_clear: np.ndarray | None = None
 
+    def move_origins(self, origins: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """Take the checked origins (aobake.clearance): the points whose origin moved lose what they
+        traced; those in contact count every sample blocked (F = 0) and are not traced. Returns the
+        int64 indices of the moved points that are to be traced again."""
+        moved = contact | (origins != self.origins).any(axis=1)
+        self.origins = origins
+        self.clear[moved], self.total[moved], self.direction[moved] = 0, 0, 0.0
+        if self.rep_clear is not None:
+            self.rep_clear[moved] = 0
+        self.total[contact] = self.settings.samples
+        return np.flatnonzero(moved & ~contact)
+
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
+        if not len(points):
+            return
         # equal chunks, a multiple of the thread count (at least 4 per thread): with chunks of
         # RAYS_PER_CHUNK rays a small bake ends with one thread tracing the last chunk alone
         per_chunk = max(1, RAYS_PER_CHUNK // count)

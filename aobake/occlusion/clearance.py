@@ -24,6 +24,8 @@ read as contact.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..mesh import Mesh, weld_index
@@ -34,29 +36,25 @@ FALLBACK_LIFTS = (1.0, 0.1)  # face-normal lifts tried after the full one, in un
 
 
 def reversed_duplicate_faces(mesh: Mesh) -> np.ndarray:
-    """(F,) bool: faces whose three corner positions are another face's in the opposite winding."""
-    weld = weld_index(mesh.vertices)
-    key = _cyclic_key(weld[mesh.faces])
-    flipped = _cyclic_key(weld[mesh.faces[:, ::-1]])
-    n = int(weld.max()) + 1 if len(weld) else 1
-    if n < 1 << 21:  # three ids in one int64: a 1-D isin instead of np.unique over rows (10x faster)
-        return np.isin(_code(flipped, n), _code(key, n))
-    _, ids = np.unique(np.concatenate([key, flipped]), axis=0, return_inverse=True)
-    ids = ids.reshape(-1)
-    return np.isin(ids[len(key):], ids[:len(key)])
-
-
-def _code(f: np.ndarray, n: int) -> np.ndarray:
-    """(F,) int64 a one-to-one code of (F, 3) ids in [0, n): a n^2 + b n + c."""
-    f = f.astype(np.int64)
-    return (f[:, 0] * n + f[:, 1]) * n + f[:, 2]
-
-
-def _cyclic_key(f: np.ndarray) -> np.ndarray:
-    """(F, 3) corner ids rotated to start at the smallest, winding kept."""
-    first = np.argmin(f, axis=1)
-    rows = np.arange(len(f))[:, None]
-    return f[rows, (first[:, None] + np.arange(3)[None, :]) % 3]
+    """(F,) bool: faces whose three corner positions are another face's in the opposite winding
+    (and faces with a repeated corner, which have no area to hit)."""
+    f = weld_index(mesh.vertices)[mesh.faces]
+    corners = np.sort(f, axis=1)
+    n = int(corners[:, 2].max()) + 1 if len(f) else 1
+    # the winding: corners in ascending cyclic order (a rotation of the sorted three) or not
+    ascending = ((f[:, 0] < f[:, 1]).astype(np.int8) + (f[:, 1] < f[:, 2]) + (f[:, 2] < f[:, 0])) == 2
+    if n < 1 << 20:  # corners and winding in one int64: a sorted 1-D search, not np.unique over rows
+        code = (corners[:, 0] * n + corners[:, 1]) * n + corners[:, 2]
+        keys = np.sort(code * 2 + ascending)
+        partner = code * 2 + ~ascending
+        found = keys[np.minimum(np.searchsorted(keys, partner), len(keys) - 1)] == partner
+    else:
+        rows = np.column_stack([corners, ascending])
+        _, ids = np.unique(np.concatenate([rows, np.column_stack([corners, ~ascending])]), axis=0,
+                           return_inverse=True)
+        ids = ids.reshape(-1)
+        found = np.isin(ids[len(f):], ids[:len(f)])
+    return found | (corners[:, 0] == corners[:, 1]) | (corners[:, 1] == corners[:, 2])
 
 
 class ClearanceScene:
@@ -69,8 +67,15 @@ class ClearanceScene:
         self.scale = float(scale)
         self.shrink = SHRINK_REL * self.radius * self.scale  # in the scene's frame
         self._mesh = mesh
-        self._keep = ~reversed_duplicate_faces(mesh)
+        self._keep: np.ndarray | None = None
         self._scenes: dict[int, object] = {}
+
+    @property
+    def keep(self) -> np.ndarray:
+        """(F,) bool: the faces in the scene, all but the reversed duplicates (found on first use)."""
+        if self._keep is None:
+            self._keep = ~reversed_duplicate_faces(self._mesh)
+        return self._keep
 
     def _scene(self, side: int):
         """Scene whose triangles moved by -side x shrink along their normals: behind points lifted to `side`."""
@@ -79,8 +84,8 @@ class ClearanceScene:
             from embreex.mesh_construction import TriangleMesh
 
             mesh = self._mesh
-            faces = mesh.faces[self._keep]
-            normals = mesh.face_normals()[self._keep]
+            faces = mesh.faces[self.keep]
+            normals = mesh.face_normals()[self.keep]
             tri = (mesh.vertices[faces] - self.center) * self.scale - (side * self.shrink) * normals[:, None, :]
             scene = rtcore_scene.EmbreeScene(robust=True)  # a lift must not slip between two triangles
             TriangleMesh(scene, np.ascontiguousarray(tri, dtype=np.float32))
@@ -91,7 +96,7 @@ class ClearanceScene:
         """(n,) bool: segments start -> end (float32, the scene's frame) that reach one shrink past `end`
         without a hit. side : (n,) +1 or -1, the side of its face each point is lifted to."""
         out = np.ones(len(start), dtype=bool)
-        if not self._keep.any():
+        if not self.keep.any():
             return out
         d = end.astype(np.float64) - start.astype(np.float64)
         length = np.linalg.norm(d, axis=1)
@@ -127,23 +132,57 @@ def first_clear(clearance: ClearanceScene, start: np.ndarray, candidates, side: 
     return origins, contact
 
 
-def cleared_origins(mesh: Mesh, texels: Texels, clearance: ClearanceScene) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class Lifts:
+    """The preferred ray origin of each point and what its check needs, in a scene's frame.
+
+    origin : (n, 3) float32  surface.ray_origins' origins (smooth-surface lift + face-normal lift)
+    start : (n, 3) float32   the surface points the lifts start from (moved off their edges)
+    side : (n,) int8         +1 or -1: the side of its face each point is lifted to
+    """
+
+    origin: np.ndarray
+    start: np.ndarray
+    side: np.ndarray
+
+
+def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> Lifts:
+    """The Lifts of the texels' points in the frame (x - center) * scale; the origins are
+    surface.ray_origins' to the bit."""
+    n = len(texels)
+    origin = np.empty((n, 3), dtype=np.float32)
+    start = np.empty((n, 3), dtype=np.float32)
+    side = np.empty(n, dtype=np.int8)
+    lift_length = OFFSET_REL * radius
+    for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
+        sl = slice(s, min(s + ORIGIN_CHUNK, n))
+        begin, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
+                                             texels.normal[sl], texels.geo_normal[sl], lift_length)
+        origin[sl] = ((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)
+        start[sl] = ((begin - center) * scale).astype(np.float32)
+        side[sl] = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
+    return Lifts(origin, start, side)
+
+
+def cleared_origins(mesh: Mesh, texels: Texels, clearance: ClearanceScene,
+                    lifts: Lifts | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(origins (n, 3) float32 in the clearance scene's frame, contact (n,) bool): ray_origins'
     origins where the lift to them crosses no geometry, else the first clear of the face-normal
     lifts FALLBACK_LIFTS x OFFSET_REL x radius; `contact` marks points none of them clears, which
-    must not be traced (their F is 0)."""
-    n = len(texels)
-    out = np.empty((n, 3), dtype=np.float32)
-    contact = np.zeros(n, dtype=bool)
+    must not be traced (their F is 0).
+
+    lifts : the points' lift_points in the clearance scene's frame, when the caller has them.
+    """
     center, scale = clearance.center, clearance.scale
-    lift_length = OFFSET_REL * clearance.radius
-    for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
-        sl = slice(s, min(s + ORIGIN_CHUNK, n))
-        start, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
-                                             texels.normal[sl], texels.geo_normal[sl], lift_length)
-        base = start - center
-        candidates = [((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)]
-        candidates += [((base + k * lift_length * lift_dir) * scale).astype(np.float32) for k in FALLBACK_LIFTS]
-        side = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
-        out[sl], contact[sl] = first_clear(clearance, (base * scale).astype(np.float32), candidates, side)
-    return out, contact
+    lifts = lifts or lift_points(mesh, texels, center, clearance.radius, scale)
+    origins = lifts.origin.copy()
+    contact = np.zeros(len(texels), dtype=bool)
+    failed = np.flatnonzero(~clearance.clear(lifts.start, lifts.origin, lifts.side))
+    for s in range(0, len(failed), ORIGIN_CHUNK):
+        idx = failed[s:s + ORIGIN_CHUNK]
+        lift_length = OFFSET_REL * clearance.radius
+        begin, lift_dir, _ = lift_parts(mesh, texels.face[idx], texels.bary[idx], texels.position[idx],
+                                        texels.normal[idx], texels.geo_normal[idx], lift_length)
+        fallbacks = [((begin - center + k * lift_length * lift_dir) * scale).astype(np.float32) for k in FALLBACK_LIFTS]
+        origins[idx], contact[idx] = first_clear(clearance, lifts.start[idx], fallbacks, lifts.side[idx])
+    return origins, contact

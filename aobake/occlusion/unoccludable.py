@@ -4,7 +4,8 @@ A connected part that is convex (every one of its vertices lies on or behind eve
 faces' planes) cannot occlude itself: every ray leaving one of its faces into the open
 half-space stays in front of that face's plane, where none of the part is. If, in addition,
 every other part is farther than the maximum ray distance, the part's F is exactly 1 and its B
-the shading normal, with no rays at all.
+the shading normal, with no rays at all. The same argument over the whole mesh: when every
+vertex lies on or behind every face's plane, no face occludes any other, however many parts.
 """
 
 from __future__ import annotations
@@ -33,6 +34,12 @@ def is_convex_part(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray)
 
 def unoccludable_faces(mesh: Mesh, max_distance: float) -> np.ndarray:
     """(F,) bool: faces of convex parts with no other part within `max_distance`."""
+    n_faces = len(mesh.faces)
+    if len(mesh.vertices) * n_faces <= MAX_PAIR_TESTS and is_convex_part(mesh.vertices, mesh.faces,
+                                                                            mesh.face_normals()):
+        return np.ones(n_faces, dtype=bool)
+    if np.isinf(max_distance):  # no other part is out of an unbounded ray's reach: nothing more to skip
+        return np.zeros(n_faces, dtype=bool)
     labels = face_components(mesh)
     order = np.argsort(labels, kind="stable")
     starts = np.flatnonzero(np.r_[True, labels[order][1:] != labels[order][:-1]])
