@@ -23,6 +23,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.mesh import load_meshes  # noqa: E402
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
+from aobake.progress import NULL_PROGRESS  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
 from aobake.unwrap import make_atlas  # noqa: E402
 
@@ -37,7 +38,7 @@ def main() -> None:
     args = ap.parse_args()
     mesh = load_meshes([args.mesh])
     settings = BakeSettings(resolution=args.resolution, quiet=True)
-    atlas = make_atlas(mesh, "auto", args.resolution, None, unwrap_options(settings), atlas_cache(settings))
+    atlas = make_atlas(mesh, "auto", args.resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, args.resolution)
     ref, _, _ = trace_points(mesh, texels, settings.replace(samples=8192, seed=987654321))
     F_ref = ref.clear / ref.total

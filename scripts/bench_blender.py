@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from aobake.progress import NULL_PROGRESS
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
@@ -68,7 +70,7 @@ def main() -> None:
     R = args.resolution
     mesh = disk_scene()
     settings = BakeSettings(resolution=R, quiet=True, threads=args.threads, padding=0)
-    atlas = make_atlas(mesh, "xatlas", R, None, unwrap_options(settings), None)
+    atlas = make_atlas(mesh, "xatlas", R, NULL_PROGRESS, unwrap_options(settings), None)
     texels = rasterize(mesh, atlas, R)
     floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
     # texels whose centre lies inside a triangle: Blender bakes texel centres, aobake's coverage

@@ -32,6 +32,7 @@ from aobake.dilate import dilate  # noqa: E402
 from aobake.maps import reduce_to_maps  # noqa: E402
 from aobake.mesh import load_meshes  # noqa: E402
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
+from aobake.progress import NULL_PROGRESS  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
 from aobake.unwrap import make_atlas  # noqa: E402
 
@@ -51,12 +52,12 @@ def prepare(name: str, resolution: int):
     settings = BakeSettings(resolution=resolution)
     if name == "disk":
         mesh, exact = disk_scene()
-        atlas = make_atlas(mesh, "xatlas", resolution, None, unwrap_options(settings), atlas_cache(settings))
+        atlas = make_atlas(mesh, "xatlas", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
         texels = rasterize(mesh, atlas, resolution)
         idx = np.flatnonzero((np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99))
         return mesh, atlas, texels, idx, exact(texels.position[idx])
     mesh = load_meshes([os.path.join(MESH_DIR, name)])
-    atlas = make_atlas(mesh, "auto", resolution, None, unwrap_options(settings), atlas_cache(settings))
+    atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
     path = os.path.join("build", "bench", f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{REF_SAMPLES}.npz")
     if os.path.exists(path) and np.array_equal(np.load(path)["pixel"], texels.pixel):

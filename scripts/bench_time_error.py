@@ -35,6 +35,7 @@ from aobake.config import BakeSettings
 from aobake.maps import unit
 from aobake.mesh import from_arrays, load_meshes
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
+from aobake.progress import NULL_PROGRESS  # noqa: E402
 from aobake.raster import rasterize
 from aobake.scenes import combine, icosphere, quad
 from aobake.trace import trace
@@ -78,7 +79,7 @@ def prepare(name: str, resolution: int):
     else:
         mesh = load_meshes([os.path.join(MESH_DIR, name)])
     settings = BakeSettings(resolution=resolution)
-    atlas = make_atlas(mesh, "auto", resolution, None, unwrap_options(settings), atlas_cache(settings))
+    atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
     if name == "analytic":
         on_floor = (np.abs(texels.position[:, 2]) < 1e-12) & (texels.geo_normal[:, 2] > 0.999)

@@ -1,13 +1,15 @@
 """Trace-stage throughput against pure embreex on the same rays, and seconds per stage.
 
-    .venv/bin/python scripts/bench_trace.py [MESH] [--resolution 1024] [--samples 256]
+    .venv/bin/python scripts/bench_trace.py [MESH] [--resolution 1024] [--samples 256] [--repeats 3]
 
 Bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake, then replays the
 exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` alone, with the
 same chunking and thread count, timing only the run() calls (the BVH is built before). Two
 references: embreex's default scene (robust, watertight triangle test: what plain embreex gives)
 and a scene with aobake's own flags (trace.ROBUST_OCCLUSION), so the share of the trace stage
-spent outside Embree shows on its own. Prints a table and writes JSON.
+spent outside Embree shows on its own. Every figure is the best of --repeats runs in this process
+(the trace stage: the bake's own, then pipeline.compute_maps again on the same texels, as the
+bake's trace stage runs it). Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
+from aobake.pipeline import compute_maps
 from aobake.sampling import hemisphere_directions
 from aobake.surface import ray_origins
 from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
@@ -54,23 +57,33 @@ def pure_embree_seconds(result, settings, robust: bool, repeats: int = 1) -> tup
     return best, sum(len(b[0]) for b in batches)
 
 
+def trace_stage_seconds(result, settings) -> float:
+    """Wall seconds of the bake's trace stage run again on its texels (pipeline.compute_maps)."""
+    t0 = time.perf_counter()
+    compute_maps(result.mesh, result.texels, settings)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mesh", nargs="?", default=DEFAULT_MESH)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--repeats", type=int, default=3, help="best of this many runs of each (default 3)")
     ap.add_argument("--out", default="build/bench_trace")
     args = ap.parse_args()
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
-    embree_s, rays = pure_embree_seconds(result, settings, robust=True)
-    same_s, _ = pure_embree_seconds(result, settings, robust=ROBUST_OCCLUSION)
-    trace_s = m["seconds"]["trace"]
+    trace_runs = [m["seconds"]["trace"]] + [trace_stage_seconds(result, settings) for _ in range(args.repeats - 1)]
+    embree_s, rays = pure_embree_seconds(result, settings, robust=True, repeats=args.repeats)
+    same_s, _ = pure_embree_seconds(result, settings, robust=ROBUST_OCCLUSION, repeats=args.repeats)
+    trace_s = min(trace_runs)
     report = {
         "machine": _bench.machine(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
         "resolution": args.resolution, "samples": args.samples, "texels": m["counts"]["texels_covered"],
-        "rays": rays, "seconds": m["seconds"], "trace_mrays_per_s": rays / trace_s / 1e6,
+        "rays": rays, "seconds": m["seconds"], "trace_seconds_runs": trace_runs, "trace_seconds": trace_s,
+        "trace_mrays_per_s": rays / trace_s / 1e6,
         "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
         "trace_share_in_embree": embree_s / trace_s,
         "aobake_flags_embree_seconds": same_s, "aobake_flags_embree_mrays_per_s": rays / same_s / 1e6,
@@ -79,7 +92,8 @@ def main() -> None:
     print(f"{report['mesh']} ({report['triangles']} tris) {args.resolution}² x {args.samples}: "
           f"{report['texels']} texels, {rays / 1e6:.1f} M rays")
     print("stage seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in m["seconds"].items()))
-    print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s")
+    print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s  (best of "
+          + ", ".join(f"{t:.2f}" for t in trace_runs) + ")")
     print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s  default scene "
           f"(robust): the trace stage runs at {100 * report['trace_share_in_embree']:.0f}% of its rate")
     print(f"pure embreex {same_s:7.2f} s  {report['aobake_flags_embree_mrays_per_s']:6.2f} Mrays/s  aobake's flags "
