@@ -154,26 +154,43 @@ def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length
     the surface point moved off its triangle's edges (by EDGE_MARGIN_LIFTS x lift_length), the
     unit face normal on the shading normal's side, and the smooth-surface point of the
     shadow-terminator offset. aobake.clearance checks the lifts between them."""
+    heights, centroid = face_heights_centroids(mesh, face)
+    position = away_from_edges(position, bary, heights, centroid, EDGE_MARGIN_LIFTS * lift_length)
+    # the smooth point: sum_k b_k (p - min(0, (p - v_k) . n_k) n_k), the projections of p onto
+    # the corners' tangent planes (outward only), blended by the barycentrics
     corners = mesh.faces[face]
-    v = mesh.vertices[corners]  # (n, 3, 3)
-    vn = mesh.normals[corners]
-    position = away_from_edges(position, bary, v, EDGE_MARGIN_LIFTS * lift_length)
-    rel = position[:, None, :] - v
-    inward = np.minimum(0.0, np.einsum("nkd,nkd->nk", rel, vn))
-    smooth = np.einsum("nk,nkd->nd", bary, v + rel - inward[..., None] * vn)
+    smooth = position * bary.sum(axis=1, keepdims=True)
+    for k in range(3):
+        vk, nk = mesh.vertices[corners[:, k]], mesh.normals[corners[:, k]]
+        inward = np.minimum(0.0, np.einsum("nd,nd->n", position - vk, nk))
+        smooth -= (bary[:, k] * inward)[:, None] * nk
     side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
     side[side == 0] = 1.0
     return position, side[:, None] * geo_normal, smooth
 
 
-def away_from_edges(position: np.ndarray, bary: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:
-    """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
-    (never past half the way to the centroid). position (n, 3), bary (n, 3), tri (n, 3, 3)."""
+def face_heights_centroids(mesh: Mesh, face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per point of the faces `face` (n,): its triangle's three heights (n, 3) (height i over the
+    edge facing vertex i) and centroid (n, 3), computed once per distinct face."""
+    used = np.zeros(len(mesh.faces), dtype=bool)
+    used[face] = True
+    faces = np.flatnonzero(used)
+    inverse = (np.cumsum(used) - 1)[face]  # position of each point's face among `faces`
+    tri = mesh.vertices[mesh.faces[faces]]  # (f, 3, 3)
     e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
-    area2 = np.linalg.norm(np.cross(e[1], e[2]), axis=1)
-    heights = np.stack([area2 / np.maximum(np.linalg.norm(ei, axis=1), 1e-300) for ei in e], axis=1)
+    c = np.cross(e[1], e[2])
+    area2 = np.sqrt(np.einsum("fd,fd->f", c, c))
+    heights = np.stack([area2 / np.maximum(np.sqrt(np.einsum("fd,fd->f", ei, ei)), 1e-300) for ei in e], axis=1)
+    return heights[inverse], tri.mean(axis=1)[inverse]
+
+
+def away_from_edges(position: np.ndarray, bary: np.ndarray, heights: np.ndarray, centroid: np.ndarray,
+                    margin: float) -> np.ndarray:
+    """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
+    (never past half the way to the centroid). position (n, 3), bary (n, 3); heights (n, 3) and
+    centroid (n, 3) of each point's triangle (face_heights_centroids)."""
     nearest = (bary * heights).min(axis=1)
-    to_centre = tri.mean(axis=1) - position
-    dist = np.linalg.norm(to_centre, axis=1)
+    to_centre = centroid - position
+    dist = np.sqrt(np.einsum("nd,nd->n", to_centre, to_centre))
     step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
     return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]

@@ -23,6 +23,9 @@ def is_convex_part(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray)
         return False
     tol = 1e-9 * float(np.ptp(vertices, axis=0).max())
     anchor = vertices[faces[:, 0]]
+    few = vertices[:: max(1, len(vertices) // 64)]  # most meshes fail on a few vertices: test those first
+    if (normals @ few.T - np.einsum("fd,fd->f", normals, anchor)[:, None] > tol).any():
+        return False
     step = max(1, MAX_PAIR_TESTS // 20 // max(len(vertices), 1))
     for s in range(0, len(faces), step):
         n = normals[s:s + step]
