@@ -110,24 +110,31 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
 class _Block:
     """Regressors of one block of texels against their neighbours (float32: memory bound)."""
 
-    def __init__(self, sl, position, normal, t, b, nbr, h, npos=None, nnorm=None):
-        """Neighbours nbr[sl] index npos / nnorm (other texels by default, or coarse cells)."""
-        npos = position if npos is None else npos
-        nnorm = normal if nnorm is None else nnorm
+    def __init__(self, sl, position, normal, t, b, nbr, cells=None):
+        """position (n, 3) float32 in texel spacings (from any common origin), unit normal, t, b
+        (n, 3) float32 of the texels; neighbours nbr[sl] index other texels, or the coarse cells
+        `cells` = (position, normal) in the same units."""
+        npos, nnorm = (position, normal) if cells is None else cells
         j = nbr[sl]
         self.ok = j >= 0
         self.jj = np.where(self.ok, j, 0)
-        rel = ((npos[self.jj] - position[sl, None, :]) / h).astype(np.float32)
-        u = np.einsum("nkd,nd->nk", rel, t[sl].astype(np.float32))
-        v = np.einsum("nkd,nd->nk", rel, b[sl].astype(np.float32))
-        height = np.einsum("nkd,nd->nk", rel, normal[sl].astype(np.float32))
-        self.r2 = u * u + v * v + height * height
-        dn = (nnorm[self.jj] - normal[sl, None, :]).astype(np.float32)
+        rel = npos[self.jj] - position[sl, None, :]
+        frame = np.stack([t[sl], b[sl], normal[sl]], axis=2)  # (m, 3, 3): columns t, b, n
+        local = np.matmul(rel, frame)  # (m, k, 3): u, v, height
+        u, v, height = local[..., 0], local[..., 1], local[..., 2]
+        self.r2 = np.einsum("mkd,mkd->mk", local, local)
+        tilt = np.matmul(nnorm[self.jj] - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
         c = np.float32(1.0 / SCALES[2])  # regressors in units of a middle radius: A stays well scaled
-        u, v = u * c, v * c
-        cols = [np.ones_like(u), u, v, np.einsum("nkd,nd->nk", dn, t[sl].astype(np.float32)),
-                np.einsum("nkd,nd->nk", dn, b[sl].astype(np.float32)), height * c, u * u, u * v, v * v]
-        self.phi = np.stack(cols, axis=-1)  # (m, k, 9): linear fits use the first 6
+        phi = np.empty(u.shape + (9,), dtype=np.float32)  # (m, k, 9): linear fits use the first 6
+        phi[..., 0] = 1.0
+        np.multiply(u, c, out=phi[..., 1])
+        np.multiply(v, c, out=phi[..., 2])
+        phi[..., 3:5] = tilt
+        np.multiply(height, c, out=phi[..., 5])
+        np.multiply(phi[..., 1], phi[..., 1], out=phi[..., 6])
+        np.multiply(phi[..., 1], phi[..., 2], out=phi[..., 7])
+        np.multiply(phi[..., 2], phi[..., 2], out=phi[..., 8])
+        self.phi = phi
 
     def weights(self, radius: float) -> np.ndarray:
         return np.where(self.ok, np.maximum(0.0, 1.0 - self.r2 / np.float32(radius * radius)), 0.0).astype(np.float32)
@@ -144,32 +151,42 @@ def equivalent_kernel(phi: np.ndarray, w: np.ndarray, radius: float = SCALES[2],
     if drop_self:
         w = w.copy()
         w[:, 0] = 0.0
-    p = phi.shape[-1]
+    return equivalent_kernels(phi, w, radius, (phi.shape[-1],))[0]
+
+
+def equivalent_kernels(phi: np.ndarray, w: np.ndarray, radius: float, sizes) -> list[np.ndarray]:
+    """equivalent_kernel of the fits on the first `size` regressors of phi (m, k, p), for each
+    of `sizes`, from one normal matrix: a fit's matrix is the leading block of the widest one's."""
+    p = max(sizes)
+    phi = phi[..., :p]
     wp = phi * w[..., None]
     A = np.matmul(np.swapaxes(wp, 1, 2), phi).astype(np.float64)  # (m, p, p)
     idx = np.arange(1, p)
     size = (radius / SCALES[2]) ** (2.0 * DEGREE[1:p])
     A[:, idx, idx] += RIDGE * w.sum(axis=1, dtype=np.float64)[:, None] * size + 1e-12
     A[:, 0, 0] += 1e-12
-    e0 = np.zeros((len(A), p, 1))
-    e0[:, 0, 0] = 1.0
-    z = np.linalg.solve(A, e0)[..., 0].astype(np.float32)
-    return np.matmul(wp, z[..., None])[..., 0]
+    out = []
+    for q in sizes:
+        e0 = np.zeros((len(A), q, 1))
+        e0[:, 0, 0] = 1.0
+        z = np.linalg.solve(A[:, :q, :q], e0).astype(np.float32)  # (m, q, 1)
+        out.append(np.matmul(wp[..., :q], z)[..., 0])
+    return out
 
 
-def noise_factor(position, normal, F, binom, nbr, h) -> float:
+def noise_factor(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], F, binom, nbr) -> float:
     """Measured noise variance over binomial variance, from leave-one-out residuals.
 
+    frames : (position, normal, t, b) float32, as _Block takes them.
     r = F_i - (fit of the neighbours, the texel left out): E[r^2] = s^2 (1 + sum l^2) + bias^2,
     so the estimate errs on the high side where F has structure (a conservative sigma).
     """
-    t, b = tangent_frames(normal)
     num = den = 0.0
     step = max(1, len(F) // 20000)  # a sample of texels is plenty for one global factor
     rows = np.arange(0, len(F), step)
     for s in range(0, len(rows), CHUNK):
         sl = rows[s:s + CHUNK]
-        blk = _Block(sl, position, normal, t, b, nbr, h)
+        blk = _Block(sl, *frames, nbr)
         w = blk.weights(SCALES[2])
         lk = equivalent_kernel(blk.phi, w, SCALES[2], drop_self=True)
         r = F[sl] - np.einsum("mk,mk->m", lk, F[blk.jj])
@@ -255,19 +272,23 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     if n == 0:
         return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
     nbr, h = neighbours(position, normal, part)
-    kappa = noise_factor(position, normal, F, binom, nbr, h)
+    t, b = tangent_frames(normal)
+    origin = position.mean(axis=0)
+    frames = (((position - origin) / h).astype(np.float32), normal.astype(np.float32), t.astype(np.float32),
+              b.astype(np.float32))  # the regressors' inputs, in texel spacings about the middle
+    kappa = noise_factor(frames, F, binom, nbr)
     var = kappa * binom
     flat = np.full(n, var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
-    t, b = tangent_frames(normal)
     out_F, out_s, scale, lself = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     out_B = None if B is None else np.empty((n, 3))
     # per part: "dark" is relative to the part's own typical F (the median of the raw F is robust)
     labels, inverse = np.unique(part, return_inverse=True)
     coarse = _Coarse(position, normal, part, F, var, h)
+    cells = (((coarse.position - origin) / h).astype(np.float32), coarse.normal.astype(np.float32))
     pilot_all = np.empty(n)
     for s in range(0, n, CHUNK):  # the pilot (a linear ICI fit) everywhere, for the darkness ranks
         sl = slice(s, min(s + CHUNK, n))
-        blk = _Block(sl, position, normal, t, b, nbr, h)
+        blk = _Block(sl, *frames, nbr)
         pilot = _ICI(F[sl], var[sl], nbr.shape[1])
         for si, radius in enumerate(SCALES):
             ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)
@@ -283,22 +304,20 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
         lo_q[sel], hi_q[sel] = np.quantile(pilot_all[sel], DARK_QUANTILES)
     for s in range(0, n, CHUNK):
         sl = slice(s, min(s + CHUNK, n))
-        blk = _Block(sl, position, normal, t, b, nbr, h)
+        blk = _Block(sl, *frames, nbr)
         Fj, vj, fj = F[blk.jj], var[blk.jj], flat[blk.jj]
-        cblk = _Block(sl, position, normal, t, b, coarse.nbr, h, coarse.position, coarse.normal)
+        cblk = _Block(sl, *frames, coarse.nbr, cells)
         cF, cv, cf = coarse.F[cblk.jj], coarse.var[cblk.jj], np.full(cblk.jj.shape, flat[0]) / coarse.count[cblk.jj]
         own = (np.where(cblk.ok, cblk.jj, -1) == coarse.label[sl, None]) / coarse.count[cblk.jj]
         coarse_kernels = []
         for radius in COARSE_SCALES:
             w = cblk.weights(radius) * coarse.count[cblk.jj].astype(np.float32)  # a cell weighs its texels
-            coarse_kernels.append((w, equivalent_kernel(cblk.phi[..., :6], w, radius),
-                                   equivalent_kernel(cblk.phi, w, radius)))
+            coarse_kernels.append((w, *equivalent_kernels(cblk.phi, w, radius, (6, 9))))
         kernels = []
         for radius in SCALES:
             ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)  # twice the disk's texels
             w = blk.weights(radius)[:, :ks]
-            lin = equivalent_kernel(blk.phi[:, :ks, :6], w, radius)
-            quad = equivalent_kernel(blk.phi[:, :ks], w, radius)
+            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, (6, 9))
             kernels.append((w, lin, quad))
         a = np.clip((pilot_all[sl] - lo_q[sl]) / np.maximum(hi_q[sl] - lo_q[sl], 1e-9), 0.0, 1.0)  # 0 = contact
         g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a  # gamma shrinks at contacts
