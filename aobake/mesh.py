@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import logging
 import os
@@ -45,23 +46,34 @@ class Mesh:
     uv: np.ndarray | None
     sources: tuple = ()
 
-    @property
+    # computed once per mesh (its arrays are never changed in place) and handed out read-only
+    @functools.cached_property
     def bounds(self) -> np.ndarray:
-        return np.stack([self.vertices.min(0), self.vertices.max(0)])
+        """(2, 3) float64 corners of the bounding box."""
+        return _read_only(np.stack([self.vertices.min(0), self.vertices.max(0)]))
 
-    @property
+    @functools.cached_property
     def center(self) -> np.ndarray:
         """(3,) float64 centre of the bounding box."""
-        return self.bounds.mean(0)
+        return _read_only(self.bounds.mean(0))
 
-    @property
+    @functools.cached_property
     def radius(self) -> float:
         """Radius of the bounding sphere about `center`."""
         return float(np.linalg.norm(self.vertices - self.center, axis=1).max())
 
     def face_normals(self) -> np.ndarray:
-        """(F, 3) unit geometric normals."""
-        return unit(_face_cross(self.vertices, self.faces))
+        """(F, 3) unit geometric normals (read-only)."""
+        return self._face_normals
+
+    @functools.cached_property
+    def _face_normals(self) -> np.ndarray:
+        return _read_only(unit(_face_cross(self.vertices, self.faces)))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def load_meshes(paths) -> Mesh:
