@@ -99,6 +99,7 @@ class OcclusionScene:
         self.scale = frame_scale(self.radius)
         self.scene = rtcore_scene.EmbreeScene(robust=robust)
         self.triangles = 0
+        self.whole_mesh = parts is None  # its triangles are exactly the mesh's: it can check the lifts
         for part_vertices, part_faces in ([(mesh.vertices, mesh.faces)] if parts is None else parts):
             if len(part_faces):
                 vertices = ((part_vertices - self.center) * self.scale).astype(np.float32)
@@ -112,7 +113,8 @@ class OcclusionScene:
         """The scene that checks ray-origin lifts (aobake.clearance), built on first use and kept
         with this scene (a worker tracing many tiles builds it once)."""
         if self._clearance is None:
-            self._clearance = ClearanceScene(mesh, self.center, self.radius, self.scale)
+            self._clearance = ClearanceScene(mesh, self.center, self.radius, self.scale,
+                                             self.scene if self.whole_mesh else None)
         return self._clearance
 
     def frame(self, points: np.ndarray) -> np.ndarray:
@@ -232,12 +234,10 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     """
     if occluders is not None and scene is None:
         return trace_occluded(mesh, texels, settings, progress, occluders)
-    # the lifts are checked (aobake.clearance) on a worker while this thread builds the scene and
-    # the first round traces from the unchecked origins; the few points the check moves or finds
-    # in contact are traced again
-    radius = max(mesh.radius, 1e-300)
-    clearance = scene.clearance(mesh) if scene is not None else ClearanceScene(mesh, mesh.center, radius,
-                                                                               frame_scale(radius))
+    # the lifts are checked (aobake.clearance) on a worker while the first round traces from the
+    # unchecked origins; the few points the check moves or finds in contact are traced again
+    scene = scene or OcclusionScene(mesh)
+    clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
     first_round = settings.samples
     if settings.target_error is not None:
@@ -249,9 +249,6 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     pool = ThreadPoolExecutor(max_workers=settings.threads or os.cpu_count() or 1)
     try:
         checking = pool.submit(cleared_origins, mesh, texels, clearance, lifts)
-        if scene is None:
-            scene = OcclusionScene(mesh)
-            scene._clearance = clearance  # the same frame
         state = _TraceState(scene, texels, settings, lifts.origin)
         adaptive = settings.target_error is not None
         if adaptive and settings.stopping == "qmc" and settings.sampler == "sobol":

@@ -141,3 +141,27 @@ def test_plates_a_hair_apart_are_in_contact_a_double_sided_sheet_is_open():
                 assert stats.contact_points == 0 and np.all(sums.clear == sums.total)
             else:
                 assert stats.contact_points == len(p) and np.all(sums.clear == 0) and stats.rays == 0
+
+
+def test_the_coplanar_stage_sees_faces_turned_round_in_one_plane_only():
+    """aobake.clearance's second stage holds the faces whose plane is another face's turned round
+    (within 2e-6 radius): a box's bottom and the floor under it, not the box's sides or top; a
+    bottom 1e-6 radius above the floor still, 1e-4 above no longer; a double-sided sheet's two
+    faces are one sheet (reversed duplicates), not a contact."""
+    from aobake.occlusion.clearance import ClearanceScene, opposite_coplanar_faces
+
+    def faces_in_pairs(lift):
+        mesh = from_arrays(*combine(floor(), box([-1, -1, lift], [1, 1, 1.5])))
+        tol = 2e-6 * mesh.radius
+        return mesh, opposite_coplanar_faces(mesh, tol), tol
+
+    mesh, pairs, tol = faces_in_pairs(0.0)
+    bottom = np.isclose(mesh.face_normals()[:, 2], -1.0)
+    is_floor = np.arange(len(mesh.faces)) < FLOOR_FACES
+    assert bottom.sum() == 2 and pairs[bottom].all() and pairs[is_floor].all()
+    assert not pairs[~bottom & ~is_floor].any()
+    assert opposite_coplanar_faces(faces_in_pairs(0.5 * tol)[0], tol)[bottom].all()
+    assert not opposite_coplanar_faces(faces_in_pairs(50 * tol)[0], tol).any()
+    sheet = from_arrays(*combine(quad([-1, -1, 0], [2, 0, 0], [0, 2, 0]), quad([-1, -1, 0], [0, 2, 0], [2, 0, 0])))
+    assert opposite_coplanar_faces(sheet, 2e-6 * sheet.radius).all()
+    assert not ClearanceScene(sheet, sheet.center, sheet.radius).pair_faces.any()
