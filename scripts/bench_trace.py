@@ -7,9 +7,10 @@ exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` a
 same chunking and thread count, timing only the run() calls (the BVH is built before). Two
 references: embreex's default scene (robust, watertight triangle test: what plain embreex gives)
 and a scene with aobake's own flags (trace.ROBUST_OCCLUSION), so the share of the trace stage
-spent outside Embree shows on its own. Every figure is the best of --repeats runs in this process
+spent outside Embree shows on its own. Every figure is the best of --repeats interleaved rounds in this process
 (the trace stage: the bake's own, then pipeline.compute_maps again on the same texels, as the
-bake's trace stage runs it). Prints a table and writes JSON.
+bake's trace stage runs it), and the share is also given as the median of the rounds' ratios.
+Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -33,28 +34,30 @@ from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
 DEFAULT_MESH = _bench.BUNNY
 
 
-def pure_embree_seconds(result, settings, robust: bool, repeats: int = 1) -> tuple[float, int]:
-    """Wall seconds of scene.run() alone over the trace stage's rays, same chunks and threads,
-    in an embreex scene of the mesh with or without the robust flag."""
-    scene = OcclusionScene(result.mesh, robust=robust)
-    texels = result.texels
-    origins = ray_origins(result.mesh, texels, scene.center, scene.radius, scene.scale)
-    per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
-    batches = []
-    for s in range(0, len(texels), per_chunk):
-        c = slice(s, min(s + per_chunk, len(texels)))
-        d = hemisphere_directions(texels.normal[c], texels.pixel[c], settings.samples, settings.sampler,
-                                  settings.weighting, settings.seed).reshape(-1, 3)
-        batches.append((np.repeat(origins[c], settings.samples, axis=0), np.ascontiguousarray(d)))
-    scene.unoccluded(*batches[0], settings.max_distance)  # commit the BVH outside the timing
-    threads = settings.threads or os.cpu_count()
-    best = float("inf")
-    for _ in range(repeats):
+class Replay:
+    """The trace stage's rays (same chunks, same threads) in an embreex scene of the mesh with or
+    without the robust flag, BVH built; run() returns the wall seconds of the scene.run() calls."""
+
+    def __init__(self, result, settings, robust: bool):
+        self.scene = OcclusionScene(result.mesh, robust=robust)
+        texels = result.texels
+        origins = ray_origins(result.mesh, texels, self.scene.center, self.scene.radius, self.scene.scale)
+        per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
+        self.batches = []
+        for s in range(0, len(texels), per_chunk):
+            c = slice(s, min(s + per_chunk, len(texels)))
+            d = hemisphere_directions(texels.normal[c], texels.pixel[c], settings.samples, settings.sampler,
+                                      settings.weighting, settings.seed).reshape(-1, 3)
+            self.batches.append((np.repeat(origins[c], settings.samples, axis=0), np.ascontiguousarray(d)))
+        self.scene.unoccluded(*self.batches[0], settings.max_distance)  # commit the BVH outside the timing
+        self.threads = settings.threads or os.cpu_count()
+        self.rays = sum(len(b[0]) for b in self.batches)
+
+    def run(self) -> float:
         t0 = time.perf_counter()
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda b: scene.scene.run(b[0], b[1], query="OCCLUDED"), batches))
-        best = min(best, time.perf_counter() - t0)
-    return best, sum(len(b[0]) for b in batches)
+        with ThreadPoolExecutor(self.threads) as pool:
+            list(pool.map(lambda b: self.scene.scene.run(b[0], b[1], query="OCCLUDED"), self.batches))
+        return time.perf_counter() - t0
 
 
 def trace_stage_seconds(result, settings) -> float:
@@ -69,23 +72,30 @@ def main() -> None:
     ap.add_argument("mesh", nargs="?", default=DEFAULT_MESH)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--samples", type=int, default=256)
-    ap.add_argument("--repeats", type=int, default=3, help="best of this many runs of each (default 3)")
+    ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds of each (default 5)")
     ap.add_argument("--out", default="build/bench_trace")
     args = ap.parse_args()
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
-    trace_runs = [m["seconds"]["trace"]] + [trace_stage_seconds(result, settings) for _ in range(args.repeats - 1)]
-    embree_s, rays = pure_embree_seconds(result, settings, robust=True, repeats=args.repeats)
-    same_s, _ = pure_embree_seconds(result, settings, robust=ROBUST_OCCLUSION, repeats=args.repeats)
-    trace_s = min(trace_runs)
+    robust, same = Replay(result, settings, robust=True), Replay(result, settings, robust=ROBUST_OCCLUSION)
+    rays = robust.rays
+    # interleaved rounds: a machine that slows down for a while slows all three alike
+    trace_runs, robust_runs, same_runs = [m["seconds"]["trace"]], [robust.run()], [same.run()]
+    for _ in range(args.repeats - 1):
+        trace_runs.append(trace_stage_seconds(result, settings))
+        robust_runs.append(robust.run())
+        same_runs.append(same.run())
+    trace_s, embree_s, same_s = min(trace_runs), min(robust_runs), min(same_runs)
+    round_share = float(np.median(np.asarray(robust_runs) / np.asarray(trace_runs)))
     report = {
         "machine": _bench.machine(), "mesh": os.path.basename(args.mesh), "triangles": m["counts"]["triangles"],
         "resolution": args.resolution, "samples": args.samples, "texels": m["counts"]["texels_covered"],
         "rays": rays, "seconds": m["seconds"], "trace_seconds_runs": trace_runs, "trace_seconds": trace_s,
         "trace_mrays_per_s": rays / trace_s / 1e6,
         "pure_embree_seconds": embree_s, "pure_embree_mrays_per_s": rays / embree_s / 1e6,
-        "trace_share_in_embree": embree_s / trace_s,
+        "trace_share_in_embree": embree_s / trace_s, "pure_embree_seconds_runs": robust_runs,
+        "trace_share_in_embree_median_of_rounds": round_share, "aobake_flags_embree_seconds_runs": same_runs,
         "aobake_flags_embree_seconds": same_s, "aobake_flags_embree_mrays_per_s": rays / same_s / 1e6,
         "trace_share_in_embree_same_flags": same_s / trace_s, "robust_occlusion": ROBUST_OCCLUSION,
     }
@@ -95,7 +105,8 @@ def main() -> None:
     print(f"trace stage  {trace_s:7.2f} s  {report['trace_mrays_per_s']:6.2f} Mrays/s  (best of "
           + ", ".join(f"{t:.2f}" for t in trace_runs) + ")")
     print(f"pure embreex {embree_s:7.2f} s  {report['pure_embree_mrays_per_s']:6.2f} Mrays/s  default scene "
-          f"(robust): the trace stage runs at {100 * report['trace_share_in_embree']:.0f}% of its rate")
+          f"(robust): the trace stage runs at {100 * report['trace_share_in_embree']:.0f}% of its rate "
+          f"(best against best; median of the rounds' ratios {100 * round_share:.0f}%)")
     print(f"pure embreex {same_s:7.2f} s  {report['aobake_flags_embree_mrays_per_s']:6.2f} Mrays/s  aobake's flags "
           f"(robust={ROBUST_OCCLUSION}): ray queries are {100 * report['trace_share_in_embree_same_flags']:.0f}% "
           f"of the trace stage")
