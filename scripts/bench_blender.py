@@ -81,7 +81,7 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}; {R}², {floor.sum()} floor texels, {args.threads} threads")
     for n in args.aobake_samples:
         best = None
-        for _ in range(2):
+        for _ in range(3):
             t0 = time.perf_counter()
             maps, _ = compute_maps(mesh, texels, settings.replace(samples=n))
             seconds = time.perf_counter() - t0
