@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))  # bench_denoise's seam pairs
 
 from aobake.config import BakeSettings
+from aobake.errors import BackendUnavailable
 from aobake.maps import unit
 from aobake.mesh import from_arrays, load_meshes
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
@@ -174,10 +175,10 @@ def seam_excess(scene, F_map) -> float | None:
 def run_gl(scene, resolution, lights):
     from aobake.gl.bake import bake_gl
 
-    name, mesh, atlas, texels, idx, F_ref, B_ref = scene
+    name, mesh, _, texels, idx, F_ref, B_ref = scene
     settings = BakeSettings(resolution=resolution, lights=lights, method="gl", quiet=True)
     t0 = time.perf_counter()
-    maps, info = bake_gl(mesh, atlas, texels, settings)
+    maps, info = bake_gl(mesh, texels, settings)
     seconds = time.perf_counter() - t0
     F = maps.F.ravel()[texels.texel[idx]]
     B = maps.B.reshape(-1, 3)[texels.texel[idx]]
@@ -328,7 +329,7 @@ def main() -> None:
                 try:
                     for n in lights:
                         show(run_gl(scene, res, n))
-                except Exception as exc:  # no GL on this machine: say so, keep the RT rows
+                except BackendUnavailable as exc:  # no GL on this machine: say so, keep the RT rows
                     print(f"GL bake skipped: {exc}")
     summary = {}
     for name in scenes:
