@@ -79,7 +79,7 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
     rng = np.random.default_rng(7)
     face = rng.integers(0, len(mesh.faces), 2000)
     bary = rng.dirichlet([1, 1, 1], 2000)
-    pts = surface_points(mesh, None, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
+    pts = surface_points(mesh, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
     ref, _ = trace(mesh, pts, BakeSettings(samples=8192, seed=4242))
     F_ref = ref.clear / ref.total
     with tempfile.TemporaryDirectory() as out:
