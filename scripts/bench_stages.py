@@ -55,7 +55,7 @@ def unwrap_table(meshes, resolution: int, quick: bool):
             if quick and label in ("one piece", "4096 + brute force") and len(mesh.faces) > 20000:
                 continue
             t0 = time.perf_counter()
-            atlas = xatlas_atlas(mesh, resolution, None, options)
+            atlas = xatlas_atlas(mesh, resolution, options=options)
             seconds = time.perf_counter() - t0
             rows.append({"mesh": name, "setting": label, "faces": int(len(mesh.faces)), "seconds": seconds,
                          "utilization": atlas.utilization(), "texel_utilization": atlas.stats["texel_utilization"],
