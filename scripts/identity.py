@@ -10,8 +10,9 @@ Runs, through the command line only (so it survives any internal restructuring):
   - `aobake shade --reference` and `aobake preview` of the spot bake.
 
 Every file written is hashed. JSON files are hashed after dropping the fields that time the run
-(any key containing "second", "per_light_ms", and the environment's `versions`), so only what a bake
-decides is compared. `check` compares against a recorded file and exits 1 on any difference.
+(any key containing "second", "per_light_ms", "rate", "cpu_" or "speedup", and the environment's
+`versions`), so only what a bake decides is compared. `check` compares against a recorded file and
+exits 1 on any difference.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import sys
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 ASSETS = os.path.join(ROOT, "..", "shared", "assets")
-TIMING_KEYS = ("second", "per_light_ms", "rate", "cpu_")
+TIMING_KEYS = ("second", "per_light_ms", "rate", "cpu_", "speedup")
 
 
 def runs(work: str) -> list[list[str]]:
