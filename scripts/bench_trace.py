@@ -36,28 +36,38 @@ DEFAULT_MESH = _bench.BUNNY
 
 class Replay:
     """The trace stage's rays (same chunks, same threads) in an embreex scene of the mesh with or
-    without the robust flag, BVH built; run() returns the wall seconds of the scene.run() calls."""
+    without the robust flag, BVH built; run() returns the wall seconds of the scene.run() calls.
+    The rays are made GROUP chunks at a time, outside the timing (all of a 2048² bake's would
+    not fit in memory)."""
+
+    GROUP = 16  # chunks of 2^18 rays: 100 MB of rays at a time
 
     def __init__(self, result, settings, robust: bool):
         self.scene = OcclusionScene(result.mesh, robust=robust)
+        self.result, self.settings = result, settings
         texels = result.texels
-        origins = ray_origins(result.mesh, texels, self.scene.center, self.scene.radius, self.scene.scale)
+        self.origins = ray_origins(result.mesh, texels, self.scene.center, self.scene.radius, self.scene.scale)
         per_chunk = max(1, RAYS_PER_CHUNK // settings.samples)
-        self.batches = []
-        for s in range(0, len(texels), per_chunk):
-            c = slice(s, min(s + per_chunk, len(texels)))
-            d = hemisphere_directions(texels.normal[c], texels.pixel[c], settings.samples, settings.sampler,
-                                      settings.weighting, settings.seed).reshape(-1, 3)
-            self.batches.append((np.repeat(origins[c], settings.samples, axis=0), np.ascontiguousarray(d)))
-        self.scene.unoccluded(*self.batches[0], settings.max_distance)  # commit the BVH outside the timing
+        self.chunks = [slice(s, min(s + per_chunk, len(texels))) for s in range(0, len(texels), per_chunk)]
+        self.scene.unoccluded(*self.batch(self.chunks[0]), settings.max_distance)  # commit the BVH untimed
         self.threads = settings.threads or os.cpu_count()
-        self.rays = sum(len(b[0]) for b in self.batches)
+        self.rays = len(texels) * settings.samples
+
+    def batch(self, c: slice):
+        """(origins, directions) (n, 3) float32 of the texels in c, as the trace stage makes them."""
+        t, s = self.result.texels, self.settings
+        d = hemisphere_directions(t.normal[c], t.pixel[c], s.samples, s.sampler, s.weighting, s.seed)
+        return np.repeat(self.origins[c], s.samples, axis=0), np.ascontiguousarray(d.reshape(-1, 3))
 
     def run(self) -> float:
-        t0 = time.perf_counter()
+        seconds = 0.0
         with ThreadPoolExecutor(self.threads) as pool:
-            list(pool.map(lambda b: self.scene.scene.run(b[0], b[1], query="OCCLUDED"), self.batches))
-        return time.perf_counter() - t0
+            for g in range(0, len(self.chunks), self.GROUP):
+                batches = [self.batch(c) for c in self.chunks[g:g + self.GROUP]]
+                t0 = time.perf_counter()
+                list(pool.map(lambda b: self.scene.scene.run(b[0], b[1], query="OCCLUDED"), batches))
+                seconds += time.perf_counter() - t0
+        return seconds
 
 
 def trace_stage_seconds(result, settings) -> float:
