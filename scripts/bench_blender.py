@@ -79,7 +79,8 @@ def main() -> None:
     tex, exact = texels.texel[floor], exact_floor_F(texels.position[floor])
     rows = []
     print(f"load average {os.getloadavg()[0]:.2f}; {R}², {floor.sum()} floor texels, {args.threads} threads")
-    for n in args.aobake_samples:
+    def time_aobake(n):
+        """(best seconds of 3, F RMSE) of aobake's trace stage at n rays."""
         best = None
         for _ in range(3):
             t0 = time.perf_counter()
@@ -87,7 +88,11 @@ def main() -> None:
             seconds = time.perf_counter() - t0
             best = seconds if best is None else min(best, seconds)
         e = maps.F.ravel()[tex] - exact
-        rows.append({"who": "aobake", "samples": n, "seconds": best, "F_rmse": float(np.sqrt(np.mean(e ** 2)))})
+        return best, float(np.sqrt(np.mean(e ** 2)))
+
+    for n in args.aobake_samples:
+        seconds, rmse = time_aobake(n)
+        rows.append({"who": "aobake", "samples": n, "seconds": seconds, "F_rmse": rmse})
         print(rows[-1], flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         obj = os.path.join(tmp, "disk.obj")
@@ -109,9 +114,14 @@ def main() -> None:
     top = max((r for r in rows if r["who"] == "blender"), key=lambda r: r["samples"])
     ao = [(r["seconds"], r["F_rmse"]) for r in rows if r["who"] == "aobake"]
     t_equal = interpolate_seconds(ao, top["F_rmse"])
+    # this machine's speed drifts over minutes: aobake's two largest counts timed again right
+    # after Blender's longest bake give a pair measured close together
+    again = [time_aobake(n) for n in sorted(args.aobake_samples)[-2:]]
+    t_adjacent = interpolate_seconds(again, top["F_rmse"])
     summary = {"blender_samples": top["samples"], "blender_rmse": top["F_rmse"], "blender_seconds": top["seconds"],
                "aobake_seconds_at_equal_rmse": t_equal, "speedup": top["seconds"] / t_equal,
-               "load_average": os.getloadavg()}
+               "aobake_seconds_at_equal_rmse_right_after": t_adjacent,
+               "speedup_right_after": top["seconds"] / t_adjacent, "load_average": os.getloadavg()}
     print(json.dumps(summary, indent=1))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "blender.json"), "w") as f:
