@@ -106,46 +106,79 @@ def _buffers(path: str, doc: dict, glb_blob: bytes | None) -> list[bytes]:
     return out
 
 
-def decode_accessor(doc: dict, buffers: list[bytes], index: int) -> np.ndarray:
-    """(count, width) float64 values of accessor `index`: normalized integers mapped as the spec
-    says, other integers as their values; sparse substitutions applied."""
-    acc = doc["accessors"][index]
-    width = WIDTHS[acc["type"]]
-    dtype = np.dtype(COMPONENTS[acc["componentType"]])
-    count = int(acc["count"])
-    if "bufferView" in acc:
-        values = _elements(doc, buffers, acc["bufferView"], acc.get("byteOffset", 0), count, dtype, width)
-    else:
+MAX_ACCESSOR_VALUES = 1 << 28  # count x width of one accessor: a bound on what a file may make us allocate
+
+
+def item(path: str, seq, index, what: str):
+    """seq[index] for an index read from a glTF, or InputError naming the file and what is wrong."""
+    n = len(seq) if seq is not None else 0
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+        raise InputError(f"{path}: {what} index {index!r} out of range (the file has {n})")
+    return seq[index]
+
+
+def decode_accessor(doc: dict, buffers, index: int, path: str = "glTF", keep_integers: bool = False) -> np.ndarray:
+    """(count, width) values of accessor `index` of the glTF JSON `doc`: normalized integers mapped
+    as the spec says (float64), other integers as int64 with keep_integers, else float64; sparse
+    substitutions applied. buffers[i] gives buffer i's bytes (a list, or a loader indexed alike).
+    Raises InputError naming `path` for anything out of range."""
+    acc = item(path, doc.get("accessors"), index, "accessor")
+    kind, component = acc.get("type"), acc.get("componentType")
+    if kind not in WIDTHS or component not in COMPONENTS:
+        raise InputError(f"{path}: accessor {index}: unknown type {kind!r} or component type {component!r}")
+    width = WIDTHS[kind]
+    dtype = np.dtype(COMPONENTS[component])
+    count = acc.get("count")
+    if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count * width <= MAX_ACCESSOR_VALUES:
+        raise InputError(f"{path}: accessor {index}: count {count!r} out of range "
+                         f"(at most {MAX_ACCESSOR_VALUES // width:,} {kind} values)")
+    size = dtype.itemsize * width
+    if acc.get("bufferView") is None:  # all zeros, maybe with sparse substitutions
         values = np.zeros((count, width), dtype=dtype)
+    else:
+        view = item(path, doc.get("bufferViews"), acc["bufferView"], "bufferView")
+        raw = _view_bytes(path, doc, buffers, acc["bufferView"], acc.get("byteOffset") or 0, count, size,
+                          view.get("byteStride") or size)
+        values = raw.view(dtype).reshape(count, width)
     sparse = acc.get("sparse")
     if sparse and sparse.get("count"):
         values = values.copy()
-        n = int(sparse["count"])
-        idx = sparse["indices"]
-        where = _elements(doc, buffers, idx["bufferView"], idx.get("byteOffset", 0), n,
-                          np.dtype(COMPONENTS[idx["componentType"]]), 1).reshape(-1).astype(np.int64)
-        val = sparse["values"]
-        values[where] = _elements(doc, buffers, val["bufferView"], val.get("byteOffset", 0), n, dtype, width)
-    out = values.astype(np.float64)
+        n = sparse["count"]
+        if isinstance(n, bool) or not isinstance(n, int) or not 0 < n <= count:
+            raise InputError(f"{path}: accessor {index}: sparse count {n!r} out of range")
+        idx, val = sparse["indices"], sparse["values"]
+        if idx.get("componentType") not in COMPONENTS:
+            raise InputError(f"{path}: accessor {index}: unknown sparse index type {idx.get('componentType')!r}")
+        idx_dtype = np.dtype(COMPONENTS[idx["componentType"]])
+        where = _view_bytes(path, doc, buffers, idx.get("bufferView"), idx.get("byteOffset") or 0, n,
+                            idx_dtype.itemsize, idx_dtype.itemsize).view(idx_dtype).reshape(-1).astype(np.int64)
+        if where.min() < 0 or where.max() >= count:
+            raise InputError(f"{path}: accessor {index}: sparse indices out of range")
+        sub = _view_bytes(path, doc, buffers, val.get("bufferView"), val.get("byteOffset") or 0, n, size, size)
+        values[where] = sub.view(dtype).reshape(n, width)
     if acc.get("normalized") and dtype.kind in "iu":
-        out = out / float(np.iinfo(dtype).max)
-        if dtype.kind == "i":
-            out = np.maximum(out, -1.0)
-    return out
+        # unsigned c / max, signed max(c / max, -1)
+        out = values.astype(np.float64) / float(np.iinfo(dtype).max)
+        return np.maximum(out, -1.0) if dtype.kind == "i" else out
+    return values.astype(np.int64 if keep_integers and dtype.kind in "iu" else np.float64)
 
 
-def _elements(doc, buffers, view_index, offset, count, dtype, width) -> np.ndarray:
-    view = doc["bufferViews"][view_index]
+def _view_bytes(path: str, doc: dict, buffers, view_index, offset: int, count: int, size: int,
+                stride: int) -> np.ndarray:
+    """(count, size) uint8: `count` elements of `size` bytes, `stride` apart, from a bufferView."""
+    view = item(path, doc.get("bufferViews"), view_index, "bufferView")
+    item(path, doc.get("buffers"), view.get("buffer"), "buffer")
     data = buffers[view["buffer"]]
-    size = dtype.itemsize * width
-    stride = view.get("byteStride") or size
-    start = view.get("byteOffset", 0) + offset
+    length = view.get("byteLength") or 0
+    if min(offset, view.get("byteOffset") or 0, length, size, stride) < 0 or stride < size:
+        raise InputError(f"{path}: bufferView {view_index}: negative offset, length or stride")
+    start = (view.get("byteOffset") or 0) + offset
     end = start + (count - 1) * stride + size if count else start
-    if end > view.get("byteOffset", 0) + view["byteLength"] or end > len(data):
-        raise ValueError(f"accessor reads past the end of bufferView {view_index}")
+    if end > (view.get("byteOffset") or 0) + length or end > len(data):
+        raise InputError(f"{path}: accessor reads past the end of bufferView {view_index}")
     buf = np.frombuffer(data, dtype=np.uint8)
     rows = start + stride * np.arange(count)[:, None] + np.arange(size)[None, :]
-    return np.ascontiguousarray(buf[rows]).view(dtype).reshape(count, width)
+    return np.ascontiguousarray(buf[rows])
 
 
 def integer_attribute_accessors(doc: dict) -> list[int]:
@@ -180,7 +213,7 @@ def spec_glb(path: str) -> bytes | None:
         return None
     buffers = _buffers(path, doc, glb_blob)
     try:
-        decoded = {i: decode_accessor(doc, buffers, i).astype(np.float32) for i in todo}
+        decoded = {i: decode_accessor(doc, buffers, i, path).astype(np.float32) for i in todo}
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: cannot decode a quantized accessor ({type(exc).__name__}: {exc})") from None
     return _rewritten_glb(doc, buffers, decoded, bare)
