@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..exchange.gltfspec import item
 from ..maps import unit
 from ..sampling import quaternion_matrix
-from .gltf import GltfFile, item
+from .gltf import GltfFile
 
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 

@@ -8,9 +8,9 @@ import os
 import numpy as np
 
 from ..errors import ConfigError, InputError
+from ..exchange.gltfspec import read_container
 from ..maps import unit
 from ..mesh import concat_pieces, degenerate_faces, mesh_parts, read_pieces
-from .gltf import _raw_json
 from .rig import Pose, RawMesh, read_gltf
 
 
@@ -114,6 +114,6 @@ def source_parts(source) -> tuple[np.ndarray, tuple]:
     prims = source.anim.primitives
     node = np.repeat([p.node for p in prims], [len(p.faces) for p in prims])[keep]
     used, labels = np.unique(node, return_inverse=True)
-    nodes = _raw_json(source.anim.path).get("nodes", [])
+    nodes = read_container(source.anim.path)[0].get("nodes", [])
     names = tuple(str(nodes[n].get("name") or f"node{n}") if n < len(nodes) else f"node{n}" for n in used)
     return labels.reshape(-1).astype(np.int64), names

@@ -24,6 +24,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from ..errors import InputError
+from ..paths import check_regular
 
 FLOAT = 5126
 COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
@@ -85,25 +86,36 @@ def read_container(path: str) -> tuple[dict, bytes | None]:
 
 
 def _buffers(path: str, doc: dict, glb_blob: bytes | None) -> list[bytes]:
-    out = []
-    for i, buf in enumerate(doc.get("buffers", [])):
-        uri = buf.get("uri")
-        if uri is None:
-            if glb_blob is None:
-                raise InputError(f"{path}: buffer {i} has no uri and the file no binary chunk")
-            data = glb_blob
-        elif uri.startswith("data:"):
-            data = base64.b64decode(uri.split(",", 1)[1])
-        else:
-            try:
-                with open(os.path.join(os.path.dirname(path), unquote(uri)), "rb") as f:
-                    data = f.read()
-            except OSError as exc:
-                raise InputError(f"{path}: cannot read buffer {uri} ({exc.strerror or exc})") from None
-        if len(data) < buf.get("byteLength", 0):
-            raise InputError(f"{path}: buffer {i} holds {len(data)} bytes, fewer than its byteLength")
-        out.append(bytes(data))
-    return out
+    return [load_buffer(path, doc, glb_blob, i) for i in range(len(doc.get("buffers", [])))]
+
+
+def load_buffer(path: str, doc: dict, glb_blob: bytes | None, index: int) -> bytes:
+    """The bytes of buffer `index` of the glTF at `path`: the GLB binary chunk, a data URI or a
+    file beside it (a regular file only). InputError naming the file for anything unreadable."""
+    buf = item(path, doc.get("buffers"), index, "buffer")
+    uri = buf.get("uri")
+    if uri is None:
+        if glb_blob is None:
+            raise InputError(f"{path}: buffer {index} has no uri and the file no binary chunk")
+        data = glb_blob
+    elif uri.startswith("data:"):
+        data = base64.b64decode(uri.split(",", 1)[1])
+    else:
+        name = os.path.join(os.path.dirname(path), unquote(uri))
+        try:
+            check_regular(name)
+        except InputError as exc:
+            reason = str(exc).split(": ", 1)[-1]
+            raise InputError(f"{path}: cannot read buffer {uri} ({reason})") from None
+        try:
+            with open(name, "rb") as f:
+                data = f.read()
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read buffer {uri} ({exc.strerror or exc})") from None
+    if len(data) < (buf.get("byteLength") or 0):
+        raise InputError(f"{path}: buffer {index} holds {len(data)} bytes, fewer than its byteLength "
+                         f"{buf.get('byteLength')}")
+    return bytes(data)
 
 
 MAX_ACCESSOR_VALUES = 1 << 28  # count x width of one accessor: a bound on what a file may make us allocate
