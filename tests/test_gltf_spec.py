@@ -2,6 +2,7 @@
 required extensions that cannot be honoured refused. Files are written by hand (gltf_builder),
 so the expected values are the specification's arithmetic, not another reader's output."""
 
+import json
 import os
 import subprocess
 import sys
@@ -43,7 +44,7 @@ def quantized(values, bits: int = 16) -> np.ndarray:
     return np.round(np.asarray(values) * top).astype(np.int64)
 
 
-def quantized_cube_file(path, floor: bool = False):
+def quantized_cube_file(path, floor: bool = False, how: str = "glb"):
     """The cube with SHORT normalized positions, BYTE normalized normals and UNSIGNED_SHORT
     normalized texture coordinates, requiring KHR_mesh_quantization (optionally over a float floor)."""
     v, f, n = cube_faces()
@@ -59,7 +60,7 @@ def quantized_cube_file(path, floor: bool = False):
         fv, ff, _ = quad([-2, -2, -0.25], [4, 0, 0], [0, 4, 0], 2)
         b.node(mesh=b.mesh(fv, ff))
     b.doc["extensionsUsed"] = b.doc["extensionsRequired"] = ["KHR_mesh_quantization"]
-    return b.write(path)
+    return b.write(path, how)
 
 
 def test_quantized_cube_decodes_as_the_spec_says(tmp_path):
@@ -155,3 +156,18 @@ def test_extensions_used_but_not_required_still_load(tmp_path):
     b.doc["extensionsUsed"] = ["EXT_something_optional"]
     mesh = load_meshes([b.write(tmp_path / "optional.glb")])
     assert len(mesh.faces) == 1
+
+
+def test_a_quantized_gltf_whose_buffer_is_a_fifo_is_refused_not_read(tmp_path):
+    """The quantized-mesh rewrite and the animation reader load buffers the same way
+    (exchange.gltfspec.load_buffer): an external buffer that is a FIFO would block a read forever;
+    both refuse it in one line naming the file."""
+    path = quantized_cube_file(tmp_path / "cube.gltf", how="bin")
+    with open(path) as f:
+        doc = json.load(f)
+    doc["buffers"][0]["uri"] = "pipe.bin"
+    path.write_text(json.dumps(doc))
+    os.mkfifo(tmp_path / "pipe.bin")
+    for read in (lambda: load_meshes([path]), lambda: read_gltf(str(path))):
+        with pytest.raises(InputError, match=r"cube\.gltf: cannot read buffer pipe\.bin"):
+            read()
