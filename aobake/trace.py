@@ -239,20 +239,18 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     scene = scene or OcclusionScene(mesh)
     clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
-    first_round = settings.samples
-    if settings.target_error is not None:
-        first_round = min(settings.min_samples, settings.samples)
-        if settings.stopping == "qmc" and settings.sampler == "sobol":
-            first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
+    adaptive = settings.target_error is not None
+    qmc = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
+    first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
+    if qmc:
+        first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
     progress.start("trace", len(texels) * first_round)
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=settings.threads or os.cpu_count() or 1)
     try:
         checking = pool.submit(cleared_origins, mesh, texels, clearance, lifts)
         state = _TraceState(scene, texels, settings, lifts.origin)
-        adaptive = settings.target_error is not None
-        if adaptive and settings.stopping == "qmc" and settings.sampler == "sobol":
-            # replicates: every round traces the same count in each (see aobake.adaptive)
+        if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
             state.replicates = REPLICATES
             state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=state.clear.dtype)
         state.run_round(pool, np.arange(len(texels)), first_round, progress)
@@ -271,7 +269,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
             active = active[err > settings.target_error]
             done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
             count = min(done, settings.samples - done)
-            if state.replicates > 1:
+            if qmc:
                 count -= count % REPLICATES
             if len(active) and count > 0:
                 progress.total += len(active) * count
