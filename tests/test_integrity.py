@@ -633,3 +633,33 @@ def test_tls_scheduler_with_certificate_options(tmp_path):
         assert r.returncode == 0 and "baked" in r.stdout, r.stdout + r.stderr
         r = cli(["batch", cfg, "-o", tmp_path / "build2", "--scheduler", address], timeout=120)
         assert r.returncode == 2 and one_line_error(r.stderr) and "--scheduler" in r.stderr, r.stderr
+
+
+def test_two_writers_of_one_folder_take_turns_at_the_renames(tmp_path):
+    """Two bakes of one NAME into one folder (a plain `aobake bake`, which takes no asset lock)
+    must leave one complete set, not a mix: a transaction's renames wait for the folder's lock."""
+    import fcntl
+    import threading
+
+    from aobake.exchange.atomic import folder_locks
+
+    out = tmp_path / "out"
+    out.mkdir()
+    done = threading.Event()
+
+    def commit():
+        with transaction() as tx:
+            with open(tx.path(str(out / "a.txt")), "w") as f:
+                f.write("second")
+        done.set()
+
+    fd = os.open(out, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # another writer is renaming
+    writer = threading.Thread(target=commit)
+    writer.start()
+    assert not done.wait(0.5) and not (out / "a.txt").exists()  # waiting for the folder
+    os.close(fd)
+    assert done.wait(30) and (out / "a.txt").read_text() == "second"
+    writer.join()
+    with folder_locks([str(out), str(tmp_path / "missing")]):  # a folder that cannot be opened is skipped
+        pass

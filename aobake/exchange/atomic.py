@@ -84,6 +84,28 @@ def remove_stale(folder: str) -> list[str]:
 
 
 @contextlib.contextmanager
+def folder_locks(folders):
+    """Exclusive locks (flock) on folders, taken in sorted order so that two holders never wait
+    on each other in a circle; released when the block ends or the process dies. A folder that
+    cannot be opened is not locked (its renames then fail or succeed on their own)."""
+    import fcntl
+
+    fds = []
+    try:
+        for folder in sorted(folders):
+            try:
+                fd = os.open(folder, os.O_RDONLY)
+            except OSError:
+                continue
+            fds.append(fd)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        for fd in fds:
+            os.close(fd)  # closing releases the lock
+
+
+@contextlib.contextmanager
 def deferred_signals():
     """SIGINT and SIGTERM wait until the block is done (in the main thread): a set of renames
     is not cut in the middle. Elsewhere a no-op."""
@@ -199,11 +221,14 @@ class Transaction:
 
     def commit(self) -> None:
         """Check, sync and rename every file into place, the `last` ones after all others; a file
-        whose bytes equal the existing one's is left untouched (make's timestamps keep meaning)."""
+        whose bytes equal the existing one's is left untouched (make's timestamps keep meaning).
+        The renames hold a lock on each target folder (folder_locks): two runs writing the same
+        names into one folder leave one run's complete set, never a mix of both."""
         self.pairs += self._staged()
         for final, tmp, _ in self.pairs:
             _check_written(final, tmp)
-        with deferred_signals():
+        folders = {os.path.dirname(os.path.abspath(f)) for f, _, _ in self.pairs}
+        with folder_locks(folders), deferred_signals():
             changed = [(f, t) for f, t, last in self.pairs if not last and not _same(t, f)]
             lasts = [(f, t) for f, t, last in self.pairs if last]
             if changed:  # no manifest may describe a half-replaced set, not even for an instant
