@@ -136,17 +136,39 @@ def ray_origins(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, s
     triangle by a few lifts: at a concave edge whose opening is under 90 degrees, a point on the
     edge lifted along one face's normal would land behind the other face.
     """
-    out = np.empty((len(texels), 3), dtype=np.float32)
-    for s in range(0, len(texels), ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
-        sl = slice(s, min(s + ORIGIN_CHUNK, len(texels)))
-        out[sl] = _origins(center, radius, scale, mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
-                           texels.normal[sl], texels.geo_normal[sl])
-    return out
+    return lift_points(mesh, texels, center, radius, scale).origin
 
 
-def _origins(center, radius, scale, mesh, face, bary, position, normal, geo_normal) -> np.ndarray:
-    start, lift_dir, smooth = lift_parts(mesh, face, bary, position, normal, geo_normal, OFFSET_REL * radius)
-    return ((smooth - center + OFFSET_REL * radius * lift_dir) * scale).astype(np.float32)
+@dataclass(frozen=True)
+class Lifts:
+    """The preferred ray origin of each point and what its check needs, in a scene's frame.
+
+    origin : (n, 3) float32  ray_origins' origins (smooth-surface lift + face-normal lift)
+    start : (n, 3) float32   the surface points the lifts start from (moved off their edges)
+    side : (n,) int8         +1 or -1: the side of its face each point is lifted to
+    """
+
+    origin: np.ndarray
+    start: np.ndarray
+    side: np.ndarray
+
+
+def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> Lifts:
+    """The Lifts of the texels' points in the frame (x - center) * scale (ray_origins' origins
+    with what aobake.clearance checks them by)."""
+    n = len(texels)
+    origin = np.empty((n, 3), dtype=np.float32)
+    start = np.empty((n, 3), dtype=np.float32)
+    side = np.empty(n, dtype=np.int8)
+    lift_length = OFFSET_REL * radius
+    for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
+        sl = slice(s, min(s + ORIGIN_CHUNK, n))
+        begin, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
+                                             texels.normal[sl], texels.geo_normal[sl], lift_length)
+        origin[sl] = ((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)
+        start[sl] = ((begin - center) * scale).astype(np.float32)
+        side[sl] = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
+    return Lifts(origin, start, side)
 
 
 def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length: float):

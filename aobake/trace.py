@@ -14,11 +14,11 @@ from .adaptive import REPLICATES, qmc_stopping_error, replicate_directions
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
-from .occlusion.clearance import ClearanceScene, cleared_origins, lift_points
+from .occlusion.clearance import ClearanceScene, cleared_origins
 from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
-from .surface import OFFSET_REL, Texels
+from .surface import OFFSET_REL, Texels, lift_points
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)

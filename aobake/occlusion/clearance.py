@@ -28,13 +28,11 @@ as contact.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..mesh import Mesh, weld_index
 from ..sampling import mix64
-from ..surface import OFFSET_REL, ORIGIN_CHUNK, Texels, lift_parts
+from ..surface import OFFSET_REL, ORIGIN_CHUNK, Lifts, Texels, lift_parts, lift_points
 
 SHRINK_REL = 1e-6  # x radius: 8 float32 ulps of recentred coordinates, a tenth of the smallest lift
 FALLBACK_LIFTS = (1.0, 0.1)  # face-normal lifts tried after the full one, in units of the standard lift
@@ -192,38 +190,6 @@ def first_clear(clearance: ClearanceScene, start: np.ndarray, candidates, side: 
     return origins, contact
 
 
-@dataclass(frozen=True)
-class Lifts:
-    """The preferred ray origin of each point and what its check needs, in a scene's frame.
-
-    origin : (n, 3) float32  surface.ray_origins' origins (smooth-surface lift + face-normal lift)
-    start : (n, 3) float32   the surface points the lifts start from (moved off their edges)
-    side : (n,) int8         +1 or -1: the side of its face each point is lifted to
-    """
-
-    origin: np.ndarray
-    start: np.ndarray
-    side: np.ndarray
-
-
-def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> Lifts:
-    """The Lifts of the texels' points in the frame (x - center) * scale; the origins are
-    surface.ray_origins' to the bit."""
-    n = len(texels)
-    origin = np.empty((n, 3), dtype=np.float32)
-    start = np.empty((n, 3), dtype=np.float32)
-    side = np.empty(n, dtype=np.int8)
-    lift_length = OFFSET_REL * radius
-    for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
-        sl = slice(s, min(s + ORIGIN_CHUNK, n))
-        begin, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
-                                             texels.normal[sl], texels.geo_normal[sl], lift_length)
-        origin[sl] = ((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)
-        start[sl] = ((begin - center) * scale).astype(np.float32)
-        side[sl] = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
-    return Lifts(origin, start, side)
-
-
 def cleared_origins(mesh: Mesh, texels: Texels, clearance: ClearanceScene,
                     lifts: Lifts | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(origins (n, 3) float32 in the clearance scene's frame, contact (n,) bool): ray_origins'
@@ -238,9 +204,9 @@ def cleared_origins(mesh: Mesh, texels: Texels, clearance: ClearanceScene,
     origins = lifts.origin.copy()
     contact = np.zeros(len(texels), dtype=bool)
     failed = np.flatnonzero(~clearance.clear(lifts.start, lifts.origin, lifts.side))
+    lift_length = OFFSET_REL * clearance.radius
     for s in range(0, len(failed), ORIGIN_CHUNK):
         idx = failed[s:s + ORIGIN_CHUNK]
-        lift_length = OFFSET_REL * clearance.radius
         begin, lift_dir, _ = lift_parts(mesh, texels.face[idx], texels.bary[idx], texels.position[idx],
                                         texels.normal[idx], texels.geo_normal[idx], lift_length)
         fallbacks = [((begin - center + k * lift_length * lift_dir) * scale).astype(np.float32) for k in FALLBACK_LIFTS]

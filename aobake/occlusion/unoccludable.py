@@ -38,8 +38,7 @@ def is_convex_part(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray)
 def unoccludable_faces(mesh: Mesh, max_distance: float) -> np.ndarray:
     """(F,) bool: faces of convex parts with no other part within `max_distance`."""
     n_faces = len(mesh.faces)
-    if len(mesh.vertices) * n_faces <= MAX_PAIR_TESTS and is_convex_part(mesh.vertices, mesh.faces,
-                                                                            mesh.face_normals()):
+    if is_convex_part(mesh.vertices, mesh.faces, mesh.face_normals()):
         return np.ones(n_faces, dtype=bool)
     if np.isinf(max_distance):  # no other part is out of an unbounded ray's reach: nothing more to skip
         return np.zeros(n_faces, dtype=bool)
