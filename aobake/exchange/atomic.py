@@ -245,7 +245,7 @@ class Transaction:
                     _remove(t)
                 for _, stage in self.stages:
                     shutil.rmtree(stage, ignore_errors=True)
-                for d in sorted({os.path.dirname(os.path.abspath(f)) for f, _, _ in self.pairs}):
+                for d in sorted(folders):
                     _sync_folder(d)
             except OSError as exc:
                 self.abort()
