@@ -98,8 +98,19 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
 
 def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_run: bool = False,
               progress=NULL_PROGRESS, echo=print) -> list[Row]:
-    """Bake every asset that is not up to date; one failure never stops the others."""
-    return [process_asset(asset, build, force, dry_run, progress, echo) for asset in assets]
+    """Bake every asset that is not up to date; one failure never stops the others. While
+    baking, `progress` shows an overall line (assets done, ETA) above each asset's stages."""
+    if dry_run:
+        return [process_asset(asset, build, force, True, progress, echo) for asset in assets]
+    progress.overall("assets", len(assets), "assets")
+    rows = []
+    try:
+        for asset in assets:
+            rows.append(process_asset(asset, build, force, False, progress, echo))
+            progress.overall_advance()
+    finally:
+        progress.overall_finish()
+    return rows
 
 
 def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: bool = False,

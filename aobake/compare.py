@@ -13,7 +13,7 @@ import json
 import numpy as np
 
 from .errors import InputError
-from .exchange.atomic import write_text
+from .exchange.atomic import transaction, write_text
 from .exchange.images import write_png8
 from .maps import Maps
 
@@ -156,6 +156,16 @@ def heatmap_image(a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> n
 def write_heatmap(path, a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE) -> None:
     """Write the |dF| heat map with its legend (heatmap_image) as an 8-bit PNG."""
     write_png8(path, heatmap_image(a, b, full_scale))
+
+
+def write_comparison(report: dict, a: Maps, b: Maps, json_path=None, heatmap_path=None) -> None:
+    """The report as JSON (`json_path`) and the heat map of a against b (`heatmap_path`), each
+    where given: both files or neither."""
+    with transaction() as tx:
+        if json_path:
+            write_report(tx.path(json_path), report)
+        if heatmap_path:
+            write_heatmap(tx.path(heatmap_path), a, b)
 
 
 def format_table(report: dict, name_a: str, name_b: str) -> str:

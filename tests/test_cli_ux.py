@@ -9,7 +9,10 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from aobake.cli import flag_names, main
+from aobake.cli import main
+from aobake.cli.errors import setting_message
+from aobake.config import BakeSettings
+from aobake.errors import Field, SettingError
 from aobake.scenes import icosphere
 
 
@@ -67,12 +70,19 @@ def test_setting_errors_name_the_flag(tmp_path):
     assert not (tmp_path / "o").exists() or not os.listdir(tmp_path / "o")
 
 
-def test_flag_names_keeps_words_the_user_did_not_type():
-    assert flag_names("resolution x supersample = 32768 exceeds 16384", ["--supersample", "4"]) \
-        == "--resolution x --supersample = 32768 exceeds 16384"
-    assert flag_names("target_error must be a number in (0, 1), got 2", []) \
-        == "--target-error must be a number in (0, 1), got 2"
-    assert flag_names("resolution must be an integer", ["-r0"]) == "-r must be an integer"
+def test_setting_errors_name_each_field_by_the_flag_typed():
+    """Library errors name setting fields; the command line says each as the flag the user typed
+    (-r when they typed -r), else as its declared flag, and a config file by the field itself."""
+    exc = SettingError(Field("resolution"), " x ", Field("supersample"), " = 32768 exceeds 16384", owner=BakeSettings)
+    assert str(exc) == "resolution x supersample = 32768 exceeds 16384"
+    assert setting_message(exc, ["--supersample", "4"]) == "--resolution x --supersample = 32768 exceeds 16384"
+    assert setting_message(exc, ["-r8192", "--supersample=4"]) == "-r x --supersample = 32768 exceeds 16384"
+    off = SettingError(Field("use_cache"), " must be true or false", owner=BakeSettings)
+    assert setting_message(off, []) == "--no-cache must be true or false"
+    with pytest.raises(SettingError) as raised:
+        BakeSettings(target_error=2)
+    assert raised.value.fields == ("target_error",)
+    assert setting_message(raised.value, []) == "--target-error must be a number in (0, 1), got 2"
 
 
 def options_of(command: str) -> dict[str, click.Option]:

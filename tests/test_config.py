@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aobake.cli import main, option_values
+from aobake.cli import main
+from aobake.cli.options import option_values
 from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, specs
 from aobake.errors import ConfigError
 from aobake.exchange.configfile import PATH_KEYS, load_config

@@ -75,6 +75,17 @@ def load_config(path, overrides: dict | None = None) -> list[AssetConfig]:
     return out
 
 
+def load_configs(paths) -> list[AssetConfig]:
+    """The assets of several config files, in order; their names must be unique across them."""
+    from collections import Counter
+
+    assets = [a for path in paths for a in load_config(path)]
+    dupes = sorted(name for name, n in Counter(a.name for a in assets).items() if n > 1)
+    if dupes:
+        raise ConfigError(f"asset names must be unique across configs: {', '.join(dupes)}")
+    return assets
+
+
 def settings_from_table(path, label: str, values: dict) -> BakeSettings:
     """BakeSettings from config values; a bad value becomes an error naming file and table."""
     values = {FIELD_OF_KEY.get(k, k): v for k, v in values.items()}

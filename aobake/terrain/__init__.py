@@ -7,15 +7,16 @@ lecture's third technique; GPU Gems 3, ch. 1).
     write_terrain("out", "hills", result)
 
 Modules: density [pure], polygonise (scikit-image), ao [pure], bake (the flow, returns data),
-write (the files), preview (pictures), scale (Dask tasks), demo; _deps is the one place that
-imports the rest of aobake.
+job (the command's options to a density and settings), write (the files), preview (pictures),
+scale (Dask tasks), demo; _deps is the one place that imports the rest of aobake.
 """
 
 from .ao import DensityAOSettings
 from .bake import TerrainResult, TerrainSettings, bake_terrain, compare_vertex_ao, load_volume, parse_bounds
 from .density import PRESETS, Flat, Grid, Noisy, Pit, Planet, preset
-from .write import write_terrain
+from .job import TerrainJob, terrain_job
+from .write import write_terrain, write_terrain_folder
 
 __all__ = ["DensityAOSettings", "TerrainResult", "TerrainSettings", "bake_terrain", "compare_vertex_ao",
            "load_volume", "parse_bounds", "PRESETS", "Flat", "Grid", "Noisy", "Pit", "Planet", "preset",
-           "write_terrain"]
+           "write_terrain", "TerrainJob", "terrain_job", "write_terrain_folder"]

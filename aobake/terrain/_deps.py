@@ -10,21 +10,24 @@ from __future__ import annotations
 import numpy as np
 
 from .._version import __version__
-from ..config import BakeSettings
-from ..errors import AobakeError, BackendUnavailable, ConfigError, InputError, OutputError
+from ..config import BakeSettings, TerrainOptions
+from ..errors import AobakeError, BackendUnavailable, ConfigError, Field, InputError, OutputError, SettingError
+from ..exchange.atomic import transaction
 from ..exchange.glb import write_glb
 from ..exchange.images import write_png8
 from ..exchange.manifest import versions, write_manifest
 from ..exchange.ply import write_ply
 from ..mesh import Mesh
+from ..paths import name_problem
 from ..preview.views import camera, pixel_directions
 from ..sampling import hash_uniform, hemisphere_directions
 from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
-__all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "InputError", "Mesh", "OutputError",
-           "aobake_version", "camera_rays", "first_hits", "hash_uniform", "hemisphere_directions",
-           "occlusion_scene", "trace_vertices", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
+__all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field", "InputError", "Mesh",
+           "OutputError", "SettingError", "TerrainOptions", "aobake_version", "camera_rays", "first_hits",
+           "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene", "trace_vertices", "transaction",
+           "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
 
 
 def trace_vertices(mesh: Mesh, settings: BakeSettings):

@@ -14,7 +14,8 @@ import os
 
 import numpy as np
 
-from ._deps import OutputError, aobake_version, versions, write_glb, write_manifest, write_ply
+from ._deps import OutputError, aobake_version, transaction, versions, write_glb, write_manifest, write_ply
+from .preview import write_terrain_preview
 
 
 def prepare_outdir(outdir: str) -> None:
@@ -69,3 +70,18 @@ def make_manifest(result, files: dict) -> dict:
             "counts": result.counts, "seconds": {k: round(v, 4) for k, v in result.seconds.items()},
             "F": {method: stats(ao) for method, ao in result.ao.items()},
             "primary": result.primary.method, "comparison": result.comparison, "files": files}
+
+
+def write_terrain_folder(outdir: str, name: str, result, preview: bool = False) -> dict:
+    """Write a TerrainResult (and with `preview` NAME_preview.png) into `outdir` all or nothing,
+    as a bake folder is: staged, moved up when complete, the manifest last. Returns output key ->
+    final path."""
+    with transaction() as tx:
+        stage = tx.staging(outdir)
+        files = write_terrain(stage, name, result)
+        if preview:
+            files["preview"] = write_terrain_preview(os.path.join(stage, f"{name}_preview.png"), result)
+        for f in files.values():
+            if str(f).endswith("_manifest.json"):
+                tx.last(f)
+    return {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}

@@ -1,16 +1,15 @@
-"""Bake settings: one frozen dataclass, validated on construction.
-
-Every knob a bake has lives here, so the CLI, TOML configs and the manifest agree on names.
-"""
+"""BakeSettings: every knob of `bake`, `bake-anim`, `demo` and `batch`, each declared once, and
+the rules between them (BAKE_RULES), checked on construction."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 
-from .errors import ConfigError
-from .paths import name_problem
+from ..errors import Field
+from .declare import FINITE, Real, Rule, Spec, check_settings, declared, setting
 
 WEIGHTINGS = ("cosine", "uniform")
 
@@ -33,7 +32,7 @@ STOPPING_RULES = ("qmc", "binomial")
 BENT_SPACES = ("object", "tangent", "both")
 
 
-NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangents.CONVENTIONS
+NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangent.maps.CONVENTIONS
 
 
 PRESETS = ("none", "gltf", "unreal", "godot", "unity-hdrp")  # aobake.exchange.engines.PRESETS
@@ -51,58 +50,20 @@ MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
 
+CAGE = Real(0, math.inf, hi_open=True, noun="a finite distance")  # the projection's cage offsets
+
+
 # Option groups, in the order `--help` lists them: what a user needs first comes first.
 GROUPS = ("essentials", "projection", "scene", "sampling", "atlas", "gl", "output", "engine", "speed")
-
-
-@dataclass(frozen=True)
-class Spec:
-    """How a setting is declared: its range or choices, its help text, group and command-line form.
-
-    lo, hi : inclusive range of an int setting (None: not an int range)
-    choices : allowed strings (choices_by_command: fewer for some commands)
-    flag : the command-line flag ('--resolution'); short: its one-letter alias ('-r')
-    invert : a bool shown as an off-switch ('--no-cache' sets use_cache = False)
-    commands : the commands that take it (None: every command that bakes)
-    speed_only : never changes a bake's bytes (left out of build keys)
-    shown_default : the default as --help shows it, where the value itself is not meant for people
-    flag : the command-line flag when it is not --NAME ('--occluder' for occluders)
-    multiple : a list setting (a tuple of strings), its flag repeatable; metavar: its value's name
-    real : a float setting (with its range checked by the setting's own code)
-    key : its TOML key when it is not the field's name ('from' for sources: a Python keyword)
-    """
-
-    help: str
-    group: str
-    lo: int | None = None
-    hi: int | None = None
-    choices: tuple[str, ...] | None = None
-    short: str | None = None
-    invert: str | None = None
-    commands: tuple[str, ...] | None = None
-    speed_only: bool = False
-    shown_default: str | None = None
-    in_config: bool = True
-    choices_by_command: tuple[tuple[str, tuple[str, ...]], ...] = ()
-    flag: str | None = None
-    multiple: bool = False
-    metavar: str | None = None
-    real: bool = False
-    key: str | None = None
-
-
-def setting(default, help: str, group: str, **spec):
-    """A BakeSettings field: its default and its Spec, declared once (see `specs()`)."""
-    return field(default=default, metadata={"spec": Spec(help, group, **spec)})
 
 
 @dataclass(frozen=True)
 class BakeSettings:
     """Everything that decides a bake's result (and a few things that only decide its speed).
 
-    Each field is declared once, with its default, range, help text and group: the command-line
-    options of `bake`, `bake-anim` and `demo`, the TOML keys and the value checks are made from
-    these declarations (`specs()`).
+    Each field is declared once, with its default, kind, range, help text and group: the
+    command-line options of `bake`, `bake-anim` and `demo`, the TOML keys and the value checks
+    are made from these declarations (`specs()`), the rules between them from BAKE_RULES.
     """
 
     resolution: int = setting(1024, "Output maps are RESOLUTION x RESOLUTION texels.", "essentials",
@@ -112,7 +73,8 @@ class BakeSettings:
     weighting: str = setting("cosine", "cosine: F is the cosine-weighted unoccluded fraction (as Cycles bakes AO); "
                              "uniform: the plain fraction of the hemisphere.", "essentials", choices=WEIGHTINGS)
     max_distance: float = setting(math.inf, "Occluders farther than this (scene units) are ignored.",
-                                  "essentials", shown_default="unlimited")
+                                  "essentials", shown_default="unlimited",
+                                  range=Real(0, math.inf, lo_open=True, words="a positive number (or inf)"))
     sampler: str = setting("sobol", "Hemisphere point set; sobol converges fastest (see README, performance).",
                            "sampling", choices=SAMPLERS)
     seed: int = setting(0, "Same seed, same maps, bit for bit.", "sampling", lo=0, hi=2**63 - 1)
@@ -142,7 +104,7 @@ class BakeSettings:
                                      lo=64, hi=1 << 31)
     atlas_max_iterations: int = setting(1, "xatlas: chart refinement iterations.", "atlas", lo=1, hi=100)
     atlas_brute_force: bool = setting(False, "xatlas: brute-force packing (slower, tighter).", "atlas")
-    cache_dir: str | None = setting(None, "Atlas cache folder.", "speed", speed_only=True,
+    cache_dir: str | None = setting(None, "Atlas cache folder.", "speed", speed_only=True, kind="folder",
                                     shown_default="$AOBAKE_CACHE or ~/.cache/aobake")
     use_cache: bool = setting(True, "Neither read nor write the atlas cache.", "speed", invert="--no-cache",
                               speed_only=True)
@@ -165,7 +127,7 @@ class BakeSettings:
                                     "engine", commands=("bake",), in_config=False, shown_default="none")
     target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
                                          "F is below this; --samples is then the maximum.", "sampling",
-                                         shown_default="off, fixed --samples")
+                                         shown_default="off, fixed --samples", range=Real(0, 1, True, True))
     stopping: str = setting("qmc", "Adaptive sampling's error estimate: qmc, the spread of 2 independently shifted "
                             "Sobol replicates per point, pooled per texel row into a measured ratio to the binomial "
                             "variance (all-agreeing points keep the binomial guard; other samplers use binomial); "
@@ -179,18 +141,20 @@ class BakeSettings:
     sources: tuple = setting((), "High-to-low: bake the AO of this detailed source mesh into the atlas of the "
                              "target MESH (rays from the cage along the target's smooth normal); repeatable.",
                              "projection", flag="--from", multiple=True, metavar="HIGH", commands=("bake",), key="from",
+                             kind="paths",
                              shown_default="none: MESH bakes itself")
     from_rule: str | None = setting(None, "High-to-low by name: each target NAME_low.* bakes from NAME_high.* beside "
                                     "it (the rule LOW:HIGH, e.g. _low:_high).", "projection", metavar="LOW:HIGH",
+                                    kind="rule",
                                     commands=("bake",), shown_default="none")
     cage_distance: float | None = setting(None, "Projection rays start D above the target and reach D below it.",
-                                          "projection", real=True, metavar="D", commands=("bake",),
+                                          "projection", range=CAGE, metavar="D", commands=("bake",),
                                           shown_default="1% of the target's bounding-box diagonal")
     cage_front: float | None = setting(None, "Projection rays start this far above the target (with --cage-back).",
-                                       "projection", real=True, metavar="D1", commands=("bake",),
+                                       "projection", range=CAGE, metavar="D1", commands=("bake",),
                                        shown_default="--cage-distance")
     cage_back: float | None = setting(None, "Projection rays reach this far below the target.", "projection",
-                                      real=True, metavar="D2", commands=("bake",),
+                                      range=CAGE, metavar="D2", commands=("bake",),
                                       shown_default="--cage-distance; with --cage, the cage's offset")
     cage: str | None = setting(None, "A cage mesh (the target's faces in the same order, vertices pushed out): "
                                "rays run from it through the target.", "projection", metavar="CAGE_MESH",
@@ -203,7 +167,7 @@ class BakeSettings:
     ground_plane: bool = setting(False, "An infinite solid ground below y = the lowest y of the baked meshes: it "
                                  "occludes from below.", "scene")
     ground_height: float | None = setting(None, "The ground's height y (implies --ground-plane).", "scene",
-                                          real=True, shown_default="the lowest y of the baked meshes")
+                                          range=FINITE, shown_default="the lowest y of the baked meshes")
     ignore_backfaces: bool = setting(False, "A ray that meets a triangle from its back side passes through it "
                                      "(floating and interpenetrating parts).", "scene")
     self_occlusion: str = setting("all", "same-mesh: each input mesh (a file, or a glTF mesh node) is occluded only "
@@ -215,49 +179,16 @@ class BakeSettings:
     falloff: str = setting("none", "Weight of an occluder at distance t < --max-distance D: none 1, linear "
                            "1 - t/D, smooth 1 - (3s^2 - 2s^3) with s = t/D.", "scene", choices=FALLOFFS)
     spread_angle: float = setting(180.0, "Full opening in degrees of the cone of directions about the normal "
-                                  "(180 = the hemisphere).", "scene", real=True, metavar="DEG")
+                                  "(180 = the hemisphere).", "scene", metavar="DEG",
+                                  range=Real(0, 180, lo_open=True, noun="a number of degrees"))
     quiet: bool = setting(False, "No progress or info messages.", "speed", short="-q", speed_only=True,
                           in_config=False)
     name: str | None = setting(None, "Output name prefix.", "output", shown_default="the first mesh's stem",
-                               in_config=False)
+                               in_config=False, kind="name",
+                               shown_by_command=(("demo", "demo"), ("bake-anim", "the input's stem")))
 
     def __post_init__(self) -> None:
-        res = self.resolution
-        if isinstance(res, int) and not isinstance(res, bool) and res > MAX_RESOLUTION:
-            need = estimated_bytes(res, self.supersample if isinstance(self.supersample, int) else 1)
-            raise ConfigError(f"resolution {self.resolution} would need about {need / 2**30:,.0f} GiB of memory; "
-                              f"resolution must be an integer in [1, {MAX_RESOLUTION}]")
-        for f in dataclasses.fields(self):
-            _check_declared(f.name, getattr(self, f.name), f.metadata["spec"], f.type)
-        te = self.target_error
-        if te is not None and (isinstance(te, bool) or not isinstance(te, (int, float)) or not 0 < te < 1):
-            raise ConfigError(f"target_error must be a number in (0, 1), got {te!r}")
-        md = self.max_distance
-        if isinstance(md, bool) or not isinstance(md, (int, float)) or math.isnan(md) or md <= 0:
-            raise ConfigError(f"max_distance must be a positive number (or inf), got {md!r}")
-        if self.method in ("gl", "both") and not math.isinf(md):
-            raise ConfigError("max_distance is not supported by --method gl/both: a shadow map stores only the "
-                              "first surface towards each light, so occluders beyond a distance cannot be dropped")
-        if self.name is not None:
-            problem = name_problem(self.name)
-            if problem is not None:
-                raise ConfigError(f"name {problem}")
-        engine = self.bent_space != "object" or self.preset != "none" or self.pack_into is not None
-        if engine and self.per_vertex:
-            raise ConfigError("--bent-space tangent/both, --preset and --pack-into need a texture atlas, "
-                              "not --per-vertex")
-        if (self.bent_space != "object" or self.preset != "none") and not self.bent_normal:
-            raise ConfigError("--bent-space tangent/both and --preset write the bent normal: drop --no-bent-normal")
-        if self.preset != "none" and self.weighting != "cosine":
-            raise ConfigError(f"--preset {self.preset} needs --weighting cosine: engines take F and B as the "
-                              "cosine-weighted estimate (their occlusion cone comes from F about B)")
-        _check_projection(self)
-        _check_scene(self)
-        if self.resolution * self.supersample > MAX_RESOLUTION:
-            raise ConfigError(
-                f"resolution x supersample = {self.resolution * self.supersample} exceeds "
-                f"{MAX_RESOLUTION}; lower one of them"
-            )
+        check_settings(self, BAKE_RULES, before=BAKE_RULES_FIRST)
 
     @property
     def projects(self) -> bool:
@@ -271,7 +202,7 @@ class BakeSettings:
 
     @property
     def scene_controls(self) -> bool:
-        """Whether any control of the occluding scene (aobake.occluders) differs from the default."""
+        """Whether any control of the occluding scene (aobake.occlusion.occluders) differs from the default."""
         return (bool(self.occluders) or self.wants_ground or self.ignore_backfaces
                 or self.self_occlusion != "all" or self.falloff != "none" or self.spread_angle != 180.0)
 
@@ -287,10 +218,14 @@ class BakeSettings:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
-        d["sources"] = list(d["sources"])
-        for key in ("occluders", "same_mesh_suffixes"):
+        for key in ("sources", "occluders", "same_mesh_suffixes"):
             d[key] = list(d[key])
         return d
+
+
+def specs() -> dict[str, Spec]:
+    """Every bake setting's declaration, in field order: {field name: Spec}."""
+    return declared(BakeSettings)
 
 
 BYTES_PER_FINE_TEXEL = 160  # raster best-candidate arrays + texel attributes + maps, measured order
@@ -301,112 +236,90 @@ def estimated_bytes(resolution: int, supersample: int = 1) -> int:
     return (resolution * supersample) ** 2 * BYTES_PER_FINE_TEXEL
 
 
-def specs() -> dict[str, Spec]:
-    """Every setting's declaration, in field order: {field name: Spec}."""
-    return {f.name: f.metadata["spec"] for f in dataclasses.fields(BakeSettings)}
+def _too_big(s: BakeSettings) -> bool:
+    res = s.resolution
+    return isinstance(res, int) and not isinstance(res, bool) and res > MAX_RESOLUTION
 
 
-def _check_declared(name: str, value, spec: Spec, annotation) -> None:
-    """The checks a declaration implies: int ranges, choices, booleans, optional strings."""
-    if spec.lo is not None and spec.hi is not None:
-        _check_int(name, value, spec.lo, spec.hi)
-    elif spec.choices is not None:
-        _check_choice(name, value, spec.choices)
-    elif annotation == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name} must be true or false, got {value!r}")
-    elif annotation == "str | None" and value is not None and (not isinstance(value, str) or not value):
-        raise ConfigError(f"{name} must be a non-empty string, got {value!r}")
+def _memory(s: BakeSettings) -> tuple:
+    need = estimated_bytes(s.resolution, s.supersample if isinstance(s.supersample, int) else 1)
+    return (Field("resolution"), f" {s.resolution} would need about {need / 2**30:,.0f} GiB of memory; ",
+            Field("resolution"), f" must be an integer in [1, {MAX_RESOLUTION}]")
 
 
-def _check_projection(s: BakeSettings) -> None:
-    """Checks of the high-to-low settings (--from, --from-rule, the cage, --low-occludes); lists
-    become tuples."""
-    value = s.sources
-    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v
-                                                                                 for v in value):
-        raise ConfigError(f"sources (from) must be a list of mesh paths, got {value!r}")
-    object.__setattr__(s, "sources", tuple(value))
-    rule = s.from_rule
-    if rule is not None:
-        parts = rule.split(":") if isinstance(rule, str) else []
-        if len(parts) != 2 or not all(parts) or parts[0] == parts[1]:
-            raise ConfigError(f"from_rule must be LOW:HIGH, two different name endings (e.g. _low:_high), got {rule!r}")
-        if s.sources:
-            raise ConfigError("give --from HIGH or --from-rule LOW:HIGH, not both")
-    for key in ("cage_distance", "cage_front", "cage_back"):
-        d = getattr(s, key)
-        if d is None:
-            continue
-        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
-            raise ConfigError(f"{key} must be a finite distance >= 0, got {d!r}")
-        object.__setattr__(s, key, float(d))
-    if s.cage is not None and (not isinstance(s.cage, str) or not s.cage):
-        raise ConfigError(f"cage must be a mesh path, got {s.cage!r}")
-    given = [f"--{k.replace('_', '-')}" for k in ("cage_distance", "cage_front", "cage_back", "cage")
-             if getattr(s, k) is not None] + (["--low-occludes"] if s.low_occludes else [])
-    if not s.projects:
-        if given:
-            raise ConfigError(f"{given[0]} shapes a high-to-low projection: give --from HIGH (or --from-rule) too")
-        return
-    if s.cage_distance is not None and (s.cage_front is not None or s.cage_back is not None):
-        raise ConfigError("give --cage-distance D or --cage-front D1 / --cage-back D2, not both")
-    if s.cage is not None and (s.cage_distance is not None or s.cage_front is not None):
-        raise ConfigError("--cage CAGE_MESH sets where rays start: drop --cage-distance / --cage-front "
-                          "(--cage-back still sets how far they reach below the target)")
-    if s.cage is None and s.cage_distance is None and (s.cage_front is None) != (s.cage_back is None):
-        raise ConfigError("--cage-front and --cage-back go together (or give --cage-distance D for both)")
-    if s.cage is None and (s.cage_distance == 0 or (s.cage_front == 0 and s.cage_back == 0)):
-        raise ConfigError("the cage has no depth: rays of length 0 find no source; give a cage distance > 0")
-    if s.per_vertex:
-        raise ConfigError("--from bakes a source into the target's texture atlas: not with --per-vertex")
+BAKE_RULES_FIRST = (Rule(_too_big, _memory),)  # a clearer message than the range check's
 
 
-def _check_scene(s: BakeSettings) -> None:
-    """Checks of the scene controls (occluders, ground, back faces, self-occlusion, falloff, spread);
-    lists become tuples."""
-    for key in ("occluders", "same_mesh_suffixes"):
-        value = getattr(s, key)
-        if isinstance(value, str) or not isinstance(value, (list, tuple)) or \
-                not all(isinstance(v, str) and v for v in value):
-            raise ConfigError(f"{key} must be a list of non-empty strings, got {value!r}")
-        object.__setattr__(s, key, tuple(value))
-    gh = s.ground_height
-    if gh is not None:
-        if isinstance(gh, bool) or not isinstance(gh, (int, float)) or not math.isfinite(gh):
-            raise ConfigError(f"ground_height must be a finite number, got {gh!r}")
-        object.__setattr__(s, "ground_height", float(gh))
-    sa = s.spread_angle
-    if isinstance(sa, bool) or not isinstance(sa, (int, float)) or not 0 < sa <= 180:
-        raise ConfigError(f"spread_angle must be a number of degrees in (0, 180], got {sa!r}")
-    object.__setattr__(s, "spread_angle", float(sa))
-    if s.self_occlusion != "all" and s.projects:
-        raise ConfigError("self_occlusion same-mesh groups the meshes whose texels are traced; a high-to-low bake "
-                          "traces one source: drop --self-occlusion or --from")
-    if s.falloff != "none" and math.isinf(s.max_distance):
-        raise ConfigError(f"falloff {s.falloff!r} weighs occluders by their distance over max_distance: "
-                          "give max_distance too")
-    if s.method in ("gl", "both"):
-        why = {"ignore_backfaces": "its depth map keeps the nearest surface, not the side it faces",
-               "self_occlusion same-mesh": "its depth map holds every mesh at once",
-               f"falloff {s.falloff}": "its depth test tells occluded from not, not how far the occluder is",
-               f"spread_angle {sa:g}": "its lights weigh the whole hemisphere"}
-        on = {"ignore_backfaces": s.ignore_backfaces, "self_occlusion same-mesh": s.self_occlusion != "all",
-              f"falloff {s.falloff}": s.falloff != "none", f"spread_angle {sa:g}": s.spread_angle != 180.0}
-        for name, reason in why.items():
-            if on[name]:
-                raise ConfigError(f"{name} is not supported by --method gl/both: {reason} (the GL bake supports "
-                                  "occluders and the ground plane); use --method rt")
+def _gl(s: BakeSettings) -> bool:
+    return s.method in ("gl", "both")
 
 
-def _check_int(name: str, value, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+def _engine(s: BakeSettings) -> bool:
+    return s.bent_space != "object" or s.preset != "none"
 
 
-def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ConfigError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+_CAGE_FIELDS = ("cage_distance", "cage_front", "cage_back", "cage")
+
+
+def _shaping(s: BakeSettings) -> list:
+    """The projection settings given (in declaration order)."""
+    return [k for k in _CAGE_FIELDS if getattr(s, k) is not None] + (["low_occludes"] if s.low_occludes else [])
+
+
+def _unsupported_by_gl(field_text: Callable[[BakeSettings], tuple], reason: str):
+    return lambda s: (*field_text(s), " is not supported by --method gl/both: ", reason,
+                      " (the GL bake supports occluders and the ground plane); use --method rt")
+
+
+# The rules between bake settings, in the order they are checked: (broken, message).
+BAKE_RULES = (
+    Rule(lambda s: _gl(s) and not math.isinf(s.max_distance),
+         lambda s: (Field("max_distance"), " is not supported by --method gl/both: a shadow map stores only the "
+                    "first surface towards each light, so occluders beyond a distance cannot be dropped")),
+    Rule(lambda s: (_engine(s) or s.pack_into is not None) and s.per_vertex,
+         lambda s: ("--bent-space tangent/both, --preset and --pack-into need a texture atlas, not --per-vertex",)),
+    Rule(lambda s: _engine(s) and not s.bent_normal,
+         lambda s: ("--bent-space tangent/both and --preset write the bent normal: drop --no-bent-normal",)),
+    Rule(lambda s: s.preset != "none" and s.weighting != "cosine",
+         lambda s: (f"--preset {s.preset} needs --weighting cosine: engines take F and B as the cosine-weighted "
+                    "estimate (their occlusion cone comes from F about B)",)),
+    Rule(lambda s: s.from_rule is not None and bool(s.sources),
+         lambda s: ("give --from HIGH or --from-rule LOW:HIGH, not both",)),
+    Rule(lambda s: not s.projects and bool(_shaping(s)),
+         lambda s: (Field(_shaping(s)[0]), " shapes a high-to-low projection: give --from HIGH (or --from-rule) too")),
+    Rule(lambda s: s.cage_distance is not None and (s.cage_front is not None or s.cage_back is not None),
+         lambda s: ("give --cage-distance D or --cage-front D1 / --cage-back D2, not both",)),
+    Rule(lambda s: s.cage is not None and (s.cage_distance is not None or s.cage_front is not None),
+         lambda s: ("--cage CAGE_MESH sets where rays start: drop --cage-distance / --cage-front "
+                    "(--cage-back still sets how far they reach below the target)",)),
+    Rule(lambda s: s.cage is None and s.cage_distance is None and (s.cage_front is None) != (s.cage_back is None),
+         lambda s: ("--cage-front and --cage-back go together (or give --cage-distance D for both)",)),
+    Rule(lambda s: s.cage is None and (s.cage_distance == 0 or (s.cage_front == 0 and s.cage_back == 0)),
+         lambda s: ("the cage has no depth: rays of length 0 find no source; give a cage distance > 0",)),
+    Rule(lambda s: s.projects and s.per_vertex,
+         lambda s: ("--from bakes a source into the target's texture atlas: not with --per-vertex",)),
+    Rule(lambda s: s.self_occlusion != "all" and s.projects,
+         lambda s: (Field("self_occlusion"), " same-mesh groups the meshes whose texels are traced; a high-to-low "
+                    "bake traces one source: drop --self-occlusion or --from")),
+    Rule(lambda s: s.falloff != "none" and math.isinf(s.max_distance),
+         lambda s: (Field("falloff"), f" {s.falloff!r} weighs occluders by their distance over ",
+                    Field("max_distance"), ": give ", Field("max_distance"), " too")),
+    Rule(lambda s: _gl(s) and s.ignore_backfaces,
+         _unsupported_by_gl(lambda s: (Field("ignore_backfaces"),),
+                            "its depth map keeps the nearest surface, not the side it faces")),
+    Rule(lambda s: _gl(s) and s.self_occlusion != "all",
+         _unsupported_by_gl(lambda s: (Field("self_occlusion"), " same-mesh"),
+                            "its depth map holds every mesh at once")),
+    Rule(lambda s: _gl(s) and s.falloff != "none",
+         _unsupported_by_gl(lambda s: (Field("falloff"), f" {s.falloff}"),
+                            "its depth test tells occluded from not, not how far the occluder is")),
+    Rule(lambda s: _gl(s) and s.spread_angle != 180.0,
+         _unsupported_by_gl(lambda s: (Field("spread_angle"), f" {s.spread_angle:g}"),
+                            "its lights weigh the whole hemisphere")),
+    Rule(lambda s: s.resolution * s.supersample > MAX_RESOLUTION,
+         lambda s: (Field("resolution"), " x ", Field("supersample"), f" = {s.resolution * s.supersample} exceeds "
+                    f"{MAX_RESOLUTION}; lower one of them")),
+)
 
 
 SETTING_KEYS = tuple(spec.key or name for name, spec in specs().items() if spec.in_config)

@@ -1,0 +1,5 @@
+"""`python -m aobake.cli ...`, as the `aobake` script."""
+
+from . import main
+
+main()

@@ -1,0 +1,128 @@
+"""`aobake bake`, `demo` and `batch`: a bake folder from meshes, from the built-in scene, or for
+every asset of TOML configs."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+
+from ..batch import bake_folder, format_summary, run_batch
+from ..compare import compare_maps, format_table
+from ..config import BakeSettings
+from ..distributed import TlsFiles, bake_tiled, connect
+from ..distributed import run_batch as run_dask_batch
+from ..exchange.bakedir import write_bake
+from ..exchange.configfile import load_configs
+from ..exchange.engines import read_pack_texture
+from ..preview.sheet import Row, write_image
+from ..preview.views import PreviewInputs
+from ..scenes import demo_scene
+from ..terrain.demo import demo_terrain
+from .errors import Command, session
+from .options import check_cluster_options, cluster_options, setting_options, settings_for_bake, settings_from_options
+
+
+@click.command(cls=Command)
+@click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
+@click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
+              help="Output folder (created if missing).")
+@click.option("--config", "-c", type=click.Path(dir_okay=False),
+              help="A TOML config with one asset (see configs/default.toml); options given here override it.")
+@setting_options(BakeSettings, "bake")
+@click.option("--tiles", type=click.IntRange(1, 1 << 20), default=None,
+              help="Split the texels into N tiles traced by Dask workers (with --scheduler or --cluster); "
+                   "the maps are bit-identical to an untiled bake's.")
+@cluster_options
+@click.pass_context
+def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cert, tls_key, **opts):
+    """Bake F and B for MESH... (OBJ, PLY, STL, OFF, glTF/GLB) into OUTDIR.
+
+    Several meshes form one scene: they all occlude each other and are baked into one atlas.
+    Writes NAME_ao.exr (RGB = bent normal B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr,
+    NAME.obj, NAME.glb (F as occlusionTexture, MikkTSpace TANGENT) and NAME_manifest.json; with
+    --bent-space tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --preset
+    the files of an engine's material slots (README, engines).
+    """
+    distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
+    meshes, settings = settings_for_bake(ctx, meshes, config, opts)
+    if settings.pack_into is not None:
+        read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
+    if distributed:
+        with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
+            result = write_bake(outdir, bake_tiled(client, meshes, settings, tiles, session().progress))
+    else:
+        result = bake_folder(meshes, outdir, settings, session().progress)
+    report(result, settings.quiet)
+    if result.gl_maps is not None:
+        click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
+
+
+def report(result, quiet: bool) -> None:
+    """A bake's summary line (stderr, unless quiet) and its files, one path a line (stdout)."""
+    if quiet:
+        return
+    m = result.manifest
+    f = m["F"] or {}
+    what = (f"{m['counts']['vertices']} vertices" if "vertices" in m["counts"]
+            else f"{m['counts']['texels_covered']} texels")
+    click.echo(f"baked {what}, {m['counts']['rays']} rays; "
+               f"F mean {f.get('mean', float('nan')):.4f}; "
+               + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
+    for path in result.files.values():
+        click.echo(path)
+
+
+@click.command(cls=Command)
+@click.argument("configs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--output", "-o", "build", default="build", show_default=True, type=click.Path(file_okay=False),
+              help="Build folder: each asset bakes into BUILD/NAME/.")
+@click.option("--force", is_flag=True, help="Bake every asset, up to date or not.")
+@click.option("--dry-run", is_flag=True, help="Only say what would be baked and why.")
+@click.option("--quiet", "-q", is_flag=True, help="Only the summary table.")
+@cluster_options
+def batch(configs, build, force, dry_run, quiet, scheduler, cluster, tls_ca, tls_cert, tls_key):
+    """Bake every asset of the TOML CONFIG files into BUILD, skipping those that are up to date.
+
+    An asset is up to date when the hash of its inputs' bytes, its effective settings and the
+    aobake version equals the one in its manifest and all its outputs exist; its mesh is then
+    not even loaded. Files whose bytes do not change are not rewritten. A failing asset does not
+    stop the others; the exit code is 1 when any failed. With --scheduler or --cluster each
+    asset is a Dask task, baked by a worker into the shared BUILD folder.
+    """
+    distributed = check_cluster_options(scheduler, cluster)
+    assets = load_configs(configs)
+    echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
+    if distributed:
+        with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
+            rows = run_dask_batch(client, assets, build, force=force, dry_run=dry_run, echo=echo)
+    else:
+        rows = run_batch(assets, build, force=force, dry_run=dry_run, progress=session().progress, echo=echo)
+    click.echo(format_summary(rows))
+    sys.exit(1 if any(r.status == "failed" for r in rows) else 0)
+
+
+@click.command(cls=Command)
+@click.option("--output", "-o", "outdir", default=os.path.join("build", "demo"), show_default=True,
+              type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--terrain/--no-terrain", default=True, show_default=True,
+              help="Also a small noise terrain with its per-vertex AO by ray tracing and by density sampling "
+                   "(terrain_preview.png: RT row above the density row).")
+@setting_options(BakeSettings, "demo")
+def demo(outdir, terrain, **opts):
+    """Bake the built-in procedural scene (objects on a ground plane) and write a preview; and a small
+    terrain from a density function, its AO both ray traced and sampled from the density."""
+    settings = settings_from_options({**opts, "name": opts["name"] or "demo"})
+    result = bake_folder([], outdir, settings, session().progress, mesh=demo_scene())
+    report(result, settings.quiet)
+    assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
+    shot = os.path.join(outdir, f"{result.name}_preview.png")
+    write_image(shot, [Row("", PreviewInputs(result.name, result.mesh, result.atlas, result.maps))])
+    b_png = result.files.get("B_png") or result.files["Bt_png"]
+    click.echo(f"pictures: {shot} (the scene shaded by F x a key light), {result.files['F_png']} (F), "
+               f"{b_png} (B); open {result.files['glb']} in a glTF viewer that renders occlusion "
+               "(README: your first bake)")
+    if terrain:
+        t = demo_terrain(outdir)
+        click.echo(f"terrain: {t['files']['preview']} (crevices darkening: RT row above the density row)")

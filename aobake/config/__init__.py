@@ -1,0 +1,37 @@
+"""Settings, each declared once: a frozen dataclass per command family, checked on construction.
+
+Every knob lives in a declaration (`setting()`: default, kind, range or choices, help text,
+group, command-line form), so the command line (aobake.cli.options), TOML configs, the checks
+and the README's option table are all made from it; rules between settings sit in a table
+beside the fields. declare: the machinery; bake: BakeSettings; terrain: TerrainOptions.
+"""
+
+from .bake import (
+    ACCUMS,
+    BENT_SPACES,
+    FALLOFFS,
+    FIELD_OF_KEY,
+    GROUPS,
+    MAX_RESOLUTION,
+    MAX_SAMPLES,
+    METHODS,
+    NORMAL_CONVENTIONS,
+    PRESETS,
+    SAMPLERS,
+    SELF_OCCLUSION,
+    SETTING_KEYS,
+    SPEED_ONLY,
+    STOPPING_RULES,
+    UV_MODES,
+    WEIGHTINGS,
+    BakeSettings,
+    estimated_bytes,
+    specs,
+)
+from .declare import KINDS, Real, Rule, Spec, check_settings, declared, setting
+from .terrain import TERRAIN_GROUPS, TerrainOptions
+
+__all__ = ["ACCUMS", "BENT_SPACES", "FALLOFFS", "FIELD_OF_KEY", "GROUPS", "KINDS", "MAX_RESOLUTION", "MAX_SAMPLES",
+           "METHODS", "NORMAL_CONVENTIONS", "PRESETS", "SAMPLERS", "SELF_OCCLUSION", "SETTING_KEYS", "SPEED_ONLY",
+           "STOPPING_RULES", "TERRAIN_GROUPS", "UV_MODES", "WEIGHTINGS", "BakeSettings", "Real", "Rule", "Spec",
+           "TerrainOptions", "check_settings", "declared", "estimated_bytes", "setting", "specs"]
