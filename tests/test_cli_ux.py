@@ -133,3 +133,24 @@ def test_printed_paths_keep_an_absolute_output_folder(tmp_path):
     assert r.exit_code == 0, r.output
     printed = [line for line in lines_of(r) if not line.startswith(("baked ", "aobake: "))]
     assert printed and all(line.startswith(out + os.sep) for line in printed)
+
+
+def test_terrain_setting_errors_name_the_flag_typed(tmp_path):
+    """terrain's options are declared like bake's: a bad value names the flag as typed, before
+    anything is written."""
+    runner = CliRunner()
+    r = runner.invoke(main, ["terrain", "-o", str(tmp_path / "t"), "--preset", "flat", "-s", "0"])
+    assert r.exit_code == 2 and lines_of(r) == ["Error: -s must be an integer in [1, 65536], got 0"]
+    r = runner.invoke(main, ["terrain", "-o", str(tmp_path / "t"), "--volume", "v.npy", "--bounds", "0,0,0,1,1,1",
+                             "--resolution", "8"])
+    assert r.exit_code == 2
+    assert lines_of(r) == ["Error: --resolution: only for --preset (a volume keeps its own samples)"]
+    assert not (tmp_path / "t").exists()
+
+
+def test_python_m_aobake_cli_runs_the_command_line():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "aobake.cli", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("aobake, version ")

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from aobake.cli import main
 from aobake.cli.options import option_values
-from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, specs
-from aobake.errors import ConfigError
+from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, Real, TerrainOptions, declared, specs
+from aobake.errors import ConfigError, SettingError
 from aobake.exchange.configfile import PATH_KEYS, load_config
 
 if sys.version_info >= (3, 11):
@@ -128,3 +128,77 @@ def test_bake_anim_help_lists_only_what_it_accepts():
     assert "--per-vertex" not in names
     method = next(p for p in cmd.params if p.name == "method")
     assert tuple(method.type.choices) == ("rt", "gl")
+
+
+def test_float_ranges_are_declared_and_checked_from_the_declaration():
+    """Every float setting declares its range; containment treats infinity and NaN as the
+    declaration says, and the message says the range as declared."""
+    reals = {name: spec for name, spec in specs().items() if spec.kind == "real"}
+    assert set(reals) == {"max_distance", "target_error", "cage_distance", "cage_front", "cage_back",
+                          "ground_height", "spread_angle"}
+    assert all(spec.range is not None for spec in reals.values())
+    unlimited = reals["max_distance"].range
+    assert math.inf in unlimited and 0.0 not in unlimited and math.nan not in unlimited
+    cage = reals["cage_distance"].range
+    assert 0.0 in cage and math.inf not in cage and cage.describe() == "a finite distance >= 0"
+    ground = reals["ground_height"].range
+    assert -1e300 in ground and -math.inf not in ground and ground.describe() == "a finite number"
+    assert reals["spread_angle"].range.describe() == "a number of degrees in (0, 180]"
+    assert Real(0, 1, True, True).describe() == "a number in (0, 1)"
+    with pytest.raises(SettingError, match=r"^spread_angle must be a number of degrees in \(0, 180\], got 181$"):
+        BakeSettings(spread_angle=181)
+
+
+def test_option_types_follow_the_declared_kinds():
+    """The CLI has no case for a single setting: each option's click type comes from its kind."""
+    from aobake.cli.options import DeclaredFloat, DeclaredInt
+
+    expect = {"int": DeclaredInt, "choice": click.Choice, "folder": click.Path, "file": click.Path}
+    for cls, command in ((BakeSettings, "bake"), (TerrainOptions, "terrain")):
+        params = {p.name: p for p in main.commands[command].params}
+        for name, spec in declared(cls).items():
+            if spec.commands is not None and command not in spec.commands:
+                continue
+            p = params[name if not spec.invert else spec.invert[2:].replace("-", "_")]
+            if spec.kind in expect:
+                assert isinstance(p.type, expect[spec.kind]), name
+            elif spec.kind == "real":
+                assert isinstance(p.type, (DeclaredFloat, click.types.FloatParamType)), name
+            elif spec.kind == "flag":
+                assert p.is_flag, name
+            elif spec.kind in ("texts", "paths"):
+                assert p.multiple, name
+            else:
+                assert isinstance(p.type, click.types.StringParamType), name
+
+
+def test_terrain_options_declare_what_terrain_checks():
+    """TerrainOptions' ranges and choices are the ones aobake.terrain accepts: the bounds pass
+    its TerrainSettings, one past them does not."""
+    from aobake.terrain.ao import SOFT_DECISIONS
+    from aobake.terrain.bake import AO_METHODS, TerrainSettings
+    from aobake.terrain.density import PRESETS
+
+    t = declared(TerrainOptions)
+    assert t["ao"].choices == AO_METHODS and t["preset"].choices == PRESETS and t["soft"].choices == SOFT_DECISIONS
+    for name in ("samples", "block", "resolution", "threads", "seed"):
+        TerrainSettings(**{name: t[name].lo})
+        TerrainSettings(**{name: t[name].hi})
+        for outside in (t[name].lo - 1, t[name].hi + 1):
+            with pytest.raises(ConfigError):
+                TerrainSettings(**{name: outside})
+
+
+@pytest.mark.parametrize("values, fields, text", [
+    ({}, (), "give --volume FILE.npy (with --bounds) or --preset NAME, one of them"),
+    ({"volume": "v.npy"}, (), "--volume needs --bounds"),
+    ({"volume": "v.npy", "bounds": "0,0,0,1,1,1", "octaves": 2, "warp": 0.5}, ("octaves", "warp"),
+     "octaves, warp: only for --preset"),
+    ({"preset": "flat", "samples": 0}, ("samples",), "samples must be an integer in [1, 65536], got 0"),
+    ({"preset": "flat", "warp": math.nan}, ("warp",), "warp must be a finite number, got nan"),
+])
+def test_terrain_rules_are_a_table_of_named_fields(values, fields, text):
+    with pytest.raises(SettingError) as raised:
+        TerrainOptions(**values)
+    assert raised.value.fields == fields and str(raised.value).startswith(text)
+    assert raised.value.owner is TerrainOptions

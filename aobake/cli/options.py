@@ -83,12 +83,12 @@ def setting_option(name: str, spec: Spec, default, command: str):
         return click.option(*decls, type=click.Choice(choices), default=default, show_default=True, **kw)
     if spec.kind == "int":
         return click.option(*decls, type=_number_type(spec), default=default, show_default=True, **kw)
-    if spec.kind == "real" and default is not None and shown is None:
-        return click.option(*decls, type=_number_type(spec), default=default, show_default=True,
-                            metavar=spec.metavar, **kw)
-    kind: Any = {"real": _number_type(spec) if spec.kind == "real" else None, "folder": click.Path(file_okay=False),
-                 "file": click.Path(dir_okay=False)}.get(spec.kind, str)
-    return click.option(*decls, type=kind, default=None, metavar=spec.metavar, **kw)
+    if spec.kind == "real":  # a default people read as a number is shown as one
+        shows_value = default is not None and shown is None
+        return click.option(*decls, type=_number_type(spec), default=default if shows_value else None,
+                            show_default=shows_value or None, metavar=spec.metavar, **kw)
+    path = {"folder": click.Path(file_okay=False), "file": click.Path(dir_okay=False)}.get(spec.kind, str)
+    return click.option(*decls, type=path, default=None, metavar=spec.metavar, **kw)
 
 
 def option_values(opts: dict, cls=BakeSettings) -> dict:
