@@ -175,7 +175,7 @@ def test_option_types_follow_the_declared_kinds():
 def test_terrain_options_declare_what_terrain_checks():
     """TerrainOptions' ranges and choices are the ones aobake.terrain accepts: the bounds pass
     its TerrainSettings, one past them does not."""
-    from aobake.terrain.ao import SOFT_DECISIONS
+    from aobake.terrain.ao import SOFT_DECISIONS, DensityAOSettings
     from aobake.terrain.bake import AO_METHODS, TerrainSettings
     from aobake.terrain.density import PRESETS
 
@@ -187,6 +187,11 @@ def test_terrain_options_declare_what_terrain_checks():
         for outside in (t[name].lo - 1, t[name].hi + 1):
             with pytest.raises(ConfigError):
                 TerrainSettings(**{name: outside})
+    DensityAOSettings(steps=t["steps"].lo)
+    DensityAOSettings(steps=t["steps"].hi)
+    for outside in (t["steps"].lo - 1, t["steps"].hi + 1):
+        with pytest.raises(ConfigError):
+            DensityAOSettings(steps=outside)
 
 
 @pytest.mark.parametrize("values, fields, text", [
