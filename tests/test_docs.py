@@ -1,0 +1,87 @@
+"""The docs site against the code it describes: every command has a section in the CLI reference,
+every option a row in the options reference, every file a bake writes a row in the outputs page,
+and the README stays the front door (short, its links resolve).
+
+The generated pages' freshness is `make lint`'s check (scripts/dev/docs_reference.py --check)."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import click
+import numpy as np
+import pytest
+
+from aobake.batch import bake_folder
+from aobake.cli import main
+from aobake.config import BakeSettings, specs
+from aobake.mesh import from_arrays
+from aobake.scenes import quad
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+SMALL = dict(resolution=32, samples=8, padding=2, quiet=True, use_cache=False)
+
+
+def page(name: str) -> str:
+    return (DOCS / name).read_text(encoding="utf-8")
+
+
+def commands(group: click.Group, prefix: str = "aobake") -> list[str]:
+    """Every command's full name under `group` ('aobake bake', nested groups included)."""
+    ctx = click.Context(group, info_name=prefix)
+    names = []
+    for name in group.list_commands(ctx):
+        command = group.get_command(ctx, name)
+        if command is None or command.hidden:
+            continue
+        names.append(f"{prefix} {name}")
+        if isinstance(command, click.Group):
+            names += commands(command, f"{prefix} {name}")
+    return names
+
+
+def test_every_command_has_a_section_in_the_cli_reference():
+    headings = set(re.findall(r"^## (aobake.*)$", page("reference/cli.md"), re.M))
+    missing = [name for name in commands(main) if name not in headings]
+    assert commands(main), "no commands found: the test would pass on nothing"
+    assert not missing, f"undocumented in docs/reference/cli.md (run scripts/dev/docs_reference.py): {missing}"
+
+
+def test_every_option_has_a_row_in_the_options_reference():
+    text = page("reference/options.md")
+    for name, spec in specs().items():
+        flag = spec.flag or f"--{name.replace('_', '-')}"
+        assert f"`{spec.invert}`" in text if spec.invert else flag in text, name
+
+
+def two_quads():
+    """A floor and a wall standing on it, each in its own half of the UV square."""
+    fv, ff, fuv = quad([-1, -1, 0], [2, 0, 0], [0, 2, 0], n=2)
+    wv, wf, wuv = quad([-1, 0, 0], [2, 0, 0], [0, 0, 1], n=2)
+    v = np.concatenate([fv, wv])
+    f = np.concatenate([ff, wf[:, ::-1] + len(fv)])
+    uv = np.concatenate([fuv * [0.4, 0.8] + 0.05, wuv * [0.4, 0.8] + [0.55, 0.05]])
+    return from_arrays(v, f, None, uv)
+
+
+@pytest.mark.parametrize("changes", [dict(bent_space="both"), dict(per_vertex=True)], ids=["maps", "per-vertex"])
+def test_the_outputs_page_names_every_file_a_bake_writes(changes, tmp_path):
+    out = tmp_path / "out"
+    bake_folder([], str(out), BakeSettings(**SMALL, **changes, name="q"), mesh=two_quads())
+    written = sorted(os.listdir(out))
+    assert "q_manifest.json" in written
+    text = page("reference/outputs.md")
+    missing = [f for f in written if f"`NAME{f[1:]}`" not in text]
+    assert not missing, f"files a bake writes that docs/reference/outputs.md does not name: {missing}"
+
+
+def test_the_readme_is_the_front_door():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 200
+    links = re.findall(r"\]\(((?!https?:)[^)#\s]+)", text)
+    assert links, "the README links to no page of the docs"
+    missing = [link for link in links if not (ROOT / link).exists()]
+    assert not missing, f"README links to files that do not exist: {missing}"
