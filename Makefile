@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 ASSETS  := ../shared/assets
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-all lint assets compare bench bench-quick clean
+.PHONY: help install demo test test-all lint docs assets compare bench bench-quick clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -30,16 +30,21 @@ test: $(STAMP) ## run the test suite (what CI runs after make lint)
 test-all: $(STAMP) ## the suite including slow checks
 	$(PY) -m pytest -q -m ''
 
-lint: $(STAMP) ## ruff, mypy (check_untyped_defs), import-linter (DESIGN.md's layers), the README's option table
+lint: $(STAMP) ## ruff, mypy (check_untyped_defs), import-linter (DESIGN.md's layers), the generated docs, mkdocs --strict
 	$(PY) -m ruff check aobake tests scripts
 	$(PY) -m mypy
 	.venv/bin/lint-imports
-	$(PY) scripts/readme_options.py --check
+	$(PY) scripts/dev/docs_reference.py --check
+	NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --quiet --site-dir build/site
+
+docs: $(STAMP) ## build the docs site (mkdocs.yml, docs/) into build/site; the reference pages regenerated first
+	$(PY) scripts/dev/docs_reference.py
+	NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --site-dir build/site
 
 assets: $(STAMP) ## bake configs/*.toml into build/assets/NAME (only what changed; see configs/examples.toml)
 	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build/assets
 
-compare: $(STAMP) ## RT vs GL agreement on the demo scene, spot and fandisk (thresholds derived in README)
+compare: $(STAMP) ## RT vs GL agreement on the demo scene, spot and fandisk (thresholds: docs/guides/hardware-bake.md)
 	$(PY) scripts/ci_compare.py --out build/compare
 
 bench: $(STAMP) ## run time against error (scripts/bench_time_error.py): table, JSON and plot in build/bench

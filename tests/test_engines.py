@@ -31,7 +31,7 @@ from aobake.scenes import demo_scene, quad
 from aobake.tangent.mikktspace import mikktspace
 
 DATA = Path(__file__).resolve().parent / "data"
-README = Path(__file__).resolve().parent.parent / "README.md"
+ENGINES_PAGE = Path(__file__).resolve().parent.parent / "docs" / "guides" / "engines.md"
 SMALL = dict(resolution=64, samples=16, padding=4, quiet=True)
 
 
@@ -272,8 +272,8 @@ def test_preset_writes_its_slots_in_its_conventions(preset, tmp_path):
     assert "B_png" in r.files  # --bent-space object stays the default beside a preset
 
 
-def test_readme_lists_every_preset_file():
-    text = README.read_text(encoding="utf-8")
+def test_the_engines_page_lists_every_preset_file():
+    text = ENGINES_PAGE.read_text(encoding="utf-8")
     for p in PRESETS.values():
         for slot in (p.ao, p.bent, p.packed, p.bent_object, p.mask):
             if slot is not None:

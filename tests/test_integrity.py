@@ -1,6 +1,6 @@
 """Integrity and security (issue 15): a bake folder is all or nothing, no file is written outside
 its folder, nothing hostile ends in a traceback or a hang. One test per case of the issue; the
-README's Guarantees section names them."""
+integrity catalogue of docs/guarantees.md names them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Numerical stability and bad input: each guarantee of the README's list is a test here.
+"""Numerical stability and bad input: each guarantee of docs/guarantees.md's list is a test here.
 
 Slow cases (a 1M-triangle mesh) are in scripts/stress.py and marked slow.
 """

@@ -1,8 +1,8 @@
 """Engine presets: which maps each engine's material slots take, under names that say so, in the
 engine's conventions; and F packed into the AO channel of an existing ORM / mask texture.
 
-Every preset image is a 16-bit PNG of linear data (README, engines: import them with sRGB off).
-The tables of the README's engine section list the same files; tests/test_engines.py checks it.
+Every preset image is a 16-bit PNG of linear data (docs/guides/engines.md: import them with sRGB off).
+The tables of docs/guides/engines.md list the same files; tests/test_engines.py checks it.
 """
 
 from __future__ import annotations
