@@ -6,6 +6,7 @@ The generated pages' freshness is `make lint`'s check (scripts/dev/docs_referenc
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from pathlib import Path
@@ -51,10 +52,13 @@ def test_every_command_has_a_section_in_the_cli_reference():
 
 
 def test_every_option_has_a_row_in_the_options_reference():
+    """A row starts with the option as typed: `-r, --resolution`, `--from HIGH`, `--no-cache`."""
     text = page("reference/options.md")
+    defaults = {f.name: f.default for f in dataclasses.fields(BakeSettings)}
     for name, spec in specs().items():
-        flag = spec.flag or f"--{name.replace('_', '-')}"
-        assert f"`{spec.invert}`" in text if spec.invert else flag in text, name
+        switch = spec.invert if spec.invert and isinstance(defaults[name], bool) else None
+        flag = switch or spec.flag or f"--{name.replace('_', '-')}"
+        assert re.search(rf"^\| `(-\w, )?{re.escape(flag)}( [A-Z0-9_:]+)?` \|", text, re.M), name
 
 
 def two_quads():

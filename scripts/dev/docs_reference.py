@@ -117,8 +117,10 @@ def allowed(name: str, spec, field) -> str:
         for command, fewer in spec.choices_by_command:
             text += f" (`{command}`: {code_list(fewer)})"
         return text
-    if spec.lo is not None:
-        return f"integer {spec.lo} … {'' if spec.hi is None else spec.hi}"
+    if spec.lo is not None or spec.hi is not None:
+        kind = "integer" if all(isinstance(v, int) for v in (spec.lo, spec.hi) if v is not None) else "number"
+        lo, hi = ("" if v is None else f"{v:g}" if isinstance(v, float) else str(v) for v in (spec.lo, spec.hi))
+        return f"{kind} {lo} … {hi}".replace("  ", " ")
     if spec.multiple:
         return "list of strings"
     words = {"bool": "true or false", "float": "number", "int": "integer", "str": "string"}
