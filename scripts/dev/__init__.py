@@ -1,0 +1,1 @@
+"""Developer tools: `python -m scripts.dev.NAME`."""
