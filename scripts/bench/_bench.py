@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -30,6 +31,8 @@ MESHES = os.path.join(ASSETS, "meshes")
 ENVMAPS = os.path.join(ASSETS, "envmaps")
 ANIMATED = os.path.join(ASSETS, "animated")
 BUNNY = os.path.join(MESHES, "stanford-bunny.obj")
+# Blender's Python module lives in a venv of its own, never a dependency of aobake
+BPY_PYTHON = os.environ.get("AOBAKE_BPY_PYTHON", "")
 
 
 def parser(doc: str | None) -> argparse.ArgumentParser:
@@ -42,9 +45,13 @@ def parser(doc: str | None) -> argparse.ArgumentParser:
 
 def parse(ap: argparse.ArgumentParser, smoke: Mapping[str, Any], argv: list[str] | None = None) -> argparse.Namespace:
     """Parse the command line; under --smoke, the values in `smoke` replace the parsed ones (each
-    key is an option's dest, so a typo fails here rather than silently running full size)."""
+    key is an option's dest, so a typo fails here rather than silently running full size), and an
+    output path left at its default under build/ moves to build/bench-smoke/."""
     args = ap.parse_args(argv)
     if args.smoke:
+        for key, value in vars(args).items():
+            if isinstance(value, str) and value == ap.get_default(key) and value.startswith(BUILD + os.sep):
+                setattr(args, key, SMOKE_BUILD + value[len(BUILD):])
         for key, value in smoke.items():
             if not hasattr(args, key):
                 raise KeyError(f"smoke setting {key!r} is not an option of this benchmark")
@@ -63,6 +70,25 @@ def require(*paths: str) -> None:
     if missing:
         print(f"{os.path.normpath(missing[0])}: shared asset missing (../shared/assets), skipped")
         sys.exit(0)
+
+
+def require_gl() -> None:
+    """Exit 0 with one line when headless GL (EGL) cannot start: the GL benchmarks skip cleanly."""
+    from aobake.errors import BackendUnavailable
+    from aobake.gl.context import get_context
+
+    try:
+        get_context()
+    except BackendUnavailable as exc:
+        print(f"headless GL unavailable ({exc}), skipped")
+        sys.exit(0)
+
+
+def bpy_importable(python: str) -> bool:
+    """Whether the interpreter `python` (a path; "" for none) can import bpy."""
+    if not python or not os.path.exists(python):
+        return False
+    return subprocess.run([python, "-c", "import bpy"], capture_output=True).returncode == 0
 
 
 def machine() -> dict:

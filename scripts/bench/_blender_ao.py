@@ -1,6 +1,6 @@
 """Blender side of bench_blender.py: Cycles' AO bake of an OBJ's UV atlas.  [runs inside bpy]
 
-    /work/bpy-venv/bin/python scripts/_blender_ao.py MESH.obj OUT.npy RESOLUTION SAMPLES THREADS
+    BPY_VENV/bin/python scripts/bench/_blender_ao.py MESH.obj OUT.npy RESOLUTION SAMPLES THREADS
 
 Imports the OBJ without axis conversion, bakes type='AO' (cosine-weighted about the shading
 normal; world AO distance 1e4, beyond the scene) with Cycles on the CPU, no adaptive sampling,

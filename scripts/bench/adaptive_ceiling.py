@@ -1,6 +1,6 @@
 """How much any per-texel adaptive rule could save over fixed Sobol, at best.
 
-    .venv/bin/python scripts/adaptive_ceiling.py [MESH] [--resolution 256] [--target 0.01]
+    .venv/bin/python -m scripts.bench.adaptive_ceiling [MESH] [--resolution 256] [--target 0.01]
 
 Adaptive rounds continue each texel's Sobol sequence, so a texel stopped at n rays holds exactly
 the fixed n-ray bake's value. From fixed bakes at 16 ... 512 rays and an 8192-ray reference:
@@ -23,9 +23,8 @@ the fixed n-ray bake's value. From fixed bakes at 16 ... 512 rays and an 8192-ra
 
 from __future__ import annotations
 
-import argparse
+import os
 
-import _bench
 import numpy as np
 
 from aobake.config import BakeSettings
@@ -34,6 +33,7 @@ from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
+from scripts.bench import _bench
 
 COUNTS = (16, 32, 64, 128, 256, 512)
 
@@ -79,17 +79,20 @@ def run_rule(estimate, F, ref, target: float, rate: float = 0.7):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("mesh", nargs="?", default=_bench.BUNNY)
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--rate", type=float, default=0.8)
     ap.add_argument("--target", type=float, default=0.01)
-    args = ap.parse_args()
+    ap.add_argument("--reference-samples", type=int, default=8192)
+    args = _bench.parse(ap, {"mesh": os.path.join(_bench.MESHES, "spot.obj"), "resolution": 32,
+                             "reference_samples": 1024})
+    _bench.require(args.mesh)
     mesh = load_meshes([args.mesh])
     settings = BakeSettings(resolution=args.resolution, quiet=True)
     atlas = make_atlas(mesh, "auto", args.resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, args.resolution)
-    ref_sums, _, _ = trace_points(mesh, texels, settings.replace(samples=8192, seed=987654321))
+    ref_sums, _, _ = trace_points(mesh, texels, settings.replace(samples=args.reference_samples, seed=987654321))
     ref = ref_sums.clear / ref_sums.total
     clear = [trace_points(mesh, texels, settings.replace(samples=n))[0].clear for n in COUNTS]
     F = [k / n for k, n in zip(clear, COUNTS)]

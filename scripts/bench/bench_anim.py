@@ -1,6 +1,6 @@
 """Interpolation error at segment mid-points against the number of keyframes K, per animation.
 
-    .venv/bin/python scripts/bench_anim.py [--resolution 128] [--samples 64] [--k 3,5,9,17] [--out FILE]
+    .venv/bin/python -m scripts.bench.bench_anim [--resolution 128] [--samples 64] [--k 3,5,9,17] [--out FILE]
 
 Bakes each shared animation (AnimatedMorphCube, AnimatedMorphSphere, Fox Survey/Walk/Run) with
 `aobake.anim.bake.bake_keyframes(..., check_error=True)` for every K and reports, over the
@@ -11,18 +11,17 @@ JSON with the machine, versions and settings.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import tempfile
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.anim.bake import bake_keyframes
 from aobake.anim.sources import open_source
 from aobake.config import BakeSettings
+from scripts.bench import _bench
 
 ASSETS = _bench.ANIMATED
 ANIMATIONS = [("AnimatedMorphCube.gltf", None), ("AnimatedMorphSphere.gltf", None),
@@ -44,19 +43,19 @@ def measure(path: str, animation, k: int, settings: BakeSettings, loop: bool) ->
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--samples", type=int, default=64)
     ap.add_argument("--k", default="3,5,9,17", help="comma-separated keyframe counts")
     ap.add_argument("--loop", action="store_true", help="treat every animation as looping")
-    ap.add_argument("--out", default=os.path.join("build", "bench_anim.json"))
-    args = ap.parse_args()
+    ap.add_argument("--out", default=_bench.out_path("bench_anim.json"))
+    args = _bench.parse(ap, {"resolution": 32, "samples": 8, "k": "3"})
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, padding=2, quiet=True)
     ks = [int(x) for x in args.k.split(",")]
     rows = []
     print(f"{'animation':<28} {'K':>3} {'poses':>5} {'F MAE':>8} {'max':>8} {'F p99':>7} {'B med°':>7} "
           f"{'noise':>7} {'s':>6}")
-    for name, animation in ANIMATIONS:
+    for name, animation in ANIMATIONS[:1] if args.smoke else ANIMATIONS:
         path = os.path.join(ASSETS, name)
         if not os.path.isfile(path):
             print(f"{name}: not found under {ASSETS}, skipped")

@@ -1,12 +1,13 @@
 """Time to equal error against Blender Cycles' AO bake, on an analytic atlas.  [needs bpy]
 
-    .venv/bin/python scripts/bench_blender.py [--bpy /work/bpy-venv/bin/python] [--resolution 256]
+    .venv/bin/python -m scripts.bench.bench_blender [--bpy BPY_VENV/bin/python] [--resolution 256]
 
 Runs only where Blender's Python module is installed in a venv of its own (never a dependency:
-`python3 -m venv /work/bpy-venv && /work/bpy-venv/bin/pip install bpy`); without it, says so and
-exits 0. The scene is the floor under a thin disk of tests/test_denoise.py, whose floor texels
-have an exact F. aobake unwraps it (xatlas) and writes the OBJ with its atlas UVs; Blender
-imports that OBJ and bakes AO into the same atlas (scripts/_blender_ao.py, 2 threads, as aobake).
+`python3 -m venv BPY_VENV && BPY_VENV/bin/pip install bpy`, then pass --bpy or set
+AOBAKE_BPY_PYTHON=BPY_VENV/bin/python); without it, says so and exits 0 (--smoke then
+runs aobake's side alone). The scene is the floor under a thin disk of tests/test_denoise.py,
+whose floor texels have an exact F. aobake unwraps it (xatlas) and writes the OBJ with its atlas
+UVs; Blender imports that OBJ and bakes AO into the same atlas (scripts/bench/_blender_ao.py, 2 threads, as aobake).
 For each sample count, both errors are measured over the floor texels both cover against the
 exact F; the figure is aobake's trace seconds to reach Blender's RMSE at its largest count
 (interpolated log-log between aobake's runs), against Blender's bake seconds there. Cycles jitters
@@ -16,28 +17,22 @@ on this smooth floor the two differ by under 1e-4.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 
 import numpy as np
 
+from aobake.config import BakeSettings
+from aobake.exchange.obj import write_obj
+from aobake.pipeline import compute_maps, unwrap_options
 from aobake.progress import NULL_PROGRESS
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-
-from test_denoise import disk_scene, exact_floor_F  # noqa: E402
-
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.exchange.obj import write_obj  # noqa: E402
-from aobake.pipeline import compute_maps, unwrap_options  # noqa: E402
-from aobake.raster import center_coverage_count, rasterize  # noqa: E402
-from aobake.unwrap import make_atlas  # noqa: E402
+from aobake.raster import center_coverage_count, rasterize
+from aobake.unwrap import make_atlas
+from scripts.bench import _bench
+from tests.test_denoise import disk_scene, exact_floor_F
 
 BLENDER_SIDE = os.path.join(os.path.dirname(__file__), "_blender_ao.py")
 
@@ -55,18 +50,21 @@ def interpolate_seconds(points, target):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bpy", default="/work/bpy-venv/bin/python", help="a Python with bpy importable")
+    ap = _bench.parser(__doc__)
+    ap.add_argument("--bpy", default=_bench.BPY_PYTHON,
+                    help="a Python with bpy importable (default: $AOBAKE_BPY_PYTHON)")
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--blender-samples", type=int, nargs="+", default=[16, 64, 256])
     ap.add_argument("--aobake-samples", type=int, nargs="+", default=[8, 16, 32, 64, 128, 256])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--out", default=os.path.join("build", "bench_blender"))
-    args = ap.parse_args()
-    check = subprocess.run([args.bpy, "-c", "import bpy"], capture_output=True) if os.path.exists(args.bpy) else None
-    if check is None or check.returncode != 0:
-        print(f"bpy not importable from {args.bpy}: Blender comparison skipped")
-        return
+    ap.add_argument("--out", default=_bench.out_path("bench_blender"))
+    args = _bench.parse(ap, {"resolution": 32, "blender_samples": [4], "aobake_samples": [4, 8]})
+    have_bpy = _bench.bpy_importable(args.bpy)
+    if not have_bpy:
+        print(f"bpy not importable from {args.bpy or '(no --bpy, no $AOBAKE_BPY_PYTHON)'}: Blender comparison skipped"
+              + ("; the smoke run bakes aobake's side alone" if args.smoke else ""))
+        if not args.smoke:
+            return
     R = args.resolution
     mesh = disk_scene()
     settings = BakeSettings(resolution=R, quiet=True, threads=args.threads, padding=0)
@@ -94,6 +92,8 @@ def main() -> None:
         seconds, rmse = time_aobake(n)
         rows.append({"who": "aobake", "samples": n, "seconds": seconds, "F_rmse": rmse})
         print(rows[-1], flush=True)
+    if not have_bpy:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         obj = os.path.join(tmp, "disk.obj")
         write_obj(obj, mesh.vertices[atlas.vmapping], mesh.normals[atlas.vmapping], atlas.uv, atlas.faces)

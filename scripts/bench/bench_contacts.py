@@ -1,6 +1,6 @@
 """Resting contacts: two ways of keeping ray origins off the far side of nearby geometry, measured.
 
-    .venv/bin/python scripts/bench_contacts.py [--resolution 256] [--samples 128] [--out build/bench]
+    .venv/bin/python -m scripts.bench.bench_contacts [--resolution 256] [--samples 128] [--out build/bench]
 
 Methods, on the same texels, rays and seed:
   none   the origins of surface.ray_origins as they were (smooth-surface lift + 1e-5 radius), traced.
@@ -21,29 +21,26 @@ the seconds the method adds to the trace (its set-up; the rays are the same).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.stats import binom
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.maps import PointSums, reduce_to_maps  # noqa: E402
-from aobake.mesh import from_arrays  # noqa: E402
-from aobake.occlusion.clearance import cleared_origins  # noqa: E402
-from aobake.progress import Progress  # noqa: E402
-from aobake.raster import rasterize  # noqa: E402
-from aobake.sampling import hemisphere_directions  # noqa: E402
-from aobake.scenes import box, combine, demo_scene, icosphere, quad  # noqa: E402
-from aobake.surface import ray_origins  # noqa: E402
-from aobake.trace import OcclusionScene, _TraceState, trace  # noqa: E402
-from aobake.unwrap import make_atlas  # noqa: E402
+from aobake.config import BakeSettings
+from aobake.maps import PointSums, reduce_to_maps
+from aobake.mesh import from_arrays
+from aobake.occlusion.clearance import cleared_origins
+from aobake.progress import Progress
+from aobake.raster import rasterize
+from aobake.sampling import hemisphere_directions
+from aobake.scenes import box, combine, demo_scene, icosphere, quad
+from aobake.surface import ray_origins
+from aobake.trace import OcclusionScene, _TraceState, trace
+from aobake.unwrap import make_atlas
+from scripts.bench import _bench
 
 HALF = 5.0
 PROBE = 16
@@ -122,11 +119,11 @@ def fill(F_map, coverage, invalid_map):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = _bench.parser(__doc__)
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--samples", type=int, default=128)
-    ap.add_argument("--out", default="build/bench")
-    args = ap.parse_args()
+    ap.add_argument("--out", default=_bench.out_path("bench"))
+    args = _bench.parse(ap, {"resolution": 32, "samples": 8})
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     rows = []
     for name, mesh, up, half, floor_faces in scenes():

@@ -1,6 +1,6 @@
 """What culling by max distance saves: a small baked part in a large scene of occluders.
 
-    .venv/bin/python scripts/bench_culling.py [--copies 6] [--resolution 256] [--samples 64]
+    .venv/bin/python -m scripts.bench.bench_culling [--copies 6] [--resolution 256] [--samples 64]
                                               [--max-distance 0.1] [--out build/bench]
 
 The scene: copies x copies Stanford bunnies (69k triangles each) on a grid, as occluder-only
@@ -19,12 +19,10 @@ are compared: they must be equal, ray for ray.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.config import BakeSettings
@@ -33,6 +31,7 @@ from aobake.occlusion.occluders import occluders_from, occluding_sets
 from aobake.pipeline import prepare
 from aobake.surface import OFFSET_REL
 from aobake.trace import OcclusionScene, trace
+from scripts.bench import _bench
 
 
 def placed(mesh: Mesh, size: float, at) -> Mesh:
@@ -46,14 +45,15 @@ def placed(mesh: Mesh, size: float, at) -> Mesh:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--copies", type=int, default=6, help="bunnies per side of the grid")
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--samples", type=int, default=64)
     ap.add_argument("--max-distance", type=float, default=0.1, help="in bunny sizes (each bunny is 1 unit)")
     ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--out", default=os.path.join("build", "bench"))
-    args = ap.parse_args()
+    ap.add_argument("--out", default=_bench.out_path("bench"))
+    args = _bench.parse(ap, {"copies": 2, "resolution": 32, "samples": 8})
+    _bench.require(_bench.BUNNY, os.path.join(_bench.MESHES, "spot.obj"))
 
     bunny = load_meshes([_bench.BUNNY])
     spot = load_meshes([os.path.join(_bench.MESHES, "spot.obj")])

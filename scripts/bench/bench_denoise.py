@@ -1,12 +1,12 @@
 """--denoise against the undenoised bake and against Intel Open Image Denoise, at equal rays.
 
-    .venv/bin/python scripts/bench_denoise.py [--quick] [--out build/bench_denoise]
+    .venv/bin/python -m scripts.bench.bench_denoise [--quick] [--out build/bench_denoise]
 
 Scenes: the shared Stanford bunny at 256² against an 8192-ray reference over every traced
 texel (cached under build/), and a floor under a thin disk whose floor texels have an exact F
 (1 - the view factor of a parallel disk). For 16, 64 and 256 rays per texel, the undenoised
 bake, aobake's surface denoiser and, when pyoidn is importable (pip install pyoidn, or
---pyoidn-path to a folder it was installed into with pip --target), OIDN's RTLightmap filter
+PYTHONPATH=FOLDER for a folder it was installed into with pip --target), OIDN's RTLightmap filter
 and its RT filter (albedo 1, normal = B) on the gutter-filled F image. Per row: F RMSE, p99
 absolute error, contact bias (mean signed error over the texels darkest 2% by the reference;
 > 0 = lightened), the seam metric (mean |F_i - F_j| over texel pairs of different UV charts
@@ -16,55 +16,44 @@ across seams), the claimed error (rms stderr) and seconds. Writes OUT/denoise.js
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.config import BakeSettings  # noqa: E402
-from aobake.denoise import denoise_maps  # noqa: E402
-from aobake.dilate import dilate  # noqa: E402
-from aobake.maps import reduce_to_maps  # noqa: E402
-from aobake.mesh import load_meshes  # noqa: E402
-from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
-from aobake.progress import NULL_PROGRESS  # noqa: E402
-from aobake.raster import rasterize  # noqa: E402
-from aobake.unwrap import make_atlas  # noqa: E402
-
-MESH_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "assets", "meshes")
-REF_SAMPLES = 8192
+from aobake.config import BakeSettings
+from aobake.denoise import denoise_maps
+from aobake.dilate import dilate
+from aobake.maps import reduce_to_maps
+from aobake.mesh import load_meshes
+from aobake.pipeline import atlas_cache, trace_points, unwrap_options
+from aobake.progress import NULL_PROGRESS
+from aobake.raster import rasterize
+from aobake.unwrap import make_atlas
+from scripts.bench import _bench
+from tests.test_denoise import disk_scene, exact_floor_F
 
 
-def disk_scene():
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-    from test_denoise import disk_scene, exact_floor_F
-
-    return disk_scene(), exact_floor_F
-
-
-def prepare(name: str, resolution: int):
-    """(mesh, atlas, texels, eval index into texels, reference F at those texels)."""
+def prepare(name: str, resolution: int, ref_samples: int, cache: str):
+    """(mesh, atlas, texels, eval index into texels, reference F at those texels); a mesh's
+    reference F is kept in the folder `cache`."""
     settings = BakeSettings(resolution=resolution)
     if name == "disk":
-        mesh, exact = disk_scene()
+        mesh, exact = disk_scene(), exact_floor_F
         atlas = make_atlas(mesh, "xatlas", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
         texels = rasterize(mesh, atlas, resolution)
         idx = np.flatnonzero((np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99))
         return mesh, atlas, texels, idx, exact(texels.position[idx])
-    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    mesh = load_meshes([os.path.join(_bench.MESHES, name)])
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
-    path = os.path.join("build", "bench", f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{REF_SAMPLES}.npz")
+    path = os.path.join(cache, f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{ref_samples}.npz")
     if os.path.exists(path) and np.array_equal(np.load(path)["pixel"], texels.pixel):
         F = np.load(path)["F"]
     else:
-        print(f"reference: {name} {resolution}², {len(texels)} texels x {REF_SAMPLES} rays ...", flush=True)
-        sums, _, _ = trace_points(mesh, texels, BakeSettings(samples=REF_SAMPLES, seed=987654321))
+        print(f"reference: {name} {resolution}², {len(texels)} texels x {ref_samples} rays ...", flush=True)
+        sums, _, _ = trace_points(mesh, texels, BakeSettings(samples=ref_samples, seed=987654321))
         F = sums.clear / sums.total
         os.makedirs(os.path.dirname(path), exist_ok=True)
         np.savez(path, pixel=texels.pixel, F=F)
@@ -121,28 +110,29 @@ def variants(maps, texels, sums, mesh, have_oidn):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--quick", action="store_true", help="64 rays only")
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--seeds", type=int, default=1)
-    ap.add_argument("--pyoidn-path", default=os.path.join("build", "pyoidn"))
-    ap.add_argument("--out", default=os.path.join("build", "bench_denoise"))
-    args = ap.parse_args()
-    if os.path.isdir(args.pyoidn_path):
-        sys.path.append(os.path.abspath(args.pyoidn_path))  # appended: never shadows the venv's numpy
+    ap.add_argument("--mesh", default="stanford-bunny.obj", help="a shared mesh, beside the disk scene")
+    ap.add_argument("--reference-samples", type=int, default=8192)
+    ap.add_argument("--reference-cache", default=_bench.out_path("bench"), help="folder of the meshes' references")
+    ap.add_argument("--out", default=_bench.out_path("bench_denoise"))
+    args = _bench.parse(ap, {"quick": True, "resolution": 32, "mesh": "spot.obj", "reference_samples": 256})
+    _bench.require(os.path.join(_bench.MESHES, args.mesh))
     try:
         import pyoidn  # noqa: F401
         have_oidn = True
     except ImportError:
         have_oidn = False
-        print("pyoidn not importable: OIDN rows skipped")
+        print("pyoidn not importable (pip install pyoidn): OIDN rows skipped")
     counts = [64] if args.quick else [16, 64, 256]
     rows = []
     print(f"load average {os.getloadavg()[0]:.2f}")
     print("| scene | rays | method | seed | F RMSE | p99 | contact bias | seam excess | claimed rms | seconds |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for name in ("stanford-bunny.obj", "disk"):
-        mesh, atlas, texels, idx, ref = prepare(name, args.resolution)
+    for name in (args.mesh, "disk"):
+        mesh, atlas, texels, idx, ref = prepare(name, args.resolution, args.reference_samples, args.reference_cache)
         dark = ref <= np.quantile(ref, 0.02)
         pairs = seam_pairs(atlas, texels, idx)
         ref_seam = np.abs(ref[pairs[:, 0]] - ref[pairs[:, 1]]).mean() if len(pairs) else 0.0

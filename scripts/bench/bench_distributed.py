@@ -10,7 +10,7 @@ situation of a farm of one-core machines; `-j0` rows let each task share its hos
 (aobake's default), so on one machine they show the overhead of Dask over threads, not a gain.
 The tiled rows also check that their maps equal the untiled bake's, bit for bit.
 
-    .venv/bin/python scripts/bench_distributed.py [--resolution 512] [--samples 128] [--tiles 8]
+    .venv/bin/python -m scripts.bench.bench_distributed [--resolution 512] [--samples 128] [--tiles 8]
 
 Prints a table and writes build/bench/distributed.json with the machine, versions, settings and
 the load average around each run (other processes on the machine slow every row alike only
@@ -19,7 +19,6 @@ when the load is steady: rerun when it is not).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -28,7 +27,6 @@ import tempfile
 import time
 from functools import partial
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake import distributed as ad
@@ -37,12 +35,9 @@ from aobake.config import BakeSettings
 from aobake.exchange.bakedir import write_bake
 from aobake.exchange.configfile import AssetConfig
 from aobake.exchange.manifest import versions
-
-ROOT = _bench.ROOT
+from scripts.bench import _bench
 
 MESHES = _bench.MESHES
-BUNNY = os.path.join(MESHES, "stanford-bunny.obj")
-BATCH_MESHES = ("spot.obj", "fandisk.obj", "teapot.obj", "stanford-bunny.obj")
 
 
 def quiet(message: str) -> None:
@@ -72,11 +67,12 @@ def timed(fn):
 def tiled_rows(args, out: str) -> list[dict]:
 
     rows, ref = [], None
+    mesh = os.path.join(MESHES, args.mesh)
     base = BakeSettings(resolution=args.resolution, samples=args.samples, name="bunny", quiet=True, seed=1)
-    bake_folder([BUNNY], os.path.join(out, "warm"), base.replace(samples=1))  # fills the atlas cache for all rows
+    bake_folder([mesh], os.path.join(out, "warm"), base.replace(samples=1))  # fills the atlas cache for all rows
     for threads in (1, 0):
         s = base.replace(threads=threads)
-        result, seconds, l0, l1 = timed(partial(bake_folder, [BUNNY], os.path.join(out, f"untiled-j{threads}"), s))
+        result, seconds, l0, l1 = timed(partial(bake_folder, [mesh], os.path.join(out, f"untiled-j{threads}"), s))
         ref = ref or result
         rows.append(row("tiled bake", f"untiled -j{threads}", seconds, result.manifest, l0, l1, True))
     for workers, threads_list in ((1, (1, 0)), (2, (1, 0))):
@@ -85,7 +81,7 @@ def tiled_rows(args, out: str) -> list[dict]:
             for threads in threads_list:
                 s = base.replace(threads=threads)
                 folder = os.path.join(out, f"local{workers}-j{threads}")
-                job = partial(tiled_bake, client, folder, s, args.tiles)
+                job = partial(tiled_bake, client, folder, mesh, s, args.tiles)
                 result, seconds, l0, l1 = timed(job)
                 same = all(np.array_equal(getattr(ref.maps, f), getattr(result.maps, f))
                            for f in ("F", "B", "stderr", "coverage"))
@@ -94,8 +90,8 @@ def tiled_rows(args, out: str) -> list[dict]:
     return rows
 
 
-def tiled_bake(client, folder: str, settings, tiles: int):
-    return write_bake(folder, ad.bake_tiled(client, [BUNNY], settings, tiles))
+def tiled_bake(client, folder: str, mesh: str, settings, tiles: int):
+    return write_bake(folder, ad.bake_tiled(client, [mesh], settings, tiles))
 
 
 def warm_up(client, workers: int, out: str) -> None:
@@ -129,7 +125,7 @@ def asset_seconds(rows) -> dict:
 def batch_assets(args, threads: int) -> list[AssetConfig]:
     s = BakeSettings(resolution=args.batch_resolution, samples=args.batch_samples, quiet=True, threads=threads)
     return [AssetConfig(os.path.splitext(m)[0], (os.path.join(MESHES, m),), None,
-                        s.replace(name=os.path.splitext(m)[0]), "bench") for m in BATCH_MESHES]
+                        s.replace(name=os.path.splitext(m)[0]), "bench") for m in args.batch_meshes.split(",")]
 
 
 def batch_rows(args, out: str) -> list[dict]:
@@ -169,7 +165,7 @@ def speedups(rows: list[dict]) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = _bench.parser(__doc__)
     p.add_argument("--resolution", type=int, default=512)
     p.add_argument("--samples", type=int, default=128)
     p.add_argument("--tiles", type=int, default=8)
@@ -177,11 +173,13 @@ def main() -> None:
     p.add_argument("--batch-samples", type=int, default=64)
     p.add_argument("--repeat", type=int, default=2, help="runs per row; the fastest is reported")
     p.add_argument("--skip-batch", action="store_true")
-    p.add_argument("--json", default=os.path.join(ROOT, "build", "bench", "distributed.json"))
-    args = p.parse_args()
+    p.add_argument("--mesh", default="stanford-bunny.obj", help="the shared mesh of the tiled bake")
+    p.add_argument("--batch-meshes", default="spot.obj,fandisk.obj,teapot.obj,stanford-bunny.obj")
+    p.add_argument("--json", default=_bench.out_path("bench", "distributed.json"))
+    args = _bench.parse(p, {"resolution": 32, "samples": 4, "tiles": 2, "batch_resolution": 32, "batch_samples": 4,
+                            "repeat": 1, "mesh": "spot.obj", "batch_meshes": "spot.obj"})
     REPEAT[0] = max(1, args.repeat)
-    if not os.path.isfile(BUNNY):
-        sys.exit(f"{BUNNY}: shared asset missing")
+    _bench.require(*(os.path.join(MESHES, m) for m in [args.mesh, *args.batch_meshes.split(",")]))
     out = tempfile.mkdtemp(prefix="aobake-bench-dist-")
     try:
         rows = tiled_rows(args, out) + ([] if args.skip_batch else batch_rows(args, out))

@@ -1,6 +1,6 @@
 """The approximation's error: F x env(B, level(F)) against the Monte Carlo reference integral.
 
-    .venv/bin/python scripts/bench_envlight.py [--resolution 128] [--samples 256]
+    .venv/bin/python -m scripts.bench.bench_envlight [--resolution 128] [--samples 256]
         [--reference-samples 1024] [--reference-texels 8000] [--json build/bench/envlight.json]
 
 Scenes: a unit sphere alone (F = 1: the cone model is exact, so only the chain's own error and
@@ -17,12 +17,10 @@ Prints a table and writes JSON with the machine, versions and settings.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.batch import bake_folder
@@ -34,6 +32,7 @@ from aobake.env.reference import view_reference
 from aobake.exchange.bakedir import from_result
 from aobake.mesh import from_arrays, load_meshes
 from aobake.scenes import combine, icosphere, quad
+from scripts.bench import _bench
 
 ASSETS = _bench.ASSETS
 ENVS = ("studio_small_03_1k.hdr", "venice_sunset_1k.hdr")
@@ -102,14 +101,15 @@ def row(r: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--reference-samples", type=int, default=1024)
     ap.add_argument("--reference-texels", type=int, default=8000, help="0 = every covered texel")
     ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--json", default=os.path.join("build", "bench", "envlight.json"))
-    args = ap.parse_args()
+    ap.add_argument("--json", default=_bench.out_path("bench", "envlight.json"))
+    args = _bench.parse(ap, {"resolution": 32, "samples": 8, "reference_samples": 16, "reference_texels": 200})
+    _bench.require(*(os.path.join(ASSETS, "envmaps", e) for e in ENVS))
     scenes = [("sphere_alone", sphere_alone), ("sphere_floor", sphere_over_floor)]
     spot = os.path.join(ASSETS, "meshes", "spot.obj")
     if os.path.isfile(spot):

@@ -1,9 +1,9 @@
 """GL bake speed (ms per light) and the RT time at equal error, on one mesh.
 
-    .venv/bin/python scripts/bench_gl.py [MESH] [--resolution 1024] [--lights 512]
+    .venv/bin/python -m scripts.bench.bench_gl [MESH] [--resolution 1024] [--lights 512]
         [--shadow 1024 2048] [--reference-samples 4096] [--samples 64 128 256 512 1024]
 
-One atlas and one set of texels (cached atlas, see rt_vs_gl.py). The GL bake runs at each
+One atlas and one set of texels (cached atlas, see scripts/bench/rt_vs_gl.py). The GL bake runs at each
 shadow-map size and reports ms per light, its parts and the total; an RT bake with
 --reference-samples is the reference; RT bakes at --samples give error against time, and the
 RT time at the GL bake's error is read off the (log-log) curve. Prints a table; writes JSON
@@ -12,19 +12,18 @@ with the machine, versions and the renderer.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
-from rt_vs_gl import MESHES, atlas_for
 
 from aobake.config import BakeSettings
 from aobake.mesh import load_meshes
 from aobake.pipeline import compute_gl_maps, compute_maps
 from aobake.raster import rasterize
+from scripts.bench import _bench
+from scripts.bench.rt_vs_gl import MESHES, atlas_for
 
 
 def mae(a, b) -> float:
@@ -33,16 +32,19 @@ def mae(a, b) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("mesh", nargs="?", default="stanford-bunny")
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--lights", type=int, default=512)
     ap.add_argument("--shadow", type=int, nargs="+", default=[1024, 2048])
     ap.add_argument("--reference-samples", type=int, default=4096)
     ap.add_argument("--samples", type=int, nargs="+", default=[64, 128, 256, 512, 1024])
-    ap.add_argument("--json", default=os.path.join("build", "bench_gl.json"))
-    args = ap.parse_args()
+    ap.add_argument("--json", default=_bench.out_path("bench_gl.json"))
+    args = _bench.parse(ap, {"mesh": "spot", "resolution": 64, "lights": 16, "shadow": [256],
+                             "reference_samples": 128, "samples": [8, 16]})
     path = args.mesh if os.path.exists(args.mesh) else os.path.join(MESHES, f"{args.mesh}.obj")
+    _bench.require(path)
+    _bench.require_gl()
     mesh = load_meshes([path])
     atlas = atlas_for(mesh, os.path.splitext(os.path.basename(path))[0], args.resolution)
     texels = rasterize(mesh, atlas, args.resolution)

@@ -1,6 +1,6 @@
 """Peak resident memory of a large bake (default: the shared bunny at 4096², 256 samples).
 
-    .venv/bin/python scripts/bench_memory.py [MESH] [--resolution 4096] [--samples 256]
+    .venv/bin/python -m scripts.bench.bench_memory [MESH] [--resolution 4096] [--samples 256]
 
 The trace is chunked (aobake.trace.RAYS_PER_CHUNK rays at a time), so memory is the texel
 set-up and the maps, not the rays: about 160 bytes per texel of the fine grid.
@@ -8,27 +8,26 @@ set-up and the maps, not the rays: about 160 bytes per texel of the fine grid.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import resource
 import tempfile
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
-
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings, estimated_bytes
+from scripts.bench import _bench
 
 BUNNY = _bench.BUNNY
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("mesh", nargs="?", default=BUNNY)
     ap.add_argument("--resolution", type=int, default=4096)
     ap.add_argument("--samples", type=int, default=256)
-    args = ap.parse_args()
+    args = _bench.parse(ap, {"mesh": os.path.join(_bench.MESHES, "spot.obj"), "resolution": 128, "samples": 8})
+    _bench.require(args.mesh)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
         settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)

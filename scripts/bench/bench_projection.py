@@ -17,23 +17,22 @@ misses) and the middle one is measured against
 * a high-sample reference (4096 rays, another seed) at the very same source points: the
   projection bake's noise alone.
 
-    .venv/bin/python scripts/bench_projection.py [--res 512] [--samples 256] [--out build/bench/projection.json]
+    .venv/bin/python -m scripts.bench.bench_projection [--res 512] [--samples 256] [--out build/bench/projection.json]
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 import time
+from functools import partial
 
-import _bench
 import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.mesh import load_meshes
 from aobake.pipeline import bake, prepare, projection_stage
 from aobake.trace import trace
+from scripts.bench import _bench
 
 
 def write_obj(path: str, vertices, faces) -> str:
@@ -44,7 +43,6 @@ def write_obj(path: str, vertices, faces) -> str:
 
 
 def bunny_pair(folder: str):
-    sys.path.append(os.environ.get("FAST_SIMPLIFICATION_PATH", "/tmp/fsimp"))  # after site-packages
     try:
         import fast_simplification  # noqa: F401
     except ImportError:
@@ -58,10 +56,10 @@ def bunny_pair(folder: str):
     return high, write_obj(os.path.join(folder, "bunny_low.obj"), low.vertices, low.faces)
 
 
-def sphere_pair(folder: str):
+def sphere_pair(folder: str, subdivisions: int = 6):
     import trimesh
 
-    s = trimesh.creation.icosphere(subdivisions=6)
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
     v = np.asarray(s.vertices)
     x, y, z = v.T
     r = 1 + 0.04 * np.sin(5 * x) * np.sin(4 * y) * np.sin(3 * z) + 0.02 * np.sin(17 * x)
@@ -80,7 +78,7 @@ def source_map_lookup(src_result, points) -> np.ndarray:
     return src_result.maps.F[row, col]
 
 
-def run_pair(name: str, high: str, low: str, res: int, samples: int) -> dict:
+def run_pair(name: str, high: str, low: str, res: int, samples: int, ref_samples: int) -> dict:
     base = BakeSettings(resolution=res, samples=samples, quiet=True, uv="xatlas")
     target = load_meshes([low])
     diag = float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
@@ -120,7 +118,7 @@ def run_pair(name: str, high: str, low: str, res: int, samples: int) -> dict:
     F_map = r.maps.F.reshape(-1)[pts.texel]  # the projected bake per source point (supersample 1)
     hit_texels = ~r.misses.reshape(-1)[pts.texel].astype(bool)
     ref_self = source_map_lookup(self_bake, pts)
-    sums, _ = trace(source, pts, base.replace(samples=4096, seed=2))
+    sums, _ = trace(source, pts, base.replace(samples=ref_samples, seed=2))
     ref_hi = sums.clear / sums.total
     d_self = (F_map - ref_self)[hit_texels]
     d_hi = (F_map - ref_hi)[hit_texels]
@@ -146,20 +144,24 @@ def run_pair(name: str, high: str, low: str, res: int, samples: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--res", type=int, default=512)
     ap.add_argument("--samples", type=int, default=256)
-    ap.add_argument("--out", default=os.path.join(_bench.ROOT, "build", "bench", "projection.json"))
+    ap.add_argument("--reference-samples", type=int, default=4096)
+    ap.add_argument("--sphere-subdivisions", type=int, default=6, help="of the sphere pair's source icosphere")
+    ap.add_argument("--out", default=_bench.out_path("bench", "projection.json"))
     ap.add_argument("--pairs", default="sphere,bunny")
-    args = ap.parse_args()
-    folder = os.path.join(_bench.ROOT, "build", "bench", "projection")
+    args = _bench.parse(ap, {"res": 32, "samples": 8, "reference_samples": 64, "sphere_subdivisions": 4,
+                             "pairs": "sphere"})
+    folder = os.path.join(os.path.dirname(args.out), "projection")
     os.makedirs(folder, exist_ok=True)
     print(_bench.describe_machine())
     report = {"pairs": {}}
     for name in args.pairs.split(","):
-        pair = {"bunny": bunny_pair, "sphere": sphere_pair}[name](folder)
+        make = {"bunny": bunny_pair, "sphere": partial(sphere_pair, subdivisions=args.sphere_subdivisions)}[name]
+        pair = make(folder)
         if pair is not None:
-            report["pairs"][name] = run_pair(name, *pair, args.res, args.samples)
+            report["pairs"][name] = run_pair(name, *pair, args.res, args.samples, args.reference_samples)
     _bench.write_report(args.out, report)
     print(args.out)
 

@@ -1,7 +1,7 @@
 """What skipping saves, measured: uncovered texels, unoccludable parts, the bent normal, and
 per-vertex against texture bakes.
 
-    .venv/bin/python scripts/bench_skips.py [--samples 128] [--out build/bench]
+    .venv/bin/python -m scripts.bench.bench_skips [--samples 128] [--out build/bench]
 
 1. Texels outside charts are never traced: rays of the bake against rays for every texel.
 2. A convex part with nothing within max distance gets F = 1 with no rays: trace seconds with
@@ -14,13 +14,11 @@ per-vertex against texture bakes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import tempfile
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.batch import bake_folder
@@ -31,6 +29,7 @@ from aobake.preview.views import sample_map
 from aobake.scenes import combine, icosphere, quad
 from aobake.surface import surface_points as surface_points
 from aobake.trace import trace
+from scripts.bench import _bench
 
 MESH_DIR = _bench.MESHES
 
@@ -41,20 +40,20 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
-def uncovered_texels(samples: int) -> dict:
+def uncovered_texels(name: str, samples: int, res: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        settings = BakeSettings(resolution=512, samples=samples, quiet=True)
-        r = bake_folder([os.path.join(MESH_DIR, "stanford-bunny.obj")], out, settings)
+        settings = BakeSettings(resolution=res, samples=samples, quiet=True)
+        r = bake_folder([os.path.join(MESH_DIR, name)], out, settings)
     covered = r.manifest["counts"]["texels_covered"]
-    return {"texels": 512 * 512, "covered": covered, "rays": r.manifest["counts"]["rays"],
-            "rays_if_every_texel": 512 * 512 * samples, "saved_fraction": 1 - covered / (512 * 512)}
+    return {"texels": res * res, "covered": covered, "rays": r.manifest["counts"]["rays"],
+            "rays_if_every_texel": res * res * samples, "saved_fraction": 1 - covered / (res * res)}
 
 
-def unoccludable_parts(samples: int) -> dict:
+def unoccludable_parts(samples: int, res: int) -> dict:
     sphere = icosphere([0, 0, 0], 1.0, 4)
     floor = quad([-3, -3, -2.0], [6, 0, 0], [0, 6, 0], 8)[:2]  # 1 unit below the sphere
     mesh = from_arrays(*combine(sphere, floor))
-    settings = BakeSettings(resolution=512, samples=samples, max_distance=0.5)
+    settings = BakeSettings(resolution=res, samples=samples, max_distance=0.5)
     with tempfile.TemporaryDirectory() as out:
         r = bake_folder([], out, settings.replace(quiet=True), mesh=mesh)
     texels = r.texels
@@ -64,23 +63,23 @@ def unoccludable_parts(samples: int) -> dict:
             "seconds_with_skip": with_skip, "seconds_without": without}
 
 
-def bent_normal_cost(samples: int) -> dict:
-    mesh = load_meshes([os.path.join(MESH_DIR, "stanford-bunny.obj")])
+def bent_normal_cost(name: str, samples: int, res: int) -> dict:
+    mesh = load_meshes([os.path.join(MESH_DIR, name)])
     with tempfile.TemporaryDirectory() as out:
-        texels = bake_folder([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
-    s = BakeSettings(resolution=512, samples=samples)
+        texels = bake_folder([], out, BakeSettings(resolution=res, samples=8, quiet=True), mesh=mesh).texels
+    s = BakeSettings(resolution=res, samples=samples)
     _, with_b = timed(lambda: trace(mesh, texels, s))
     _, without_b = timed(lambda: trace(mesh, texels, s.replace(bent_normal=False)))
     return {"seconds_with_B": with_b, "seconds_without_B": without_b, "saved_fraction": 1 - without_b / with_b}
 
 
-def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
+def per_vertex_vs_texture(name: str, samples: int, resolution: int, ref_samples: int) -> dict:
     mesh = load_meshes([os.path.join(MESH_DIR, name)])
     rng = np.random.default_rng(7)
     face = rng.integers(0, len(mesh.faces), 2000)
     bary = rng.dirichlet([1, 1, 1], 2000)
     pts = surface_points(mesh, np.arange(2000, dtype=np.int64) + (1 << 40), face, bary, 1, 1)
-    ref, _ = trace(mesh, pts, BakeSettings(samples=8192, seed=4242))
+    ref, _ = trace(mesh, pts, BakeSettings(samples=ref_samples, seed=4242))
     F_ref = ref.clear / ref.total
     with tempfile.TemporaryDirectory() as out:
         vert, t_vert = timed(lambda: bake_folder([], out, BakeSettings(per_vertex=True, samples=samples, quiet=True),
@@ -98,15 +97,21 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--samples", type=int, default=128)
-    ap.add_argument("--out", default=os.path.join("build", "bench"))
-    args = ap.parse_args()
-    report = {"uncovered_texels": uncovered_texels(args.samples),
-              "unoccludable_parts": unoccludable_parts(args.samples),
-              "bent_normal": bent_normal_cost(args.samples),
-              "per_vertex_vs_texture": [per_vertex_vs_texture(m, args.samples, r)
-                                        for m, r in (("stanford-bunny.obj", 512), ("spot.obj", 512))]}
+    ap.add_argument("--resolution", type=int, default=512)
+    ap.add_argument("--reference-samples", type=int, default=8192)
+    ap.add_argument("--meshes", default="stanford-bunny.obj,spot.obj", help="shared meshes; the first is the main one")
+    ap.add_argument("--out", default=_bench.out_path("bench"))
+    args = _bench.parse(ap, {"samples": 8, "resolution": 32, "reference_samples": 256, "meshes": "spot.obj"})
+    meshes = args.meshes.split(",")
+    _bench.require(*(os.path.join(MESH_DIR, m) for m in meshes))
+    res = args.resolution
+    report = {"uncovered_texels": uncovered_texels(meshes[0], args.samples, res),
+              "unoccludable_parts": unoccludable_parts(args.samples, res),
+              "bent_normal": bent_normal_cost(meshes[0], args.samples, res),
+              "per_vertex_vs_texture": [per_vertex_vs_texture(m, args.samples, res, args.reference_samples)
+                                        for m in meshes]}
     print(json.dumps(report, indent=1))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "skips.json"), "w") as f:

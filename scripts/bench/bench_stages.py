@@ -1,6 +1,6 @@
 """Seconds per stage, cold and with a warm atlas cache, and the xatlas option table.
 
-    .venv/bin/python scripts/bench_stages.py [--quick] [--out build/bench_stages]
+    .venv/bin/python -m scripts.bench.bench_stages [--quick] [--out build/bench_stages]
 
 Part 1 (unwrap options): for each shared mesh at 1024², unwrap time, chart count, xatlas's own
 utilization (chart texels / atlas texels, padding excluded), the stricter UV-area fraction
@@ -13,14 +13,12 @@ Prints tables (markdown) and writes JSON with the machine and versions.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
 import tempfile
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.atlas import uv_double_areas
@@ -28,6 +26,7 @@ from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.mesh import load_meshes
 from aobake.unwrap import UnwrapOptions, xatlas_atlas
+from scripts.bench import _bench
 
 MESH_DIR = _bench.MESHES
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
@@ -88,20 +87,22 @@ def stage_table(meshes, resolutions, samples: int, out: str):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer meshes and settings")
     ap.add_argument("--samples", type=int, default=256)
-    ap.add_argument("--out", default="build/bench_stages")
-    args = ap.parse_args()
-    meshes = ["spot.obj", "stanford-bunny.obj"] if args.quick else MESHES
+    ap.add_argument("--out", default=_bench.out_path("bench_stages"))
+    args = _bench.parse(ap, {"quick": True, "samples": 8})
+    meshes = ["spot.obj"] if args.smoke else ["spot.obj", "stanford-bunny.obj"] if args.quick else MESHES
+    _bench.require(*(os.path.join(MESH_DIR, m) for m in meshes))
+    unwrap_resolution, resolutions = (128, (64,)) if args.smoke else (1024, (512, 1024))
     print(f"machine: {_bench.describe_machine()}")
     print("\n| mesh | piece faces | unwrap s | charts | xatlas utilization (texels) | UV area used | "
           "density p95/p5 |\n|---|---|---|---|---|---|---|")
-    unwrap_rows = unwrap_table(meshes, 1024, args.quick)
+    unwrap_rows = unwrap_table(meshes, unwrap_resolution, args.quick)
     print(f"\n{args.samples} samples per texel\n")
     print("| mesh | res | atlas cache | load | unwrap | raster | trace | dilate | write | wall | wall/trace |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    stage_rows = stage_table(meshes, (512, 1024), args.samples, os.path.join(args.out, "bakes"))
+    stage_rows = stage_table(meshes, resolutions, args.samples, os.path.join(args.out, "bakes"))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "bench_stages.json"), "w") as f:
         json.dump({"machine": _bench.machine(), "samples": args.samples, "unwrap": unwrap_rows, "stages": stage_rows},

@@ -2,7 +2,7 @@
 with exact answers and on the presets; the effect of the sample pattern and soft decision;
 block size and Dask.
 
-    .venv/bin/python scripts/bench_terrain.py [--quick] [--out build/bench] [--only exact,presets,variants,blocks]
+    .venv/bin/python -m scripts.bench.bench_terrain [--quick] [--out build/bench] [--only exact,presets,variants,blocks]
 
 1. exact: a hemispherical pit of radius 0.5 in flat ground (F = 1/2 at its bottom and on its
    whole spherical wall), open ground (F = 1), a planet (F = 1), each given as a density function
@@ -23,20 +23,17 @@ Seconds are wall seconds on a shared 2-core machine: compare rows, not machines.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
 from dataclasses import replace
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.terrain import DensityAOSettings, Grid, Pit, Planet, TerrainSettings, bake_terrain, preset  # noqa: E402
-from aobake.terrain.bake import compare_vertex_ao  # noqa: E402
+from aobake.terrain import DensityAOSettings, Grid, Pit, Planet, TerrainSettings, bake_terrain, preset
+from aobake.terrain.bake import compare_vertex_ao
+from scripts.bench import _bench
 
 
 def grid_of(fn, bounds, shape) -> Grid:
@@ -241,27 +238,34 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# lattice sizes: cells across the exact scenes, the presets' resolution, (pit cells, noise
+# resolution) of the variants, the block comparison's resolution
+SIZES = {"full": {"exact": [32, 64], "presets": 64, "variants": (64, 48), "blocks": 96},
+         "quick": {"exact": [32], "presets": 48, "variants": (32, 32), "blocks": 48},
+         "smoke": {"exact": [16], "presets": 16, "variants": (16, 16), "blocks": 16}}
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--quick", action="store_true", help="smaller lattices and fewer rays (a few minutes)")
-    ap.add_argument("--out", default=os.path.join("build", "bench"))
+    ap.add_argument("--out", default=_bench.out_path("bench"))
     ap.add_argument("--only", default="exact,presets,variants,blocks")
     ap.add_argument("--samples", type=int, default=None)
     ap.add_argument("--no-dask", action="store_true")
-    args = ap.parse_args()
+    args = _bench.parse(ap, {"samples": 8, "no_dask": True})
     only = set(args.only.split(","))
     samples = args.samples or (32 if args.quick else 64)
+    sizes = SIZES["smoke" if args.smoke else "quick" if args.quick else "full"]
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load": os.getloadavg()},
               "samples": samples, "quick": args.quick}
     if "exact" in only:
-        report["exact"] = exact_scenes([32] if args.quick else [32, 64], samples)
+        report["exact"] = exact_scenes(sizes["exact"], samples)
     if "presets" in only:
-        report["presets"] = presets(48 if args.quick else 64, samples)
+        report["presets"] = presets(sizes["presets"], samples)
     if "variants" in only:
-        report["variants"], report["variants_reference"] = variants(32 if args.quick else 64,
-                                                                    32 if args.quick else 48, samples)
+        report["variants"], report["variants_reference"] = variants(*sizes["variants"], samples)
     if "blocks" in only:
-        report["blocks"] = blocks(48 if args.quick else 96, samples, dask=not args.no_dask)
+        report["blocks"] = blocks(sizes["blocks"], samples, dask=not args.no_dask)
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "terrain.json"), "w") as f:
         json.dump(report, f, indent=2)

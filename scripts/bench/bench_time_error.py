@@ -1,6 +1,6 @@
 """Run time against error: samplers, sample counts, adaptive sampling, the GL bake, a DIY baseline.
 
-    .venv/bin/python scripts/bench_time_error.py [--quick] [--out build/bench]
+    .venv/bin/python -m scripts.bench.bench_time_error [--quick] [--out build/bench]
 
 Scenes: the shared stanford-bunny and spot, and a procedural floor under a sphere whose floor
 texels have an analytic answer (F = 1 - r^2 d / D^3 for a floor point at distance D from the
@@ -19,32 +19,27 @@ error against seconds, one curve per configuration) when matplotlib is installed
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
-
-sys.path.insert(0, os.path.dirname(__file__))  # bench_denoise's seam pairs
 
 from aobake.config import BakeSettings
 from aobake.errors import BackendUnavailable
 from aobake.maps import unit
 from aobake.mesh import from_arrays, load_meshes
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
-from aobake.progress import NULL_PROGRESS  # noqa: E402
+from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
 from aobake.scenes import combine, icosphere, quad
 from aobake.trace import trace
 from aobake.unwrap import make_atlas
+from scripts.bench import _bench
+from scripts.bench.bench_denoise import seam_pairs
 
 MESH_DIR = _bench.MESHES
-REF_SAMPLES = 16384
-REF_TEXELS = 3000
 SPHERE_R, SPHERE_D = 1.0, 1.5
 
 
@@ -73,8 +68,9 @@ def analytic_floor(points: np.ndarray):
     return F, unit(B)
 
 
-def prepare(name: str, resolution: int):
-    """(label, mesh, atlas, texels, eval index, reference F, reference B) for one scene."""
+def prepare(name: str, resolution: int, ref):
+    """(label, mesh, atlas, texels, eval index, reference F, reference B) for one scene; `ref`
+    holds the shared meshes' reference: its samples, its texels and the folder it is kept in."""
     if name == "analytic":
         mesh = analytic_scene()
     else:
@@ -87,19 +83,21 @@ def prepare(name: str, resolution: int):
         idx = np.flatnonzero(on_floor)
         F_ref, B_ref = analytic_floor(texels.position[idx])
         return name, mesh, atlas, texels, idx, F_ref, B_ref
-    idx = np.sort(np.random.default_rng(12345).choice(len(texels), size=min(REF_TEXELS, len(texels)), replace=False))
-    F_ref, B_ref = reference(name, resolution, mesh, texels, idx)
+    size = min(ref.reference_texels, len(texels))
+    idx = np.sort(np.random.default_rng(12345).choice(len(texels), size=size, replace=False))
+    F_ref, B_ref = reference(name, resolution, mesh, texels, idx, ref)
     return name, mesh, atlas, texels, idx, F_ref, B_ref
 
 
-def reference(name, resolution, mesh, texels, idx):
-    path = os.path.join("build", "bench", f"reference_{os.path.splitext(name)[0]}_{resolution}.npz")
+def reference(name, resolution, mesh, texels, idx, ref):
+    stem = os.path.splitext(name)[0]
+    path = os.path.join(ref.reference_cache, f"reference_{stem}_{resolution}_{ref.reference_samples}.npz")
     if os.path.exists(path):
         data = np.load(path)
         if np.array_equal(data["idx"], idx) and np.array_equal(data["pixel"], texels.pixel[idx]):
             return data["F"], data["B"]
-    print(f"reference: {name} {resolution}², {len(idx)} texels x {REF_SAMPLES} rays ...", flush=True)
-    sums, _ = trace(mesh, texels.subset(idx), BakeSettings(samples=REF_SAMPLES, seed=987654321))
+    print(f"reference: {name} {resolution}², {len(idx)} texels x {ref.reference_samples} rays ...", flush=True)
+    sums, _ = trace(mesh, texels.subset(idx), BakeSettings(samples=ref.reference_samples, seed=987654321))
     F, B = sums.clear / sums.total, unit(sums.direction)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     np.savez(path, idx=idx, pixel=texels.pixel[idx], F=F, B=B)
@@ -161,8 +159,6 @@ def seam_excess(scene, F_map) -> float | None:
     name, mesh, atlas, texels, idx, F_ref, B_ref = scene
     key = (name, texels.resolution)
     if key not in _SEAMS:
-        from bench_denoise import seam_pairs
-
         pairs = seam_pairs(atlas, texels, idx)
         _SEAMS[key] = (pairs, np.abs(F_ref[pairs[:, 0]] - F_ref[pairs[:, 1]]).mean() if len(pairs) else None)
     pairs, ref = _SEAMS[key]
@@ -274,26 +270,33 @@ def plot(rows, path):
     fig.savefig(path, dpi=90)
 
 
+# scenes, resolutions, sample counts, adaptive targets and GL light counts of a run
+SIZES = {"full": (["analytic", "stanford-bunny.obj", "spot.obj"], [512, 1024], [16, 64, 256, 1024],
+                  [0.04, 0.02, 0.01, 0.005], [64, 256, 1024]),
+         "quick": (["analytic", "stanford-bunny.obj"], [512], [16, 64, 256], [0.04, 0.02, 0.01], [64, 256]),
+         "smoke": (["analytic", "spot.obj"], [32], [4, 8, 16], [0.1], [8])}
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--quick", action="store_true", help="512² only, fewer counts: under 5 minutes")
-    ap.add_argument("--out", default=os.path.join("build", "bench"))
+    ap.add_argument("--out", default=_bench.out_path("bench"))
     ap.add_argument("--no-gl", action="store_true")
     ap.add_argument("--plot-only", metavar="JSON", help="redraw the plot of an earlier run's time_error.json")
-    args = ap.parse_args()
+    ap.add_argument("--reference-samples", type=int, default=16384)
+    ap.add_argument("--reference-texels", type=int, default=3000)
+    ap.add_argument("--reference-cache", default=_bench.out_path("bench"), help="folder of the meshes' references")
+    args = _bench.parse(ap, {"reference_samples": 256, "reference_texels": 200})
     if args.plot_only:
         with open(args.plot_only) as f:
             plot(json.load(f)["rows"], os.path.join(args.out, "time_error.png"))
         return
-    scenes = ["analytic", "stanford-bunny.obj"] if args.quick else ["analytic", "stanford-bunny.obj", "spot.obj"]
-    resolutions = [512] if args.quick else [512, 1024]
-    counts = [16, 64, 256] if args.quick else [16, 64, 256, 1024]
-    targets = [0.04, 0.02, 0.01] if args.quick else [0.04, 0.02, 0.01, 0.005]
-    lights = [64, 256] if args.quick else [64, 256, 1024]
+    scenes, resolutions, counts, targets, lights = SIZES["smoke" if args.smoke else "quick" if args.quick else "full"]
+    _bench.require(*(os.path.join(MESH_DIR, s) for s in scenes if s != "analytic"))
     header = {"machine": _bench.machine(),
               "settings": {"scenes": scenes, "resolutions": resolutions, "samples": counts,
-                           "adaptive_targets": targets, "gl_lights": lights, "reference_samples": REF_SAMPLES,
-                           "reference_texels": REF_TEXELS}}
+                           "adaptive_targets": targets, "gl_lights": lights,
+                           "reference_samples": args.reference_samples, "reference_texels": args.reference_texels}}
     print(json.dumps(header))
     print("| scene | res | config | samples | seconds | Mrays | F RMSE | F p99 | contact bias | seam excess | "
           "B median ° |")
@@ -310,7 +313,7 @@ def main() -> None:
 
     for name in scenes:
         for res in resolutions:
-            scene = prepare(name, res)
+            scene = prepare(name, res, args)
             for sampler in ("random", "stratified", "sobol"):
                 for n in counts:
                     show(run_rt(scene, res, sampler, BakeSettings(resolution=res, samples=n, sampler=sampler)))

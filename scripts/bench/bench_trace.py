@@ -1,6 +1,6 @@
 """Trace-stage throughput against pure embreex on the same rays, and seconds per stage.
 
-    .venv/bin/python scripts/bench_trace.py [MESH] [--resolution 1024] [--samples 256] [--repeats 3]
+    .venv/bin/python -m scripts.bench.bench_trace [MESH] [--resolution 1024] [--samples 256] [--repeats 3]
 
 Bakes MESH (default: the shared Stanford bunny) through aobake.pipeline.bake, then replays the
 exact rays of the trace stage through `EmbreeScene.run(..., query='OCCLUDED')` alone, with the
@@ -15,13 +15,11 @@ Prints a table and writes JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.batch import bake_folder
@@ -30,6 +28,7 @@ from aobake.pipeline import compute_maps
 from aobake.sampling import hemisphere_directions
 from aobake.surface import ray_origins
 from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
+from scripts.bench import _bench
 
 DEFAULT_MESH = _bench.BUNNY
 
@@ -78,13 +77,15 @@ def trace_stage_seconds(result, settings) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("mesh", nargs="?", default=DEFAULT_MESH)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds of each (default 5)")
-    ap.add_argument("--out", default="build/bench_trace")
-    args = ap.parse_args()
+    ap.add_argument("--out", default=_bench.out_path("bench_trace"))
+    args = _bench.parse(ap, {"mesh": os.path.join(_bench.MESHES, "spot.obj"), "resolution": 64, "samples": 8,
+                             "repeats": 2})
+    _bench.require(args.mesh)
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest

@@ -1,6 +1,6 @@
 """CI check: RT and GL bakes must agree within thresholds derived from the two estimators.
 
-    .venv/bin/python scripts/ci_compare.py [--out build/compare] [--resolution 128]
+    .venv/bin/python -m scripts.bench.ci_compare [--out build/compare] [--resolution 128]
         [--samples 256] [--lights 256] [--scenes demo spot fandisk]
 
 For each scene (the procedural demo scene; the shared spot and fandisk when ../shared/assets is
@@ -15,17 +15,16 @@ in --out.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
 import sys
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.crosscheck import agreement_thresholds
+from scripts.bench import _bench
 
 ROOT = _bench.ROOT
 
@@ -91,14 +90,16 @@ def run_scene(name: str, args) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=os.path.join("build", "compare"))
+    ap = _bench.parser(__doc__)
+    ap.add_argument("--out", default=_bench.out_path("compare"))
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--lights", type=int, default=256)
     ap.add_argument("--shadow-resolution", type=int, default=2048)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
-    args = ap.parse_args()
+    args = _bench.parse(ap, {"resolution": 32, "samples": 32, "lights": 32, "shadow_resolution": 512,
+                             "scenes": ["demo", "spot"]})
+    _bench.require_gl()
     rows = [run_scene(s, args) for s in args.scenes]
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "summary.json"), "w") as f:

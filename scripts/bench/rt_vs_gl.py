@@ -1,6 +1,6 @@
 """Ray-traced against shadow-map bakes of the shared meshes: agreement, timings, float16 drift.
 
-    .venv/bin/python scripts/rt_vs_gl.py [MESH ...] [--resolution 512] [--samples 1024]
+    .venv/bin/python -m scripts.bench.rt_vs_gl [MESH ...] [--resolution 512] [--samples 1024]
         [--lights 512] [--shadow-resolution 2048] [--drift-lights 1024] [--json OUT]
 
 For each mesh: one atlas and one set of texels, then the RT bake (Embree) and the GL bake
@@ -12,12 +12,10 @@ Atlases are cached in build/rt_vs_gl (xatlas takes ~20 s on the bunny).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.atlas import Atlas
@@ -27,10 +25,11 @@ from aobake.mesh import load_meshes
 from aobake.pipeline import compute_gl_maps, compute_maps
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
+from scripts.bench import _bench
 
 MESHES = _bench.MESHES
 DEFAULT = ["spot", "stanford-bunny", "fandisk", "teapot"]
-CACHE = os.path.join(os.path.dirname(__file__), "..", "build", "rt_vs_gl")
+CACHE = _bench.out_path("rt_vs_gl")
 
 
 def atlas_for(mesh, name: str, resolution: int) -> Atlas:
@@ -77,7 +76,7 @@ def run_mesh(name: str, args) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("meshes", nargs="*", default=DEFAULT)
     ap.add_argument("--resolution", type=int, default=512)
     ap.add_argument("--samples", type=int, default=1024)
@@ -86,8 +85,11 @@ def main() -> None:
     ap.add_argument("--pcf", type=int, default=0)
     ap.add_argument("--weighting", default="cosine")
     ap.add_argument("--drift-lights", type=int, default=0)
-    ap.add_argument("--json", default=os.path.join("build", "rt_vs_gl.json"))
-    args = ap.parse_args()
+    ap.add_argument("--json", default=_bench.out_path("rt_vs_gl.json"))
+    args = _bench.parse(ap, {"meshes": ["spot"], "resolution": 64, "samples": 16, "lights": 16,
+                             "shadow_resolution": 256, "drift_lights": 8})
+    _bench.require(*(m if os.path.exists(m) else os.path.join(MESHES, f"{m}.obj") for m in args.meshes))
+    _bench.require_gl()
     rows = [run_mesh(m, args) for m in args.meshes]
     print(f"RT {args.samples} samples vs GL {args.lights} lights (shadow {args.shadow_resolution}², "
           f"pcf {args.pcf}) at {args.resolution}², {args.weighting}")

@@ -1,6 +1,6 @@
 """Long stress checks that are not in `make test`: a 1M-triangle mesh (time and memory).
 
-    .venv/bin/python scripts/stress.py [--triangles 1000000] [--resolution 1024] [--samples 64]
+    .venv/bin/python -m scripts.bench.stress [--triangles 1000000] [--resolution 1024] [--samples 64]
 
 Builds a displaced, finely subdivided sphere over a floor (about --triangles faces), bakes it
 through aobake.pipeline.bake, and prints seconds per stage and the peak resident memory.
@@ -8,19 +8,18 @@ through aobake.pipeline.bake, and prints seconds per stage and the peak resident
 
 from __future__ import annotations
 
-import argparse
 import json
 import resource
 import tempfile
 import time
 
-import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import combine, quad
+from scripts.bench import _bench
 
 
 def bumpy_sphere(triangles: int):
@@ -37,11 +36,11 @@ def bumpy_sphere(triangles: int):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--triangles", type=int, default=1_000_000)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--samples", type=int, default=64)
-    args = ap.parse_args()
+    args = _bench.parse(ap, {"triangles": 20_000, "resolution": 64, "samples": 8})
     t0 = time.perf_counter()
     floor = quad([-3, 0, -3], [0, 0, 6], [6, 0, 0], 4)[:2]
     mesh = from_arrays(*combine(bumpy_sphere(args.triangles), floor), name="stress-sphere")
