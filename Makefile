@@ -4,7 +4,7 @@ STAMP   := .venv/.installed
 ASSETS  := ../shared/assets
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-all lint assets compare bench bench-quick clean
+.PHONY: help install demo test test-all lint assets compare bench bench-quick bench-smoke clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -27,8 +27,9 @@ demo: $(STAMP) ## bake the built-in procedural scene into build/demo and say whe
 test: $(STAMP) ## run the test suite (what CI runs after make lint)
 	$(PY) -m pytest -q
 
-test-all: $(STAMP) ## the suite including slow checks
+test-all: $(STAMP) ## the suite including slow checks, then every benchmark's smoke run
 	$(PY) -m pytest -q -m ''
+	$(MAKE) --no-print-directory bench-smoke
 
 lint: $(STAMP) ## ruff, mypy (check_untyped_defs), import-linter (DESIGN.md's layers), the README's option table
 	$(PY) -m ruff check aobake tests scripts
@@ -40,13 +41,23 @@ assets: $(STAMP) ## bake configs/*.toml into build/assets/NAME (only what change
 	$(PY) -m aobake.cli batch $(filter-out configs/default.toml,$(wildcard configs/*.toml)) -o build/assets
 
 compare: $(STAMP) ## RT vs GL agreement on the demo scene, spot and fandisk (thresholds derived in README)
-	$(PY) scripts/ci_compare.py --out build/compare
+	$(PY) -m scripts.bench.ci_compare --out build/compare
 
-bench: $(STAMP) ## run time against error (scripts/bench_time_error.py): table, JSON and plot in build/bench
-	$(PY) scripts/bench_time_error.py --out build/bench
+bench: $(STAMP) ## run time against error (scripts/bench/bench_time_error.py): table, JSON and plot in build/bench
+	$(PY) -m scripts.bench.bench_time_error --out build/bench
 
 bench-quick: $(STAMP) ## the same at 512² with fewer counts (under 5 minutes)
-	$(PY) scripts/bench_time_error.py --quick --out build/bench-quick
+	$(PY) -m scripts.bench.bench_time_error --quick --out build/bench-quick
+
+BENCHES := $(sort $(basename $(notdir $(filter-out scripts/bench/_%,$(wildcard scripts/bench/*.py)))))
+
+bench-smoke: $(STAMP) ## every benchmark in scripts/bench at toy sizes (--smoke): fails on any crash
+	@mkdir -p build/bench-smoke; for b in $(BENCHES); do \
+	  t=$$(date +%s); log=build/bench-smoke/$$b.log; \
+	  $(PY) -m scripts.bench.$$b --smoke > $$log 2>&1 \
+	    || { tail -n 30 $$log; echo "bench-smoke: $$b failed (whole log: $$log)"; exit 1; }; \
+	  echo "  $$b: ok, $$(( $$(date +%s) - t )) s"; \
+	done
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf build .pytest_cache

@@ -1,5 +1,5 @@
-"""scripts/blender_view.py: NAME.glb in Blender shows the bake. Runs only where a Python with
-bpy exists apart from aobake's (AOBAKE_BPY_PYTHON, or /work/bpy-venv); bpy is never a dependency."""
+"""scripts/tools/blender_view.py: NAME.glb in Blender shows the bake. Runs only where a Python with
+bpy exists apart from aobake's (AOBAKE_BPY_PYTHON); bpy is never a dependency."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from aobake.exchange.images import read_image
 from aobake.mesh import from_arrays
 from aobake.scenes import combine, icosphere, quad
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "blender_view.py"
-BPY_PYTHON = os.environ.get("AOBAKE_BPY_PYTHON", "/work/bpy-venv/bin/python")
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "tools" / "blender_view.py"
+BPY_PYTHON = os.environ.get("AOBAKE_BPY_PYTHON", "")
 
 
 @pytest.mark.skipif(not os.path.isfile(BPY_PYTHON), reason="no Python with bpy (set AOBAKE_BPY_PYTHON)")

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -400,17 +399,10 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
 
 
 def ci_compare():
-    """scripts/ci_compare.py as a module: the CI check and this test share one implementation."""
-    import importlib.util
-    from pathlib import Path
+    """scripts/bench/ci_compare.py as a module: the CI check and this test share one implementation."""
+    from scripts.bench import ci_compare
 
-    scripts = Path(__file__).resolve().parent.parent / "scripts"
-    if str(scripts) not in sys.path:  # the scripts' shared _bench module
-        sys.path.insert(0, str(scripts))
-    spec = importlib.util.spec_from_file_location("ci_compare", scripts / "ci_compare.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return ci_compare
 
 
 def bake_both(tmp_path, mesh=None, inputs=(), **settings):
@@ -440,7 +432,7 @@ def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
 
 @pytest.mark.parametrize("name", ["spot", "fandisk"])
 def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
-    """The CI check itself (scripts/ci_compare.py) at CI-sized settings, through `aobake compare`."""
+    """The CI check itself (scripts/bench/ci_compare.py) at CI-sized settings, through `aobake compare`."""
     from conftest import asset
 
     asset("meshes", f"{name}.obj")

@@ -1,6 +1,6 @@
 """Numerical stability and bad input: each guarantee of the README's list is a test here.
 
-Slow cases (a 1M-triangle mesh) are in scripts/stress.py and marked slow.
+Slow cases (a 1M-triangle mesh) are in scripts/bench/stress.py and marked slow.
 """
 
 import os

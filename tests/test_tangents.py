@@ -1,7 +1,7 @@
 """MikkTSpace tangents and tangent frames: analytic cases, invariances, and Blender's output.
 
 The Blender reference (tests/data/mikktspace_blender.npz) was written by
-scripts/check_mikktspace_blender.py --fixture with bpy 5.0.1 (Mesh.calc_tangents), see there.
+scripts/dev/check_mikktspace_blender.py --fixture with bpy 5.0.1 (Mesh.calc_tangents), see there.
 """
 
 from __future__ import annotations

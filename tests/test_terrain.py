@@ -13,7 +13,7 @@ Tolerances: RT, 4 sigma of binary visibility over its rays (sigma <= 0.5 / sqrt(
 marching-cubes geometry (the sharp rim is cut by at most one cell h, which widens the opening:
 F = 1/2 + cut / 2r); the density estimator, the issue's acceptance bound 0.1 (its bias is a
 documented property of the sample pattern and soft decision, measured by
-scripts/bench_terrain.py, not a noise term).
+scripts/bench/bench_terrain.py, not a noise term).
 """
 
 from __future__ import annotations

@@ -89,11 +89,13 @@ def subset(ao, mask):
     return replace(ao, F=ao.F[mask], B=ao.B[mask])
 
 
-def presets(resolution: int, samples: int) -> list[dict]:
+def presets(resolution: int, samples: int, count: int = 4) -> list[dict]:
+    """The first `count` of the preset scenes, RT against density AO."""
     rows = []
-    for label, density in (("noise, 8 octaves", preset("noise")), ("noise, 3 octaves", preset("noise", octaves=3)),
-                           ("noise, 8 octaves, warp 0.5", preset("noise", warp=0.5, seed=1)),
-                           ("planet + 4 octaves", preset("planet", octaves=4, seed=2))):
+    scenes = (("noise, 8 octaves", preset("noise")), ("noise, 3 octaves", preset("noise", octaves=3)),
+              ("noise, 8 octaves, warp 0.5", preset("noise", warp=0.5, seed=1)),
+              ("planet + 4 octaves", preset("planet", octaves=4, seed=2)))
+    for label, density in scenes[:count]:
         r = bake_terrain(density, TerrainSettings(ao="both", samples=samples, resolution=resolution))
         inner = interior(r, 0.5) if "planet" not in label else np.ones(len(r.keys), bool)
         c_in = compare_vertex_ao(subset(r.ao["rt"], inner), subset(r.ao["density"], inner))
@@ -131,13 +133,14 @@ def roughness(mesh, F) -> float:
     return float(np.abs(F[e[:, 0]].astype(np.float64) - F[e[:, 1]]).mean())
 
 
-def variants(pit_cells: int, noise_resolution: int, samples: int) -> list[dict]:
+def variants(pit_cells: int, noise_resolution: int, samples: int, count: int = len(VARIANTS)) -> list[dict]:
+    """The first `count` of VARIANTS of the density estimator, on the pit and on 3-octave noise."""
     pit = grid_of(PIT, PIT_BOUNDS, (pit_cells + 1, pit_cells // 2 + 1, pit_cells + 1))
     noise = preset("noise", octaves=3)
     ref = bake_terrain(noise, TerrainSettings(ao="rt", samples=4 * samples, resolution=noise_resolution))
     inner = interior(ref, 0.5)
     rows = []
-    for label, change in VARIANTS:
+    for label, change in VARIANTS[:count]:
         ds = replace(DensityAOSettings(), **change)
         s_pit = TerrainSettings(ao="density", samples=samples, density=ds)
         t = time.perf_counter()
@@ -261,9 +264,10 @@ def main() -> None:
     if "exact" in only:
         report["exact"] = exact_scenes(sizes["exact"], samples)
     if "presets" in only:
-        report["presets"] = presets(sizes["presets"], samples)
+        report["presets"] = presets(sizes["presets"], samples, 1 if args.smoke else 4)
     if "variants" in only:
-        report["variants"], report["variants_reference"] = variants(*sizes["variants"], samples)
+        report["variants"], report["variants_reference"] = variants(*sizes["variants"], samples,
+                                                                    2 if args.smoke else len(VARIANTS))
     if "blocks" in only:
         report["blocks"] = blocks(sizes["blocks"], samples, dask=not args.no_dask)
     os.makedirs(args.out, exist_ok=True)

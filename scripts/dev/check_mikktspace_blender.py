@@ -1,11 +1,15 @@
-"""Compare aobake.tangents.mikktspace with Blender's MikkTSpace (Mesh.calc_tangents) on real meshes.
+"""Compare aobake.tangent.mikktspace with Blender's MikkTSpace (Mesh.calc_tangents) on real meshes.
 
 Blender is used as a Python module in a venv of its own, never a dependency of aobake:
 
-    python3 -m venv /work/bpy-venv && /work/bpy-venv/bin/pip install bpy    # Python 3.11
+    python3 -m venv BPY_VENV && BPY_VENV/bin/pip install bpy    # Python 3.11
 
-    .venv/bin/python scripts/check_mikktspace_blender.py [--bpy-python /work/bpy-venv/bin/python]
+    .venv/bin/python -m scripts.dev.check_mikktspace_blender [--bpy-python BPY_VENV/bin/python]
         [--meshes spot,bunny,...] [--fixture tests/data/mikktspace_blender.npz]
+
+(--bpy-python defaults to $AOBAKE_BPY_PYTHON.) Run from the repository root as a module, so the
+tree it sits in is the aobake it checks; the bpy side imports only numpy and bpy, since it runs
+this file by path under Blender's interpreter.
 
 The script runs itself under the bpy interpreter (--blender-worker IN OUT) to build each mesh
 with the bpy data API (vertex order and loop order kept; no importer, so no axis swap and no UV
@@ -50,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "assets" / "meshes"
-DEFAULT_BPY = os.environ.get("AOBAKE_BPY_PYTHON", "/work/bpy-venv/bin/python")
+DEFAULT_BPY = os.environ.get("AOBAKE_BPY_PYTHON", "")
 NAMES = {"spot": "spot.obj", "bunny": "stanford-bunny.obj", "fandisk": "fandisk.obj", "teapot": "teapot.obj"}
 
 
@@ -359,7 +363,8 @@ def main(argv=None) -> int:
         blender_worker(*args.blender_worker)
         return 0
 
-    sys.path.insert(0, str(ROOT))
+    if not args.bpy_python:
+        sys.exit("no Python with bpy: pass --bpy-python or set AOBAKE_BPY_PYTHON")
     from aobake.tangent.mikktspace import mikktspace
 
     cases, inputs = {}, {}
@@ -373,7 +378,7 @@ def main(argv=None) -> int:
         inputs["edge_cases"] = edge_case_mesh()
     inputs["torus_bake"] = torus()
     res = run_blender(inputs, args.bpy_python, bake=("torus_bake",))
-    print(f"Blender {res['blender_version']} Mesh.calc_tangents() vs aobake.tangents.mikktspace")
+    print(f"Blender {res['blender_version']} Mesh.calc_tangents() vs aobake.tangent.mikktspace")
     fixture = {"blender_version": res["blender_version"]}
     for name, (_pos, faces, _uv, nrm) in inputs.items():
         blender = res[f"{name}/tangent"]

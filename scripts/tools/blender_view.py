@@ -6,9 +6,9 @@ the material's Base Color by the occlusion map (the R channel of NAME_F.png, lin
 Non-Color), so the model shows its F under any lighting; with --flat it shows F itself, an
 emission of gray F under the Standard view transform (what NAME_F.png holds, texel for texel).
 
-    blender --python scripts/blender_view.py -- out/spot.glb               # opens Blender, wired
-    blender -b --python scripts/blender_view.py -- out/spot.glb --save out/spot.blend
-    python scripts/blender_view.py out/spot.glb --render spot.png --flat    # with the bpy module
+    blender --python scripts/tools/blender_view.py -- out/spot.glb               # opens Blender, wired
+    blender -b --python scripts/tools/blender_view.py -- out/spot.glb --save out/spot.blend
+    python scripts/tools/blender_view.py out/spot.glb --render spot.png --flat    # with the bpy module
 
 No dependency of aobake: run it with Blender's own Python or with `pip install bpy` in a separate
 virtual environment (bpy pins its own Python version).
