@@ -59,9 +59,9 @@ def parse(ap: argparse.ArgumentParser, smoke: Mapping[str, Any], argv: list[str]
     return args
 
 
-def out_path(*parts: str, smoke: bool = False) -> str:
-    """A path under build/ (build/bench-smoke/ for a smoke run, which must not overwrite figures)."""
-    return os.path.join(SMOKE_BUILD if smoke else BUILD, *parts)
+def out_path(*parts: str) -> str:
+    """A path under build/ at the root: a default output (`parse` moves it for a smoke run)."""
+    return os.path.join(BUILD, *parts)
 
 
 def require(*paths: str) -> None:

@@ -75,10 +75,10 @@ def tiled_rows(args, out: str) -> list[dict]:
         result, seconds, l0, l1 = timed(partial(bake_folder, [mesh], os.path.join(out, f"untiled-j{threads}"), s))
         ref = ref or result
         rows.append(row("tiled bake", f"untiled -j{threads}", seconds, result.manifest, l0, l1, True))
-    for workers, threads_list in ((1, (1, 0)), (2, (1, 0))):
+    for workers in args.workers:
         with ad.connect(cluster=f"local:{workers}") as client:
             warm_up(client, workers, out)
-            for threads in threads_list:
+            for threads in (1, 0):
                 s = base.replace(threads=threads)
                 folder = os.path.join(out, f"local{workers}-j{threads}")
                 job = partial(tiled_bake, client, folder, mesh, s, args.tiles)
@@ -138,7 +138,7 @@ def batch_rows(args, out: str) -> list[dict]:
         done, seconds, l0, l1 = timed(partial(run_batch, batch_assets(args, threads), os.path.join(out, "b"),
                                               force=True, echo=quiet))
         rows.append(row("batch", f"sequential -j{threads}", seconds, None, l0, l1, None, asset_seconds(done)))
-    for workers in (1, 2):
+    for workers in args.workers:
         with ad.connect(cluster=f"local:{workers}") as client:
             warm_up(client, workers, out)
             # the batch's own imports (trimesh, xatlas, OpenImageIO) are paid once per worker process
@@ -174,10 +174,12 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=2, help="runs per row; the fastest is reported")
     p.add_argument("--skip-batch", action="store_true")
     p.add_argument("--mesh", default="stanford-bunny.obj", help="the shared mesh of the tiled bake")
+    p.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="LocalCluster sizes, one row set each")
     p.add_argument("--batch-meshes", default="spot.obj,fandisk.obj,teapot.obj,stanford-bunny.obj")
     p.add_argument("--json", default=_bench.out_path("bench", "distributed.json"))
     args = _bench.parse(p, {"resolution": 32, "samples": 4, "tiles": 2, "batch_resolution": 32, "batch_samples": 4,
-                            "repeat": 1, "mesh": "spot.obj", "batch_meshes": "spot.obj"})
+                            "repeat": 1, "mesh": "spot.obj", "batch_meshes": "spot.obj",
+                            "workers": [2]})
     REPEAT[0] = max(1, args.repeat)
     _bench.require(*(os.path.join(MESHES, m) for m in [args.mesh, *args.batch_meshes.split(",")]))
     out = tempfile.mkdtemp(prefix="aobake-bench-dist-")

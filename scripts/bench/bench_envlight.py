@@ -108,8 +108,11 @@ def main() -> None:
     ap.add_argument("--reference-texels", type=int, default=8000, help="0 = every covered texel")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--json", default=_bench.out_path("bench", "envlight.json"))
-    args = _bench.parse(ap, {"resolution": 32, "samples": 8, "reference_samples": 16, "reference_texels": 200})
-    _bench.require(*(os.path.join(ASSETS, "envmaps", e) for e in ENVS))
+    ap.add_argument("--envs", default=",".join(ENVS), help="shared lat-long environments")
+    args = _bench.parse(ap, {"resolution": 32, "samples": 8, "reference_samples": 16, "reference_texels": 200,
+                             "envs": ENVS[1]})
+    envs = args.envs.split(",")
+    _bench.require(*(os.path.join(ASSETS, "envmaps", e) for e in envs))
     scenes = [("sphere_alone", sphere_alone), ("sphere_floor", sphere_over_floor)]
     spot = os.path.join(ASSETS, "meshes", "spot.obj")
     if os.path.isfile(spot):
@@ -122,7 +125,7 @@ def main() -> None:
         settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True, threads=args.threads,
                                 name=name)
         result = bake_folder([], os.path.join(out_root, name), settings, mesh=make())
-        for env_name in ENVS:
+        for env_name in envs:
             results.append(run_pair(result, name, env_name, args))
             print(row(results[-1]), flush=True)
     report = {
