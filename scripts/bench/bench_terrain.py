@@ -28,6 +28,7 @@ import os
 import platform
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -133,7 +134,8 @@ def roughness(mesh, F) -> float:
     return float(np.abs(F[e[:, 0]].astype(np.float64) - F[e[:, 1]]).mean())
 
 
-def variants(pit_cells: int, noise_resolution: int, samples: int, count: int = len(VARIANTS)) -> list[dict]:
+def variants(pit_cells: int, noise_resolution: int, samples: int,
+             count: int = len(VARIANTS)) -> tuple[list[dict], dict]:
     """The first `count` of VARIANTS of the density estimator, on the pit and on 3-octave noise."""
     pit = grid_of(PIT, PIT_BOUNDS, (pit_cells + 1, pit_cells // 2 + 1, pit_cells + 1))
     noise = preset("noise", octaves=3)
@@ -243,9 +245,11 @@ def markdown(report: dict) -> str:
 
 # lattice sizes: cells across the exact scenes, the presets' resolution, (pit cells, noise
 # resolution) of the variants, the block comparison's resolution
-SIZES = {"full": {"exact": [32, 64], "presets": 64, "variants": (64, 48), "blocks": 96},
-         "quick": {"exact": [32], "presets": 48, "variants": (32, 32), "blocks": 48},
-         "smoke": {"exact": [16], "presets": 16, "variants": (16, 16), "blocks": 16}}
+SIZES: dict[str, dict[str, Any]] = {
+    "full": {"exact": [32, 64], "presets": 64, "variants": (64, 48), "blocks": 96},
+    "quick": {"exact": [32], "presets": 48, "variants": (32, 32), "blocks": 48},
+    "smoke": {"exact": [16], "presets": 16, "variants": (16, 16), "blocks": 16},
+}
 
 
 def main() -> None:
@@ -266,7 +270,8 @@ def main() -> None:
     if "presets" in only:
         report["presets"] = presets(sizes["presets"], samples, 1 if args.smoke else 4)
     if "variants" in only:
-        report["variants"], report["variants_reference"] = variants(*sizes["variants"], samples,
+        pit_cells, noise_resolution = sizes["variants"]
+        report["variants"], report["variants_reference"] = variants(pit_cells, noise_resolution, samples,
                                                                     2 if args.smoke else len(VARIANTS))
     if "blocks" in only:
         report["blocks"] = blocks(sizes["blocks"], samples, dask=not args.no_dask)
