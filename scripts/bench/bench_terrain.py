@@ -2,7 +2,7 @@
 with exact answers and on the presets; the effect of the sample pattern and soft decision;
 block size and Dask.
 
-    .venv/bin/python scripts/bench_terrain.py [--quick] [--out build/bench] [--only exact,presets,variants,blocks]
+    .venv/bin/python -m scripts.bench.bench_terrain [--quick] [--out build/bench] [--only exact,presets,variants,blocks]
 
 1. exact: a hemispherical pit of radius 0.5 in flat ground (F = 1/2 at its bottom and on its
    whole spherical wall), open ground (F = 1), a planet (F = 1), each given as a density function
@@ -23,20 +23,18 @@ Seconds are wall seconds on a shared 2-core machine: compare rows, not machines.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from aobake.terrain import DensityAOSettings, Grid, Pit, Planet, TerrainSettings, bake_terrain, preset  # noqa: E402
-from aobake.terrain.bake import compare_vertex_ao  # noqa: E402
+from aobake.terrain import DensityAOSettings, Grid, Pit, Planet, TerrainSettings, bake_terrain, preset
+from aobake.terrain.bake import compare_vertex_ao
+from scripts.bench import _bench
 
 
 def grid_of(fn, bounds, shape) -> Grid:
@@ -92,11 +90,13 @@ def subset(ao, mask):
     return replace(ao, F=ao.F[mask], B=ao.B[mask])
 
 
-def presets(resolution: int, samples: int) -> list[dict]:
+def presets(resolution: int, samples: int, count: int = 4) -> list[dict]:
+    """The first `count` of the preset scenes, RT against density AO."""
     rows = []
-    for label, density in (("noise, 8 octaves", preset("noise")), ("noise, 3 octaves", preset("noise", octaves=3)),
-                           ("noise, 8 octaves, warp 0.5", preset("noise", warp=0.5, seed=1)),
-                           ("planet + 4 octaves", preset("planet", octaves=4, seed=2))):
+    scenes = (("noise, 8 octaves", preset("noise")), ("noise, 3 octaves", preset("noise", octaves=3)),
+              ("noise, 8 octaves, warp 0.5", preset("noise", warp=0.5, seed=1)),
+              ("planet + 4 octaves", preset("planet", octaves=4, seed=2)))
+    for label, density in scenes[:count]:
         r = bake_terrain(density, TerrainSettings(ao="both", samples=samples, resolution=resolution))
         inner = interior(r, 0.5) if "planet" not in label else np.ones(len(r.keys), bool)
         c_in = compare_vertex_ao(subset(r.ao["rt"], inner), subset(r.ao["density"], inner))
@@ -134,13 +134,15 @@ def roughness(mesh, F) -> float:
     return float(np.abs(F[e[:, 0]].astype(np.float64) - F[e[:, 1]]).mean())
 
 
-def variants(pit_cells: int, noise_resolution: int, samples: int) -> list[dict]:
+def variants(pit_cells: int, noise_resolution: int, samples: int,
+             count: int = len(VARIANTS)) -> tuple[list[dict], dict]:
+    """The first `count` of VARIANTS of the density estimator, on the pit and on 3-octave noise."""
     pit = grid_of(PIT, PIT_BOUNDS, (pit_cells + 1, pit_cells // 2 + 1, pit_cells + 1))
     noise = preset("noise", octaves=3)
     ref = bake_terrain(noise, TerrainSettings(ao="rt", samples=4 * samples, resolution=noise_resolution))
     inner = interior(ref, 0.5)
     rows = []
-    for label, change in VARIANTS:
+    for label, change in VARIANTS[:count]:
         ds = replace(DensityAOSettings(), **change)
         s_pit = TerrainSettings(ao="density", samples=samples, density=ds)
         t = time.perf_counter()
@@ -241,27 +243,38 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# lattice sizes: cells across the exact scenes, the presets' resolution, (pit cells, noise
+# resolution) of the variants, the block comparison's resolution
+SIZES: dict[str, dict[str, Any]] = {
+    "full": {"exact": [32, 64], "presets": 64, "variants": (64, 48), "blocks": 96},
+    "quick": {"exact": [32], "presets": 48, "variants": (32, 32), "blocks": 48},
+    "smoke": {"exact": [16], "presets": 16, "variants": (16, 16), "blocks": 16},
+}
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = _bench.parser(__doc__)
     ap.add_argument("--quick", action="store_true", help="smaller lattices and fewer rays (a few minutes)")
-    ap.add_argument("--out", default=os.path.join("build", "bench"))
+    ap.add_argument("--out", default=_bench.out_path("bench"))
     ap.add_argument("--only", default="exact,presets,variants,blocks")
     ap.add_argument("--samples", type=int, default=None)
     ap.add_argument("--no-dask", action="store_true")
-    args = ap.parse_args()
+    args = _bench.parse(ap, {"samples": 8, "no_dask": True})
     only = set(args.only.split(","))
     samples = args.samples or (32 if args.quick else 64)
+    sizes = SIZES["smoke" if args.smoke else "quick" if args.quick else "full"]
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load": os.getloadavg()},
               "samples": samples, "quick": args.quick}
     if "exact" in only:
-        report["exact"] = exact_scenes([32] if args.quick else [32, 64], samples)
+        report["exact"] = exact_scenes(sizes["exact"], samples)
     if "presets" in only:
-        report["presets"] = presets(48 if args.quick else 64, samples)
+        report["presets"] = presets(sizes["presets"], samples, 1 if args.smoke else 4)
     if "variants" in only:
-        report["variants"], report["variants_reference"] = variants(32 if args.quick else 64,
-                                                                    32 if args.quick else 48, samples)
+        pit_cells, noise_resolution = sizes["variants"]
+        report["variants"], report["variants_reference"] = variants(pit_cells, noise_resolution, samples,
+                                                                    2 if args.smoke else len(VARIANTS))
     if "blocks" in only:
-        report["blocks"] = blocks(48 if args.quick else 96, samples, dask=not args.no_dask)
+        report["blocks"] = blocks(sizes["blocks"], samples, dask=not args.no_dask)
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "terrain.json"), "w") as f:
         json.dump(report, f, indent=2)
