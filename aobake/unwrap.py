@@ -29,7 +29,7 @@ UNWRAP_EXTENT = 1024.0  # xatlas sees the mesh centred, its longest box side thi
 @dataclass(frozen=True)
 class UnwrapOptions:
     """xatlas chart and pack options that matter (defaults: BakeSettings' atlas_* settings, chosen
-    by scripts/bench_stages.py; conservative coverage of two charts must not meet in one texel, and
+    by scripts/bench/bench_stages.py; conservative coverage of two charts must not meet in one texel, and
     charting cost is superlinear in mesh size, hence pieces).
 
     padding : texels between charts at the bake resolution
