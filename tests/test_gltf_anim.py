@@ -9,7 +9,8 @@ from conftest import asset
 from gltf_builder import SHORT, UBYTE, GltfBuilder, quat
 
 from aobake.anim.gltf import GltfFile
-from aobake.anim.rig import read_gltf, slerp_quaternion, trs_matrix
+from aobake.anim.gltfread import read_gltf
+from aobake.anim.rig import slerp_quaternion, trs_matrix
 from aobake.anim.sources import check_same_topology, read_mesh_file
 from aobake.errors import InputError
 from aobake.mesh import load_meshes

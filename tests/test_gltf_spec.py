@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gltf_builder import BYTE, SHORT, UBYTE, USHORT, GltfBuilder
 
-from aobake.anim.rig import read_gltf
+from aobake.anim.gltfread import read_gltf
 from aobake.config import BakeSettings
 from aobake.errors import InputError
 from aobake.mesh import load_meshes

@@ -11,7 +11,8 @@ from ..errors import ConfigError, InputError
 from ..exchange.gltfspec import read_container
 from ..maps import unit
 from ..mesh import concat_pieces, degenerate_faces, mesh_parts, read_pieces
-from .rig import Pose, RawMesh, read_gltf
+from .gltfread import read_gltf
+from .rig import Pose, RawMesh
 
 
 class GltfSource:
