@@ -194,14 +194,16 @@ def _view_bytes(path: str, doc: dict, buffers, view_index, offset: int, count: i
 
 
 def integer_attribute_accessors(doc: dict) -> list[int]:
-    """Accessors of mesh attributes (and morph targets) trimesh needs as floats but the file
-    stores as integers."""
+    """Accessors of mesh attributes (and morph targets) trimesh cannot read as they are: stored
+    as integers where trimesh needs floats, or sparse (trimesh reads only the base values: the
+    Khronos SimpleSparseAccessor baked as a flat strip 1 unit tall instead of 4)."""
     found = set()
     for mesh in doc.get("meshes", []):
         for prim in mesh.get("primitives", []):
             for attrs in [prim.get("attributes", {})] + list(prim.get("targets", [])):
                 for name, index in attrs.items():
-                    if name.startswith(DECODED_ATTRIBUTES) and doc["accessors"][index]["componentType"] != FLOAT:
+                    acc = doc["accessors"][index]
+                    if name.startswith(DECODED_ATTRIBUTES) and (acc["componentType"] != FLOAT or acc.get("sparse")):
                         found.add(int(index))
     return sorted(found)
 
