@@ -123,6 +123,9 @@ class BakeSettings:
                       "keep: the mesh's UVs or an error (faces without UV area are named, not baked; a bake's "
                       "NAME.obj re-bakes onto the same texels); xatlas: always unwrap.", "essentials",
                       choices=UV_MODES)
+    uv_set: int = setting(0, "glTF inputs: bake onto TEXCOORD_N of the file (occlusionTexture.texCoord names it); "
+                          "when it is missing, overlaps or leaves [0,1], --uv auto writes its atlas as a new set.",
+                          "essentials", lo=0, hi=31, metavar="N")
     threads: int = setting(0, "Trace threads, 0 = all cores. Never changes the result.", "speed",
                            lo=0, hi=4096, short="-j", speed_only=True)
     method: str = setting("rt", "rt: Embree ray tracing; gl: shadow maps from many directional lights, "

@@ -21,8 +21,10 @@ from .config import BakeSettings, estimated_bytes
 from .denoise import denoise_maps
 from .dilate import dilate
 from .errors import ConfigError, InputError
+from .exchange.gltfasset import Flat
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
+from .gltfbake import asset_input, load_asset
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
@@ -56,6 +58,7 @@ class BakeResult:
     seconds : dict                  stage timings
     gl_maps : Maps or None          with method 'both': the GL bake beside the ray-traced one
     tangents : (F, 3, 4) float32 or None  MikkTSpace per atlas face corner (NAME.glb's TANGENT)
+    asset : Flat or None            a glTF input as its document, flattened into `mesh` (gltfbake)
     Bt, gl_Bt : (R, R, 3) float32 or None  tangent-space B of maps / gl_maps (OpenGL convention),
                                     when settings.bent_space or a preset asks for it
     misses : (R, R) float32 or None high-to-low bakes: fraction of each texel's points whose
@@ -80,6 +83,7 @@ class BakeResult:
     tangents: np.ndarray | None = None
     Bt: np.ndarray | None = None
     gl_Bt: np.ndarray | None = None
+    asset: Flat | None = None  # a glTF input baked as an asset: NAME.glb is the input plus AO
     misses: np.ndarray | None = None
     projection: Projection | None = None
     vertex_F: np.ndarray | None = None
@@ -127,7 +131,11 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
+    asset = None
     with watch("load"), progress.stage("load", None, ""):
+        if mesh is None and asset_input(inputs, settings):
+            asset = load_asset(asset_input(inputs, settings), settings)
+            mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
     check_pack_uvs(settings, atlas)
@@ -175,7 +183,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             if gl_maps is not None and settings.method == "both":
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
-                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt, asset)
     if projected is not None:
         result.misses = projected.projection.missed
         result.projection = projected.projection

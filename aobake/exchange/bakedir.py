@@ -31,6 +31,7 @@ from ..tangent.mikktspace import vertex_tangents
 from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
+from .gltfwrite import write_asset_glb
 from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import (
     bake_manifest,
@@ -253,7 +254,7 @@ def in_parallel(jobs) -> None:
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
-                 tangents: np.ndarray | None = None) -> dict:
+                 tangents: np.ndarray | None = None, glb: bool = True) -> dict:
     """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs: the GLB takes NAME_F.png (linear data)
     as its occlusionTexture; the OBJ's material takes NAME_F_preview.png, F sRGB-encoded, as its
     diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
@@ -275,10 +276,23 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
         lambda: write_png8(files["F_preview_png"], srgb(F)),
         lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces,
                           texture=os.path.basename(files["F_preview_png"])),
-        lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
-                          occlusion_png=png, tangents=glb_tangents),
+        *([lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
+                             occlusion_png=png, tangents=glb_tangents)] if glb else []),
     ])
+    if not glb:
+        del files["glb"]
     return files
+
+
+def write_asset(outdir: str, result, f_png: str) -> tuple[str, dict]:
+    """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite): (its path, what was added)."""
+    path = os.path.join(outdir, f"{result.name}.glb")
+    with open(f_png, "rb") as f:
+        png = f.read()
+    s = result.settings
+    report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, result.atlas.source != "mesh",
+                             png, tangents=s.bent_space != "object" or s.preset != "none", name=result.name)
+    return path, report
 
 
 def write_bake(outdir: str, result, manifest_extra: dict | None = None):
@@ -307,6 +321,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
 def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):
     """Every file of the bake folder into `outdir` (the transaction's staging folder), the manifest last."""
     watch = Stopwatch()
+    asset_report: dict = {}
     with watch("write"):
         if result.maps is None:
             files = write_vertex_bake(outdir, result.name, result)
@@ -325,8 +340,11 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
             files.update(write_engine_files(outdir, result.name, result, texture))
             if getattr(result, "misses", None) is not None:
                 files["misses_png"] = write_misses(outdir, result.name, result.misses)
+            asset = getattr(result, "asset", None)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
-                                      result.maps.F, result.tangents))
+                                      result.maps.F, result.tangents, glb=asset is None))
+            if asset is not None:
+                files["glb"], asset_report = write_asset(outdir, result, files["F_png"])
     seconds = {**result.seconds, **watch.seconds}
     manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
                 bake_manifest(result, seconds, files))
@@ -334,6 +352,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
         manifest["packed_from"] = {"path": os.path.abspath(settings.pack_into),
                                    "sha256": sha256_file(settings.pack_into),
                                    "channel": "RGBA"[ao_channel(settings.preset)]}
+    if result.maps is not None and getattr(result, "asset", None) is not None:
+        manifest["gltf_asset"] = asset_report
     manifest.update(result.extra)
     manifest.update(manifest_extra or {})
     manifest["checksums"] = checksums(tx)

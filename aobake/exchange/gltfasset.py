@@ -190,6 +190,7 @@ def expand(indices: np.ndarray, mode: int) -> np.ndarray:
 class Flat:
     """The pieces of a GltfAsset laid end to end in world space, and where each part came from.
 
+    asset : GltfAsset          what was flattened
     mesh : Mesh                the validated mesh that is baked (faces kept by mesh.kept_faces;
                                vertices split at creases where the file has no normals)
     face_piece, face_tri : (F,) int64   piece and triangle of each mesh face
@@ -197,6 +198,7 @@ class Flat:
     uv_set : int or None       the TEXCOORD set in mesh.uv (None: some piece lacks it)
     """
 
+    asset: GltfAsset
     mesh: Mesh
     face_piece: np.ndarray
     face_tri: np.ndarray
@@ -249,7 +251,7 @@ def flatten(asset: GltfAsset, uv_set: int = 0) -> Flat:
         vertex_piece, vertex_local = vertex_piece[source], vertex_local[source]
         t = t[source] if t is not None else None
     mesh = Mesh(v, f, n, t, (path,))
-    return Flat(mesh, face_piece, face_tri, vertex_piece, vertex_local, uv_set if t is not None else None)
+    return Flat(asset, mesh, face_piece, face_tri, vertex_piece, vertex_local, uv_set if t is not None else None)
 
 
 def _check(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:

@@ -1,0 +1,82 @@
+"""A glTF/GLB input baked as an asset: loaded as its own document (exchange.gltfasset), its UV
+set chosen by --uv-set and checked, so that NAME.glb can be the input plus AO (exchange.gltfwrite).
+
+The set is usable when every baked primitive has it and its UVs lie in [0, 1] without overlap
+(unwrap.uv_problem). When it is not and --uv auto unwraps, the atlas becomes a new TEXCOORD set
+of the output and the user is told so as a warning: the AO then no longer shares the UVs of the
+asset's textures, which is worth knowing.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+from .config import BakeSettings
+from .errors import InputError
+from .exchange.gltfasset import Flat, Piece, flatten, is_gltf, read_asset
+from .exchange.gltfwrite import next_free_set
+from .mesh import warn_if_inverted
+from .unwrap import uv_problem
+
+log = logging.getLogger("aobake")
+
+NAMED = 6  # primitives named in a message
+
+
+def asset_input(inputs, settings: BakeSettings) -> str | None:
+    """The input that is baked as an asset (one .gltf or .glb, a texture bake), or None."""
+    if len(inputs) != 1 or settings.per_vertex or not is_gltf(inputs[0]):
+        return None
+    return os.fspath(inputs[0])
+
+
+def named(doc: dict, pieces: list[Piece]) -> str:
+    labels = [p.label(doc) for p in pieces[:NAMED]]
+    return ", ".join(labels) + (f" and {len(pieces) - NAMED} more" if len(pieces) > NAMED else "")
+
+
+def set_problem(flat: Flat, uv_set: int, resolution: int) -> str | None:
+    """Why TEXCOORD_uv_set of the asset cannot be baked into (with the numbers), or None."""
+    asset = flat.asset
+    lacking = asset.lacking(uv_set)
+    if lacking:
+        sets = sorted({k for p in asset.pieces for k in p.uvs})
+        have = ", ".join(f"TEXCOORD_{k}" for k in sets) or "no TEXCOORD set"
+        return (f"missing on {len(lacking)} of {len(asset.pieces)} primitives ({named(asset.doc, lacking)}; "
+                f"the file has {have})")
+    return uv_problem(flat.mesh, resolution)
+
+
+def load_asset(path: str, settings: BakeSettings) -> Flat:
+    """The asset at `path` flattened on TEXCOORD_(settings.uv_set), its set checked: InputError
+    under --uv keep when it is unusable, a warning under --uv auto (the new set it becomes)."""
+    flat = flatten(read_asset(path), settings.uv_set)
+    warn_if_inverted(flat.mesh)
+    if settings.uv == "xatlas":
+        return flat
+    problem = set_problem(flat, settings.uv_set, settings.resolution)
+    if problem is None:
+        return flat
+    if settings.uv == "keep":
+        raise InputError(f"{path}: --uv keep: TEXCOORD_{settings.uv_set} {problem}")
+    log.warning("%s: TEXCOORD_%d is unusable for the bake: %s. Unwrapping a new atlas, written to %s.glb as "
+                "TEXCOORD_%d, which occlusionTexture.texCoord names; the asset's own sets are kept as they were",
+                path, settings.uv_set, problem, settings.name or os.path.splitext(os.path.basename(path))[0],
+                next_free_set(flat.asset))
+    warn_instances(flat)
+    return flat
+
+
+def warn_instances(flat: Flat) -> None:
+    """A primitive several nodes instance holds one set of UVs: the new atlas charts each instance,
+    but the output can carry the first one's only."""
+    asset = flat.asset
+    seen: dict = {}
+    for piece in asset.pieces:
+        seen.setdefault((piece.mesh, piece.primitive), []).append(piece)
+    repeated = [v for v in seen.values() if len(v) > 1]
+    if repeated:
+        log.warning("%s: %d primitives are instanced by more than one node (%s); each primitive has one UV set, "
+                    "so the output maps each one's AO as its first instance has it", asset.path, len(repeated),
+                    named(asset.doc, [v[1] for v in repeated]))
