@@ -115,6 +115,7 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
     for change in changes:
         if change.changes:
             _rewrite_primitive(gltf, asset, blob, change, tex_coord)
+    _bound_positions(gltf, asset)
     _embed_images(gltf, asset, blob)
     texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F")
     _wire_materials(gltf, asset, texture, tex_coord)
@@ -161,6 +162,19 @@ def _rewrite_primitive(gltf, asset: GltfAsset, blob: _Blob, change: CornerData, 
     indices = triangles.reshape(-1).astype("<u4" if big else "<u2")
     prim.indices = blob.accessor(indices, UNSIGNED_INT if big else UNSIGNED_SHORT, ELEMENT_ARRAY_BUFFER)
     prim.mode = 4
+
+
+def _bound_positions(gltf, asset: GltfAsset) -> None:
+    """min and max on POSITION accessors the input left without (glTF 2.0 requires them; a file
+    that omits them would otherwise fail the validator through no change of aobake's)."""
+    for mesh in gltf.meshes:
+        for prim in mesh.primitives:
+            for attrs in [prim.attributes.__dict__] + list(prim.targets or []):
+                index = attrs.get("POSITION")
+                acc = gltf.accessors[index] if index is not None and index < len(asset.doc["accessors"]) else None
+                if acc is not None and not (acc.min and acc.max) and acc.count:
+                    values = stored_values(asset.doc, asset.buffers, index, asset.path)[0]
+                    acc.min, acc.max = [v.item() for v in values.min(0)], [v.item() for v in values.max(0)]
 
 
 def _image_bytes(asset: GltfAsset, uri: str) -> tuple[bytes, str | None]:
