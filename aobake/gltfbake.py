@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 import os
 
+import numpy as np
+
 from .config import BakeSettings
 from .errors import InputError
 from .exchange.gltfasset import Flat, Piece, flatten, is_gltf, read_asset
@@ -66,6 +68,16 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
                 next_free_set(flat.asset))
     warn_instances(flat)
     return flat
+
+
+def asset_parts(flat: Flat) -> tuple:
+    """mesh_parts' (labels (F,) int64, names) of an asset's mesh: one part per node instancing a
+    mesh (named by the node, else 'node N'), as --self-occlusion same-mesh groups a glTF."""
+    nodes = np.array([p.node for p in flat.asset.pieces])[flat.face_piece]
+    used, labels = np.unique(nodes, return_inverse=True)
+    doc_nodes = flat.asset.doc.get("nodes", [])
+    names = tuple(str(doc_nodes[n].get("name") or f"node {n}") for n in used)
+    return labels.reshape(-1).astype(np.int64), names
 
 
 def warn_instances(flat: Flat) -> None:

@@ -24,7 +24,7 @@ from .errors import ConfigError, InputError
 from .exchange.gltfasset import Flat
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
-from .gltfbake import asset_input, load_asset
+from .gltfbake import asset_input, asset_parts, load_asset
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
@@ -147,7 +147,8 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
-    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch)
+    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch,
+                               asset_parts(asset) if asset is not None and projected is None else None)
     gl_maps: Maps | None = None
     maps: Maps | None = None
     info: dict = {}
@@ -355,13 +356,18 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     return atlas, texels
 
 
-def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch) -> SceneOccluders | None:
+def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,
+                   parts: tuple | None = None) -> SceneOccluders | None:
     """The occluding scene beyond `mesh` (aobake.occluders): occluder files, the ground, the input
-    meshes for same-mesh; None when the settings ask for none. Timed as 'occluders'."""
+    meshes for same-mesh (`parts`: mesh_parts' labels and names of `mesh`, when the caller has
+    them); None when the settings ask for none. Timed as 'occluders'."""
     if not needs_occluders(settings):
         return None
     with watch("occluders"):
-        parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None
+        if parts is None:
+            parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None
+        elif settings.self_occlusion != "same-mesh":
+            parts = None
         return scene_occluders(settings, mesh, parts)
 
 

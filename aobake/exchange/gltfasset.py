@@ -152,8 +152,8 @@ def _piece(path, doc, buffers, node, mesh, p, prim, world, weights) -> Piece | N
     if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or "POSITION" not in attrs:
         return None
 
-    def values(index):
-        return decode_accessor(doc, buffers, index, path)
+    def values(index):  # float32, as a renderer decodes attributes (normalized integers too)
+        return decode_accessor(doc, buffers, index, path).astype(np.float32).astype(np.float64)
 
     positions = values(attrs["POSITION"])
     for w, target in zip(weights or [], prim.get("targets", [])):
