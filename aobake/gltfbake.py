@@ -70,6 +70,37 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
     return flat
 
 
+def rest_flat(path: str, mesh, source: np.ndarray) -> Flat | None:
+    """The asset at `path` mapped onto a bake-anim rest layout (anim.keyframes.RestLayout: `mesh`
+    and `source`, the rest pose's vertex of each mesh vertex), or None when the animation reader
+    saw other primitives than the asset reader (the GLB then falls back to the flattened mesh).
+
+    Both readers walk the default scene depth first, parents first, and lay the triangle
+    primitives end to end in that order, so a rest-pose vertex is piece-by-piece the same."""
+    asset = read_asset(path)
+    counts = np.array([len(p.positions) for p in asset.pieces])
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    if starts[-1] <= int(source.max()):
+        return None
+    vertex_piece = np.searchsorted(starts, source, side="right") - 1
+    vertex_local = source - starts[vertex_piece]
+    face_vertex_piece = vertex_piece[mesh.faces]
+    if not (face_vertex_piece == face_vertex_piece[:, :1]).all():
+        return None
+    face_piece = face_vertex_piece[:, 0]
+    face_tri = np.full(len(mesh.faces), -1, dtype=np.int64)
+    local = vertex_local[mesh.faces]
+    for p, piece in enumerate(asset.pieces):  # each face's triangle: the one on the same file vertices
+        mine = np.flatnonzero(face_piece == p)
+        if not len(mine):
+            continue
+        key = {tuple(sorted(t)): i for i, t in enumerate(piece.triangles.tolist())}
+        face_tri[mine] = [key.get(tuple(sorted(t)), -1) for t in local[mine].tolist()]
+    if (face_tri < 0).any():
+        return None
+    return Flat(asset, mesh, face_piece, face_tri, vertex_piece, vertex_local, 0 if mesh.uv is not None else None)
+
+
 def asset_parts(flat: Flat) -> tuple:
     """mesh_parts' (labels (F,) int64, names) of an asset's mesh: one part per node instancing a
     mesh (named by the node, else 'node N'), as --self-occlusion same-mesh groups a glTF."""

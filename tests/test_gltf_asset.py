@@ -9,7 +9,7 @@ import logging
 import numpy as np
 import pygltflib
 import pytest
-from conftest import asset, gltf_validator_available, mc_tolerance, point_F, validate_glbs
+from conftest import asset, gltf_validator_available, point_F, validate_glbs
 from gltf_builder import GltfBuilder, quat
 
 from aobake.batch import bake_folder
@@ -329,3 +329,25 @@ def test_tangent_added_where_missing_and_kept_where_present(tmp_path):
         assert np.any(np.all(old["TANGENT"][match] == new["TANGENT"][i], axis=1))
     for ta, tb in zip(pa["targets"], pb["targets"]):
         assert set(ta) == set(tb)
+
+
+@pytest.mark.parametrize("name", ["Fox.glb", "AnimatedMorphCube.gltf"])
+def test_bake_anim_writes_the_asset_itself(tmp_path, name):
+    from aobake.anim.bake import bake_keyframes
+    from aobake.anim.sources import open_source
+
+    src = asset("animated", name)
+    before = sha(src)
+    result = bake_keyframes(open_source([str(src)]), str(tmp_path / "anim"),
+                            settings(resolution=64, samples=8), keyframes=2)
+    assert sha(src) == before
+    glb = result.files["glb"]
+    out = check_round_trip(src, glb, 0)
+    a = doc_of(src)
+    assert contains(out["animations"], a["animations"]) and out.get("skins") == a.get("skins")
+    assert json_targets(out) == json_targets(a)
+
+
+def json_targets(doc) -> list:
+    """The morph target attribute names of every primitive (their accessors are copied along a split)."""
+    return [[sorted(t) for t in p.get("targets", [])] for m in doc["meshes"] for p in m["primitives"]]

@@ -10,7 +10,10 @@ import numpy as np
 
 from ..errors import AobakeError, InputError
 from ..exchange.bakedir import read_maps, write_maps, write_meshes, write_tangent_maps
+from ..exchange.gltfasset import is_gltf
+from ..exchange.gltfwrite import write_asset_glb
 from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
+from ..gltfbake import rest_flat
 from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name, check_regular, inside
@@ -38,7 +41,15 @@ def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys,
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
         if key.scene is not None:
             entries[-1]["scene"] = key.scene
-    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, tangents))
+    flat = rest_flat(source.inputs[0], layout.mesh, layout.source) if len(source.inputs) == 1 and \
+        is_gltf(source.inputs[0]) else None
+    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, tangents,
+                              glb=flat is None))
+    if flat is not None:  # the animated asset itself, its skins, animations and morph targets kept
+        files["glb"] = os.path.join(outdir, f"{name}.glb")
+        with open(files["k000_F_png"], "rb") as f:
+            write_asset_glb(files["glb"], flat, atlas.uv, atlas.faces, atlas.source != "mesh", f.read(),
+                            tangents=settings.bent_space != "object", name=name)
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
     reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],

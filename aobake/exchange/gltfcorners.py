@@ -57,12 +57,16 @@ def atlas_corner_uvs(asset: GltfAsset, flat: Flat, atlas_uv: np.ndarray, atlas_f
     elsewhere in the piece, else (0, 0): they have no area, nothing samples them.
     """
     corners = to_gl(atlas_uv[atlas_faces])  # (F, 3, 2)
+    local = flat.vertex_local[flat.mesh.faces]  # (F, 3) the file's vertex at each mesh corner
     out = []
     for p, piece in enumerate(asset.pieces):
         uv = np.full((len(piece.triangles), 3, 2), np.nan, dtype=np.float32)
         mine = np.flatnonzero(flat.face_piece == p)
-        c = corners[mine]
-        uv[flat.face_tri[mine]] = c[:, ::-1] if piece.flipped else c  # flattened faces of a mirror are reversed
+        tri = piece.triangles[flat.face_tri[mine]]  # (k, 3)
+        # which mesh corner is each file corner: a mirror reverses the winding, and a reader of
+        # strips and fans may start its triangles at another corner
+        which = np.argmax(tri[:, :, None] == local[mine][:, None, :], axis=2)
+        uv[flat.face_tri[mine]] = np.take_along_axis(corners[mine], which[:, :, None], axis=1)
         out.append(_fill_dropped(uv, piece.triangles))
     return out
 
