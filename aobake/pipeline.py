@@ -133,8 +133,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     watch = Stopwatch()
     asset = None
     with watch("load"), progress.stage("load", None, ""):
-        if mesh is None and asset_input(inputs, settings):
-            asset = load_asset(asset_input(inputs, settings), settings)
+        asset_path = asset_input(inputs, settings) if mesh is None else None
+        if asset_path is not None:
+            asset = load_asset(asset_path, settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)

@@ -190,7 +190,7 @@ def test_overlapping_set_warns_and_becomes_a_new_set(tmp_path, caplog):
     assert {p.name: sha(p) for p in tmp_path.iterdir() if p.is_file() and p.name in files} == files
     warned = [r for r in caplog.records if r.levelno == logging.WARNING and "TEXCOORD_0" in r.getMessage()]
     assert warned and "overlap" in warned[0].getMessage() and "TEXCOORD_2" in warned[0].getMessage()
-    out = check_round_trip(src, result.files["glb"], 2)
+    check_round_trip(src, result.files["glb"], 2)
     # the image named by URI is embedded byte for byte
     gltf = pygltflib.GLTF2().load(result.files["glb"])
     blob = gltf.binary_blob()
@@ -280,7 +280,8 @@ def test_sparse_positions_bake_their_true_shape(tmp_path):
         "count": 3, "indices": {"bufferView": b.view(np.array([8, 10, 12], "<u2").tobytes()), "componentType": 5123},
         "values": {"bufferView": b.view(np.array([[1, 2, 0], [3, 3, 0], [5, 4, 0]], "<f4").tobytes())}})
     faces = np.array([[i, i + 1, i + 8] for i in range(6)] + [[i, i + 8, i + 7] for i in range(6)])
-    b.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": pos}, "indices": b.accessor(faces.ravel(), 5125)}]})
+    indices = b.accessor(faces.ravel(), 5125)
+    b.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": pos}, "indices": indices}]})
     b.node(mesh=0)
     path = b.write(tmp_path / "sparse.glb")
     assert flatten(read_asset(str(path))).mesh.bounds[1].tolist() == [6, 4, 0]

@@ -127,7 +127,8 @@ def split_corners(triangles: np.ndarray, *corner_values) -> tuple[np.ndarray, np
     for bit; a primitive whose corners agree at every vertex keeps one vertex per used vertex.
     """
     vertex = triangles.reshape(-1).astype(np.int64)
-    values = [np.ascontiguousarray(v, dtype=np.float32).reshape(len(vertex), -1) for v in corner_values if v is not None]
+    values = [np.ascontiguousarray(v, dtype=np.float32).reshape(len(vertex), -1)
+              for v in corner_values if v is not None]
     key = np.column_stack([vertex[:, None]] + [v.view(np.uint32).astype(np.int64) for v in values])
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
