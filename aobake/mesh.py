@@ -13,6 +13,7 @@ import numpy as np
 from .errors import InputError
 from .exchange.gltfspec import spec_glb
 from .exchange.obj import clean_obj_text, obj_needs_cleaning, read_text, utf8_resolver
+from .exchange.ply import tristrip_faces
 from .maps import unit
 from .paths import check_regular
 
@@ -137,6 +138,9 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]
         geom = scene.geometry[geom_name]
+        strips = tristrip_faces(geom.metadata.get("_ply_raw")) if suffix == ".ply" else None
+        if strips is not None and not isinstance(geom, trimesh.Trimesh):  # trimesh reads no tristrips
+            geom = trimesh.Trimesh(np.asarray(geom.vertices), strips, process=False)
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
             continue
         pieces.append(_flatten_piece(geom, np.asarray(transform, dtype=np.float64)))

@@ -28,3 +28,33 @@ def write_ply(path: str, vertices: np.ndarray, normals: np.ndarray, faces: np.nd
     f = np.empty(len(faces), dtype=FACE_DTYPE)
     f["k"], f["i"] = 3, faces
     write_bytes(path, header.encode("ascii") + v.tobytes() + f.tobytes())
+
+
+def tristrip_faces(raw: dict | None) -> np.ndarray | None:
+    """(F, 3) int64 triangles of a PLY's `tristrips` element (Stanford's igea.ply and others
+    store their surface so), or None when there is none.
+
+    raw : trimesh's `_ply_raw` metadata (element name -> {'data': {property: array}}).
+    Each strip is a run of vertex indices, -1 restarting it; triangle i of a run is
+    (s[i], s[i+1], s[i+2]), its first two corners swapped when i is odd so that every triangle
+    keeps the strip's winding. Triangles on a repeated index are the strip's stitches, not
+    surface, and are left out.
+    """
+    element = (raw or {}).get("tristrips")
+    if not element:
+        return None
+    data = element.get("data", {})
+    lists = data.get("vertex_indices", data.get("vertex_index"))
+    if lists is None:
+        return None
+    indices = np.concatenate([np.asarray(s, np.int64).reshape(-1) for s in lists] or [np.zeros(0, np.int64)])
+    runs = np.split(indices, np.flatnonzero(indices < 0))
+    tris = []
+    for run in runs:
+        run = run[run >= 0]
+        t = np.arange(max(len(run) - 2, 0))
+        odd = t % 2 == 1
+        tris.append(np.stack([np.where(odd, run[t + 1], run[t]), np.where(odd, run[t], run[t + 1]), run[t + 2]], 1))
+    faces = np.concatenate(tris).astype(np.int64) if tris else np.zeros((0, 3), np.int64)
+    stitch = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    return faces[~stitch]
