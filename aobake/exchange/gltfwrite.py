@@ -115,7 +115,7 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
     for change in changes:
         if change.changes:
             _rewrite_primitive(gltf, asset, blob, change, tex_coord)
-    _bound_positions(gltf, asset)
+    _required_bounds(gltf, asset)
     _embed_images(gltf, asset, blob)
     texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F")
     _wire_materials(gltf, asset, texture, tex_coord)
@@ -164,17 +164,18 @@ def _rewrite_primitive(gltf, asset: GltfAsset, blob: _Blob, change: CornerData, 
     prim.mode = 4
 
 
-def _bound_positions(gltf, asset: GltfAsset) -> None:
-    """min and max on POSITION accessors the input left without (glTF 2.0 requires them; a file
-    that omits them would otherwise fail the validator through no change of aobake's)."""
-    for mesh in gltf.meshes:
-        for prim in mesh.primitives:
-            for attrs in [prim.attributes.__dict__] + list(prim.targets or []):
-                index = attrs.get("POSITION")
-                acc = gltf.accessors[index] if index is not None and index < len(asset.doc["accessors"]) else None
-                if acc is not None and not (acc.min and acc.max) and acc.count:
-                    values = stored_values(asset.doc, asset.buffers, index, asset.path)[0]
-                    acc.min, acc.max = [v.item() for v in values.min(0)], [v.item() for v in values.max(0)]
+def _required_bounds(gltf, asset: GltfAsset) -> None:
+    """min and max on the accessors glTF requires them of (POSITION, morph target POSITION,
+    animation sampler input) where the input left them out: the output would otherwise fail the
+    validator through no change of aobake's. Accessors this writer adds carry their own."""
+    wanted = [acc.get("POSITION") for m in asset.doc.get("meshes", []) for p in m.get("primitives", [])
+              for acc in [p.get("attributes", {})] + list(p.get("targets", []))]
+    wanted += [s.get("input") for a in asset.doc.get("animations", []) for s in a.get("samplers", [])]
+    for index in sorted({i for i in wanted if isinstance(i, int) and 0 <= i < len(asset.doc.get("accessors", []))}):
+        acc = gltf.accessors[index]
+        if not (acc.min and acc.max) and acc.count:
+            values = stored_values(asset.doc, asset.buffers, index, asset.path)[0]
+            acc.min, acc.max = [v.item() for v in values.min(0)], [v.item() for v in values.max(0)]
 
 
 def _image_bytes(asset: GltfAsset, uri: str) -> tuple[bytes, str | None]:
