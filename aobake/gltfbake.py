@@ -17,7 +17,7 @@ import numpy as np
 from .config import BakeSettings
 from .errors import InputError
 from .exchange.gltfasset import Flat, Piece, flatten, is_gltf, read_asset
-from .exchange.gltfwrite import next_free_set
+from .exchange.gltfwrite import check_images, next_free_set
 from .mesh import warn_if_inverted
 from .unwrap import uv_problem
 
@@ -29,6 +29,9 @@ NAMED = 6  # primitives named in a message
 def asset_input(inputs, settings: BakeSettings) -> str | None:
     """The input that is baked as an asset (one .gltf or .glb, a texture bake), or None."""
     if len(inputs) != 1 or settings.per_vertex or not is_gltf(inputs[0]):
+        if settings.uv_set:
+            log.warning("--uv-set %d applies to a single glTF/GLB input baked into maps; this bake uses the "
+                        "files' own UVs (TEXCOORD_0 of a glTF) or unwraps", settings.uv_set)
         return None
     return os.fspath(inputs[0])
 
@@ -54,6 +57,7 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
     """The asset at `path` flattened on TEXCOORD_(settings.uv_set), its set checked: InputError
     under --uv keep when it is unusable, a warning under --uv auto (the new set it becomes)."""
     flat = flatten(read_asset(path), settings.uv_set)
+    check_images(flat.asset)  # before the bake: the GLB embeds them
     warn_if_inverted(flat.mesh)
     if settings.uv == "xatlas":
         return flat

@@ -352,3 +352,18 @@ def test_bake_anim_writes_the_asset_itself(tmp_path, name):
 def json_targets(doc) -> list:
     """The morph target attribute names of every primitive (their accessors are copied along a split)."""
     return [[sorted(t) for t in p.get("targets", [])] for m in doc["meshes"] for p in m["primitives"]]
+
+
+def test_missing_image_is_named_before_the_bake(tmp_path):
+    src = table_cup(tmp_path / "tc.gltf", how="bin", texture_uri="nowhere.png")
+    with pytest.raises(InputError, match=r"tc.gltf: cannot read image nowhere.png"):
+        bake([str(src)], settings())
+
+
+def test_uv_set_outside_an_asset_bake_is_said(tmp_path, caplog):
+    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
+    path = tmp_path / "q.obj"
+    path.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v) + "".join(f"f {a+1} {b+1} {c+1}\n" for a, b, c in f))
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        bake([str(path)], settings(uv_set=1, resolution=32, samples=4))
+    assert any("--uv-set 1 applies to a single glTF" in r.getMessage() for r in caplog.records)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 import os
 from urllib.parse import unquote
 
@@ -24,6 +25,8 @@ from .atomic import write_bytes
 from .gltfasset import Flat, GltfAsset
 from .gltfcorners import CornerData, corner_data, split_corners
 from .gltfspec import COMPONENTS, FLOAT, decode_accessor
+
+log = logging.getLogger("aobake")
 
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 UNSIGNED_SHORT, UNSIGNED_INT = 5123, 5125
@@ -194,6 +197,14 @@ def _image_bytes(asset: GltfAsset, uri: str) -> tuple[bytes, str | None]:
         raise InputError(f"{asset.path}: cannot read image {uri} ({reason})") from None
 
 
+def check_images(asset: GltfAsset) -> None:
+    """InputError naming the first image URI of the asset that is not a readable regular file."""
+    for image in asset.doc.get("images", []):
+        uri = image.get("uri")
+        if uri and not uri.startswith("data:"):
+            _image_bytes(asset, uri)
+
+
 def _embed_images(gltf, asset: GltfAsset, blob: _Blob) -> None:
     """Images referenced by URI move into the binary chunk, their bytes unchanged."""
     for image in gltf.images or []:
@@ -227,5 +238,8 @@ def _wire_materials(gltf, asset: GltfAsset, texture: int, tex_coord: int) -> Non
         gltf.materials.append(pygltflib.Material(name="aobake_default"))
         for m, p in bare:
             gltf.meshes[m].primitives[p].material = len(gltf.materials) - 1
+    replaced = [m.name or f"material {i}" for i, m in enumerate(gltf.materials) if m.occlusionTexture is not None]
+    if replaced:  # their own occlusion map stays in the file (its texture may serve metallicRoughness too)
+        log.info("%s: occlusionTexture of %s now points at the baked F", asset.path, ", ".join(replaced))
     for material in gltf.materials:
         material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=tex_coord)
