@@ -17,6 +17,7 @@ import numpy as np
 from .config import BakeSettings
 from .errors import InputError
 from .exchange.gltfasset import Flat, Piece, flatten, is_gltf, read_asset
+from .exchange.gltfcorners import world_frames
 from .exchange.gltfwrite import check_images, next_free_set
 from .mesh import warn_if_inverted
 from .unwrap import uv_problem
@@ -103,6 +104,13 @@ def rest_flat(path: str, mesh, source: np.ndarray) -> Flat | None:
     if (face_tri < 0).any():
         return None
     return Flat(asset, mesh, face_piece, face_tri, vertex_piece, vertex_local, 0 if mesh.uv is not None else None)
+
+
+def asset_tangents(flat: Flat, atlas, tangents: np.ndarray) -> np.ndarray:
+    """(F, 3, 4) the corner tangents tangent-space B is expressed in for an asset: the asset's own
+    TANGENT where it has one, the one NAME.glb adds elsewhere (exchange.gltfcorners.world_frames);
+    `tangents` (the atlas's MikkTSpace) where the GLB has none."""
+    return world_frames(flat, atlas.uv, atlas.faces, atlas.source != "mesh", tangents)
 
 
 def asset_parts(flat: Flat) -> tuple:

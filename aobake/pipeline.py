@@ -24,7 +24,7 @@ from .errors import ConfigError, InputError
 from .exchange.gltfasset import Flat
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
-from .gltfbake import asset_input, asset_parts, load_asset
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
@@ -142,6 +142,8 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
+        if asset is not None and wants_tangent_space(settings):  # B in the frames of the GLB written
+            tangents = asset_tangents(asset, atlas, tangents)
     # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
     traced_mesh, traced, projected = mesh, texels, None
     if settings.projects:

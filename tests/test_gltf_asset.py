@@ -37,7 +37,7 @@ def cup_sides(h: float = 0.25):
     return sides
 
 
-def table_cup(path, how: str = "glb", texture_uri: str | None = None):
+def table_cup(path, how: str = "glb", texture_uri: str | None = None, table_tangent=None):
     """Two nodes ('table' a 2 x 2 plane, 'cup' an open box on it under a rotated, scaled parent),
     two textured materials; TEXCOORD_0 overlaps (every side of the cup covers [0, 1]^2),
     TEXCOORD_1 is a lightmap set (table on the left half, cup sides tiled on the right)."""
@@ -55,6 +55,8 @@ def table_cup(path, how: str = "glb", texture_uri: str | None = None):
             "extras": {"kind": name}})
     tv, tf, tuv = quad([-1, -1, 0], [2, 0, 0], [0, 2, 0], 4)
     table = primitive(b, tv, tf, np.tile([0, 0, 1.0], (len(tv), 1)), tuv, 0.02 + 0.46 * tuv, 0)
+    if table_tangent is not None:
+        table["attributes"]["TANGENT"] = b.accessor(np.tile(np.asarray(table_tangent, np.float32), (len(tv), 1)))
     parts = cup_sides()
     offset, pos, faces, nrm, uv0, uv1 = 0, [], [], [], [], []
     for k, (v, f, st, n) in enumerate(parts):
@@ -367,3 +369,20 @@ def test_uv_set_outside_an_asset_bake_is_said(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="aobake"):
         bake([str(path)], settings(uv_set=1, resolution=32, samples=4))
     assert any("--uv-set 1 applies to a single glTF" in r.getMessage() for r in caplog.records)
+
+
+def test_tangent_space_B_is_in_the_assets_own_frame(tmp_path):
+    """The table's TANGENT is +y (MikkTSpace would give +x, along u): with N = +z and w = 1 the
+    bitangent is N x T = -x, so tangent-space B = (B_y, -B_x, B_z) on the table's texels."""
+    src = table_cup(tmp_path / "tc.glb", table_tangent=[0, 1, 0, 1])
+    result = bake_folder([str(src)], str(tmp_path / "out"), settings(uv_set=1, bent_space="both", samples=16))
+    texels = result.texels
+    on_table = (result.asset.face_piece[texels.face] == 0) & (texels.normal[:, 2] > 0.999)
+    where = texels.texel[on_table]
+    B = result.maps.B.reshape(-1, 3)[where]
+    Bt = result.Bt.reshape(-1, 3)[where]
+    assert (np.abs(B[:, :2]).sum(1) > 0.05).sum() > 20  # B leans off the normal there: the frames differ
+    assert np.allclose(Bt, np.column_stack([B[:, 1], -B[:, 0], B[:, 2]]), atol=2e-3)
+    out, buffers = asset_buffers(result.files["glb"])
+    t = decode_accessor(out, buffers, out["meshes"][0]["primitives"][0]["attributes"]["TANGENT"])
+    assert np.array_equal(t, np.tile([0, 1, 0, 1], (len(t), 1)))  # the file's TANGENT is not replaced

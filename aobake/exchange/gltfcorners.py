@@ -92,7 +92,56 @@ def piece_tangents(piece: Piece, uv_gl: np.ndarray) -> np.ndarray:
     faces = np.arange(3 * len(t)).reshape(-1, 3)
     uv = np.asarray(uv_gl, dtype=np.float32).reshape(-1, 2)
     uv_obj = np.column_stack([uv[:, 0], np.float32(1.0) - uv[:, 1]])
-    return mikktspace(piece.positions[t].reshape(-1, 3), piece.normals[t].reshape(-1, 3), uv_obj, faces)
+    tangents = mikktspace(piece.positions[t].reshape(-1, 3), piece.normals[t].reshape(-1, 3), uv_obj, faces)
+    zero = ~(np.abs(tangents[..., :3]).max(axis=-1) > 0)
+    if zero.any():  # a group degenerate in UV space: glTF requires unit tangents, any orthogonal one
+        n = piece.normals[t][zero]
+        axis = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+        c = np.cross(n, axis)
+        c /= np.linalg.norm(c, axis=1, keepdims=True)
+        tangents[zero] = np.column_stack([c, np.ones(len(c))]).astype(np.float32)
+    return tangents
+
+
+def world_frames(flat: Flat, atlas_uv: np.ndarray, atlas_faces: np.ndarray, new_set: bool,
+                 fallback: np.ndarray) -> np.ndarray:
+    """(F, 3, 4) float32 TANGENT at each mesh face corner, in world space, as the round-tripped
+    GLB holds it: the file's own where a primitive has one (B is expressed in the asset's frame),
+    the MikkTSpace one the writer adds where it has NORMAL (corner_data), else `fallback`'s
+    (pipeline's atlas tangents; a client computes its own there).
+
+    A tangent is a surface direction: it maps by the node's matrix, and a mirror flips w.
+    """
+    from .gltfspec import decode_accessor
+
+    asset = flat.asset
+    out = np.array(fallback, dtype=np.float32, copy=True)
+    first = first_instances(asset)
+    uvs = atlas_corner_uvs(asset, flat, atlas_uv, atlas_faces) if new_set else None
+    local = flat.vertex_local[flat.mesh.faces]
+    for p, piece in enumerate(asset.pieces):
+        mine = np.flatnonzero(flat.face_piece == p)
+        if not len(mine):
+            continue
+        if "TANGENT" in piece.attributes:
+            index = asset.doc["meshes"][piece.mesh]["primitives"][piece.primitive]["attributes"]["TANGENT"]
+            corner = decode_accessor(asset.doc, asset.buffers, index, asset.path)[local[mine]]
+        elif piece.normals is not None:
+            src = asset.pieces[first[(piece.mesh, piece.primitive)]]  # the instance whose UVs the file holds
+            baked = uvs[first[(piece.mesh, piece.primitive)]] if uvs is not None else \
+                src.uvs[flat.uv_set][src.triangles].astype(np.float32)
+            per_file_corner = piece_tangents(piece, baked)[flat.face_tri[mine]]
+            tri = piece.triangles[flat.face_tri[mine]]
+            which = np.argmax(local[mine][:, :, None] == tri[:, None, :], axis=2)  # file corner of each mesh corner
+            corner = np.take_along_axis(per_file_corner, which[:, :, None], axis=1).astype(np.float64)
+        else:
+            continue
+        m = piece.world[:3, :3]
+        xyz = corner[..., :3] @ m.T
+        xyz /= np.maximum(np.linalg.norm(xyz, axis=-1, keepdims=True), 1e-300)
+        w = np.where(corner[..., 3] < 0, -1.0, 1.0) * (-1.0 if piece.flipped else 1.0)
+        out[mine] = np.concatenate([xyz, w[..., None]], axis=-1).astype(np.float32)
+    return out
 
 
 def corner_data(flat: Flat, atlas_uv: np.ndarray, atlas_faces: np.ndarray, new_set: bool,
