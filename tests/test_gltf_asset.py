@@ -386,3 +386,28 @@ def test_tangent_space_B_is_in_the_assets_own_frame(tmp_path):
     out, buffers = asset_buffers(result.files["glb"])
     t = decode_accessor(out, buffers, out["meshes"][0]["primitives"][0]["attributes"]["TANGENT"])
     assert np.array_equal(t, np.tile([0, 1, 0, 1], (len(t), 1)))  # the file's TANGENT is not replaced
+
+
+def test_new_set_keeps_every_primitives_sets_contiguous(tmp_path):
+    """One primitive has TEXCOORD_0, the other none: the atlas goes to TEXCOORD_1 of both, and the
+    bare one's TEXCOORD_0 takes the atlas too (glTF wants sets numbered from 0 without gaps)."""
+    b = GltfBuilder()
+    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
+    b.mesh(v, f, uv=uv)
+    b.mesh(v + [0, 0, 0.5], f)
+    b.node(mesh=0, name="floor")
+    b.node(mesh=1, name="roof")
+    path = b.write(tmp_path / "two.glb")
+    result = bake_folder([str(path)], str(tmp_path / "out"), settings(samples=16))
+    out, buffers = asset_buffers(result.files["glb"])
+    first, second = (m["primitives"][0]["attributes"] for m in out["meshes"])
+    assert {"TEXCOORD_0", "TEXCOORD_1"} <= set(first) and {"TEXCOORD_0", "TEXCOORD_1"} <= set(second)
+    assert np.array_equal(decode_accessor(out, buffers, second["TEXCOORD_0"]),
+                          decode_accessor(out, buffers, second["TEXCOORD_1"]))
+    a, a_buf = asset_buffers(path)
+    assert np.allclose(np.unique(decode_accessor(out, buffers, first["TEXCOORD_0"]), axis=0),
+                       np.unique(decode_accessor(a, a_buf, a["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"]),
+                                 axis=0))
+    assert all(m["occlusionTexture"]["texCoord"] == 1 for m in out["materials"])
+    if gltf_validator_available():
+        assert validate_glbs([result.files["glb"]])[0]["errors"] == 0
