@@ -411,3 +411,25 @@ def test_new_set_keeps_every_primitives_sets_contiguous(tmp_path):
     assert all(m["occlusionTexture"]["texCoord"] == 1 for m in out["materials"])
     if gltf_validator_available():
         assert validate_glbs([result.files["glb"]])[0]["errors"] == 0
+
+
+def test_a_bake_beside_its_input_never_replaces_it(tmp_path):
+    """`aobake bake tc.glb -o .` wrote NAME.glb over tc.glb itself; an image a .gltf names is an
+    input too (here one called like the bake's NAME_F.png)."""
+    from click.testing import CliRunner
+
+    from aobake.cli import main
+
+    src = table_cup(tmp_path / "tc.glb")
+    before = sha(src)
+    r = CliRunner().invoke(main, ["bake", str(src), "-o", str(tmp_path), "-r", "16", "-s", "4"])
+    assert r.exit_code == 2 and "would replace this input" in r.output and sha(src) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tc.glb", "tc.glb.tex.png"]
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    gltf = table_cup(sub / "scene.gltf", how="bin", texture_uri="scene_F.png")
+    (sub / "scene_F.png").write_bytes(texture_png(sub / "t"))
+    r = CliRunner().invoke(main, ["bake", str(gltf), "-o", str(sub), "-r", "16", "-s", "4"])
+    assert r.exit_code == 2 and "scene_F.png: the bake's scene.* files" in r.output
+    r = CliRunner().invoke(main, ["bake", str(gltf), "-o", str(sub), "--name", "other", "-r", "16", "-s", "4"])
+    assert r.exit_code == 0, r.output  # other names beside the input are fine

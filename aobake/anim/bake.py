@@ -17,7 +17,7 @@ from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
 from ..exchange.atomic import transaction
-from ..exchange.bakedir import checksums, prepare_outdir
+from ..exchange.bakedir import check_inputs_kept, checksums, prepare_outdir
 from ..exchange.manifest import write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
@@ -147,6 +147,7 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     name = check_name(settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0], "the output name",
                       ConfigError)
     prepare_outdir(outdir)
+    check_inputs_kept(outdir, name, source.inputs)
     watch = Stopwatch()
     with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
         layout = rest_layout(source.rest())

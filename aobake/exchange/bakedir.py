@@ -31,6 +31,7 @@ from ..tangent.mikktspace import vertex_tangents
 from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
+from .gltfasset import is_gltf, referenced_files
 from .gltfwrite import write_asset_glb
 from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import (
@@ -310,12 +311,28 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     """
     settings = result.settings
     check_name(result.name, "the output name", OutputError)
+    check_inputs_kept(outdir, result.name, result.inputs)
     texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
     prepare_outdir(outdir)
     with transaction() as tx:
         files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
     files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
     return replace(result, files=files, manifest=manifest)
+
+
+def check_inputs_kept(outdir: str, name: str, inputs) -> None:
+    """OutputError when a file of the bake folder (NAME.*, NAME_*) would replace an input or a
+    file an input glTF names (its .bin, its images): `aobake bake hero.glb -o .` wrote its
+    NAME.glb over hero.glb itself. The inputs are only read."""
+    paths = [os.fspath(p) for p in inputs]
+    paths += [f for p in paths if is_gltf(p) for f in referenced_files(p)]
+    folder = os.path.realpath(outdir)
+    for path in paths:
+        base = os.path.basename(path)
+        ours = base.startswith(f"{name}_") or base in {f"{name}{ext}" for ext in (".glb", ".obj", ".mtl", ".ply")}
+        if ours and os.path.dirname(os.path.realpath(path)) == folder:
+            raise OutputError(f"{path}: the bake's {name}.* files in {outdir} would replace this input; "
+                              "give another output folder (-o) or --name")
 
 
 def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):

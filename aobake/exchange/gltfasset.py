@@ -264,5 +264,19 @@ def _check(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:
         raise InputError(f"{path}: {problem}")
 
 
+def referenced_files(path: str) -> list[str]:
+    """The files a glTF/GLB names by relative URI (buffers, images), as paths beside it; [] for
+    anything that is not a readable glTF (the reader reports that)."""
+    try:
+        doc, _ = read_container(path)
+    except (InputError, OSError):
+        return []
+    from urllib.parse import unquote
+
+    uris = [b.get("uri") for b in doc.get("buffers", []) + doc.get("images", []) if isinstance(b, dict)]
+    return [os.path.join(os.path.dirname(path), unquote(u)) for u in uris
+            if isinstance(u, str) and u and not u.startswith("data:")]
+
+
 def is_gltf(path) -> bool:
     return os.path.splitext(os.fspath(path))[1].lower() in (".gltf", ".glb")
