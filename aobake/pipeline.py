@@ -21,8 +21,10 @@ from .config import BakeSettings, estimated_bytes
 from .denoise import denoise_maps
 from .dilate import dilate
 from .errors import ConfigError, InputError
+from .exchange.gltfasset import Flat
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
@@ -56,6 +58,7 @@ class BakeResult:
     seconds : dict                  stage timings
     gl_maps : Maps or None          with method 'both': the GL bake beside the ray-traced one
     tangents : (F, 3, 4) float32 or None  MikkTSpace per atlas face corner (NAME.glb's TANGENT)
+    asset : Flat or None            a glTF input as its document, flattened into `mesh` (gltfbake)
     Bt, gl_Bt : (R, R, 3) float32 or None  tangent-space B of maps / gl_maps (OpenGL convention),
                                     when settings.bent_space or a preset asks for it
     misses : (R, R) float32 or None high-to-low bakes: fraction of each texel's points whose
@@ -80,6 +83,7 @@ class BakeResult:
     tangents: np.ndarray | None = None
     Bt: np.ndarray | None = None
     gl_Bt: np.ndarray | None = None
+    asset: Flat | None = None  # a glTF input baked as an asset: NAME.glb is the input plus AO
     misses: np.ndarray | None = None
     projection: Projection | None = None
     vertex_F: np.ndarray | None = None
@@ -127,19 +131,27 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
+    asset = None
     with watch("load"), progress.stage("load", None, ""):
+        asset_path = asset_input(inputs, settings) if mesh is None else None
+        if asset_path is not None:
+            asset = load_asset(asset_path, settings)
+            mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
+        if asset is not None and wants_tangent_space(settings):  # B in the frames of the GLB written
+            tangents = asset_tangents(asset, atlas, tangents)
     # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
     traced_mesh, traced, projected = mesh, texels, None
     if settings.projects:
         projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
-    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch)
+    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch,
+                               asset_parts(asset) if asset is not None and projected is None else None)
     gl_maps: Maps | None = None
     maps: Maps | None = None
     info: dict = {}
@@ -175,7 +187,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             if gl_maps is not None and settings.method == "both":
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
-                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt, asset)
     if projected is not None:
         result.misses = projected.projection.missed
         result.projection = projected.projection
@@ -347,13 +359,18 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     return atlas, texels
 
 
-def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch) -> SceneOccluders | None:
+def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,
+                   parts: tuple | None = None) -> SceneOccluders | None:
     """The occluding scene beyond `mesh` (aobake.occluders): occluder files, the ground, the input
-    meshes for same-mesh; None when the settings ask for none. Timed as 'occluders'."""
+    meshes for same-mesh (`parts`: mesh_parts' labels and names of `mesh`, when the caller has
+    them); None when the settings ask for none. Timed as 'occluders'."""
     if not needs_occluders(settings):
         return None
     with watch("occluders"):
-        parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None
+        if parts is None:
+            parts = mesh_parts(inputs) if settings.self_occlusion == "same-mesh" and inputs else None
+        elif settings.self_occlusion != "same-mesh":
+            parts = None
         return scene_occluders(settings, mesh, parts)
 
 
