@@ -46,20 +46,18 @@ import numpy as np
 from .maps import Maps
 from .mesh import face_components
 
-SCALES = (1.5, 2.0, 2.7, 3.6, 5.0, 7.0)  # kernel radii in texel spacings, smallest first
-MAX_NEIGHBOURS = 160  # about pi * 7^2 texels: the largest kernel's support
+SCALES = (1.5, 2.2, 3.3)  # kernel radii in texel spacings, smallest first (wider ones: see the docstring)
+MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support
 NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are contacts, blended out by 10%
-CELL = 2.5  # coarse cells' size in texel spacings
-COARSE_SCALES = (10.0, 14.0, 20.0)  # wider radii, fitted over cells
-COARSE_NEIGHBOURS = 160  # about pi (20 / 2.5)^2 cells
 CHUNK = 8000  # texels per block: bounds the (chunk, K, p) design arrays
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 RIDGE = 1e-3  # on the non-constant terms: one-sided neighbourhoods (chart ends) stay solvable
+NOISE_ROWS = 20000  # texels sampled for the noise factor: plenty for one global number
 
 
 @dataclass(frozen=True)
@@ -86,7 +84,7 @@ def tangent_frames(normal: np.ndarray):
 
 
 def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: int = MAX_NEIGHBOURS):
-    """(n, k) neighbour indices (-1 = none) and the texel spacing h.
+    """(n, k) neighbour indices (-1 = none), nearest first, and the texel spacing h.
 
     Neighbours lie within SCALES[-1] * h in 3-D, on the same part, facing alike (normals within
     about 45 degrees). The texel itself is its own first neighbour. h is the median distance to
@@ -110,156 +108,193 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
 class _Block:
     """Regressors of one block of texels against their neighbours (float32: memory bound)."""
 
-    def __init__(self, sl, position, normal, t, b, nbr, cells=None):
+    def __init__(self, sl, position, normal, t, b, nbr):
         """position (n, 3) float32 in texel spacings (from any common origin), unit normal, t, b
-        (n, 3) float32 of the texels; neighbours nbr[sl] index other texels, or the coarse cells
-        `cells` = (position, normal) in the same units."""
-        npos, nnorm = (position, normal) if cells is None else cells
+        (n, 3) float32 of the texels; nbr (n, K) their neighbours (-1 = none); sl the block's rows."""
         j = nbr[sl]
         self.ok = j >= 0
         self.jj = np.where(self.ok, j, 0)
-        rel = npos[self.jj] - position[sl, None, :]
+        rel = position[self.jj] - position[sl, None, :]
         frame = np.stack([t[sl], b[sl], normal[sl]], axis=2)  # (m, 3, 3): columns t, b, n
         local = np.matmul(rel, frame)  # (m, k, 3): u, v, height
-        u, v, height = local[..., 0], local[..., 1], local[..., 2]
         self.r2 = np.einsum("mkd,mkd->mk", local, local)
-        tilt = np.matmul(nnorm[self.jj] - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
-        c = np.float32(1.0 / SCALES[2])  # regressors in units of a middle radius: A stays well scaled
-        phi = np.empty(u.shape + (9,), dtype=np.float32)  # (m, k, 9): linear fits use the first 6
+        tilt = np.matmul(normal[self.jj] - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
+        c = np.float32(1.0 / SCALES[-1])  # regressors in units of the widest radius: A stays well scaled
+        phi = np.empty(local.shape[:2] + (9,), dtype=np.float32)  # (m, k, 9): linear fits use the first 6
         phi[..., 0] = 1.0
-        np.multiply(u, c, out=phi[..., 1])
-        np.multiply(v, c, out=phi[..., 2])
+        np.multiply(local[..., :2], c, out=phi[..., 1:3])
         phi[..., 3:5] = tilt
-        np.multiply(height, c, out=phi[..., 5])
+        np.multiply(local[..., 2], c, out=phi[..., 5])
         np.multiply(phi[..., 1], phi[..., 1], out=phi[..., 6])
         np.multiply(phi[..., 1], phi[..., 2], out=phi[..., 7])
         np.multiply(phi[..., 2], phi[..., 2], out=phi[..., 8])
         self.phi = phi
 
-    def weights(self, radius: float) -> np.ndarray:
-        return np.where(self.ok, np.maximum(0.0, 1.0 - self.r2 / np.float32(radius * radius)), 0.0).astype(np.float32)
+    def weights(self, radius: float, ks: int) -> np.ndarray:
+        """(m, ks) Epanechnikov weights of the first ks neighbours at this radius."""
+        w = 1.0 - self.r2[:, :ks] * np.float32(1.0 / (radius * radius))
+        return np.where(self.ok[:, :ks], np.maximum(w, 0.0), 0.0).astype(np.float32)
 
 
 DEGREE = np.array([0, 1, 1, 0, 0, 1, 2, 2, 2])  # of each regressor in the kernel radius
 
 
-def equivalent_kernel(phi: np.ndarray, w: np.ndarray, radius: float = SCALES[2], drop_self: bool = False) -> np.ndarray:
-    """(m, k) weights l with intercept = sum_k l F_k for the weighted least-squares fit.
-
-    The ridge on each regressor follows its size at this radius (regressors are in units of
-    SCALES[2]), so it is the same relative regularisation at every radius."""
-    if drop_self:
-        w = w.copy()
-        w[:, 0] = 0.0
-    return equivalent_kernels(phi, w, radius, (phi.shape[-1],))[0]
+def support(radius: float, k: int) -> int:
+    """Neighbours a kernel of this radius looks at: twice its disk's texels, at most k."""
+    return min(k, int(2.0 * np.pi * radius * radius) + 4)
 
 
 def equivalent_kernels(phi: np.ndarray, w: np.ndarray, radius: float, sizes) -> list[np.ndarray]:
-    """equivalent_kernel of the fits on the first `size` regressors of phi (m, k, p), for each
-    of `sizes`, from one normal matrix: a fit's matrix is the leading block of the widest one's."""
+    """(m, k) weights l with intercept = sum_k l F_k of the weighted least-squares fits on the
+    first `size` regressors of phi (m, k, p), for each of `sizes`, from one normal matrix (a
+    fit's matrix is the leading block of the widest one's).
+
+    The ridge on each regressor follows its size at this radius (regressors are in units of
+    SCALES[-1]), so it is the same relative regularisation at every radius."""
     p = max(sizes)
     phi = phi[..., :p]
     wp = phi * w[..., None]
     A = np.matmul(np.swapaxes(wp, 1, 2), phi).astype(np.float64)  # (m, p, p)
     idx = np.arange(1, p)
-    size = (radius / SCALES[2]) ** (2.0 * DEGREE[1:p])
+    size = (radius / SCALES[-1]) ** (2.0 * DEGREE[1:p])
     A[:, idx, idx] += RIDGE * w.sum(axis=1, dtype=np.float64)[:, None] * size + 1e-12
     A[:, 0, 0] += 1e-12
-    out = []
-    for q in sizes:
-        e0 = np.zeros((len(A), q, 1))
-        e0[:, 0, 0] = 1.0
-        z = np.linalg.solve(A[:, :q, :q], e0).astype(np.float32)  # (m, q, 1)
-        out.append(np.matmul(wp[..., :q], z)[..., 0])
-    return out
+    lower, d = ldl(A)
+    return [np.matmul(wp[..., :q], intercept_row(lower, d, q).astype(np.float32)[..., None])[..., 0]
+            for q in sizes]
 
 
-def noise_factor(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], F, binom, nbr) -> float:
-    """Measured noise variance over binomial variance, from leave-one-out residuals.
+def ldl(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A = L diag(d) L^T of symmetric positive definite matrices A (m, p, p), vectorised over m
+    (LAPACK's per-matrix calls cost more than the arithmetic at p <= 9). Returns the unit lower
+    triangular L (m, p, p) and d (m, p). A leading block A[:q, :q] is L[:q, :q] diag(d[:q])
+    L[:q, :q]^T, so one factorisation serves every nested fit."""
+    m, p, _ = A.shape
+    L = np.zeros_like(A)
+    d = np.empty((m, p))
+    for j in range(p):
+        Lj = L[:, j, :j]
+        d[:, j] = A[:, j, j] - np.einsum("mk,mk,mk->m", Lj, Lj, d[:, :j])
+        if j + 1 < p:
+            L[:, j + 1:, j] = (A[:, j + 1:, j] - np.einsum("mik,mk,mk->mi", L[:, j + 1:, :j], Lj, d[:, :j])) \
+                / d[:, j, None]
+        L[:, j, j] = 1.0
+    return L, d
 
-    frames : (position, normal, t, b) float32, as _Block takes them.
-    r = F_i - (fit of the neighbours, the texel left out): E[r^2] = s^2 (1 + sum l^2) + bias^2,
-    so the estimate errs on the high side where F has structure (a conservative sigma).
+
+def intercept_row(L: np.ndarray, d: np.ndarray, q: int) -> np.ndarray:
+    """(m, q) z = A[:q, :q]^-1 e0 from the factors of A (ldl): the intercept of the fit on the
+    first q regressors is z . (Phi^T W F)."""
+    m = len(d)
+    y = np.zeros((m, q))  # L y = e0 (forward; L is unit lower triangular)
+    y[:, 0] = 1.0
+    for i in range(1, q):
+        y[:, i] = -np.einsum("mk,mk->m", L[:, i, :i], y[:, :i])
+    y /= d[:, :q]
+    z = np.empty((m, q))  # L^T z = y (backward)
+    for i in range(q - 1, -1, -1):
+        z[:, i] = y[:, i] - np.einsum("mk,mk->m", L[:, i + 1:q, i], z[:, i + 1:q])
+    return z
+
+
+@dataclass
+class _Fits:
+    """Every fit's figures, (n, S) per radius: what ICI and the error estimate need of the
+    kernels, so the kernels themselves never outlive their block.
+
+    e : estimate sum l F;  l2b : sum l^2 binom (its variance over kappa);  l2 : sum l^2;
+    self : l of the texel itself. Linear fits carry B too: Bw (n, S, 3) = sum w B."""
+
+    e: np.ndarray
+    l2b: np.ndarray
+    l2: np.ndarray
+    self: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> _Fits:
+        return cls(*(np.empty((n, len(SCALES))) for _ in range(4)))
+
+    def put(self, sl, si: int, lk: np.ndarray, Fj: np.ndarray, bj: np.ndarray) -> None:
+        ks = lk.shape[1]
+        l2 = lk * lk
+        self.e[sl, si] = np.einsum("mk,mk->m", lk, Fj[:, :ks])
+        self.l2b[sl, si] = np.einsum("mk,mk->m", l2, bj[:, :ks])
+        self.l2[sl, si] = l2.sum(axis=1)
+        self.self[sl, si] = lk[:, 0]
+
+
+def fit_all(frames, nbr, F, binom, B=None):
+    """One pass over blocks of texels: the linear and quadratic fits at every radius (_Fits),
+    the linear fits' B sums (n, S, 3) or None, and the leave-one-out sums of the noise factor.
+
+    frames : (position, normal, t, b) float32, as _Block takes them; F, binom (n,).
     """
+    n, k = nbr.shape
+    linear, quadratic = _Fits.empty(n), _Fits.empty(n)
+    Bw = None if B is None else np.empty((n, len(SCALES), 3))
+    step = max(1, n // NOISE_ROWS)
     num = den = 0.0
-    step = max(1, len(F) // 20000)  # a sample of texels is plenty for one global factor
-    rows = np.arange(0, len(F), step)
-    for s in range(0, len(rows), CHUNK):
-        sl = rows[s:s + CHUNK]
+    for s in range(0, n, CHUNK):
+        sl = slice(s, min(s + CHUNK, n))
         blk = _Block(sl, *frames, nbr)
-        w = blk.weights(SCALES[2])
-        lk = equivalent_kernel(blk.phi, w, SCALES[2], drop_self=True)
-        r = F[sl] - np.einsum("mk,mk->m", lk, F[blk.jj])
+        Fj, bj = F[blk.jj], binom[blk.jj]
+        for si, radius in enumerate(SCALES):
+            ks = support(radius, k)
+            w = blk.weights(radius, ks)
+            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, (6, 9))
+            linear.put(sl, si, lin, Fj, bj)
+            quadratic.put(sl, si, quad, Fj, bj)
+            if Bw is not None and B is not None:  # B: the linear fit's (positive) kernel weights
+                Bw[sl, si] = np.einsum("mk,mkd->md", w, B[blk.jj[:, :ks]])
+        # noise factor: r = F_i - (the widest fit of the neighbours, the texel left out)
+        rows = np.arange(sl.start + (-sl.start) % step, sl.stop, step) - sl.start
+        ks = support(SCALES[-1], k)
+        w = blk.weights(SCALES[-1], ks)[rows]
+        w[:, 0] = 0.0
+        lk = equivalent_kernels(blk.phi[rows, :ks], w, SCALES[-1], (9,))[0]
+        r = F[sl][rows] - np.einsum("mk,mk->m", lk, Fj[rows, :ks])
         good = w[:, 1:].sum(axis=1) > 3.0
         num += float((r[good] ** 2).sum())
-        den += float((binom[sl][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum())
+        den += float((binom[sl][rows][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum())
+    return linear, quadratic, Bw, (num, den)
+
+
+def noise_factor(num: float, den: float) -> float:
+    """Measured noise variance over binomial variance, from leave-one-out residuals.
+
+    r = F_i - (fit of the neighbours, the texel left out): E[r^2] = s^2 (1 + sum l^2) + bias^2,
+    so num / den = sum r^2 / sum binom (1 + sum l^2) errs on the high side where F has structure
+    (a conservative sigma)."""
     return float(np.clip(num / den, 0.02, 1.0)) if den > 0 else 1.0
 
 
-class _ICI:
-    """Running intersection of confidence intervals over growing radii, for one block."""
-
-    def __init__(self, F0, v0, k):
-        m = len(F0)
-        self.lo, self.hi = np.full(m, -np.inf), np.full(m, np.inf)
-        self.alive = np.ones(m, dtype=bool)
-        self.est, self.sig = F0.astype(np.float64), np.sqrt(v0)
-        self.pick = np.zeros(m, dtype=np.int64)
-        self.self_weight = np.ones(m)
-        self.w = np.zeros((m, k), dtype=np.float32)
-        self.w[:, 0] = 1.0
-
-    def step(self, si, lk, w, Fj, vj, ij, gamma, own=None):
-        """own: (m, ks) share of each neighbour that is the texel itself (coarse cells)."""
-        ks = lk.shape[1]  # this radius's neighbours: the first ks (sorted by distance)
-        Fj, vj, ij = Fj[:, :ks], vj[:, :ks], ij[:, :ks]
-        e = np.einsum("mk,mk->m", lk, Fj)
-        l2 = lk * lk
-        sd = np.sqrt(np.einsum("mk,mk->m", l2, vj))
-        width = gamma * np.sqrt(np.einsum("mk,mk->m", l2, ij))
-        self.lo = np.maximum(self.lo, e - width)
-        self.hi = np.minimum(self.hi, e + width)
-        self.alive &= (self.lo <= self.hi) & np.isfinite(e)
-        a = self.alive
-        self.est = np.where(a, e, self.est)
-        self.sig = np.where(a, sd, self.sig)
-        self.pick = np.where(a, si, self.pick)
-        self.self_weight = np.where(a, lk[:, 0] if own is None else (lk * own[:, :ks]).sum(axis=1), self.self_weight)
-        if own is None:  # B keeps the finest level's weights
-            self.w[:, :ks] = np.where(a[:, None], w, self.w[:, :ks])
-            self.w[a, ks:] = 0.0
+def ici(e: np.ndarray, width: np.ndarray, gamma) -> np.ndarray:
+    """(n,) index of the widest radius whose confidence interval e +- gamma * width (n, S) still
+    meets all narrower ones' (intersection of confidence intervals); -1 where even the first
+    is unusable (not finite). gamma : scalar or (n,)."""
+    g = np.asarray(gamma, dtype=np.float64).reshape(-1, 1)
+    lo = np.maximum.accumulate(e - g * width, axis=1)
+    hi = np.minimum.accumulate(e + g * width, axis=1)
+    alive = np.logical_and.accumulate((lo <= hi) & np.isfinite(e), axis=1)
+    return alive.sum(axis=1) - 1
 
 
-class _Coarse:
-    """Cells of about CELL x CELL texels (3-D grid cells, split by part and by the normal's main
-    axis) with their mean position, normal and F: the wide fits regress on cell means, whose
-    variance is the mean of their texels' over the count, so a 20-texel radius costs no more
-    than a 7-texel one."""
+def _picked(x: np.ndarray, pick: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """x (n, S) at each row's pick, or fallback (n,) where pick is -1."""
+    rows = np.arange(len(pick))
+    return np.where(pick >= 0, x[rows, np.maximum(pick, 0)], fallback)
 
-    def __init__(self, position, normal, part, F, var, h):
-        from scipy.spatial import cKDTree
 
-        axis = np.argmax(np.abs(normal), axis=1)
-        side = axis * 2 + (normal[np.arange(len(normal)), axis] > 0)
-        key = np.column_stack([part, side, np.floor(position / (CELL * h)).astype(np.int64)])
-        _, self.label = np.unique(key, axis=0, return_inverse=True)
-        self.label = self.label.reshape(-1)
-        self.count = np.bincount(self.label).astype(np.float64)
-        mean = lambda x: np.bincount(self.label, weights=x) / self.count  # noqa: E731
-        self.position = np.stack([mean(position[:, d]) for d in range(3)], axis=1)
-        nsum = np.stack([mean(normal[:, d]) for d in range(3)], axis=1)
-        self.normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
-        self.F = mean(F)
-        self.var = mean(var) / self.count
-        cell_part = np.zeros(len(self.count), dtype=np.int64)
-        cell_part[self.label] = part
-        k = min(COARSE_NEIGHBOURS, len(self.count))
-        d, j = cKDTree(self.position).query(position, k=k, distance_upper_bound=COARSE_SCALES[-1] * h, workers=-1)
-        j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
-        jj = np.where(j >= 0, j, 0)
-        ok = (j >= 0) & (cell_part[jj] == part[:, None])
-        ok &= np.einsum("nd,nkd->nk", normal, self.normal[jj]) > NORMAL_COS
-        self.nbr = np.where(ok, j, -1)
+def dark_blend(pilot: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """(n,) 0 at a part's contacts (its pilot's darkest DARK_QUANTILES[0]), rising to 1 by its
+    DARK_QUANTILES[1]: "dark" is relative to the part's own F."""
+    labels, inverse = np.unique(part, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    lo_q, hi_q = np.empty(len(pilot)), np.empty(len(pilot))
+    for i in range(len(labels)):
+        sel = inverse == i
+        lo_q[sel], hi_q[sel] = np.quantile(pilot[sel], DARK_QUANTILES)
+    return np.clip((pilot - lo_q) / np.maximum(hi_q - lo_q, 1e-9), 0.0, 1.0)
 
 
 def denoise(position, normal, F, binom, part, B=None) -> Denoised:
@@ -268,6 +303,7 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     position = np.asarray(position, dtype=np.float64)
     normal = np.asarray(normal, dtype=np.float64)
     F = np.asarray(F, dtype=np.float64)
+    binom = np.asarray(binom, dtype=np.float64)
     n = len(F)
     if n == 0:
         return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
@@ -276,78 +312,38 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     origin = position.mean(axis=0)
     frames = (((position - origin) / h).astype(np.float32), normal.astype(np.float32), t.astype(np.float32),
               b.astype(np.float32))  # the regressors' inputs, in texel spacings about the middle
-    kappa = noise_factor(frames, F, binom, nbr)
+    linear, quadratic, Bw, (num, den) = fit_all(frames, nbr, F, binom, B)
+    kappa = noise_factor(num, den)
     var = kappa * binom
-    flat = np.full(n, var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
-    out_F, out_s, scale, lself = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    out_B = None if B is None else np.empty((n, 3))
-    # per part: "dark" is relative to the part's own typical F (the median of the raw F is robust)
-    labels, inverse = np.unique(part, return_inverse=True)
-    coarse = _Coarse(position, normal, part, F, var, h)
-    cells = (((coarse.position - origin) / h).astype(np.float32), coarse.normal.astype(np.float32))
-    pilot_all = np.empty(n)
-    for s in range(0, n, CHUNK):  # the pilot (a linear ICI fit) everywhere, for the darkness ranks
-        sl = slice(s, min(s + CHUNK, n))
-        blk = _Block(sl, *frames, nbr)
-        pilot = _ICI(F[sl], var[sl], nbr.shape[1])
-        for si, radius in enumerate(SCALES):
-            ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)
-            w = blk.weights(radius)[:, :ks]
-            pilot.step(si, equivalent_kernel(blk.phi[:, :ks, :6], w, radius), w, F[blk.jj], var[blk.jj],
-                       var[blk.jj], GAMMA_PILOT)
-        pilot_all[sl] = pilot.est
-    # per part, the pilot's darkest DARK_QUANTILES[0] are contacts (quadratic fit, tight clamp),
-    # blending to the ordinary linear fit at DARK_QUANTILES[1]
-    lo_q, hi_q = np.empty(n), np.empty(n)
-    for i in range(len(labels)):
-        sel = inverse == i
-        lo_q[sel], hi_q[sel] = np.quantile(pilot_all[sel], DARK_QUANTILES)
-    for s in range(0, n, CHUNK):
-        sl = slice(s, min(s + CHUNK, n))
-        blk = _Block(sl, *frames, nbr)
-        Fj, vj, fj = F[blk.jj], var[blk.jj], flat[blk.jj]
-        cblk = _Block(sl, *frames, coarse.nbr, cells)
-        cF, cv, cf = coarse.F[cblk.jj], coarse.var[cblk.jj], np.full(cblk.jj.shape, flat[0]) / coarse.count[cblk.jj]
-        own = (np.where(cblk.ok, cblk.jj, -1) == coarse.label[sl, None]) / coarse.count[cblk.jj]
-        coarse_kernels = []
-        for radius in COARSE_SCALES:
-            w = cblk.weights(radius) * coarse.count[cblk.jj].astype(np.float32)  # a cell weighs its texels
-            coarse_kernels.append((w, *equivalent_kernels(cblk.phi, w, radius, (6, 9))))
-        kernels = []
-        for radius in SCALES:
-            ks = min(nbr.shape[1], int(2.0 * np.pi * radius * radius) + 4)  # twice the disk's texels
-            w = blk.weights(radius)[:, :ks]
-            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, (6, 9))
-            kernels.append((w, lin, quad))
-        a = np.clip((pilot_all[sl] - lo_q[sl]) / np.maximum(hi_q[sl] - lo_q[sl], 1e-9), 0.0, 1.0)  # 0 = contact
-        g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a  # gamma shrinks at contacts
-        linear, quadratic = _ICI(F[sl], var[sl], nbr.shape[1]), _ICI(F[sl], var[sl], nbr.shape[1])
-        for si, (w, lin, quad) in enumerate(kernels):
-            linear.step(si, lin, w, Fj, vj, fj, GAMMA_LINEAR * g)
-            quadratic.step(si, quad, w, Fj, vj, fj, GAMMA_QUADRATIC * g)
-        for ci, (w, lin, quad) in enumerate(coarse_kernels):  # wider still, over cells of texels
-            linear.step(len(SCALES) + ci, lin, w, cF, cv, cf, GAMMA_LINEAR * g, own)
-            quadratic.step(len(SCALES) + ci, quad, w, cF, cv, cf, GAMMA_QUADRATIC * g, own)
-        est = a * linear.est + (1 - a) * quadratic.est
-        # never farther from the texel's own value than its noise can explain (a fit that
-        # extrapolates over a one-sided neighbourhood is caught here)
-        sigma = np.sqrt(var[sl])
-        up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma  # dark texels: little room to lighten
-        out_F[sl] = np.clip(np.clip(est, F[sl] - CLAMP_SIGMAS * sigma, F[sl] + up), 0.0, 1.0)
-        out_s[sl] = a * linear.sig + (1 - a) * quadratic.sig  # >= the blend's sigma, any correlation
-        lself[sl] = a * linear.self_weight + (1 - a) * quadratic.self_weight
-        scale[sl] = np.asarray(SCALES + COARSE_SCALES)[linear.pick]
-        if B is not None and out_B is not None:  # B: the linear fit's (positive) kernel weights, renormalised
-            acc = np.einsum("mk,mkd->md", linear.w, B[blk.jj])
-            length = np.linalg.norm(acc, axis=1, keepdims=True)
-            out_B[sl] = np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B[sl])
+    sigma0 = np.sqrt(var)
+    # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
+    pilot = _picked(linear.e, ici(linear.e, np.sqrt(kappa * linear.l2b), GAMMA_PILOT), F)
+    a = dark_blend(pilot, part)  # 0 = contact: quadratic fit, tight ICI, little room to lighten
+    g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a
+    flat = np.sqrt(var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
+    pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
+    pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
+    est = a * _picked(linear.e, pick_l, F) + (1 - a) * _picked(quadratic.e, pick_q, F)
+    # never farther from the texel's own value than its noise can explain (a fit that
+    # extrapolates over a one-sided neighbourhood is caught here)
+    up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
+    out_F = np.clip(np.clip(est, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
+    sig = (a * np.sqrt(kappa * _picked(linear.l2b, pick_l, binom))
+           + (1 - a) * np.sqrt(kappa * _picked(quadratic.l2b, pick_q, binom)))  # >= the blend's sigma
+    lself = a * _picked(linear.self, pick_l, np.ones(n)) + (1 - a) * _picked(quadratic.self, pick_q, np.ones(n))
+    out_B = None
+    if B is not None and Bw is not None:  # the picked linear fit's weights, renormalised
+        acc = np.where(pick_l[:, None] >= 0, Bw[np.arange(n), np.maximum(pick_l, 0)], B)
+        length = np.linalg.norm(acc, axis=1, keepdims=True)
+        out_B = np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
     risk = (out_F - F) ** 2 - var + 2.0 * lself * var
     near = nbr[:, :RISK_NEIGHBOURS]
     ok = near >= 0
     risk = np.where(ok, risk[np.where(ok, near, 0)], 0.0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)
-    out_s = np.sqrt(np.maximum(risk, out_s ** 2))
+    out_s = np.sqrt(np.maximum(risk, sig ** 2))
+    scale = np.asarray(SCALES)[np.maximum(pick_l, 0)]
     return Denoised(out_F, out_s, out_B, scale, kappa)
 
 

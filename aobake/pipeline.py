@@ -159,8 +159,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     if settings.method == "gl":
         maps, info = gl_maps, gl_info
     elif projected is None or projected.projection.hit.any():
-        with watch("trace"):
-            maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn, occluders)
+        maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn, occluders, watch)
         with watch("dilate"), progress.stage("dilate", None, ""):
             if projected is not None:
                 maps = fill_misses(maps, projected.projection.coverage)
@@ -381,14 +380,17 @@ def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: 
 
 
 def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None,
-                 occluders: SceneOccluders | None = None):
+                 occluders: SceneOccluders | None = None, watch: Stopwatch | None = None):
     """Ray-trace the texels into Maps; returns (maps, trace info for the manifest).
 
     Points on faces that nothing can occlude (aobake.unoccludable) get F = 1, B = n without rays.
     occluders : the occluding scene beyond the mesh (aobake.occluders), or None.
+    watch : times 'trace' and, with --denoise, 'denoise' (its own stage, in progress too).
     """
-    sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn, occluders)
-    maps = reduce_to_maps(texels.texel, sums, settings.resolution)
+    watch = watch or Stopwatch()
+    with watch("trace"):
+        sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn, occluders)
+        maps = reduce_to_maps(texels.texel, sums, settings.resolution)
     info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
             "points_skipped_unoccludable": skipped, "points_in_contact": stats.contact_points}
@@ -398,7 +400,8 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
     if settings.denoise:
         t = time.perf_counter()
-        maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
+        with watch("denoise"), progress.stage("denoise", None, ""):
+            maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
         info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
     return maps, info
 
