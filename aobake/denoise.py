@@ -39,6 +39,7 @@ is the chosen fits' propagated sigma (the variance part; ICI keeps the bias belo
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,12 +53,13 @@ NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another sur
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are contacts, blended out by 10%
-CHUNK = 8000  # texels per block: bounds the (chunk, K, p) design arrays
+CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 RIDGE = 1e-3  # on the non-constant terms: one-sided neighbourhoods (chart ends) stay solvable
-NOISE_ROWS = 20000  # texels sampled for the noise factor: plenty for one global number
+NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
+WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 
 
 @dataclass(frozen=True)
@@ -233,8 +235,8 @@ def fit_all(frames, nbr, F, binom, B=None):
     linear, quadratic = _Fits.empty(n), _Fits.empty(n)
     Bw = None if B is None else np.empty((n, len(SCALES), 3))
     step = max(1, n // NOISE_ROWS)
-    num = den = 0.0
-    for s in range(0, n, CHUNK):
+
+    def block(s: int) -> tuple[float, float]:
         sl = slice(s, min(s + CHUNK, n))
         blk = _Block(sl, *frames, nbr)
         Fj, bj = F[blk.jj], binom[blk.jj]
@@ -254,9 +256,18 @@ def fit_all(frames, nbr, F, binom, B=None):
         lk = equivalent_kernels(blk.phi[rows, :ks], w, SCALES[-1], (9,))[0]
         r = F[sl][rows] - np.einsum("mk,mk->m", lk, Fj[rows, :ks])
         good = w[:, 1:].sum(axis=1) > 3.0
-        num += float((r[good] ** 2).sum())
-        den += float((binom[sl][rows][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum())
-    return linear, quadratic, Bw, (num, den)
+        return (float((r[good] ** 2).sum()),
+                float((binom[sl][rows][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum()))
+
+    starts = range(0, n, CHUNK)
+    if len(starts) > 1 and WORKERS > 1:  # blocks write disjoint rows
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(WORKERS, os.cpu_count() or 1)) as pool:
+            sums = list(pool.map(block, starts))
+    else:
+        sums = [block(s) for s in starts]
+    return linear, quadratic, Bw, (sum(x[0] for x in sums), sum(x[1] for x in sums))
 
 
 def noise_factor(num: float, den: float) -> float:

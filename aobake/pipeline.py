@@ -399,10 +399,10 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
     if settings.denoise:
-        t = time.perf_counter()
         with watch("denoise"), progress.stage("denoise", None, ""):
+            t = time.perf_counter()
             maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
-        info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
+            info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
     return maps, info
 
 

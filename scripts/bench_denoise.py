@@ -12,6 +12,13 @@ absolute error, contact bias (mean signed error over the texels darkest 2% by th
 > 0 = lightened), the seam metric (mean |F_i - F_j| over texel pairs of different UV charts
 less than one texel spacing apart in 3-D, minus the same for the reference: what the map adds
 across seams), the claimed error (rms stderr) and seconds. Writes OUT/denoise.json.
+
+Then, time to equal error (--equal-error, on by default; --resolution may be repeated): on the
+bunny, fixed Sobol with --target-rays (256) sets the RMSE to reach; --denoise bakes over a ladder
+of ray counts, interleaved with the fixed ones in each round (the machine is shared), give the
+RMSE and the seconds (trace + filter) of each count; the count where the denoised RMSE crosses the
+target is interpolated (log-log), and its seconds over fixed Sobol's is the ratio. Wall and CPU
+seconds are both reported, with the load average.
 """
 
 from __future__ import annotations
@@ -120,10 +127,78 @@ def variants(maps, texels, sums, mesh, have_oidn):
             yield f"oidn {ft}", maps.__class__(F, maps.B, maps.stderr, maps.coverage), time.perf_counter() - t
 
 
+def timed_bake(mesh, texels, resolution: int, samples: int, seed: int, denoise: bool):
+    """(F at every texel, wall seconds, CPU seconds) of trace + reduce (+ the filter): what
+    pipeline.compute_maps runs."""
+    t, c = time.perf_counter(), time.process_time()
+    settings = BakeSettings(resolution=resolution, samples=samples, seed=seed, quiet=True)
+    sums, _, _ = trace_points(mesh, texels, settings)
+    maps = reduce_to_maps(texels.texel, sums, resolution)
+    if denoise:
+        maps = denoise_maps(maps, texels, sums, mesh)[0]
+    return maps.F.ravel()[texels.texel], time.perf_counter() - t, time.process_time() - c
+
+
+def crossing(rays, rmse, seconds, target):
+    """(rays, seconds) where the RMSE curve (decreasing in rays) meets target: log-log between
+    the two ladder points around it; None when the ladder never reaches it."""
+    for i in range(1, len(rays)):
+        if rmse[i] <= target < rmse[i - 1]:
+            x = np.log(rmse[i - 1] / target) / np.log(rmse[i - 1] / rmse[i])
+            n = float(np.exp(np.log(rays[i - 1]) + x * np.log(rays[i] / rays[i - 1])))
+            return n, float(seconds[i - 1] + (n - rays[i - 1]) / (rays[i] - rays[i - 1]) * (seconds[i] - seconds[i - 1]))
+    if rmse[0] <= target:
+        return float(rays[0]), float(seconds[0])
+    return None
+
+
+def equal_error(resolution: int, ladder, target_rays: int, rounds: int) -> dict:
+    """Time to the RMSE of fixed Sobol with target_rays, fixed against --denoise (module docstring)."""
+    mesh, _, texels, _, ref = prepare("stanford-bunny.obj", resolution)
+    rmse = lambda F: float(np.sqrt(np.mean((F - ref) ** 2)))  # noqa: E731
+    timed_bake(mesh, texels, resolution, 16, 0, True)  # warm: imports, first-call costs
+    fixed, den = [], {n: [] for n in ladder}
+    for r in range(rounds):
+        F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False)
+        fixed.append((rmse(F), wall, cpu))
+        for n in ladder:
+            F, wall, cpu = timed_bake(mesh, texels, resolution, n, r, True)
+            den[n].append((rmse(F), wall, cpu))
+    target = float(np.mean([f[0] for f in fixed]))
+    out = {"resolution": resolution, "texels": len(texels), "target_rays": target_rays, "target_rmse": target,
+           "fixed_wall": float(np.median([f[1] for f in fixed])), "fixed_cpu": float(np.median([f[2] for f in fixed])),
+           "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": float(np.median([d[1] for d in den[n]])),
+                          "cpu": float(np.median([d[2] for d in den[n]]))} for n in ladder}}
+    curve = [out["ladder"][n]["rmse"] for n in ladder]
+    for clock in ("wall", "cpu"):
+        hit = crossing(ladder, curve, [out["ladder"][n][clock] for n in ladder], target)
+        out[f"rays_{clock}"] = None if hit is None else hit[0]
+        out[f"ratio_{clock}"] = None if hit is None else hit[1] / out[f"fixed_{clock}"]
+    return out
+
+
+def print_equal_error(e: dict) -> None:
+    print(f"\nbunny {e['resolution']}² ({e['texels']} texels): fixed Sobol {e['target_rays']} rays, RMSE "
+          f"{e['target_rmse']:.5f}, {e['fixed_wall']:.2f} s wall, {e['fixed_cpu']:.2f} s CPU")
+    print("| --denoise rays | F RMSE | wall s | CPU s |\n|---|---|---|---|")
+    for n, d in e["ladder"].items():
+        print(f"| {n} | {d['rmse']:.5f} | {d['wall']:.2f} | {d['cpu']:.2f} |")
+    for clock in ("wall", "cpu"):
+        ratio = e[f"ratio_{clock}"]
+        print(f"time to equal error ({clock}): " + ("not reached on the ladder" if ratio is None else
+              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's"), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="64 rays only")
-    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--resolution", type=int, action="append", help="repeatable (default 256; the "
+                    "equal-error section 256 and 512)")
+    ap.add_argument("--no-table", action="store_true", help="only the time-to-equal-error section")
+    ap.add_argument("--no-equal-error", action="store_true", help="only the equal-rays table")
+    ap.add_argument("--ladder", default="64,80,96,128,160,192", help="--denoise ray counts tried")
+    ap.add_argument("--target-rays", type=int, default=256, help="fixed Sobol's rays that set the RMSE to reach")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds (seeds) of the equal-error runs")
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--pyoidn-path", default=os.path.join("build", "pyoidn"))
     ap.add_argument("--out", default=os.path.join("build", "bench_denoise"))
@@ -137,21 +212,38 @@ def main() -> None:
         have_oidn = False
         print("pyoidn not importable: OIDN rows skipped")
     counts = [64] if args.quick else [16, 64, 256]
-    rows = []
+    rows: list[dict] = []
     print(f"load average {os.getloadavg()[0]:.2f}")
+    if not args.no_table:
+        table(args, counts, have_oidn, rows)
+    equal = []
+    if not args.no_equal_error:
+        ladder = [int(x) for x in args.ladder.split(",")]
+        for res in args.resolution or ([256] if args.quick else [256, 512]):
+            equal.append(equal_error(res, ladder, args.target_rays, 1 if args.quick else args.rounds))
+            print_equal_error(equal[-1])
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "denoise.json"), "w") as f:
+        json.dump({"load_average": os.getloadavg(), "rows": rows, "equal_error": equal}, f, indent=1)
+
+
+def table(args, counts, have_oidn, rows) -> None:
+    """The equal-rays table (module docstring), one resolution."""
+    resolution = (args.resolution or [256])[0]
     print("| scene | rays | method | seed | F RMSE | p99 | contact bias | seam excess | claimed rms | seconds |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name in ("stanford-bunny.obj", "disk"):
-        mesh, atlas, texels, idx, ref = prepare(name, args.resolution)
+        mesh, atlas, texels, idx, ref = prepare(name, resolution)
         dark = ref <= np.quantile(ref, 0.02)
         pairs = seam_pairs(atlas, texels, idx)
         ref_seam = np.abs(ref[pairs[:, 0]] - ref[pairs[:, 1]]).mean() if len(pairs) else 0.0
         for n in counts:
             for seed in range(args.seeds):
-                settings = BakeSettings(resolution=args.resolution, samples=n, seed=seed, quiet=True)
+                settings = BakeSettings(resolution=resolution, samples=n, seed=seed, quiet=True)
                 t0 = time.perf_counter()
                 sums, stats, _ = trace_points(mesh, texels, settings)
-                maps = reduce_to_maps(texels.texel, sums, args.resolution)
+                maps = reduce_to_maps(texels.texel, sums, resolution)
                 trace_s = time.perf_counter() - t0
                 for label, out, extra in variants(maps, texels, sums, mesh, have_oidn):
                     seconds = trace_s + extra
@@ -167,9 +259,6 @@ def main() -> None:
                     print(f"| {name} | {n} | {label} | {seed} | {r['F_rmse']:.4f} | {r['F_p99']:.4f} | "
                           f"{r['contact_bias']:+.4f} | {r['seam_excess']:+.4f} | {claimed:.4f} | {seconds:.2f} |",
                           flush=True)
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "denoise.json"), "w") as f:
-        json.dump({"load_average": os.getloadavg(), "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

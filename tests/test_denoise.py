@@ -1,13 +1,19 @@
 """Surface denoiser: parts never mix, the gutter stays, an analytic floor comes out closer to
-the exact F with no lightened contact and a truthful error estimate."""
+the exact F with no lightened contact and a truthful error estimate; its pieces (the nested
+LDL^T solves, ICI) against their definitions; its time is its own stage."""
 
 from __future__ import annotations
+
+import io
 
 import numpy as np
 import pytest
 
 from aobake.config import BakeSettings
-from aobake.denoise import denoise
+from aobake.denoise import denoise, ici, intercept_row, ldl
+from aobake.pipeline import bake
+from aobake.progress import Progress
+from aobake.scenes import demo_scene
 from aobake.mesh import from_arrays
 from aobake.pipeline import compute_maps, unwrap_options
 from aobake.raster import rasterize
@@ -116,3 +122,47 @@ def test_noisy_plane_mean_kept():
     sigma = np.sqrt(0.7 * 0.3 / samples)
     assert abs(out.F.mean() - 0.7) < 4 * sigma / np.sqrt(len(g))  + 4 * sigma / 7  # kernel-correlated mean
     assert out.F.std() < 0.5 * F.std()
+
+
+def test_ldl_solves_every_nested_fit():
+    """One factorisation of A gives A[:q, :q]^-1 e0 for each leading block q (the linear fit
+    inside the quadratic one). Backward error of LDL^T is a few p eps |A|, so the solution's
+    relative error is at most about p eps cond(A_q): 100 p eps cond leaves room and still fails a
+    wrong solve (off by O(1))."""
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((50, 40, 9)) * np.r_[1.0, rng.uniform(0.1, 3.0, 8)]
+    A = np.einsum("mki,mkj->mij", X, X) + 1e-3 * np.eye(9)
+    L, d = ldl(A)
+    assert np.allclose(np.tril(L, -1) + np.eye(9), L) and (d > 0).all()
+    for q in (1, 6, 9):
+        z = intercept_row(L, d, q)
+        ref = np.linalg.solve(A[:, :q, :q], np.tile(np.eye(q)[:, :1], (50, 1, 1)))[..., 0]
+        cond = np.linalg.cond(A[:, :q, :q])
+        err = np.abs(z - ref).max(axis=1) / np.abs(ref).max(axis=1)
+        assert (err <= 100 * q * np.finfo(float).eps * cond).all()
+
+
+def test_ici_picks_the_widest_radius_all_intervals_meet():
+    """Row 0: intervals around 0.5, 0.52, 0.51 (half-width 0.05) all meet: the widest (2).
+    Row 1: the third, 0.7 +- 0.05, misses the first, 0.5 +- 0.05: the second (1).
+    Row 2: the second already misses: the first (0). Row 3: not finite from the start: -1."""
+    e = np.array([[0.5, 0.52, 0.51], [0.5, 0.52, 0.7], [0.5, 0.8, 0.5], [np.nan, 0.5, 0.5]])
+    width = np.full_like(e, 0.05)
+    assert ici(e, width, 1.0).tolist() == [2, 1, 0, -1]
+    # a per-row gamma: row 1 with gamma 2.5 (half-width 0.125) keeps the third too
+    assert ici(e, width, np.array([1.0, 2.5, 1.0, 1.0])).tolist() == [2, 2, 0, -1]
+
+
+def test_denoise_is_its_own_stage(monkeypatch):
+    """Issue 29: --denoise time hid inside 'trace'. It is a stage of its own in the progress
+    log and in the bake's timings (the manifest's seconds), and the trace stage excludes it."""
+    monkeypatch.setenv("AOBAKE_PROGRESS", "1")
+    stream = io.StringIO()
+    settings = BakeSettings(resolution=32, samples=8, use_cache=False, denoise=True)
+    result = bake([], settings, Progress(stream=stream), mesh=demo_scene())
+    started = [line.split(":")[1].strip() for line in stream.getvalue().splitlines() if "started" in line]
+    assert "denoise" in started and started.index("denoise") > started.index("trace")
+    # the stage's clock holds the filter's own (rounded to 0.1 ms in the manifest)
+    assert result.seconds["denoise"] >= result.info["denoise"]["seconds"] - 5e-5 > 0
+    plain = bake([], settings.replace(denoise=False), mesh=demo_scene())
+    assert "denoise" not in plain.seconds
