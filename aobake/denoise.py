@@ -225,7 +225,8 @@ class _Fits:
         self.self[sl, si] = lk[:, 0]
 
 
-def fit_all(frames, nbr, F, binom, B=None):
+def fit_all(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nbr: np.ndarray, F: np.ndarray,
+            binom: np.ndarray, B: np.ndarray | None = None):
     """One pass over blocks of texels: the linear and quadratic fits at every radius (_Fits),
     the linear fits' B sums (n, S, 3) or None, and the leave-one-out sums of the noise factor.
 

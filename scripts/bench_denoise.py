@@ -146,7 +146,8 @@ def crossing(rays, rmse, seconds, target):
         if rmse[i] <= target < rmse[i - 1]:
             x = np.log(rmse[i - 1] / target) / np.log(rmse[i - 1] / rmse[i])
             n = float(np.exp(np.log(rays[i - 1]) + x * np.log(rays[i] / rays[i - 1])))
-            return n, float(seconds[i - 1] + (n - rays[i - 1]) / (rays[i] - rays[i - 1]) * (seconds[i] - seconds[i - 1]))
+            share = (n - rays[i - 1]) / (rays[i] - rays[i - 1])
+            return n, float(seconds[i - 1] + share * (seconds[i] - seconds[i - 1]))
     if rmse[0] <= target:
         return float(rays[0]), float(seconds[0])
     return None
@@ -165,10 +166,11 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int) -> dict:
             F, wall, cpu = timed_bake(mesh, texels, resolution, n, r, True)
             den[n].append((rmse(F), wall, cpu))
     target = float(np.mean([f[0] for f in fixed]))
+    med = lambda runs, i: float(np.median([x[i] for x in runs]))  # noqa: E731
     out = {"resolution": resolution, "texels": len(texels), "target_rays": target_rays, "target_rmse": target,
-           "fixed_wall": float(np.median([f[1] for f in fixed])), "fixed_cpu": float(np.median([f[2] for f in fixed])),
-           "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": float(np.median([d[1] for d in den[n]])),
-                          "cpu": float(np.median([d[2] for d in den[n]]))} for n in ladder}}
+           "fixed_wall": med(fixed, 1), "fixed_cpu": med(fixed, 2),
+           "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": med(den[n], 1),
+                          "cpu": med(den[n], 2)} for n in ladder}}
     curve = [out["ladder"][n]["rmse"] for n in ladder]
     for clock in ("wall", "cpu"):
         hit = crossing(ladder, curve, [out["ladder"][n][clock] for n in ladder], target)

@@ -11,13 +11,11 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.denoise import denoise, ici, intercept_row, ldl
-from aobake.pipeline import bake
-from aobake.progress import Progress
-from aobake.scenes import demo_scene
 from aobake.mesh import from_arrays
-from aobake.pipeline import compute_maps, unwrap_options
+from aobake.pipeline import bake, compute_maps, unwrap_options
+from aobake.progress import Progress
 from aobake.raster import rasterize
-from aobake.scenes import combine, quad
+from aobake.scenes import combine, demo_scene, quad
 from aobake.unwrap import make_atlas
 
 RADIUS, HEIGHT, OFFSET, THICK = 1.0, 0.5, 0.7, 1e-3
