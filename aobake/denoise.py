@@ -90,12 +90,13 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
 
     Neighbours lie within SCALES[-1] * h in 3-D, on the same part, facing alike (normals within
     about 45 degrees). The texel itself is its own first neighbour. h is the median distance to
-    the four nearest texels (an atlas has one texel density).
+    the four nearest texels (an atlas has one texel density), over a sample of NOISE_ROWS.
     """
     from scipy.spatial import cKDTree
 
     tree = cKDTree(position)
-    d4, _ = tree.query(position, k=min(5, len(position)), workers=-1)
+    every = position[:: max(1, len(position) // NOISE_ROWS)]  # a sample fixes one median spacing
+    d4, _ = tree.query(every, k=min(5, len(position)), workers=-1)
     h = float(np.median(d4[:, 1:])) if len(position) > 1 else 1.0
     h = h if h > 0 else 1.0
     k = min(k, len(position))
@@ -201,7 +202,7 @@ def intercept_row(L: np.ndarray, d: np.ndarray, q: int) -> np.ndarray:
 
 @dataclass
 class _Fits:
-    """Every fit's figures, (n, S) per radius: what ICI and the error estimate need of the
+    """A fit's figures, (n, S) per radius: what ICI and the error estimate need of the
     kernels, so the kernels themselves never outlive their block.
 
     e : estimate sum l F;  l2b : sum l^2 binom (its variance over kappa);  l2 : sum l^2;
@@ -225,50 +226,68 @@ class _Fits:
         self.self[sl, si] = lk[:, 0]
 
 
-def fit_all(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nbr: np.ndarray, F: np.ndarray,
-            binom: np.ndarray, B: np.ndarray | None = None):
-    """One pass over blocks of texels: the linear and quadratic fits at every radius (_Fits),
-    the linear fits' B sums (n, S, 3) or None, and the leave-one-out sums of the noise factor.
+def _each_block(rows: np.ndarray, work) -> list:
+    """work(block rows) for blocks of CHUNK of `rows`, on up to WORKERS threads (numpy's kernels
+    release the GIL; blocks write disjoint rows). Returns the results in order."""
+    blocks = [rows[s:s + CHUNK] for s in range(0, len(rows), CHUNK)]
+    if len(blocks) > 1 and WORKERS > 1:
+        from concurrent.futures import ThreadPoolExecutor
 
-    frames : (position, normal, t, b) float32, as _Block takes them; F, binom (n,).
+        with ThreadPoolExecutor(min(WORKERS, os.cpu_count() or 1)) as pool:
+            return list(pool.map(work, blocks))
+    return [work(b) for b in blocks]
+
+
+def fit_linear(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nbr: np.ndarray, F: np.ndarray,
+               binom: np.ndarray, B: np.ndarray | None = None):
+    """The linear fits at every radius (_Fits) of every texel, their B sums (n, S, 3) or None,
+    and the leave-one-out sums (num, den) of the noise factor.
+
+    frames : (position, normal, t, b) float32, as _Block takes them; nbr (n, K); F, binom (n,).
     """
     n, k = nbr.shape
-    linear, quadratic = _Fits.empty(n), _Fits.empty(n)
+    linear = _Fits.empty(n)
     Bw = None if B is None else np.empty((n, len(SCALES), 3))
     step = max(1, n // NOISE_ROWS)
 
-    def block(s: int) -> tuple[float, float]:
-        sl = slice(s, min(s + CHUNK, n))
-        blk = _Block(sl, *frames, nbr)
+    def block(rows: np.ndarray) -> tuple[float, float]:
+        blk = _Block(rows, *frames, nbr)
         Fj, bj = F[blk.jj], binom[blk.jj]
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
             w = blk.weights(radius, ks)
-            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, (6, 9))
-            linear.put(sl, si, lin, Fj, bj)
-            quadratic.put(sl, si, quad, Fj, bj)
+            linear.put(rows, si, equivalent_kernels(blk.phi[:, :ks], w, radius, (6,))[0], Fj, bj)
             if Bw is not None and B is not None:  # B: the linear fit's (positive) kernel weights
-                Bw[sl, si] = np.einsum("mk,mkd->md", w, B[blk.jj[:, :ks]])
+                Bw[rows, si] = np.einsum("mk,mkd->md", w, B[blk.jj[:, :ks]])
         # noise factor: r = F_i - (the widest fit of the neighbours, the texel left out)
-        rows = np.arange(sl.start + (-sl.start) % step, sl.stop, step) - sl.start
+        sample = np.flatnonzero(rows % step == 0)
         ks = support(SCALES[-1], k)
-        w = blk.weights(SCALES[-1], ks)[rows]
+        w = blk.weights(SCALES[-1], ks)[sample]
         w[:, 0] = 0.0
-        lk = equivalent_kernels(blk.phi[rows, :ks], w, SCALES[-1], (9,))[0]
-        r = F[sl][rows] - np.einsum("mk,mk->m", lk, Fj[rows, :ks])
+        lk = equivalent_kernels(blk.phi[sample, :ks], w, SCALES[-1], (9,))[0]
+        r = F[rows[sample]] - np.einsum("mk,mk->m", lk, Fj[sample, :ks])
         good = w[:, 1:].sum(axis=1) > 3.0
         return (float((r[good] ** 2).sum()),
-                float((binom[sl][rows][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum()))
+                float((binom[rows[sample]][good] * (1.0 + (lk[good] ** 2).sum(axis=1))).sum()))
 
-    starts = range(0, n, CHUNK)
-    if len(starts) > 1 and WORKERS > 1:  # blocks write disjoint rows
-        from concurrent.futures import ThreadPoolExecutor
+    sums = _each_block(np.arange(n), block)
+    return linear, Bw, (sum(x[0] for x in sums), sum(x[1] for x in sums))
 
-        with ThreadPoolExecutor(min(WORKERS, os.cpu_count() or 1)) as pool:
-            sums = list(pool.map(block, starts))
-    else:
-        sums = [block(s) for s in starts]
-    return linear, quadratic, Bw, (sum(x[0] for x in sums), sum(x[1] for x in sums))
+
+def fit_quadratic(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nbr: np.ndarray, F: np.ndarray,
+                  binom: np.ndarray, rows: np.ndarray, into: _Fits) -> None:
+    """The quadratic fits at every radius of the texels `rows` (the dark ones: elsewhere the blend
+    gives them no weight), written into `into`'s rows."""
+    k = nbr.shape[1]
+
+    def block(sub: np.ndarray) -> None:
+        blk = _Block(sub, *frames, nbr)
+        Fj, bj = F[blk.jj], binom[blk.jj]
+        for si, radius in enumerate(SCALES):
+            ks = support(radius, k)
+            into.put(sub, si, equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, (9,))[0], Fj, bj)
+
+    _each_block(rows, block)
 
 
 def noise_factor(num: float, den: float) -> float:
@@ -324,13 +343,15 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     origin = position.mean(axis=0)
     frames = (((position - origin) / h).astype(np.float32), normal.astype(np.float32), t.astype(np.float32),
               b.astype(np.float32))  # the regressors' inputs, in texel spacings about the middle
-    linear, quadratic, Bw, (num, den) = fit_all(frames, nbr, F, binom, B)
+    linear, Bw, (num, den) = fit_linear(frames, nbr, F, binom, B)
     kappa = noise_factor(num, den)
     var = kappa * binom
     sigma0 = np.sqrt(var)
     # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
     pilot = _picked(linear.e, ici(linear.e, np.sqrt(kappa * linear.l2b), GAMMA_PILOT), F)
     a = dark_blend(pilot, part)  # 0 = contact: quadratic fit, tight ICI, little room to lighten
+    quadratic = _Fits(*(x.copy() for x in (linear.e, linear.l2b, linear.l2, linear.self)))  # weight 0 where a = 1
+    fit_quadratic(frames, nbr, F, binom, np.flatnonzero(a < 1.0), quadratic)
     g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a
     flat = np.sqrt(var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
     pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
