@@ -173,7 +173,9 @@ class BakeSettings:
                             choices=STOPPING_RULES)
     denoise: bool = setting(False, "Denoise F, B and the stderr map over the surface (neighbours found in 3-D on the "
                             "same part of the mesh; never the gutter or another part); NAME_stderr.exr then holds "
-                            "the denoised error estimate.", "sampling")
+                            "the denoised error estimate. Cost: about 40 us of CPU per covered texel, its own "
+                            "'denoise' stage (the bunny at 256²: about the trace time of 150 rays per texel); it "
+                            "halves the RMSE at 64-96 rays but gains little near 256.", "sampling")
     min_samples: int = setting(32, "Adaptive sampling: rays every point gets before it may stop.", "sampling",
                                lo=1, hi=MAX_SAMPLES)
     sources: tuple = setting((), "High-to-low: bake the AO of this detailed source mesh into the atlas of the "
