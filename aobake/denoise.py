@@ -26,10 +26,19 @@ most 0.5 noise sigma above their own F; the ordinary linear fit takes over by th
 Ranks, not a darkness threshold: a broad smooth shadow (a floor under a disk) is dark without
 being a contact, and is smoothed as widely as anything else. Everywhere the result stays within
 3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided neighbourhood is
-caught). Beyond 7 texel spacings the fits run over cells of about 2.5 x 2.5 texels (their mean
-position, normal and F), out to 20 spacings, at the cost of a 7-spacing fit.
-Measured (bunny 256², 64 rays, 3 seeds): RMSE 0.59x the undenoised map's, the darkest 2%'s
-mean error within 0.0007 of the undenoised map's.
+caught).
+
+Three radii (1.5, 2.2 and 3.3 texel spacings, 40 neighbours) and no more: wider fits (to 7
+spacings, then over 2.5-texel cells to 20) bought nothing on the bunny at 256², 96 rays (RMSE
+0.00652 with them, 0.00635 without, against an 8192-ray reference) at 8x the cost. Each block of
+texels builds its kernels once and keeps of them only what ICI and the error estimate need (the
+estimate, sum l^2 binom, sum l^2, the self weight, B's sums), so both ICIs and the pilot run over
+(n, 3) arrays; the quadratic fits run only where the dark blend weighs them.
+Measured (bunny 256², 8192-ray reference): RMSE 0.0077 / 0.0063 / 0.0056 at 64 / 96 / 128 rays
+against 0.0154 / 0.0116 / 0.0094 undenoised; at 512² 0.0066 / 0.0052 / 0.0044. Fed the noise-free
+reference, it returns an RMSE of 0.0037 at 256²: the model's bias, which is why it gains little
+near 256 rays (0.0059 undenoised). Contacts: the darkest 2%'s mean error stays within 0.0006 of
+the undenoised map's. Cost: about 40 us of CPU per texel (bunny, 2-core machine).
 
 Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
 data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
