@@ -28,17 +28,14 @@ being a contact, and is smoothed as widely as anything else. Everywhere the resu
 3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided neighbourhood is
 caught).
 
-Three radii (1.5, 2.2 and 3.3 texel spacings, 40 neighbours) and no more: wider fits (to 7
-spacings, then over 2.5-texel cells to 20) bought nothing on the bunny at 256², 96 rays (RMSE
-0.00652 with them, 0.00635 without, against an 8192-ray reference) at 8x the cost. Each block of
-texels builds its kernels once and keeps of them only what ICI and the error estimate need (the
-estimate, sum l^2 binom, sum l^2, the self weight, B's sums), so both ICIs and the pilot run over
-(n, 3) arrays; the quadratic fits run only where the dark blend weighs them.
-Measured (bunny 256², 8192-ray reference): RMSE 0.0077 / 0.0063 / 0.0056 at 64 / 96 / 128 rays
-against 0.0154 / 0.0116 / 0.0094 undenoised; at 512² 0.0066 / 0.0052 / 0.0044. Fed the noise-free
-reference, it returns an RMSE of 0.0037 at 256²: the model's bias, which is why it gains little
-near 256 rays (0.0059 undenoised). Contacts: the darkest 2%'s mean error stays within 0.0006 of
-the undenoised map's. Cost: about 40 us of CPU per texel (bunny, 2-core machine).
+Three radii (1.5, 2.2, 3.3 spacings; 40 neighbours): wider fits (to 20 spacings over coarse
+cells) bought nothing on the bunny at 256² (96 rays: RMSE 0.00652 with them, 0.00635 without) at
+8x the cost. A block builds its kernels once and keeps only the figures ICI and the error need,
+so ICI runs over (n, 3) arrays; quadratic fits run only where the dark blend weighs them.
+Measured (bunny, 8192-ray reference; scripts/bench_denoise.py): RMSE 0.0077 / 0.0063 / 0.0056 at
+64 / 96 / 128 rays (0.0154 / 0.0116 / 0.0094 undenoised) at 256², 0.0066 / 0.0052 / 0.0044 at
+512². The noise-free reference comes out at 0.0037 (256²): the model's bias, so little is gained
+near 256 rays. About 40 us of CPU per texel.
 
 Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
 data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
@@ -53,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lpa import equivalent_kernels, ici
 from .maps import Maps
 from .mesh import face_components
 
@@ -66,7 +64,6 @@ CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
-RIDGE = 1e-3  # on the non-constant terms: one-sided neighbourhoods (chart ends) stay solvable
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 
@@ -148,65 +145,9 @@ class _Block:
         return np.where(self.ok[:, :ks], np.maximum(w, 0.0), 0.0).astype(np.float32)
 
 
-DEGREE = np.array([0, 1, 1, 0, 0, 1, 2, 2, 2])  # of each regressor in the kernel radius
-
-
 def support(radius: float, k: int) -> int:
     """Neighbours a kernel of this radius looks at: twice its disk's texels, at most k."""
     return min(k, int(2.0 * np.pi * radius * radius) + 4)
-
-
-def equivalent_kernels(phi: np.ndarray, w: np.ndarray, radius: float, sizes) -> list[np.ndarray]:
-    """(m, k) weights l with intercept = sum_k l F_k of the weighted least-squares fits on the
-    first `size` regressors of phi (m, k, p), for each of `sizes`, from one normal matrix (a
-    fit's matrix is the leading block of the widest one's).
-
-    The ridge on each regressor follows its size at this radius (regressors are in units of
-    SCALES[-1]), so it is the same relative regularisation at every radius."""
-    p = max(sizes)
-    phi = phi[..., :p]
-    wp = phi * w[..., None]
-    A = np.matmul(np.swapaxes(wp, 1, 2), phi).astype(np.float64)  # (m, p, p)
-    idx = np.arange(1, p)
-    size = (radius / SCALES[-1]) ** (2.0 * DEGREE[1:p])
-    A[:, idx, idx] += RIDGE * w.sum(axis=1, dtype=np.float64)[:, None] * size + 1e-12
-    A[:, 0, 0] += 1e-12
-    lower, d = ldl(A)
-    return [np.matmul(wp[..., :q], intercept_row(lower, d, q).astype(np.float32)[..., None])[..., 0]
-            for q in sizes]
-
-
-def ldl(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A = L diag(d) L^T of symmetric positive definite matrices A (m, p, p), vectorised over m
-    (LAPACK's per-matrix calls cost more than the arithmetic at p <= 9). Returns the unit lower
-    triangular L (m, p, p) and d (m, p). A leading block A[:q, :q] is L[:q, :q] diag(d[:q])
-    L[:q, :q]^T, so one factorisation serves every nested fit."""
-    m, p, _ = A.shape
-    L = np.zeros_like(A)
-    d = np.empty((m, p))
-    for j in range(p):
-        Lj = L[:, j, :j]
-        d[:, j] = A[:, j, j] - np.einsum("mk,mk,mk->m", Lj, Lj, d[:, :j])
-        if j + 1 < p:
-            L[:, j + 1:, j] = (A[:, j + 1:, j] - np.einsum("mik,mk,mk->mi", L[:, j + 1:, :j], Lj, d[:, :j])) \
-                / d[:, j, None]
-        L[:, j, j] = 1.0
-    return L, d
-
-
-def intercept_row(L: np.ndarray, d: np.ndarray, q: int) -> np.ndarray:
-    """(m, q) z = A[:q, :q]^-1 e0 from the factors of A (ldl): the intercept of the fit on the
-    first q regressors is z . (Phi^T W F)."""
-    m = len(d)
-    y = np.zeros((m, q))  # L y = e0 (forward; L is unit lower triangular)
-    y[:, 0] = 1.0
-    for i in range(1, q):
-        y[:, i] = -np.einsum("mk,mk->m", L[:, i, :i], y[:, :i])
-    y /= d[:, :q]
-    z = np.empty((m, q))  # L^T z = y (backward)
-    for i in range(q - 1, -1, -1):
-        z[:, i] = y[:, i] - np.einsum("mk,mk->m", L[:, i + 1:q, i], z[:, i + 1:q])
-    return z
 
 
 @dataclass
@@ -265,7 +206,7 @@ def fit_linear(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nb
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
             w = blk.weights(radius, ks)
-            linear.put(rows, si, equivalent_kernels(blk.phi[:, :ks], w, radius, (6,))[0], Fj, bj)
+            linear.put(rows, si, equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6,))[0], Fj, bj)
             if Bw is not None and B is not None:  # B: the linear fit's (positive) kernel weights
                 Bw[rows, si] = np.einsum("mk,mkd->md", w, B[blk.jj[:, :ks]])
         # noise factor: r = F_i - (the widest fit of the neighbours, the texel left out)
@@ -273,7 +214,7 @@ def fit_linear(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nb
         ks = support(SCALES[-1], k)
         w = blk.weights(SCALES[-1], ks)[sample]
         w[:, 0] = 0.0
-        lk = equivalent_kernels(blk.phi[sample, :ks], w, SCALES[-1], (9,))[0]
+        lk = equivalent_kernels(blk.phi[sample, :ks], w, SCALES[-1], SCALES[-1], (9,))[0]
         r = F[rows[sample]] - np.einsum("mk,mk->m", lk, Fj[sample, :ks])
         good = w[:, 1:].sum(axis=1) > 3.0
         return (float((r[good] ** 2).sum()),
@@ -285,16 +226,15 @@ def fit_linear(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nb
 
 def fit_quadratic(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nbr: np.ndarray, F: np.ndarray,
                   binom: np.ndarray, rows: np.ndarray, into: _Fits) -> None:
-    """The quadratic fits at every radius of the texels `rows` (the dark ones: elsewhere the blend
-    gives them no weight), written into `into`'s rows."""
-    k = nbr.shape[1]
-
+    """The quadratic fits at every radius of the texels `rows` (where the dark blend weighs them)
+    into `into`'s rows."""
     def block(sub: np.ndarray) -> None:
         blk = _Block(sub, *frames, nbr)
         Fj, bj = F[blk.jj], binom[blk.jj]
         for si, radius in enumerate(SCALES):
-            ks = support(radius, k)
-            into.put(sub, si, equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, (9,))[0], Fj, bj)
+            ks = support(radius, nbr.shape[1])
+            lk = equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, SCALES[-1], (9,))[0]
+            into.put(sub, si, lk, Fj, bj)
 
     _each_block(rows, block)
 
@@ -306,17 +246,6 @@ def noise_factor(num: float, den: float) -> float:
     so num / den = sum r^2 / sum binom (1 + sum l^2) errs on the high side where F has structure
     (a conservative sigma)."""
     return float(np.clip(num / den, 0.02, 1.0)) if den > 0 else 1.0
-
-
-def ici(e: np.ndarray, width: np.ndarray, gamma) -> np.ndarray:
-    """(n,) index of the widest radius whose confidence interval e +- gamma * width (n, S) still
-    meets all narrower ones' (intersection of confidence intervals); -1 where even the first
-    is unusable (not finite). gamma : scalar or (n,)."""
-    g = np.asarray(gamma, dtype=np.float64).reshape(-1, 1)
-    lo = np.maximum.accumulate(e - g * width, axis=1)
-    hi = np.minimum.accumulate(e + g * width, axis=1)
-    alive = np.logical_and.accumulate((lo <= hi) & np.isfinite(e), axis=1)
-    return alive.sum(axis=1) - 1
 
 
 def _picked(x: np.ndarray, pick: np.ndarray, fallback: np.ndarray) -> np.ndarray:

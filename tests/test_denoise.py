@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from aobake.config import BakeSettings
-from aobake.denoise import denoise, ici, intercept_row, ldl
+from aobake.denoise import denoise
+from aobake.lpa import ici, intercept_row, ldl
 from aobake.mesh import from_arrays
 from aobake.pipeline import bake, compute_maps, unwrap_options
 from aobake.progress import Progress
