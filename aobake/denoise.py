@@ -109,8 +109,9 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
     d, j = tree.query(position, k=k, distance_upper_bound=SCALES[-1] * h, workers=-1)
     j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
     jj = np.where(j >= 0, j, 0)
-    ok = (j >= 0) & (part[jj] == part[:, None])
-    ok &= np.einsum("nd,nkd->nk", normal, normal[jj]) > NORMAL_COS
+    ok = (j >= 0) & (np.take(part, jj) == part[:, None])  # np.take: several times faster than [jj]
+    unit = normal.astype(np.float32)  # the facing test needs no more, and gathers half the bytes
+    ok &= np.einsum("nd,nkd->nk", unit, np.take(unit, jj, axis=0)) > NORMAL_COS
     return np.where(ok, j, -1), h
 
 
@@ -123,11 +124,11 @@ class _Block:
         j = nbr[sl]
         self.ok = j >= 0
         self.jj = np.where(self.ok, j, 0)
-        rel = position[self.jj] - position[sl, None, :]
+        rel = np.take(position, self.jj, axis=0) - position[sl, None, :]  # np.take: faster than [jj]
         frame = np.stack([t[sl], b[sl], normal[sl]], axis=2)  # (m, 3, 3): columns t, b, n
         local = np.matmul(rel, frame)  # (m, k, 3): u, v, height
         self.r2 = np.einsum("mkd,mkd->mk", local, local)
-        tilt = np.matmul(normal[self.jj] - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
+        tilt = np.matmul(np.take(normal, self.jj, axis=0) - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
         c = np.float32(1.0 / SCALES[-1])  # regressors in units of the widest radius: A stays well scaled
         phi = np.empty(local.shape[:2] + (9,), dtype=np.float32)  # (m, k, 9): linear fits use the first 6
         phi[..., 0] = 1.0
@@ -202,13 +203,13 @@ def fit_linear(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], nb
 
     def block(rows: np.ndarray) -> tuple[float, float]:
         blk = _Block(rows, *frames, nbr)
-        Fj, bj = F[blk.jj], binom[blk.jj]
+        Fj, bj = np.take(F, blk.jj), np.take(binom, blk.jj)
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
             w = blk.weights(radius, ks)
             linear.put(rows, si, equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6,))[0], Fj, bj)
             if Bw is not None and B is not None:  # B: the linear fit's (positive) kernel weights
-                Bw[rows, si] = np.einsum("mk,mkd->md", w, B[blk.jj[:, :ks]])
+                Bw[rows, si] = np.matmul(w[:, None, :], np.take(B, blk.jj[:, :ks], axis=0))[:, 0]
         # noise factor: r = F_i - (the widest fit of the neighbours, the texel left out)
         sample = np.flatnonzero(rows % step == 0)
         ks = support(SCALES[-1], k)
@@ -230,7 +231,7 @@ def fit_quadratic(frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     into `into`'s rows."""
     def block(sub: np.ndarray) -> None:
         blk = _Block(sub, *frames, nbr)
-        Fj, bj = F[blk.jj], binom[blk.jj]
+        Fj, bj = np.take(F, blk.jj), np.take(binom, blk.jj)
         for si, radius in enumerate(SCALES):
             ks = support(radius, nbr.shape[1])
             lk = equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, SCALES[-1], (9,))[0]
