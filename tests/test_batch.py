@@ -1,6 +1,8 @@
 """Batch builds: only what changed is baked; failures are rows, not crashes."""
 
+import contextlib
 import os
+import signal
 
 import trimesh
 from click.testing import CliRunner
@@ -129,3 +131,91 @@ def test_dry_run_names_the_setting_when_the_same_file_is_spelled_another_way(tmp
     rows = run_batch(load_config(cfg), build, dry_run=True, echo=lambda m: None)
     assert [r.status for r in rows] == ["would bake", "up to date", "up to date"]
     assert rows[0].reason == "setting changed: samples 16 -> 32"
+
+
+def one_asset(tmp_path, name="rock"):
+    """A config of one asset named `name` (a 1-subdivision ball, resolution 32)."""
+    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(tmp_path / "ball.obj")
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(SMALL + f'[[asset]]\nname = "{name}"\ninputs = ["ball.obj"]\n')
+    return cfg
+
+
+@contextlib.contextmanager
+def time_limit(seconds: int):
+    """Raise TimeoutError in the main thread after `seconds`: a FIFO open would block forever."""
+    def expire(signum, frame):
+        raise TimeoutError(f"still running after {seconds} s")
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_a_fifo_manifest_in_build_is_a_failed_row_not_a_hang(tmp_path):
+    """batch opened BUILD/NAME/NAME_manifest.json with no regular-file check: a FIFO there hung
+    batch and --dry-run, a link to /dev/zero read until the OOM killer. Now the asset is a
+    failed row naming the file, at once."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    os.mkfifo(build / "rock" / "rock_manifest.json")
+    for dry_run in (True, False):
+        with time_limit(20):
+            rows = run_batch(load_config(cfg), str(build), dry_run=dry_run, echo=lambda m: None)
+        assert rows[0].status == "failed"
+        assert "rock_manifest.json" in rows[0].reason and "FIFO" in rows[0].reason
+
+
+def test_a_manifest_link_in_build_is_refused(tmp_path):
+    """A manifest that is a link (to /dev/zero, or to any file outside BUILD) is never read."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    (tmp_path / "elsewhere.json").write_text("{}")
+    (build / "rock" / "rock_manifest.json").symlink_to(tmp_path / "elsewhere.json")
+    rows = run_batch(load_config(cfg), str(build), dry_run=True, echo=lambda m: None)
+    assert rows[0].status == "failed" and "link" in rows[0].reason
+
+
+def test_a_planted_asset_folder_link_does_not_redirect_the_bake(tmp_path):
+    """BUILD/rock -> ../victim put all 11 outputs outside BUILD. Now the asset fails, and the
+    folder the link names stays empty."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    build.mkdir()
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (build / "rock").symlink_to("../victim")
+    rows = run_batch(load_config(cfg), str(build), echo=lambda m: None)
+    assert rows[0].status == "failed" and "link" in rows[0].reason
+    assert os.listdir(victim) == []
+
+
+def test_a_dangling_lock_link_creates_no_file_outside_build(tmp_path):
+    """A dangling BUILD/.rock.lock link made aobake create the file it names (O_CREAT follows
+    links). Now the lock is opened with O_NOFOLLOW and the asset fails."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    build.mkdir()
+    target = tmp_path / "created-outside"
+    (build / ".rock.lock").symlink_to(target)
+    for dry_run in (True, False):
+        rows = run_batch(load_config(cfg), str(build), dry_run=dry_run, echo=lambda m: None)
+        assert rows[0].status == "failed" and ".rock.lock" in rows[0].reason
+        assert not os.path.lexists(target)
+
+
+def test_special_files_in_an_asset_folder_are_refused(tmp_path):
+    """A FIFO or a link anywhere in BUILD/NAME (a map, a stray file) fails the asset before
+    anything reads or writes there."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    os.mkfifo(build / "rock" / "rock_ao.exr")
+    with time_limit(20):
+        rows = run_batch(load_config(cfg), str(build), echo=lambda m: None)
+    assert rows[0].status == "failed" and "rock_ao.exr" in rows[0].reason and "FIFO" in rows[0].reason
