@@ -105,16 +105,40 @@ def read_json_regular(path: str):
         return json.loads(f.read().decode("utf-8"))
 
 
-def input_hashes(asset: AssetConfig) -> list[dict]:
-    """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError."""
+# {file identity: sha256} of this process: a file that many assets name is read once per batch
+_HASHES: dict = {}
+_HASHES_MAX = 1 << 16  # entries; a long-lived worker forgets them all past this
+
+
+def input_hashes(asset: AssetConfig, cache: dict | None = _HASHES) -> list[dict]:
+    """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError.
+
+    cache : {file identity: sha256} (see file_sha256), by default this process's; None reads
+        every file again.
+    """
     out = []
     # a high-to-low asset's sources and cage decide the bake as much as its inputs
     extra = [*source_paths(asset.inputs, asset.settings), *([asset.settings.cage] if asset.settings.cage else [])]
     extra += list(asset.settings.occluders)  # an occluder's bytes decide the bake too
     for path in (*asset.inputs, *extra):
         check_regular(path)
-        out.append({"path": path, "sha256": sha256_file(path)})
+        out.append({"path": path, "sha256": file_sha256(path, cache)})
     return out
+
+
+def file_sha256(path: str, cache: dict | None = None) -> str:
+    """sha256 of the file `path`, remembered in `cache` under the file's identity (device, inode,
+    size, mtime in ns, ctime in ns): another spelling of the same file is not read again, a file
+    replaced or rewritten since (a new inode or a new ctime) is."""
+    if cache is None:
+        return sha256_file(path)
+    st = os.stat(path)
+    identity = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    if identity not in cache:
+        if len(cache) >= _HASHES_MAX:
+            cache.clear()
+        cache[identity] = sha256_file(path)
+    return cache[identity]
 
 
 def build_key(asset: AssetConfig, hashes: list[dict]) -> str:

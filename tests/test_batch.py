@@ -219,3 +219,25 @@ def test_special_files_in_an_asset_folder_are_refused(tmp_path):
     with time_limit(20):
         rows = run_batch(load_config(cfg), str(build), echo=lambda m: None)
     assert rows[0].status == "failed" and "rock_ao.exr" in rows[0].reason and "FIFO" in rows[0].reason
+
+
+def test_a_file_named_by_many_assets_is_hashed_once(tmp_path, monkeypatch):
+    """A 50 MB config (890k assets) spent 30% of its --dry-run re-hashing the same input file for
+    every asset. Now each file is read once per batch, under any spelling of its path, and read
+    again once its bytes change."""
+    import aobake.batch as batch
+
+    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(tmp_path / "ball.obj")
+    cfg = tmp_path / "many.toml"
+    cfg.write_text(SMALL + "".join(f'[[asset]]\nname = "a{i}"\ninputs = ["{p}"]\nsamples = {16 + i}\n'
+                                   for i, p in enumerate(["ball.obj", "./ball.obj", str(tmp_path / "ball.obj")] * 4)))
+    reads = []
+    real = batch.sha256_file
+    monkeypatch.setattr(batch, "sha256_file", lambda path: reads.append(path) or real(path))
+    rows = run_batch(load_config(cfg), str(tmp_path / "build"), dry_run=True, echo=lambda m: None)
+    assert [r.status for r in rows] == ["would bake"] * 12
+    assert len(reads) == 1
+    with open(tmp_path / "ball.obj", "a") as f:
+        f.write("# changed\n")
+    run_batch(load_config(cfg), str(tmp_path / "build"), dry_run=True, echo=lambda m: None)
+    assert len(reads) == 2
