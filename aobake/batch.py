@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from ._version import __version__
 from .config import BakeSettings
-from .errors import AobakeError, OutputError
+from .errors import AobakeError, InputError, OutputError
 from .exchange.bakedir import verify_checksums, write_bake
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
@@ -210,7 +210,7 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
                 echo(f"{asset.name}: would bake ({reason})")
                 return Row(asset.name, "would bake", 0.0, None, reason)
             echo(f"{asset.name}: baking ({reason})")
-            result = bake_asset(asset, build, key, progress)
+            result = bake_asset(asset, build, key, progress, hashes)
         f = result.manifest.get("F") or {}
         return Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason)
     except AobakeError as exc:
@@ -254,10 +254,31 @@ def asset_lock(build: str, asset: AssetConfig, echo=print):
         os.close(fd)  # closing releases the lock
 
 
-def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS):
+def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS, hashes: list[dict] | None = None):
+    """Bake the asset and write BUILD/NAME; `hashes` (input_hashes, taken before the bake) are
+    checked against the files' bytes after the bake, before anything is written, and are what
+    the manifest records: a file swapped while it was read fails the asset instead of leaving
+    maps of one file beside the sha256 of another."""
     mesh = demo_scene() if asset.scene == "demo" else None
-    return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
-                       manifest_extra={"build_key": key, "config": asset.source})
+    extra = {"build_key": key, "config": asset.source}
+    if hashes is None:
+        return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
+                           manifest_extra=extra)
+    result = bake(list(asset.inputs), asset.settings, progress, mesh=mesh)
+    check_unchanged(hashes)
+    extra["inputs"] = [{"path": str(h["path"]), "sha256": h["sha256"]} for h in hashes[:len(asset.inputs)]]
+    return write_bake(asset_dir(build, asset), result, extra)
+
+
+def check_unchanged(hashes: list[dict]) -> None:
+    """InputError naming the first file whose bytes are no longer those hashed in `hashes`."""
+    for h in hashes:
+        try:
+            now = sha256_file(check_regular(h["path"]))
+        except (OSError, InputError):
+            now = None
+        if now != h["sha256"]:
+            raise InputError(f"{h['path']}: changed while it was baked; nothing written (bake it again)")
 
 
 def bake_folder(inputs, outdir: str, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,

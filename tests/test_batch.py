@@ -1,15 +1,18 @@
 """Batch builds: only what changed is baked; failures are rows, not crashes."""
 
 import contextlib
+import hashlib
+import json
 import os
 import signal
 
 import trimesh
 from click.testing import CliRunner
 
-from aobake.batch import run_batch
+from aobake.batch import process_asset, run_batch
 from aobake.cli import main
 from aobake.exchange.configfile import load_config
+from aobake.progress import Progress
 from aobake.scenes import box, combine, icosphere, quad
 
 SMALL = "[defaults]\nresolution = 32\nsamples = 16\npadding = 2\n"
@@ -241,3 +244,39 @@ def test_a_file_named_by_many_assets_is_hashed_once(tmp_path, monkeypatch):
         f.write("# changed\n")
     run_batch(load_config(cfg), str(tmp_path / "build"), dry_run=True, echo=lambda m: None)
     assert len(reads) == 2
+
+
+class SwapAtDilate(Progress):
+    """A real (silent) Progress that re-points the link `link` to `target` when the dilate stage
+    starts: after the mesh was read, before the manifest is written."""
+
+    def __init__(self, link, target):
+        super().__init__(enabled=False)
+        self.link, self.target = link, target
+
+    def start(self, label, total, unit="rays"):
+        if label == "dilate" and os.readlink(self.link) != str(self.target):
+            tmp = str(self.link) + ".new"
+            os.symlink(self.target, tmp)
+            os.replace(tmp, self.link)
+        super().start(label, total, unit)
+
+
+def test_an_input_swapped_during_the_bake_writes_no_set_with_a_wrong_sha256(tmp_path):
+    """After a symlink swap 1.5 s into a batch, the maps came from the old file and the manifest's
+    sha256 from the new one. Now the inputs are hashed again after the bake: a change fails the
+    asset and writes nothing, and a set that is written names the sha256 of the bytes baked."""
+    cfg = one_asset(tmp_path)
+    old, new = tmp_path / "old.obj", tmp_path / "new.obj"
+    os.replace(tmp_path / "ball.obj", old)
+    trimesh.Trimesh(*box([0, 0, 0], [1, 2, 1]), process=False).export(new)
+    (tmp_path / "ball.obj").symlink_to(old)
+    build = tmp_path / "build"
+    asset = load_config(cfg)[0]
+    row = process_asset(asset, str(build), progress=SwapAtDilate(tmp_path / "ball.obj", new), echo=lambda m: None)
+    assert row.status == "failed" and "changed" in row.reason and "ball.obj" in row.reason
+    assert not (build / "rock" / "rock_manifest.json").exists()
+    row = process_asset(asset, str(build), echo=lambda m: None)  # the link now stays on new.obj
+    assert row.status == "baked"
+    manifest = json.loads((build / "rock" / "rock_manifest.json").read_text())
+    assert manifest["inputs"][0]["sha256"] == hashlib.sha256(new.read_bytes()).hexdigest()
