@@ -22,7 +22,6 @@ from .surface import OFFSET_REL, Texels, lift_points
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
-MAX_BACKFACE_PASSES = 4096  # back faces one ray may pass through (re-traced from just past each)
 # Embree's robust (watertight) triangle test costs a third of the OCCLUDED rate here (bunny, one
 # thread: 5.6 -> 7.6 Mrays/s). Without it, rays that graze an edge within float32 rounding can
 # pass between its two triangles: 1 in 10^7 of the AO rays of the shared meshes at 256 rays per
@@ -147,7 +146,10 @@ class OcclusionScene:
 
         With ignore_backfaces, a hit on a triangle's back (the ray runs along its winding's
         normal, Embree's Ng) is passed: the ray is traced again from a lift (OFFSET_REL x radius)
-        past it, with what is left of tfar, up to MAX_BACKFACE_PASSES times.
+        past it, with what is left of tfar, until it meets a front face, tfar or nothing. Each
+        pass leaves one triangle behind (a ray crosses a plane once), so a ray still going after
+        as many passes as the scene has triangles can only be re-hitting one through float32
+        rounding: it counts as blocked there, never as open.
         """
         n = len(origins)
         out = np.full(n, np.inf)  # in this frame's units until the end
@@ -158,7 +160,7 @@ class OcclusionScene:
             travelled = np.zeros(n)
             active = np.arange(n)
             o = origins
-            for _ in range(MAX_BACKFACE_PASSES):
+            for _ in range(self.triangles + 2):
                 left = far - travelled[active]
                 dists = None if math.isinf(far) else left.astype(np.float32)
                 r = self.scene.run(np.ascontiguousarray(o, dtype=np.float32), directions[active], dists=dists,
@@ -177,6 +179,8 @@ class OcclusionScene:
                     break
                 active = again
                 o = origins[active].astype(np.float64) + travelled[active, None] * d64[active]
+            else:
+                out[active] = travelled[active]
         if self.ground is not None:
             out = np.minimum(out, self.ground_distance(origins, directions))
         out[out >= far] = np.inf

@@ -185,3 +185,23 @@ def test_fast_triangle_test_leaks_no_random_rays_out_of_a_closed_shell():
     fast, robust = OcclusionScene(mesh), OcclusionScene(mesh, robust=True)
     assert int(robust.unoccluded(o, d, np.inf).sum()) == 0
     assert int(fast.unoccluded(o, d, np.inf).sum()) <= 10
+
+
+def square_occlusion(half: float, height: float) -> float:
+    """Cosine-weighted occlusion of a square (side 2 half) centred `height` straight above a point,
+    parallel to its surface: four corner rectangles of the differential-area form factor."""
+    x = half / height
+    s = np.sqrt(1 + x * x)
+    return 4 * (2 * x / s * np.arctan(x / s)) / (2 * np.pi)
+
+
+def test_ignore_backfaces_passes_thousands_of_back_faces():
+    """Past 4096 back faces a ray counted as open, with no warning: 5000 stacked back-facing quads
+    under one front quad gave F = 1.0 (4200 here, just past the old limit). Now a ray passes
+    every back face it meets and stops at the front quad, so F is that of the front quad alone."""
+    floor = quad([-1, -1, 0], [2, 0, 0], [0, 2, 0])
+    front = quad([-0.5, -0.5, 1], [0, 1, 0], [1, 0, 0])  # faces -z, towards the floor
+    backs = [quad([-0.5, -0.5, z], [1, 0, 0], [0, 1, 0]) for z in np.linspace(0.1, 0.9, 4200)]
+    mesh = from_arrays(*combine(floor, front, *backs))
+    F, _ = point_F(mesh, [[0.0, 0.0, 0.0]], N * 2, ignore_backfaces=True)
+    assert abs(F[0] - (1 - square_occlusion(0.5, 1.0))) < mc_tolerance(N * 2)
