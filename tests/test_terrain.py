@@ -26,6 +26,7 @@ import pytest
 from click.testing import CliRunner
 
 from aobake.cli import main
+from aobake.errors import InputError
 from aobake.terrain import (
     DensityAOSettings,
     Flat,
@@ -401,3 +402,60 @@ def test_blocks_as_dask_tasks_equal_the_local_bake():
     np.testing.assert_array_equal(remote.keys, local.keys)
     np.testing.assert_array_equal(remote.mesh.faces, local.mesh.faces)
     np.testing.assert_allclose(remote.ao["density"].F, local.ao["density"].F, atol=1e-6)
+
+
+# --- issue 30: internal errors and misleading messages on absurd inputs --------------------------
+
+def ball_values(n: int = 12) -> np.ndarray:
+    """(n, n, n) density of a ball of radius 0.5 sampled on [-1, 1]^3 (rock inside)."""
+    x = np.linspace(-1, 1, n)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    return 0.5 - np.sqrt(X**2 + Y**2 + Z**2)
+
+
+@pytest.mark.parametrize("factor", [1e300, 1e-300])
+def test_density_magnitude_does_not_change_the_surface(factor):
+    """Densities around 1e300 gave 9-11 numpy warnings, then an "unexpected IndexError" (float32
+    marching cubes overflowed to inf); around 1e-300 they sank to zero. Only the sign and the
+    ratios of a density decide its surface, so a scaled volume gives the same mesh, silently."""
+    box = [[-1, -1, -1], [1, 1, 1]]
+    settings = TerrainSettings(ao="density", samples=8)
+    ref = bake_terrain(Grid.from_array(ball_values(), box), settings)
+    with np.errstate(all="raise"):
+        got = bake_terrain(Grid.from_array(ball_values() * factor, box), settings)
+    # x 1e300 rounds each sample once (1 ulp): the vertices move by float64 rounding, no more
+    assert got.mesh.faces.shape == ref.mesh.faces.shape
+    np.testing.assert_allclose(got.mesh.vertices, ref.mesh.vertices, rtol=0, atol=1e-12)
+    F, F_ref = got.ao["density"].F, ref.ao["density"].F
+    assert abs(F.mean() - F_ref.mean()) <= 4 * 0.5 / np.sqrt(8 * len(F))  # 4 sigma of the ray mean
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--preset", "noise", "--warp", "1e300"], "warp"),
+    (["--preset", "planet", "--warp", "-1e300"], "warp"),
+    (["--preset", "planet", "--bounds", "-1e300,-1e300,-1e300,1e300,1e300,1e300"], "--bounds"),
+    (["--preset", "pit", "--bounds", "-1e300,-1,-1,1e300,1,1"], "--bounds"),
+    (["--preset", "planet", "--bounds", "0,0,0,1e-300,1e-300,1e-300"], "--bounds"),
+    (["--volume", "NPZ", "--bounds", "0,0,0,1,1,1"], ".npz"),
+    (["--volume", "FIFO", "--bounds", "0,0,0,1,1,1"], "FIFO"),
+])
+def test_absurd_terrain_inputs_are_one_line_errors(tmp_path, args, message):
+    """An .npz named .npy gave "unexpected AttributeError"; --warp 1e300 an "unexpected
+    IndexError" after numpy warnings; --bounds of +-1e300 up to 29 warning lines and a wrong "no
+    sign change"; a FIFO volume was "no such file". Each is now one line naming the problem."""
+    np.savez(tmp_path / "NPZ.npy.npz", a=ball_values())
+    (tmp_path / "NPZ.npy.npz").rename(tmp_path / "NPZ.npy")
+    import os
+    os.mkfifo(tmp_path / "FIFO.npy")
+    args = [str(tmp_path / f"{a}.npy") if a in ("NPZ", "FIFO") else a for a in args]
+    r = CliRunner().invoke(main, ["terrain", "-o", str(tmp_path / "out"), "-q", *args])
+    assert r.exit_code == 2, r.output
+    assert message in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    assert "unexpected" not in r.output
+
+
+def test_a_surface_finer_than_the_lattice_is_not_called_absent():
+    """A planet of radius 1 in bounds a million units wide falls inside one cell: the message said
+    the density has no sign change, as if it had no surface at all. It now names the cell size."""
+    with pytest.raises(InputError, match="cells of"):
+        bake_terrain(preset("planet"), TerrainSettings(resolution=8), bounds=[[-1e6] * 3, [1.5e6] * 3])

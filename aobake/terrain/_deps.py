@@ -17,13 +17,14 @@ from ..exchange.images import write_png8
 from ..exchange.manifest import versions, write_manifest
 from ..exchange.ply import write_ply
 from ..mesh import Mesh
+from ..paths import check_regular
 from ..preview.views import camera, pixel_directions
 from ..sampling import hash_uniform, hemisphere_directions
 from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
 __all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "InputError", "Mesh", "OutputError",
-           "aobake_version", "camera_rays", "first_hits", "hash_uniform", "hemisphere_directions",
+           "aobake_version", "camera_rays", "check_regular", "first_hits", "hash_uniform", "hemisphere_directions",
            "occlusion_scene", "trace_vertices", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
 
 

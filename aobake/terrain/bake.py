@@ -10,9 +10,10 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ._deps import BakeSettings, ConfigError, InputError, Mesh, trace_vertices
+from ._deps import BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
 from .ao import DensityAOSettings, Pattern, density_ao
 from .density import Grid
+from .limits import bounds_problem
 from .polygonise import (
     MAX_BLOCK,
     MIN_BLOCK,
@@ -168,6 +169,10 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
     settings = settings or TerrainSettings()
     if isinstance(density, Grid) and bounds is not None:
         raise ConfigError("a density volume is polygonised on its own lattice: its bounds come with it")
+    if bounds is not None:
+        problem = bounds_problem(np.asarray(bounds, dtype=np.float64).reshape(2, 3))
+        if problem:
+            raise ConfigError(f"bounds: {problem}")
     lattice = lattice_of(density, bounds, settings.resolution)
     if int(lattice.cells.max()) > MAX_CELLS:
         raise ConfigError(f"lattice of {lattice.cells.tolist()} cells exceeds {MAX_CELLS} per axis")
@@ -187,7 +192,8 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
     seconds["blocks"] = time.perf_counter() - t
     if len(welded.faces) == 0:
         raise InputError(f"{density.describe().get('source', density.describe()['kind'])}: the density has no "
-                         "surface (no sign change) within the bounds")
+                         f"sign change on the lattice of {'x'.join(map(str, lattice.cells.tolist()))} cells of "
+                         f"{lattice.cell:.3g} units: no surface within the bounds, or none larger than a cell")
     mesh = Mesh(welded.positions, welded.faces, welded.normals, None, (density.describe()["kind"],))
     results = {}
     if ao is not None:
@@ -260,22 +266,26 @@ def parse_bounds(text: str) -> np.ndarray:
     b = np.array(values).reshape(2, 3)
     if not np.all(b[1] > b[0]):
         raise ConfigError(f"--bounds {text!r}: need x1 > x0, y1 > y0 and z1 > z0")
+    problem = bounds_problem(b)
+    if problem:
+        raise ConfigError(f"--bounds {text!r}: {problem}")
     return b
 
 
 def load_volume(path: str, bounds) -> Grid:
     """A density volume from a .npy file: a 3-D array indexed [i, j, k] = (x, y, z), rock where
     positive, its first and last samples on the bounds' faces. InputError names the file."""
-    import os
-
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file")
+    check_regular(path)  # a FIFO would block np.load, a link to /dev/zero would never end
     if not path.lower().endswith(".npy"):
         raise InputError(f"{path}: a density volume must be a .npy file (numpy.save)")
     try:
         values = np.load(path, allow_pickle=False)
     except Exception as exc:  # numpy raises ValueError, OSError, EOFError, ... on bad bytes
         raise InputError(f"{path}: cannot read as .npy ({type(exc).__name__}: {exc})") from None
+    if not isinstance(values, np.ndarray):  # np.load reads an .npz archive whatever its name
+        if hasattr(values, "close"):
+            values.close()
+        raise InputError(f"{path}: is an .npz archive of arrays, not one .npy array (save it with numpy.save)")
     if values.ndim != 3 or min(values.shape) < 2:
         raise InputError(f"{path}: expected a 3-D array with at least 2 samples per axis, got shape {values.shape}")
     if not np.issubdtype(values.dtype, np.number) or np.issubdtype(values.dtype, np.complexfloating):

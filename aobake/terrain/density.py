@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .limits import check_warp, unit_magnitude
 from .noise import octave_rotation, perlin, perlin_table
 
 PRESETS = ("flat", "planet", "noise", "pit")
@@ -241,6 +242,7 @@ class Grid:
         if values.ndim != 3 or min(values.shape) < 2:
             raise ValueError(f"a density volume must be 3-D with at least 2 samples per axis, got shape "
                              f"{values.shape}")
+        values = unit_magnitude(values)
         spacing = (bounds[1] - bounds[0]) / (np.asarray(values.shape) - 1)
         scale = grid_gradient_scale(values, bounds)
         sdf = signed_distance(values, spacing)
@@ -403,6 +405,7 @@ def preset(name: str, octaves: int | None = None, seed: int = 0, warp: float = 0
     warp) can be added to any of them."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}")
+    check_warp(warp)
     base = {"flat": Flat(), "planet": Planet(), "noise": Flat(), "pit": Pit()}[name]
     if octaves is None:
         octaves = 8 if name == "noise" else 0
