@@ -169,7 +169,11 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     config: dict = {NANNY_TRIM: None, "distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
     with dask.config.set(config), dd.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, protocol="tls://", host="127.0.0.1",
+            # the scheduler's HTTP server listens before _stop_http can close it: on a free
+            # loopback port, not on 8787 (where it answered /sitemap.json, and a taken 8787 made
+            # Dask print a 4-line UserWarning)
             security=security, dashboard_address=None, worker_dashboard_address=None,
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.CRITICAL) as local:
         _stop_http(local.scheduler)
         with dd.Client(local, security=security) as client:
@@ -183,6 +187,13 @@ def _stop_http(server) -> None:
     http = getattr(server, "http_server", None)
     if http is not None:
         http.stop()
+
+
+def dask_setup(server) -> None:
+    """Dask's preload hook: `dask scheduler --preload aobake.distributed` (or `dask worker ...`)
+    closes that server's HTTP listener as it starts. `--no-dashboard` alone leaves plain HTTP
+    on 0.0.0.0:8787 without authentication (task keys in the logs, the workers, identity)."""
+    _stop_http(server)
 
 
 def _stop_worker_http(dask_worker=None) -> None:

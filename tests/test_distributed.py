@@ -247,3 +247,69 @@ def test_worker_killed_mid_bake_reruns_its_tile_and_stays_exact(client, tmp_path
     assert all(ran_on[k] != victim for k in running)  # the killed worker's tile was traced again
     assert victim not in client.scheduler_info(n_workers=-1)["workers"]
     client.wait_for_workers(2, timeout=60)  # the nanny restarts it, for whatever runs next
+
+
+def _hold_port(port: int):
+    """A listening socket on 127.0.0.1:`port`, or None when another process holds it already
+    (either way the port is taken while the test runs)."""
+    import socket
+
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        return s
+    except OSError:
+        s.close()
+        return None
+
+
+def test_local_cluster_never_binds_8787_and_warns_nothing():
+    """`--cluster local:N` bound the scheduler's HTTP server on 127.0.0.1:8787 until it was
+    closed (/sitemap.json answered 200), and with 8787 taken Dask printed a 4-line UserWarning
+    under -q. Now it starts on a free loopback port, closed at once: no warning either way."""
+    import warnings
+
+    held = _hold_port(8787)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with ad.connect(cluster="local:1") as c:
+                assert c.submit(sum, [1, 2], pure=False).result() == 3
+                assert c.cluster.scheduler.http_server.port != 8787
+        assert not [w for w in caught if "already in use" in str(w.message)]
+    finally:
+        if held is not None:
+            held.close()
+
+
+def test_the_readme_farm_scheduler_serves_no_http(tmp_path):
+    """The README's farm command (`dask scheduler ... --no-dashboard`) still served plain HTTP on
+    0.0.0.0:8787 without authentication: task keys in the logs, the workers, identity. With
+    `--preload aobake.distributed` (the README says so) its HTTP listener closes as it starts."""
+    import socket
+    import urllib.request
+
+    with socket.socket() as s:  # a free port for the scheduler's HTTP server
+        s.bind(("127.0.0.1", 0))
+        http_port = s.getsockname()[1]
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    proc = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                             "--dashboard-address", f"127.0.0.1:{http_port}", "--preload", "aobake.distributed"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "Scheduler at" in line:
+                break
+        else:
+            pytest.fail("the scheduler did not start")
+        time.sleep(0.5)  # past the preload
+        with pytest.raises(OSError):
+            urllib.request.urlopen(f"http://127.0.0.1:{http_port}/json/identity.json", timeout=3)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
