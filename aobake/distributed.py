@@ -108,14 +108,19 @@ class TlsFiles:
     cert: str | None = None
     key: str | None = None
 
-    def security(self, dd):
+    def security(self, dd, address: str = "tls://"):
         """A distributed.Security requiring encryption with these files (and the config's)."""
         for what, path in (("--tls-ca", self.ca), ("--tls-cert", self.cert), ("--tls-key", self.key)):
             if path is not None:
                 check_regular(path, f" ({what})", ConfigError)
         given = {k: v for k, v in (("tls_ca_file", self.ca), ("tls_client_cert", self.cert),
                                    ("tls_client_key", self.key)) if v is not None}
-        return dd.Security(require_encryption=True, **given)
+        security = dd.Security(require_encryption=True, **given)
+        if not (security.tls_client_cert and security.tls_ca_file):
+            # else Dask's TLS connector fails with "TypeError: TLS expects a ssl_context"
+            raise ConfigError(f"--scheduler {address}: TLS needs --tls-ca and --tls-cert (and --tls-key unless "
+                              "the certificate file holds it), or distributed.comm.tls.* in the Dask config")
+        return security
 
     @property
     def given(self) -> bool:
@@ -146,7 +151,7 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     dd = _distributed()
     if scheduler is not None:
         try:
-            security = tls.security(dd) if address.startswith("tls://") else None
+            security = tls.security(dd, address) if address.startswith("tls://") else None
             timeout = connect_timeout()
             client = dd.Client(address, timeout=f"{timeout}s", security=security)
         except ConfigError:

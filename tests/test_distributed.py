@@ -313,3 +313,16 @@ def test_the_readme_farm_scheduler_serves_no_http(tmp_path):
             proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def test_tls_without_certificates_is_a_config_error():
+    """`--scheduler tls://...` without certificates said "TypeError: TLS expects a ssl_context"
+    after the connection attempt. Now it names the missing options, before connecting."""
+    import dask
+
+    from aobake.errors import ConfigError
+
+    with dask.config.set({"distributed.comm.tls.ca-file": None, "distributed.comm.tls.client.cert": None}):
+        with pytest.raises(ConfigError, match="--tls-ca and --tls-cert"):
+            with ad.connect(scheduler="tls://127.0.0.1:9"):
+                pass
