@@ -254,3 +254,17 @@ def test_shade_cli_saves_the_chain_as_a_mipmapped_exr(sphere_bake, tmp_path):
     assert [lvl.shape[:2] for lvl in levels] == [(max(64 >> k, 1), 128 >> k) for k in range(8)]
     for got, want in zip(levels, chain.levels):
         np.testing.assert_array_equal(got, want)
+
+
+def test_shade_reference_with_an_absurdly_bright_map_is_one_line(sphere_bake, tmp_path):
+    """`shade --reference` with a 3e38 map printed numpy RuntimeWarnings (float32 squares
+    overflowed) and wrote lit_error.json holding NaN and Infinity, which is not JSON. Now a map
+    brighter than any radiance float32 arithmetic can square is refused with one line."""
+    result, out = sphere_bake
+    env = write_env(tmp_path / "blinding.exr", np.full((32, 64, 3), 3e38))
+    lit = tmp_path / "lit.exr"
+    r = CliRunner().invoke(main, ["shade", result.files["ao_exr"], "--env", env, "-o", str(lit), "--reference",
+                                  "--reference-samples", "8", "--reference-texels", "50"])
+    assert r.exit_code == 2, r.output
+    assert "blinding.exr" in r.output and "radiance" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not lit.exists() and not (tmp_path / "lit_error.json").exists()

@@ -17,10 +17,14 @@ from .latlong import HEMISPHERE_WIDTH
 ENV_SUFFIXES = (".hdr", ".exr")
 
 
+MAX_RADIANCE = 1e18  # squared (variances, luminance sums) it stays below float32's 3.4e38; the sun is ~1e9
+
+
 def load_env(path: str) -> np.ndarray:
     """(H, W, 3) float32 linear radiance of a lat-long .hdr/.exr, resized to a 2:1 power of two.
 
-    Raises InputError naming the file when it is unreadable, too small or holds non-finite values.
+    Raises InputError naming the file when it is unreadable, too small, holds non-finite values
+    or radiance beyond MAX_RADIANCE.
     """
     if os.path.splitext(str(path))[1].lower() not in ENV_SUFFIXES:
         raise InputError(f"{path}: environment maps are lat-long {' or '.join(ENV_SUFFIXES)} files")
@@ -33,6 +37,10 @@ def load_env(path: str) -> np.ndarray:
     pixels = pixels[..., :3]
     if not np.isfinite(pixels).all():
         raise InputError(f"{path}: environment map holds {int((~np.isfinite(pixels)).sum())} NaN or infinite values")
+    brightest = float(np.abs(pixels).max())
+    if brightest > MAX_RADIANCE:
+        raise InputError(f"{path}: radiance reaches {brightest:.3g}; at most {MAX_RADIANCE:.0e} (the float32 "
+                         "prefilter and reference square it; scale the map down)")
     if w < HEMISPHERE_WIDTH or h < 2:
         raise InputError(f"{path}: environment map is {w} x {h}; lat-long maps need at least "
                          f"{HEMISPHERE_WIDTH} x {HEMISPHERE_WIDTH // 2} texels")

@@ -97,4 +97,16 @@ def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, re
     if ref is not None:
         pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
         write_exr(tx.path(files["reference_exr"]), pixels, ("R", "G", "B", "stderr", "texel"))
-        write_text(tx.path(files["report_json"]), json.dumps(report, indent=2) + "\n")
+        # strict JSON: a non-finite statistic is null, never NaN or Infinity (which JSON has not)
+        write_text(tx.path(files["report_json"]), json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
+
+
+def _finite(value):
+    """`value` (a report: dicts, lists, numbers) with each non-finite float replaced by None."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
