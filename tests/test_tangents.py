@@ -387,3 +387,21 @@ def test_singular_frame_falls_back_to_an_orthonormal_frame_about_n():
     assert_all_close(frames.normal, [0, 0, 1], 1e-12)
     b = unit(np.array([[0.3, -0.2, 0.9], [0.1, 0.5, 0.5]]))
     assert_all_close(tangent_to_object(object_to_tangent(b, frames), frames), b, 1e-12)
+
+
+@pytest.mark.parametrize("scale", [2.0**70, 2.0**-100, 1e20, 1e-30])
+def test_tangents_do_not_depend_on_the_size_of_the_mesh(scale):
+    """At x1e20 mikktspace printed numpy RuntimeWarnings under -q (float32 products of positions
+    overflow past 1.8e19). Tangent frames are directions: a scaled cylinder gets the unit
+    cylinder's, with no warning; by a power of two, bit for bit (and magnitudes scale along)."""
+    pos, normals, uv, faces, _ = cylinder()
+    ref = tangent_space(pos, normals, uv, faces)
+    with np.errstate(over="raise", divide="raise", invalid="raise"):  # what numpy prints by default
+        got = tangent_space(pos.astype(np.float32).astype(np.float64) * scale, normals, uv, faces)
+    if np.log2(scale).is_integer():
+        np.testing.assert_array_equal(got.tangent, ref.tangent)
+        np.testing.assert_array_equal(got.sign, ref.sign)
+        np.testing.assert_array_equal(got.mag_s, (ref.mag_s.astype(np.float64) * scale).astype(np.float32))
+    else:
+        assert_all_close(got.tangent, ref.tangent, 1e-5)
+        assert np.array_equal(got.sign, ref.sign)

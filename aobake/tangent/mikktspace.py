@@ -39,6 +39,7 @@ exact inverse of that matrix (not its transpose). See `aobake.tangentmaps.texel_
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,9 @@ def tangent_space(positions, normals, uvs, faces) -> TangentSpace:
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     v_pos = np.asarray(positions, dtype=_F32).reshape(-1, 3)
+    scale = _unit_scale(v_pos)
+    if scale != 1.0:  # a power of two: exact, so welding, ties and directions are as at unit size
+        v_pos = (v_pos.astype(np.float64) * scale).astype(_F32)
     v_nrm = np.asarray(normals, dtype=_F32).reshape(-1, 3)
     v_tex = np.asarray(uvs, dtype=_F32).reshape(-1, 2)
     pos, nrm, tex = v_pos[faces], v_nrm[faces], v_tex[faces]  # (F, 3, 3), (F, 3, 3), (F, 3, 2)
@@ -121,7 +125,21 @@ def tangent_space(positions, normals, uvs, faces) -> TangentSpace:
     bad = np.flatnonzero(degenerate)
     if len(bad) and len(good):
         _copy_to_degenerate(weld, good, bad, out)
+    if scale != 1.0:  # |dP/ds| and |dP/dt| in the caller's units
+        mag_s[:], mag_t[:] = (mag_s.astype(np.float64) / scale), (mag_t.astype(np.float64) / scale)
     return TangentSpace(*out)
+
+
+UNSCALED = 2.0**16  # positions whose largest |coordinate| is within [1 / this, this] are used as given
+
+
+def _unit_scale(pos) -> float:
+    """The power of two bringing (V, 3) `pos`'s largest |coordinate| near 1 when outside [1 / UNSCALED,
+    UNSCALED], else 1: float32 products of positions overflowed at x1e20 (numpy warnings)."""
+    largest = float(np.abs(pos).max()) if pos.size else 0.0
+    if largest == 0.0 or not np.isfinite(largest) or 1.0 / UNSCALED <= largest <= UNSCALED:
+        return 1.0
+    return 2.0 ** -math.frexp(largest)[1]
 
 
 def _healthy(pos, nrm, tex, weld, out, good) -> None:
