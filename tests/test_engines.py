@@ -372,3 +372,22 @@ def test_keyframe_tangent_maps_survive_a_rigid_motion_object_maps_do_not(tmp_pat
     assert {"pose0_k000_Bt.exr", "pose0_k001_Bt.png", "pose0_k000_B.png"} <= names
     _, _, tan, _, _ = glb_arrays(r.files["glb"])  # the rest pose's GLB carries TANGENT too
     assert len(tan) and re.fullmatch(r"pose0\.glb", Path(r.files["glb"]).name)
+
+
+def test_a_truncated_pack_into_png_is_one_line_without_libpng(tmp_path, capfd):
+    """A truncated --pack-into PNG gave aobake's error plus libpng's own 'libpng error: ...' line
+    on stderr (written by the C library, past Python). Now the chunk walk finds the cut first."""
+    from aobake.errors import InputError
+    from aobake.exchange.images import write_png8
+
+    full = tmp_path / "orm.png"
+    write_png8(str(full), np.random.default_rng(0).random((64, 64, 3)).astype(np.float32))
+    data = full.read_bytes()
+    for cut in (len(data) // 2, len(data) - 6, 20):
+        cut_path = tmp_path / f"cut{cut}.png"
+        cut_path.write_bytes(data[:cut])
+        with pytest.raises(InputError, match="truncated PNG"):
+            read_image(str(cut_path))
+    assert "libpng" not in capfd.readouterr().err
+    pixels, _ = read_image(str(full))  # a whole file still reads
+    assert pixels.shape == (64, 64, 3)

@@ -185,6 +185,7 @@ def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray,
     import OpenImageIO as oiio
 
     path = check_regular(path)
+    check_png_complete(path)
     config = oiio.ImageSpec()
     if unassociated_alpha:
         config.attribute("oiio:UnassociatedAlpha", 1)
@@ -204,6 +205,29 @@ def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray,
     if pixels.ndim == 2:
         pixels = pixels[..., None]
     return pixels, names
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def check_png_complete(path: str) -> None:
+    """InputError when `path` is a PNG that ends before its IEND chunk. libpng prints its own
+    'libpng error: ...' line to stderr on a truncated file, beside aobake's one-line error, so a
+    truncated PNG is found here first, by walking the chunk headers (8 bytes each, no pixels read)."""
+    with open(path, "rb") as f:
+        if f.read(8) != PNG_SIGNATURE:
+            return  # not a PNG: the reader's own checks apply
+        size = os.fstat(f.fileno()).st_size
+        while True:
+            head = f.read(8)
+            if len(head) < 8:
+                raise InputError(f"{path}: truncated PNG (ends before its IEND chunk)")
+            length, kind = int.from_bytes(head[:4], "big"), head[4:]
+            if f.tell() + length + 4 > size:
+                raise InputError(f"{path}: truncated PNG (its {kind.decode('latin-1')!r} chunk is cut short)")
+            if kind == b"IEND":
+                return
+            f.seek(length + 4, os.SEEK_CUR)  # data and CRC
 
 
 def fill_holes(pixels: np.ndarray, coverage: np.ndarray) -> np.ndarray:
