@@ -26,7 +26,7 @@ import pytest
 from click.testing import CliRunner
 
 from aobake.cli import main
-from aobake.errors import InputError
+from aobake.errors import ConfigError, InputError
 from aobake.terrain import (
     DensityAOSettings,
     Flat,
@@ -459,3 +459,21 @@ def test_a_surface_finer_than_the_lattice_is_not_called_absent():
     the density has no sign change, as if it had no surface at all. It now names the cell size."""
     with pytest.raises(InputError, match="cells of"):
         bake_terrain(preset("planet"), TerrainSettings(resolution=8), bounds=[[-1e6] * 3, [1.5e6] * 3])
+
+
+def test_a_checkerboard_volume_is_refused_before_the_work():
+    """A 256 KB checkerboard volume (every cell changes sign) made 2 M faces and 400 s of density
+    AO, with no bound. A surface is at most 16 sheets across its lattice (2 triangles per cell
+    each); a volume with more crossing cells than that is refused at once, saying why."""
+    import time
+
+    n = 40
+    i, j, k = np.meshgrid(*[np.arange(n)] * 3, indexing="ij")
+    board = np.where((i + j + k) % 2 == 0, 1.0, -1.0)
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="sheets across the 39x39x39 lattice"):
+        bake_terrain(Grid.from_array(board, [[0, 0, 0], [1, 1, 1]]), TerrainSettings(ao="density", samples=8))
+    assert time.perf_counter() - t0 < 10  # refused before polygonising, not after
+    # a real surface of that lattice is far below the bound
+    r = bake_terrain(Grid.from_array(ball_values(n), [[-1, -1, -1], [1, 1, 1]]), TerrainSettings(ao="rt", samples=4))
+    assert 0 < len(r.mesh.faces) < 2 * 16 * 39 * 39

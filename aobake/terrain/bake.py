@@ -122,9 +122,10 @@ class TerrainResult:
 
 
 def bake_block(density, lattice: Lattice, index, block: int, apron: int, ao: DensityAOSettings | None,
-               pattern: Pattern | None) -> BlockResult:
+               pattern: Pattern | None, max_faces: int | None = None) -> BlockResult:
     """Sample, polygonise and (with `ao`) density-AO one block: a plain function of picklable
-    arguments (a Dask task)."""
+    arguments (a Dask task). A block of more than `max_faces` faces skips its density AO (the
+    caller refuses the bake: see face_bound)."""
     t0 = time.perf_counter()
     volume = sample_block(density, lattice, index, block, apron)
     t1 = time.perf_counter()
@@ -132,7 +133,8 @@ def bake_block(density, lattice: Lattice, index, block: int, apron: int, ao: Den
     t2 = time.perf_counter()
     F = B = None
     stats = {"samples": 0}
-    if ao is not None and pattern is not None and len(mesh.keys):
+    over = max_faces is not None and len(mesh.faces) > max_faces
+    if ao is not None and pattern is not None and len(mesh.keys) and not over:
         F, B = density_ao(mesh.positions, mesh.normals, mesh.keys, _reader(density, lattice, volume), pattern, ao,
                           stats)
     t3 = time.perf_counter()
@@ -183,10 +185,23 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
     seconds = {}
     t = time.perf_counter()
     indices = block_indices(lattice, settings.block)
+    bound = face_bound(lattice.cells)
+    if isinstance(density, Grid):  # the volume's own samples, before any work
+        cells = np.asarray(density.values.shape) - 1
+        _check_faces(density, cells, crossing_cells(density.values), face_bound(cells), "at least", 0, 0)
+    per_block = face_bound(np.full(3, settings.block))
     if client is None:
-        blocks = [bake_block(density, lattice, i, settings.block, apron, ao, pattern) for i in indices]
+        blocks, faces = [], 0
+        for n, i in enumerate(indices, 1):  # checked before each block's density AO
+            blocks.append(bake_block(density, lattice, i, settings.block, apron, ao, pattern,
+                                     min(bound - faces, per_block)))
+            faces += len(blocks[-1].mesh.faces)
+            over = len(blocks[-1].mesh.faces) > per_block
+            _check_faces(density, lattice.cells, faces if not over else bound + 1, bound, "", n, len(indices))
     else:
         blocks = run_blocks(client, bake_block, density, lattice, indices, settings.block, apron, ao, pattern)
+        _check_faces(density, lattice.cells, sum(len(b.mesh.faces) for b in blocks), bound, "", len(indices),
+                     len(indices))
     blocks.sort(key=lambda b: b.index)
     welded = weld([b.mesh for b in blocks], lattice.cell)
     seconds["blocks"] = time.perf_counter() - t
@@ -218,6 +233,35 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
               "lattice_samples": int(np.prod(lattice.shape))}
     return TerrainResult(mesh, welded.keys, lattice, density.describe(), settings, results, comparison, counts,
                          seconds, pattern.describe() if pattern is not None else None)
+
+
+SHEETS = 16  # a surface folded more often than this across the lattice is noise at the cell scale
+
+
+def face_bound(cells) -> int:
+    """Faces of SHEETS surfaces spanning a lattice of (3,) `cells` (two triangles per cell of its
+    largest face). A checkerboard volume made 2 M faces (8 per cell) and 400 s of density AO."""
+    c = [int(x) for x in cells]
+    return 2 * SHEETS * max(c[0] * c[1], c[1] * c[2], c[0] * c[2])
+
+
+def crossing_cells(values: np.ndarray) -> int:
+    """Cells of a sampled (nx, ny, nz) volume whose 8 corners are not all rock or all air: each
+    gives marching cubes at least one triangle."""
+    rock = values > 0
+    corners = [rock[i:rock.shape[0] - 1 + i, j:rock.shape[1] - 1 + j, k:rock.shape[2] - 1 + k]
+               for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    return int((np.logical_or.reduce(corners) & ~np.logical_and.reduce(corners)).sum())
+
+
+def _check_faces(density, cells, faces: int, bound: int, qualifier: str, done: int, total: int) -> None:
+    """ConfigError when `faces` exceed `bound` (see face_bound), before more work is done."""
+    if faces <= bound:
+        return
+    counted = f"has {qualifier} {faces} faces" if qualifier else f"passes {bound} faces by block {done} of {total}"
+    raise ConfigError(f"{density.describe().get('source', density.describe()['kind'])}: the surface {counted}, "
+                      f"more than {SHEETS} sheets across the {'x'.join(str(int(c)) for c in cells)} lattice: the "
+                      "density changes sign at the cell scale (noise, a checkerboard); smooth it or sample it coarser")
 
 
 def compare_vertex_ao(reference: VertexAO, other: VertexAO) -> dict:
