@@ -13,6 +13,7 @@ import numpy as np
 from .errors import InputError
 from .exchange.gltfspec import spec_glb
 from .exchange.obj import clean_obj_text, obj_needs_cleaning, read_text, utf8_resolver
+from .exchange.ply import read_polygon_ply
 from .maps import unit
 from .paths import check_regular
 
@@ -122,6 +123,8 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
                 text = clean_obj_text(text)
             scene = trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", force="scene", process=False,
                                  resolver=regular_file_resolver(path, utf8_resolver(path)))
+        elif suffix == ".ply" and (polygons := read_polygon_ply(path)) is not None:
+            return [polygons]  # faces of mixed sizes: trimesh rejects a valid file
         elif glb is not None:
             scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene", process=False,
                                  resolver=regular_file_resolver(path))

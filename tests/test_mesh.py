@@ -177,3 +177,23 @@ def test_cornell_box_duplicates_are_dropped_with_a_count(caplog):
     with caplog.at_level(logging.WARNING, logger="aobake"):
         two_sided = from_arrays(v, np.concatenate([f, f[:, ::-1], np.roll(f[:2], 1, axis=1)]))
     assert len(two_sided.faces) == 24 and "dropped 2 duplicate faces" in caplog.text
+
+
+def test_a_binary_ply_mixing_quads_and_triangles_loads(tmp_path):
+    """A valid binary PLY whose faces mix quads and triangles was rejected ("cannot read mesh
+    (ValueError: PLY is unexpected length!)", trimesh's fixed-length list reader). Now its
+    polygons are fan-triangulated: a unit square as one quad plus a triangle beside it."""
+    import struct
+
+    v = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (2, 0, 0)]
+    faces = [(0, 1, 2, 3), (1, 4, 2)]
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty float x\nproperty float y\n"
+              b"property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n")
+    body = b"".join(struct.pack("<3f", *p) for p in v)
+    body += b"".join(struct.pack(f"<B{len(f)}i", len(f), *f) for f in faces)
+    (tmp_path / "mixed.ply").write_bytes(header + body)
+    mesh = load_meshes([str(tmp_path / "mixed.ply")])
+    assert len(mesh.faces) == 3
+    cross = np.cross(mesh.vertices[mesh.faces[:, 1]] - mesh.vertices[mesh.faces[:, 0]],
+                     mesh.vertices[mesh.faces[:, 2]] - mesh.vertices[mesh.faces[:, 0]])
+    assert np.isclose(0.5 * np.linalg.norm(cross, axis=1).sum(), 1.5)  # the square and a half
