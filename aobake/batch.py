@@ -260,7 +260,7 @@ def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS,
     the manifest records: a file swapped while it was read fails the asset instead of leaving
     maps of one file beside the sha256 of another."""
     mesh = demo_scene() if asset.scene == "demo" else None
-    extra = {"build_key": key, "config": asset.source}
+    extra: dict = {"build_key": key, "config": asset.source}
     if hashes is None:
         return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
                            manifest_extra=extra)
