@@ -477,3 +477,29 @@ def test_a_checkerboard_volume_is_refused_before_the_work():
     # a real surface of that lattice is far below the bound
     r = bake_terrain(Grid.from_array(ball_values(n), [[-1, -1, -1], [1, 1, 1]]), TerrainSettings(ao="rt", samples=4))
     assert 0 < len(r.mesh.faces) < 2 * 16 * 39 * 39
+
+
+def test_the_block_loop_reports_progress():
+    """A large surface's density AO ran for minutes with no progress estimate. bake_terrain now
+    reports each block to a Progress (the rate and the time left come from it)."""
+    from aobake.progress import Progress
+
+    class Counting(Progress):  # a real, silent Progress that remembers what it was told
+        def __init__(self):
+            super().__init__(enabled=False)
+            self.seen = []
+
+        def start(self, label, total, unit="rays"):
+            self.seen.append((label, total))
+            super().start(label, total, unit)
+
+        def advance(self, n):
+            self.seen.append(n)
+            super().advance(n)
+
+    progress = Counting()
+    lattice = lattice_of(preset("planet"), None, 16)
+    bake_terrain(preset("planet"), TerrainSettings(ao="density", samples=4, resolution=16, block=8),
+                 progress=progress)
+    blocks = len(block_indices(lattice, 8))
+    assert progress.seen[0] == ("terrain blocks", blocks) and progress.seen[1:] == [1] * blocks

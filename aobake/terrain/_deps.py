@@ -19,11 +19,13 @@ from ..exchange.ply import write_ply
 from ..mesh import Mesh
 from ..paths import check_regular
 from ..preview.views import camera, pixel_directions
+from ..progress import NULL_PROGRESS
 from ..sampling import hash_uniform, hemisphere_directions
 from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
-__all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "InputError", "Mesh", "OutputError",
+__all__ = ["NULL_PROGRESS", "AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "InputError", "Mesh",
+           "OutputError",
            "aobake_version", "camera_rays", "check_regular", "first_hits", "hash_uniform", "hemisphere_directions",
            "occlusion_scene", "trace_vertices", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
 

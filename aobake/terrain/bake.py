@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ._deps import BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
+from ._deps import NULL_PROGRESS, BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
 from .ao import DensityAOSettings, Pattern, density_ao
 from .density import Grid
 from .limits import bounds_problem
@@ -160,13 +160,16 @@ def _reader(density, lattice: Lattice, volume: BlockVolume):
     return read
 
 
-def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, client=None) -> TerrainResult:
+def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, client=None,
+                 progress=NULL_PROGRESS) -> TerrainResult:
     """Polygonise `density` in blocks and bake per-vertex F and B by `settings.ao`.
 
     density : any aobake.terrain.density object (rock where d > 0)
     bounds : (2, 3) box for function densities (default: the density's own); a volume keeps its
         own lattice
     client : a dask.distributed Client: blocks run as its tasks (RT runs here, on the welded mesh)
+    progress : an aobake.progress.Progress: the local block loop reports a block at a time (with
+        its rate and time left), as the density AO of a large surface takes minutes
     """
     settings = settings or TerrainSettings()
     if isinstance(density, Grid) and bounds is not None:
@@ -192,12 +195,14 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
     per_block = face_bound(np.full(3, settings.block))
     if client is None:
         blocks, faces = [], 0
-        for n, i in enumerate(indices, 1):  # checked before each block's density AO
-            blocks.append(bake_block(density, lattice, i, settings.block, apron, ao, pattern,
-                                     min(bound - faces, per_block)))
-            faces += len(blocks[-1].mesh.faces)
-            over = len(blocks[-1].mesh.faces) > per_block
-            _check_faces(density, lattice.cells, faces if not over else bound + 1, bound, "", n, len(indices))
+        with progress.stage("terrain blocks", len(indices), "blocks"):
+            for n, i in enumerate(indices, 1):  # checked before each block's density AO
+                blocks.append(bake_block(density, lattice, i, settings.block, apron, ao, pattern,
+                                         min(bound - faces, per_block)))
+                faces += len(blocks[-1].mesh.faces)
+                over = len(blocks[-1].mesh.faces) > per_block
+                _check_faces(density, lattice.cells, faces if not over else bound + 1, bound, "", n, len(indices))
+                progress.advance(1)
     else:
         blocks = run_blocks(client, bake_block, density, lattice, indices, settings.block, apron, ao, pattern)
         _check_faces(density, lattice.cells, sum(len(b.mesh.faces) for b in blocks), bound, "", len(indices),
