@@ -108,14 +108,19 @@ class TlsFiles:
     cert: str | None = None
     key: str | None = None
 
-    def security(self, dd):
+    def security(self, dd, address: str = "tls://"):
         """A distributed.Security requiring encryption with these files (and the config's)."""
         for what, path in (("--tls-ca", self.ca), ("--tls-cert", self.cert), ("--tls-key", self.key)):
             if path is not None:
                 check_regular(path, f" ({what})", ConfigError)
         given = {k: v for k, v in (("tls_ca_file", self.ca), ("tls_client_cert", self.cert),
                                    ("tls_client_key", self.key)) if v is not None}
-        return dd.Security(require_encryption=True, **given)
+        security = dd.Security(require_encryption=True, **given)
+        if not (security.tls_client_cert and security.tls_ca_file):
+            # else Dask's TLS connector fails with "TypeError: TLS expects a ssl_context"
+            raise ConfigError(f"--scheduler {address}: TLS needs --tls-ca and --tls-cert (and --tls-key unless "
+                              "the certificate file holds it), or distributed.comm.tls.* in the Dask config")
+        return security
 
     @property
     def given(self) -> bool:
@@ -146,7 +151,7 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     dd = _distributed()
     if scheduler is not None:
         try:
-            security = tls.security(dd) if address.startswith("tls://") else None
+            security = tls.security(dd, address) if address.startswith("tls://") else None
             timeout = connect_timeout()
             client = dd.Client(address, timeout=f"{timeout}s", security=security)
         except ConfigError:
@@ -169,7 +174,11 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     config: dict = {NANNY_TRIM: None, "distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
     with dask.config.set(config), dd.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, protocol="tls://", host="127.0.0.1",
+            # the scheduler's HTTP server listens before _stop_http can close it: on a free
+            # loopback port, not on 8787 (where it answered /sitemap.json, and a taken 8787 made
+            # Dask print a 4-line UserWarning)
             security=security, dashboard_address=None, worker_dashboard_address=None,
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.CRITICAL) as local:
         _stop_http(local.scheduler)
         with dd.Client(local, security=security) as client:
@@ -183,6 +192,13 @@ def _stop_http(server) -> None:
     http = getattr(server, "http_server", None)
     if http is not None:
         http.stop()
+
+
+def dask_setup(server) -> None:
+    """Dask's preload hook: `dask scheduler --preload aobake.distributed` (or `dask worker ...`)
+    closes that server's HTTP listener as it starts. `--no-dashboard` alone leaves plain HTTP
+    on 0.0.0.0:8787 without authentication (task keys in the logs, the workers, identity)."""
+    _stop_http(server)
 
 
 def _stop_worker_http(dask_worker=None) -> None:

@@ -18,16 +18,17 @@ from ..exchange.images import write_png8
 from ..exchange.manifest import versions, write_manifest
 from ..exchange.ply import write_ply
 from ..mesh import Mesh
-from ..paths import name_problem
+from ..paths import check_regular, name_problem
 from ..preview.views import camera, pixel_directions
+from ..progress import NULL_PROGRESS
 from ..sampling import hash_uniform, hemisphere_directions
 from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
-__all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field", "InputError", "Mesh",
-           "OutputError", "SettingError", "TerrainOptions", "aobake_version", "camera_rays", "first_hits",
-           "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene", "trace_vertices", "transaction",
-           "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
+__all__ = ["NULL_PROGRESS", "AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field", "InputError",
+           "Mesh", "OutputError", "SettingError", "TerrainOptions", "aobake_version", "camera_rays", "check_regular",
+           "first_hits", "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene", "trace_vertices",
+           "transaction", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
 
 
 def trace_vertices(mesh: Mesh, settings: BakeSettings):

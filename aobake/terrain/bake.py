@@ -10,9 +10,10 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ._deps import BakeSettings, ConfigError, InputError, Mesh, trace_vertices
+from ._deps import NULL_PROGRESS, BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
 from .ao import DensityAOSettings, Pattern, density_ao
 from .density import Grid
+from .limits import bounds_problem
 from .polygonise import (
     MAX_BLOCK,
     MIN_BLOCK,
@@ -121,9 +122,10 @@ class TerrainResult:
 
 
 def bake_block(density, lattice: Lattice, index, block: int, apron: int, ao: DensityAOSettings | None,
-               pattern: Pattern | None) -> BlockResult:
+               pattern: Pattern | None, max_faces: int | None = None) -> BlockResult:
     """Sample, polygonise and (with `ao`) density-AO one block: a plain function of picklable
-    arguments (a Dask task)."""
+    arguments (a Dask task). A block of more than `max_faces` faces skips its density AO (the
+    caller refuses the bake: see face_bound)."""
     t0 = time.perf_counter()
     volume = sample_block(density, lattice, index, block, apron)
     t1 = time.perf_counter()
@@ -131,7 +133,8 @@ def bake_block(density, lattice: Lattice, index, block: int, apron: int, ao: Den
     t2 = time.perf_counter()
     F = B = None
     stats = {"samples": 0}
-    if ao is not None and pattern is not None and len(mesh.keys):
+    over = max_faces is not None and len(mesh.faces) > max_faces
+    if ao is not None and pattern is not None and len(mesh.keys) and not over:
         F, B = density_ao(mesh.positions, mesh.normals, mesh.keys, _reader(density, lattice, volume), pattern, ao,
                           stats)
     t3 = time.perf_counter()
@@ -157,17 +160,24 @@ def _reader(density, lattice: Lattice, volume: BlockVolume):
     return read
 
 
-def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, client=None) -> TerrainResult:
+def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, client=None,
+                 progress=NULL_PROGRESS) -> TerrainResult:
     """Polygonise `density` in blocks and bake per-vertex F and B by `settings.ao`.
 
     density : any aobake.terrain.density object (rock where d > 0)
     bounds : (2, 3) box for function densities (default: the density's own); a volume keeps its
         own lattice
     client : a dask.distributed Client: blocks run as its tasks (RT runs here, on the welded mesh)
+    progress : an aobake.progress.Progress: the local block loop reports a block at a time (with
+        its rate and time left), as the density AO of a large surface takes minutes
     """
     settings = settings or TerrainSettings()
     if isinstance(density, Grid) and bounds is not None:
         raise ConfigError("a density volume is polygonised on its own lattice: its bounds come with it")
+    if bounds is not None:
+        problem = bounds_problem(np.asarray(bounds, dtype=np.float64).reshape(2, 3))
+        if problem:
+            raise ConfigError(f"bounds: {problem}")
     lattice = lattice_of(density, bounds, settings.resolution)
     if int(lattice.cells.max()) > MAX_CELLS:
         raise ConfigError(f"lattice of {lattice.cells.tolist()} cells exceeds {MAX_CELLS} per axis")
@@ -178,16 +188,32 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
     seconds = {}
     t = time.perf_counter()
     indices = block_indices(lattice, settings.block)
+    bound = face_bound(lattice.cells)
+    if isinstance(density, Grid):  # the volume's own samples, before any work
+        cells = np.asarray(density.values.shape) - 1
+        _check_faces(density, cells, crossing_cells(density.values), face_bound(cells), "at least", 0, 0)
+    per_block = face_bound(np.full(3, settings.block))
     if client is None:
-        blocks = [bake_block(density, lattice, i, settings.block, apron, ao, pattern) for i in indices]
+        blocks, faces = [], 0
+        with progress.stage("terrain blocks", len(indices), "blocks"):
+            for n, i in enumerate(indices, 1):  # checked before each block's density AO
+                blocks.append(bake_block(density, lattice, i, settings.block, apron, ao, pattern,
+                                         min(bound - faces, per_block)))
+                faces += len(blocks[-1].mesh.faces)
+                over = len(blocks[-1].mesh.faces) > per_block
+                _check_faces(density, lattice.cells, faces if not over else bound + 1, bound, "", n, len(indices))
+                progress.advance(1)
     else:
         blocks = run_blocks(client, bake_block, density, lattice, indices, settings.block, apron, ao, pattern)
+        _check_faces(density, lattice.cells, sum(len(b.mesh.faces) for b in blocks), bound, "", len(indices),
+                     len(indices))
     blocks.sort(key=lambda b: b.index)
     welded = weld([b.mesh for b in blocks], lattice.cell)
     seconds["blocks"] = time.perf_counter() - t
     if len(welded.faces) == 0:
         raise InputError(f"{density.describe().get('source', density.describe()['kind'])}: the density has no "
-                         "surface (no sign change) within the bounds")
+                         f"sign change on the lattice of {'x'.join(map(str, lattice.cells.tolist()))} cells of "
+                         f"{lattice.cell:.3g} units: no surface within the bounds, or none larger than a cell")
     mesh = Mesh(welded.positions, welded.faces, welded.normals, None, (density.describe()["kind"],))
     results = {}
     if ao is not None:
@@ -212,6 +238,35 @@ def bake_terrain(density, settings: TerrainSettings | None = None, bounds=None, 
               "lattice_samples": int(np.prod(lattice.shape))}
     return TerrainResult(mesh, welded.keys, lattice, density.describe(), settings, results, comparison, counts,
                          seconds, pattern.describe() if pattern is not None else None)
+
+
+SHEETS = 16  # a surface folded more often than this across the lattice is noise at the cell scale
+
+
+def face_bound(cells) -> int:
+    """Faces of SHEETS surfaces spanning a lattice of (3,) `cells` (two triangles per cell of its
+    largest face). A checkerboard volume made 2 M faces (8 per cell) and 400 s of density AO."""
+    c = [int(x) for x in cells]
+    return 2 * SHEETS * max(c[0] * c[1], c[1] * c[2], c[0] * c[2])
+
+
+def crossing_cells(values: np.ndarray) -> int:
+    """Cells of a sampled (nx, ny, nz) volume whose 8 corners are not all rock or all air: each
+    gives marching cubes at least one triangle."""
+    rock = values > 0
+    corners = [rock[i:rock.shape[0] - 1 + i, j:rock.shape[1] - 1 + j, k:rock.shape[2] - 1 + k]
+               for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    return int((np.logical_or.reduce(corners) & ~np.logical_and.reduce(corners)).sum())
+
+
+def _check_faces(density, cells, faces: int, bound: int, qualifier: str, done: int, total: int) -> None:
+    """ConfigError when `faces` exceed `bound` (see face_bound), before more work is done."""
+    if faces <= bound:
+        return
+    counted = f"has {qualifier} {faces} faces" if qualifier else f"passes {bound} faces by block {done} of {total}"
+    raise ConfigError(f"{density.describe().get('source', density.describe()['kind'])}: the surface {counted}, "
+                      f"more than {SHEETS} sheets across the {'x'.join(str(int(c)) for c in cells)} lattice: the "
+                      "density changes sign at the cell scale (noise, a checkerboard); smooth it or sample it coarser")
 
 
 def compare_vertex_ao(reference: VertexAO, other: VertexAO) -> dict:
@@ -260,22 +315,26 @@ def parse_bounds(text: str) -> np.ndarray:
     b = np.array(values).reshape(2, 3)
     if not np.all(b[1] > b[0]):
         raise ConfigError(f"--bounds {text!r}: need x1 > x0, y1 > y0 and z1 > z0")
+    problem = bounds_problem(b)
+    if problem:
+        raise ConfigError(f"--bounds {text!r}: {problem}")
     return b
 
 
 def load_volume(path: str, bounds) -> Grid:
     """A density volume from a .npy file: a 3-D array indexed [i, j, k] = (x, y, z), rock where
     positive, its first and last samples on the bounds' faces. InputError names the file."""
-    import os
-
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file")
+    check_regular(path)  # a FIFO would block np.load, a link to /dev/zero would never end
     if not path.lower().endswith(".npy"):
         raise InputError(f"{path}: a density volume must be a .npy file (numpy.save)")
     try:
         values = np.load(path, allow_pickle=False)
     except Exception as exc:  # numpy raises ValueError, OSError, EOFError, ... on bad bytes
         raise InputError(f"{path}: cannot read as .npy ({type(exc).__name__}: {exc})") from None
+    if not isinstance(values, np.ndarray):  # np.load reads an .npz archive whatever its name
+        if hasattr(values, "close"):
+            values.close()
+        raise InputError(f"{path}: is an .npz archive of arrays, not one .npy array (save it with numpy.save)")
     if values.ndim != 3 or min(values.shape) < 2:
         raise InputError(f"{path}: expected a 3-D array with at least 2 samples per axis, got shape {values.shape}")
     if not np.issubdtype(values.dtype, np.number) or np.issubdtype(values.dtype, np.complexfloating):
