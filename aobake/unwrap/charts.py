@@ -1,0 +1,106 @@
+"""What both unwrap paths share: the frame xatlas works in, spatial pieces, one xatlas run, and
+turning its per-piece output into atlas arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from .options import UNWRAP_EXTENT
+
+
+def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
+    """Split faces into pieces of at most about `faces_per_piece` by recursive median cuts of
+    face centroids along the longest axis. Returns a list of (k,) face-index arrays."""
+    return median_pieces(face_centroids(mesh), np.arange(len(mesh.faces)), faces_per_piece)
+
+
+def face_centroids(mesh: Mesh) -> np.ndarray:
+    """(F, 3) float64 mean of each face's corners."""
+    return mesh.vertices[mesh.faces].mean(axis=1)
+
+
+def median_pieces(centroids: np.ndarray, faces: np.ndarray, faces_per_piece: int) -> list[np.ndarray]:
+    """The faces (k,) int64 cut into pieces of at most `faces_per_piece` by recursive median cuts
+    of their centroids (F, 3) along the longest axis; pieces ordered by their lowest face."""
+    pieces = [faces]
+    done = []
+    while pieces:
+        g = pieces.pop()
+        if len(g) <= faces_per_piece:
+            done.append(g)
+            continue
+        axis = int(np.argmax(np.ptp(centroids[g], axis=0)))
+        order = np.argsort(centroids[g, axis], kind="stable")
+        half = len(g) // 2
+        pieces += [g[order[:half]], g[order[half:]]]
+    return sorted(done, key=lambda g: int(g.min()))
+
+
+def unwrap_frame(mesh: Mesh) -> tuple[np.ndarray, float]:
+    """(centre, scale) of the frame xatlas unwraps in: x -> (x - centre) * scale puts the mesh's
+    bounding box about the origin with its longest side UNWRAP_EXTENT long.
+
+    xatlas works in float32 with absolute tolerances (in xatlas.cpp, FLT_EPSILON for face areas,
+    1e-4 for edge lengths): meshes a few centimetres across lost their small faces to them (the
+    Stanford bunny scaled by 0.3 kept 1,782 of 69,451 faces, below 1e-3 units it kept none), and
+    meshes of 1e10 units never came back. UV charts do not depend on scale, so unwrapping every
+    mesh at one size makes the atlas the same at any scale and position. Measured on the bunny and
+    spot: the atlas is identical for longest sides 256 ... 4096 (charts, sizes, UVs); 1 and 65536
+    differ, as the tolerances start to matter.
+    """
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    center = (lo + hi) / 2
+    return center, UNWRAP_EXTENT / float((hi - lo).max())
+
+
+def piece_inputs(mesh: Mesh, pieces: list[np.ndarray], center: np.ndarray, scale: float):
+    """([(vertices (V, 3) float32 in the unwrap frame, faces (F, 3) uint32, normals (V, 3) float32)],
+    [(V,) int64 mesh vertex of each piece vertex]) for xatlas, one entry per piece."""
+    inputs, piece_vertices = [], []
+    for g in pieces:
+        used, local = np.unique(mesh.faces[g], return_inverse=True)
+        piece_vertices.append(used)
+        inputs.append((((mesh.vertices[used] - center) * scale).astype(np.float32),
+                       local.reshape(-1, 3).astype(np.uint32), mesh.normals[used].astype(np.float32)))
+    return inputs, piece_vertices
+
+
+def xatlas_run(inputs: list, resolution: int, padding: int, brute_force: bool, max_iterations: int,
+               texels_per_unit: float):
+    """xatlas on pieces [(vertices, faces, normals)] as from piece_inputs; texels_per_unit per
+    xatlas unit (0: fit `resolution`). Returns (atlas count, stats, [(vmapping (W,) uint32,
+    indices (F, 3) uint32, uv (W, 2) float32 in [0, 1] of width and height)] per piece)."""
+    import xatlas
+
+    atlas = xatlas.Atlas()
+    for vertices, faces, normals in inputs:
+        atlas.add_mesh(vertices, faces, normals)
+    chart = xatlas.ChartOptions()
+    chart.max_iterations = max_iterations
+    pack = xatlas.PackOptions()
+    pack.resolution = resolution
+    pack.padding = padding
+    pack.bilinear = True
+    pack.bruteForce = brute_force
+    pack.texels_per_unit = texels_per_unit
+    atlas.generate(chart, pack)
+    stats = {"charts": int(atlas.chart_count), "width": int(atlas.width), "height": int(atlas.height),
+             "texel_utilization": float(atlas.utilization)}
+    return int(atlas.atlas_count), stats, [atlas.get_mesh(i) for i in range(len(inputs))]
+
+
+def join_pieces(n_faces: int, pieces: list[np.ndarray], piece_vertices: list[np.ndarray], meshes: list,
+                uv_of=lambda uv: uv.astype(np.float64)):
+    """(vmapping (W,) int64, faces (n_faces, 3) int64, uv (W, 2) float64) of xatlas's per-piece
+    output [(vmapping, indices, uv)] (pieces (k,) mesh faces, piece_vertices (V,) mesh vertices);
+    uv_of maps a piece's uv (float32) to the atlas's."""
+    vmapping, uvs = [], []
+    faces = np.zeros((n_faces, 3), np.int64)
+    offset = 0
+    for (vm, idx, uv), g, used in zip(meshes, pieces, piece_vertices):
+        vmapping.append(used[vm.astype(np.int64)])
+        uvs.append(uv_of(uv))
+        faces[g] = idx.astype(np.int64).reshape(-1, 3) + offset
+        offset += len(vm)
+    return np.concatenate(vmapping), faces, np.concatenate(uvs)
