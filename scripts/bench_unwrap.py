@@ -97,20 +97,23 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="bunny subdivided once, 1024², 16 rays")
     ap.add_argument("--today", action="store_true", help="also time the unwrap before the split path")
     ap.add_argument("--options", action="store_true", help="also the split path's option table")
+    ap.add_argument("--no-bake", action="store_true", help="unwraps only (no trace, no ratio)")
     ap.add_argument("--out", default="build/bench_unwrap")
     args = ap.parse_args()
     times, resolution, samples = (1, 1024, 16) if args.quick else (2, 2048, 64)
     mesh = subdivided_bunny(times)
     print(f"{mesh.sources[0]}: {len(mesh.faces)} faces; {os.cpu_count()} cores; {load()}", flush=True)
-    settings = BakeSettings(resolution=resolution, samples=samples, uv="xatlas", use_cache=False, quiet=True)
-    with tempfile.TemporaryDirectory() as out:
-        manifest = bake_folder([], out, settings, mesh=mesh).manifest
-    sec = manifest["seconds"]
-    unwrap, trace = sec["unwrap"], sec["trace"]
-    report = {"mesh": mesh.sources[0], "faces": int(len(mesh.faces)), "resolution": resolution, "samples": samples,
-              "bake": {"unwrap": unwrap, "trace": trace, "ratio": unwrap / trace, "load": os.getloadavg()[0]}}
-    print(f"bake at {resolution}² x {samples}: unwrap {unwrap:.1f} s, trace {trace:.1f} s, unwrap / trace "
-          f"{unwrap / trace:.2f} (target <= 0.5); {load()}", flush=True)
+    report: dict = {"mesh": mesh.sources[0], "faces": int(len(mesh.faces)), "resolution": resolution,
+                    "samples": samples}
+    trace = float("nan")
+    if not args.no_bake:
+        settings = BakeSettings(resolution=resolution, samples=samples, uv="xatlas", use_cache=False, quiet=True)
+        with tempfile.TemporaryDirectory() as out:
+            sec = bake_folder([], out, settings, mesh=mesh).manifest["seconds"]
+        unwrap, trace = sec["unwrap"], sec["trace"]
+        report["bake"] = {"unwrap": unwrap, "trace": trace, "ratio": unwrap / trace, "load": os.getloadavg()[0]}
+        print(f"bake at {resolution}² x {samples}: unwrap {unwrap:.1f} s, trace {trace:.1f} s, unwrap / trace "
+              f"{unwrap / trace:.2f} (target <= 0.5); {load()}", flush=True)
     print("\n| unwrap | wall s | CPU s | / trace | charts | xatlas util. | UV area | density vs default | "
           "density p95/p5 | overlapping texels | load |\n|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     wall, cpu, atlas = timed_unwrap(mesh, resolution, UnwrapOptions())
