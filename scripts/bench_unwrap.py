@@ -11,8 +11,8 @@ in the same run. --options adds a table of the split path's xatlas options (piec
 iterations, brute-force packing). Quality beside each unwrap: charts, xatlas's texel
 utilization, the UV area used, texel density at the bake resolution relative to the default
 (sqrt of UV area per surface area) and its spread over faces (area-weighted p95 / p5; 1 is
-uniform), and whether two faces' texel centres overlap. The load average is printed with every
-figure: the machine may be shared, so compare ratios within one run.
+uniform), whether two faces' texel centres overlap, and faces left without UV area. The load
+average is printed with every figure: the machine may be shared, so compare ratios within one run.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from aobake.batch import bake_folder  # noqa: E402
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.mesh import from_arrays, load_meshes  # noqa: E402
 from aobake.raster import center_coverage_count  # noqa: E402
-from aobake.unwrap import UnwrapOptions, xatlas_atlas  # noqa: E402
+from aobake.unwrap import UnwrapOptions, flat_faces, xatlas_atlas  # noqa: E402
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 BUNNY = os.path.join(ROOT, "..", "shared", "assets", "meshes", "stanford-bunny.obj")
@@ -73,7 +73,8 @@ def quality(mesh, atlas, resolution: int) -> dict:
     count = center_coverage_count(atlas.uv, atlas.faces, min(resolution, 2048))
     return {"charts": atlas.stats.get("charts"), "texel_utilization": atlas.stats.get("texel_utilization"),
             "uv_area": atlas.utilization(), "density": float(np.sqrt(uv2.sum() / area3.sum()) * resolution),
-            "density_p95_p5": float(p95 / max(p5, 1e-300)), "overlapping_texels": int((count > 1).sum())}
+            "density_p95_p5": float(p95 / max(p5, 1e-300)), "overlapping_texels": int((count > 1).sum()),
+            "faces_without_uv_area": int(len(flat_faces(atlas)))}
 
 
 def timed_unwrap(mesh, resolution: int, options: UnwrapOptions) -> tuple[float, float, object]:
@@ -89,7 +90,7 @@ def timed_unwrap(mesh, resolution: int, options: UnwrapOptions) -> tuple[float, 
 def row(label: str, wall: float, cpu: float, q: dict, ref_density: float, trace: float) -> str:
     return (f"| {label} | {wall:.1f} | {cpu:.1f} | {wall / trace:.2f} | {q['charts']} | {q['texel_utilization']:.3f} | "
             f"{q['uv_area']:.3f} | {q['density'] / ref_density:.3f} | {q['density_p95_p5']:.2f} | "
-            f"{q['overlapping_texels']} | {load()} |")
+            f"{q['overlapping_texels']} | {q['faces_without_uv_area']} | {load()} |")
 
 
 def main() -> None:
@@ -115,7 +116,8 @@ def main() -> None:
         print(f"bake at {resolution}² x {samples}: unwrap {unwrap:.1f} s, trace {trace:.1f} s, unwrap / trace "
               f"{unwrap / trace:.2f} (target <= 0.5); {load()}", flush=True)
     print("\n| unwrap | wall s | CPU s | / trace | charts | xatlas util. | UV area | density vs default | "
-          "density p95/p5 | overlapping texels | load |\n|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
+          "density p95/p5 | overlapping texels | faces without UV area | load |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     wall, cpu, atlas = timed_unwrap(mesh, resolution, UnwrapOptions())
     q = quality(mesh, atlas, resolution)
     ref = q["density"]
