@@ -38,11 +38,11 @@ from aobake.unwrap import UnwrapOptions, flat_faces, xatlas_atlas  # noqa: E402
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 BUNNY = os.path.join(ROOT, "..", "shared", "assets", "meshes", "stanford-bunny.obj")
 TODAY = UnwrapOptions(split_faces=1 << 62)  # the single xatlas run, as before the split path
-OPTION_ROWS = [("1024 faces, 0 iterations (default)", UnwrapOptions()),
-               ("2048 faces, 0 iterations", UnwrapOptions(split_piece_faces=2048)),
+OPTION_ROWS = [("2048 faces, 0 iterations (default)", UnwrapOptions()),
+               ("1024 faces, 0 iterations", UnwrapOptions(split_piece_faces=1024)),
                ("512 faces, 0 iterations", UnwrapOptions(split_piece_faces=512)),
-               ("1024 faces, 1 iteration", UnwrapOptions(split_max_iterations=1)),
-               ("1024 faces, 0 iterations, brute force", UnwrapOptions(brute_force=True))]
+               ("2048 faces, 1 iteration", UnwrapOptions(split_max_iterations=1)),
+               ("2048 faces, 0 iterations, brute force", UnwrapOptions(brute_force=True))]
 
 
 def load() -> str:

@@ -27,9 +27,11 @@ class UnwrapOptions:
     Meshes of at least `split_faces` faces take the split path (aobake.unwrap.split): cut into
     `split_groups` spatial groups, charted and packed by xatlas in worker processes, the packed
     groups laid out in one atlas. There xatlas charts pieces of `split_piece_faces` faces with
-    `split_max_iterations` refinement iterations: measured on the bunny subdivided twice (1.1 M
-    faces, scripts/bench_unwrap.py), 1024 faces and no refinement take a third of the CPU time
-    of 4096 and one iteration, at the same xatlas utilization. Below `split_faces` the atlas is
+    `split_max_iterations` refinement iterations. Measured on the bunny subdivided twice (1.1 M
+    faces, 2048², scripts/bench_unwrap.py --options): 2048 faces and no refinement take 0.48x
+    the CPU time of 4096 and one iteration (the single run before) for 0.97x its texel density;
+    1024 faces 0.42x for 0.93x, 512 faces 0.40x for 0.88x; one refinement iteration costs 1.4x
+    for 1.005x (CPU seconds, two runs at load 13-17). Below `split_faces` the atlas is
     byte-identical to the one before the split path existed.
     """
 
@@ -40,7 +42,7 @@ class UnwrapOptions:
     texels_per_unit: float = 0.0
     split_faces: int = 262144
     split_groups: int = 4
-    split_piece_faces: int = 1024
+    split_piece_faces: int = 2048
     split_max_iterations: int = 0
 
     @classmethod
