@@ -114,7 +114,7 @@ def main() -> None:
         unwrap, trace = sec["unwrap"], sec["trace"]
         report["bake"] = {"unwrap": unwrap, "trace": trace, "ratio": unwrap / trace, "load": os.getloadavg()[0]}
         print(f"bake at {resolution}² x {samples}: unwrap {unwrap:.1f} s, trace {trace:.1f} s, unwrap / trace "
-              f"{unwrap / trace:.2f} (target <= 0.5); {load()}", flush=True)
+              f"{unwrap / trace:.2f}{'' if args.quick else ' (target <= 0.5)'}; {load()}", flush=True)
     print("\n| unwrap | wall s | CPU s | / trace | charts | xatlas util. | UV area | density vs default | "
           "density p95/p5 | overlapping texels | faces without UV area | load |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
