@@ -9,9 +9,9 @@ The public API: `bake(inputs, settings)` computes the maps of a scene and return
 from ._version import __version__
 from .config import BakeSettings
 from .exchange.bakedir import write_bake
+from .exchange.meshfile import read_mesh
 from .maps import Maps
 from .mesh import Mesh
-from .mesh import load_meshes as read_mesh
 from .pipeline import BakeResult, bake
 
 __all__ = ["BakeResult", "BakeSettings", "Maps", "Mesh", "__version__", "bake", "read_mesh", "write_bake"]

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .maps import Maps
-from .mesh import face_components
+from .topology import face_components
 
 SCALES = (1.5, 2.0, 2.7, 3.6, 5.0, 7.0)  # kernel radii in texel spacings, smallest first
 MAX_NEIGHBOURS = 160  # about pi * 7^2 texels: the largest kernel's support

@@ -22,9 +22,10 @@ from .denoise import denoise_maps
 from .dilate import dilate
 from .errors import ConfigError, InputError
 from .exchange.manifest import sha256_file
+from .exchange.meshfile import SUFFIXES, mesh_parts, read_mesh
 from .gl.bake import bake_gl
 from .maps import Maps, PointSums, reduce_to_maps
-from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
+from .mesh import Mesh
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
@@ -128,7 +129,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     check_memory(settings)
     watch = Stopwatch()
     with watch("load"), progress.stage("load", None, ""):
-        mesh = mesh if mesh is not None else load_meshes(inputs)
+        mesh = mesh if mesh is not None else read_mesh(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
@@ -282,7 +283,7 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
     watch = watch or Stopwatch()
     paths = source_paths(inputs, settings)
     with watch("load_source"):
-        source = load_meshes(paths)
+        source = read_mesh(paths)
         cage = make_cage(target, settings)
     with watch("projection"):
         progress.start("projection", len(texels))
@@ -315,7 +316,7 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
 def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
     """The Cage the settings describe; a cage mesh must have the target's faces, in order."""
     if settings.cage is not None:
-        cage_mesh = load_meshes([settings.cage])
+        cage_mesh = read_mesh([settings.cage])
         if len(cage_mesh.faces) != len(target.faces):
             raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
                              f"faces, the target {len(target.faces)}")
@@ -368,7 +369,7 @@ def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: 
         raise ConfigError("per-vertex bakes are ray traced: use --method rt with --per-vertex")
     watch = Stopwatch()
     with watch("load"):
-        mesh = mesh if mesh is not None else load_meshes(inputs)
+        mesh = mesh if mesh is not None else read_mesh(inputs)
     occluders = load_occluders(inputs, mesh, settings, watch)
     with watch("trace"):
         points, owner, weight = vertex_points(mesh)

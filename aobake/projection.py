@@ -32,8 +32,9 @@ import numpy as np
 
 from .exchange.images import fill_holes
 from .maps import Maps, PointSums, reduce_to_maps, unit
-from .mesh import Mesh, weld_index
+from .mesh import Mesh
 from .surface import Texels, surface_points
+from .topology import weld_index
 
 RAYS_PER_CHUNK = 1 << 18  # projection rays per Embree call (one INTERSECT each)
 AUTO_CAGE_REL = 0.01  # default cage distance: this fraction of the target's bounding-box diagonal

@@ -29,7 +29,7 @@ import _bench
 import numpy as np
 
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
@@ -85,7 +85,7 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=0.8)
     ap.add_argument("--target", type=float, default=0.01)
     args = ap.parse_args()
-    mesh = load_meshes([args.mesh])
+    mesh = read_mesh([args.mesh])
     settings = BakeSettings(resolution=args.resolution, quiet=True)
     atlas = make_atlas(mesh, "auto", args.resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, args.resolution)

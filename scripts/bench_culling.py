@@ -28,7 +28,8 @@ import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.config import BakeSettings
-from aobake.mesh import Mesh, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import Mesh
 from aobake.occlusion.occluders import occluders_from, occluding_sets
 from aobake.pipeline import prepare
 from aobake.surface import OFFSET_REL
@@ -55,8 +56,8 @@ def main() -> None:
     ap.add_argument("--out", default=os.path.join("build", "bench"))
     args = ap.parse_args()
 
-    bunny = load_meshes([_bench.BUNNY])
-    spot = load_meshes([os.path.join(_bench.MESHES, "spot.obj")])
+    bunny = read_mesh([_bench.BUNNY])
+    spot = read_mesh([os.path.join(_bench.MESHES, "spot.obj")])
     bunnies = [placed(bunny, 1.0, (2.0 * i, 0.0, 2.0 * j)) for i in range(args.copies) for j in range(args.copies)]
     part = placed(spot, 0.2, (0.5, 0.0, 0.0))  # against the first bunny's side, 0.2 units tall
     occ = occluders_from(bunnies)

@@ -29,8 +29,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.denoise import denoise_maps  # noqa: E402
 from aobake.dilate import dilate  # noqa: E402
+from aobake.exchange.meshfile import read_mesh  # noqa: E402
 from aobake.maps import reduce_to_maps  # noqa: E402
-from aobake.mesh import load_meshes  # noqa: E402
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options  # noqa: E402
 from aobake.progress import NULL_PROGRESS  # noqa: E402
 from aobake.raster import rasterize  # noqa: E402
@@ -56,7 +56,7 @@ def prepare(name: str, resolution: int):
         texels = rasterize(mesh, atlas, resolution)
         idx = np.flatnonzero((np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99))
         return mesh, atlas, texels, idx, exact(texels.position[idx])
-    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    mesh = read_mesh([os.path.join(MESH_DIR, name)])
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
     path = os.path.join("build", "bench", f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{REF_SAMPLES}.npz")

@@ -32,7 +32,8 @@ from aobake.env.envfile import load_env
 from aobake.env.latlong import HEMISPHERE_WIDTH, LOD_BIAS, cone_solid_angle, direction_to_uv, texel_footprint_level
 from aobake.env.reference import view_reference
 from aobake.exchange.bakedir import from_result
-from aobake.mesh import from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.scenes import combine, icosphere, quad
 
 ASSETS = _bench.ASSETS
@@ -113,7 +114,7 @@ def main() -> None:
     scenes = [("sphere_alone", sphere_alone), ("sphere_floor", sphere_over_floor)]
     spot = os.path.join(ASSETS, "meshes", "spot.obj")
     if os.path.isfile(spot):
-        scenes.append(("spot", lambda: load_meshes([spot])))
+        scenes.append(("spot", lambda: read_mesh([spot])))
     out_root = os.path.join(os.path.dirname(args.json) or ".", "envlight")
     results = []
     print(f"{'scene':13s} {'env':24s} {'texels':>6s}  {'mean':>7s} {'median':>7s} {'p95':>7s} {'nmae':>7s} "

@@ -22,7 +22,7 @@ import numpy as np
 from rt_vs_gl import MESHES, atlas_for
 
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import compute_gl_maps, compute_maps
 from aobake.raster import rasterize
 
@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--json", default=os.path.join("build", "bench_gl.json"))
     args = ap.parse_args()
     path = args.mesh if os.path.exists(args.mesh) else os.path.join(MESHES, f"{args.mesh}.obj")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     atlas = atlas_for(mesh, os.path.splitext(os.path.basename(path))[0], args.resolution)
     texels = rasterize(mesh, atlas, args.resolution)
     base = BakeSettings(resolution=args.resolution, lights=args.lights)

@@ -31,7 +31,7 @@ import _bench
 import numpy as np
 
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import bake, prepare, projection_stage
 from aobake.trace import trace
 
@@ -82,10 +82,10 @@ def source_map_lookup(src_result, points) -> np.ndarray:
 
 def run_pair(name: str, high: str, low: str, res: int, samples: int) -> dict:
     base = BakeSettings(resolution=res, samples=samples, quiet=True, uv="xatlas")
-    target = load_meshes([low])
+    target = read_mesh([low])
     diag = float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
     out: dict = {"source": os.path.basename(high), "target": os.path.basename(low),
-                 "source_triangles": int(len(load_meshes([high]).faces)), "target_triangles": int(len(target.faces)),
+                 "source_triangles": int(len(read_mesh([high]).faces)), "target_triangles": int(len(target.faces)),
                  "resolution": res, "samples": samples, "cages": []}
     results = {}
     for rel in (0.005, 0.01, 0.02):
@@ -110,7 +110,7 @@ def run_pair(name: str, high: str, low: str, res: int, samples: int) -> dict:
     # error of the middle cage's bake
     s = base.replace(sources=(high,), cage_distance=0.01 * diag)
     r = results[0.01]
-    source = load_meshes([high])
+    source = read_mesh([high])
     t0 = time.perf_counter()
     self_bake = bake([high], base.replace(seed=1))
     self_seconds = time.perf_counter() - t0

@@ -25,7 +25,8 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.mesh import from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.pipeline import trace_points
 from aobake.preview.views import sample_map
 from aobake.scenes import combine, icosphere, quad
@@ -65,7 +66,7 @@ def unoccludable_parts(samples: int) -> dict:
 
 
 def bent_normal_cost(samples: int) -> dict:
-    mesh = load_meshes([os.path.join(MESH_DIR, "stanford-bunny.obj")])
+    mesh = read_mesh([os.path.join(MESH_DIR, "stanford-bunny.obj")])
     with tempfile.TemporaryDirectory() as out:
         texels = bake_folder([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
     s = BakeSettings(resolution=512, samples=samples)
@@ -75,7 +76,7 @@ def bent_normal_cost(samples: int) -> dict:
 
 
 def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
-    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    mesh = read_mesh([os.path.join(MESH_DIR, name)])
     rng = np.random.default_rng(7)
     face = rng.integers(0, len(mesh.faces), 2000)
     bary = rng.dirichlet([1, 1, 1], 2000)

@@ -26,7 +26,7 @@ import numpy as np
 from aobake.atlas import uv_double_areas
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.unwrap import UnwrapOptions, xatlas_atlas
 
 MESH_DIR = _bench.MESHES
@@ -50,7 +50,7 @@ def density_spread(mesh, atlas, resolution: int) -> float:
 def unwrap_table(meshes, resolution: int, quick: bool):
     rows = []
     for name in meshes:
-        mesh = load_meshes([os.path.join(MESH_DIR, name)])
+        mesh = read_mesh([os.path.join(MESH_DIR, name)])
         for label, options in UNWRAP_SETTINGS:
             if quick and label in ("one piece", "4096 + brute force") and len(mesh.faces) > 20000:
                 continue

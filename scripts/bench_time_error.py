@@ -33,8 +33,9 @@ sys.path.insert(0, os.path.dirname(__file__))  # bench_denoise's seam pairs
 
 from aobake.config import BakeSettings
 from aobake.errors import BackendUnavailable
+from aobake.exchange.meshfile import read_mesh
 from aobake.maps import unit
-from aobake.mesh import from_arrays, load_meshes
+from aobake.mesh import from_arrays
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS  # noqa: E402
 from aobake.raster import rasterize
@@ -78,7 +79,7 @@ def prepare(name: str, resolution: int):
     if name == "analytic":
         mesh = analytic_scene()
     else:
-        mesh = load_meshes([os.path.join(MESH_DIR, name)])
+        mesh = read_mesh([os.path.join(MESH_DIR, name)])
     settings = BakeSettings(resolution=resolution)
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)

@@ -188,10 +188,10 @@ def agreement(ours: np.ndarray, blender: np.ndarray) -> dict:
 
 def load_case(name: str, folder: Path = MESHES):
     """(label, Mesh, atlas (vmapping, faces, uv)) for a shared mesh."""
-    from aobake.mesh import load_meshes
+    from aobake.exchange.meshfile import read_mesh
     from aobake.unwrap import xatlas_atlas
 
-    mesh = load_meshes([str(folder / NAMES[name])])
+    mesh = read_mesh([str(folder / NAMES[name])])
     if mesh.uv is not None:
         return f"{name} (file UVs)", mesh, (np.arange(len(mesh.vertices)), mesh.faces, mesh.uv)
     atlas = xatlas_atlas(mesh, 1024)

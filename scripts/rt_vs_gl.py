@@ -23,7 +23,7 @@ import numpy as np
 from aobake.atlas import Atlas
 from aobake.compare import compare_maps
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import compute_gl_maps, compute_maps
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
@@ -50,7 +50,7 @@ def atlas_for(mesh, name: str, resolution: int) -> Atlas:
 
 def run_mesh(name: str, args) -> dict:
     path = name if os.path.exists(name) else os.path.join(MESHES, f"{name}.obj")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     atlas = atlas_for(mesh, os.path.splitext(os.path.basename(path))[0], args.resolution)
     texels = rasterize(mesh, atlas, args.resolution)
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,

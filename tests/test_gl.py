@@ -371,13 +371,13 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     from conftest import asset
 
     from aobake.crosscheck import shadow_band
-    from aobake.mesh import load_meshes
+    from aobake.exchange.meshfile import read_mesh
     from aobake.raster import rasterize
     from aobake.surface import ray_origins
     from aobake.trace import OcclusionScene
     from aobake.unwrap import make_atlas
 
-    mesh = load_meshes([asset("meshes", "spot.obj")])
+    mesh = read_mesh([asset("meshes", "spot.obj")])
     texels = rasterize(mesh, make_atlas(mesh, "auto", 64), 64)
     s = BakeSettings(resolution=64, lights=64, shadow_resolution=512)
     frame = point_frame(mesh, texels)

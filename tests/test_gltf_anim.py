@@ -12,7 +12,7 @@ from aobake.anim.gltf import GltfFile
 from aobake.anim.rig import read_gltf, slerp_quaternion, trs_matrix
 from aobake.anim.sources import check_same_topology, read_mesh_file
 from aobake.errors import InputError
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 
 # A unit square in the xy plane (two triangles, facing +z); values exact in float32.
 SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
@@ -36,12 +36,12 @@ def test_each_container_decodes_to_the_written_arrays(tmp_path, how):
 
 
 def test_rest_pose_is_what_trimesh_loads(tmp_path):
-    """load_meshes (trimesh) and the animation reader agree on the rest pose's layout."""
+    """read_mesh (trimesh) and the animation reader agree on the rest pose's layout."""
     b = GltfBuilder()
     mesh = b.mesh(SQUARE, SQUARE_FACES, normals=UP)
     b.node(mesh=mesh, translation=[1, 2, 3], rotation=quat([1, 0, 0], 90), scale=[2, 2, 2])
     path = str(b.write(tmp_path / "placed.glb"))
-    rest, loaded = read_gltf(path).rest(), load_meshes([path])
+    rest, loaded = read_gltf(path).rest(), read_mesh([path])
     np.testing.assert_allclose(rest.vertices, loaded.vertices, atol=1e-12)
     np.testing.assert_allclose(rest.normals, loaded.normals, atol=1e-12)
     assert np.array_equal(rest.faces, loaded.faces)
@@ -242,7 +242,7 @@ ANIMATED = {"AnimatedMorphCube.gltf": ["Square"], "AnimatedMorphSphere.gltf": ["
 @pytest.mark.parametrize("name", sorted(ANIMATED))
 def test_shared_animations_rest_pose_and_layout(name):
     path = str(asset("animated", name))
-    anim, loaded = read_gltf(path), load_meshes([path])
+    anim, loaded = read_gltf(path), read_mesh([path])
     rest = anim.rest()
     np.testing.assert_allclose(rest.vertices, loaded.vertices, rtol=0, atol=1e-12)
     assert np.array_equal(rest.faces, loaded.faces)

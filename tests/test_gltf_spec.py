@@ -14,7 +14,7 @@ from gltf_builder import BYTE, SHORT, UBYTE, USHORT, GltfBuilder
 from aobake.anim.rig import read_gltf
 from aobake.config import BakeSettings
 from aobake.errors import InputError
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import bake
 from aobake.scenes import combine, quad
 
@@ -68,7 +68,7 @@ def test_quantized_cube_decodes_as_the_spec_says(tmp_path):
     came out 16,384 units wide. Signed normalized c decodes to max(c / 32767, -1): the cube's
     corners are +-8192 / 32767, its normals +-127 / 127, its texture coordinates c / 65535."""
     path = quantized_cube_file(tmp_path / "cube.glb")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     q = 8192 / 32767
     np.testing.assert_allclose(np.ptp(mesh.vertices, axis=0), 2 * q, rtol=1e-7)
     assert set(np.round(np.abs(mesh.vertices).ravel() / q, 6)) == {1.0}
@@ -109,7 +109,7 @@ def test_unnormalized_integer_positions_keep_their_values(tmp_path):
     b.doc["meshes"].append({"primitives": [{"attributes": attrs, "indices": b.accessor([0, 1, 2, 0, 2, 3], 5125)}]})
     b.node(mesh=0, scale=[0.5, 0.5, 0.5])
     b.doc["extensionsUsed"] = b.doc["extensionsRequired"] = ["KHR_mesh_quantization"]
-    mesh = load_meshes([b.write(tmp_path / "bytes.glb")])
+    mesh = read_mesh([b.write(tmp_path / "bytes.glb")])
     np.testing.assert_array_equal(np.sort(np.unique(mesh.vertices[:, :2])), [0.0, 1.0])
 
 
@@ -138,7 +138,7 @@ def test_required_extensions_that_cannot_be_decoded_are_refused(tmp_path, extens
     naming the file and the extension, for `bake` and for `bake-anim` alike; exit code 2."""
     path = compressed_file(tmp_path, extension, how)
     with pytest.raises(InputError) as exc:
-        load_meshes([path])
+        read_mesh([path])
     message = str(exc.value)
     assert message.startswith(str(path)) and extension in message and "\n" not in message
     with pytest.raises(InputError, match=extension):
@@ -154,7 +154,7 @@ def test_extensions_used_but_not_required_still_load(tmp_path):
     b = GltfBuilder()
     b.node(mesh=b.mesh(np.eye(3), [[0, 1, 2]]))
     b.doc["extensionsUsed"] = ["EXT_something_optional"]
-    mesh = load_meshes([b.write(tmp_path / "optional.glb")])
+    mesh = read_mesh([b.write(tmp_path / "optional.glb")])
     assert len(mesh.faces) == 1
 
 
@@ -168,6 +168,6 @@ def test_a_quantized_gltf_whose_buffer_is_a_fifo_is_refused_not_read(tmp_path):
     doc["buffers"][0]["uri"] = "pipe.bin"
     path.write_text(json.dumps(doc))
     os.mkfifo(tmp_path / "pipe.bin")
-    for read in (lambda: load_meshes([path]), lambda: read_gltf(str(path))):
+    for read in (lambda: read_mesh([path]), lambda: read_gltf(str(path))):
         with pytest.raises(InputError, match=r"cube\.gltf: cannot read buffer pipe\.bin"):
             read()

@@ -33,8 +33,9 @@ from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
 from aobake.exchange.bakedir import read_maps
 from aobake.exchange.images import read_image
+from aobake.exchange.meshfile import read_mesh
 from aobake.maps import Maps
-from aobake.mesh import from_arrays, load_meshes
+from aobake.mesh import from_arrays
 from aobake.raster import rasterize
 from aobake.scenes import icosphere, quad
 from aobake.unwrap import make_atlas
@@ -331,7 +332,7 @@ def test_shared_animations_bake_end_to_end(name, animation, tmp_path):
         assert os.path.isfile(tmp_path / f"{stem}_k{i:03d}_ao.exr")
     for ext in (".glb", ".obj", "_keyframes.json"):
         assert os.path.isfile(tmp_path / f"{stem}{ext}")
-    np.testing.assert_allclose(r.layout.mesh.vertices, load_meshes([path]).vertices, rtol=0, atol=1e-12)  # rest pose
+    np.testing.assert_allclose(r.layout.mesh.vertices, read_mesh([path]).vertices, rtol=0, atol=1e-12)  # rest pose
     m = json.load(open(r.files["manifest"]))
     assert len(m["error"]["segments"]) == 2 and m["times"][0] == 0.0
     keys = read_keyframes(r.files["manifest"])

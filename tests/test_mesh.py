@@ -9,8 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aobake.errors import InputError
-from aobake.mesh import crease_split_normals, from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.scenes import box
+from aobake.topology import crease_split_normals
 
 
 def write_obj(path, vertices, faces):
@@ -23,35 +25,35 @@ def write_obj(path, vertices, faces):
 def test_nan_vertex_is_an_error_naming_the_file(tmp_path):
     p = write_obj(tmp_path / "bad.obj", [(0, 0, 0), (1, 0, 0), (float("nan"), 1, 0)], [(0, 1, 2)])
     with pytest.raises(InputError, match=r"bad\.obj.*non-finite"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_inf_vertex_is_an_error(tmp_path):
     p = write_obj(tmp_path / "inf.obj", [(0, 0, 0), (1, 0, 0), (0, float("inf"), 0)], [(0, 1, 2)])
     with pytest.raises(InputError, match="inf.obj"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_only_degenerate_faces_is_an_error(tmp_path):
     p = write_obj(tmp_path / "flat.obj", [(0, 0, 0), (1, 0, 0), (2, 0, 0)], [(0, 1, 2), (0, 0, 1)])
     with pytest.raises(InputError, match=r"flat\.obj.*no area"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_empty_file_is_an_error(tmp_path):
     p = tmp_path / "empty.obj"
     p.write_text("# nothing\n")
     with pytest.raises(InputError, match="empty.obj"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_missing_file_and_wrong_extension(tmp_path):
     with pytest.raises(InputError, match="no such file"):
-        load_meshes([tmp_path / "nope.obj"])
+        read_mesh([tmp_path / "nope.obj"])
     p = tmp_path / "mesh.xyz"
     p.write_text("hello")
     with pytest.raises(InputError, match="unsupported extension"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_degenerate_faces_dropped_with_a_count(tmp_path, caplog):
@@ -59,7 +61,7 @@ def test_degenerate_faces_dropped_with_a_count(tmp_path, caplog):
     f = np.concatenate([f, [[0, 0, 1], [0, 1, 1], [2, 2, 2]]])
     p = write_obj(tmp_path / "box.obj", v, f)
     with caplog.at_level(logging.WARNING, logger="aobake"):
-        mesh = load_meshes([p])
+        mesh = read_mesh([p])
     assert len(mesh.faces) == 12
     assert "dropped 3 degenerate faces" in caplog.text
 
@@ -93,7 +95,7 @@ def test_scene_graph_transforms_are_applied(tmp_path):
     scene.add_geometry(part, transform=m)
     path = tmp_path / "scene.glb"
     scene.export(path)
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     np.testing.assert_allclose(mesh.center, [10, 0, 0], atol=1e-6)
     # outward normals: face normal points away from the centre
     centroids = mesh.vertices[mesh.faces].mean(1)
@@ -103,7 +105,7 @@ def test_scene_graph_transforms_are_applied(tmp_path):
 def test_several_files_form_one_scene(tmp_path):
     a = write_obj(tmp_path / "a.obj", *box([0, 0, 0], [1, 1, 1]))
     b = write_obj(tmp_path / "b.obj", *box([2, 0, 0], [3, 1, 1]))
-    mesh = load_meshes([a, b])
+    mesh = read_mesh([a, b])
     assert len(mesh.faces) == 24
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [3, 1, 1]])
 
@@ -137,7 +139,7 @@ def test_obj_tabs_and_relative_indices(tmp_path):
             "v\t0 0 5\nv 2 0 5\nv 2\t2 5\nv 0 2 5\ng b\nf -4 -3 -2 -1\n")
     p = tmp_path / "rel.obj"
     p.write_text(text)
-    mesh = load_meshes([p])
+    mesh = read_mesh([p])
     tri = mesh.vertices[mesh.faces]
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2
     assert len(mesh.faces) == 4 and np.isclose(area, 1 + 4)
@@ -157,10 +159,10 @@ def test_obj_and_mtl_in_any_byte_encoding_load(tmp_path, encoding):
     obj = tmp_path / "scene.obj"
     obj.write_bytes((f"# {name} \u00b0\nmtllib scene.mtl\n" + ASCII_TRIANGLES.format(name=name)).encode(encoding))
     (tmp_path / "scene.mtl").write_bytes(f"# {name}\nnewmtl {name}\nKd 1 1 1\n".encode(encoding))
-    mesh = load_meshes([obj])
+    mesh = read_mesh([obj])
     ascii_obj = tmp_path / "ascii.obj"
     ascii_obj.write_text(ASCII_TRIANGLES.format(name="plain"))
-    reference = load_meshes([ascii_obj])
+    reference = read_mesh([ascii_obj])
     assert np.array_equal(mesh.vertices, reference.vertices) and np.array_equal(mesh.faces, reference.faces)
 
 
@@ -170,7 +172,7 @@ def test_cornell_box_duplicates_are_dropped_with_a_count(caplog):
     from conftest import asset
 
     with caplog.at_level(logging.WARNING, logger="aobake"):
-        mesh = load_meshes([asset("meshes", "CornellBox-Original.obj")])
+        mesh = read_mesh([asset("meshes", "CornellBox-Original.obj")])
     assert len(mesh.faces) == 32 and "dropped 4 duplicate faces" in caplog.text
     caplog.clear()
     v, f = box([0, 0, 0], [1, 1, 1])

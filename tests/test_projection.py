@@ -20,8 +20,8 @@ from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
 from aobake.exchange.configfile import load_config
 from aobake.exchange.images import read_image
+from aobake.exchange.meshfile import read_mesh
 from aobake.exchange.obj import write_obj
-from aobake.mesh import load_meshes
 from aobake.pipeline import bake
 from aobake.projection import smooth_normals
 from aobake.scenes import combine, quad
@@ -236,7 +236,7 @@ def test_corrugated_source_over_a_plane_against_an_independent_embree_reference(
     res, n_bake, n_ref = 16, 2048, 8192
     result = bake([low], settings(resolution=res, samples=n_bake, sources=(high,), cage_distance=0.7))
     assert result.extra["projection"]["texels_missed"] == 0
-    source = load_meshes([high])
+    source = read_mesh([high])
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, source.vertices.astype(np.float32), source.faces.astype(np.int32))
     x, z = texel_xz(res)

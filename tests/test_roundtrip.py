@@ -15,7 +15,7 @@ from conftest import asset, mc_tolerance
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.exchange.bakedir import write_bake
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import bake
 
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
@@ -50,4 +50,4 @@ def test_cli_round_trip(tmp_path):
     r = runner.invoke(main, ["bake", str(obj), "-o", str(tmp_path / "b"), "-r", "64", "-s", "8", "--uv", "keep", "-q"])
     assert r.exit_code == 0, r.output
     assert os.path.isfile(tmp_path / "b" / "spot_ao.exr")
-    assert np.array_equal(load_meshes([obj]).vertices, load_meshes([tmp_path / "b" / "spot.obj"]).vertices)
+    assert np.array_equal(read_mesh([obj]).vertices, read_mesh([tmp_path / "b" / "spot.obj"]).vertices)

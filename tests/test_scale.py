@@ -16,7 +16,8 @@ from conftest import asset, mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.errors import InputError
-from aobake.mesh import Mesh, from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import Mesh, from_arrays
 from aobake.pipeline import bake
 from aobake.raster import rasterize, require_coverage
 from aobake.unwrap import Atlas, flat_faces, xatlas_atlas
@@ -35,7 +36,7 @@ def moved(mesh: Mesh, scale: float, offset_sizes: float) -> Mesh:
 
 @pytest.fixture(scope="module", params=["spot.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"])
 def unit_bake(request):
-    mesh = load_meshes([asset("meshes", request.param)])
+    mesh = read_mesh([asset("meshes", request.param)])
     mesh = from_arrays(mesh.vertices, mesh.faces, name=request.param)  # no file UVs or normals
     return mesh, bake([], BakeSettings(**SMALL), mesh=mesh)
 
@@ -56,7 +57,7 @@ def test_bunny_at_5_cm_keeps_every_face():
     """Story: the Stanford bunny scaled by 0.3 (5 cm across) baked with exit 0, but xatlas gave
     67,669 of its 69,451 faces zero UV area (its float32 area tolerance, FLT_EPSILON square
     units); unscaled it lost the 13 faces under that area. Unwrapped at one size, none is lost."""
-    mesh = load_meshes([asset("meshes", "stanford-bunny.obj")])
+    mesh = read_mesh([asset("meshes", "stanford-bunny.obj")])
     small = Mesh(mesh.vertices * 0.3, mesh.faces, mesh.normals, None, ("bunny x0.3",))
     assert len(flat_faces(xatlas_atlas(small, 256))) == 0
 
@@ -65,7 +66,7 @@ def test_bunny_at_5_cm_keeps_every_face():
 def test_tiny_and_huge_meshes_unwrap(scale):
     """Story: below 1e-3 units the bake crashed (IndexError: Atlas index 0 out of bounds: xatlas
     had dropped every face) and at 1e10 xatlas never returned (100 % CPU, Ctrl-C ignored)."""
-    mesh = load_meshes([asset("meshes", "spot.obj")])
+    mesh = read_mesh([asset("meshes", "spot.obj")])
     atlas = xatlas_atlas(Mesh(mesh.vertices * scale, mesh.faces, mesh.normals, None, ("spot",)), 128)
     assert len(flat_faces(atlas)) == 0 and atlas.utilization() > 0.3
 
@@ -77,7 +78,7 @@ def test_sizes_float_cannot_hold_are_refused_in_one_line(tmp_path, scale, messag
     path = tmp_path / "far.obj"
     path.write_text("".join(f"v {x * scale!r} {y * scale!r} 0\n" for x, y in ((0, 0), (1, 0), (0, 1))) + "f 1 2 3\n")
     with pytest.raises(InputError) as exc:
-        load_meshes([path])
+        read_mesh([path])
     assert str(exc.value).startswith(str(path)) and message in str(exc.value) and "\n" not in str(exc.value)
 
 

@@ -20,9 +20,10 @@ from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError
 from aobake.exchange.configfile import load_config
+from aobake.exchange.meshfile import mesh_parts, read_mesh
 from aobake.gl.bake import SPHERE_MARGIN, accumulate, ground_lights, point_frame, view_radius
 from aobake.gl.lights import light_directions, light_weights, weight_sums
-from aobake.mesh import from_arrays, load_meshes, mesh_parts
+from aobake.mesh import from_arrays
 from aobake.occlusion.occluders import occluders_from
 from aobake.pipeline import bake as run_bake
 from aobake.scenes import quad
@@ -150,7 +151,7 @@ def test_same_mesh_by_file_and_by_gltf_node(tmp_path):
     scene.add_geometry(trimesh.load(disk_obj, process=False), node_name="lid_node", geom_name="l")
     scene.export(tmp_path / "pair.glb")
     labels, names = mesh_parts([tmp_path / "pair.glb"])
-    mesh = load_meshes([tmp_path / "pair.glb"])
+    mesh = read_mesh([tmp_path / "pair.glb"])
     assert sorted(names) == ["ground_node", "lid_node"] and len(labels) == len(mesh.faces)
     lid = names.index("lid_node")
     assert np.all(mesh.vertices[mesh.faces[labels == lid]][:, :, 1] > 0.99)
@@ -185,7 +186,7 @@ def test_name_rule_gives_a_named_occluder_to_its_mesh_only(tmp_path):
     paths = [tmp_path / "panel_low.obj", tmp_path / "knob.obj"]
     settings = BakeSettings(self_occlusion="same-mesh", same_mesh_suffixes=("_low", "_high"),
                             occluders=(str(tmp_path / "panel_high.obj"), str(tmp_path / "lid.obj")))
-    occ = scene_occluders(settings, load_meshes(paths), mesh_parts(paths))
+    occ = scene_occluders(settings, read_mesh(paths), mesh_parts(paths))
     assert occ.group_names == ("panel", "knob")
     assert np.unique(occ.face_group).tolist() == [-1, 0]
     assert (occ.face_group[:64] == 0).all() and (occ.face_group[64:] == -1).all()

@@ -277,10 +277,10 @@ def test_mesh_name_rule_merges_suffixed_names(tmp_path):
 
     for name, part in (("panel_low", floor()), ("panel_high", disk([0, 1.0, 0], 1.0)), ("bolt", disk([5, 1, 0], 0.1))):
         trimesh.Trimesh(*part, process=False).export(tmp_path / f"{name}.obj")
-    from aobake.mesh import load_meshes, mesh_parts
+    from aobake.exchange.meshfile import mesh_parts, read_mesh
 
     paths = [tmp_path / f"{n}.obj" for n in ("panel_low", "panel_high", "bolt")]
-    mesh = load_meshes(paths)
+    mesh = read_mesh(paths)
     settings = BakeSettings(self_occlusion="same-mesh", same_mesh_suffixes=("_low", "_high"))
     occ = scene_occluders(settings, mesh, mesh_parts(paths))
     assert occ.group_names == ("panel", "bolt")

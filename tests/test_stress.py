@@ -16,8 +16,10 @@ from conftest import mc_tolerance, point_F
 
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
-from aobake.mesh import from_arrays, inverted_parts, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
+from aobake.topology import inverted_parts
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -183,7 +185,7 @@ def test_truncated_or_corrupt_files_are_one_line_errors(tmp_path, kind):
     else:
         bad.write_bytes(b"")
     with pytest.raises(InputError) as exc:
-        load_meshes([bad])
+        read_mesh([bad])
     assert str(exc.value).startswith(str(bad)) and "\n" not in str(exc.value)
 
 
@@ -193,7 +195,7 @@ def test_unreadable_file(tmp_path):
     if os.access(p, os.R_OK):
         pytest.skip("running as a user who can read anything (root)")
     with pytest.raises(InputError, match="permission denied"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_absurd_resolution_says_how_much_memory_before_allocating():

@@ -16,8 +16,9 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..maps import Maps, unit
-from ..mesh import Mesh, from_arrays, kept_faces
+from ..mesh import Mesh, from_arrays
 from ..surface import Texels
+from ..topology import kept_faces
 from .rig import Pose, RawMesh
 
 # Poses closer than this (x the rest pose's bounding radius) are one pose. float32 animation data
@@ -60,7 +61,7 @@ class RestLayout:
 def rest_layout(raw: RawMesh) -> RestLayout:
     """Validate the rest pose exactly as `from_arrays` does and keep the vertex mapping.
 
-    from_arrays keeps face order (it drops degenerate and duplicate faces, mesh.kept_faces, and
+    from_arrays keeps face order (it drops degenerate and duplicate faces, topology.kept_faces, and
     renumbers vertices, and a crease split copies vertices), so corner k of kept face i is raw
     corner k of that face.
     """
@@ -68,7 +69,7 @@ def rest_layout(raw: RawMesh) -> RestLayout:
     keep = kept_faces(np.asarray(raw.vertices, np.float64), np.asarray(raw.faces, np.int64))
     kept = np.asarray(raw.faces, np.int64)[keep]
     if kept.shape != mesh.faces.shape:  # from_arrays changed its rules: fail, never misalign poses
-        raise RuntimeError("rest_layout: from_arrays no longer keeps the faces mesh.kept_faces keeps")
+        raise RuntimeError("rest_layout: from_arrays no longer keeps the faces topology.kept_faces keeps")
     source = np.zeros(len(mesh.vertices), dtype=np.int64)
     source[mesh.faces.reshape(-1)] = kept.reshape(-1)
     if not np.array_equal(mesh.vertices, np.asarray(raw.vertices, np.float64)[source]):
@@ -97,7 +98,7 @@ def posed_mesh(layout: RestLayout, pose: Pose) -> Mesh:
 
 def group_normals(vertices: np.ndarray, faces: np.ndarray, group: np.ndarray) -> np.ndarray:
     """(V, 3) unit normals: area-weighted face normals summed over each vertex group, as
-    `aobake.mesh.crease_split_normals` computes them on the rest pose.
+    `aobake.topology.crease_split_normals` computes them on the rest pose.
 
     vertices (V, 3), faces (F, 3), group (V,) int64."""
     tri = vertices[faces]

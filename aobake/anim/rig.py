@@ -6,7 +6,7 @@ vertex and face layout - the flattened concatenation of every triangle primitive
 default scene, in node traversal order - so one atlas serves every pose.
 
 Rest pose: morph weights 0, the nodes' own transforms, no skinning (the bind shape placed by its
-node), which is what trimesh (and so `aobake.mesh.load_meshes`) reads.
+node), which is what trimesh (and so `aobake.exchange.meshfile.read_mesh`) reads.
 """
 
 from __future__ import annotations

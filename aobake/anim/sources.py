@@ -9,8 +9,9 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..exchange.gltfspec import read_container
+from ..exchange.meshfile import concat_pieces, mesh_parts, read_pieces
 from ..maps import unit
-from ..mesh import concat_pieces, degenerate_faces, mesh_parts, read_pieces
+from ..topology import degenerate_faces
 from .rig import Pose, RawMesh, read_gltf
 
 
@@ -106,7 +107,7 @@ def check_same_topology(first: RawMesh, other: RawMesh) -> None:
 def source_parts(source) -> tuple[np.ndarray, tuple]:
     """(labels (F,), names) of the input meshes of the rest layout's faces, for 'same-mesh': a
     glTF's mesh nodes (in the order its primitives are flattened, degenerate faces dropped as
-    keyframes.rest_layout drops them), or the parts of the first pose file (mesh.mesh_parts)."""
+    keyframes.rest_layout drops them), or the parts of the first pose file (exchange.meshfile.mesh_parts)."""
     if not isinstance(source, GltfSource):
         return mesh_parts(source.inputs[:1])
     raw = source.rest()

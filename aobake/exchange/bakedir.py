@@ -21,7 +21,7 @@ from ..atlas import Atlas
 from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import InputError, OutputError
 from ..maps import Maps
-from ..mesh import Mesh, load_meshes
+from ..mesh import Mesh
 from ..paths import check_name, inside
 from ..progress import Stopwatch
 from ..raster import rasterize
@@ -39,6 +39,7 @@ from .manifest import (
     vertex_manifest,
     write_manifest,
 )
+from .meshfile import read_mesh
 from .obj import write_obj
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
@@ -137,7 +138,7 @@ def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
     """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     if mesh.uv is None:
         raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")

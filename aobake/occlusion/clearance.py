@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import Mesh, weld_index
+from ..mesh import Mesh
 from ..sampling import mix64
 from ..surface import OFFSET_REL, ORIGIN_CHUNK, Lifts, Texels, lift_parts, lift_points
+from ..topology import weld_index
 
 SHRINK_REL = 1e-6  # x radius: 8 float32 ulps of recentred coordinates, a tenth of the smallest lift
 FALLBACK_LIFTS = (1.0, 0.1)  # face-normal lifts tried after the full one, in units of the standard lift

@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..exchange.manifest import sha256_file
-from ..mesh import Mesh, load_meshes, mesh_parts
+from ..exchange.meshfile import mesh_parts, read_mesh
+from ..mesh import Mesh
 from .proximity import box_gaps, far_triangles, triangle_boxes
 
 FACE_CHUNK = 1 << 18  # faces per block of origin_lift_bound (bounds its (k, 3, 3, 3) differences)
@@ -132,7 +133,7 @@ def needs_occluders(settings) -> bool:
 def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None = None) -> SceneOccluders | None:
     """The occluding scene the settings ask for around `mesh`, or None (the default scene).
 
-    parts : (labels (F,), names) of the input meshes (aobake.mesh.mesh_parts), needed for
+    parts : (labels (F,), names) of the input meshes (aobake.exchange.meshfile.mesh_parts), needed for
         'same-mesh'; None: the whole mesh is one input.
     Occluder files are loaded here; a bad one is an InputError naming it.
     """
@@ -150,7 +151,7 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
         groups = np.array([name_index[k] for k in keys], dtype=np.int64)[labels]
     vertices, faces, face_group, offset = [], [], [], 0
     for path in settings.occluders:
-        occ = load_meshes([path])
+        occ = read_mesh([path])
         vertices.append(occ.vertices)
         faces.append(occ.faces + offset)
         offset += len(occ.vertices)

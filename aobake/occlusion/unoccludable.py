@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import Mesh, face_components
+from ..mesh import Mesh
+from ..topology import face_components
 
 MAX_PAIR_TESTS = 50_000_000  # vertices x faces per part; larger parts are traced, not tested
 
