@@ -33,7 +33,7 @@ from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
-from .tangent.maps import atlas_tangents, bent_tangent
+from .tangent.bent import atlas_tangents, bent_tangent
 from .trace import OcclusionScene
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, make_atlas

@@ -297,7 +297,7 @@ def pixel_barycentrics(loop_uv: np.ndarray, size: int, inset: float = 1e-3):
 
 def bake_comparison(res: dict, name: str, faces: np.ndarray) -> tuple[dict, dict]:
     """Blender's tangent-space normal bake against object_to_tangent under four conventions."""
-    from aobake.tangent.maps import TangentFrames, object_to_tangent, texel_frames
+    from aobake.tangent.bent import TangentFrames, object_to_tangent, texel_frames
     from aobake.tangent.mikktspace import mikktspace
 
     pos, normals, loop_uv, corners = unindexed(res, name, faces)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aobake.tangent.maps import mean_frames, object_to_tangent, tangent_to_object, texel_frames
+from aobake.tangent.bent import mean_frames, object_to_tangent, tangent_to_object, texel_frames
 from aobake.tangent.mikktspace import mikktspace, tangent_space, vertex_tangents
 
 DATA = Path(__file__).resolve().parent / "data"

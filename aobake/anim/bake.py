@@ -26,7 +26,7 @@ from ..paths import check_name
 from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
-from ..tangent.maps import atlas_tangents
+from ..tangent.bent import atlas_tangents
 from .keyfile import write_keyframes
 from .keyframes import (
     ERROR_METRICS,

@@ -26,7 +26,7 @@ from ..paths import check_name, inside
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
-from ..tangent.maps import to_convention
+from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
 from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture

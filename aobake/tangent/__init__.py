@@ -1,1 +1,1 @@
-"""MikkTSpace tangents (mikktspace.py, pure) and tangent-space maps in those frames (maps.py)."""
+"""MikkTSpace tangents (mikktspace.py, pure) and tangent-space B in those frames (bent.py)."""
