@@ -12,13 +12,14 @@ from dataclasses import dataclass
 from ._version import __version__
 from .config import BakeSettings
 from .errors import AobakeError, OutputError
-from .exchange.bakedir import verify_checksums, write_bake
+from .exchange.bakedir import WrittenBake, verify_checksums, write_bake
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
 from .mesh import Mesh
 from .paths import check_regular
-from .pipeline import BakeResult, bake, source_paths
+from .pipeline import bake
 from .progress import NULL_PROGRESS
+from .projection import source_paths
 from .scenes import demo_scene
 
 
@@ -165,7 +166,7 @@ def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS)
 
 
 def bake_folder(inputs, outdir: str, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
-                manifest_extra: dict | None = None, trace_fn=None) -> BakeResult:
+                manifest_extra: dict | None = None, trace_fn=None) -> WrittenBake:
     """Bake `inputs` (or `mesh`) and write the bake folder `outdir`; returns the written result."""
     result = bake(inputs, settings, progress, mesh=mesh, trace_fn=trace_fn)
     return write_bake(outdir, result, manifest_extra)

@@ -388,13 +388,8 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     else:
         result = bake_folder(meshes, outdir, settings, progress)
     _report(result, settings.quiet)
-    if result.gl_maps is not None:
-        click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
-
-
-def shown(path: str) -> str:
-    """A written path as the user spelled its folder (-o /abs/out gives /abs/out/NAME_ao.exr)."""
-    return os.fspath(path)
+    if result.bake.gl_maps is not None:
+        click.echo(format_table(compare_maps(result.bake.maps, result.bake.gl_maps), "rt", "gl"))
 
 
 def _report(result, quiet: bool) -> None:
@@ -408,7 +403,7 @@ def _report(result, quiet: bool) -> None:
                f"F mean {f.get('mean', float('nan')):.4f}; "
                + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
     for path in result.files.values():
-        click.echo(shown(path))
+        click.echo(os.fspath(path))
 
 
 @main.command()
@@ -511,17 +506,17 @@ def demo(outdir, terrain, **opts):
     result = bake_folder([], outdir, settings, Progress(enabled=None if not settings.quiet else False),
                          mesh=demo_scene())
     _report(result, settings.quiet)
-    assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
-    shot = os.path.join(outdir, f"{result.name}_preview.png")
-    write_image(shot, [Row("", PreviewInputs(result.name, result.mesh, result.atlas, result.maps))])
+    demo_bake = result.bake  # a TextureBake: demo takes no --per-vertex
+    shot = os.path.join(outdir, f"{demo_bake.name}_preview.png")
+    write_image(shot, [Row("", PreviewInputs(demo_bake.name, demo_bake.mesh, demo_bake.atlas, demo_bake.maps))])
     b_png = result.files.get("B_png") or result.files["Bt_png"]
-    click.echo(f"pictures: {shown(shot)} (the scene shaded by F x a key light), "
-               f"{shown(result.files['F_png'])} (F), "
-               f"{shown(b_png)} (B); open {shown(result.files['glb'])} "
+    click.echo(f"pictures: {shot} (the scene shaded by F x a key light), "
+               f"{result.files['F_png']} (F), "
+               f"{b_png} (B); open {result.files['glb']} "
                "in a glTF viewer that renders occlusion (README: your first bake)")
     if terrain:
         t = demo_terrain(outdir)
-        click.echo(f"terrain: {shown(t['files']['preview'])} (crevices darkening: RT row above the density row)")
+        click.echo(f"terrain: {t['files']['preview']} (crevices darkening: RT row above the density row)")
 
 
 def _parse_times(text: str | None):
@@ -609,7 +604,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     keys = read_keyframes(manifest)  # checks the name, every keyframe file and the times first
     if at_time is not None:
         write_ao_exr(output, keys.at(at_time, loop))
-        click.echo(shown(output))
+        click.echo(os.fspath(output))
         return
     wrap = keys.loop if loop is None else loop
     start, end = keys.period
@@ -625,7 +620,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
             write_ao_exr(tx.path(os.path.join(output, f"{name}_f{n:04d}_ao.exr")), keys.at(float(t), loop))
     if not quiet:
         click.echo(f"{len(frames)} frames at {fps:g} fps over [{start:g}, {end:g}] s", err=True)
-    click.echo(shown(output))
+    click.echo(os.fspath(output))
 
 
 MAX_FRAMES = 100_000  # an hour at 24 fps, plenty; a bound on what --fps may ask for
@@ -672,7 +667,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                    f"median {e['rel_median']:.4f}, p95 {e['rel_p95']:.4f}; reference noise "
                    f"{e['reference_rel_stderr_mean']:.4f}", err=True)
     for path in result["files"].values():
-        click.echo(shown(path))
+        click.echo(os.fspath(path))
 
 
 @main.command()
@@ -713,7 +708,7 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     if not quiet:
         click.echo(f"{result['name']} ({result['kind']}, {result['rows']} row{'s' * (result['rows'] > 1)}): "
                    f"rendered by {result['renderer']}", err=True)
-    click.echo(shown(result["path"]))
+    click.echo(os.fspath(result["path"]))
 
 
 @main.command()

@@ -264,7 +264,7 @@ def _quiet(message: str) -> None:
 # --- tiled bakes: the client side ---------------------------------------------------------------
 
 def bake_tiled(client, inputs, settings, tiles: int, progress=NULL_PROGRESS, mesh=None):
-    """pipeline.bake with the ray tracing split into `tiles` Dask tasks; returns its BakeResult.
+    """pipeline.bake with the ray tracing split into `tiles` Dask tasks; returns its TextureBake.
 
     Everything else (load, unwrap, rasterize, the unoccludable-part skip, reduction, dilation,
     runs here, as in a single-machine bake. The result's `extra` (and so the manifest) gains a

@@ -1,7 +1,8 @@
 """The data flow of DESIGN.md: load, unwrap, rasterize, trace (or GL), dilate. Returns data; writes nothing.
 
-`bake()` computes a scene's maps (or per-vertex values) into a `BakeResult`;
-`aobake.exchange.bakedir.write_bake` writes it as a bake folder.
+`bake()` computes a scene's maps into a `TextureBake` (or per-vertex values into a `VertexBake`);
+`aobake.exchange.bakedir.write_bake` writes either as a bake folder. The ray tracer
+(`compute_rt_maps`) and GL (`aobake.gl.bake.compute_gl_maps`) are `Backend`s of one signature.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import logging
 import os
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -20,21 +22,19 @@ from .cache import Cache, default_cache_dir
 from .config import BakeSettings, estimated_bytes
 from .denoise import denoise_maps
 from .dilate import dilate
-from .errors import ConfigError, InputError
-from .exchange.manifest import sha256_file
-from .exchange.meshfile import SUFFIXES, mesh_parts, read_mesh
-from .gl.bake import bake_gl
+from .errors import ConfigError
+from .exchange.meshfile import mesh_parts, read_mesh
+from .gl.bake import compute_gl_maps
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
-from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
+from .projection import Projection, all_missed, fill_misses, projection_stage
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
-from .trace import OcclusionScene
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
@@ -43,16 +43,16 @@ log = logging.getLogger("aobake")
 
 
 @dataclass
-class BakeResult:
-    """What a bake computed, ready for `exchange.bakedir.write_bake`.
+class TextureBake:
+    """What a texture bake computed, ready for `exchange.bakedir.write_bake`.
 
     name : str                      NAME of the output files
     inputs : list                   the mesh paths (recorded in the manifest)
     settings : BakeSettings
-    mesh : Mesh                     the baked scene
-    atlas : Atlas or None           None for per-vertex bakes
-    texels : Texels                 the bake's surface points (per-vertex: 3 per face)
-    maps : Maps or None             F (R, R), B (R, R, 3), stderr, coverage; None per vertex
+    mesh : Mesh                     the baked scene (the target of a high-to-low bake)
+    atlas : Atlas
+    texels : Texels                 the bake's surface points
+    maps : Maps                     F (R, R), B (R, R, 3), stderr, coverage
     info : dict                     trace (or GL) figures for the manifest
     seconds : dict                  stage timings
     gl_maps : Maps or None          with method 'both': the GL bake beside the ray-traced one
@@ -63,18 +63,16 @@ class BakeResult:
                                     projection ray found no source (NAME_misses.png)
     projection : Projection or None high-to-low bakes: the source points traced (keyed by the
                                     target's texels, which `texels` holds), hits and heights
-    vertex_F, vertex_B, vertex_stderr : per-vertex bakes: (V,), (V, 3), (V,)
-    points_skipped : int          per-vertex bakes: points skipped as unoccludable
-    files, manifest : filled in by write_bake
+    extra : dict                    merged into the manifest ('projection'; tiled bakes: 'distributed')
     """
 
     name: str
     inputs: list
     settings: BakeSettings
     mesh: Mesh
-    atlas: Atlas | None
+    atlas: Atlas
     texels: Texels
-    maps: Maps | None
+    maps: Maps
     info: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     gl_maps: Maps | None = None
@@ -83,13 +81,65 @@ class BakeResult:
     gl_Bt: np.ndarray | None = None
     misses: np.ndarray | None = None
     projection: Projection | None = None
-    vertex_F: np.ndarray | None = None
-    vertex_B: np.ndarray | None = None
-    vertex_stderr: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class VertexBake:
+    """What a per-vertex bake computed (area-weighted over each vertex's surroundings).
+
+    name, inputs, settings, mesh, info, seconds, extra : as TextureBake's
+    points : Texels                 the traced surface points (3 per face)
+    F : (V,) float64, B : (V, 3) float64, stderr : (V,) float64   per mesh vertex
+    points_skipped : int            points skipped as unoccludable
+    """
+
+    name: str
+    inputs: list
+    settings: BakeSettings
+    mesh: Mesh
+    points: Texels
+    F: np.ndarray
+    B: np.ndarray
+    stderr: np.ndarray
+    info: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
     points_skipped: int = 0
-    extra: dict = field(default_factory=dict)  # merged into the manifest (tiled bakes: 'distributed')
-    files: dict = field(default_factory=dict)
-    manifest: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+
+class Backend(Protocol):
+    """A way to compute maps, shared by the ray tracer and GL (as pbrt's integrators share Li):
+    (mesh, texels, settings, progress, occluders) -> (Maps, info for the manifest)."""
+
+    def __call__(self, mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                 occluders: SceneOccluders | None = None) -> tuple[Maps, dict]: ...
+
+
+@dataclass(frozen=True)
+class Method:
+    """One backend as a bake runs it: what it computes with and how its stages are timed.
+
+    compute : Backend
+    stage : str         the Stopwatch key of the computation ('trace', 'gl')
+    fill_stage : str    the key of its miss fill and gutter ('dilate'; GL's count as 'gl')
+    no_rays : dict      its info when a projection missed everywhere and nothing is computed
+    """
+
+    compute: Backend
+    stage: str
+    fill_stage: str
+    no_rays: dict
+
+
+def methods(settings: BakeSettings, trace_fn=None) -> dict[str, Method]:
+    """{'rt' and/or 'gl': Method} of settings.method, GL first (its context before the trace's threads).
+
+    trace_fn : replaces trace.trace in the ray tracer (aobake.distributed traces tiles).
+    """
+    rt = Method(functools.partial(compute_rt_maps, trace_fn=trace_fn), "trace", "dilate", {"rays": 0})
+    gl = Method(compute_gl_maps, "gl", "gl", {"method": "gl", "points": 0})
+    return {"rt": {"rt": rt}, "gl": {"gl": gl}, "both": {"gl": gl, "rt": rt}}[settings.method]
 
 
 def unwrap_options(settings: BakeSettings) -> UnwrapOptions:
@@ -116,7 +166,7 @@ def check_memory(settings: BakeSettings) -> None:
 
 
 def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
-         trace_fn=None) -> BakeResult:
+         trace_fn=None) -> TextureBake | VertexBake:
     """Bake F and B for the scene formed by `inputs` (mesh files); nothing is written.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
@@ -141,47 +191,46 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
     occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch)
-    gl_maps: Maps | None = None
-    maps: Maps | None = None
-    info: dict = {}
-    gl_info: dict = {}
-    if projected is not None and not projected.projection.hit.any():
-        # every texel a miss: nothing to trace or fill from; F = 0 and the target's normal, flagged
-        maps, info = dilate(all_missed(texels), settings.padding), {"rays": 0}
-        gl_maps = maps if settings.method != "rt" else None
-        gl_info = {"method": "gl", "points": 0}
-    if settings.method in ("gl", "both") and gl_maps is None:
-        with watch("gl"):
-            gl_maps, gl_info = compute_gl_maps(traced_mesh, traced, settings, progress, occluders)
-            with progress.stage("dilate", None, ""):
-                if projected is not None:
-                    gl_maps = fill_misses(gl_maps, projected.projection.coverage)
-                gl_maps = dilate(gl_maps, settings.padding)
-    if settings.method == "gl":
-        maps, info = gl_maps, gl_info
-    elif projected is None or projected.projection.hit.any():
-        with watch("trace"):
-            maps, info = compute_maps(traced_mesh, traced, settings, progress, trace_fn, occluders)
-        with watch("dilate"), progress.stage("dilate", None, ""):
-            if projected is not None:
-                maps = fill_misses(maps, projected.projection.coverage)
-            maps = dilate(maps, settings.padding)
+    computed = {key: compute_filled(method, traced_mesh, traced, texels, settings, progress, occluders,
+                                    projected.projection if projected is not None else None, watch)
+                for key, method in methods(settings, trace_fn).items()}
+    maps, info = computed["gl" if settings.method == "gl" else "rt"]
+    gl_maps = computed["gl"][0] if settings.method == "both" else None
     if settings.method == "both":
-        info = dict(info, gl=gl_info)
+        info = dict(info, gl=computed["gl"][1])
     Bt = gl_Bt = None
     if wants_tangent_space(settings):
-        assert maps is not None
         with watch("tangents"):
             Bt = tangent_space_B(mesh, atlas, texels, maps, tangents, settings)
-            if gl_maps is not None and settings.method == "both":
+            if gl_maps is not None:
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
-    result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
-                        watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt)
+    result = TextureBake(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
+                         watch.seconds, gl_maps, tangents, Bt, gl_Bt)
     if projected is not None:
         result.misses = projected.projection.missed
         result.projection = projected.projection
         result.extra["projection"] = projected.report(info)
     return result
+
+
+def compute_filled(method: Method, mesh: Mesh, points: Texels, texels: Texels, settings: BakeSettings,
+                   progress, occluders: SceneOccluders | None, projection: Projection | None,
+                   watch: Stopwatch) -> tuple[Maps, dict]:
+    """(Maps, info) of `method` at `points` on `mesh`, misses filled and the gutter dilated.
+
+    texels : the bake's own texel points (the target's, when `points` are a projection's source
+        points); projection : the high-to-low projection, or None.
+    """
+    if projection is not None and not projection.hit.any():
+        # every texel a miss: nothing to trace or fill from; F = 0 and the target's normal, flagged
+        return dilate(all_missed(texels), settings.padding), dict(method.no_rays)
+    with watch(method.stage):
+        maps, info = method.compute(mesh, points, settings, progress, occluders)
+    with watch(method.fill_stage), progress.stage("dilate", None, ""):
+        if projection is not None:
+            maps = fill_misses(maps, projection.coverage)
+        maps = dilate(maps, settings.padding)
+    return maps, info
 
 
 def wants_tangent_space(settings: BakeSettings) -> bool:
@@ -202,136 +251,6 @@ def check_pack_uvs(settings: BakeSettings, atlas: Atlas) -> None:
         raise ConfigError(f"--pack-into {settings.pack_into}: the texture is laid out on the mesh's own UVs, but "
                           f"this bake unwrapped the mesh ({atlas.source}); give a mesh with UVs in [0, 1] "
                           "and --uv keep")
-
-
-@dataclass(frozen=True)
-class Projected:
-    """A high-to-low bake's projection: the source, what occludes, the source points traced.
-
-    source : Mesh           the detailed mesh (every --from file, one scene)
-    occluding : Mesh        what the trace sees: the source, with --low-occludes the source then
-                            the target (source faces first, so the points' faces index both)
-    projection : Projection the source points of the target's texel points, and the misses
-    cage : Cage
-    paths : list of str     the source files
-    seconds : float         wall time of the projection (rays, hits, source points)
-    embree_seconds : float  of which inside Embree's INTERSECT queries, summed over threads
-    bvh_seconds : float     of which building the source's BVH
-    """
-
-    source: Mesh
-    occluding: Mesh
-    projection: Projection
-    cage: Cage
-    paths: list
-    seconds: float
-    embree_seconds: float
-    bvh_seconds: float
-
-    def report(self, trace_info: dict) -> dict:
-        """The manifest's `projection` entry: sources, cage, misses, the projection rays' cost."""
-        out = {"sources": [{"path": p, "sha256": sha256_file(p) if os.path.isfile(p) else None}
-                           for p in self.paths],
-               "source_triangles": int(len(self.source.faces)), "cage": self.cage.describe(),
-               "low_occludes": len(self.occluding.faces) != len(self.source.faces),
-               **self.projection.summary(), "seconds": round(self.seconds, 4),
-               "embree_seconds": round(self.embree_seconds, 4), "bvh_seconds": round(self.bvh_seconds, 4)}
-        cage_path = self.cage.mesh.sources[0] if self.cage.mesh is not None and self.cage.mesh.sources else None
-        if cage_path is not None and os.path.isfile(cage_path):
-            out["cage_file"] = {"path": cage_path, "sha256": sha256_file(cage_path)}
-        ao_rays, ao_seconds = trace_info.get("rays"), trace_info.get("embree_seconds")
-        if ao_rays and ao_seconds and out["rays"]:
-            # Embree time of one projection ray (INTERSECT) against one AO ray (OCCLUDED), and of
-            # all projection rays against all AO rays (the AO figure holds its own BVH build)
-            out["cost_per_ray_vs_ao_ray"] = round((self.embree_seconds / out["rays"]) / (ao_seconds / ao_rays), 3)
-            out["cost_vs_ao_rays"] = round(self.embree_seconds / ao_seconds, 5)
-        return out
-
-
-def source_paths(inputs, settings: BakeSettings) -> list[str]:
-    """The source meshes of a high-to-low bake: --from, or --from-rule's namesakes of the inputs.
-
-    With the rule LOW:HIGH, each input whose name (without extension) ends in LOW bakes from the
-    file beside it whose name ends in HIGH instead (same extension first, then any mesh format).
-    InputError names an input the rule does not fit or whose namesake is missing.
-    """
-    if settings.sources:
-        return list(settings.sources)
-    if settings.from_rule is None:
-        return []
-    low, high = settings.from_rule.split(":")
-    out = []
-    for path in map(str, inputs):
-        folder, base = os.path.split(path)
-        stem, ext = os.path.splitext(base)
-        if not stem.endswith(low) or stem == low:
-            raise InputError(f"{path}: its name does not end in {low!r} (--from-rule {settings.from_rule})")
-        twin = stem[: -len(low)] + high
-        candidates = [os.path.join(folder, twin + e) for e in (ext, *SUFFIXES, *(x.upper() for x in SUFFIXES))]
-        found = next((c for c in candidates if os.path.isfile(c)), None)
-        if found is None:
-            raise InputError(f"{path}: --from-rule {settings.from_rule} finds no {twin}.* beside it")
-        out.append(found)
-    return out
-
-
-def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
-                     watch: Stopwatch | None = None) -> Projected:
-    """Load the source (and cage), cast one projection ray per target texel point; times
-    'load_source' and 'projection'. Misses are logged as a warning (all of them too: the bake then
-    holds F = 0 and says so)."""
-    watch = watch or Stopwatch()
-    paths = source_paths(inputs, settings)
-    with watch("load_source"):
-        source = read_mesh(paths)
-        cage = make_cage(target, settings)
-    with watch("projection"):
-        progress.start("projection", len(texels))
-        t0 = time.perf_counter()
-        rays = cage_rays(target, texels, cage)
-        face, bary, t, embree_seconds, bvh_seconds = intersect(OcclusionScene(source, robust=True), rays,
-                                                                 settings.threads)
-        seconds = time.perf_counter() - t0
-        projection = project(source, texels, rays, face, bary, t)
-        progress.advance(len(texels))
-        progress.finish()
-    summary = projection.summary()
-    where = f"cage front {cage.front:g}, back {cage.back:g}" if cage.mesh is None else f"cage {settings.cage}"
-    if not projection.hit.any():
-        log.warning("%s: no projection ray from the target's texels reached the source within the cage (%s): "
-                    "every texel is a miss (F = 0, B = the target's normal; NAME_misses.png is white); widen the "
-                    "cage (--cage-distance)", ", ".join(paths), where)
-    elif summary["texels_missed"]:
-        log.warning("%d of %d texels (%.2f%%) found no source within the cage (%s): filled from their "
-                    "neighbours, shown in NAME_misses.png", summary["texels_missed"], summary["texels"],
-                    100 * summary["miss_fraction"], where)
-    occluding = source
-    if settings.low_occludes:
-        occluding = Mesh(np.concatenate([source.vertices, target.vertices]),
-                         np.concatenate([source.faces, target.faces + len(source.vertices)]),
-                         np.concatenate([source.normals, target.normals]), None, source.sources + target.sources)
-    return Projected(source, occluding, projection, cage, paths, seconds, embree_seconds, bvh_seconds)
-
-
-def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
-    """The Cage the settings describe; a cage mesh must have the target's faces, in order."""
-    if settings.cage is not None:
-        cage_mesh = read_mesh([settings.cage])
-        if len(cage_mesh.faces) != len(target.faces):
-            raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
-                             f"faces, the target {len(target.faces)}")
-        offset = (cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).mean(axis=1)
-        inside = int((np.einsum("fd,fd->f", offset, target.face_normals()) < 0).sum())
-        if inside:
-            log.warning("%s: %d of %d cage faces lie inside the target (a cage is the target pushed outwards; are "
-                        "its faces in the target's order?)", settings.cage, inside, len(target.faces))
-        return Cage(0.0, settings.cage_back, cage_mesh)
-    if settings.cage_distance is not None:
-        return Cage(settings.cage_distance, settings.cage_distance)
-    if settings.cage_front is not None and settings.cage_back is not None:
-        return Cage(settings.cage_front, settings.cage_back)
-    d = auto_cage_distance(target)
-    return Cage(d, d)
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
@@ -363,7 +282,7 @@ def output_name(settings: BakeSettings, inputs) -> str:
     return settings.name or (os.path.splitext(os.path.basename(str(inputs[0])))[0] if inputs else "bake")
 
 
-def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None) -> BakeResult:
+def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None) -> VertexBake:
     """Per-vertex F and B (area-weighted over each vertex's surroundings); no atlas, no texels."""
     if settings.method != "rt":
         raise ConfigError("per-vertex bakes are ray traced: use --method rt with --per-vertex")
@@ -376,17 +295,18 @@ def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: 
         sums, stats, skipped = trace_points(mesh, points, settings, progress, occluders=occluders)
         F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
     info = {"rays": int(stats.rays)} if stats.scene is None else {"rays": int(stats.rays), "scene": stats.scene}
-    return BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, None, points, None,
-                      info, watch.seconds, vertex_F=F, vertex_B=B, vertex_stderr=err,
-                      points_skipped=skipped)
+    return VertexBake(output_name(settings, inputs), list(inputs), settings, mesh, points, F, B, err,
+                      info, watch.seconds, skipped)
 
 
-def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS, trace_fn=None,
-                 occluders: SceneOccluders | None = None):
+def compute_rt_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                    occluders: SceneOccluders | None = None, trace_fn=None) -> tuple[Maps, dict]:
     """Ray-trace the texels into Maps; returns (maps, trace info for the manifest).
 
-    Points on faces that nothing can occlude (aobake.unoccludable) get F = 1, B = n without rays.
-    occluders : the occluding scene beyond the mesh (aobake.occluders), or None.
+    Points on faces that nothing can occlude (aobake.occlusion.unoccludable) get F = 1, B = n
+    without rays. A Backend (its signature is compute_gl_maps'), with one more argument:
+    occluders : the occluding scene beyond the mesh (aobake.occlusion.occluders), or None.
+    trace_fn : replaces trace.trace (see trace_points).
     """
     sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn, occluders)
     maps = reduce_to_maps(texels.texel, sums, settings.resolution)
@@ -436,8 +356,3 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     direction[traced] = part.direction
     return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
 
-
-def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
-                    occluders: SceneOccluders | None = None):
-    """Shadow-map many-lights bake of the same texels; returns (maps, info for the manifest)."""
-    return bake_gl(mesh, texels, settings, progress, occluders)

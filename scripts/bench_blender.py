@@ -35,7 +35,7 @@ from test_denoise import disk_scene, exact_floor_F  # noqa: E402
 
 from aobake.config import BakeSettings  # noqa: E402
 from aobake.exchange.obj import write_obj  # noqa: E402
-from aobake.pipeline import compute_maps, unwrap_options  # noqa: E402
+from aobake.pipeline import compute_rt_maps, unwrap_options  # noqa: E402
 from aobake.raster import center_coverage_count, rasterize  # noqa: E402
 from aobake.unwrap import make_atlas  # noqa: E402
 
@@ -84,7 +84,7 @@ def main() -> None:
         best = None
         for _ in range(3):
             t0 = time.perf_counter()
-            maps, _ = compute_maps(mesh, texels, settings.replace(samples=n))
+            maps, _ = compute_rt_maps(mesh, texels, settings.replace(samples=n))
             seconds = time.perf_counter() - t0
             best = seconds if best is None else min(best, seconds)
         e = maps.F.ravel()[tex] - exact

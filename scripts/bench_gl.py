@@ -23,7 +23,8 @@ from rt_vs_gl import MESHES, atlas_for
 
 from aobake.config import BakeSettings
 from aobake.exchange.meshfile import read_mesh
-from aobake.pipeline import compute_gl_maps, compute_maps
+from aobake.gl.bake import compute_gl_maps
+from aobake.pipeline import compute_rt_maps
 from aobake.raster import rasterize
 
 
@@ -54,12 +55,12 @@ def main() -> None:
         gl.append({"shadow_resolution": size, "seconds": time.perf_counter() - t0,
                    "cpu_seconds": time.process_time() - c0, "info": info, "maps": maps})
     ref_seconds = time.perf_counter()
-    ref, _ = compute_maps(mesh, texels, base.replace(samples=args.reference_samples, seed=7))
+    ref, _ = compute_rt_maps(mesh, texels, base.replace(samples=args.reference_samples, seed=7))
     ref_seconds = time.perf_counter() - ref_seconds
     rt = []
     for n in args.samples:
         t0, c0 = time.perf_counter(), time.process_time()
-        maps, _ = compute_maps(mesh, texels, base.replace(samples=n))
+        maps, _ = compute_rt_maps(mesh, texels, base.replace(samples=n))
         rt.append({"samples": n, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
                    "mae": mae(maps, ref)})
     print(f"{args.mesh}: {len(mesh.faces)} triangles, {len(texels)} points at {args.resolution}², "

@@ -32,7 +32,8 @@ import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.exchange.meshfile import read_mesh
-from aobake.pipeline import bake, prepare, projection_stage
+from aobake.pipeline import bake, prepare
+from aobake.projection import projection_stage
 from aobake.trace import trace
 
 

@@ -58,7 +58,7 @@ def unoccludable_parts(samples: int) -> dict:
     settings = BakeSettings(resolution=512, samples=samples, max_distance=0.5)
     with tempfile.TemporaryDirectory() as out:
         r = bake_folder([], out, settings.replace(quiet=True), mesh=mesh)
-    texels = r.texels
+    texels = r.bake.texels
     (_, stats, skipped), with_skip = timed(lambda: trace_points(mesh, texels, settings))
     (_, full_stats), without = timed(lambda: trace(mesh, texels, settings))
     return {"points": len(texels), "skipped": skipped, "rays_with_skip": stats.rays, "rays_without": full_stats.rays,
@@ -68,7 +68,7 @@ def unoccludable_parts(samples: int) -> dict:
 def bent_normal_cost(samples: int) -> dict:
     mesh = read_mesh([os.path.join(MESH_DIR, "stanford-bunny.obj")])
     with tempfile.TemporaryDirectory() as out:
-        texels = bake_folder([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).texels
+        texels = bake_folder([], out, BakeSettings(resolution=512, samples=8, quiet=True), mesh=mesh).bake.texels
     s = BakeSettings(resolution=512, samples=samples)
     _, with_b = timed(lambda: trace(mesh, texels, s))
     _, without_b = timed(lambda: trace(mesh, texels, s.replace(bent_normal=False)))
@@ -88,9 +88,9 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int) -> dict:
                                           mesh=mesh))
         tex, t_tex = timed(lambda: bake_folder([], out, BakeSettings(resolution=resolution, samples=samples, quiet=True,
                                                               name="tex"), mesh=mesh))
-    F_vert = np.einsum("nk,nk->n", bary, vert.vertex_F[mesh.faces[face]])
-    uv = np.einsum("nk,nkd->nd", bary, tex.atlas.uv[tex.atlas.faces[face]])
-    F_tex = sample_map(tex.maps.F, uv)
+    F_vert = np.einsum("nk,nk->n", bary, vert.bake.F[mesh.faces[face]])
+    uv = np.einsum("nk,nkd->nd", bary, tex.bake.atlas.uv[tex.bake.atlas.faces[face]])
+    F_tex = sample_map(tex.bake.maps.F, uv)
     return {"mesh": name, "triangles": int(len(mesh.faces)), "samples": samples, "resolution": resolution,
             "per_vertex": {"seconds": t_vert, "rays": vert.manifest["counts"]["rays"],
                            "F_rmse": float(np.sqrt(np.mean((F_vert - F_ref) ** 2)))},

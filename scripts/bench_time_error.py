@@ -174,12 +174,12 @@ def seam_excess(scene, F_map) -> float | None:
 
 
 def run_gl(scene, resolution, lights):
-    from aobake.gl.bake import bake_gl
+    from aobake.gl.bake import compute_gl_maps
 
     name, mesh, _, texels, idx, F_ref, B_ref = scene
     settings = BakeSettings(resolution=resolution, lights=lights, method="gl", quiet=True)
     t0 = time.perf_counter()
-    maps, info = bake_gl(mesh, texels, settings)
+    maps, info = compute_gl_maps(mesh, texels, settings)
     seconds = time.perf_counter() - t0
     F = maps.F.ravel()[texels.texel[idx]]
     B = maps.B.reshape(-1, 3)[texels.texel[idx]]

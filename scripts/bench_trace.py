@@ -8,7 +8,7 @@ same chunking and thread count, timing only the run() calls (the BVH is built be
 references: embreex's default scene (robust, watertight triangle test: what plain embreex gives)
 and a scene with aobake's own flags (trace.ROBUST_OCCLUSION), so the share of the trace stage
 spent outside Embree shows on its own. Every figure is the best of --repeats interleaved rounds in this process
-(the trace stage: the bake's own, then pipeline.compute_maps again on the same texels, as the
+(the trace stage: the bake's own, then pipeline.compute_rt_maps again on the same texels, as the
 bake's trace stage runs it), and the share is also given as the median of the rounds' ratios.
 Prints a table and writes JSON.
 """
@@ -26,7 +26,7 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.pipeline import compute_maps
+from aobake.pipeline import compute_rt_maps
 from aobake.sampling import hemisphere_directions
 from aobake.surface import ray_origins
 from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
@@ -71,9 +71,9 @@ class Replay:
 
 
 def trace_stage_seconds(result, settings) -> float:
-    """Wall seconds of the bake's trace stage run again on its texels (pipeline.compute_maps)."""
+    """Wall seconds of the bake's trace stage run again on its texels (pipeline.compute_rt_maps)."""
     t0 = time.perf_counter()
-    compute_maps(result.mesh, result.texels, settings)
+    compute_rt_maps(result.mesh, result.texels, settings)
     return time.perf_counter() - t0
 
 

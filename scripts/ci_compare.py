@@ -44,10 +44,11 @@ def texel_map(texels, values: np.ndarray) -> np.ndarray:
 def agreement(result, settings: BakeSettings, seed2: int = 1) -> dict:
     """Thresholds for result.maps (RT) against result.gl_maps (GL) of a method='both' bake."""
     from aobake.crosscheck import shadow_band
-    from aobake.pipeline import compute_gl_maps, compute_maps
+    from aobake.gl.bake import compute_gl_maps
+    from aobake.pipeline import compute_rt_maps
 
     other = settings.replace(seed=settings.seed + seed2)
-    rt2, _ = compute_maps(result.mesh, result.texels, other)
+    rt2, _ = compute_rt_maps(result.mesh, result.texels, other)
     gl2, _ = compute_gl_maps(result.mesh, result.texels, other)
     band = texel_map(result.texels, shadow_band(result.mesh, result.texels, settings))
     # the pipeline's maps are dilated: compare covered texels only, which dilation leaves alone

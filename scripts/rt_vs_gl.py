@@ -24,7 +24,8 @@ from aobake.atlas import Atlas
 from aobake.compare import compare_maps
 from aobake.config import BakeSettings
 from aobake.exchange.meshfile import read_mesh
-from aobake.pipeline import compute_gl_maps, compute_maps
+from aobake.gl.bake import compute_gl_maps
+from aobake.pipeline import compute_rt_maps
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
 
@@ -56,7 +57,7 @@ def run_mesh(name: str, args) -> dict:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, pcf=args.pcf, weighting=args.weighting)
     t0 = time.perf_counter()
-    rt, rt_info = compute_maps(mesh, texels, settings)
+    rt, rt_info = compute_rt_maps(mesh, texels, settings)
     rt_seconds = time.perf_counter() - t0
     t0 = time.perf_counter()
     gl, gl_info = compute_gl_maps(mesh, texels, settings)

@@ -40,5 +40,5 @@ def test_blender_renders_F_itself(tmp_path):
     backdrop = 0.32
     model = np.abs(linear - backdrop) > 0.05
     assert model.mean() > 0.05
-    F = res.maps.F[res.maps.coverage]
+    F = res.bake.maps.F[res.bake.maps.coverage]
     assert linear[model].min() >= F.min() - 0.01 and linear[model].max() <= F.max() + 0.01

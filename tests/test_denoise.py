@@ -9,7 +9,7 @@ import pytest
 from aobake.config import BakeSettings
 from aobake.denoise import denoise
 from aobake.mesh import from_arrays
-from aobake.pipeline import compute_maps, unwrap_options
+from aobake.pipeline import compute_rt_maps, unwrap_options
 from aobake.raster import rasterize
 from aobake.scenes import combine, quad
 from aobake.unwrap import make_atlas
@@ -46,8 +46,8 @@ def disk_bake():
     settings = BakeSettings(resolution=128, samples=64, quiet=True)
     atlas = make_atlas(mesh, "xatlas", 128, options=unwrap_options(settings))
     texels = rasterize(mesh, atlas, 128)
-    raw, _ = compute_maps(mesh, texels, settings)
-    den, info = compute_maps(mesh, texels, settings.replace(denoise=True))
+    raw, _ = compute_rt_maps(mesh, texels, settings)
+    den, info = compute_rt_maps(mesh, texels, settings.replace(denoise=True))
     floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
     return texels, raw, den, info, floor
 

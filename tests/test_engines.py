@@ -181,15 +181,15 @@ def test_bt_is_unit_on_charts_filled_in_the_gutter_and_neutral_beyond(tmp_path):
 
     r = bake_folder([], str(tmp_path), BakeSettings(**dict(SMALL, padding=1), uv="keep", bent_space="tangent"),
                     mesh=two_quads())
-    far = distance_transform_cdt(~r.maps.coverage, metric="chessboard") > 1
-    assert np.allclose(np.linalg.norm(r.Bt[~far], axis=-1), 1.0, atol=1e-5)
-    assert far.any() and (r.Bt[far] == [0, 0, 1]).all()
+    far = distance_transform_cdt(~r.bake.maps.coverage, metric="chessboard") > 1
+    assert np.allclose(np.linalg.norm(r.bake.Bt[~far], axis=-1), 1.0, atol=1e-5)
+    assert far.any() and (r.bake.Bt[far] == [0, 0, 1]).all()
     # in front of the wall (y < 0, the side it faces) the floor's bent normals lean away from it,
     # towards -y: in the floor's tangent frame (T = +x, bitangent +y from its UVs) a negative green
-    p = r.texels.position
-    front = r.texels.texel[(np.abs(p[:, 2]) < 1e-9) & (p[:, 1] < -0.1) & (p[:, 1] > -0.5)]
-    assert len(front) > 20 and np.median(r.Bt.reshape(-1, 3)[front, 1]) < -0.1
-    assert np.median(r.Bt.reshape(-1, 3)[front, 0] ** 2) < 0.05  # no lean along x (the wall spans x)
+    p = r.bake.texels.position
+    front = r.bake.texels.texel[(np.abs(p[:, 2]) < 1e-9) & (p[:, 1] < -0.1) & (p[:, 1] > -0.5)]
+    assert len(front) > 20 and np.median(r.bake.Bt.reshape(-1, 3)[front, 1]) < -0.1
+    assert np.median(r.bake.Bt.reshape(-1, 3)[front, 0] ** 2) < 0.05  # no lean along x (the wall spans x)
 
 
 def test_glb_tangent_is_mikktspace_of_the_glbs_own_data(spot_bake):
@@ -256,17 +256,17 @@ def test_preset_writes_its_slots_in_its_conventions(preset, tmp_path):
     p = PRESETS[preset]
     stem = tmp_path / f"q_{p.prefix}_"
     bent, _ = read_image(str(stem) + f"{p.bent}.png")
-    expect = r.Bt * ([1, -1, 1] if p.convention == "directx" else [1, 1, 1])
+    expect = r.bake.Bt * ([1, -1, 1] if p.convention == "directx" else [1, 1, 1])
     assert np.abs(bent - (0.5 + 0.5 * expect)).max() <= 1 / 65535
     if p.ao is not None:
         ao, _ = read_image(str(stem) + f"{p.ao}.png")
-        assert np.abs(ao[..., 0] - r.maps.F).max() <= 1 / 65535
+        assert np.abs(ao[..., 0] - r.bake.maps.F).max() <= 1 / 65535
     if p.bent_object is not None:  # Unity HDRP: object space with x mirrored as Unity imports meshes
         os_, _ = read_image(str(stem) + f"{p.bent_object}.png")
-        assert np.abs(os_ - (0.5 + 0.5 * r.maps.B * [-1, 1, 1])).max() <= 1 / 65535
+        assert np.abs(os_ - (0.5 + 0.5 * r.bake.maps.B * [-1, 1, 1])).max() <= 1 / 65535
     if p.mask is not None:
         mask, _ = read_image(str(stem) + f"{p.mask}.png", unassociated_alpha=True)
-        assert np.abs(mask[..., 1] - r.maps.F).max() <= 1 / 65535
+        assert np.abs(mask[..., 1] - r.bake.maps.F).max() <= 1 / 65535
         assert [np.unique(mask[..., k]).tolist() for k in (0, 2, 3)] == [[v] for v in np.take(HDRP_MASK_DEFAULTS,
                                                                                               [0, 2, 3])]
     assert "B_png" in r.files  # --bent-space object stays the default beside a preset
@@ -300,7 +300,7 @@ def test_pack_into_replaces_the_ao_channel_and_keeps_the_others(preset, channel,
     keep = [k for k in range(4) if k != channel]
     assert np.array_equal(np.round(packed[..., keep] * 65535), tex[..., keep].astype(np.float64) * 257)
     # F resized: its mean over the texture is F's mean over the map (a resize keeps the mean roughly)
-    assert abs(packed[..., channel].mean() - r.maps.F.mean()) < 0.02
+    assert abs(packed[..., channel].mean() - r.bake.maps.F.mean()) < 0.02
     assert r.manifest["packed_from"]["channel"] == "RGBA"[channel]
 
 

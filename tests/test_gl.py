@@ -31,7 +31,7 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.errors import BackendError, ConfigError
-from aobake.gl.bake import SPHERE_MARGIN, accumulate, bake_gl, point_frame
+from aobake.gl.bake import SPHERE_MARGIN, accumulate, compute_gl_maps, point_frame
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
 from aobake.scenes import box, combine, icosphere, quad
@@ -303,7 +303,7 @@ def test_max_distance_is_refused():
     mesh = sphere_over_floor(0.6)
     texels = texels_for_points(mesh, [[0.0, 0.0, 0.0]])
     with pytest.raises(ConfigError, match="first surface"):
-        bake_gl(mesh, texels, BakeSettings(method="gl", max_distance=1.0))
+        compute_gl_maps(mesh, texels, BakeSettings(method="gl", max_distance=1.0))
 
 
 # --- accumulation precision -----------------------------------------------------------------------
@@ -424,7 +424,6 @@ def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
     """RT and GL bakes of the same texels agree within agreement_thresholds (compare.py holds
     the derivation); and the check has power: GL baked with the other weighting fails it."""
     from aobake.compare import check_thresholds, compare_maps
-    from aobake.pipeline import compute_gl_maps
     from aobake.scenes import demo_scene
 
     result, settings = bake_both(tmp_path, mesh=demo_scene(), resolution=64, samples=128, lights=128,

@@ -39,7 +39,7 @@ def test_outputs_and_uv_convention(tmp_path):
     fv, ff, fuv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], n=4)
     out = str(tmp_path / "out")
     result = bake_folder([], out, BakeSettings(uv="keep", name="floor", **SMALL), mesh=from_arrays(fv, ff, uv=fuv))
-    assert result.atlas.source == "mesh"  # valid UVs are kept
+    assert result.bake.atlas.source == "mesh"  # valid UVs are kept
     res = bake_folder([], out, BakeSettings(uv="xatlas", name="scene", **SMALL), mesh=mesh)
     files = res.files
     for key in ("ao_exr", "F_png", "B_png", "stderr_exr", "obj", "glb", "manifest"):
@@ -80,7 +80,7 @@ def test_convex_object_is_open_everywhere_including_chart_borders(tmp_path):
     mesh = from_arrays(*combine(icosphere([0, 0, 0], 1.0, 2), far))
     res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
     assert res.manifest["trace"]["points_skipped_unoccludable"] == 0
-    F = res.maps.F[res.maps.coverage]
+    F = res.bake.maps.F[res.bake.maps.coverage]
     assert F.size > 500 and np.all(F == 1.0)
 
 
@@ -88,11 +88,11 @@ def test_unoccludable_parts_are_not_traced(tmp_path):
     sphere = icosphere([0, 0, 0], 1.0, 2)
     alone = bake_folder([], str(tmp_path / "a"), BakeSettings(**SMALL), mesh=from_arrays(*sphere))
     assert alone.manifest["counts"]["rays"] == 0
-    assert np.all(alone.maps.F[alone.maps.coverage] == 1) and np.all(alone.maps.stderr == 0)
-    cov = alone.maps.coverage
-    n = alone.texels.normal
-    np.testing.assert_allclose(alone.maps.B[cov], (n / np.linalg.norm(n, axis=1, keepdims=True))[
-        np.searchsorted(np.flatnonzero(cov.ravel()), alone.texels.texel)], atol=1e-6)
+    assert np.all(alone.bake.maps.F[alone.bake.maps.coverage] == 1) and np.all(alone.bake.maps.stderr == 0)
+    cov = alone.bake.maps.coverage
+    n = alone.bake.texels.normal
+    np.testing.assert_allclose(alone.bake.maps.B[cov], (n / np.linalg.norm(n, axis=1, keepdims=True))[
+        np.searchsorted(np.flatnonzero(cov.ravel()), alone.bake.texels.texel)], atol=1e-6)
     # a floor 0.5 below: the sphere is traced when the floor is within max distance, not beyond
     floor = quad([-3, -3, -1.5], [6, 0, 0], [0, 6, 0], 2)[:2]
     mesh = from_arrays(*combine(sphere, floor))
@@ -100,22 +100,22 @@ def test_unoccludable_parts_are_not_traced(tmp_path):
     far = bake_folder([], str(tmp_path / "c"), BakeSettings(max_distance=0.4, **SMALL), mesh=mesh)
     assert near.manifest["trace"]["points_skipped_unoccludable"] == 0
     # beyond 0.4 neither sees the other, and both are convex (a plane is): nothing to trace
-    assert far.manifest["trace"]["points_skipped_unoccludable"] == len(far.texels)
+    assert far.manifest["trace"]["points_skipped_unoccludable"] == len(far.bake.texels)
     assert far.manifest["counts"]["rays"] == 0
 
 
 
 def test_same_seed_same_maps_any_thread_count(tmp_path):
     mesh = floor_with_wall_at_v0()
-    one = bake_folder([], str(tmp_path / "a"), BakeSettings(threads=1, **SMALL), mesh=mesh).maps
-    two = bake_folder([], str(tmp_path / "b"), BakeSettings(threads=2, **SMALL), mesh=mesh).maps
+    one = bake_folder([], str(tmp_path / "a"), BakeSettings(threads=1, **SMALL), mesh=mesh).bake.maps
+    two = bake_folder([], str(tmp_path / "b"), BakeSettings(threads=2, **SMALL), mesh=mesh).bake.maps
     for a, b in ((one.F, two.F), (one.B, two.B), (one.stderr, two.stderr)):
         assert np.array_equal(a, b)
 
 
 def test_gutter_is_filled_within_padding(tmp_path):
     mesh = floor_with_wall_at_v0()
-    maps = bake_folder([], str(tmp_path), BakeSettings(padding=3, **SMALL), mesh=mesh).maps
+    maps = bake_folder([], str(tmp_path), BakeSettings(padding=3, **SMALL), mesh=mesh).bake.maps
     from scipy.ndimage import distance_transform_cdt
 
     d = distance_transform_cdt(~maps.coverage, metric="chessboard")
@@ -128,8 +128,8 @@ def test_gutter_is_filled_within_padding(tmp_path):
 def test_supersample_averages_points(tmp_path):
     mesh = floor_with_wall_at_v0()
     res = bake_folder([], str(tmp_path), BakeSettings(supersample=2, **SMALL), mesh=mesh)
-    assert len(res.texels) > res.maps.coverage.sum() * 2  # more points than texels
-    assert res.manifest["counts"]["rays"] == len(res.texels) * 64
+    assert len(res.bake.texels) > res.bake.maps.coverage.sum() * 2  # more points than texels
+    assert res.manifest["counts"]["rays"] == len(res.bake.texels) * 64
 
 
 # --- CLI ---------------------------------------------------------------------------------------
@@ -178,9 +178,9 @@ def test_glb_carries_uvs_and_occlusion_texture(tmp_path):
     res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=mesh)
     scene = trimesh.load(res.files["glb"])
     geom = next(iter(scene.geometry.values()))
-    assert geom.visual.uv is not None and len(geom.visual.uv) == len(res.atlas.uv)
+    assert geom.visual.uv is not None and len(geom.visual.uv) == len(res.bake.atlas.uv)
     # glTF's UV origin is the top-left: v_gltf = 1 - v_obj (trimesh flips it back on load)
-    np.testing.assert_allclose(geom.visual.uv, res.atlas.uv, atol=1e-6)
+    np.testing.assert_allclose(geom.visual.uv, res.bake.atlas.uv, atol=1e-6)
     assert geom.visual.material.occlusionTexture is not None
 
 
@@ -204,12 +204,12 @@ def test_obj_material_shows_F_as_it_is(tmp_path):
     F sRGB-encoded: decoding it as a viewer does gives F back to 8-bit precision."""
     res = bake_folder([], str(tmp_path), BakeSettings(**SMALL), mesh=floor_with_wall_at_v0())
     with open(res.files["mtl"]) as f:
-        assert f"map_Kd {res.name}_F_preview.png" in f.read()
+        assert f"map_Kd {res.bake.name}_F_preview.png" in f.read()
     pixels, _ = read_image(res.files["F_preview_png"])
     encoded = pixels[..., 0].astype(np.float64)
     decoded = np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4)
-    F = res.maps.F.astype(np.float64)
+    F = res.bake.maps.F.astype(np.float64)
     # 8-bit rounding moves the code by at most half a step, 0.5 / 255; the decoding's slope
     # d(linear)/d(code) = 2.4 / 1.055 * ((code + 0.055) / 1.055)^1.4 is largest at code 1: 2.275
     assert np.abs(decoded - F).max() <= 0.5 / 255 * 2.275 + 1e-6
-    assert res.manifest["files"]["F_preview_png"] == f"{res.name}_F_preview.png"
+    assert res.manifest["files"]["F_preview_png"] == f"{res.bake.name}_F_preview.png"

@@ -32,12 +32,13 @@ def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
     obj = first.files["obj"]
     second = bake([obj], settings.replace(uv="keep"))
     assert second.atlas.source == "mesh"
-    np.testing.assert_array_equal(second.maps.coverage, first.maps.coverage)
-    np.testing.assert_array_equal(second.texels.pixel, first.texels.pixel)
-    np.testing.assert_array_equal(second.texels.face, first.texels.face)
-    np.testing.assert_allclose(second.texels.position, first.texels.position, rtol=0, atol=1e-12 * first.mesh.radius)
-    cov = first.maps.coverage
-    assert np.abs(second.maps.F[cov] - first.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))
+    np.testing.assert_array_equal(second.maps.coverage, first.bake.maps.coverage)
+    np.testing.assert_array_equal(second.texels.pixel, first.bake.texels.pixel)
+    np.testing.assert_array_equal(second.texels.face, first.bake.texels.face)
+    np.testing.assert_allclose(second.texels.position, first.bake.texels.position, rtol=0,
+                               atol=1e-12 * first.bake.mesh.radius)
+    cov = first.bake.maps.coverage
+    assert np.abs(second.maps.F[cov] - first.bake.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))
 
 
 def test_cli_round_trip(tmp_path):

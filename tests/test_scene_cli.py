@@ -262,7 +262,7 @@ def test_tiles_refuse_scene_controls(tmp_path):
 
 
 def gl_point_F(mesh, points, occ, lights=512, seed=0, weighting="cosine", shadow_resolution=2048):
-    """GL F at surface points with an occluding scene, as bake_gl computes it: occluder triangles
+    """GL F at surface points with an occluding scene, as compute_gl_maps computes it: occluder triangles
     in the depth maps, lights behind the ground left out, points under it closed."""
     texels = texels_for_points(mesh, np.asarray(points, float))
     s = BakeSettings(method="gl", lights=lights, seed=seed, weighting=weighting, shadow_resolution=shadow_resolution)

@@ -65,8 +65,8 @@ def test_uniform_bake_writes_the_uniform_cone(tmp_path):
     mesh = sphere_over_floor()
     result = bake_folder([], str(tmp_path), BakeSettings(name="u", weighting="uniform", **SMALL), mesh=mesh)
     pixels, _ = read_image(result.files["latlong_exr"])
-    cov = result.maps.coverage
-    np.testing.assert_allclose(pixels[..., 4][cov], 2 * np.pi * result.maps.F[cov], rtol=1e-6)
+    cov = result.bake.maps.coverage
+    np.testing.assert_allclose(pixels[..., 4][cov], 2 * np.pi * result.bake.maps.F[cov], rtol=1e-6)
 
 
 def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
@@ -76,7 +76,7 @@ def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
     v, f = box([-1, -1, -1], [1, 1, 1])
     result = bake_folder([], str(tmp_path), BakeSettings(name="box", **SMALL), mesh=from_arrays(v, f))
     ll, _ = read_image(result.files["latlong_exr"])
-    cov = result.maps.coverage
+    cov = result.bake.maps.coverage
     d = uv_to_direction(ll[..., :2][cov].astype(np.float64))
     major = np.argmax(np.abs(d), axis=1)
     faces = major * 2 + (d[np.arange(len(d)), major] < 0)  # 0: +x, 1: -x, 2: +y, ...

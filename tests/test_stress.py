@@ -135,11 +135,12 @@ def test_non_manifold_isolated_and_single_triangle_bake(tmp_path):
     f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [0, 1, 2], [0, 1, 6]])
     settings = BakeSettings(resolution=32, samples=16, quiet=True)
     res = bake_folder([], str(tmp_path / "a"), settings, mesh=from_arrays(v, f))
-    assert len(res.mesh.faces) == 3 and res.maps.coverage.any()  # the zero-area face and the duplicate dropped
-    assert len(res.mesh.vertices) < 2 * len(v)
+    # the zero-area face and the duplicate dropped
+    assert len(res.bake.mesh.faces) == 3 and res.bake.maps.coverage.any()
+    assert len(res.bake.mesh.vertices) < 2 * len(v)
     one = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
     res = bake_folder([], str(tmp_path / "b"), BakeSettings(resolution=16, samples=16, quiet=True), mesh=one)
-    assert np.all(res.maps.F[res.maps.coverage] == 1.0)
+    assert np.all(res.bake.maps.F[res.bake.maps.coverage] == 1.0)
 
 
 # --- 5. accumulation -----------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import trimesh
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
+from aobake.pipeline import VertexBake
 from aobake.scenes import combine, icosphere, quad
 from aobake.vertexbake import DUAL_CELL_CENTROID, vertex_points
 
@@ -34,10 +35,10 @@ def test_floor_vertex_under_a_sphere(tmp_path):
     floor = quad([-2, -2, 0], [4, 0, 0], [0, 4, 0], n=40)[:2]  # vertex at the origin, cells 0.1 wide
     mesh = from_arrays(*combine(floor, icosphere([0, 0, d], r, 4)))
     res = bake_folder([], str(tmp_path), BakeSettings(per_vertex=True, samples=1024, quiet=True), mesh=mesh)
-    v = np.argmin(np.linalg.norm(res.mesh.vertices, axis=1))
+    v = np.argmin(np.linalg.norm(res.bake.mesh.vertices, axis=1))
     # within the dual cell (radius ~0.05) F varies by O(0.05^2 / d^2): negligible against 4 sigma
-    assert abs(res.vertex_F[v] - (1 - (r / d) ** 2)) < 4 * 0.5 / np.sqrt(1024 * 6) + 2e-3
-    assert res.vertex_B[v] @ np.array([0, 0, 1.0]) > 0.99  # symmetric: B is the normal
+    assert abs(res.bake.F[v] - (1 - (r / d) ** 2)) < 4 * 0.5 / np.sqrt(1024 * 6) + 2e-3
+    assert res.bake.B[v] @ np.array([0, 0, 1.0]) > 0.99  # symmetric: B is the normal
 
 
 def test_outputs_carry_F_and_B(tmp_path):
@@ -51,8 +52,8 @@ def test_outputs_carry_F_and_B(tmp_path):
     assert doc["accessors"][attrs["_BENT_NORMAL"]]["type"] == "VEC3"
     ply = trimesh.load(tmp_path / "pv.ply", process=False)
     raw = ply.metadata["_ply_raw"]["vertex"]["data"]  # an independent PLY reader's view
-    np.testing.assert_allclose(raw["ao"], res.vertex_F, atol=1e-7)
-    np.testing.assert_allclose(np.column_stack([raw["bent_x"], raw["bent_y"], raw["bent_z"]]), res.vertex_B, atol=1e-7)
-    np.testing.assert_array_equal(ply.faces, res.mesh.faces)
-    assert len(ply.vertices) == len(res.mesh.vertices)
-    assert res.manifest["mode"] == "per-vertex" and res.atlas is None
+    np.testing.assert_allclose(raw["ao"], res.bake.F, atol=1e-7)
+    np.testing.assert_allclose(np.column_stack([raw["bent_x"], raw["bent_y"], raw["bent_z"]]), res.bake.B, atol=1e-7)
+    np.testing.assert_array_equal(ply.faces, res.bake.mesh.faces)
+    assert len(ply.vertices) == len(res.bake.mesh.vertices)
+    assert res.manifest["mode"] == "per-vertex" and isinstance(res.bake, VertexBake)

@@ -19,11 +19,12 @@ from ..errors import ConfigError
 from ..exchange.atomic import transaction
 from ..exchange.bakedir import checksums, prepare_outdir
 from ..exchange.manifest import write_manifest
+from ..gl.bake import compute_gl_maps
 from ..maps import Maps
 from ..mesh import Mesh
 from ..occlusion.occluders import scene_occluders
 from ..paths import check_name
-from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
+from ..pipeline import check_memory, compute_rt_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
 from ..tangent.bent import atlas_tangents
@@ -110,7 +111,7 @@ class PoseBaker:
         if self.settings.method == "gl":
             maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress, self.occluders)
         else:
-            maps, info = compute_maps(mesh, texels, self.settings, self.progress, occluders=self.occluders)
+            maps, info = compute_rt_maps(mesh, texels, self.settings, self.progress, self.occluders)
         maps = dilate(maps, self.settings.padding)
         Bt = None
         if wants_tangent_space(self.settings):

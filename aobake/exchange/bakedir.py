@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor, wait
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +92,7 @@ class BakeView:
 
 
 def from_result(result, name: str = "bake") -> BakeView:
-    """BakeView of a pipeline.BakeResult (nothing re-read)."""
+    """BakeView of a pipeline.TextureBake (nothing re-read)."""
     return BakeView(name, result.maps, result.settings.to_dict(), result.mesh, result.atlas, result.texels)
 
 
@@ -282,8 +283,22 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     return files
 
 
-def write_bake(outdir: str, result, manifest_extra: dict | None = None):
-    """Write a pipeline.BakeResult as a bake folder; returns the result with `files` and `manifest`.
+@dataclass(frozen=True)
+class WrittenBake:
+    """A bake folder as write_bake wrote it.
+
+    bake : the pipeline.TextureBake or pipeline.VertexBake written
+    files : {key: path} of every file written, the manifest's included
+    manifest : dict, the NAME_manifest.json written
+    """
+
+    bake: Any
+    files: dict
+    manifest: dict
+
+
+def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> WrittenBake:
+    """Write a pipeline.TextureBake or VertexBake as a bake folder; returns what it wrote.
 
     Maps: NAME_ao.exr, NAME_F.png, NAME_B.png, NAME_stderr.exr, NAME_latlong.exr (and NAME_gl_*
     with method 'both'), NAME.obj/.mtl and NAME.glb with the atlas. Per-vertex bakes: NAME.glb
@@ -302,14 +317,14 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     with transaction() as tx:
         files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
     files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return replace(result, files=files, manifest=manifest)
+    return WrittenBake(result, files, manifest)
 
 
 def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):
     """Every file of the bake folder into `outdir` (the transaction's staging folder), the manifest last."""
     watch = Stopwatch()
     with watch("write"):
-        if result.maps is None:
+        if settings.per_vertex:
             files = write_vertex_bake(outdir, result.name, result)
         else:
             b_png = settings.bent_space != "tangent"
@@ -324,12 +339,12 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
                                                        prefix="gl_"))
                 files.update({f"gl_{k}": v for k, v in gl_files.items()})
             files.update(write_engine_files(outdir, result.name, result, texture))
-            if getattr(result, "misses", None) is not None:
+            if result.misses is not None:
                 files["misses_png"] = write_misses(outdir, result.name, result.misses)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
                                       result.maps.F, result.tangents))
     seconds = {**result.seconds, **watch.seconds}
-    manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
+    manifest = (vertex_manifest(result, seconds, files) if settings.per_vertex else
                 bake_manifest(result, seconds, files))
     if texture is not None:
         manifest["packed_from"] = {"path": os.path.abspath(settings.pack_into),
@@ -376,10 +391,10 @@ def write_vertex_bake(outdir: str, name: str, result) -> dict:
     """NAME.glb (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply of a per-vertex bake."""
     mesh = result.mesh
     files = {"glb": os.path.join(outdir, f"{name}.glb"), "ply": os.path.join(outdir, f"{name}.ply")}
-    color = np.repeat(result.vertex_F[:, None], 3, axis=1)
+    color = np.repeat(result.F[:, None], 3, axis=1)
     write_glb(files["glb"], mesh.vertices, mesh.normals, mesh.faces,
-              attributes={"COLOR_0": color, "_BENT_NORMAL": result.vertex_B})
-    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.vertex_F, result.vertex_B)
+              attributes={"COLOR_0": color, "_BENT_NORMAL": result.B})
+    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.F, result.B)
     return files
 
 

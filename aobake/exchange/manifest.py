@@ -71,16 +71,16 @@ def bake_manifest(result, seconds: dict, files: dict) -> dict:
 
 def vertex_manifest(result, seconds: dict, files: dict) -> dict:
     """NAME_manifest.json of a per-vertex bake."""
-    F, mesh = result.vertex_F, result.mesh
+    F, mesh = result.F, result.mesh
     header = manifest_header(result.inputs, result.settings)
     return {"aobake_version": header.pop("aobake_version"), "versions": header.pop("versions"),
             "mode": "per-vertex", **header,
             "counts": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
-                       "points": int(len(result.texels)), "rays": int(result.info["rays"]),
+                       "points": int(len(result.points)), "rays": int(result.info["rays"]),
                        "points_skipped_unoccludable": result.points_skipped},
             "seconds": {k: round(v, 4) for k, v in seconds.items()},
             "F": {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())},
-            "stderr_mean": float(result.vertex_stderr.mean()),
+            "stderr_mean": float(result.stderr.mean()),
             **({"scene": result.info["scene"]} if "scene" in result.info else {}),  # the occluding scene
             "files": {k: os.path.basename(v) for k, v in files.items()}}
 

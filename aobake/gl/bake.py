@@ -307,8 +307,8 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
     return PointSums(clear, n_eff, accum[:, :3] * scale[:, None], normal)
 
 
-def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
-            occluders=None) -> tuple[Maps, dict]:
+def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                    occluders=None) -> tuple[Maps, dict]:
     """Shadow-map bake of the texels; returns (Maps, info for the manifest).
 
     The texels carry their surface points (the rasterization is shared with the ray tracer).
