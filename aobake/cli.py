@@ -16,7 +16,7 @@ import click
 
 from ._version import __version__
 from .anim.bake import bake_keyframes
-from .anim.keyfile import keyframe_poser, read_keyframes
+from .anim.keyfile import keyframe_poser, read_keyframes, write_keyframe_bake
 from .anim.keyframes import format_segments, frame_times
 from .anim.sources import open_source
 from .batch import bake_folder, format_summary, process_asset, run_batch
@@ -565,16 +565,16 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
     time_list = _parse_times(times)
     source = open_source(list(inputs), animation, time_list)
     progress = Progress(enabled=None if not settings.quiet else False)
-    result = bake_keyframes(source, outdir, settings, times=time_list, keyframes=keyframe_count or 8,
-                            check_error=check_error, max_error=max_error, error_metric=error_metric,
-                            max_keyframes=max_keyframes, loop=loop, progress=progress)
+    result = write_keyframe_bake(outdir, bake_keyframes(
+        source, settings, times=time_list, keyframes=keyframe_count or 8, check_error=check_error,
+        max_error=max_error, error_metric=error_metric, max_keyframes=max_keyframes, loop=loop, progress=progress))
     m = result.manifest
     if not settings.quiet:
         reused = ", ".join(f"k{r['keyframe']:03d}" for r in m["reused"]) or "none"
         click.echo(f"{m['counts']['keyframes']} keyframes, {m['counts']['poses_baked']} poses baked "
                    f"(reused: {reused}); " + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
-        if result.segments:
-            click.echo(format_segments(result.segments), err=True)
+        if result.bake.segments:
+            click.echo(format_segments(result.bake.segments), err=True)
     for path in result.files.values():
         click.echo(path)
 

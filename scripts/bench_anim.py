@@ -3,7 +3,8 @@
     .venv/bin/python scripts/bench_anim.py [--resolution 128] [--samples 64] [--k 3,5,9,17] [--out FILE]
 
 Bakes each shared animation (AnimatedMorphCube, AnimatedMorphSphere, Fox Survey/Walk/Run) with
-`aobake.anim.bake.bake_keyframes(..., check_error=True)` for every K and reports, over the
+`aobake.anim.bake.bake_keyframes(..., check_error=True)` (written by anim.keyfile.write_keyframe_bake)
+for every K and reports, over the
 segments, the mean and worst F MAE, the mean F p99, the mean B median angle, the noise floor
 (mean standard error of F at the mid-points) and the seconds spent. Prints a table and writes
 JSON with the machine, versions and settings.
@@ -21,6 +22,7 @@ import _bench  # noqa: F401 - first: puts this repository on sys.path
 import numpy as np
 
 from aobake.anim.bake import bake_keyframes
+from aobake.anim.keyfile import write_keyframe_bake
 from aobake.anim.sources import open_source
 from aobake.config import BakeSettings
 
@@ -32,9 +34,10 @@ ANIMATIONS = [("AnimatedMorphCube.gltf", None), ("AnimatedMorphSphere.gltf", Non
 def measure(path: str, animation, k: int, settings: BakeSettings, loop: bool) -> dict:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        r = bake_keyframes(open_source([path], animation), out, settings, keyframes=k, check_error=True, loop=loop)
+        r = write_keyframe_bake(out, bake_keyframes(
+            open_source([path], animation), settings, keyframes=k, check_error=True, loop=loop))
         seconds = time.perf_counter() - t0
-    seg = r.segments
+    seg = r.bake.segments
     return {"K": k, "segments": len(seg), "poses_baked": r.manifest["counts"]["poses_baked"],
             "F_mae_mean": float(np.mean([s["F_mae"] for s in seg])), "F_mae_max": max(s["F_mae"] for s in seg),
             "F_p99_mean": float(np.mean([s["F_p99"] for s in seg])),

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from conftest import asset, gltf_validator_available, validate_glbs
 
 from aobake.anim.bake import bake_keyframes
+from aobake.anim.keyfile import write_keyframe_bake
 from aobake.anim.sources import open_source
 from aobake.batch import bake_folder
 from aobake.cli import main
@@ -151,7 +152,7 @@ def test_client_rebuilds_object_space_from_bt_and_the_glb(which, request):
     tangent's turn across a triangle: well under a degree on spot at this density. Both an xatlas
     atlas and the file's own UVs (seams, mirrored charts, w = -1)."""
     bake = request.getfixturevalue(which)
-    folder, name = Path(bake.files["glb"]).parent, bake.name
+    folder, name = Path(bake.files["glb"]).parent, bake.bake.name
     rebuilt, baked = client_object_space(folder, name, normalize_per_pixel=False)
     err = angles_deg(rebuilt, baked)
     assert len(err) > 500
@@ -171,9 +172,10 @@ def test_directx_bake_rebuilds_with_green_flipped(demo_bake):
     assert "B_png" not in demo_bake.files and "Bt_png" in demo_bake.files
     png, _ = read_image(demo_bake.files["Bt_png"])
     exr, _ = read_image(demo_bake.files["Bt_exr"])
-    cov = demo_bake.maps.coverage
+    cov = demo_bake.bake.maps.coverage
     assert np.abs(png[cov] - (0.5 + 0.5 * exr[cov])).max() <= 1 / 65535  # 16-bit, 0.5 + 0.5 B
-    assert np.allclose(exr[..., 1], -demo_bake.Bt[..., 1]) and np.allclose(exr[..., ::2], demo_bake.Bt[..., ::2])
+    Bt = demo_bake.bake.Bt
+    assert np.allclose(exr[..., 1], -Bt[..., 1]) and np.allclose(exr[..., ::2], Bt[..., ::2])
 
 
 def test_bt_is_unit_on_charts_filled_in_the_gutter_and_neutral_beyond(tmp_path):
@@ -227,7 +229,7 @@ def test_glb_round_trips_with_tangent_through_trimesh_and_pygltflib(spot_bake, t
     loaded = trimesh.load(glb, force="mesh", process=False)
     assert np.array_equal(loaded.vertices, pos.astype(np.float64)) and np.array_equal(loaded.faces, faces)
     assert np.allclose(loaded.visual.uv, np.column_stack([gl_uv[:, 0], 1 - gl_uv[:, 1]]), atol=1e-7)
-    assert len(tan) == len(loaded.vertices) >= len(spot_bake.atlas.uv)  # split where tangents differ
+    assert len(tan) == len(loaded.vertices) >= len(spot_bake.bake.atlas.uv)  # split where tangents differ
 
 
 @pytest.mark.skipif(not gltf_validator_available(), reason="node or gltf-validator not installed (make install)")
@@ -360,8 +362,9 @@ def test_keyframe_tangent_maps_survive_a_rigid_motion_object_maps_do_not(tmp_pat
         paths.append(str(tmp_path / f"pose{k}.obj"))
         trimesh.Trimesh(verts, f, process=False).export(paths[-1])
     s = BakeSettings(resolution=48, samples=64, padding=2, quiet=True, bent_space="both")
-    r = bake_keyframes(open_source(paths, times=[0, 1]), str(tmp_path / "out"), s)
-    k0, k1 = r.keyframes
+    r = write_keyframe_bake(str(tmp_path / "out"), bake_keyframes(
+        open_source(paths, times=[0, 1]), s))
+    k0, k1 = r.bake.keyframes
     cov = k0.maps.coverage & (k0.maps.F < 0.9) & (k0.maps.F > 0.1)  # where B bends
     assert cov.sum() > 50
     object_turn = angles_deg(k0.maps.B[cov].astype(float), k1.maps.B[cov].astype(float))

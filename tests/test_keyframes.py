@@ -12,7 +12,7 @@ from conftest import asset, mc_tolerance
 from gltf_builder import GltfBuilder
 
 from aobake.anim.bake import PoseBaker, bake_keyframes
-from aobake.anim.keyfile import read_keyframes
+from aobake.anim.keyfile import read_keyframes, write_keyframe_bake
 from aobake.anim.keyframes import (
     OPPOSITE_DEG,
     frame_times,
@@ -83,11 +83,11 @@ def floor_texels_near_origin(result, radius=0.3):
 
 def test_keyframe_F_under_a_moving_sphere_is_analytic(scene, tmp_path):
     samples = 256
-    result = bake_keyframes(open_source([scene]), str(tmp_path), BakeSettings(**dict(SMALL, samples=samples)),
-                            keyframes=3)
-    texel, x = floor_texels_near_origin(result)
+    result = write_keyframe_bake(str(tmp_path), bake_keyframes(
+        open_source([scene]), BakeSettings(**dict(SMALL, samples=samples)), keyframes=3))
+    texel, x = floor_texels_near_origin(result.bake)
     assert len(texel) >= 10
-    for key in result.keyframes:
+    for key in result.bake.keyframes:
         F = key.maps.F.reshape(-1)[texel]
         expected = analytic_F(x, height(key.time))
         assert abs(F.mean() - expected.mean()) < mc_tolerance(samples, len(texel)), key.time
@@ -116,9 +116,10 @@ def test_measured_midpoint_error_is_the_true_interpolation_error(scene):
 
 def test_interpolating_at_a_keyframe_time_returns_its_maps_exactly(scene, tmp_path):
     out = str(tmp_path)
-    result = bake_keyframes(open_source([scene]), out, BakeSettings(**SMALL), keyframes=4)
+    result = write_keyframe_bake(out, bake_keyframes(
+        open_source([scene]), BakeSettings(**SMALL), keyframes=4))
     keys = read_keyframes(result.files["manifest"])
-    for i, key in enumerate(result.keyframes):
+    for i, key in enumerate(result.bake.keyframes):
         files = result.manifest["keyframes"][i]["files"]
         stored = read_maps(os.path.join(out, files["ao_exr"]), os.path.join(out, files["stderr_exr"]))
         got = keys.at(key.time)
@@ -126,7 +127,7 @@ def test_interpolating_at_a_keyframe_time_returns_its_maps_exactly(scene, tmp_pa
                         (got.coverage, stored.coverage, key.maps.coverage)):
             assert np.array_equal(a, b) and np.array_equal(b, c)
     # the CLI writes the same pixels
-    run = CliRunner().invoke(main, ["interpolate", result.files["manifest"], "-t", str(result.keyframes[2].time),
+    run = CliRunner().invoke(main, ["interpolate", result.files["manifest"], "-t", str(result.bake.keyframes[2].time),
                                     "-o", str(tmp_path / "at.exr")])
     assert run.exit_code == 0, run.output
     written, _ = read_image(str(tmp_path / "at.exr"))
@@ -137,22 +138,22 @@ def test_interpolating_at_a_keyframe_time_returns_its_maps_exactly(scene, tmp_pa
 def test_midpoint_error_falls_as_keyframes_grow(scene, tmp_path):
     mae = []
     for k in (2, 3, 5):
-        r = bake_keyframes(open_source([scene]), str(tmp_path / str(k)), BakeSettings(**SMALL), keyframes=k,
-                           check_error=True)
-        assert len(r.segments) == k - 1
-        mae.append(max(s["F_mae"] for s in r.segments))
+        r = write_keyframe_bake(str(tmp_path / str(k)), bake_keyframes(
+            open_source([scene]), BakeSettings(**SMALL), keyframes=k, check_error=True))
+        assert len(r.bake.segments) == k - 1
+        mae.append(max(s["F_mae"] for s in r.bake.segments))
     assert mae[0] > mae[1] > mae[2], mae
 
 
 def test_repeated_poses_are_baked_once(tmp_path):
     """Up and back down: the poses at t and 2 - t are one pose, baked once and listed as reused."""
     path = sphere_over_floor(tmp_path / "bob.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
-    r = bake_keyframes(open_source([path]), str(tmp_path / "out"), BakeSettings(**SMALL),
-                       times=[0, 0.5, 1, 1.5, 2])
+    r = write_keyframe_bake(str(tmp_path / "out"), bake_keyframes(
+        open_source([path]), BakeSettings(**SMALL), times=[0, 0.5, 1, 1.5, 2]))
     m = r.manifest
     assert m["counts"]["poses_baked"] == 3 and m["counts"]["keyframes"] == 5
     assert {(e["keyframe"], e["reuses_keyframe"]) for e in m["reused"]} == {(3, 1), (4, 0)}
-    assert r.keyframes[4].maps is r.keyframes[0].maps
+    assert r.bake.keyframes[4].maps is r.bake.keyframes[0].maps
     on_disk = json.load(open(r.files["manifest"]))
     assert on_disk["keyframes"][3]["reused_from"] == 1 and os.path.isfile(tmp_path / "out" / "bob_k004_ao.exr")
 
@@ -171,13 +172,15 @@ def write_pose_files(tmp_path, heights):
 
 def test_pose_files_bake_each_distinct_pose_once(tmp_path):
     paths = write_pose_files(tmp_path, [0.5, 1.0, 0.5])
-    r = bake_keyframes(open_source(paths, times=[0, 1, 2]), str(tmp_path / "out"), BakeSettings(**SMALL))
+    r = write_keyframe_bake(str(tmp_path / "out"), bake_keyframes(
+        open_source(paths, times=[0, 1, 2]), BakeSettings(**SMALL)))
     assert r.manifest["counts"]["poses_baked"] == 2 and r.manifest["reused"][0]["reuses_keyframe"] == 0
-    texel, x = floor_texels_near_origin(r)
-    assert r.keyframes[0].maps.F.reshape(-1)[texel].mean() < r.keyframes[1].maps.F.reshape(-1)[texel].mean() - 0.1
+    texel, x = floor_texels_near_origin(r.bake)
+    k0, k1 = r.bake.keyframes[:2]
+    assert k0.maps.F.reshape(-1)[texel].mean() < k1.maps.F.reshape(-1)[texel].mean() - 0.1
     with pytest.raises(ConfigError, match="need poses between keyframes"):
-        bake_keyframes(open_source(paths, times=[0, 1, 2]), str(tmp_path / "o2"), BakeSettings(**SMALL),
-                       check_error=True)
+        write_keyframe_bake(str(tmp_path / "o2"), bake_keyframes(
+            open_source(paths, times=[0, 1, 2]), BakeSettings(**SMALL), check_error=True))
     with pytest.raises(ConfigError, match="3 pose files need --times with 3 times"):
         open_source(paths, times=[0, 1])
 
@@ -191,29 +194,29 @@ def test_pose_file_with_another_topology_is_named(tmp_path):
 
 
 def test_max_error_inserts_keyframes_until_under_or_capped(scene, tmp_path):
-    loose = bake_keyframes(open_source([scene]), str(tmp_path / "a"), BakeSettings(**SMALL), keyframes=2,
-                           max_error=1.0)
-    assert len(loose.keyframes) == 2 and not any(k.inserted for k in loose.keyframes)
-    first = loose.segments[0]["F_mae"]
+    loose = write_keyframe_bake(str(tmp_path / "a"), bake_keyframes(
+        open_source([scene]), BakeSettings(**SMALL), keyframes=2, max_error=1.0))
+    assert len(loose.bake.keyframes) == 2 and not any(k.inserted for k in loose.bake.keyframes)
+    first = loose.bake.segments[0]["F_mae"]
     target = 0.5 * first
-    r = bake_keyframes(open_source([scene]), str(tmp_path / "b"), BakeSettings(**SMALL), keyframes=2,
-                       max_error=target, max_keyframes=9)
-    inserted = [k.time for k in r.keyframes if k.inserted]
+    r = write_keyframe_bake(str(tmp_path / "b"), bake_keyframes(
+        open_source([scene]), BakeSettings(**SMALL), keyframes=2, max_error=target, max_keyframes=9))
+    inserted = [k.time for k in r.bake.keyframes if k.inserted]
     assert inserted and 0.5 in inserted  # the first over-threshold mid-point becomes a keyframe
-    assert all(s["F_mae"] <= target for s in r.segments) or len(r.keyframes) == 9
-    capped = bake_keyframes(open_source([scene]), str(tmp_path / "c"), BakeSettings(**SMALL), keyframes=2,
-                            max_error=1e-9, max_keyframes=4)
-    assert len(capped.keyframes) == 4
+    assert all(s["F_mae"] <= target for s in r.bake.segments) or len(r.bake.keyframes) == 9
+    capped = write_keyframe_bake(str(tmp_path / "c"), bake_keyframes(
+        open_source([scene]), BakeSettings(**SMALL), keyframes=2, max_error=1e-9, max_keyframes=4))
+    assert len(capped.bake.keyframes) == 4
     assert capped.manifest["error"]["max_error"] == 1e-9
     assert [e["inserted"] for e in capped.manifest["keyframes"]].count(True) == 2
 
 
 def test_loop_places_keys_over_one_cycle_and_wraps(tmp_path):
     path = sphere_over_floor(tmp_path / "loop.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
-    r = bake_keyframes(open_source([path]), str(tmp_path / "out"), BakeSettings(**SMALL), keyframes=4, loop=True,
-                       check_error=True)
-    assert [k.time for k in r.keyframes] == [0.0, 0.5, 1.0, 1.5]
-    assert [(s["from"], s["to"], s["mid"]) for s in r.segments][-1] == (1.5, 0.0, 1.75)
+    r = write_keyframe_bake(str(tmp_path / "out"), bake_keyframes(
+        open_source([path]), BakeSettings(**SMALL), keyframes=4, loop=True, check_error=True))
+    assert [k.time for k in r.bake.keyframes] == [0.0, 0.5, 1.0, 1.5]
+    assert [(s["from"], s["to"], s["mid"]) for s in r.bake.segments][-1] == (1.5, 0.0, 1.75)
     keys = read_keyframes(r.files["manifest"])
     wrapped, direct = keys.at(2.0 + 0.25), keys.at(0.25)  # one period later
     assert np.array_equal(wrapped.F, direct.F) and np.array_equal(wrapped.B, direct.B)
@@ -325,20 +328,20 @@ SHARED = [("AnimatedMorphCube.gltf", None), ("AnimatedMorphSphere.gltf", None), 
 @pytest.mark.parametrize("name,animation", SHARED)
 def test_shared_animations_bake_end_to_end(name, animation, tmp_path):
     path = str(asset("animated", name))
-    r = bake_keyframes(open_source([path], animation), str(tmp_path), BakeSettings(**dict(SMALL, samples=32)),
-                       keyframes=3, check_error=True)
+    r = write_keyframe_bake(str(tmp_path), bake_keyframes(
+        open_source([path], animation), BakeSettings(**dict(SMALL, samples=32)), keyframes=3, check_error=True))
     stem = os.path.splitext(name)[0]
     for i in range(3):
         assert os.path.isfile(tmp_path / f"{stem}_k{i:03d}_ao.exr")
     for ext in (".glb", ".obj", "_keyframes.json"):
         assert os.path.isfile(tmp_path / f"{stem}{ext}")
-    np.testing.assert_allclose(r.layout.mesh.vertices, read_mesh([path]).vertices, rtol=0, atol=1e-12)  # rest pose
+    np.testing.assert_allclose(r.bake.layout.mesh.vertices, read_mesh([path]).vertices, rtol=0, atol=1e-12)  # rest pose
     m = json.load(open(r.files["manifest"]))
     assert len(m["error"]["segments"]) == 2 and m["times"][0] == 0.0
     keys = read_keyframes(r.files["manifest"])
-    assert np.array_equal(keys.at(m["times"][1]).F, r.keyframes[1].maps.F)
+    assert np.array_equal(keys.at(m["times"][1]).F, r.bake.keyframes[1].maps.F)
     if "Cube" in name:
-        check_convex_cube(r, path)
+        check_convex_cube(r.bake, path)
 
 
 def check_convex_cube(r, path):
@@ -355,7 +358,7 @@ def check_convex_cube(r, path):
         F = key.maps.F.reshape(-1)[tx.texel]
         assert np.all(F[tilt < 1e-7] == 1.0)
         bound = ((1 - np.cos(tilt)) / 2).mean()
-        assert (1 - F).mean() <= bound + mc_tolerance(r.manifest["settings"]["samples"], len(F))
+        assert (1 - F).mean() <= bound + mc_tolerance(r.settings.samples, len(F))
 
 
 @pytest.mark.parametrize("name,animation", SHARED[1:])
@@ -363,9 +366,9 @@ def test_shared_midpoint_error_falls_as_keyframes_grow(name, animation, tmp_path
     path = str(asset("animated", name))
     mae = []
     for k in (3, 9):
-        r = bake_keyframes(open_source([path], animation), str(tmp_path / str(k)), BakeSettings(**SMALL),
-                           keyframes=k, check_error=True)
-        mae.append(np.mean([s["F_mae"] for s in r.segments]))
+        r = write_keyframe_bake(str(tmp_path / str(k)), bake_keyframes(
+            open_source([path], animation), BakeSettings(**SMALL), keyframes=k, check_error=True))
+        mae.append(np.mean([s["F_mae"] for s in r.bake.segments]))
     assert mae[1] < 0.6 * mae[0], mae
 
 

@@ -380,7 +380,7 @@ def test_bake_anim_refuses_projection():
     from aobake.anim.bake import bake_keyframes
 
     with pytest.raises(ConfigError, match="not supported for keyframes"):
-        bake_keyframes(None, "unused", BakeSettings(sources=("h.obj",)))
+        bake_keyframes(None, BakeSettings(sources=("h.obj",)))
 
 
 def test_config_from_and_cage_keys_resolve_against_the_config(tmp_path):

@@ -1,7 +1,8 @@
 """The keyframe bake: poses of a source baked on one atlas, interpolation error checked at
 mid-points (and mid-points inserted as keyframes where it is too large).
 
-The shell around `aobake.anim.keyframes` (pure) that traces; keyfile.py writes the results.
+The shell around `aobake.anim.keyframes` (pure) that traces and returns an `AnimBake`;
+`aobake.anim.keyfile.write_keyframe_bake` writes it.
 """
 
 from __future__ import annotations
@@ -16,9 +17,6 @@ import numpy as np
 from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
-from ..exchange.atomic import transaction
-from ..exchange.bakedir import checksums, prepare_outdir
-from ..exchange.manifest import write_manifest
 from ..gl.bake import compute_gl_maps
 from ..maps import Maps
 from ..mesh import Mesh
@@ -28,7 +26,6 @@ from ..pipeline import check_memory, compute_rt_maps, prepare, tangent_space_B, 
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
 from ..tangent.bent import atlas_tangents
-from .keyfile import write_keyframes
 from .keyframes import (
     ERROR_METRICS,
     POSE_TOLERANCE_REL,
@@ -61,13 +58,41 @@ class Keyframe:
 
 @dataclass
 class AnimBake:
+    """What a keyframe bake computed, ready for `anim.keyfile.write_keyframe_bake`.
+
+    name : str                  NAME of the output files
+    source : GltfSource or FileSource
+    settings : BakeSettings
+    layout : RestLayout         the rest pose every keyframe is baked on
+    atlas : Atlas
+    texels : Texels             the rest pose's texel points
+    keyframes : list of Keyframe, by time
+    segments : list of dict     interpolation error at each segment's mid-point (when checked)
+    loop : bool
+    period : (start, end)       the animation's time span
+    options : dict              check_error, max_error, error_metric (for the manifest)
+    tangents : (F, 3, 4) float32  MikkTSpace of the rest pose (NAME.glb's TANGENT)
+    poses_baked, rays : int     poses traced (reuses aside) and their rays
+    pose_tolerance : float      how close two poses must be to share maps
+    seconds : dict              stage timings
+    """
+
+    name: str
+    source: object
+    settings: object
     layout: RestLayout
-    atlas: object
+    atlas: Atlas
     texels: Texels
     keyframes: list
-    segments: list = field(default_factory=list)
-    files: dict = field(default_factory=dict)
-    manifest: dict = field(default_factory=dict)
+    segments: list
+    loop: bool
+    period: tuple
+    options: dict
+    tangents: np.ndarray
+    poses_baked: int
+    rays: int
+    pose_tolerance: float
+    seconds: dict = field(default_factory=dict)
 
 
 class PoseBaker:
@@ -120,10 +145,10 @@ class PoseBaker:
         return maps, info, Bt
 
 
-def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8, check_error: bool = False,
+def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error: bool = False,
                    max_error: float | None = None, error_metric: str = "F_mae", max_keyframes: int | None = None,
                    loop: bool = False, progress=NULL_PROGRESS) -> AnimBake:
-    """Bake `source` (GltfSource or FileSource) at keyframes on one atlas and write the maps.
+    """Bake `source` (GltfSource or FileSource) at keyframes on one atlas; nothing is written.
 
     times : keyframe times, or None for `keyframes` evenly spaced over the animation.
     check_error : also bake the mid-point of every segment and measure interpolation error there.
@@ -147,7 +172,6 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     check_memory(settings)
     name = check_name(settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0], "the output name",
                       ConfigError)
-    prepare_outdir(outdir)
     watch = Stopwatch()
     with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
         layout = rest_layout(source.rest())
@@ -172,18 +196,10 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
                 keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
     finally:
         progress.overall_finish()
-    with watch("write"), transaction() as tx:  # all or nothing, NAME_keyframes.json last
-        stage = tx.staging(outdir)
-        files, manifest = write_keyframes(stage, name, source, settings, layout, atlas, texels, keys, segments,
-                                          loop, period, baker, dict(check_error=check_error, max_error=max_error,
-                                                                    error_metric=error_metric),
-                                          tangents=atlas_tangents(layout.mesh, atlas))
-        manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
-        manifest["checksums"] = checksums(tx)
-        tx.last(files["manifest"])
-        write_manifest(files["manifest"], manifest)
-    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
+    options = dict(check_error=check_error, max_error=max_error, error_metric=error_metric)
+    return AnimBake(name, source, settings, layout, atlas, texels, keys, segments, loop, period, options,
+                    atlas_tangents(layout.mesh, atlas), len(baker.baked), baker.rays, baker.tolerance,
+                    watch.seconds)
 
 
 def warn_unmarked_loop(keys: list, source, loop: bool) -> None:

@@ -1,4 +1,4 @@
-"""NAME_keyframes.json: keyframes' maps and the shared meshes written, and read back for interpolation."""
+"""NAME_keyframes.json: a keyframe bake's maps and the shared meshes written, and read back for interpolation."""
 
 from __future__ import annotations
 
@@ -9,8 +9,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AobakeError, InputError
-from ..exchange.bakedir import read_maps, write_maps, write_meshes, write_tangent_maps
-from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
+from ..exchange.atomic import transaction
+from ..exchange.bakedir import (
+    WrittenBake,
+    checksums,
+    prepare_outdir,
+    read_maps,
+    write_maps,
+    write_meshes,
+    write_tangent_maps,
+)
+from ..exchange.manifest import atlas_summary, manifest_header, read_manifest, write_manifest
 from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name, check_regular, inside
@@ -20,10 +29,29 @@ from .sources import open_source
 log = logging.getLogger("aobake")
 
 
-def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys, segments, loop, period, baker,
-                    options, tangents=None):
-    """Write every keyframe's maps (and tangent-space B with --bent-space tangent/both), the
-    shared meshes (NAME.glb with the rest pose's TANGENT, `tangents`); return (files, manifest dict)."""
+def write_keyframe_bake(outdir: str, anim) -> WrittenBake:
+    """Write an anim.bake.AnimBake as an output folder; returns what it wrote.
+
+    All or nothing, as exchange.bakedir.write_bake: every file staged and checked, NAME_keyframes.json
+    (with the checksums of the others) last.
+    """
+    prepare_outdir(outdir)
+    with transaction() as tx:
+        files, manifest = write_keyframes(tx.staging(outdir), anim)
+        manifest["seconds"] = {k: round(v, 4) for k, v in anim.seconds.items()}
+        manifest["checksums"] = checksums(tx)
+        tx.last(files["manifest"])
+        write_manifest(files["manifest"], manifest)
+    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
+    return WrittenBake(anim, files, manifest)
+
+
+def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:
+    """Write every keyframe's maps (and tangent-space B with --bent-space tangent/both) and the
+    shared meshes (NAME.glb with the rest pose's TANGENT) into `outdir`; return (files, manifest
+    dict, without its seconds and checksums)."""
+    name, settings, layout, atlas, keys, segments = (anim.name, anim.settings, anim.layout, anim.atlas,
+                                                     anim.keyframes, anim.segments)
     files = {}
     entries = []
     index_of = {k.time: i for i, k in enumerate(keys)}
@@ -38,25 +66,25 @@ def write_keyframes(outdir, name, source, settings, layout, atlas, texels, keys,
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
         if key.scene is not None:
             entries[-1]["scene"] = key.scene
-    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, tangents))
+    files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, anim.tangents))
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
     reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],
                "reuses_time": e["reused_from_time"]} for e in entries if e["reused_from_time"] is not None]
     worst = {m: max((s[m] for s in segments), default=None) for m in ("F_mae", "F_p99", "B_median_deg")}
     manifest = {
-        **manifest_header(source.inputs, settings),
-        "source": source.describe(),
+        **manifest_header(anim.source.inputs, settings),
+        "source": anim.source.describe(),
         "name": name,
-        "start": period[0], "end": period[1], "loop": bool(loop),
+        "start": anim.period[0], "end": anim.period[1], "loop": bool(anim.loop),
         "atlas": atlas_summary(atlas),
-        "counts": {"triangles": int(len(layout.mesh.faces)), "points": int(len(texels)),
-                   "keyframes": len(keys), "poses_baked": len(baker.baked), "rays": baker.rays},
+        "counts": {"triangles": int(len(layout.mesh.faces)), "points": int(len(anim.texels)),
+                   "keyframes": len(keys), "poses_baked": anim.poses_baked, "rays": anim.rays},
         "times": [k.time for k in keys],
         "keyframes": entries,
         "reused": reused,
-        "pose_tolerance": baker.tolerance,
-        "error": dict(options, segments=segments, worst=worst) if options["check_error"] else None,
+        "pose_tolerance": anim.pose_tolerance,
+        "error": dict(anim.options, segments=segments, worst=worst) if anim.options["check_error"] else None,
         "files": {k: os.path.basename(v) for k, v in files.items() if not k.startswith("k")},
     }
     return files, manifest
