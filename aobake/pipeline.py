@@ -133,7 +133,7 @@ class Method:
 
 
 def methods(settings: BakeSettings, trace_fn=None) -> dict[str, Method]:
-    """{'rt' and/or 'gl': Method} of settings.method, GL first (its context before the trace's threads).
+    """{'rt' and/or 'gl': Method} of settings.method, in the order they run (with 'both', GL first).
 
     trace_fn : replaces trace.trace in the ray tracer (aobake.distributed traces tiles).
     """
@@ -268,7 +268,7 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
 
 
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch) -> SceneOccluders | None:
-    """The occluding scene beyond `mesh` (aobake.occluders): occluder files, the ground, the input
+    """The occluding scene beyond `mesh` (aobake.occlusion.occluders): occluder files, the ground, the input
     meshes for same-mesh; None when the settings ask for none. Timed as 'occluders'."""
     if not needs_occluders(settings):
         return None

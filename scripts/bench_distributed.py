@@ -87,7 +87,7 @@ def tiled_rows(args, out: str) -> list[dict]:
                 folder = os.path.join(out, f"local{workers}-j{threads}")
                 job = partial(tiled_bake, client, folder, s, args.tiles)
                 result, seconds, l0, l1 = timed(job)
-                same = all(np.array_equal(getattr(ref.maps, f), getattr(result.maps, f))
+                same = all(np.array_equal(getattr(ref.bake.maps, f), getattr(result.bake.maps, f))
                            for f in ("F", "B", "stderr", "coverage"))
                 rows.append(row("tiled bake", f"local:{workers} -j{threads}", seconds, result.manifest, l0, l1,
                                 same))

@@ -124,7 +124,7 @@ def main() -> None:
                                 name=name)
         result = bake_folder([], os.path.join(out_root, name), settings, mesh=make())
         for env_name in ENVS:
-            results.append(run_pair(result, name, env_name, args))
+            results.append(run_pair(result.bake, name, env_name, args))
             print(row(results[-1]), flush=True)
     report = {
         "what": "relative error of luminance, F x env(B, level(F)) against (1/pi) int V L cos (Monte Carlo, MIS)",

@@ -88,12 +88,12 @@ def main() -> None:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
-    robust, same = Replay(result, settings, robust=True), Replay(result, settings, robust=ROBUST_OCCLUSION)
+    robust, same = Replay(result.bake, settings, robust=True), Replay(result.bake, settings, robust=ROBUST_OCCLUSION)
     rays = robust.rays
     # interleaved rounds: a machine that slows down for a while slows all three alike
     trace_runs, robust_runs, same_runs = [m["seconds"]["trace"]], [robust.run()], [same.run()]
     for _ in range(args.repeats - 1):
-        trace_runs.append(trace_stage_seconds(result, settings))
+        trace_runs.append(trace_stage_seconds(result.bake, settings))
         robust_runs.append(robust.run())
         same_runs.append(same.run())
     trace_s, embree_s, same_s = min(trace_runs), min(robust_runs), min(same_runs)

@@ -76,7 +76,7 @@ def run_scene(name: str, args) -> dict:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, method="both", name=name, quiet=True)
     result = bake_folder(inputs[0], outdir, settings, mesh=inputs[1])
-    limits = agreement(result, settings)
+    limits = agreement(result.bake, settings)
     cmd = [sys.executable, "-m", "aobake.cli", "compare", result.files["ao_exr"], result.files["gl_ao_exr"],
            "--json", os.path.join(outdir, f"{name}_compare.json"),
            "--heatmap", os.path.join(outdir, f"{name}_dF.png"),

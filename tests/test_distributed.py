@@ -59,7 +59,7 @@ def file_bytes(path: str) -> bytes:
 def assert_same_bake(a, b) -> None:
     """Maps and written map files identical, bit for bit."""
     for field in ("F", "B", "stderr", "coverage"):
-        assert np.array_equal(getattr(a.maps, field), getattr(b.maps, field)), field
+        assert np.array_equal(getattr(a.bake.maps, field), getattr(b.bake.maps, field)), field
     for key in MAP_FILES:
         assert file_bytes(a.files[key]) == file_bytes(b.files[key]), key
 

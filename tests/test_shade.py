@@ -96,10 +96,10 @@ def test_read_bake_rederives_the_bakes_texels(sphere_bake):
     result, out = sphere_bake
     view = read_bake(result.files["ao_exr"], geometry=True)
     assert view.name == "sf" and view.weighting == "cosine"
-    np.testing.assert_array_equal(view.maps.coverage, result.maps.coverage)
-    np.testing.assert_array_equal(view.texels.pixel, result.texels.pixel)
-    np.testing.assert_allclose(view.texels.position, result.texels.position, atol=1e-7)
-    np.testing.assert_allclose(view.texels.normal, result.texels.normal, atol=1e-5)
+    np.testing.assert_array_equal(view.maps.coverage, result.bake.maps.coverage)
+    np.testing.assert_array_equal(view.texels.pixel, result.bake.texels.pixel)
+    np.testing.assert_allclose(view.texels.position, result.bake.texels.position, atol=1e-7)
+    np.testing.assert_allclose(view.texels.normal, result.bake.texels.normal, atol=1e-5)
 
 
 def test_split_ao_path():
@@ -168,11 +168,11 @@ def test_reference_agrees_with_F_under_a_white_sky(sphere_bake):
     the same cosine rays. Their mean difference stays within 4 sigma of the reference's noise
     plus the bake's (sqrt(F(1 - F) / N) per texel, conservative for correlated estimates)."""
     result, _ = sphere_bake
-    view = from_result(result, "sf")
+    view = from_result(result.bake, "sf")
     ref = view_reference(view, np.ones((64, 128, 3), np.float32), samples=128)
     m = ref.mask
-    diff = luminance(ref.radiance[m]) - result.maps.F[m]
-    F = result.maps.F[m]
+    diff = luminance(ref.radiance[m]) - result.bake.maps.F[m]
+    F = result.bake.maps.F[m]
     sigma = math.sqrt((ref.stderr[m] ** 2 + F * (1 - F) / 64).sum()) / m.sum()
     assert abs(diff.mean()) < 4 * sigma
 

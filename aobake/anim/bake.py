@@ -101,7 +101,7 @@ class PoseBaker:
     def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS,
                  atlas: Atlas | None = None, occluders=None):
         """atlas : the layout's Atlas; needed for tangent-space maps (--bent-space tangent/both).
-        occluders : static occluders, the ground and same-mesh groups (aobake.occluders), or None."""
+        occluders : static occluders, the ground and same-mesh groups (aobake.occlusion.occluders), or None."""
         if atlas is None and wants_tangent_space(settings):
             raise ValueError("PoseBaker: tangent-space maps need the atlas")
         self.source, self.layout, self.texels, self.atlas = source, layout, texels, atlas
@@ -133,10 +133,8 @@ class PoseBaker:
         normals, the atlas's UVs), the frames a skinned or morphed mesh carries in an engine (up to
         how it deforms tangents)."""
         texels = texels_at_pose(self.texels, mesh)
-        if self.settings.method == "gl":
-            maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress, self.occluders)
-        else:
-            maps, info = compute_rt_maps(mesh, texels, self.settings, self.progress, self.occluders)
+        compute = compute_gl_maps if self.settings.method == "gl" else compute_rt_maps  # one Backend signature
+        maps, info = compute(mesh, texels, self.settings, self.progress, self.occluders)
         maps = dilate(maps, self.settings.padding)
         Bt = None
         if wants_tangent_space(self.settings):

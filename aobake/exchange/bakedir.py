@@ -191,7 +191,7 @@ BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B
 def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "") -> dict:
     """NAME_Bt.exr (float32 RGB = unit tangent-space B) and NAME_Bt.png (16-bit, 0.5 + 0.5 B).
 
-    Bt : (R, R, 3) in the OpenGL convention (aobake.tangentmaps); 'directx' flips green in both."""
+    Bt : (R, R, 3) in the OpenGL convention (aobake.tangent.bent); 'directx' flips green in both."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"Bt_exr": f"{stem}Bt.exr", "Bt_png": f"{stem}Bt.png"}
     bt = to_convention(Bt, convention)

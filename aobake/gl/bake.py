@@ -90,7 +90,7 @@ def point_frame(mesh: Mesh, texels: Texels) -> PointFrame:
 
     The same smooth-surface (shadow-terminator) lift as the RT path keeps the two bakes
     comparable on coarse meshes: both look from the surface the vertex normals describe, and
-    both check each lift against nearby geometry (aobake.clearance).
+    both check each lift against nearby geometry (aobake.occlusion.clearance).
     """
     side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
     side[side == 0] = 1.0
@@ -314,7 +314,8 @@ def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress
     The texels carry their surface points (the rasterization is shared with the ray tracer).
     Raises BackendUnavailable when no GL context can be made, GLError when a pass sets a GL error.
     (BakeSettings refuses a finite max_distance for the GL methods before any work.)
-    occluders : aobake.occluders.SceneOccluders (occluder meshes, the ground), or None.
+    occluders : aobake.occlusion.occluders.SceneOccluders (occluder meshes, the ground), or None.
+    A pipeline.Backend, as pipeline.compute_rt_maps is.
     """
     t0 = time.perf_counter()
     directions = light_directions(settings.lights, settings.seed)

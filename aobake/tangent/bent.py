@@ -3,7 +3,7 @@
 The frame of a texel is the one a glTF client (and Blender's baker) builds per pixel from the
 mesh's MikkTSpace TANGENT and its NORMAL: T and N interpolated with barycentrics, bitangent
 sign · (N × T), and the exact inverse of [T B N] taking object space to tangent space
-(`aobake.tangents`). The tangents are computed on exactly the float32 data NAME.glb carries
+(`object_to_tangent`). The tangents are computed on exactly the float32 data NAME.glb carries
 (positions, normals, and the UVs after the glTF v flip and back), so a client that recomputes
 MikkTSpace from the file gets the TANGENT it reads, and the same frames.
 
