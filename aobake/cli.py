@@ -388,7 +388,7 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     else:
         result = bake_folder(meshes, outdir, settings, progress)
     _report(result, settings.quiet)
-    if result.bake.gl_maps is not None:
+    if settings.method == "both":  # a TextureBake with GL beside RT (per-vertex bakes are RT only)
         click.echo(format_table(compare_maps(result.bake.maps, result.bake.gl_maps), "rt", "gl"))
 
 

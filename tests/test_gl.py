@@ -417,7 +417,7 @@ def bake_both(tmp_path, mesh=None, inputs=(), **settings):
     from aobake.batch import bake_folder
 
     s = BakeSettings(method="both", quiet=True, padding=2, **settings)
-    return bake_folder(list(inputs), str(tmp_path), s, mesh=mesh), s
+    return bake_folder(list(inputs), str(tmp_path), s, mesh=mesh).bake, s
 
 
 def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
