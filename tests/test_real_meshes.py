@@ -26,7 +26,7 @@ def concavity(mesh):
 def baked(request, tmp_path_factory):
     path = asset("meshes", request.param)
     out = tmp_path_factory.mktemp(request.param.split(".")[0])
-    return bake_folder([str(path)], str(out), BakeSettings(resolution=256, samples=64, quiet=True, padding=4))
+    return bake_folder([str(path)], str(out), BakeSettings(resolution=256, samples=64, quiet=True, padding=4)).bake
 
 
 def test_bakes_without_error(baked):
