@@ -52,7 +52,7 @@ import numpy as np
 
 from .lpa import equivalent_kernels, ici
 from .maps import Maps
-from .mesh import face_components
+from .topology import face_components
 
 SCALES = (1.5, 2.2, 3.3)  # kernel radii in texel spacings, smallest first (wider ones: see the docstring)
 MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from conftest import asset, gltf_validator_available, validate_glbs
 
 from aobake.anim.bake import bake_keyframes
+from aobake.anim.keyfile import write_keyframe_bake
 from aobake.anim.sources import open_source
 from aobake.batch import bake_folder
 from aobake.cli import main
@@ -151,7 +152,7 @@ def test_client_rebuilds_object_space_from_bt_and_the_glb(which, request):
     tangent's turn across a triangle: well under a degree on spot at this density. Both an xatlas
     atlas and the file's own UVs (seams, mirrored charts, w = -1)."""
     bake = request.getfixturevalue(which)
-    folder, name = Path(bake.files["glb"]).parent, bake.name
+    folder, name = Path(bake.files["glb"]).parent, bake.bake.name
     rebuilt, baked = client_object_space(folder, name, normalize_per_pixel=False)
     err = angles_deg(rebuilt, baked)
     assert len(err) > 500
@@ -171,9 +172,10 @@ def test_directx_bake_rebuilds_with_green_flipped(demo_bake):
     assert "B_png" not in demo_bake.files and "Bt_png" in demo_bake.files
     png, _ = read_image(demo_bake.files["Bt_png"])
     exr, _ = read_image(demo_bake.files["Bt_exr"])
-    cov = demo_bake.maps.coverage
+    cov = demo_bake.bake.maps.coverage
     assert np.abs(png[cov] - (0.5 + 0.5 * exr[cov])).max() <= 1 / 65535  # 16-bit, 0.5 + 0.5 B
-    assert np.allclose(exr[..., 1], -demo_bake.Bt[..., 1]) and np.allclose(exr[..., ::2], demo_bake.Bt[..., ::2])
+    Bt = demo_bake.bake.Bt
+    assert np.allclose(exr[..., 1], -Bt[..., 1]) and np.allclose(exr[..., ::2], Bt[..., ::2])
 
 
 def test_bt_is_unit_on_charts_filled_in_the_gutter_and_neutral_beyond(tmp_path):
@@ -181,15 +183,15 @@ def test_bt_is_unit_on_charts_filled_in_the_gutter_and_neutral_beyond(tmp_path):
 
     r = bake_folder([], str(tmp_path), BakeSettings(**dict(SMALL, padding=1), uv="keep", bent_space="tangent"),
                     mesh=two_quads())
-    far = distance_transform_cdt(~r.maps.coverage, metric="chessboard") > 1
-    assert np.allclose(np.linalg.norm(r.Bt[~far], axis=-1), 1.0, atol=1e-5)
-    assert far.any() and (r.Bt[far] == [0, 0, 1]).all()
+    far = distance_transform_cdt(~r.bake.maps.coverage, metric="chessboard") > 1
+    assert np.allclose(np.linalg.norm(r.bake.Bt[~far], axis=-1), 1.0, atol=1e-5)
+    assert far.any() and (r.bake.Bt[far] == [0, 0, 1]).all()
     # in front of the wall (y < 0, the side it faces) the floor's bent normals lean away from it,
     # towards -y: in the floor's tangent frame (T = +x, bitangent +y from its UVs) a negative green
-    p = r.texels.position
-    front = r.texels.texel[(np.abs(p[:, 2]) < 1e-9) & (p[:, 1] < -0.1) & (p[:, 1] > -0.5)]
-    assert len(front) > 20 and np.median(r.Bt.reshape(-1, 3)[front, 1]) < -0.1
-    assert np.median(r.Bt.reshape(-1, 3)[front, 0] ** 2) < 0.05  # no lean along x (the wall spans x)
+    p = r.bake.texels.position
+    front = r.bake.texels.texel[(np.abs(p[:, 2]) < 1e-9) & (p[:, 1] < -0.1) & (p[:, 1] > -0.5)]
+    assert len(front) > 20 and np.median(r.bake.Bt.reshape(-1, 3)[front, 1]) < -0.1
+    assert np.median(r.bake.Bt.reshape(-1, 3)[front, 0] ** 2) < 0.05  # no lean along x (the wall spans x)
 
 
 def test_glb_tangent_is_mikktspace_of_the_glbs_own_data(spot_bake):
@@ -227,7 +229,7 @@ def test_glb_round_trips_with_tangent_through_trimesh_and_pygltflib(spot_bake, t
     loaded = trimesh.load(glb, force="mesh", process=False)
     assert np.array_equal(loaded.vertices, pos.astype(np.float64)) and np.array_equal(loaded.faces, faces)
     assert np.allclose(loaded.visual.uv, np.column_stack([gl_uv[:, 0], 1 - gl_uv[:, 1]]), atol=1e-7)
-    assert len(tan) == len(loaded.vertices) >= len(spot_bake.atlas.uv)  # split where tangents differ
+    assert len(tan) == len(loaded.vertices) >= len(spot_bake.bake.atlas.uv)  # split where tangents differ
 
 
 @pytest.mark.skipif(not gltf_validator_available(), reason="node or gltf-validator not installed (make install)")
@@ -256,17 +258,17 @@ def test_preset_writes_its_slots_in_its_conventions(preset, tmp_path):
     p = PRESETS[preset]
     stem = tmp_path / f"q_{p.prefix}_"
     bent, _ = read_image(str(stem) + f"{p.bent}.png")
-    expect = r.Bt * ([1, -1, 1] if p.convention == "directx" else [1, 1, 1])
+    expect = r.bake.Bt * ([1, -1, 1] if p.convention == "directx" else [1, 1, 1])
     assert np.abs(bent - (0.5 + 0.5 * expect)).max() <= 1 / 65535
     if p.ao is not None:
         ao, _ = read_image(str(stem) + f"{p.ao}.png")
-        assert np.abs(ao[..., 0] - r.maps.F).max() <= 1 / 65535
+        assert np.abs(ao[..., 0] - r.bake.maps.F).max() <= 1 / 65535
     if p.bent_object is not None:  # Unity HDRP: object space with x mirrored as Unity imports meshes
         os_, _ = read_image(str(stem) + f"{p.bent_object}.png")
-        assert np.abs(os_ - (0.5 + 0.5 * r.maps.B * [-1, 1, 1])).max() <= 1 / 65535
+        assert np.abs(os_ - (0.5 + 0.5 * r.bake.maps.B * [-1, 1, 1])).max() <= 1 / 65535
     if p.mask is not None:
         mask, _ = read_image(str(stem) + f"{p.mask}.png", unassociated_alpha=True)
-        assert np.abs(mask[..., 1] - r.maps.F).max() <= 1 / 65535
+        assert np.abs(mask[..., 1] - r.bake.maps.F).max() <= 1 / 65535
         assert [np.unique(mask[..., k]).tolist() for k in (0, 2, 3)] == [[v] for v in np.take(HDRP_MASK_DEFAULTS,
                                                                                               [0, 2, 3])]
     assert "B_png" in r.files  # --bent-space object stays the default beside a preset
@@ -300,7 +302,7 @@ def test_pack_into_replaces_the_ao_channel_and_keeps_the_others(preset, channel,
     keep = [k for k in range(4) if k != channel]
     assert np.array_equal(np.round(packed[..., keep] * 65535), tex[..., keep].astype(np.float64) * 257)
     # F resized: its mean over the texture is F's mean over the map (a resize keeps the mean roughly)
-    assert abs(packed[..., channel].mean() - r.maps.F.mean()) < 0.02
+    assert abs(packed[..., channel].mean() - r.bake.maps.F.mean()) < 0.02
     assert r.manifest["packed_from"]["channel"] == "RGBA"[channel]
 
 
@@ -360,8 +362,9 @@ def test_keyframe_tangent_maps_survive_a_rigid_motion_object_maps_do_not(tmp_pat
         paths.append(str(tmp_path / f"pose{k}.obj"))
         trimesh.Trimesh(verts, f, process=False).export(paths[-1])
     s = BakeSettings(resolution=48, samples=64, padding=2, quiet=True, bent_space="both")
-    r = bake_keyframes(open_source(paths, times=[0, 1]), str(tmp_path / "out"), s)
-    k0, k1 = r.keyframes
+    r = write_keyframe_bake(str(tmp_path / "out"), bake_keyframes(
+        open_source(paths, times=[0, 1]), s))
+    k0, k1 = r.bake.keyframes
     cov = k0.maps.coverage & (k0.maps.F < 0.9) & (k0.maps.F > 0.1)  # where B bends
     assert cov.sum() > 50
     object_turn = angles_deg(k0.maps.B[cov].astype(float), k1.maps.B[cov].astype(float))

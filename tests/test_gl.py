@@ -30,7 +30,7 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.errors import BackendError, ConfigError
-from aobake.gl.bake import SPHERE_MARGIN, accumulate, bake_gl, point_frame
+from aobake.gl.bake import SPHERE_MARGIN, accumulate, compute_gl_maps, point_frame
 from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
 from aobake.scenes import box, combine, icosphere, quad
@@ -302,7 +302,7 @@ def test_max_distance_is_refused():
     mesh = sphere_over_floor(0.6)
     texels = texels_for_points(mesh, [[0.0, 0.0, 0.0]])
     with pytest.raises(ConfigError, match="first surface"):
-        bake_gl(mesh, texels, BakeSettings(method="gl", max_distance=1.0))
+        compute_gl_maps(mesh, texels, BakeSettings(method="gl", max_distance=1.0))
 
 
 # --- accumulation precision -----------------------------------------------------------------------
@@ -370,13 +370,13 @@ def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     from conftest import asset
 
     from aobake.crosscheck import shadow_band
-    from aobake.mesh import load_meshes
+    from aobake.exchange.meshfile import read_mesh
     from aobake.raster import rasterize
     from aobake.surface import ray_origins
     from aobake.trace import OcclusionScene
     from aobake.unwrap import make_atlas
 
-    mesh = load_meshes([asset("meshes", "spot.obj")])
+    mesh = read_mesh([asset("meshes", "spot.obj")])
     texels = rasterize(mesh, make_atlas(mesh, "auto", 64), 64)
     s = BakeSettings(resolution=64, lights=64, shadow_resolution=512)
     frame = point_frame(mesh, texels)
@@ -409,14 +409,13 @@ def bake_both(tmp_path, mesh=None, inputs=(), **settings):
     from aobake.batch import bake_folder
 
     s = BakeSettings(method="both", quiet=True, padding=2, **settings)
-    return bake_folder(list(inputs), str(tmp_path), s, mesh=mesh), s
+    return bake_folder(list(inputs), str(tmp_path), s, mesh=mesh).bake, s
 
 
 def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
     """RT and GL bakes of the same texels agree within agreement_thresholds (compare.py holds
     the derivation); and the check has power: GL baked with the other weighting fails it."""
     from aobake.compare import check_thresholds, compare_maps
-    from aobake.pipeline import compute_gl_maps
     from aobake.scenes import demo_scene
 
     result, settings = bake_both(tmp_path, mesh=demo_scene(), resolution=64, samples=128, lights=128,

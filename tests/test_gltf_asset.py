@@ -66,7 +66,7 @@ def test_lightmap_set_is_baked_as_it_is(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="aobake"):
         result = bake_folder([str(src)], str(tmp_path / "out"), settings(uv_set=1, uv="keep"))
     assert sha(src) == before
-    assert result.atlas.source == "mesh"
+    assert result.bake.atlas.source == "mesh"
     out = check_round_trip(src, result.files["glb"], 1)
     a = doc_of(src)
     assert out["meshes"][1]["primitives"][0]["attributes"] == a["meshes"][1]["primitives"][0]["attributes"]
@@ -125,7 +125,7 @@ def test_F_through_the_output_uv_set_matches_a_direct_trace(tmp_path, uv_set, uv
         uvs.append((piece.uvs[tex_coord][tri] * w).sum(1))
     points, uvs = np.concatenate(points), np.concatenate(uvs)
     baked, spread = sample_bilinear(F, uvs)
-    direct, _ = point_F(result.mesh, points, samples=ref_samples)
+    direct, _ = point_F(result.bake.mesh, points, samples=ref_samples)
     # a texel's F is a mean of `samples` binary visibilities; the point lies among its 4 texels
     tol = 4 * np.hypot(0.5 / np.sqrt(samples), 0.5 / np.sqrt(ref_samples)) + spread + 1 / 65535
     assert (np.abs(baked - direct) <= tol).all(), np.abs(baked - direct).max()

@@ -56,12 +56,13 @@ def test_tangent_added_where_missing_and_kept_where_present(tmp_path):
 @pytest.mark.parametrize("name", ["Fox.glb", "AnimatedMorphCube.gltf"])
 def test_bake_anim_writes_the_asset_itself(tmp_path, name):
     from aobake.anim.bake import bake_keyframes
+    from aobake.anim.keyfile import write_keyframe_bake
     from aobake.anim.sources import open_source
 
     src = asset("animated", name)
     before = sha(src)
-    result = bake_keyframes(open_source([str(src)]), str(tmp_path / "anim"),
-                            settings(resolution=64, samples=8), keyframes=2)
+    result = write_keyframe_bake(str(tmp_path / "anim"), bake_keyframes(
+        open_source([str(src)]), settings(resolution=64, samples=8), keyframes=2))
     assert sha(src) == before
     glb = result.files["glb"]
     out = check_round_trip(src, glb, 0)
@@ -75,11 +76,11 @@ def test_tangent_space_B_is_in_the_assets_own_frame(tmp_path):
     bitangent is N x T = -x, so tangent-space B = (B_y, -B_x, B_z) on the table's texels."""
     src = table_cup(tmp_path / "tc.glb", table_tangent=[0, 1, 0, 1])
     result = bake_folder([str(src)], str(tmp_path / "out"), settings(uv_set=1, bent_space="both", samples=16))
-    texels = result.texels
-    on_table = (result.asset.face_piece[texels.face] == 0) & (texels.normal[:, 2] > 0.999)
+    texels = result.bake.texels
+    on_table = (result.bake.asset.face_piece[texels.face] == 0) & (texels.normal[:, 2] > 0.999)
     where = texels.texel[on_table]
-    B = result.maps.B.reshape(-1, 3)[where]
-    Bt = result.Bt.reshape(-1, 3)[where]
+    B = result.bake.maps.B.reshape(-1, 3)[where]
+    Bt = result.bake.Bt.reshape(-1, 3)[where]
     assert (np.abs(B[:, :2]).sum(1) > 0.05).sum() > 20  # B leans off the normal there: the frames differ
     assert np.allclose(Bt, np.column_stack([B[:, 1], -B[:, 0], B[:, 2]]), atol=2e-3)
     out, buffers = asset_buffers(result.files["glb"])

@@ -3,7 +3,7 @@ reads them as a point cloud, and the bake said "no triangles in file" (issue 26)
 
 import numpy as np
 
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.scenes import quad
 
 
@@ -31,7 +31,7 @@ def test_tristrips_are_triangles_of_one_winding(tmp_path):
     v, strips = grid_as_strips(4)
     path = tmp_path / "grid.ply"
     write_ply(path, v, strips)
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     assert len(mesh.faces) == 2 * 4 * 4  # every quad of the grid, twice two triangles
     area = np.linalg.norm(np.cross(*(mesh.vertices[mesh.faces][:, 1:] - mesh.vertices[mesh.faces][:, :1]
                                      ).transpose(1, 0, 2)), axis=1).sum() / 2

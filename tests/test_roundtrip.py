@@ -15,7 +15,7 @@ from conftest import asset, mc_tolerance
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.exchange.bakedir import write_bake
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import bake
 
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
@@ -32,12 +32,13 @@ def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
     obj = first.files["obj"]
     second = bake([obj], settings.replace(uv="keep"))
     assert second.atlas.source == "mesh"
-    np.testing.assert_array_equal(second.maps.coverage, first.maps.coverage)
-    np.testing.assert_array_equal(second.texels.pixel, first.texels.pixel)
-    np.testing.assert_array_equal(second.texels.face, first.texels.face)
-    np.testing.assert_allclose(second.texels.position, first.texels.position, rtol=0, atol=1e-12 * first.mesh.radius)
-    cov = first.maps.coverage
-    assert np.abs(second.maps.F[cov] - first.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))
+    np.testing.assert_array_equal(second.maps.coverage, first.bake.maps.coverage)
+    np.testing.assert_array_equal(second.texels.pixel, first.bake.texels.pixel)
+    np.testing.assert_array_equal(second.texels.face, first.bake.texels.face)
+    np.testing.assert_allclose(second.texels.position, first.bake.texels.position, rtol=0,
+                               atol=1e-12 * first.bake.mesh.radius)
+    cov = first.bake.maps.coverage
+    assert np.abs(second.maps.F[cov] - first.bake.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))
 
 
 def test_cli_round_trip(tmp_path):
@@ -50,4 +51,4 @@ def test_cli_round_trip(tmp_path):
     r = runner.invoke(main, ["bake", str(obj), "-o", str(tmp_path / "b"), "-r", "64", "-s", "8", "--uv", "keep", "-q"])
     assert r.exit_code == 0, r.output
     assert os.path.isfile(tmp_path / "b" / "spot_ao.exr")
-    assert np.array_equal(load_meshes([obj]).vertices, load_meshes([tmp_path / "b" / "spot.obj"]).vertices)
+    assert np.array_equal(read_mesh([obj]).vertices, read_mesh([tmp_path / "b" / "spot.obj"]).vertices)

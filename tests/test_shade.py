@@ -65,8 +65,8 @@ def test_uniform_bake_writes_the_uniform_cone(tmp_path):
     mesh = sphere_over_floor()
     result = bake_folder([], str(tmp_path), BakeSettings(name="u", weighting="uniform", **SMALL), mesh=mesh)
     pixels, _ = read_image(result.files["latlong_exr"])
-    cov = result.maps.coverage
-    np.testing.assert_allclose(pixels[..., 4][cov], 2 * np.pi * result.maps.F[cov], rtol=1e-6)
+    cov = result.bake.maps.coverage
+    np.testing.assert_allclose(pixels[..., 4][cov], 2 * np.pi * result.bake.maps.F[cov], rtol=1e-6)
 
 
 def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
@@ -76,7 +76,7 @@ def test_faces_of_a_baked_box_look_up_their_axis(tmp_path):
     v, f = box([-1, -1, -1], [1, 1, 1])
     result = bake_folder([], str(tmp_path), BakeSettings(name="box", **SMALL), mesh=from_arrays(v, f))
     ll, _ = read_image(result.files["latlong_exr"])
-    cov = result.maps.coverage
+    cov = result.bake.maps.coverage
     d = uv_to_direction(ll[..., :2][cov].astype(np.float64))
     major = np.argmax(np.abs(d), axis=1)
     faces = major * 2 + (d[np.arange(len(d)), major] < 0)  # 0: +x, 1: -x, 2: +y, ...
@@ -96,10 +96,10 @@ def test_read_bake_rederives_the_bakes_texels(sphere_bake):
     result, out = sphere_bake
     view = read_bake(result.files["ao_exr"], geometry=True)
     assert view.name == "sf" and view.weighting == "cosine"
-    np.testing.assert_array_equal(view.maps.coverage, result.maps.coverage)
-    np.testing.assert_array_equal(view.texels.pixel, result.texels.pixel)
-    np.testing.assert_allclose(view.texels.position, result.texels.position, atol=1e-7)
-    np.testing.assert_allclose(view.texels.normal, result.texels.normal, atol=1e-5)
+    np.testing.assert_array_equal(view.maps.coverage, result.bake.maps.coverage)
+    np.testing.assert_array_equal(view.texels.pixel, result.bake.texels.pixel)
+    np.testing.assert_allclose(view.texels.position, result.bake.texels.position, atol=1e-7)
+    np.testing.assert_allclose(view.texels.normal, result.bake.texels.normal, atol=1e-5)
 
 
 def test_split_ao_path():
@@ -168,11 +168,11 @@ def test_reference_agrees_with_F_under_a_white_sky(sphere_bake):
     the same cosine rays. Their mean difference stays within 4 sigma of the reference's noise
     plus the bake's (sqrt(F(1 - F) / N) per texel, conservative for correlated estimates)."""
     result, _ = sphere_bake
-    view = from_result(result, "sf")
+    view = from_result(result.bake, "sf")
     ref = view_reference(view, np.ones((64, 128, 3), np.float32), samples=128)
     m = ref.mask
-    diff = luminance(ref.radiance[m]) - result.maps.F[m]
-    F = result.maps.F[m]
+    diff = luminance(ref.radiance[m]) - result.bake.maps.F[m]
+    F = result.bake.maps.F[m]
     sigma = math.sqrt((ref.stderr[m] ** 2 + F * (1 - F) / 64).sum()) / m.sum()
     assert abs(diff.mean()) < 4 * sigma
 

@@ -16,8 +16,10 @@ from conftest import mc_tolerance, point_F
 
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
-from aobake.mesh import from_arrays, inverted_parts, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
+from aobake.topology import inverted_parts
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -133,11 +135,12 @@ def test_non_manifold_isolated_and_single_triangle_bake(tmp_path):
     f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [0, 1, 2], [0, 1, 6]])
     settings = BakeSettings(resolution=32, samples=16, quiet=True)
     res = bake_folder([], str(tmp_path / "a"), settings, mesh=from_arrays(v, f))
-    assert len(res.mesh.faces) == 3 and res.maps.coverage.any()  # the zero-area face and the duplicate dropped
-    assert len(res.mesh.vertices) < 2 * len(v)
+    # the zero-area face and the duplicate dropped
+    assert len(res.bake.mesh.faces) == 3 and res.bake.maps.coverage.any()
+    assert len(res.bake.mesh.vertices) < 2 * len(v)
     one = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
     res = bake_folder([], str(tmp_path / "b"), BakeSettings(resolution=16, samples=16, quiet=True), mesh=one)
-    assert np.all(res.maps.F[res.maps.coverage] == 1.0)
+    assert np.all(res.bake.maps.F[res.bake.maps.coverage] == 1.0)
 
 
 # --- 5. accumulation -----------------------------------------------------------------------------
@@ -183,7 +186,7 @@ def test_truncated_or_corrupt_files_are_one_line_errors(tmp_path, kind):
     else:
         bad.write_bytes(b"")
     with pytest.raises(InputError) as exc:
-        load_meshes([bad])
+        read_mesh([bad])
     assert str(exc.value).startswith(str(bad)) and "\n" not in str(exc.value)
 
 
@@ -193,7 +196,7 @@ def test_unreadable_file(tmp_path):
     if os.access(p, os.R_OK):
         pytest.skip("running as a user who can read anything (root)")
     with pytest.raises(InputError, match="permission denied"):
-        load_meshes([p])
+        read_mesh([p])
 
 
 def test_absurd_resolution_says_how_much_memory_before_allocating():

@@ -1,7 +1,8 @@
 """The keyframe bake: poses of a source baked on one atlas, interpolation error checked at
 mid-points (and mid-points inserted as keyframes where it is too large).
 
-The shell around `aobake.anim.keyframes` (pure) that traces; keyfile.py writes the results.
+The shell around `aobake.anim.keyframes` (pure) that traces and returns an `AnimBake`;
+`aobake.anim.keyfile.write_keyframe_bake` writes it.
 """
 
 from __future__ import annotations
@@ -16,18 +17,15 @@ import numpy as np
 from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
-from ..exchange.atomic import transaction
-from ..exchange.bakedir import check_inputs_kept, checksums, prepare_outdir
-from ..exchange.manifest import write_manifest
+from ..gl.bake import compute_gl_maps
 from ..maps import Maps
 from ..mesh import Mesh
 from ..occlusion.occluders import scene_occluders
 from ..paths import check_name
-from ..pipeline import check_memory, compute_gl_maps, compute_maps, prepare, tangent_space_B, wants_tangent_space
+from ..pipeline import check_memory, compute_rt_maps, prepare, tangent_space_B, wants_tangent_space
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
-from ..tangent.maps import atlas_tangents
-from .keyfile import write_keyframes
+from ..tangent.bent import atlas_tangents
 from .keyframes import (
     ERROR_METRICS,
     POSE_TOLERANCE_REL,
@@ -60,13 +58,41 @@ class Keyframe:
 
 @dataclass
 class AnimBake:
+    """What a keyframe bake computed, ready for `anim.keyfile.write_keyframe_bake`.
+
+    name : str                  NAME of the output files
+    source : GltfSource or FileSource
+    settings : BakeSettings
+    layout : RestLayout         the rest pose every keyframe is baked on
+    atlas : Atlas
+    texels : Texels             the rest pose's texel points
+    keyframes : list of Keyframe, by time
+    segments : list of dict     interpolation error at each segment's mid-point (when checked)
+    loop : bool
+    period : (start, end)       the animation's time span
+    options : dict              check_error, max_error, error_metric (for the manifest)
+    tangents : (F, 3, 4) float32  MikkTSpace of the rest pose (NAME.glb's TANGENT)
+    poses_baked, rays : int     poses traced (reuses aside) and their rays
+    pose_tolerance : float      how close two poses must be to share maps
+    seconds : dict              stage timings
+    """
+
+    name: str
+    source: object
+    settings: object
     layout: RestLayout
-    atlas: object
+    atlas: Atlas
     texels: Texels
     keyframes: list
-    segments: list = field(default_factory=list)
-    files: dict = field(default_factory=dict)
-    manifest: dict = field(default_factory=dict)
+    segments: list
+    loop: bool
+    period: tuple
+    options: dict
+    tangents: np.ndarray
+    poses_baked: int
+    rays: int
+    pose_tolerance: float
+    seconds: dict = field(default_factory=dict)
 
 
 class PoseBaker:
@@ -75,7 +101,7 @@ class PoseBaker:
     def __init__(self, source, layout: RestLayout, texels: Texels, settings, progress=NULL_PROGRESS,
                  atlas: Atlas | None = None, occluders=None):
         """atlas : the layout's Atlas; needed for tangent-space maps (--bent-space tangent/both).
-        occluders : static occluders, the ground and same-mesh groups (aobake.occluders), or None."""
+        occluders : static occluders, the ground and same-mesh groups (aobake.occlusion.occluders), or None."""
         if atlas is None and wants_tangent_space(settings):
             raise ValueError("PoseBaker: tangent-space maps need the atlas")
         self.source, self.layout, self.texels, self.atlas = source, layout, texels, atlas
@@ -107,10 +133,8 @@ class PoseBaker:
         normals, the atlas's UVs), the frames a skinned or morphed mesh carries in an engine (up to
         how it deforms tangents)."""
         texels = texels_at_pose(self.texels, mesh)
-        if self.settings.method == "gl":
-            maps, info = compute_gl_maps(mesh, texels, self.settings, self.progress, self.occluders)
-        else:
-            maps, info = compute_maps(mesh, texels, self.settings, self.progress, occluders=self.occluders)
+        compute = compute_gl_maps if self.settings.method == "gl" else compute_rt_maps  # one Backend signature
+        maps, info = compute(mesh, texels, self.settings, self.progress, self.occluders)
         maps = dilate(maps, self.settings.padding)
         Bt = None
         if wants_tangent_space(self.settings):
@@ -119,10 +143,10 @@ class PoseBaker:
         return maps, info, Bt
 
 
-def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8, check_error: bool = False,
+def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error: bool = False,
                    max_error: float | None = None, error_metric: str = "F_mae", max_keyframes: int | None = None,
                    loop: bool = False, progress=NULL_PROGRESS) -> AnimBake:
-    """Bake `source` (GltfSource or FileSource) at keyframes on one atlas and write the maps.
+    """Bake `source` (GltfSource or FileSource) at keyframes on one atlas; nothing is written.
 
     times : keyframe times, or None for `keyframes` evenly spaced over the animation.
     check_error : also bake the mid-point of every segment and measure interpolation error there.
@@ -146,8 +170,6 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
     check_memory(settings)
     name = check_name(settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0], "the output name",
                       ConfigError)
-    prepare_outdir(outdir)
-    check_inputs_kept(outdir, name, source.inputs)
     watch = Stopwatch()
     with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
         layout = rest_layout(source.rest())
@@ -172,18 +194,10 @@ def bake_keyframes(source, outdir: str, settings, times=None, keyframes: int = 8
                 keys, segments = refine(keys, baker, loop, period, max_error, error_metric, cap)
     finally:
         progress.overall_finish()
-    with watch("write"), transaction() as tx:  # all or nothing, NAME_keyframes.json last
-        stage = tx.staging(outdir)
-        files, manifest = write_keyframes(stage, name, source, settings, layout, atlas, texels, keys, segments,
-                                          loop, period, baker, dict(check_error=check_error, max_error=max_error,
-                                                                    error_metric=error_metric),
-                                          tangents=atlas_tangents(layout.mesh, atlas))
-        manifest["seconds"] = {k: round(v, 4) for k, v in watch.seconds.items()}
-        manifest["checksums"] = checksums(tx)
-        tx.last(files["manifest"])
-        write_manifest(files["manifest"], manifest)
-    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return AnimBake(layout, atlas, texels, keys, segments, files, manifest)
+    options = dict(check_error=check_error, max_error=max_error, error_metric=error_metric)
+    return AnimBake(name, source, settings, layout, atlas, texels, keys, segments, loop, period, options,
+                    atlas_tangents(layout.mesh, atlas), len(baker.baked), baker.rays, baker.tolerance,
+                    watch.seconds)
 
 
 def warn_unmarked_loop(keys: list, source, loop: bool) -> None:

@@ -9,7 +9,7 @@ import click
 
 from ..anim.bake import bake_keyframes
 from ..anim.frames import write_at_time, write_frames
-from ..anim.keyfile import read_keyframes
+from ..anim.keyfile import read_keyframes, write_keyframe_bake
 from ..anim.keyframes import format_segments
 from ..anim.sources import open_source
 from ..config import BakeSettings
@@ -61,16 +61,17 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
     settings = settings_from_options(opts)
     time_list = parse_times(times)
     source = open_source(list(inputs), animation, time_list)
-    result = bake_keyframes(source, outdir, settings, times=time_list, keyframes=keyframe_count or 8,
-                            check_error=check_error, max_error=max_error, error_metric=error_metric,
-                            max_keyframes=max_keyframes, loop=loop, progress=session().progress)
+    result = write_keyframe_bake(outdir, bake_keyframes(
+        source, settings, times=time_list, keyframes=keyframe_count or 8, check_error=check_error,
+        max_error=max_error, error_metric=error_metric, max_keyframes=max_keyframes, loop=loop,
+        progress=session().progress))
     m = result.manifest
     if not settings.quiet:
         reused = ", ".join(f"k{r['keyframe']:03d}" for r in m["reused"]) or "none"
         click.echo(f"{m['counts']['keyframes']} keyframes, {m['counts']['poses_baked']} poses baked "
                    f"(reused: {reused}); " + ", ".join(f"{k} {v:.2f}s" for k, v in m["seconds"].items()), err=True)
-        if result.segments:
-            click.echo(format_segments(result.segments), err=True)
+        if result.bake.segments:
+            click.echo(format_segments(result.bake.segments), err=True)
     for path in result.files.values():
         click.echo(path)
 

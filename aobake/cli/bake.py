@@ -55,8 +55,8 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     else:
         result = bake_folder(meshes, outdir, settings, session().progress)
     report(result, settings.quiet)
-    if result.gl_maps is not None:
-        click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
+    if settings.method == "both":  # a TextureBake with GL beside RT (per-vertex bakes are RT only)
+        click.echo(format_table(compare_maps(result.bake.maps, result.bake.gl_maps), "rt", "gl"))
 
 
 def report(result, quiet: bool) -> None:
@@ -116,9 +116,9 @@ def demo(outdir, terrain, **opts):
     settings = settings_from_options({**opts, "name": opts["name"] or "demo"})
     result = bake_folder([], outdir, settings, session().progress, mesh=demo_scene())
     report(result, settings.quiet)
-    assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex
-    shot = os.path.join(outdir, f"{result.name}_preview.png")
-    write_image(shot, [Row("", PreviewInputs(result.name, result.mesh, result.atlas, result.maps))])
+    demo_bake = result.bake  # a TextureBake: demo takes no --per-vertex
+    shot = os.path.join(outdir, f"{demo_bake.name}_preview.png")
+    write_image(shot, [Row("", PreviewInputs(demo_bake.name, demo_bake.mesh, demo_bake.atlas, demo_bake.maps))])
     b_png = result.files.get("B_png") or result.files["Bt_png"]
     click.echo(f"pictures: {shot} (the scene shaded by F x a key light), {result.files['F_png']} (F), "
                f"{b_png} (B); open {result.files['glb']} in a glTF viewer that renders occlusion "

@@ -32,7 +32,7 @@ STOPPING_RULES = ("qmc", "binomial")
 BENT_SPACES = ("object", "tangent", "both")
 
 
-NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangent.maps.CONVENTIONS
+NORMAL_CONVENTIONS = ("opengl", "directx")  # aobake.tangent.bent.CONVENTIONS
 
 
 PRESETS = ("none", "gltf", "unreal", "godot", "unity-hdrp")  # aobake.exchange.engines.PRESETS

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor, wait
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,12 +22,12 @@ from ..atlas import Atlas
 from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import InputError, OutputError
 from ..maps import Maps
-from ..mesh import Mesh, load_meshes
+from ..mesh import Mesh
 from ..paths import check_name, inside
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
-from ..tangent.maps import to_convention
+from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
 from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
@@ -41,6 +42,7 @@ from .manifest import (
     vertex_manifest,
     write_manifest,
 )
+from .meshfile import read_mesh
 from .obj import write_obj
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
@@ -92,7 +94,7 @@ class BakeView:
 
 
 def from_result(result, name: str = "bake") -> BakeView:
-    """BakeView of a pipeline.BakeResult (nothing re-read)."""
+    """BakeView of a pipeline.TextureBake (nothing re-read)."""
     return BakeView(name, result.maps, result.settings.to_dict(), result.mesh, result.atlas, result.texels)
 
 
@@ -139,7 +141,7 @@ def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
     """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     if mesh.uv is None:
         raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
@@ -191,7 +193,7 @@ BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B
 def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "") -> dict:
     """NAME_Bt.exr (float32 RGB = unit tangent-space B) and NAME_Bt.png (16-bit, 0.5 + 0.5 B).
 
-    Bt : (R, R, 3) in the OpenGL convention (aobake.tangentmaps); 'directx' flips green in both."""
+    Bt : (R, R, 3) in the OpenGL convention (aobake.tangent.bent); 'directx' flips green in both."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"Bt_exr": f"{stem}Bt.exr", "Bt_png": f"{stem}Bt.png"}
     bt = to_convention(Bt, convention)
@@ -296,8 +298,22 @@ def write_asset(outdir: str, result, f_png: str) -> tuple[str, dict]:
     return path, report
 
 
-def write_bake(outdir: str, result, manifest_extra: dict | None = None):
-    """Write a pipeline.BakeResult as a bake folder; returns the result with `files` and `manifest`.
+@dataclass(frozen=True)
+class WrittenBake:
+    """A bake folder as write_bake wrote it.
+
+    bake : the pipeline.TextureBake or pipeline.VertexBake written
+    files : {key: path} of every file written, the manifest's included
+    manifest : dict, the NAME_manifest.json written
+    """
+
+    bake: Any
+    files: dict
+    manifest: dict
+
+
+def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> WrittenBake:
+    """Write a pipeline.TextureBake or VertexBake as a bake folder; returns what it wrote.
 
     Maps: NAME_ao.exr, NAME_F.png, NAME_B.png, NAME_stderr.exr, NAME_latlong.exr (and NAME_gl_*
     with method 'both'), NAME.obj/.mtl and NAME.glb with the atlas. Per-vertex bakes: NAME.glb
@@ -317,7 +333,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     with transaction() as tx:
         files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
     files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return replace(result, files=files, manifest=manifest)
+    return WrittenBake(result, files, manifest)
 
 
 def check_inputs_kept(outdir: str, name: str, inputs) -> None:
@@ -340,7 +356,7 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
     watch = Stopwatch()
     asset_report: dict = {}
     with watch("write"):
-        if result.maps is None:
+        if settings.per_vertex:
             files = write_vertex_bake(outdir, result.name, result)
         else:
             b_png = settings.bent_space != "tangent"
@@ -355,7 +371,7 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
                                                        prefix="gl_"))
                 files.update({f"gl_{k}": v for k, v in gl_files.items()})
             files.update(write_engine_files(outdir, result.name, result, texture))
-            if getattr(result, "misses", None) is not None:
+            if result.misses is not None:
                 files["misses_png"] = write_misses(outdir, result.name, result.misses)
             asset = getattr(result, "asset", None)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
@@ -363,13 +379,13 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
             if asset is not None:
                 files["glb"], asset_report = write_asset(outdir, result, files["F_png"])
     seconds = {**result.seconds, **watch.seconds}
-    manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
+    manifest = (vertex_manifest(result, seconds, files) if settings.per_vertex else
                 bake_manifest(result, seconds, files))
     if texture is not None:
         manifest["packed_from"] = {"path": os.path.abspath(settings.pack_into),
                                    "sha256": sha256_file(settings.pack_into),
                                    "channel": "RGBA"[ao_channel(settings.preset)]}
-    if result.maps is not None and getattr(result, "asset", None) is not None:
+    if not settings.per_vertex and result.asset is not None:
         manifest["gltf_asset"] = asset_report
     manifest.update(result.extra)
     manifest.update(manifest_extra or {})
@@ -412,10 +428,10 @@ def write_vertex_bake(outdir: str, name: str, result) -> dict:
     """NAME.glb (COLOR_0 = F, _BENT_NORMAL = B) and NAME.ply of a per-vertex bake."""
     mesh = result.mesh
     files = {"glb": os.path.join(outdir, f"{name}.glb"), "ply": os.path.join(outdir, f"{name}.ply")}
-    color = np.repeat(result.vertex_F[:, None], 3, axis=1)
+    color = np.repeat(result.F[:, None], 3, axis=1)
     write_glb(files["glb"], mesh.vertices, mesh.normals, mesh.faces,
-              attributes={"COLOR_0": color, "_BENT_NORMAL": result.vertex_B})
-    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.vertex_F, result.vertex_B)
+              attributes={"COLOR_0": color, "_BENT_NORMAL": result.B})
+    write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.F, result.B)
     return files
 
 

@@ -18,8 +18,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..maps import unit
-from ..mesh import Mesh, crease_split_normals, kept_faces, size_problem
+from ..mesh import Mesh, size_problem
 from ..paths import check_regular
+from ..topology import crease_split_normals, kept_faces
 from .gltfspec import decode_accessor, item, load_buffer, read_container, required_extension_problem
 
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6

@@ -38,7 +38,7 @@ from ..config import BakeSettings
 from ..maps import Maps, PointSums, reduce_to_maps
 from ..mesh import Mesh
 from ..occlusion.clearance import ClearanceScene, cleared_origins
-from ..progress import NULL_PROGRESS
+from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
 from .context import check, get_context, rest
 from .lights import light_directions, light_frames, weight_sums
@@ -90,7 +90,7 @@ def point_frame(mesh: Mesh, texels: Texels) -> PointFrame:
 
     The same smooth-surface (shadow-terminator) lift as the RT path keeps the two bakes
     comparable on coarse meshes: both look from the surface the vertex normals describe, and
-    both check each lift against nearby geometry (aobake.clearance).
+    both check each lift against nearby geometry (aobake.occlusion.clearance).
     """
     side = np.sign(np.einsum("nd,nd->n", texels.normal, texels.geo_normal))
     side[side == 0] = 1.0
@@ -307,15 +307,21 @@ def point_sums(accum: np.ndarray, total: np.ndarray, total_sq: np.ndarray, norma
     return PointSums(clear, n_eff, accum[:, :3] * scale[:, None], normal)
 
 
-def bake_gl(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
-            occluders=None) -> tuple[Maps, dict]:
+def compute_gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
+                    occluders=None, watch: Stopwatch | None = None) -> tuple[Maps, dict]:
     """Shadow-map bake of the texels; returns (Maps, info for the manifest).
 
     The texels carry their surface points (the rasterization is shared with the ray tracer).
     Raises BackendUnavailable when no GL context can be made, GLError when a pass sets a GL error.
     (BakeSettings refuses a finite max_distance for the GL methods before any work.)
-    occluders : aobake.occluders.SceneOccluders (occluder meshes, the ground), or None.
+    occluders : aobake.occlusion.occluders.SceneOccluders (occluder meshes, the ground), or None.
+    A pipeline.Backend, as pipeline.compute_rt_maps is; timed as 'gl' on `watch`.
     """
+    with (watch or Stopwatch())("gl"):
+        return _gl_maps(mesh, texels, settings, progress, occluders)
+
+
+def _gl_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress, occluders) -> tuple[Maps, dict]:
     t0 = time.perf_counter()
     directions = light_directions(settings.lights, settings.seed)
     frame = point_frame(mesh, texels)

@@ -28,7 +28,7 @@ import os
 import numpy as np
 
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
+from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
@@ -88,7 +88,7 @@ def main() -> None:
     args = _bench.parse(ap, {"mesh": os.path.join(_bench.MESHES, "spot.obj"), "resolution": 32,
                              "reference_samples": 1024})
     _bench.require(args.mesh)
-    mesh = load_meshes([args.mesh])
+    mesh = read_mesh([args.mesh])
     settings = BakeSettings(resolution=args.resolution, quiet=True)
     atlas = make_atlas(mesh, "auto", args.resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, args.resolution)

@@ -27,7 +27,7 @@ import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.exchange.obj import write_obj
-from aobake.pipeline import compute_maps, unwrap_options
+from aobake.pipeline import compute_rt_maps, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import center_coverage_count, rasterize
 from aobake.unwrap import make_atlas
@@ -82,7 +82,7 @@ def main() -> None:
         best = None
         for _ in range(3):
             t0 = time.perf_counter()
-            maps, _ = compute_maps(mesh, texels, settings.replace(samples=n))
+            maps, _ = compute_rt_maps(mesh, texels, settings.replace(samples=n))
             seconds = time.perf_counter() - t0
             best = seconds if best is None else min(best, seconds)
         e = maps.F.ravel()[tex] - exact

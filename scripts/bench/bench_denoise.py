@@ -32,8 +32,8 @@ import numpy as np
 from aobake.config import BakeSettings
 from aobake.denoise import denoise_maps
 from aobake.dilate import dilate
+from aobake.exchange.meshfile import read_mesh
 from aobake.maps import reduce_to_maps
-from aobake.mesh import load_meshes
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
@@ -52,7 +52,7 @@ def prepare(name: str, resolution: int, ref_samples: int, cache: str):
         texels = rasterize(mesh, atlas, resolution)
         idx = np.flatnonzero((np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99))
         return mesh, atlas, texels, idx, exact(texels.position[idx])
-    mesh = load_meshes([os.path.join(_bench.MESHES, name)])
+    mesh = read_mesh([os.path.join(_bench.MESHES, name)])
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
     path = os.path.join(cache, f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{ref_samples}.npz")
@@ -118,7 +118,7 @@ def variants(maps, texels, sums, mesh, have_oidn):
 
 def timed_bake(mesh, texels, resolution: int, samples: int, seed: int, denoise: bool):
     """(F at every texel, wall seconds, CPU seconds) of trace + reduce (+ the filter): what
-    pipeline.compute_maps runs."""
+    pipeline.compute_rt_maps runs."""
     t, c = time.perf_counter(), time.process_time()
     settings = BakeSettings(resolution=resolution, samples=samples, seed=seed, quiet=True)
     sums, _, _ = trace_points(mesh, texels, settings)

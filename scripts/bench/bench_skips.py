@@ -23,7 +23,8 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.mesh import from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.pipeline import trace_points
 from aobake.preview.views import sample_map
 from aobake.scenes import combine, icosphere, quad
@@ -56,7 +57,7 @@ def unoccludable_parts(samples: int, res: int) -> dict:
     settings = BakeSettings(resolution=res, samples=samples, max_distance=0.5)
     with tempfile.TemporaryDirectory() as out:
         r = bake_folder([], out, settings.replace(quiet=True), mesh=mesh)
-    texels = r.texels
+    texels = r.bake.texels
     (_, stats, skipped), with_skip = timed(lambda: trace_points(mesh, texels, settings))
     (_, full_stats), without = timed(lambda: trace(mesh, texels, settings))
     return {"points": len(texels), "skipped": skipped, "rays_with_skip": stats.rays, "rays_without": full_stats.rays,
@@ -64,9 +65,9 @@ def unoccludable_parts(samples: int, res: int) -> dict:
 
 
 def bent_normal_cost(name: str, samples: int, res: int) -> dict:
-    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    mesh = read_mesh([os.path.join(MESH_DIR, name)])
     with tempfile.TemporaryDirectory() as out:
-        texels = bake_folder([], out, BakeSettings(resolution=res, samples=8, quiet=True), mesh=mesh).texels
+        texels = bake_folder([], out, BakeSettings(resolution=res, samples=8, quiet=True), mesh=mesh).bake.texels
     s = BakeSettings(resolution=res, samples=samples)
     _, with_b = timed(lambda: trace(mesh, texels, s))
     _, without_b = timed(lambda: trace(mesh, texels, s.replace(bent_normal=False)))
@@ -74,7 +75,7 @@ def bent_normal_cost(name: str, samples: int, res: int) -> dict:
 
 
 def per_vertex_vs_texture(name: str, samples: int, resolution: int, ref_samples: int) -> dict:
-    mesh = load_meshes([os.path.join(MESH_DIR, name)])
+    mesh = read_mesh([os.path.join(MESH_DIR, name)])
     rng = np.random.default_rng(7)
     face = rng.integers(0, len(mesh.faces), 2000)
     bary = rng.dirichlet([1, 1, 1], 2000)
@@ -86,9 +87,9 @@ def per_vertex_vs_texture(name: str, samples: int, resolution: int, ref_samples:
                                           mesh=mesh))
         tex, t_tex = timed(lambda: bake_folder([], out, BakeSettings(resolution=resolution, samples=samples, quiet=True,
                                                               name="tex"), mesh=mesh))
-    F_vert = np.einsum("nk,nk->n", bary, vert.vertex_F[mesh.faces[face]])
-    uv = np.einsum("nk,nkd->nd", bary, tex.atlas.uv[tex.atlas.faces[face]])
-    F_tex = sample_map(tex.maps.F, uv)
+    F_vert = np.einsum("nk,nk->n", bary, vert.bake.F[mesh.faces[face]])
+    uv = np.einsum("nk,nkd->nd", bary, tex.bake.atlas.uv[tex.bake.atlas.faces[face]])
+    F_tex = sample_map(tex.bake.maps.F, uv)
     return {"mesh": name, "triangles": int(len(mesh.faces)), "samples": samples, "resolution": resolution,
             "per_vertex": {"seconds": t_vert, "rays": vert.manifest["counts"]["rays"],
                            "F_rmse": float(np.sqrt(np.mean((F_vert - F_ref) ** 2)))},

@@ -28,8 +28,9 @@ import numpy as np
 
 from aobake.config import BakeSettings
 from aobake.errors import BackendUnavailable
+from aobake.exchange.meshfile import read_mesh
 from aobake.maps import unit
-from aobake.mesh import from_arrays, load_meshes
+from aobake.mesh import from_arrays
 from aobake.pipeline import atlas_cache, trace_points, unwrap_options
 from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
@@ -74,7 +75,7 @@ def prepare(name: str, resolution: int, ref):
     if name == "analytic":
         mesh = analytic_scene()
     else:
-        mesh = load_meshes([os.path.join(MESH_DIR, name)])
+        mesh = read_mesh([os.path.join(MESH_DIR, name)])
     settings = BakeSettings(resolution=resolution)
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
@@ -169,12 +170,12 @@ def seam_excess(scene, F_map) -> float | None:
 
 
 def run_gl(scene, resolution, lights):
-    from aobake.gl.bake import bake_gl
+    from aobake.gl.bake import compute_gl_maps
 
     name, mesh, _, texels, idx, F_ref, B_ref = scene
     settings = BakeSettings(resolution=resolution, lights=lights, method="gl", quiet=True)
     t0 = time.perf_counter()
-    maps, info = bake_gl(mesh, texels, settings)
+    maps, info = compute_gl_maps(mesh, texels, settings)
     seconds = time.perf_counter() - t0
     F = maps.F.ravel()[texels.texel[idx]]
     B = maps.B.reshape(-1, 3)[texels.texel[idx]]

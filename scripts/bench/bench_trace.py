@@ -8,7 +8,7 @@ same chunking and thread count, timing only the run() calls (the BVH is built be
 references: embreex's default scene (robust, watertight triangle test: what plain embreex gives)
 and a scene with aobake's own flags (trace.ROBUST_OCCLUSION), so the share of the trace stage
 spent outside Embree shows on its own. Every figure is the best of --repeats interleaved rounds in this process
-(the trace stage: the bake's own, then pipeline.compute_maps again on the same texels, as the
+(the trace stage: the bake's own, then pipeline.compute_rt_maps again on the same texels, as the
 bake's trace stage runs it), and the share is also given as the median of the rounds' ratios.
 Prints a table and writes JSON.
 """
@@ -24,7 +24,7 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.pipeline import compute_maps
+from aobake.pipeline import compute_rt_maps
 from aobake.sampling import hemisphere_directions
 from aobake.surface import ray_origins
 from aobake.trace import RAYS_PER_CHUNK, ROBUST_OCCLUSION, OcclusionScene
@@ -70,9 +70,9 @@ class Replay:
 
 
 def trace_stage_seconds(result, settings) -> float:
-    """Wall seconds of the bake's trace stage run again on its texels (pipeline.compute_maps)."""
+    """Wall seconds of the bake's trace stage run again on its texels (pipeline.compute_rt_maps)."""
     t0 = time.perf_counter()
-    compute_maps(result.mesh, result.texels, settings)
+    compute_rt_maps(result.mesh, result.texels, settings)
     return time.perf_counter() - t0
 
 
@@ -89,12 +89,12 @@ def main() -> None:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, quiet=True)
     result = bake_folder([args.mesh], args.out, settings)
     m = result.manifest
-    robust, same = Replay(result, settings, robust=True), Replay(result, settings, robust=ROBUST_OCCLUSION)
+    robust, same = Replay(result.bake, settings, robust=True), Replay(result.bake, settings, robust=ROBUST_OCCLUSION)
     rays = robust.rays
     # interleaved rounds: a machine that slows down for a while slows all three alike
     trace_runs, robust_runs, same_runs = [m["seconds"]["trace"]], [robust.run()], [same.run()]
     for _ in range(args.repeats - 1):
-        trace_runs.append(trace_stage_seconds(result, settings))
+        trace_runs.append(trace_stage_seconds(result.bake, settings))
         robust_runs.append(robust.run())
         same_runs.append(same.run())
     trace_s, embree_s, same_s = min(trace_runs), min(robust_runs), min(same_runs)

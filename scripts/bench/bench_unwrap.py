@@ -27,7 +27,8 @@ import numpy as np
 from aobake.atlas import uv_double_areas
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
-from aobake.mesh import from_arrays, load_meshes
+from aobake.exchange.meshfile import read_mesh
+from aobake.mesh import from_arrays
 from aobake.raster import center_coverage_count
 from aobake.unwrap import UnwrapOptions, flat_faces, xatlas_atlas
 from scripts.bench import _bench
@@ -49,7 +50,7 @@ def subdivided_bunny(times: int):
     """The bunny subdivided `times` (each 4 faces per face), normals interpolated by trimesh."""
     import trimesh
 
-    bunny = load_meshes([BUNNY])
+    bunny = read_mesh([BUNNY])
     v, f = bunny.vertices, bunny.faces
     for _ in range(times):
         v, f = trimesh.remesh.subdivide(v, f)

@@ -43,10 +43,11 @@ def texel_map(texels, values: np.ndarray) -> np.ndarray:
 def agreement(result, settings: BakeSettings, seed2: int = 1) -> dict:
     """Thresholds for result.maps (RT) against result.gl_maps (GL) of a method='both' bake."""
     from aobake.crosscheck import shadow_band
-    from aobake.pipeline import compute_gl_maps, compute_maps
+    from aobake.gl.bake import compute_gl_maps
+    from aobake.pipeline import compute_rt_maps
 
     other = settings.replace(seed=settings.seed + seed2)
-    rt2, _ = compute_maps(result.mesh, result.texels, other)
+    rt2, _ = compute_rt_maps(result.mesh, result.texels, other)
     gl2, _ = compute_gl_maps(result.mesh, result.texels, other)
     band = texel_map(result.texels, shadow_band(result.mesh, result.texels, settings))
     # the pipeline's maps are dilated: compare covered texels only, which dilation leaves alone
@@ -74,7 +75,7 @@ def run_scene(name: str, args) -> dict:
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, method="both", name=name, quiet=True)
     result = bake_folder(inputs[0], outdir, settings, mesh=inputs[1])
-    limits = agreement(result, settings)
+    limits = agreement(result.bake, settings)
     cmd = [sys.executable, "-m", "aobake.cli", "compare", result.files["ao_exr"], result.files["gl_ao_exr"],
            "--json", os.path.join(outdir, f"{name}_compare.json"),
            "--heatmap", os.path.join(outdir, f"{name}_dF.png"),

@@ -21,8 +21,9 @@ import numpy as np
 from aobake.atlas import Atlas
 from aobake.compare import compare_maps
 from aobake.config import BakeSettings
-from aobake.mesh import load_meshes
-from aobake.pipeline import compute_gl_maps, compute_maps
+from aobake.exchange.meshfile import read_mesh
+from aobake.gl.bake import compute_gl_maps
+from aobake.pipeline import compute_rt_maps
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
 from scripts.bench import _bench
@@ -49,13 +50,13 @@ def atlas_for(mesh, name: str, resolution: int) -> Atlas:
 
 def run_mesh(name: str, args) -> dict:
     path = name if os.path.exists(name) else os.path.join(MESHES, f"{name}.obj")
-    mesh = load_meshes([path])
+    mesh = read_mesh([path])
     atlas = atlas_for(mesh, os.path.splitext(os.path.basename(path))[0], args.resolution)
     texels = rasterize(mesh, atlas, args.resolution)
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, pcf=args.pcf, weighting=args.weighting)
     t0 = time.perf_counter()
-    rt, rt_info = compute_maps(mesh, texels, settings)
+    rt, rt_info = compute_rt_maps(mesh, texels, settings)
     rt_seconds = time.perf_counter() - t0
     t0 = time.perf_counter()
     gl, gl_info = compute_gl_maps(mesh, texels, settings)

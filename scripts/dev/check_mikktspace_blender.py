@@ -192,10 +192,10 @@ def agreement(ours: np.ndarray, blender: np.ndarray) -> dict:
 
 def load_case(name: str, folder: Path = MESHES):
     """(label, Mesh, atlas (vmapping, faces, uv)) for a shared mesh."""
-    from aobake.mesh import load_meshes
+    from aobake.exchange.meshfile import read_mesh
     from aobake.unwrap import xatlas_atlas
 
-    mesh = load_meshes([str(folder / NAMES[name])])
+    mesh = read_mesh([str(folder / NAMES[name])])
     if mesh.uv is not None:
         return f"{name} (file UVs)", mesh, (np.arange(len(mesh.vertices)), mesh.faces, mesh.uv)
     atlas = xatlas_atlas(mesh, 1024)
@@ -301,7 +301,7 @@ def pixel_barycentrics(loop_uv: np.ndarray, size: int, inset: float = 1e-3):
 
 def bake_comparison(res: dict, name: str, faces: np.ndarray) -> tuple[dict, dict]:
     """Blender's tangent-space normal bake against object_to_tangent under four conventions."""
-    from aobake.tangent.maps import TangentFrames, object_to_tangent, texel_frames
+    from aobake.tangent.bent import TangentFrames, object_to_tangent, texel_frames
     from aobake.tangent.mikktspace import mikktspace
 
     pos, normals, loop_uv, corners = unindexed(res, name, faces)
