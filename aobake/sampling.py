@@ -170,19 +170,11 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
     t, b = frames(normals)
     nf = np.asarray(normals, dtype=np.float32)
     if sampler == "sobol":
-        base = _sobol_table(first + n)[first:]
         keys = np.asarray(keys, dtype=np.int64)
         theta = (2.0 * np.pi) * hash_uniform(seed, keys, 1)[:, None]
         c, s = np.cos(theta), np.sin(theta)
         t, b = c * t + s * b, c * b - s * t
-        a = base[None, :, 0].astype(np.float32) + hash_uniform(seed, keys, 0)[:, None]
-        a -= np.floor(a)
-        r, z = _radial_height(a, weighting, spread)
-        phi = (2.0 * np.pi) * base[:, 1]
-        local = np.empty(r.shape + (3,), dtype=np.float32)  # written in place: no stack copy
-        np.multiply(r, np.cos(phi).astype(np.float32), out=local[..., 0])
-        np.multiply(r, np.sin(phi).astype(np.float32), out=local[..., 1])
-        local[..., 2] = z
+        local = _sobol_local(keys, n, weighting, seed, first, spread).transpose(1, 2, 0)
     else:
         u = unit_square(sampler, keys, n, seed, first)
         if spread != 180.0:
@@ -190,7 +182,32 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
         else:
             local = cosine_hemisphere(u) if weighting == "cosine" else uniform_hemisphere(u)
     frame = np.stack([t, b, nf], axis=1).astype(np.float32)  # (m, 3, 3): rows t, b, n
+    # one small sgemm per point (a fused multiply-add chain per component); a planar `local` goes
+    # in as BLAS's transposed operand, so the products are the same bits as from (m, n, 3) rows
     return np.matmul(local, frame)
+
+
+def _sobol_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int, spread: float) -> np.ndarray:
+    """(3, m, n) float32 tangent-frame directions (x, y, z planes) of Sobol samples first..first + n
+    of m points, u0 shifted per point (the u1 shift is the frame's rotation). Planar and written
+    in place: each pass is one contiguous stream, without the (m, n) temporaries of each step."""
+    base = _sobol_table(first + n)[first:]
+    local = np.empty((3, len(keys), n), dtype=np.float32)
+    a = local[0]
+    np.add(base[None, :, 0].astype(np.float32), hash_uniform(seed, keys, 0)[:, None], out=a)
+    a -= np.floor(a, out=local[1])
+    if weighting == "cosine" and spread == 180.0:  # _radial_height's cosine warp, in place
+        np.subtract(1.0, a, out=local[2])
+        np.sqrt(np.maximum(0.0, local[2], out=local[2]), out=local[2])
+        np.sqrt(a, out=a)
+    else:
+        r, z = _radial_height(a, weighting, spread)
+        local[2] = z  # before r: the uniform warp's z is `a` itself
+        local[0] = r
+    phi = (2.0 * np.pi) * base[:, 1]
+    np.multiply(local[0], np.sin(phi).astype(np.float32), out=local[1])
+    local[0] *= np.cos(phi).astype(np.float32)
+    return local
 
 
 def quaternion_matrix(q: np.ndarray) -> np.ndarray:

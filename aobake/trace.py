@@ -320,6 +320,13 @@ def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
     return np.sqrt(p * (1.0 - p) / np.maximum(total, 1))
 
 
+def repeat_rows(rows: np.ndarray, count: int) -> np.ndarray:
+    """(n * count, 3) float32: each of the rows (n, 3) `count` times over, as a transposed view of
+    three planar copies (embreex reads any strides). np.repeat(rows, count, axis=0) copies the
+    12-byte rows one at a time, about 10x slower: it was a tenth of the trace on simple scenes."""
+    return np.repeat(rows.T, count, axis=1).T
+
+
 class _TraceState:
     """Per-point accumulators of one trace, and the chunked, threaded rounds that fill them."""
 
@@ -371,7 +378,7 @@ class _TraceState:
         else:
             dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first,
                                          spread=s.spread_angle)
-        o = np.repeat(self.origins[idx], count, axis=0)
+        o = repeat_rows(self.origins[idx], count)
         t0 = time.perf_counter()
         ok = self._clear(o, dirs.reshape(-1, 3)).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
