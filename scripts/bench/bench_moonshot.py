@@ -1,6 +1,6 @@
 """The moonshot: the bunny at 1024² to F RMSE 0.005, in as little wall time as a bake takes, by stage.
 
-    .venv/bin/python -m scripts.bench.bench_moonshot [MESH] [--resolution 1024] [--samples 256 320 384]
+    .venv/bin/python -m scripts.bench.bench_moonshot [MESH] [--resolution 1024] [--samples 256 384]
         [--target 0.005] [--reference-samples 8192] [--reference-texels 4096] [--denoise-samples ...]
 
 Each count of --samples is a whole bake as a user runs it (pipeline.bake, then the bake folder
@@ -14,13 +14,16 @@ seeded) against a Sobol reference of --reference-samples rays per point under an
 The counts are found on a log-log line through the measured (rays, RMSE) pairs: the rays per
 texel and the wall time at the target, interpolated between the two counts around it.
 --denoise-samples adds bakes with --denoise at those counts (the filter timed as its own stage).
-Prints a markdown table of the stages and writes OUT/moonshot.json.
+Beside each bake's wall time, its CPU seconds (every thread, and worker processes): on a shared
+machine the wall time is the load's, and CPU / cores is what a quiet machine would take where the
+work is parallel. Prints a markdown table of the stages and writes OUT/moonshot.json.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import resource
 import tempfile
 import time
 
@@ -53,17 +56,23 @@ def reference_F(result, idx: np.ndarray, samples: int, cache_dir: str) -> np.nda
     return F
 
 
+def cpu_seconds() -> float:
+    """CPU seconds of this process (every thread) and its finished children so far."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def one_bake(mesh_path: str, settings: BakeSettings, outdir: str):
-    """(result, stage seconds, wall seconds) of a bake written to outdir."""
-    t0 = time.perf_counter()
+    """(result, stage seconds, wall seconds, CPU seconds) of a bake written to outdir."""
+    t0, c0 = time.perf_counter(), cpu_seconds()
     result = write_bake(outdir, bake([mesh_path], settings))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     seconds = dict(result.manifest.get("seconds", {}))
     denoise = result.info.get("denoise")
     if denoise:  # inside the trace stage's watch (pipeline.compute_maps): shown on its own
         seconds["denoise"] = denoise["seconds"]
         seconds["trace"] = seconds.get("trace", 0.0) - denoise["seconds"]
-    return result, seconds, wall
+    return result, seconds, wall, cpu
 
 
 def loglog_at(xs, ys, target: float) -> float:
@@ -78,14 +87,14 @@ def loglog_at(xs, ys, target: float) -> float:
 
 
 def table(rows, target: float) -> str:
-    head = "| rays/texel | denoise | F RMSE | " + " | ".join(STAGES) + " | wall |"
-    lines = [head, "|" + "---|" * (len(STAGES) + 4)]
+    head = "| rays/texel | denoise | F RMSE | " + " | ".join(STAGES) + " | wall | CPU |"
+    lines = [head, "|" + "---|" * (len(STAGES) + 5)]
     for r in rows:
         cells = [f"{r['seconds'][s]:.2f}" if s in r["seconds"] else "–" for s in STAGES]
         mark = " **≤ target**" if r["F_rmse"] <= target else ""
         cold = " (cold start)" if r["cache"] == "cold" else ""
         lines.append(f"| {r['samples']}{cold} | {'yes' if r['denoise'] else 'no'} | {r['F_rmse']:.4f}{mark} | "
-                     + " | ".join(cells) + f" | {r['wall']:.2f} |")
+                     + " | ".join(cells) + f" | {r['wall']:.2f} | {r['cpu']:.2f} |")
     return "\n".join(lines)
 
 
@@ -93,7 +102,7 @@ def main() -> None:
     ap = _bench.parser(__doc__)
     ap.add_argument("mesh", nargs="?", default=_bench.BUNNY)
     ap.add_argument("--resolution", type=int, default=1024)
-    ap.add_argument("--samples", type=int, nargs="+", default=[256, 320, 384])
+    ap.add_argument("--samples", type=int, nargs="+", default=[256, 384])
     ap.add_argument("--cold-samples", type=int, default=16, help="rays of the cold-start bake (0: none)")
     ap.add_argument("--denoise-samples", type=int, nargs="*", default=[])
     ap.add_argument("--target", type=float, default=0.005)
@@ -115,7 +124,7 @@ def main() -> None:
         F_ref = idx = None
         for i, (n, denoise) in enumerate(runs):
             settings = base.replace(samples=n, denoise=denoise)
-            result, seconds, wall = one_bake(args.mesh, settings, os.path.join(tmp, f"bake{i}"))
+            result, seconds, wall, cpu = one_bake(args.mesh, settings, os.path.join(tmp, f"bake{i}"))
             if F_ref is None:
                 size = min(args.reference_texels, len(result.texels))
                 idx = np.sort(np.random.default_rng(12345).choice(len(result.texels), size=size, replace=False))
@@ -124,7 +133,7 @@ def main() -> None:
             F = result.maps.F.ravel()[result.texels.texel[idx]]
             rows.append({"samples": n, "denoise": denoise, "cache": "cold" if i == 0 else "warm",
                          "F_rmse": float(np.sqrt(np.mean((F - F_ref) ** 2))), "rays": result.info.get("rays"),
-                         "texels": len(result.texels), "seconds": seconds, "wall": wall,
+                         "texels": len(result.texels), "seconds": seconds, "wall": wall, "cpu": cpu,
                          "load_average": os.getloadavg()[0]})
             print(json.dumps(rows[-1]), flush=True)
     plain = [r for r in rows if not r["denoise"] and r["cache"] == "warm"]
@@ -135,6 +144,7 @@ def main() -> None:
         summary["rays_per_texel_at_target"] = loglog_at([r["samples"] for r in plain], err, args.target)
         summary["trace_seconds_at_target"] = loglog_at([r["seconds"]["trace"] for r in plain], err, args.target)
         summary["wall_seconds_at_target_warm"] = loglog_at([r["wall"] for r in plain], err, args.target)
+        summary["cpu_seconds_at_target_warm"] = loglog_at([r["cpu"] for r in plain], err, args.target)
         summary["unwrap_cold"] = rows[0]["seconds"].get("unwrap") if rows[0]["cache"] == "cold" else None
         summary["unwrap_warm"] = float(np.median([r["seconds"].get("unwrap", 0.0) for r in plain]))
     print(table(rows, args.target))
