@@ -5,6 +5,7 @@ import pytest
 from scipy.stats import qmc
 
 from aobake.sampling import (
+    cone_directions,
     cosine_hemisphere,
     frames,
     hash_uniform,
@@ -74,6 +75,24 @@ def test_sobol_fast_path_equals_mapping_the_shifted_points(weighting):
     slow = local[..., :1] * t[:, None] + local[..., 1:2] * b[:, None] + local[..., 2:] * n[:, None]
     np.testing.assert_allclose(fast, slow, atol=2e-5)
     assert np.all(np.einsum("mnd,md->mn", fast, n) >= -1e-6)
+
+
+@pytest.mark.parametrize("weighting", ["cosine", "uniform"])
+@pytest.mark.parametrize("spread", [90.0, 179.0])
+def test_sobol_fast_path_in_a_cone_equals_mapping_the_shifted_points(weighting, spread):
+    """The same for cones (the planar path's second branch): the generic warp of frac(base +
+    shift) into the cone, then the frame."""
+    rng = np.random.default_rng(2)
+    n = rng.normal(size=(40, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    keys = rng.integers(0, 1 << 40, 40)
+    fast = hemisphere_directions(n, keys, 96, "sobol", weighting, 4, first=32, spread=spread)
+    local = cone_directions(unit_square("sobol", keys, 96, 4, first=32), weighting, spread)
+    t, b = frames(n)
+    slow = local[..., :1] * t[:, None] + local[..., 1:2] * b[:, None] + local[..., 2:] * n[:, None]
+    np.testing.assert_allclose(fast, slow, atol=2e-5)
+    cos = np.einsum("mnd,md->mn", fast, n)
+    assert np.all(cos >= np.cos(np.radians(spread / 2)) - 1e-5)
 
 
 def test_hash_uniform_is_in_range_and_decorrelated():

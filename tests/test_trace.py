@@ -8,7 +8,7 @@ from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import texels_for_points
-from aobake.trace import trace
+from aobake.trace import OcclusionScene, repeat_rows, trace
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]
@@ -185,3 +185,19 @@ def test_fast_triangle_test_leaks_no_random_rays_out_of_a_closed_shell():
     fast, robust = OcclusionScene(mesh), OcclusionScene(mesh, robust=True)
     assert int(robust.unoccluded(o, d, np.inf).sum()) == 0
     assert int(fast.unoccluded(o, d, np.inf).sum()) <= 10
+
+
+def test_repeated_origins_are_np_repeat_and_trace_alike():
+    """repeat_rows hands Embree a strided view (three planar copies) instead of np.repeat's rows:
+    the same values, and the same answers from the scene."""
+    rng = np.random.default_rng(5)
+    scene = OcclusionScene(from_arrays(*quad([-1, -1, 1], [2, 0, 0], [0, 2, 0], n=2)[:2]))
+    rows = rng.uniform(-0.5, 0.5, size=(300, 3)).astype(np.float32)
+    strided = repeat_rows(rows, 7)
+    contiguous = np.repeat(rows, 7, axis=0)
+    assert not strided.flags.c_contiguous and np.array_equal(strided, contiguous)
+    d = rng.normal(size=(2100, 3)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    clear = scene.unoccluded(strided, d, np.inf)
+    np.testing.assert_array_equal(clear, scene.unoccluded(contiguous, d, np.inf))
+    assert 0 < clear.mean() < 1
