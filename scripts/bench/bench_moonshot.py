@@ -1,4 +1,4 @@
-"""The moonshot: the bunny at 1024² to F RMSE 0.005, in as little wall time as a bake takes, by stage.
+"""The moonshot: the bunny at 1024² to F RMSE 0.005, and how long that bake takes, stage by stage.
 
     .venv/bin/python -m scripts.bench.bench_moonshot [MESH] [--resolution 1024] [--samples 256 384]
         [--target 0.005] [--reference-samples 8192] [--reference-texels 4096] [--denoise-samples ...]
@@ -11,8 +11,8 @@ backends (a fresh `aobake bake`), and is not on the error curve; the later ones 
 The error is F's RMSE over a fixed random subset of the bake's texel points (--reference-texels,
 seeded) against a Sobol reference of --reference-samples rays per point under another seed
 (traced once, kept under build/).
-The counts are found on a log-log line through the measured (rays, RMSE) pairs: the rays per
-texel and the wall time at the target, interpolated between the two counts around it.
+The figures at the target are read off log-log lines through the warm bakes' (rays, RMSE),
+(trace seconds, RMSE), (wall, RMSE) and (CPU, RMSE) pairs, between the two counts around it.
 --denoise-samples adds bakes with --denoise at those counts (the filter timed as its own stage).
 Beside each bake's wall time, its CPU seconds (every thread, and worker processes): on a shared
 machine the wall time is the load's, and CPU / cores is what a quiet machine would take where the
@@ -69,7 +69,7 @@ def one_bake(mesh_path: str, settings: BakeSettings, outdir: str):
     wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     seconds = dict(result.manifest.get("seconds", {}))
     denoise = result.info.get("denoise")
-    if denoise:  # inside the trace stage's watch (pipeline.compute_maps): shown on its own
+    if denoise and "denoise" not in seconds:  # timed inside the trace stage (compute_maps): shown apart
         seconds["denoise"] = denoise["seconds"]
         seconds["trace"] = seconds.get("trace", 0.0) - denoise["seconds"]
     return result, seconds, wall, cpu
