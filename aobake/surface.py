@@ -216,3 +216,11 @@ def away_from_edges(position: np.ndarray, bary: np.ndarray, heights: np.ndarray,
     dist = np.sqrt(np.einsum("nd,nd->n", to_centre, to_centre))
     step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
     return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]
+
+
+def repeat_rows(rows: np.ndarray, count: int) -> np.ndarray:
+    """(n * count, 3): each of the rows (n, 3) (ray origins) `count` times over, as a transposed
+    view of three planar copies; Embree's binding (embreex) reads any strides. np.repeat(rows,
+    count, axis=0) copies the 12-byte rows one at a time, about 10x slower: on simple scenes it
+    was a tenth of the trace."""
+    return np.repeat(rows.T, count, axis=1).T

@@ -18,7 +18,7 @@ from .occlusion.clearance import ClearanceScene, cleared_origins
 from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
-from .surface import OFFSET_REL, Texels, lift_points
+from .surface import OFFSET_REL, Texels, lift_points, repeat_rows
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
@@ -318,13 +318,6 @@ def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
     that an all-clear or all-blocked start still owes error (it cannot stop a point early)."""
     p = (clear + 0.5) / (total + 1.0)
     return np.sqrt(p * (1.0 - p) / np.maximum(total, 1))
-
-
-def repeat_rows(rows: np.ndarray, count: int) -> np.ndarray:
-    """(n * count, 3) float32: each of the rows (n, 3) `count` times over, as a transposed view of
-    three planar copies (embreex reads any strides). np.repeat(rows, count, axis=0) copies the
-    12-byte rows one at a time, about 10x slower: it was a tenth of the trace on simple scenes."""
-    return np.repeat(rows.T, count, axis=1).T
 
 
 class _TraceState:

@@ -7,8 +7,8 @@ from conftest import mc_tolerance, point_F
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
-from aobake.surface import texels_for_points
-from aobake.trace import OcclusionScene, repeat_rows, trace
+from aobake.surface import repeat_rows, texels_for_points
+from aobake.trace import OcclusionScene, trace
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]
