@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
+import stat
 import time
 from dataclasses import dataclass
 
 from ._version import __version__
 from .config import BakeSettings
-from .errors import AobakeError, OutputError
+from .errors import AobakeError, InputError, OutputError
 from .exchange.bakedir import verify_checksums, write_bake
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
@@ -41,16 +43,102 @@ def manifest_path(build: str, asset: AssetConfig) -> str:
     return os.path.join(asset_dir(build, asset), f"{asset.name}_manifest.json")
 
 
-def input_hashes(asset: AssetConfig) -> list[dict]:
-    """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError."""
+def lock_path(build: str, asset: AssetConfig) -> str:
+    return os.path.join(build, f".{asset.name}.lock")
+
+
+def _kind(mode: int) -> str:
+    """What a non-regular file is, in words."""
+    return ("a symbolic link" if stat.S_ISLNK(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "not a regular file")
+
+
+def _refuse(path: str, mode: int) -> OutputError:
+    return OutputError(f"{path}: is {_kind(mode)}; a build folder holds only aobake's regular files and folders")
+
+
+def check_build_entries(build: str, asset: AssetConfig) -> None:
+    """Refuse links and special files where the asset's files live: BUILD/NAME itself, the lock
+    BUILD/.NAME.lock and every entry of BUILD/NAME (not following links).
+
+    A planted BUILD/NAME -> elsewhere would redirect every write out of BUILD, a dangling lock
+    link would make O_CREAT create its target, and a FIFO or a link to /dev/zero among the files
+    batch reads back (manifest, checksummed maps) would hang it or exhaust memory.
+    """
+    folder = asset_dir(build, asset)
+    for path, folder_ok in ((folder, True), (lock_path(build, asset), False)):
+        try:
+            mode = os.lstat(path).st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        if not (stat.S_ISREG(mode) or (folder_ok and stat.S_ISDIR(mode))):
+            raise _refuse(path, mode)
+    if not os.path.isdir(folder):
+        return
+    try:
+        with os.scandir(folder) as entries:
+            for entry in entries:
+                mode = entry.stat(follow_symlinks=False).st_mode
+                if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+                    raise _refuse(entry.path, mode)
+    except OSError as exc:
+        raise OutputError(f"{folder}: cannot read ({exc.strerror or exc})") from None
+
+
+def read_json_regular(path: str):
+    """The JSON value in file `path`, opened without following a link and read only when it is a
+    regular file (a FIFO would block, /dev/zero never ends). FileNotFoundError when missing;
+    OutputError for a link or a special file; OSError or ValueError when unreadable."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise _refuse(path, stat.S_IFLNK) from None
+        raise
+    with os.fdopen(fd, "rb") as f:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise _refuse(path, mode)
+        return json.loads(f.read().decode("utf-8"))
+
+
+# {file identity: sha256} of this process: a file that many assets name is read once per batch
+_HASHES: dict = {}
+_HASHES_MAX = 1 << 16  # entries; a long-lived worker forgets them all past this
+
+
+def input_hashes(asset: AssetConfig, cache: dict | None = _HASHES) -> list[dict]:
+    """sha256 of every input's bytes (the mesh is not parsed). Missing files raise InputError.
+
+    cache : {file identity: sha256} (see file_sha256), by default this process's; None reads
+        every file again.
+    """
     out = []
     # a high-to-low asset's sources and cage decide the bake as much as its inputs
     extra = [*source_paths(asset.inputs, asset.settings), *([asset.settings.cage] if asset.settings.cage else [])]
     extra += list(asset.settings.occluders)  # an occluder's bytes decide the bake too
     for path in (*asset.inputs, *extra):
         check_regular(path)
-        out.append({"path": path, "sha256": sha256_file(path)})
+        out.append({"path": path, "sha256": file_sha256(path, cache)})
     return out
+
+
+def file_sha256(path: str, cache: dict | None = None) -> str:
+    """sha256 of the file `path`, remembered in `cache` under the file's identity (device, inode,
+    size, mtime in ns, ctime in ns): another spelling of the same file is not read again, a file
+    replaced or rewritten since (a new inode or a new ctime) is."""
+    if cache is None:
+        return sha256_file(path)
+    st = os.stat(path)
+    identity = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    if identity not in cache:
+        if len(cache) >= _HASHES_MAX:
+            cache.clear()
+        cache[identity] = sha256_file(path)
+    return cache[identity]
 
 
 def build_key(asset: AssetConfig, hashes: list[dict]) -> str:
@@ -62,10 +150,8 @@ def build_key(asset: AssetConfig, hashes: list[dict]) -> str:
 
 def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) -> str | None:
     """Why the asset must be baked, or None when its outputs are up to date."""
-    path = manifest_path(build, asset)
     try:
-        with open(path, encoding="utf-8") as f:
-            old = json.load(f)
+        old = read_json_regular(manifest_path(build, asset))
     except FileNotFoundError:
         return "never baked"
     except (OSError, ValueError, RecursionError):
@@ -98,8 +184,19 @@ def why_rebuild(asset: AssetConfig, build: str, key: str, hashes: list[dict]) ->
 
 def run_batch(assets: list[AssetConfig], build: str, force: bool = False, dry_run: bool = False,
               progress=NULL_PROGRESS, echo=print) -> list[Row]:
-    """Bake every asset that is not up to date; one failure never stops the others."""
-    return [process_asset(asset, build, force, dry_run, progress, echo) for asset in assets]
+    """Bake every asset that is not up to date; one failure never stops the others. While
+    baking, `progress` shows an overall line (assets done, ETA) above each asset's stages."""
+    if dry_run:
+        return [process_asset(asset, build, force, True, progress, echo) for asset in assets]
+    progress.overall("assets", len(assets), "assets")
+    rows = []
+    try:
+        for asset in assets:
+            rows.append(process_asset(asset, build, force, False, progress, echo))
+            progress.overall_advance()
+    finally:
+        progress.overall_finish()
+    return rows
 
 
 def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: bool = False,
@@ -112,7 +209,9 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
     """
     t0 = time.perf_counter()
     try:
+        check_build_entries(build, asset)
         with asset_lock(build, asset, echo) if not dry_run else contextlib.nullcontext():
+            check_build_entries(build, asset)  # again: another process may have changed it while we waited
             hashes = input_hashes(asset)
             key = build_key(asset, hashes)
             reason = "forced" if force else why_rebuild(asset, build, key, hashes)
@@ -122,7 +221,7 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
                 echo(f"{asset.name}: would bake ({reason})")
                 return Row(asset.name, "would bake", 0.0, None, reason)
             echo(f"{asset.name}: baking ({reason})")
-            result = bake_asset(asset, build, key, progress)
+            result = bake_asset(asset, build, key, progress, hashes)
         f = result.manifest.get("F") or {}
         return Row(asset.name, "baked", time.perf_counter() - t0, f.get("mean"), reason)
     except AobakeError as exc:
@@ -142,12 +241,20 @@ def asset_lock(build: str, asset: AssetConfig, echo=print):
     when the holder exits or dies. A second batch waits its turn (and says so)."""
     import fcntl
 
+    path = lock_path(build, asset)
     try:
         os.makedirs(build, exist_ok=True)
-        fd = os.open(os.path.join(build, f".{asset.name}.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+        # O_NOFOLLOW: a planted link must not make O_CREAT create a file outside BUILD;
+        # O_NONBLOCK: a planted FIFO must not block the open
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
     except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise _refuse(path, stat.S_IFLNK) from None
         raise OutputError(f"{build}: cannot create the lock of {asset.name} ({exc.strerror or exc})") from None
     try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise _refuse(path, mode)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -158,10 +265,31 @@ def asset_lock(build: str, asset: AssetConfig, echo=print):
         os.close(fd)  # closing releases the lock
 
 
-def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS):
+def bake_asset(asset: AssetConfig, build: str, key: str, progress=NULL_PROGRESS, hashes: list[dict] | None = None):
+    """Bake the asset and write BUILD/NAME; `hashes` (input_hashes, taken before the bake) are
+    checked against the files' bytes after the bake, before anything is written, and are what
+    the manifest records: a file swapped while it was read fails the asset instead of leaving
+    maps of one file beside the sha256 of another."""
     mesh = demo_scene() if asset.scene == "demo" else None
-    return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
-                       manifest_extra={"build_key": key, "config": asset.source})
+    extra: dict = {"build_key": key, "config": asset.source}
+    if hashes is None:
+        return bake_folder(list(asset.inputs), asset_dir(build, asset), asset.settings, progress, mesh=mesh,
+                           manifest_extra=extra)
+    result = bake(list(asset.inputs), asset.settings, progress, mesh=mesh)
+    check_unchanged(hashes)
+    extra["inputs"] = [{"path": str(h["path"]), "sha256": h["sha256"]} for h in hashes[:len(asset.inputs)]]
+    return write_bake(asset_dir(build, asset), result, extra)
+
+
+def check_unchanged(hashes: list[dict]) -> None:
+    """InputError naming the first file whose bytes are no longer those hashed in `hashes`."""
+    for h in hashes:
+        try:
+            now = sha256_file(check_regular(h["path"]))
+        except (OSError, InputError):
+            now = None
+        if now != h["sha256"]:
+            raise InputError(f"{h['path']}: changed while it was baked; nothing written (bake it again)")
 
 
 def bake_folder(inputs, outdir: str, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
@@ -173,9 +301,8 @@ def bake_folder(inputs, outdir: str, settings: BakeSettings, progress=NULL_PROGR
 
 def _old_f_mean(build: str, asset: AssetConfig):
     try:
-        with open(manifest_path(build, asset), encoding="utf-8") as f:
-            return (json.load(f).get("F") or {}).get("mean")
-    except (OSError, ValueError):
+        return (read_json_regular(manifest_path(build, asset)).get("F") or {}).get("mean")
+    except (OSError, ValueError, AttributeError, AobakeError):
         return None
 
 

@@ -1,13 +1,18 @@
 """Batch builds: only what changed is baked; failures are rows, not crashes."""
 
+import contextlib
+import hashlib
+import json
 import os
+import signal
 
 import trimesh
 from click.testing import CliRunner
 
-from aobake.batch import run_batch
+from aobake.batch import process_asset, run_batch
 from aobake.cli import main
 from aobake.exchange.configfile import load_config
+from aobake.progress import Progress
 from aobake.scenes import box, combine, icosphere, quad
 
 SMALL = "[defaults]\nresolution = 32\nsamples = 16\npadding = 2\n"
@@ -129,3 +134,149 @@ def test_dry_run_names_the_setting_when_the_same_file_is_spelled_another_way(tmp
     rows = run_batch(load_config(cfg), build, dry_run=True, echo=lambda m: None)
     assert [r.status for r in rows] == ["would bake", "up to date", "up to date"]
     assert rows[0].reason == "setting changed: samples 16 -> 32"
+
+
+def one_asset(tmp_path, name="rock"):
+    """A config of one asset named `name` (a 1-subdivision ball, resolution 32)."""
+    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(tmp_path / "ball.obj")
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(SMALL + f'[[asset]]\nname = "{name}"\ninputs = ["ball.obj"]\n')
+    return cfg
+
+
+@contextlib.contextmanager
+def time_limit(seconds: int):
+    """Raise TimeoutError in the main thread after `seconds`: a FIFO open would block forever."""
+    def expire(signum, frame):
+        raise TimeoutError(f"still running after {seconds} s")
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_a_fifo_manifest_in_build_is_a_failed_row_not_a_hang(tmp_path):
+    """batch opened BUILD/NAME/NAME_manifest.json with no regular-file check: a FIFO there hung
+    batch and --dry-run, a link to /dev/zero read until the OOM killer. Now the asset is a
+    failed row naming the file, at once."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    os.mkfifo(build / "rock" / "rock_manifest.json")
+    for dry_run in (True, False):
+        with time_limit(20):
+            rows = run_batch(load_config(cfg), str(build), dry_run=dry_run, echo=lambda m: None)
+        assert rows[0].status == "failed"
+        assert "rock_manifest.json" in rows[0].reason and "FIFO" in rows[0].reason
+
+
+def test_a_manifest_link_in_build_is_refused(tmp_path):
+    """A manifest that is a link (to /dev/zero, or to any file outside BUILD) is never read."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    (tmp_path / "elsewhere.json").write_text("{}")
+    (build / "rock" / "rock_manifest.json").symlink_to(tmp_path / "elsewhere.json")
+    rows = run_batch(load_config(cfg), str(build), dry_run=True, echo=lambda m: None)
+    assert rows[0].status == "failed" and "link" in rows[0].reason
+
+
+def test_a_planted_asset_folder_link_does_not_redirect_the_bake(tmp_path):
+    """BUILD/rock -> ../victim put all 11 outputs outside BUILD. Now the asset fails, and the
+    folder the link names stays empty."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    build.mkdir()
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (build / "rock").symlink_to("../victim")
+    rows = run_batch(load_config(cfg), str(build), echo=lambda m: None)
+    assert rows[0].status == "failed" and "link" in rows[0].reason
+    assert os.listdir(victim) == []
+
+
+def test_a_dangling_lock_link_creates_no_file_outside_build(tmp_path):
+    """A dangling BUILD/.rock.lock link made aobake create the file it names (O_CREAT follows
+    links). Now the lock is opened with O_NOFOLLOW and the asset fails."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    build.mkdir()
+    target = tmp_path / "created-outside"
+    (build / ".rock.lock").symlink_to(target)
+    for dry_run in (True, False):
+        rows = run_batch(load_config(cfg), str(build), dry_run=dry_run, echo=lambda m: None)
+        assert rows[0].status == "failed" and ".rock.lock" in rows[0].reason
+        assert not os.path.lexists(target)
+
+
+def test_special_files_in_an_asset_folder_are_refused(tmp_path):
+    """A FIFO or a link anywhere in BUILD/NAME (a map, a stray file) fails the asset before
+    anything reads or writes there."""
+    cfg = one_asset(tmp_path)
+    build = tmp_path / "build"
+    (build / "rock").mkdir(parents=True)
+    os.mkfifo(build / "rock" / "rock_ao.exr")
+    with time_limit(20):
+        rows = run_batch(load_config(cfg), str(build), echo=lambda m: None)
+    assert rows[0].status == "failed" and "rock_ao.exr" in rows[0].reason and "FIFO" in rows[0].reason
+
+
+def test_a_file_named_by_many_assets_is_hashed_once(tmp_path, monkeypatch):
+    """A 50 MB config (890k assets) spent 30% of its --dry-run re-hashing the same input file for
+    every asset. Now each file is read once per batch, under any spelling of its path, and read
+    again once its bytes change."""
+    import aobake.batch as batch
+
+    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(tmp_path / "ball.obj")
+    cfg = tmp_path / "many.toml"
+    cfg.write_text(SMALL + "".join(f'[[asset]]\nname = "a{i}"\ninputs = ["{p}"]\nsamples = {16 + i}\n'
+                                   for i, p in enumerate(["ball.obj", "./ball.obj", str(tmp_path / "ball.obj")] * 4)))
+    reads = []
+    real = batch.sha256_file
+    monkeypatch.setattr(batch, "sha256_file", lambda path: reads.append(path) or real(path))
+    rows = run_batch(load_config(cfg), str(tmp_path / "build"), dry_run=True, echo=lambda m: None)
+    assert [r.status for r in rows] == ["would bake"] * 12
+    assert len(reads) == 1
+    with open(tmp_path / "ball.obj", "a") as f:
+        f.write("# changed\n")
+    run_batch(load_config(cfg), str(tmp_path / "build"), dry_run=True, echo=lambda m: None)
+    assert len(reads) == 2
+
+
+class SwapAtDilate(Progress):
+    """A real (silent) Progress that re-points the link `link` to `target` when the dilate stage
+    starts: after the mesh was read, before the manifest is written."""
+
+    def __init__(self, link, target):
+        super().__init__(enabled=False)
+        self.link, self.target = link, target
+
+    def start(self, label, total, unit="rays"):
+        if label == "dilate" and os.readlink(self.link) != str(self.target):
+            tmp = str(self.link) + ".new"
+            os.symlink(self.target, tmp)
+            os.replace(tmp, self.link)
+        super().start(label, total, unit)
+
+
+def test_an_input_swapped_during_the_bake_writes_no_set_with_a_wrong_sha256(tmp_path):
+    """After a symlink swap 1.5 s into a batch, the maps came from the old file and the manifest's
+    sha256 from the new one. Now the inputs are hashed again after the bake: a change fails the
+    asset and writes nothing, and a set that is written names the sha256 of the bytes baked."""
+    cfg = one_asset(tmp_path)
+    old, new = tmp_path / "old.obj", tmp_path / "new.obj"
+    os.replace(tmp_path / "ball.obj", old)
+    trimesh.Trimesh(*box([0, 0, 0], [1, 2, 1]), process=False).export(new)
+    (tmp_path / "ball.obj").symlink_to(old)
+    build = tmp_path / "build"
+    asset = load_config(cfg)[0]
+    row = process_asset(asset, str(build), progress=SwapAtDilate(tmp_path / "ball.obj", new), echo=lambda m: None)
+    assert row.status == "failed" and "changed" in row.reason and "ball.obj" in row.reason
+    assert not (build / "rock" / "rock_manifest.json").exists()
+    row = process_asset(asset, str(build), echo=lambda m: None)  # the link now stays on new.obj
+    assert row.status == "baked"
+    manifest = json.loads((build / "rock" / "rock_manifest.json").read_text())
+    assert manifest["inputs"][0]["sha256"] == hashlib.sha256(new.read_bytes()).hexdigest()

@@ -10,7 +10,7 @@ docs/reference/; the prose around it is written by hand. What each kind reads, a
              choices, short, flag, invert, metavar, commands, shown_default, in_config, key;
              aobake.config.GROUPS (the order of the groups); each field's default from
              dataclasses.fields(aobake.config.BakeSettings)
-    config   the same, plus Spec.lo, Spec.hi, Spec.speed_only and the field's declared type
+    config   the same, plus Spec.lo, Spec.hi, Spec.range, Spec.speed_only and the field's declared type
              (its annotation string); aobake.exchange.configfile.ASSET_KEYS and PATH_KEYS
     cli      click's own help text of the group aobake.cli.main and of every command under it
              (rendered at a fixed width of 100 columns, so the terminal does not matter)
@@ -117,6 +117,8 @@ def allowed(name: str, spec, field) -> str:
         for command, fewer in spec.choices_by_command:
             text += f" (`{command}`: {code_list(fewer)})"
         return text
+    if spec.range is not None:  # a float setting: its declared range, as its check says it
+        return spec.range.describe()
     if spec.lo is not None or spec.hi is not None:
         kind = "integer" if all(isinstance(v, int) for v in (spec.lo, spec.hi) if v is not None) else "number"
         lo, hi = ("" if v is None else f"{v:g}" if isinstance(v, float) else str(v) for v in (spec.lo, spec.hi))
