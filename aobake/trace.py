@@ -18,7 +18,7 @@ from .occlusion.clearance import ClearanceScene, cleared_origins
 from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
-from .surface import OFFSET_REL, Texels, lift_points
+from .surface import OFFSET_REL, Texels, lift_points, repeat_rows
 
 RAYS_PER_CHUNK = 1 << 18  # measured: embreex throughput is flat from 1e4 rays per call up
 UNSCALED_RADII = 2.0**20  # scenes of radius 2^-20 ... 2^20 trace in their own units (see frame_scale)
@@ -375,7 +375,7 @@ class _TraceState:
         else:
             dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first,
                                          spread=s.spread_angle)
-        o = np.repeat(self.origins[idx], count, axis=0)
+        o = repeat_rows(self.origins[idx], count)
         t0 = time.perf_counter()
         ok = self._clear(o, dirs.reshape(-1, 3)).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)

@@ -7,8 +7,8 @@ from conftest import mc_tolerance, point_F
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
-from aobake.surface import texels_for_points
-from aobake.trace import trace
+from aobake.surface import repeat_rows, texels_for_points
+from aobake.trace import OcclusionScene, trace
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]
@@ -205,3 +205,19 @@ def test_ignore_backfaces_passes_thousands_of_back_faces():
     mesh = from_arrays(*combine(floor, front, *backs))
     F, _ = point_F(mesh, [[0.0, 0.0, 0.0]], N * 2, ignore_backfaces=True)
     assert abs(F[0] - (1 - square_occlusion(0.5, 1.0))) < mc_tolerance(N * 2)
+
+
+def test_repeated_origins_are_np_repeat_and_trace_alike():
+    """repeat_rows hands Embree a strided view (three planar copies) instead of np.repeat's rows:
+    the same values, and the same answers from the scene."""
+    rng = np.random.default_rng(5)
+    scene = OcclusionScene(from_arrays(*quad([-1, -1, 1], [2, 0, 0], [0, 2, 0], n=2)[:2]))
+    rows = rng.uniform(-0.5, 0.5, size=(300, 3)).astype(np.float32)
+    strided = repeat_rows(rows, 7)
+    contiguous = np.repeat(rows, 7, axis=0)
+    assert not strided.flags.c_contiguous and np.array_equal(strided, contiguous)
+    d = rng.normal(size=(2100, 3)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    clear = scene.unoccluded(strided, d, np.inf)
+    np.testing.assert_array_equal(clear, scene.unoccluded(contiguous, d, np.inf))
+    assert 0 < clear.mean() < 1
