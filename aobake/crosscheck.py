@@ -123,5 +123,5 @@ def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarra
         flips = np.zeros(w.shape, dtype=bool)
         flips[active] = clear.any(axis=1) & ~clear.all(axis=1)
         out[s:s + chunk] = (w * flips).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
-    out[frame.contact] = 0.0  # in contact (aobake.clearance): both bakes set F = 0 there
+    out[frame.contact] = 0.0  # in contact (aobake.occlusion.clearance): both bakes set F = 0 there
     return out

@@ -61,7 +61,7 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
 
 def require_coverage(mesh: Mesh, atlas: Atlas, texels: Texels) -> Texels:
     """The texels, or InputError when they are none: a bake that covers no texel has nothing in
-    its maps (it used to end with exit 0 and an empty atlas)."""
+    its maps, and ending with exit 0 and an empty atlas would hide that."""
     if len(texels) == 0:
         raise InputError(f"{', '.join(mesh.sources)}: the {atlas.source} atlas covers no texel at "
                          f"{texels.resolution}² ({len(atlas.faces)} faces, UV area {atlas.utilization():.3g})")

@@ -155,7 +155,7 @@ class Lifts:
 
 def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> Lifts:
     """The Lifts of the texels' points in the frame (x - center) * scale (ray_origins' origins
-    with what aobake.clearance checks them by)."""
+    with what aobake.occlusion.clearance checks them by)."""
     n = len(texels)
     origin = np.empty((n, 3), dtype=np.float32)
     start = np.empty((n, 3), dtype=np.float32)
@@ -175,7 +175,7 @@ def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length
     """(start, lift direction, smooth point), each (n, 3) float64 object space, of ray_origins:
     the surface point moved off its triangle's edges (by EDGE_MARGIN_LIFTS x lift_length), the
     unit face normal on the shading normal's side, and the smooth-surface point of the
-    shadow-terminator offset. aobake.clearance checks the lifts between them."""
+    shadow-terminator offset. aobake.occlusion.clearance checks the lifts between them."""
     heights, centroid = face_heights_centroids(mesh, face)
     position = away_from_edges(position, bary, heights, centroid, EDGE_MARGIN_LIFTS * lift_length)
     # the smooth point: sum_k b_k (p - min(0, (p - v_k) . n_k) n_k), the projections of p onto

@@ -93,8 +93,8 @@ def duplicate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F,) bool: faces whose corner positions are an earlier face's in the same cyclic order.
 
     A face on the same corners in the opposite winding is kept: two-sided geometry is modelled
-    so. (The Cornell box's relative indices repeat two quads: four triangles, which used to bake
-    twice over, unannounced, though the README promised a warning.)
+    so. (The Cornell box's relative indices repeat two quads: four triangles that would otherwise
+    be baked twice over.)
     """
     if not len(faces):
         return np.zeros(0, dtype=bool)

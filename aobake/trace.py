@@ -54,8 +54,8 @@ class TraceStats:
     seconds: float
     embree_seconds: float  # summed over threads: time inside scene.run()
     threads: int
-    contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.clearance)
-    scene: dict | None = None  # the occluding scene's account (aobake.occluders.describe), when it has one
+    contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.occlusion.clearance)
+    scene: dict | None = None  # the occluding scene's account (aobake.occlusion.occluders.describe), when it has one
 
 
 def frame_scale(radius: float) -> float:
@@ -109,7 +109,7 @@ class OcclusionScene:
         self._clearance: ClearanceScene | None = None
 
     def clearance(self, mesh: Mesh) -> ClearanceScene:
-        """The scene that checks ray-origin lifts (aobake.clearance), built on first use and kept
+        """The scene that checks ray-origin lifts (aobake.occlusion.clearance), built on first use and kept
         with this scene (a worker tracing many tiles builds it once)."""
         if self._clearance is None:
             self._clearance = ClearanceScene(mesh, self.center, self.radius, self.scale,
@@ -210,8 +210,8 @@ class OcclusionScene:
 
 def occluding_scene(mesh: Mesh, occ: SceneOccluders | None, oset: OccludingSet) -> OcclusionScene:
     """The Embree scene of one OccludingSet: its baked faces of `mesh`, its kept occluder faces
-    and the ground, framed by `mesh` (the mesh whose texels are baked). Issue 19's high-to-low
-    bake passes other meshes as `parts` to OcclusionScene the same way."""
+    and the ground, framed by `mesh` (the mesh whose texels are baked). The high-to-low bake
+    (aobake.projection) passes other meshes as `parts` to OcclusionScene the same way."""
     parts = [(mesh.vertices, mesh.faces[oset.baked_faces])]
     if occ is not None and len(oset.occluder_faces):
         # only the vertices the kept faces use: a culled scene's vertex buffer stays small too
@@ -229,16 +229,16 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     points whose standard error of F is still above the target, up to `settings.samples`.
     A point's rays depend only on (seed, point pixel, sample index) and its rounds only on its
     own counts, so the result is bit-identical for any thread count or chunking. Ray origins are
-    surface.ray_origins' checked against nearby geometry (aobake.clearance); points in contact
+    surface.ray_origins' checked against nearby geometry (aobake.occlusion.clearance); points in contact
     get F = 0 (every sample counted blocked) without rays.
 
-    occluders : the occluding scene beyond the mesh (aobake.occluders): occluder meshes, the
+    occluders : the occluding scene beyond the mesh (aobake.occlusion.occluders): occluder meshes, the
         ground, same-mesh groups; traced by trace_occluded. `settings` decide the rest:
         ignore_backfaces, falloff (clear then sums 1 - w per ray, float64) and spread_angle.
     """
     if occluders is not None and scene is None:
         return trace_occluded(mesh, texels, settings, progress, occluders)
-    # the lifts are checked (aobake.clearance) on a worker while the first round traces from the
+    # the lifts are checked (aobake.occlusion.clearance) on a worker while the first round traces from the
     # unchecked origins; the few points the check moves or finds in contact are traced again
     scene = scene or OcclusionScene(mesh)
     clearance = scene.clearance(mesh)
@@ -293,7 +293,7 @@ def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOcc
     """trace() with an occluding scene: one Embree scene per group of the points (one group
     unless self_occlusion is 'same-mesh'), occluder triangles out of reach culled from each;
     the stats carry the scene's account for the manifest (culled triangles included). The lift
-    checks (aobake.clearance) are against the baked mesh, one clearance scene for every group."""
+    checks (aobake.occlusion.clearance) are against the baked mesh, one clearance scene for every group."""
     labels = occ.groups[texels.face] if occ.groups is not None else np.zeros(len(texels), np.int64)
     lift = OFFSET_REL * max(mesh.radius, 1e-300)
     sets = occluding_sets(mesh, occ, settings.max_distance, lift, np.unique(labels))
@@ -340,7 +340,7 @@ class _TraceState:
         self.rep_clear: np.ndarray | None = None
 
     def move_origins(self, origins: np.ndarray, contact: np.ndarray) -> np.ndarray:
-        """Take the checked origins (aobake.clearance): the points whose origin moved lose what they
+        """Take the checked origins (aobake.occlusion.clearance): the points whose origin moved lose what they
         traced; those in contact count every sample blocked (F = 0) and are not traced. Returns the
         int64 indices of the moved points that are to be traced again."""
         moved = contact | (origins != self.origins).any(axis=1)

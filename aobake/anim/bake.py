@@ -171,7 +171,7 @@ def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error
     name = check_name(settings.name or os.path.splitext(os.path.basename(source.inputs[0]))[0], "the output name",
                       ConfigError)
     watch = Stopwatch()
-    with watch("unwrap"):  # the rest layout's validation counts with the unwrap, as before
+    with watch("unwrap"):  # the rest layout's validation counts with the unwrap
         layout = rest_layout(source.rest())
     atlas, texels = prepare(layout.mesh, settings, progress, watch)
     if times is None:

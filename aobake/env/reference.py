@@ -135,7 +135,7 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
                 pass
     finally:  # on Ctrl-C or SIGTERM, drop the queued chunks
         pool.shutdown(wait=True, cancel_futures=True)
-    mean[contact], variance[contact] = 0.0, 0.0  # in contact (aobake.clearance): no light, as F = 0 says
+    mean[contact], variance[contact] = 0.0, 0.0  # in contact (aobake.occlusion.clearance): no light, as F = 0 says
     return _reduce(points, mean, variance, 2 * half)
 
 

@@ -263,7 +263,7 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
     linear NAME_F.png, F = 0.5 would show as albedo 0.21.
 
-    tangents : (F, 3, 4) MikkTSpace per atlas face corner (tangentmaps.atlas_tangents), written as
+    tangents : (F, 3, 4) MikkTSpace per atlas face corner (aobake.tangent.bent.atlas_tangents), written as
         NAME.glb's TANGENT; the GLB's vertices split where a vertex's corners have different ones.
     """
     positions = mesh.vertices[atlas.vmapping]

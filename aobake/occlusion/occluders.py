@@ -14,9 +14,9 @@ described here, as plain arrays, apart from the mesh whose texels are baked:
 * **culling**: with a finite max distance D, an occluder triangle farther than D (plus the
   largest lift of a ray origin off its triangle) from every baked triangle of a group can never
   be reached by that group's rays, so it never enters its BVH (`far_triangles`, exact
-  triangle-to-triangle distances, aobake.proximity).
+  triangle-to-triangle distances, aobake.occlusion.proximity).
 
-`aobake.trace` turns an `OccludingSet` into an Embree scene; issue 19's high-to-low bake builds
+`aobake.trace` turns an `OccludingSet` into an Embree scene; the high-to-low bake builds
 one from its source mesh the same way (`occluding_sets` takes any "baked" triangles).
 """
 
@@ -184,7 +184,7 @@ def strip_suffix(name: str, suffixes) -> str:
 def origin_lift_bound(mesh: Mesh, faces: np.ndarray, lift: float) -> np.ndarray:
     """(k,) float64 bound on how far a ray origin of each face lies off its triangle.
 
-    aobake.trace.ray_origins moves a point to the smooth surface of the vertex normals, by
+    aobake.surface.ray_origins moves a point to the smooth surface of the vertex normals, by
     -sum_k b_k min(0, (p - v_k).n_k) n_k, whose length is at most max_jk |(v_j - v_k).n_k|
     (linear in p, so largest at a corner), then lifts it by `lift` along the face normal.
     """

@@ -1,6 +1,6 @@
 """Exact distances between triangles, and which triangles a distance rules out.  [pure]
 
-Used by aobake.occluders to cull occluder triangles that no ray of a baked mesh can reach: two
+Used by aobake.occlusion.occluders to cull occluder triangles that no ray of a baked mesh can reach: two
 disjoint triangles are closest at a vertex of one against the other or between two edges, and
 they touch when an edge of one passes through the other (triangle_distance); far_triangles
 decides "farther than reach from every one of these triangles" exactly, after cheap bounds.

@@ -34,7 +34,7 @@ Texel frames follow the convention the MikkTSpace header prescribes and Blender'
 (RE_bake_normal_world_to_tangent) and Cycles' normal-map node use: tangent and normal are
 interpolated with barycentrics and NOT renormalised, the bitangent is sign · cross(N, T) per
 pixel, a tangent-space vector t maps to normalize(t.x T + t.y B + t.z N), and a baker uses the
-exact inverse of that matrix (not its transpose). See `aobake.tangentmaps.texel_frames`.
+exact inverse of that matrix (not its transpose). See `aobake.tangent.bent.texel_frames`.
 """
 
 from __future__ import annotations
