@@ -11,8 +11,6 @@ import importlib
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 DOTTED = re.compile(r"(?<![\w./-])aobake(?:\.[A-Za-z_]\w*)+")
 NOT_NAMES = {"aobake.toml", "aobake.lock", "aobake.log"}  # file names, not Python names
