@@ -1,97 +1,227 @@
-"""A stopping rule that knows QMC: per-point error from independent randomisations.  [pure]
+"""Adaptive sampling over nested Sobol sequences: a pilot, a plan, one round.  [pure; drives a tracer]
 
-The binomial standard error sqrt(p (1 - p) / n) is the error of independent random rays.
-Sobol points with a random shift do several times better (measured on the bunny at 64 rays:
-RMSE 0.0154 against a binomial 0.0346), so a rule that stops on the binomial error traces far
-too long. Here each point's rays form K independent replicates: replicate r is the point's
-Sobol sequence under its own random shift (the shift hashed from (seed, r), the point key and
-the dimension), and the spread of the K replicate means estimates the error of their mean,
-whatever the point set's convergence rate:
+Every point traces its own Sobol sequence (aobake.sampling), so a point stopped at n rays holds
+exactly the fixed n-ray bake's value, and the first n/2 of its n rays are a bake of their own.
+The difference d = F(n) - F(n/2) of those nested estimates measures the point's error without
+replicates (which would cost Sobol's rate of convergence):
 
-    var(F) ~= sum_r (F_r - F)^2 / (K (K - 1))
+    sigma_i^2 = kappa(n) x ratio_w x b_i,   ratio_w = sum d^2 / sum b over the window's mixed points
 
-With K = 2 that is one degree of freedom per point: too few (points stop early by luck). So the
-measured quantity is the ratio of that variance to the binomial one, pooled over the points of
-a fine-grid row, and each point's error is the ratio times its own binomial variance.
+b_i = p (1 - p) / n is the point's binomial variance (p = (k + 1/2) / (n + 1)), which only shapes
+the error within its 7 x 7 window of the fine grid; kappa(n) = E[e^2] / E[d^2], the true error
+over the nested difference, was measured against 8192-ray references and is nearly the same on
+every scene (0.32-0.43 at 32 rays, 0.64-0.66 at 256: the table KAPPA, interpolated in log n).
 
-A point whose rays so far all agree (all clear or all blocked) has no spread to show and may
-yet hide a thin occluder; it keeps the binomial rule with p = (k + 1/2) / (n + 1) (about
-0.7 / n), so it cannot stop before about 0.7 / target rays.
+A point whose rays all agree (all clear or all blocked) shows no difference and may hide a thin
+occluder. It stops only where every traced point of its window agrees too (an open region:
+F = 1 exactly behind a max distance); in a window with mixed points it takes the window's ratio
+with its own guarded binomial variance, so it traces on like its neighbours. (Alone, the
+all-agree stop is unsafe: on the bunny a quarter of the texels all clear at 32 rays are off by
+more than 0.01.)
 
-Determinism: a sample depends only on (seed, replicate, point key, sample index).
+The plan: after a pilot of `min_samples` rays, each point's error at n rays is predicted as
+sigma_i (n0 / n)^RATE, and each point gets the count n_i (from a ladder of STEPS per octave) that
+minimises n_i + lambda x loss_i(n_i), lambda bisected so that the band's mean loss meets the
+target: loss = sigma^2 for --error-metric rmse (mean sigma^2 <= target^2), and for p99 the
+probability that |error| exceeds the target (at most 1% of the points), with a Student-t tail of
+TAIL_DOF degrees of freedom (Sobol errors at visibility edges are heavier-tailed than Gaussian).
+Then ONE round to each point's planned count: tracing scattered subsets in doubling rounds costs
+Embree efficiency.
+
+A band is WINDOW rows of the fine grid, and a window WINDOW x WINDOW pixels of it: every quantity
+above depends only on the points of one band, so the result is the same for any thread count,
+chunking or tiling (tiles are cut at band starts, aobake.distributed.tile_bounds).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from .config import BakeSettings
-from .maps import Maps
-from .sampling import hemisphere_directions, mix64
-
-REPLICATES = 2  # K: measured on the bunny at 256², 2 beat 4 (less loss of Sobol's rate per replicate)
-
-
-def replicate_seed(seed: int, r: int) -> int:
-    """The seed of replicate r (replicate 0 keeps the bake's seed)."""
-    if r == 0:
-        return seed
-    return int(mix64(np.uint64(seed) ^ mix64(np.uint64(r))) >> np.uint64(1))
+WINDOW = 7  # fine-grid pixels per side of an error-pooling window, and rows per planning band
+RATE = 0.7  # error ~ n^-RATE: measured on the demo scene and the bunny, 32 -> 1024 rays (0.65-0.75)
+TAIL_DOF = 6  # the p99 plan's Student-t tail: measured, a Gaussian tail left the bunny's p99 1.3x over
+P99_FRACTION = 0.01
+TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is below 1e-20)
+STEPS = 8  # planned counts per octave (multiples of 16): coarser ladders overshoot the target
+KAPPA_COUNTS = (32, 64, 128, 256)
+KAPPA = (0.38, 0.55, 0.60, 0.65)  # E[e^2] / E[d^2]: demo (max distance 0.2 R) and bunny, 256², 3 seeds
+ERROR_METRICS = ("rmse", "p99")
 
 
-def replicate_directions(normals, keys, per_replicate: int, weighting: str, seed: int, first: int,
-                         replicates: int = REPLICATES, spread: float = 180.0) -> np.ndarray:
-    """(m, K * per_replicate, 3) directions: K blocks of `per_replicate`, replicate r's Sobol
-    samples first..first + per_replicate under its own random shift (in the cone of full opening
-    `spread` degrees, as hemisphere_directions)."""
-    return np.concatenate([hemisphere_directions(normals, keys, per_replicate, "sobol", weighting,
-                                                 replicate_seed(seed, r), first, spread=spread)
-                           for r in range(replicates)], axis=1)
+def kappa(n: np.ndarray) -> np.ndarray:
+    """(n,) the calibration E[e^2] / E[d^2] at counts n, interpolated in log n (held at the ends)."""
+    return np.interp(np.log2(np.maximum(n, 1)), np.log2(KAPPA_COUNTS), KAPPA)
 
 
-def qmc_stopping_error(rep_clear: np.ndarray, per_replicate: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
-    """(n,) error of F from replicate clear counts (n, K) after per_replicate (n,) rays each.
+def windows(pixel: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray]:
+    """((n,) window id, (n,) band id) of flat fine-grid pixels (grid `fine` wide)."""
+    row, col = np.divmod(np.asarray(pixel, dtype=np.int64), fine)
+    band = row // WINDOW
+    return band * (-(-fine // WINDOW)) + col // WINDOW, band
 
-    group : (n,) int, optional
-        Pools of points (aobake.trace passes the fine-grid row): within a pool, the ratio of
-        the replicate variance to the binomial variance is measured over its mixed points
-        (many degrees of freedom instead of K - 1 per point, which stop points early by luck),
-        and each point's error is that ratio times its own binomial variance. Pools are rows so
-        that the result depends on no chunking, thread count or tiling (tiles are cut at rows).
-    Points whose rays all agree fall back to the binomial rule (the thin-occluder guard).
+
+def nested_error2(clear: np.ndarray, half: np.ndarray, total: np.ndarray, window: np.ndarray):
+    """Estimated error^2 of F = clear / total from the nested difference with F(total / 2) = half / (total / 2).
+
+    clear, half : (n,) clear counts (or weights) after `total` and total // 2 rays
+    total : (n,) int rays per point (even)
+    window : (n,) int pooling window of each point
+    Returns (sigma2 (n,), stop (n,) bool): stop marks points whose window agrees throughout
+    (sigma2 0).
     """
-    K = rep_clear.shape[1]
-    m = np.maximum(per_replicate, 1)[:, None]
-    means = rep_clear / m
-    spread2 = ((means - means.mean(axis=1, keepdims=True)) ** 2).sum(axis=1) / (K * (K - 1))
-    clear = rep_clear.sum(axis=1)
-    total = K * np.maximum(per_replicate, 1)
-    p = (clear + 0.5) / (total + 1.0)
-    binomial2 = p * (1.0 - p) / total
-    unanimous = (clear == 0) | (clear == total)
-    if group is None:
-        err2 = spread2
+    n = np.maximum(total, 2).astype(np.float64)
+    d2 = (clear / n - half / np.floor(n / 2)) ** 2
+    p = (clear + 0.5) / (n + 1.0)
+    b = p * (1.0 - p) / n
+    mixed = (clear > 0) & (clear < n)
+    _, w = np.unique(window, return_inverse=True)
+    num = np.bincount(w, weights=np.where(mixed, d2, 0.0))
+    den = np.bincount(w, weights=np.where(mixed, b, 0.0))
+    ratio = num / np.where(den > 0, den, 1.0)
+    stop = (np.bincount(w, weights=mixed) == 0)[w]
+    return np.where(stop, 0.0, kappa(total) * ratio[w] * b), stop
+
+
+def ladder(first: int, most: int) -> np.ndarray:
+    """(k,) the counts a plan may choose: `first` (stop after the pilot) and, from 2 x first (so
+    that F(n / 2) is a prefix past the pilot) to `most`, STEPS per octave in multiples of 16."""
+    steps = [first]
+    if 2 * first <= most:
+        octaves = np.log2(most / (2 * first))
+        grid = 2 * first * 2.0 ** (np.arange(int(np.ceil(octaves * STEPS)) + 1) / STEPS)
+        steps += sorted({min(most, max(2 * first, int(round(g / 16)) * 16)) for g in grid})
+    return np.unique(np.array(steps, dtype=np.int64))
+
+
+@functools.lru_cache(maxsize=1)
+def _tail_table() -> tuple[np.ndarray, np.ndarray]:
+    """P(|t| > x) of the unit-variance Student-t (TAIL_DOF) on a grid of x (scipy's stdtr is
+    too slow for a plan's (points x counts) table)."""
+    from scipy.special import stdtr
+
+    x = np.linspace(0.0, TAIL_X, 16385)
+    nu = TAIL_DOF
+    return x, (2.0 * stdtr(nu, -x / np.sqrt((nu - 2) / nu))).astype(np.float32)
+
+
+def exceed_probability(sigma: np.ndarray, target: float) -> np.ndarray:
+    """P(|error| > target) for errors of standard deviation sigma (float32), Student-t tail (TAIL_DOF)."""
+    x, p = _tail_table()
+    step = np.float32((len(x) - 1) / TAIL_X)
+    with np.errstate(divide="ignore", over="ignore"):
+        at = np.float32(target) * step / np.maximum(np.asarray(sigma, dtype=np.float32), np.float32(1e-30))
+    # the grid point at or below: steps of 1/256 in target / sigma, far under the tail's curvature
+    return p[np.minimum(at, np.float32(len(x) - 1)).astype(np.int32)]
+
+
+def plan_counts(sigma2: np.ndarray, first: int, most: int, band: np.ndarray, target: float, metric: str):
+    """Each point's planned count and predicted error^2 at it.
+
+    sigma2 : (n,) estimated error^2 after the pilot's `first` rays
+    band : (n,) planning band of each point (the target holds within each band)
+    Returns (counts (n,) int64, predicted sigma2 (n,) float64).
+    """
+    counts = ladder(first, most)
+    pred = sigma2.astype(np.float32)[:, None] * ((first / counts) ** (2 * RATE)).astype(np.float32)  # (n, k)
+    if metric == "rmse":
+        loss = (pred / target ** 2).astype(np.float32)
     else:
-        mixed = ~unanimous
-        _, g = np.unique(group, return_inverse=True)
-        num = np.bincount(g, weights=np.where(mixed, spread2, 0.0))
-        den = np.bincount(g, weights=np.where(mixed, binomial2, 0.0))
-        # a pool with no mixed point has nothing to measure: the binomial bound (ratio 1)
-        ratio = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
-        err2 = ratio[g] * binomial2
-    return np.sqrt(np.where(unanimous, binomial2, err2))
+        loss = exceed_probability(np.sqrt(pred), target) / np.float32(P99_FRACTION)
+    # per band, lambda (rays per unit of the band's loss budget) such that the band's mean loss
+    # is 1: bisected in log10 lambda over [-6, 12] to 18 / 2^24 decades, far finer than a step
+    _, b = np.unique(band, return_inverse=True)
+    size = np.bincount(b)
+    rows = np.arange(len(sigma2))
+    cost = counts.astype(np.float32)[None, :]
+    lo, hi = np.full(len(size), -6.0), np.full(len(size), 12.0)
+    for _ in range(24):
+        mid = (lo + hi) / 2
+        pick = np.argmin(cost + (10.0 ** mid[b]).astype(np.float32)[:, None] * loss, axis=1)
+        met = np.bincount(b, weights=loss[rows, pick]) <= size
+        hi, lo = np.where(met, mid, hi), np.where(met, lo, mid)
+    pick = np.argmin(cost + (10.0 ** hi[b]).astype(np.float32)[:, None] * loss, axis=1)
+    return counts[pick], pred[rows, pick].astype(np.float64)
 
 
-def adaptive_report(sums, maps: Maps, settings: BakeSettings, rays: int) -> dict:
-    """Rays saved against the fixed budget and the achieved standard-error distribution."""
-    budget = int(len(sums.total)) * settings.samples
-    err = maps.stderr[maps.coverage]
-    q = np.quantile(err, [0.5, 0.95, 0.99]) if err.size else [0.0, 0.0, 0.0]
-    counts, n = np.unique(sums.total, return_counts=True)
-    return {"target_error": settings.target_error, "min_samples": settings.min_samples,
-            "max_samples": settings.samples, "rays_fixed_budget": budget,
-            "rays_saved": budget - rays, "saved_fraction": 1 - rays / budget,
-            "stderr_median": float(q[0]), "stderr_p95": float(q[1]), "stderr_p99": float(q[2]),
-            "stderr_max": float(err.max()) if err.size else 0.0,
-            "texels_above_target": int((err > settings.target_error).sum()),
-            "points_by_samples": {str(int(c)): int(k) for c, k in zip(counts, n)}}
+def error_metric(sigma: np.ndarray, metric: str) -> float:
+    """The metric over points of error standard deviations sigma (n,): sqrt(mean sigma^2), or the
+    99th percentile of |error| of their mixture (the tail of exceed_probability)."""
+    if not len(sigma):
+        return 0.0
+    if metric == "rmse":
+        return float(np.sqrt(np.mean(sigma ** 2)))
+    lo, hi = 0.0, max(float(sigma.max()) * 20.0, 1e-12)
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if exceed_probability(sigma, mid).mean() > P99_FRACTION else (lo, mid)
+    return hi
+
+
+def nested_rounds(state, pool, active: np.ndarray, first: int, progress) -> tuple:
+    """After the pilot of `first` rays: plan each active point's count from its nested error and
+    trace ONE round to it (every count in one pool of chunks).
+
+    state : the tracer's accumulators (aobake.trace._TraceState): clear, half, total (n,), texels,
+        settings and run_rounds(pool, [(points, count), ...], progress)
+    active : (m,) int64 the points traced (not in contact), each with `first` rays so far
+    Returns the per-point error standard deviations (n,): (predicted, estimated after the
+    round); 0 for the points not active."""
+    s, t = state.settings, state.texels
+    window, band = windows(t.pixel[active], t.resolution * t.supersample)
+    sigma2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window)
+    counts, predicted2 = plan_counts(sigma2, first, s.samples, band, s.target_error, s.error_metric)
+    rounds = [(active[counts == n], int(n) - first) for n in np.unique(counts[counts > first])[::-1]]
+    progress.total += sum(len(p) * c for p, c in rounds)
+    state.run_rounds(pool, rounds, progress)
+    estimated2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window)
+    predicted, estimated = np.zeros(len(t)), np.zeros(len(t))
+    predicted[active], estimated[active] = np.sqrt(predicted2), np.sqrt(estimated2)
+    return predicted, estimated
+
+
+def binomial_rounds(state, pool, active: np.ndarray, first: int, progress) -> None:
+    """Rounds that double the count of the points whose binomial error (stopping_error) is still
+    above the target, up to settings.samples."""
+    s = state.settings
+    count = first
+    while len(active) and count > 0:
+        err = stopping_error(state.clear[active], state.total[active])
+        active = active[err > s.target_error]
+        done = int(state.total[active[0]]) if len(active) else s.samples  # equal within a round
+        count = min(done, s.samples - done)
+        if len(active) and count > 0:
+            progress.total += len(active) * count
+            state.run_round(pool, active, count, progress)
+
+
+def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
+    """Standard error of F used to stop sampling: binomial with p = (k + 1/2) / (n + 1), so
+    that an all-clear or all-blocked start still owes error (it cannot stop a point early)."""
+    p = (clear + 0.5) / (total + 1.0)
+    return np.sqrt(p * (1.0 - p) / np.maximum(total, 1))
+
+
+def adaptive_report(sums, settings, rays: int, predicted: np.ndarray | None, estimated: np.ndarray | None) -> dict:
+    """The manifest's account of an adaptive bake: rays against the fixed budget, the counts, and
+    the predicted (the plan's) and estimated (the nested difference after the last round) error
+    of F over the bake's points, in the target's metric.
+
+    sums : PointSums of every point (n,)
+    predicted, estimated : per-point error standard deviations of the traced points (m <= n; the
+        n - m points not traced have exact F), or None where the tracer does not keep them (tiled
+        bakes, the binomial rule).
+    """
+    n = len(sums.total)
+    budget = n * settings.samples
+    counts, k = np.unique(sums.total, return_counts=True)
+    out = {"target_error": settings.target_error, "error_metric": settings.error_metric,
+           "stopping": settings.stopping, "min_samples": settings.min_samples, "max_samples": settings.samples,
+           "rays_fixed_budget": budget, "rays_saved": budget - rays, "saved_fraction": 1 - rays / max(budget, 1),
+           "rays_per_point": rays / max(n, 1), "points_by_samples": {str(int(c)): int(m) for c, m in zip(counts, k)}}
+    for key, sigma in (("predicted_error", predicted), ("estimated_error", estimated)):
+        if sigma is not None:
+            every = np.concatenate([sigma, np.zeros(max(n - len(sigma), 0))])
+            out[key] = round(error_metric(every, settings.error_metric), 6)
+    return out

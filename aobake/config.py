@@ -30,6 +30,9 @@ ACCUMS = ("float32", "float16")
 STOPPING_RULES = ("qmc", "binomial")
 
 
+ERROR_METRICS = ("rmse", "p99")  # aobake.adaptive.ERROR_METRICS
+
+
 BENT_SPACES = ("object", "tangent", "both")
 
 
@@ -163,18 +166,23 @@ class BakeSettings:
                                     "metal-rough texture (R; G of a Unity HDRP mask map), keeping the other "
                                     "channels: NAME_ORM.png (or the preset's name). Needs the mesh's own UVs.",
                                     "engine", commands=("bake",), in_config=False, shown_default="none")
-    target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
-                                         "F is below this; --samples is then the maximum.", "sampling",
+    target_error: float | None = setting(None, "Adaptive sampling: trace until F's error over the bake, in "
+                                         "--error-metric, is about this (against a reference: 0.8-1.25x); "
+                                         "--samples is then the most any point gets.", "sampling",
                                          shown_default="off, fixed --samples")
-    stopping: str = setting("qmc", "Adaptive sampling's error estimate: qmc, the spread of 2 independently shifted "
-                            "Sobol replicates per point, pooled per texel row into a measured ratio to the binomial "
-                            "variance (all-agreeing points keep the binomial guard; other samplers use binomial); "
-                            "binomial, sqrt(p(1-p)/n), which overstates Sobol's error several times.", "sampling",
-                            choices=STOPPING_RULES)
+    error_metric: str = setting("rmse", "What --target-error bounds: rmse, the root-mean-square error of F over "
+                                "the points; p99, the 99th percentile of |error| (what a viewer sees as noise).",
+                                "sampling", choices=ERROR_METRICS)
+    stopping: str = setting("qmc", "Adaptive sampling's error estimate: qmc, each point's nested Sobol difference "
+                            "F(n) - F(n/2) pooled over 7 x 7 texels and calibrated, after a --min-samples pilot "
+                            "one round to each point's planned count (other samplers use binomial); binomial, "
+                            "sqrt(p(1-p)/n) in doubling rounds, which overstates Sobol's error several times.",
+                            "sampling", choices=STOPPING_RULES)
     denoise: bool = setting(False, "Denoise F, B and the stderr map over the surface (neighbours found in 3-D on the "
                             "same part of the mesh; never the gutter or another part); NAME_stderr.exr then holds "
                             "the denoised error estimate.", "sampling")
-    min_samples: int = setting(32, "Adaptive sampling: rays every point gets before it may stop.", "sampling",
+    min_samples: int = setting(32, "Adaptive sampling: the pilot, rays every point gets before it may stop.",
+                               "sampling",
                                lo=1, hi=MAX_SAMPLES)
     sources: tuple = setting((), "High-to-low: bake the AO of this detailed source mesh into the atlas of the "
                              "target MESH (rays from the cage along the target's smooth normal); repeatable.",

@@ -30,6 +30,7 @@ from collections import Counter, OrderedDict
 
 import numpy as np
 
+from .adaptive import windows
 from .batch import Row, process_asset
 from .cache import content_key
 from .errors import BackendUnavailable, ConfigError
@@ -289,8 +290,8 @@ def tile_bounds(n: int, tiles: int, row: np.ndarray | None = None) -> list[tuple
 
     Contiguous ranges of the pixel-ordered points are bands of the atlas: neighbouring texels
     trace neighbouring rays, which keeps Embree's traversal coherent. With `row` (n,) (each
-    point's fine-grid row, ascending), cuts move to the nearest row start: the adaptive QMC rule
-    pools its error estimate over a row, so a tile must hold whole rows.
+    point's band of fine-grid rows, ascending), cuts move to the nearest band start: the adaptive
+    rule plans a band's points together (aobake.adaptive.windows), so a tile must hold whole bands.
     """
     edges = np.linspace(0, n, min(tiles, n) + 1).round().astype(np.int64)
     if row is not None and n:
@@ -321,6 +322,7 @@ class TiledTracer:
         clear = np.zeros(n, dtype=np.int64)
         total = np.zeros(n, dtype=np.int64)
         direction = np.zeros((n, 3), dtype=np.float64)
+        self.errors: list = [np.zeros(n), np.zeros(n)]  # the nested rule's per-point errors, or None
         t0 = time.perf_counter()
         records = self._run(mesh, texels, settings, progress, clear, total, direction) if n else []
         seconds = time.perf_counter() - t0
@@ -330,7 +332,8 @@ class TiledTracer:
                           "scenes_built": sum(r["scene_built"] for r in records),
                           "tile_records": records})
         stats = TraceStats(sum(r["rays"] for r in records), seconds, float(sum(r["embree_seconds"] for r in records)),
-                           sum(threads.values()), sum(r.get("contact_points", 0) for r in records))
+                           sum(threads.values()), sum(r.get("contact_points", 0) for r in records),
+                           predicted_error=self.errors[0], estimated_error=self.errors[1])
         return PointSums(clear, total, direction, texels.normal), stats
 
     def _run(self, mesh, texels, settings, progress, clear, total, direction) -> list[dict]:
@@ -345,7 +348,7 @@ class TiledTracer:
         all to the one worker that holds the mesh.
         """
         dd = _distributed()
-        bounds = tile_bounds(len(texels), self.tiles, texels.pixel // (texels.resolution * texels.supersample))
+        bounds = tile_bounds(len(texels), self.tiles, windows(texels.pixel, texels.resolution * texels.supersample)[1])
         key = mesh_key(mesh)
         slots = host_slots(self.client)
         token = uuid.uuid4().hex[:8]
@@ -364,6 +367,11 @@ class TiledTracer:
                 a, b = bounds[i]
                 out = _tile_result(future, dd)
                 clear[a:b], total[a:b], direction[a:b] = out.pop("clear"), out.pop("total"), out.pop("direction")
+                for j, e in enumerate((out.pop("predicted_error"), out.pop("estimated_error"))):
+                    if e is None or self.errors[j] is None:
+                        self.errors[j] = None
+                    else:
+                        self.errors[j][a:b] = e
                 records[i] = dict(out, key=future.key, start=a, stop=b)
                 self.client.cancel([points[i]])  # traced: its points need not stay in a worker's memory
                 progress.advance(b - a)
@@ -431,7 +439,9 @@ def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
     """Trace the m points of one tile, `texels`, on this worker (scene by mesh `key`).
 
     Returns a dict: clear (m,) int64, total (m,) int64, direction (m, 3) float64 (the
-    PointSums of the tile), and worker, threads, scene_built, seconds, embree_seconds, rays.
+    PointSums of the tile), predicted_error and estimated_error ((m,) float64 or None: the
+    adaptive rule's, aobake.trace.TraceStats), and worker, threads, scene_built, seconds,
+    embree_seconds, rays.
     """
     from distributed import get_worker
 
@@ -441,6 +451,7 @@ def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
     threads = settings.threads or task_threads(slots)  # threads never change the result
     sums, stats = trace(mesh, texels, settings.replace(threads=threads), scene=scene)
     return {"clear": sums.clear, "total": sums.total, "direction": sums.direction,
+            "predicted_error": stats.predicted_error, "estimated_error": stats.estimated_error,
             "worker": get_worker().address, "threads": threads, "scene_built": built,
             "seconds": round(time.perf_counter() - t0, 4), "embree_seconds": round(stats.embree_seconds, 4),
             "rays": stats.rays, "contact_points": stats.contact_points}

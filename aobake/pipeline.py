@@ -395,7 +395,7 @@ def compute_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     if stats.scene is not None:
         info["scene"] = stats.scene
     if settings.target_error is not None:
-        info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
+        info["adaptive"] = adaptive_report(sums, settings, stats.rays, stats.predicted_error, stats.estimated_error)
     if settings.denoise:
         t = time.perf_counter()
         maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)

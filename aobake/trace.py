@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adaptive import REPLICATES, qmc_stopping_error, replicate_directions
+from .adaptive import binomial_rounds, nested_rounds
 from .errors import BackendUnavailable
 from .maps import PointSums
 from .mesh import Mesh
@@ -57,6 +57,10 @@ class TraceStats:
     threads: int
     contact_points: int = 0  # points whose every lift crossed geometry: F = 0, not traced (aobake.clearance)
     scene: dict | None = None  # the occluding scene's account (aobake.occluders.describe), when it has one
+    # the nested rule's per-point error standard deviations (n,): the plan's and the one measured
+    # after the last round (aobake.adaptive); None for fixed counts and the binomial rule
+    predicted_error: np.ndarray | None = None
+    estimated_error: np.ndarray | None = None
 
 
 def frame_scale(radius: float) -> float:
@@ -221,10 +225,11 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     """Trace rays for every point; returns (PointSums, TraceStats).
 
     Fixed budget: `settings.samples` rays per point. With `settings.target_error`, adaptive:
-    `settings.min_samples` rays for every point, then rounds that double the count of the
-    points whose standard error of F is still above the target, up to `settings.samples`.
-    A point's rays depend only on (seed, point pixel, sample index) and its rounds only on its
-    own counts, so the result is bit-identical for any thread count or chunking. Ray origins are
+    `settings.min_samples` rays for every point, then (Sobol, stopping 'qmc') one round to each
+    point's planned count (aobake.adaptive), or (binomial) rounds that double the count of the
+    points whose binomial error is still above the target; at most `settings.samples`.
+    A point's rays depend only on (seed, point pixel, sample index) and its count only on its
+    band of fine-grid rows, so the result is bit-identical for any thread count, chunking or tiling. Ray origins are
     surface.ray_origins' checked against nearby geometry (aobake.clearance); points in contact
     get F = 0 (every sample counted blocked) without rays.
 
@@ -240,40 +245,27 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
     adaptive = settings.target_error is not None
-    qmc = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
+    nested = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
-    if qmc:
-        first_round = max(REPLICATES, first_round // REPLICATES * REPLICATES)
+    if nested:  # the pilot's F(n / 2) needs an even count
+        first_round = max(2, first_round - first_round % 2)
     progress.start("trace", len(texels) * first_round)
+    errors: tuple = (None, None)
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=settings.threads or os.cpu_count() or 1)
     try:
         checking = pool.submit(cleared_origins, mesh, texels, clearance, lifts)
-        state = _TraceState(scene, texels, settings, lifts.origin)
-        if qmc:  # replicates: every round traces the same count in each (see aobake.adaptive)
-            state.replicates = REPLICATES
-            state.rep_clear = np.zeros((len(texels), REPLICATES), dtype=state.clear.dtype)
+        state = _TraceState(scene, texels, settings, lifts.origin, nested)
         state.run_round(pool, np.arange(len(texels)), first_round, progress)
         origins, contact = checking.result()
         redo = state.move_origins(origins, contact)
         progress.total += len(redo) * first_round
         state.run_round(pool, redo, first_round, progress)
         active = np.flatnonzero(~contact)
-        count = first_round
-        while adaptive and len(active) and count > 0:
-            if state.rep_clear is not None:
-                row = texels.pixel[active] // (texels.resolution * texels.supersample)  # pools: fine-grid rows
-                err = qmc_stopping_error(state.rep_clear[active], state.total[active] // REPLICATES, row)
-            else:
-                err = stopping_error(state.clear[active], state.total[active])
-            active = active[err > settings.target_error]
-            done = int(state.total[active[0]]) if len(active) else settings.samples  # equal within a round
-            count = min(done, settings.samples - done)
-            if qmc:
-                count -= count % REPLICATES
-            if len(active) and count > 0:
-                progress.total += len(active) * count
-                state.run_round(pool, active, count, progress)
+        if nested:
+            errors = nested_rounds(state, pool, active, first_round, progress)
+        elif adaptive:
+            binomial_rounds(state, pool, active, first_round, progress)
     finally:
         # on Ctrl-C, drop the queued chunks instead of tracing them all before exiting
         pool.shutdown(wait=True, cancel_futures=True)
@@ -282,7 +274,8 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     sums = PointSums(state.clear, state.total, state.direction, texels.normal)
     n_contact = int(contact.sum())  # their totals are `samples`, none traced
     rays = int(state.total.sum()) - n_contact * settings.samples
-    return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads, n_contact)
+    return sums, TraceStats(rays, seconds, float(sum(state.embree_time)), state.threads, n_contact,
+                            predicted_error=errors[0], estimated_error=errors[1])
 
 
 def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOccluders):
@@ -298,6 +291,7 @@ def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOcc
     total = np.zeros(n, dtype=np.int64)
     direction = np.zeros((n, 3), dtype=np.float64)
     rays, seconds, embree, contact, threads = 0, 0.0, 0.0, 0, settings.threads or os.cpu_count() or 1
+    errors: list = [np.zeros(n), np.zeros(n)]
     shared: ClearanceScene | None = None
     for oset in sets:
         sel = np.flatnonzero(labels == oset.group)
@@ -306,24 +300,23 @@ def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOcc
         part, stats = trace(mesh, texels.subset(sel), settings, progress, scene=scene)
         shared = scene.clearance(mesh)
         clear[sel], total[sel], direction[sel] = part.clear, part.total, part.direction
+        for i, e in enumerate((part.predicted_error, part.estimated_error)):
+            if errors[i] is not None and e is not None:
+                errors[i][sel] = e
+            else:
+                errors[i] = None
         rays, seconds, embree, contact, threads = (rays + stats.rays, seconds + stats.seconds,
                                                    embree + stats.embree_seconds, contact + stats.contact_points,
                                                    stats.threads)
     return (PointSums(clear, total, direction, texels.normal),
-            TraceStats(rays, seconds, embree, threads, contact, scene=describe(occ, sets)))
-
-
-def stopping_error(clear: np.ndarray, total: np.ndarray) -> np.ndarray:
-    """Standard error of F used to stop sampling: binomial with p = (k + 1/2) / (n + 1), so
-    that an all-clear or all-blocked start still owes error (it cannot stop a point early)."""
-    p = (clear + 0.5) / (total + 1.0)
-    return np.sqrt(p * (1.0 - p) / np.maximum(total, 1))
+            TraceStats(rays, seconds, embree, threads, contact, scene=describe(occ, sets),
+                       predicted_error=errors[0], estimated_error=errors[1]))
 
 
 class _TraceState:
     """Per-point accumulators of one trace, and the chunked, threaded rounds that fill them."""
 
-    def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray):
+    def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray, nested: bool = False):
         n = len(texels)
         self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
         # with a falloff a ray counts 1 - w(t) as clear: float sums; else exact counts
@@ -332,8 +325,9 @@ class _TraceState:
         self.direction = np.zeros((n, 3), dtype=np.float64)  # float64 sums cannot drift
         self.threads = settings.threads or os.cpu_count() or 1
         self.embree_time: list[float] = []
-        self.replicates = 1  # > 1: the adaptive QMC rule's independent randomisations
-        self.rep_clear: np.ndarray | None = None
+        # nested rule: each point's clear sum over the first half of the rays it has traced
+        # (its F(n / 2), set by the round that ends at n)
+        self.half = np.zeros_like(self.clear) if nested else None
 
     def move_origins(self, origins: np.ndarray, contact: np.ndarray) -> np.ndarray:
         """Take the checked origins (aobake.clearance): the points whose origin moved lose what they
@@ -342,42 +336,47 @@ class _TraceState:
         moved = contact | (origins != self.origins).any(axis=1)
         self.origins = origins
         self.clear[moved], self.total[moved], self.direction[moved] = 0, 0, 0.0
-        if self.rep_clear is not None:
-            self.rep_clear[moved] = 0
+        if self.half is not None:
+            self.half[moved] = 0
         self.total[contact] = self.settings.samples
         return np.flatnonzero(moved & ~contact)
 
     def run_round(self, pool, points: np.ndarray, count: int, progress) -> None:
         """Trace `count` more rays for each of `points` (int64 indices, all with equal totals)."""
-        if not len(points):
+        self.run_rounds(pool, [(points, count)], progress)
+
+    def run_rounds(self, pool, rounds: list, progress) -> None:
+        """Trace rounds [(points, count), ...] (each round's points with equal totals) in one pool
+        of chunks, so that no thread waits at a round's end."""
+        rounds = [(p, c) for p, c in rounds if len(p) and c > 0]
+        if not rounds:
             return
-        # equal chunks, a multiple of the thread count (at least 4 per thread): with chunks of
-        # RAYS_PER_CHUNK rays a small bake ends with one thread tracing the last chunk alone
-        per_chunk = max(1, RAYS_PER_CHUNK // count)
-        n_chunks = max(-(-len(points) // per_chunk), 4 * self.threads)
+        # chunks of at most RAYS_PER_CHUNK rays and at least 4 per thread, in equal numbers per
+        # thread: with big chunks a small bake ends with one thread tracing the last chunk alone
+        rays = sum(len(p) * c for p, c in rounds)
+        n_chunks = max(-(-rays // RAYS_PER_CHUNK), 4 * self.threads)
         n_chunks = -(-n_chunks // self.threads) * self.threads
-        per_chunk = max(1, -(-len(points) // n_chunks))
-        chunks = [points[s:s + per_chunk] for s in range(0, len(points), per_chunk)]
-        for _ in pool.map(lambda c: self._chunk(c, count, progress), chunks):
+        chunk_rays = -(-rays // n_chunks)
+        work = []
+        for points, count in rounds:
+            per_chunk = max(1, chunk_rays // count)
+            work += [(points[s:s + per_chunk], count) for s in range(0, len(points), per_chunk)]
+        for _ in pool.map(lambda w: self._chunk(w[0], w[1], progress), work):
             pass
 
     def _chunk(self, idx: np.ndarray, count: int, progress) -> None:
         t, s = self.texels, self.settings
         first = int(self.total[idx[0]])
-        if self.replicates > 1:
-            K = self.replicates
-            dirs = replicate_directions(t.normal[idx], t.pixel[idx], count // K, s.weighting, s.seed, first // K, K,
-                                        spread=s.spread_angle)
-        else:
-            dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first,
-                                         spread=s.spread_angle)
+        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.sampler, s.weighting, s.seed, first,
+                                     spread=s.spread_angle)
         o = np.repeat(self.origins[idx], count, axis=0)
         t0 = time.perf_counter()
         ok = self._clear(o, dirs.reshape(-1, 3)).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
+        mid = (first + count) // 2 - first  # rays of this round within the first half of the point's total
+        if self.half is not None and mid >= 0:
+            self.half[idx] = self.clear[idx] + ok[:, :mid].sum(axis=1)
         self.clear[idx] += ok.sum(axis=1)
-        if self.rep_clear is not None:
-            self.rep_clear[idx] += ok.reshape(len(idx), self.replicates, -1).sum(axis=2)
         self.total[idx] += count
         if s.bent_normal:
             # a chunk's sum (at most `samples` unit vectors) in float32, the running total in float64

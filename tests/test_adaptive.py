@@ -1,10 +1,12 @@
-"""The QMC stopping rule: replicate spread, the unanimous-point guard, determinism."""
+"""The nested adaptive rule: its error estimate, the all-agree stop, the plan, and a bake's
+determinism, thread- and tile-independence (aobake.adaptive)."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from aobake.adaptive import REPLICATES, qmc_stopping_error
+from aobake import adaptive as ad
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, quad
@@ -12,20 +14,92 @@ from aobake.surface import texels_for_points
 from aobake.trace import trace
 
 
-def test_spread_of_replicates():
-    """Replicate means 0.25 and 0.75 (K = 2, 4 rays each): var = sum (F_r - F)^2 / (K (K - 1))
-    = 2 * 0.0625 / 2, error 0.25, without pooling (a single mixed point is its own pool)."""
-    err = qmc_stopping_error(np.array([[1, 3]]), np.array([4]))
-    if REPLICATES == 2:
-        assert np.isclose(err[0], 0.25)
+def test_kappa_is_interpolated_in_log_n():
+    assert ad.kappa(np.array([32]))[0] == ad.KAPPA[0]
+    mid = ad.kappa(np.array([np.sqrt(32 * 64)]))[0]
+    assert np.isclose(mid, (ad.KAPPA[0] + ad.KAPPA[1]) / 2)
+    assert ad.kappa(np.array([4096]))[0] == ad.KAPPA[-1]
 
 
-def test_unanimous_points_keep_the_binomial_guard():
-    """All clear after n rays: the error is the binomial one with p = (n + 1/2) / (n + 1)."""
-    n = 32
-    err = qmc_stopping_error(np.array([[n // 2, n // 2]]), np.array([n // 2]))
-    p = (n + 0.5) / (n + 1)
-    assert np.isclose(err[0], np.sqrt(p * (1 - p) / n))
+def test_one_mixed_point_is_kappa_times_its_squared_difference():
+    """Alone in its window, the pooled ratio is d^2 / b, so sigma^2 = kappa d^2: F(32) = 0.5 and
+    F(16) = 0.25 give d^2 = 1/16."""
+    sigma2, stop = ad.nested_error2(np.array([16.0]), np.array([4.0]), np.array([32]), np.array([0]))
+    assert np.isclose(sigma2[0], ad.KAPPA[0] / 16) and not stop[0]
+
+
+def test_window_pools_the_ratio_and_shapes_it_by_the_binomial_variance():
+    """Two mixed points in one window: ratio = (d1^2 + d2^2) / (b1 + b2), sigma_i^2 = kappa ratio b_i."""
+    clear, half, n = np.array([16.0, 8.0]), np.array([6.0, 4.0]), np.array([32, 32])
+    sigma2, _ = ad.nested_error2(clear, half, n, np.array([3, 3]))
+    d2 = (clear / 32 - half / 16) ** 2
+    p = (clear + 0.5) / 33
+    b = p * (1 - p) / 32
+    assert np.allclose(sigma2, ad.KAPPA[0] * d2.sum() / b.sum() * b)
+
+
+def test_all_agree_stops_only_where_the_whole_window_agrees():
+    """The thin-occluder guard: an all-clear point next to a mixed one is not stopped (it takes the
+    window's ratio with its guarded binomial variance p = (n + 1/2) / (n + 1)); a window of
+    all-clear points is."""
+    clear = np.array([32.0, 32.0, 32.0, 16.0])
+    half = np.array([16.0, 16.0, 16.0, 4.0])
+    window = np.array([0, 0, 1, 1])
+    sigma2, stop = ad.nested_error2(clear, half, np.full(4, 32), window)
+    assert stop.tolist() == [True, True, False, False]
+    assert sigma2[0] == sigma2[1] == 0.0
+    p = 32.5 / 33
+    b_guard, b_mixed = p * (1 - p) / 32, (16.5 / 33) * (16.5 / 33) / 32
+    assert np.isclose(sigma2[2], ad.KAPPA[0] * (1 / 16) / b_mixed * b_guard) and sigma2[2] > 0
+
+
+def test_ladder_starts_at_the_pilot_then_doubles_and_steps_in_sixteens():
+    steps = ad.ladder(32, 2048)
+    assert steps[0] == 32 and steps[1] == 64 and steps[-1] == 2048
+    assert np.all(steps[1:] % 16 == 0) and np.all(np.diff(steps) > 0)
+    # STEPS per octave, rounded to sixteens: no step of more than 2^(1/STEPS) but for the rounding
+    assert np.all(steps[2:] <= steps[1:-1] * 2 ** (1 / ad.STEPS) + 16)
+    assert ad.ladder(32, 48).tolist() == [32]  # no room to double: the pilot is all
+
+
+@pytest.mark.parametrize("metric", ["rmse", "p99"])
+def test_identical_points_get_the_least_count_that_meets_the_target(metric):
+    """Equal points in one band all pick one count: the least on the ladder whose predicted error
+    sigma (n0 / n)^RATE meets the target (its square for rmse, its tail probability for p99)."""
+    sigma2 = np.full(50, 0.03 ** 2)
+    counts, pred = ad.plan_counts(sigma2, 32, 4096, np.zeros(50, int), 0.01, metric)
+    steps = ad.ladder(32, 4096)
+    s = 0.03 * (32 / steps) ** ad.RATE
+    meets = s <= 0.01 if metric == "rmse" else ad.exceed_probability(s, 0.01) <= ad.P99_FRACTION
+    assert np.all(counts == steps[np.argmax(meets)])
+    assert np.allclose(pred, (0.03 * (32 / counts) ** ad.RATE) ** 2, rtol=1e-5)
+
+
+def test_a_band_spends_its_budget_where_it_is_needed():
+    """rmse: in a band of four points of which three have no error, the fourth may end with up
+    to 4 x target^2 (the band's mean meets target^2); it needs fewer rays than alone."""
+    sigma2 = np.array([0.0, 0.0, 0.0, 0.03 ** 2])
+    shared, pred = ad.plan_counts(sigma2, 32, 4096, np.zeros(4, int), 0.01, "rmse")
+    alone, _ = ad.plan_counts(sigma2[3:], 32, 4096, np.zeros(1, int), 0.01, "rmse")
+    assert shared[:3].tolist() == [32, 32, 32] and shared[3] < alone[0]
+    assert pred.mean() <= 0.01 ** 2 < pred[3]
+
+
+def test_bands_are_planned_alone():
+    """Tile independence: a band's counts do not depend on the other bands."""
+    rng = np.random.default_rng(1)
+    sigma2 = (rng.random(300) * 0.05) ** 2
+    band = np.repeat([0, 1, 2], 100)
+    whole, _ = ad.plan_counts(sigma2, 32, 4096, band, 0.01, "p99")
+    part, _ = ad.plan_counts(sigma2[100:200], 32, 4096, band[100:200], 0.01, "p99")
+    assert np.array_equal(whole[100:200], part)
+
+
+def test_p99_of_a_mixture_of_equal_errors_is_the_tail_quantile():
+    s = np.full(10, 0.004)
+    q = ad.error_metric(s, "p99")
+    assert np.isclose(ad.exceed_probability(np.array([0.004]), q)[0], ad.P99_FRACTION, rtol=2e-2)
+    assert np.isclose(ad.error_metric(np.array([0.003, 0.004]), "rmse"), np.sqrt((0.003**2 + 0.004**2) / 2))
 
 
 def scene():
@@ -33,30 +107,64 @@ def scene():
     return from_arrays(*combine(floor, box([-50, -50, 0], [50, 50, 100])))
 
 
-def test_open_points_stop_at_the_guard_and_wall_points_keep_their_error():
-    """Roof points (F = 1 exactly) stop once the binomial guard sqrt(p (1 - p) / n) is below
-    the target; points at the foot of a wall (F = 0.5) end within 4 of their claimed sigma."""
+def floor_and_roof_points(mesh, n: int = 8):
+    """n points on the floor 5 to 40 from the box's wall (partly occluded) in band 0, n open roof
+    points (F = 1) in a band of their own (keys are rows of a fine grid 1 wide)."""
+    near = np.column_stack([np.linspace(55, 90, n), np.linspace(-5, 5, n), np.zeros(n)])
+    roof = np.column_stack([np.linspace(-5, 5, n), np.zeros(n), np.full(n, 100.0)])
+    keys = np.r_[np.arange(n), ad.WINDOW * 1000 + np.arange(n)]
+    return texels_for_points(mesh, np.concatenate([near, roof]), keys)
+
+
+def test_open_points_stop_after_the_pilot_and_occluded_points_keep_their_error():
+    """Roof points (F = 1 exactly, their whole window all clear) stop after min_samples; floor
+    points near the wall trace on, and end within 4 of their predicted sigma of a 16384-ray
+    reference (another seed; its own error is under 1e-3)."""
     mesh = scene()
-    near = np.column_stack([np.full(8, 50 + 1e-3), np.linspace(-5, 5, 8), np.zeros(8)])
-    roof = np.column_stack([np.linspace(-5, 5, 8), np.zeros(8), np.full(8, 100.0)])
-    texels = texels_for_points(mesh, np.concatenate([near, roof]))
-    target = 0.02
-    sums, _ = trace(mesh, texels, BakeSettings(samples=4096, target_error=target, min_samples=16))
-    # the guard's first n (a power of two from 16) with binomial error <= target
-    n = 16
-    while np.sqrt((n + 0.5) / (n + 1) * (0.5 / (n + 1)) / n) > target:
-        n *= 2
-    assert np.all(sums.total[8:] == n)
-    F = sums.clear / sums.total
-    assert np.all(np.abs(F[:8] - 0.5) < 4 * target + 1e-3)
+    texels = floor_and_roof_points(mesh)
+    sums, stats = trace(mesh, texels, BakeSettings(samples=4096, target_error=0.01, min_samples=32))
+    assert np.all(sums.total[8:] == 32) and np.all(sums.clear[8:] == 32)
+    assert np.all(sums.total[:8] > 32)
+    ref, _ = trace(mesh, texels.subset(np.arange(8)), BakeSettings(samples=16384, seed=99))
+    F, F_ref = sums.clear[:8] / sums.total[:8], ref.clear / ref.total
+    sigma = stats.predicted_error[:8]
+    assert np.all(sigma > 0) and np.all(np.abs(F - F_ref) < 4 * sigma + 1e-3)
+    assert stats.estimated_error is not None and np.all(stats.estimated_error[8:] == 0)
 
 
-def test_qmc_adaptive_is_deterministic():
+def test_exact_points_stop_where_their_nested_halves_agree():
+    """Points at the foot of a wall see exactly half the hemisphere blocked by a straight edge,
+    which Sobol points split exactly (F(16) = F(32) = 1/2): d = 0, no error to trace for."""
+    mesh = scene()
+    pts = np.column_stack([np.full(8, 50 + 1e-3), np.linspace(-5, 5, 8), np.zeros(8)])
+    sums, stats = trace(mesh, texels_for_points(mesh, pts), BakeSettings(samples=4096, target_error=0.01))
+    assert np.all(sums.clear / sums.total == 0.5) and np.all(stats.predicted_error == 0)
+
+
+@pytest.mark.parametrize("metric", ["rmse", "p99"])
+def test_nested_adaptive_is_deterministic_and_thread_independent(metric):
     mesh = scene()
     pts = np.column_stack([np.full(64, 50 + 1e-3), np.linspace(-40, 40, 64), np.linspace(0.01, 80, 64)])
     texels = texels_for_points(mesh, pts)
-    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16)
-    a, _ = trace(mesh, texels, s.replace(threads=1))
-    b, _ = trace(mesh, texels, s.replace(threads=2))
+    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, error_metric=metric)
+    a, sa = trace(mesh, texels, s.replace(threads=1))
+    b, sb = trace(mesh, texels, s.replace(threads=2))
     assert np.array_equal(a.clear, b.clear) and np.array_equal(a.total, b.total)
     assert np.allclose(a.direction, b.direction)
+    assert np.array_equal(sa.predicted_error, sb.predicted_error)
+
+
+def test_a_tile_of_whole_bands_traces_as_in_the_whole_bake():
+    """Tiles are cut at band starts (aobake.distributed.tile_bounds): a band traced alone gets
+    the same counts and sums as within the whole bake."""
+    mesh = scene()
+    n = 48
+    pts = np.column_stack([np.full(n, 50 + 1e-3), np.linspace(-40, 40, n), np.linspace(0.01, 80, n)])
+    keys = np.arange(n) * 3  # fine grid 1 wide: key = row, 3 rows apart, bands of WINDOW rows
+    texels = texels_for_points(mesh, pts, keys)
+    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, error_metric="p99")
+    whole, _ = trace(mesh, texels, s)
+    band = ad.windows(texels.pixel, 1)[1]
+    sel = np.flatnonzero(band == band[n // 2])
+    part, _ = trace(mesh, texels.subset(sel), s)
+    assert np.array_equal(part.total, whole.total[sel]) and np.array_equal(part.clear, whole.clear[sel])
