@@ -171,7 +171,7 @@ def nested_rounds(state, pool, active: np.ndarray, first: int, progress) -> tupl
     s, t = state.settings, state.texels
     window, band = windows(t.pixel[active], t.resolution * t.supersample)
     sigma2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window)
-    counts, predicted2 = plan_counts(sigma2, first, s.samples, band, s.target_error, s.error_metric)
+    counts, predicted2 = plan_counts(sigma2, first, s.samples, band, s.target_error, s.target_metric)
     rounds = [(active[counts == n], int(n) - first) for n in np.unique(counts[counts > first])[::-1]]
     progress.total += sum(len(p) * c for p, c in rounds)
     state.run_rounds(pool, rounds, progress)
@@ -216,12 +216,12 @@ def adaptive_report(sums, settings, rays: int, predicted: np.ndarray | None, est
     n = len(sums.total)
     budget = n * settings.samples
     counts, k = np.unique(sums.total, return_counts=True)
-    out = {"target_error": settings.target_error, "error_metric": settings.error_metric,
+    out = {"target_error": settings.target_error, "error_metric": settings.target_metric,
            "stopping": settings.stopping, "min_samples": settings.min_samples, "max_samples": settings.samples,
            "rays_fixed_budget": budget, "rays_saved": budget - rays, "saved_fraction": 1 - rays / max(budget, 1),
            "rays_per_point": rays / max(n, 1), "points_by_samples": {str(int(c)): int(m) for c, m in zip(counts, k)}}
     for key, sigma in (("predicted_error", predicted), ("estimated_error", estimated)):
         if sigma is not None:
             every = np.concatenate([sigma, np.zeros(max(n - len(sigma), 0))])
-            out[key] = round(error_metric(every, settings.error_metric), 6)
+            out[key] = round(error_metric(every, settings.target_metric), 6)
     return out

@@ -170,9 +170,10 @@ class BakeSettings:
                                          "--error-metric, is about this (against a reference: 0.8-1.25x); "
                                          "--samples is then the most any point gets.", "sampling",
                                          shown_default="off, fixed --samples")
-    error_metric: str = setting("rmse", "What --target-error bounds: rmse, the root-mean-square error of F over "
-                                "the points; p99, the 99th percentile of |error| (what a viewer sees as noise).",
-                                "sampling", choices=ERROR_METRICS)
+    target_metric: str = setting("rmse", "What --target-error bounds: rmse, the root-mean-square error of F over "
+                                 "the points; p99, the 99th percentile of |error| (what a viewer sees as noise).",
+                                 "sampling", choices=ERROR_METRICS, flag="--error-metric",
+                                 commands=("bake", "demo"))  # bake-anim's --error-metric is its keyframe check's
     stopping: str = setting("qmc", "Adaptive sampling's error estimate: qmc, each point's nested Sobol difference "
                             "F(n) - F(n/2) pooled over 7 x 7 texels and calibrated, after a --min-samples pilot "
                             "one round to each point's planned count (other samplers use binomial); binomial, "

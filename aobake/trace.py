@@ -300,7 +300,7 @@ def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOcc
         part, stats = trace(mesh, texels.subset(sel), settings, progress, scene=scene)
         shared = scene.clearance(mesh)
         clear[sel], total[sel], direction[sel] = part.clear, part.total, part.direction
-        for i, e in enumerate((part.predicted_error, part.estimated_error)):
+        for i, e in enumerate((stats.predicted_error, stats.estimated_error)):
             if errors[i] is not None and e is not None:
                 errors[i][sel] = e
             else:

@@ -146,7 +146,7 @@ def test_nested_adaptive_is_deterministic_and_thread_independent(metric):
     mesh = scene()
     pts = np.column_stack([np.full(64, 50 + 1e-3), np.linspace(-40, 40, 64), np.linspace(0.01, 80, 64)])
     texels = texels_for_points(mesh, pts)
-    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, error_metric=metric)
+    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, target_metric=metric)
     a, sa = trace(mesh, texels, s.replace(threads=1))
     b, sb = trace(mesh, texels, s.replace(threads=2))
     assert np.array_equal(a.clear, b.clear) and np.array_equal(a.total, b.total)
@@ -162,7 +162,7 @@ def test_a_tile_of_whole_bands_traces_as_in_the_whole_bake():
     pts = np.column_stack([np.full(n, 50 + 1e-3), np.linspace(-40, 40, n), np.linspace(0.01, 80, n)])
     keys = np.arange(n) * 3  # fine grid 1 wide: key = row, 3 rows apart, bands of WINDOW rows
     texels = texels_for_points(mesh, pts, keys)
-    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, error_metric="p99")
+    s = BakeSettings(samples=1024, target_error=0.01, min_samples=16, target_metric="p99")
     whole, _ = trace(mesh, texels, s)
     band = ad.windows(texels.pixel, 1)[1]
     sel = np.flatnonzero(band == band[n // 2])
