@@ -10,7 +10,8 @@ replicates (which would cost Sobol's rate of convergence):
 b_i = p (1 - p) / n is the point's binomial variance (p = (k + 1/2) / (n + 1)), which only shapes
 the error within its 7 x 7 window of the fine grid; kappa(n) = E[e^2] / E[d^2], the true error
 over the nested difference, was measured against 8192-ray references and is nearly the same on
-every scene (0.32-0.43 at 32 rays, 0.64-0.66 at 256: the table KAPPA, interpolated in log n).
+every scene (0.32-0.43 at 32 rays, 0.64-0.66 at 256, 0.5 at 1024: the table KAPPA, interpolated in
+log n; lower where n / 2 is no power of two).
 
 A point whose rays all agree (all clear or all blocked) shows no difference and may hide a thin
 occluder. It stops only where every traced point of its window agrees too (an open region:
@@ -41,18 +42,22 @@ import numpy as np
 
 WINDOW = 7  # fine-grid pixels per side of an error-pooling window, and rows per planning band
 RATE = 0.7  # error ~ n^-RATE: measured on the demo scene and the bunny, 32 -> 1024 rays (0.65-0.75)
-TAIL_DOF = 6  # the p99 plan's Student-t tail: measured, a Gaussian tail left the bunny's p99 1.3x over
+TAIL_DOF = 8  # the p99 plan's Student-t tail: measured, a Gaussian tail left the bunny's p99 1.3x over
 P99_FRACTION = 0.01
 TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is below 1e-20)
 STEPS = 8  # planned counts per octave (multiples of 16): coarser ladders overshoot the target
-KAPPA_COUNTS = (32, 64, 128, 256)
-KAPPA = (0.38, 0.55, 0.60, 0.65)  # E[e^2] / E[d^2]: demo (max distance 0.2 R) and bunny, 256², 3 seeds
+KAPPA_COUNTS = (32, 64, 128, 256, 512, 1024)
+KAPPA = (0.39, 0.52, 0.58, 0.65, 0.59, 0.50)  # E[e^2] / E[d^2] at powers of two: demo (max distance 0.2 R), bunny
+KAPPA_UNEVEN = 0.85  # its factor where n / 2 is no power of two (F(n / 2) is then worse balanced): 0.73-0.97
 ERROR_METRICS = ("rmse", "p99")
 
 
 def kappa(n: np.ndarray) -> np.ndarray:
-    """(n,) the calibration E[e^2] / E[d^2] at counts n, interpolated in log n (held at the ends)."""
-    return np.interp(np.log2(np.maximum(n, 1)), np.log2(KAPPA_COUNTS), KAPPA)
+    """(n,) the calibration E[e^2] / E[d^2] at counts n: the powers-of-two table interpolated in
+    log n (held at the ends), times KAPPA_UNEVEN where n is no power of two."""
+    n = np.maximum(np.asarray(n, dtype=np.int64), 1)
+    even = (n & (n - 1)) == 0
+    return np.interp(np.log2(n), np.log2(KAPPA_COUNTS), KAPPA) * np.where(even, 1.0, KAPPA_UNEVEN)
 
 
 def windows(pixel: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray]:
@@ -124,25 +129,31 @@ def plan_counts(sigma2: np.ndarray, first: int, most: int, band: np.ndarray, tar
     Returns (counts (n,) int64, predicted sigma2 (n,) float64).
     """
     counts = ladder(first, most)
-    pred = sigma2.astype(np.float32)[:, None] * ((first / counts) ** (2 * RATE)).astype(np.float32)  # (n, k)
+    _, b = np.unique(band, return_inverse=True)
+    size = np.bincount(b)  # the band's budget counts its stopped points too (their loss is 0)
+    planned, predicted = np.full(len(sigma2), first, dtype=np.int64), np.zeros(len(sigma2))
+    live = np.flatnonzero(sigma2 > 0)
+    if not len(live) or len(counts) == 1:
+        return planned, np.asarray(sigma2, dtype=np.float64)
+    b = b[live]
+    pred = sigma2[live].astype(np.float32)[:, None] * ((first / counts) ** (2 * RATE)).astype(np.float32)  # (m, k)
     if metric == "rmse":
-        loss = (pred / target ** 2).astype(np.float32)
+        loss = pred / np.float32(target ** 2)
     else:
         loss = exceed_probability(np.sqrt(pred), target) / np.float32(P99_FRACTION)
     # per band, lambda (rays per unit of the band's loss budget) such that the band's mean loss
-    # is 1: bisected in log10 lambda over [-6, 12] to 18 / 2^24 decades, far finer than a step
-    _, b = np.unique(band, return_inverse=True)
-    size = np.bincount(b)
-    rows = np.arange(len(sigma2))
+    # is at most 1: bisected in log10 lambda over [-6, 12] to 18 / 2^22 decades, far under a step
+    rows = np.arange(len(live))
     cost = counts.astype(np.float32)[None, :]
     lo, hi = np.full(len(size), -6.0), np.full(len(size), 12.0)
-    for _ in range(24):
+    for _ in range(22):
         mid = (lo + hi) / 2
         pick = np.argmin(cost + (10.0 ** mid[b]).astype(np.float32)[:, None] * loss, axis=1)
-        met = np.bincount(b, weights=loss[rows, pick]) <= size
+        met = np.bincount(b, weights=loss[rows, pick], minlength=len(size)) <= size
         hi, lo = np.where(met, mid, hi), np.where(met, lo, mid)
     pick = np.argmin(cost + (10.0 ** hi[b]).astype(np.float32)[:, None] * loss, axis=1)
-    return counts[pick], pred[rows, pick].astype(np.float64)
+    planned[live], predicted[live] = counts[pick], pred[rows, pick]
+    return planned, predicted
 
 
 def error_metric(sigma: np.ndarray, metric: str) -> float:

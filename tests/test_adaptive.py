@@ -15,10 +15,12 @@ from aobake.trace import trace
 
 
 def test_kappa_is_interpolated_in_log_n():
+    """The table at powers of two, linear in log2 n between them (so 2^5.5 lies halfway: the
+    uneven factor applies to its integer 45), held beyond the ends."""
     assert ad.kappa(np.array([32]))[0] == ad.KAPPA[0]
-    mid = ad.kappa(np.array([np.sqrt(32 * 64)]))[0]
-    assert np.isclose(mid, (ad.KAPPA[0] + ad.KAPPA[1]) / 2)
-    assert ad.kappa(np.array([4096]))[0] == ad.KAPPA[-1]
+    assert ad.kappa(np.array([1 << 16]))[0] == ad.KAPPA[-1]
+    halfway = ad.KAPPA[0] + (ad.KAPPA[1] - ad.KAPPA[0]) * (np.log2(45) - 5)
+    assert np.isclose(ad.kappa(np.array([45]))[0], halfway * ad.KAPPA_UNEVEN)
 
 
 def test_one_mixed_point_is_kappa_times_its_squared_difference():
