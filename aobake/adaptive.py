@@ -5,10 +5,11 @@ exactly the fixed n-ray bake's value, and the first n/2 of its n rays are a bake
 The difference d = F(n) - F(n/2) of those nested estimates measures the point's error without
 replicates (which would cost Sobol's rate of convergence):
 
-    sigma_i^2 = kappa(n) x ratio_w x b_i,   ratio_w = sum d^2 / sum b over the window's mixed points
+    sigma_i^2 = kappa(n) x ratio_w x shape_i,   ratio_w = sum d^2 / sum b over the window's mixed points
 
 b_i = p (1 - p) / n is the point's binomial variance (p = (k + 1/2) / (n + 1)), which only shapes
-the error within its 7 x 7 window of the fine grid; kappa(n) = E[e^2] / E[d^2], the true error
+the error within its 7 x 7 window of the fine grid (shape_i = b_i^SHAPE x mean_w(b)^(1 - SHAPE):
+shrunk towards the window's mean); kappa(n) = E[e^2] / E[d^2], the true error
 over the nested difference, was measured against 8192-ray references and is nearly the same on
 every scene (0.32-0.43 at 32 rays, 0.64-0.66 at 256, 0.5 at 1024: the table KAPPA, interpolated in
 log n; lower where n / 2 is no power of two).
@@ -16,7 +17,7 @@ log n; lower where n / 2 is no power of two).
 A point whose rays all agree (all clear or all blocked) shows no difference and may hide a thin
 occluder. It stops only where every traced point of its window agrees too (an open region:
 F = 1 exactly behind a max distance); in a window with mixed points it takes the window's ratio
-with its own guarded binomial variance, so it traces on like its neighbours. (Alone, the
+with GUARD x its own guarded binomial variance, so it traces on like its neighbours. (Alone, the
 all-agree stop is unsafe: on the bunny a quarter of the texels all clear at 32 rays are off by
 more than 0.01.)
 
@@ -42,9 +43,16 @@ import numpy as np
 
 WINDOW = 7  # fine-grid pixels per side of an error-pooling window, and rows per planning band
 RATE = 0.7  # error ~ n^-RATE: measured on the demo scene and the bunny, 32 -> 1024 rays (0.65-0.75)
-TAIL_DOF = 8  # the p99 plan's Student-t tail: measured, a Gaussian tail left the bunny's p99 1.3x over
+TAIL_DOF = 16  # the p99 plan's Student-t tail: measured, a Gaussian one left the bunny's p99 1.15x over
 P99_FRACTION = 0.01
 TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is below 1e-20)
+# measured (demo and bunny, 256², against 8192-ray references): the pilot's binomial variance
+# spreads the points' errors wider than they are (the points planned the fewest rays erred
+# 1.5-2.8x their predicted variance, those planned the most 0.5x), so a mixed point's shape is
+# b^SHAPE x (its window's mean b)^(1 - SHAPE); and all-agreeing points beside mixed ones erred
+# 1.8x their guarded binomial variance (bunny), which GUARD multiplies
+SHAPE = 0.5
+GUARD = 2.0
 STEPS = 8  # planned counts per octave (multiples of 16): coarser ladders overshoot the target
 KAPPA_COUNTS = (32, 64, 128, 256, 512, 1024)
 KAPPA = (0.39, 0.52, 0.58, 0.65, 0.59, 0.50)  # E[e^2] / E[d^2] at powers of two: demo (max distance 0.2 R), bunny
@@ -85,8 +93,11 @@ def nested_error2(clear: np.ndarray, half: np.ndarray, total: np.ndarray, window
     num = np.bincount(w, weights=np.where(mixed, d2, 0.0))
     den = np.bincount(w, weights=np.where(mixed, b, 0.0))
     ratio = num / np.where(den > 0, den, 1.0)
-    stop = (np.bincount(w, weights=mixed) == 0)[w]
-    return np.where(stop, 0.0, kappa(total) * ratio[w] * b), stop
+    count = np.bincount(w, weights=mixed)
+    stop = (count == 0)[w]
+    mean_b = (den / np.maximum(count, 1))[w]
+    shape = np.where(mixed, b ** SHAPE * mean_b ** (1 - SHAPE), b * GUARD)
+    return np.where(stop, 0.0, kappa(total) * ratio[w] * shape), stop
 
 
 def ladder(first: int, most: int) -> np.ndarray:

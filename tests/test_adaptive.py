@@ -31,18 +31,20 @@ def test_one_mixed_point_is_kappa_times_its_squared_difference():
 
 
 def test_window_pools_the_ratio_and_shapes_it_by_the_binomial_variance():
-    """Two mixed points in one window: ratio = (d1^2 + d2^2) / (b1 + b2), sigma_i^2 = kappa ratio b_i."""
+    """Two mixed points in one window: ratio = (d1^2 + d2^2) / (b1 + b2), sigma_i^2 = kappa ratio
+    shape_i, shape_i = b_i^SHAPE mean(b)^(1 - SHAPE)."""
     clear, half, n = np.array([16.0, 8.0]), np.array([6.0, 4.0]), np.array([32, 32])
     sigma2, _ = ad.nested_error2(clear, half, n, np.array([3, 3]))
     d2 = (clear / 32 - half / 16) ** 2
     p = (clear + 0.5) / 33
     b = p * (1 - p) / 32
-    assert np.allclose(sigma2, ad.KAPPA[0] * d2.sum() / b.sum() * b)
+    shape = b ** ad.SHAPE * b.mean() ** (1 - ad.SHAPE)
+    assert np.allclose(sigma2, ad.KAPPA[0] * d2.sum() / b.sum() * shape)
 
 
 def test_all_agree_stops_only_where_the_whole_window_agrees():
     """The thin-occluder guard: an all-clear point next to a mixed one is not stopped (it takes the
-    window's ratio with its guarded binomial variance p = (n + 1/2) / (n + 1)); a window of
+    window's ratio with GUARD x its guarded binomial variance, p = (n + 1/2) / (n + 1)); a window of
     all-clear points is."""
     clear = np.array([32.0, 32.0, 32.0, 16.0])
     half = np.array([16.0, 16.0, 16.0, 4.0])
@@ -52,7 +54,7 @@ def test_all_agree_stops_only_where_the_whole_window_agrees():
     assert sigma2[0] == sigma2[1] == 0.0
     p = 32.5 / 33
     b_guard, b_mixed = p * (1 - p) / 32, (16.5 / 33) * (16.5 / 33) / 32
-    assert np.isclose(sigma2[2], ad.KAPPA[0] * (1 / 16) / b_mixed * b_guard) and sigma2[2] > 0
+    assert np.isclose(sigma2[2], ad.KAPPA[0] * (1 / 16) / b_mixed * ad.GUARD * b_guard) and sigma2[2] > 0
 
 
 def test_ladder_starts_at_the_pilot_then_doubles_and_steps_in_sixteens():
