@@ -53,6 +53,7 @@ TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is bel
 # 1.8x their guarded binomial variance (bunny), which GUARD multiplies
 SHAPE = 0.5
 GUARD = 2.0
+BINS = 64  # histogram bins of log sigma per band in the plan's bisection
 STEPS = 8  # planned counts per octave (multiples of 16): coarser ladders overshoot the target
 KAPPA_COUNTS = (32, 64, 128, 256, 512, 1024)
 KAPPA = (0.39, 0.52, 0.58, 0.65, 0.59, 0.50)  # E[e^2] / E[d^2] at powers of two: demo (max distance 0.2 R), bunny
@@ -138,6 +139,10 @@ def plan_counts(sigma2: np.ndarray, first: int, most: int, band: np.ndarray, tar
     sigma2 : (n,) estimated error^2 after the pilot's `first` rays
     band : (n,) planning band of each point (the target holds within each band)
     Returns (counts (n,) int64, predicted sigma2 (n,) float64).
+
+    The bisection works on each band's histogram of log sigma (BINS bins between the band's
+    least and largest sigma, the loss at each bin's centre): a band's cost is then BINS x counts
+    per step, not points x counts.
     """
     counts = ladder(first, most)
     _, b = np.unique(band, return_inverse=True)
@@ -146,25 +151,46 @@ def plan_counts(sigma2: np.ndarray, first: int, most: int, band: np.ndarray, tar
     live = np.flatnonzero(sigma2 > 0)
     if not len(live) or len(counts) == 1:
         return planned, np.asarray(sigma2, dtype=np.float64)
-    b = b[live]
-    pred = sigma2[live].astype(np.float32)[:, None] * ((first / counts) ** (2 * RATE)).astype(np.float32)  # (m, k)
-    if metric == "rmse":
-        loss = pred / np.float32(target ** 2)
-    else:
-        loss = exceed_probability(np.sqrt(pred), target) / np.float32(P99_FRACTION)
+    b, log_s = b[live], 0.5 * np.log(sigma2[live])
+    lo = np.full(len(size), np.inf)
+    hi = np.full(len(size), -np.inf)
+    np.minimum.at(lo, b, log_s)
+    np.maximum.at(hi, b, log_s)
+    empty = ~np.isfinite(lo)  # bands whose points all stopped: nothing to plan
+    lo[empty], hi[empty] = 0.0, 0.0
+    width = np.maximum(hi - lo, 1e-9) / BINS
+    cell = np.minimum(((log_s - lo[b]) / width[b]).astype(np.int64), BINS - 1)
+    weight = np.bincount(b * BINS + cell, minlength=len(size) * BINS).reshape(len(size), BINS)
+    centre = np.exp(lo[:, None] + (np.arange(BINS) + 0.5) * width[:, None])  # (bands, BINS) sigma
+    decay = (first / counts) ** RATE
+    loss = _loss(centre[:, :, None] * decay, target, metric)  # (bands, BINS, k)
+    cost = counts.astype(np.float32)
     # per band, lambda (rays per unit of the band's loss budget) such that the band's mean loss
-    # is at most 1: bisected in log10 lambda over [-6, 12] to 18 / 2^22 decades, far under a step
-    rows = np.arange(len(live))
-    cost = counts.astype(np.float32)[None, :]
-    lo, hi = np.full(len(size), -6.0), np.full(len(size), 12.0)
-    for _ in range(22):
-        mid = (lo + hi) / 2
-        pick = np.argmin(cost + (10.0 ** mid[b]).astype(np.float32)[:, None] * loss, axis=1)
-        met = np.bincount(b, weights=loss[rows, pick], minlength=len(size)) <= size
-        hi, lo = np.where(met, mid, hi), np.where(met, lo, mid)
-    pick = np.argmin(cost + (10.0 ** hi[b]).astype(np.float32)[:, None] * loss, axis=1)
-    planned[live], predicted[live] = counts[pick], pred[rows, pick]
+    # is at most 1: bisected in log10 lambda over [-6, 12] to 18 / 2^30 decades, far under a step
+    low, high = np.full(len(size), -6.0), np.full(len(size), 12.0)
+    for _ in range(30):
+        mid = (low + high) / 2
+        met = _band_loss(cost, loss, weight, mid) <= size
+        high, low = np.where(met, mid, high), np.where(met, low, mid)
+    pick = np.argmin(cost + (10.0 ** high).astype(np.float32)[:, None, None] * loss, axis=2)  # (bands, BINS)
+    planned[live] = counts[pick[b, cell]]
+    predicted[live] = sigma2[live] * (first / planned[live]) ** (2 * RATE)
     return planned, predicted
+
+
+def _loss(sigma: np.ndarray, target: float, metric: str) -> np.ndarray:
+    """Each error's loss in units of its budget: (sigma / target)^2 for rmse, P(|error| > target)
+    / P99_FRACTION for p99 (float32, sigma's shape)."""
+    if metric == "rmse":
+        return ((sigma / target) ** 2).astype(np.float32)
+    return exceed_probability(sigma, target) / np.float32(P99_FRACTION)
+
+
+def _band_loss(cost: np.ndarray, loss: np.ndarray, weight: np.ndarray, log_lambda: np.ndarray) -> np.ndarray:
+    """(bands,) summed loss of each band's points at its lambda (their picks: least count + lambda x loss)."""
+    lam = (10.0 ** log_lambda).astype(np.float32)[:, None, None]
+    pick = np.argmin(cost + lam * loss, axis=2)
+    return (weight * np.take_along_axis(loss, pick[:, :, None], axis=2)[:, :, 0]).sum(axis=1)
 
 
 def error_metric(sigma: np.ndarray, metric: str) -> float:
