@@ -318,8 +318,8 @@ def test_falloff_under_a_plane(falloff, weighting):
 
 @pytest.mark.parametrize("stopping", ["qmc", "binomial"])
 def test_falloff_and_spread_with_adaptive_sampling(stopping):
-    """Adaptive rounds keep the weighted sums (float replicate sums for the QMC rule) and draw
-    every replicate in the cone: a plane at height h under linear falloff, seen through a
+    """Adaptive rounds keep the weighted sums (float sums, and the nested rule's half sums) and
+    draw every round in the cone: a plane at height h under linear falloff, seen through a
     120-degree cone, has occlusion = integral over u = cos(theta) in [cos a, 1] of
     (1 - h / (u D)) 2u du / sin^2 a (where h / u < D), integrated here by the trapezoid rule."""
     h, D, spread = 1.0, 2.5, 120.0
