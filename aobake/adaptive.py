@@ -38,6 +38,7 @@ chunking or tiling (tiles are cut at band starts, aobake.distributed.tile_bounds
 from __future__ import annotations
 
 import functools
+import logging
 
 import numpy as np
 
@@ -272,4 +273,9 @@ def adaptive_report(sums, settings, rays: int, predicted: np.ndarray | None, est
         if sigma is not None:
             every = np.concatenate([sigma, np.zeros(max(n - len(sigma), 0))])
             out[key] = round(error_metric(every, settings.target_metric), 6)
+    if out.get("predicted_error", 0.0) > 1.05 * settings.target_error:
+        logging.getLogger("aobake").warning(
+            "--target-error %g (%s) is out of reach within --samples %d: predicted %s %.4g; raise --samples",
+            settings.target_error, settings.target_metric, settings.samples, settings.target_metric,
+            out["predicted_error"])
     return out

@@ -172,3 +172,19 @@ def test_a_tile_of_whole_bands_traces_as_in_the_whole_bake():
     sel = np.flatnonzero(band == band[n // 2])
     part, _ = trace(mesh, texels.subset(sel), s)
     assert np.array_equal(part.total, whole.total[sel]) and np.array_equal(part.clear, whole.clear[sel])
+
+
+def test_report_states_the_errors_and_warns_when_the_target_is_out_of_reach(caplog):
+    """The manifest's account: the predicted and estimated metric over every point (untraced
+    points count with error 0), and a warning when --samples caps the plan above the target."""
+    from aobake.maps import PointSums
+
+    n = 4
+    sums = PointSums(np.zeros(n), np.full(n, 64), np.zeros((n, 3)), np.zeros((n, 3)))
+    s = BakeSettings(samples=64, target_error=0.01, min_samples=32)
+    with caplog.at_level("WARNING", logger="aobake"):
+        out = ad.adaptive_report(sums, s, 4 * 64, np.array([0.02, 0.02]), np.array([0.01, 0.01]))
+    assert np.isclose(out["predicted_error"], np.sqrt(2 * 0.02 ** 2 / 4), atol=1e-6)
+    assert np.isclose(out["estimated_error"], np.sqrt(2 * 0.01 ** 2 / 4), atol=1e-6)
+    assert out["rays_per_point"] == 64 and out["error_metric"] == "rmse"
+    assert "out of reach" in caplog.text
