@@ -1,6 +1,6 @@
 """Adaptive sampling (--target-error) against fixed Sobol: rays, trace time and honesty.
 
-    .venv/bin/python scripts/bench_adaptive.py [--quick] [--repeats 3] [--json build/bench_adaptive.json]
+    .venv/bin/python scripts/bench_adaptive.py [--quick] [--repeats 4] [--json build/bench_adaptive.json]
 
 Cases (256², as the issue sets them): the demo scene at --max-distance 0.856 with p99 <= 0.01;
 the unbounded Stanford bunny with p99 <= 0.01 and with RMSE <= 0.01. For each:
@@ -13,8 +13,9 @@ the unbounded Stanford bunny with p99 <= 0.01 and with RMSE <= 0.01. For each:
    Sobol's --samples counts the same points), achieved metric
    over the target (honest within 0.8-1.25x), the manifest's predicted and estimated error, and
    the rays fixed Sobol needs for the *achieved* error (the equal-error ratio);
-4. trace time of the adaptive bake and of fixed Sobol at n*, interleaved `--repeats` times on
-   the same warm scene; the ratio is the median of the pairs' ratios (the machine is shared).
+4. trace time (trace_points: the stage's own seconds) of the adaptive bake and of fixed Sobol
+   at n*, interleaved `--repeats` times, each first in turn (the second of a pair ran faster
+   here); the ratio is the median of the pairs' ratios (the machine is shared).
 """
 
 from __future__ import annotations
@@ -85,9 +86,12 @@ def run_case(name, max_distance, kind, args) -> dict:
     adaptive = base.replace(samples=4096, target_error=TARGET, target_metric=kind)
     fixed_settings = base.replace(samples=int(round(fixed)))
     pairs = []
-    for _ in range(args.repeats):  # interleaved: each pair sees the same load
+    for i in range(args.repeats):  # interleaved, in turns first: each pair sees the same load
+        if i % 2:
+            f_sums, f_stats, t_f = timed(mesh, texels, fixed_settings)
         sums, stats, t_a = timed(mesh, texels, adaptive)
-        f_sums, f_stats, t_f = timed(mesh, texels, fixed_settings)
+        if not i % 2:
+            f_sums, f_stats, t_f = timed(mesh, texels, fixed_settings)
         pairs.append((t_a, t_f))
     achieved = metric(sums.clear / sums.total - ref, kind)
     report = adaptive_report(sums, adaptive, stats.rays, stats.predicted_error, stats.estimated_error)
@@ -114,16 +118,16 @@ def run_case(name, max_distance, kind, args) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="a 4096-ray reference and one timing pair")
+    ap.add_argument("--quick", action="store_true", help="a 4096-ray reference and two timing pairs")
     ap.add_argument("--resolution", type=int, default=256)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--ref", type=int, default=8192, help="reference rays per point")
     ap.add_argument("--cases", default="0,1,2", help="indices into CASES")
     ap.add_argument("--cache", default=os.path.join(_bench.ROOT, "build", "bench_adaptive"))
     ap.add_argument("--json", default=os.path.join(_bench.ROOT, "build", "bench_adaptive.json"))
     args = ap.parse_args()
     if args.quick:
-        args.ref, args.repeats = min(args.ref, 4096), 1
+        args.ref, args.repeats = min(args.ref, 4096), 2
     print(_bench.describe_machine(), flush=True)
     rows = [run_case(*CASES[int(i)], args) for i in args.cases.split(",")]
     _bench.write_report(args.json, {"target": TARGET, "resolution": args.resolution, "reference_rays": args.ref,
