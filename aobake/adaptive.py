@@ -44,7 +44,7 @@ import numpy as np
 
 WINDOW = 7  # fine-grid pixels per side of an error-pooling window, and rows per planning band
 RATE = 0.7  # error ~ n^-RATE: measured on the demo scene and the bunny, 32 -> 1024 rays (0.65-0.75)
-TAIL_DOF = 16  # the p99 plan's Student-t tail: measured, a Gaussian one left the bunny's p99 1.15x over
+TAIL_DOF = 24  # the p99 plan's Student-t tail: measured, a Gaussian one left the bunny's p99 1.15x over
 P99_FRACTION = 0.01
 TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is below 1e-20)
 # measured (demo and bunny, 256², against 8192-ray references): the pilot's binomial variance

@@ -229,9 +229,9 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     point's planned count (aobake.adaptive), or (binomial) rounds that double the count of the
     points whose binomial error is still above the target; at most `settings.samples`.
     A point's rays depend only on (seed, point pixel, sample index) and its count only on its
-    band of fine-grid rows, so the result is bit-identical for any thread count, chunking or tiling. Ray origins are
-    surface.ray_origins' checked against nearby geometry (aobake.clearance); points in contact
-    get F = 0 (every sample counted blocked) without rays.
+    band of fine-grid rows, so the result is bit-identical for any thread count, chunking or
+    tiling. Ray origins are surface.ray_origins' checked against nearby geometry
+    (aobake.clearance); points in contact get F = 0 (every sample counted blocked) without rays.
 
     occluders : the occluding scene beyond the mesh (aobake.occluders): occluder meshes, the
         ground, same-mesh groups; traced by trace_occluded. `settings` decide the rest:
@@ -245,7 +245,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
     adaptive = settings.target_error is not None
-    nested = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol"
+    nested = adaptive and settings.stopping == "qmc" and settings.sampler == "sobol" and settings.samples >= 2
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
     if nested:  # the pilot's F(n / 2) needs an even count
         first_round = max(2, first_round - first_round % 2)

@@ -15,7 +15,7 @@ the unbounded Stanford bunny with p99 <= 0.01 and with RMSE <= 0.01. For each:
    the rays fixed Sobol needs for the *achieved* error (the equal-error ratio);
 4. trace time (trace_points: the stage's own seconds) of the adaptive bake and of fixed Sobol
    at n*, interleaved `--repeats` times, each first in turn (the second of a pair ran faster
-   here); the ratio is the median of the pairs' ratios (the machine is shared).
+   here); the ratio is the median of the pairs' ratios (and their mean; the machine is shared).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def run_case(name, max_distance, kind, args) -> dict:
     traced = f_stats.rays / fixed_settings.samples  # points traced (not skipped, not in contact)
     rays = stats.rays / traced  # per traced point, as fixed Sobol's --samples counts them
     equal = rays_for(counts, values, achieved)
-    ratios = sorted(a / f for a, f in pairs)
+    ratios = [a / f for a, f in pairs]
     out = {"case": f"{name} {kind}", "max_distance": max_distance, "points": len(texels),
            "fixed_metric_by_count": dict(zip(map(str, counts), [round(v, 5) for v in values])),
            "fixed_rays_needed": round(fixed, 1), "fixed_metric_at_needed": round(
@@ -108,9 +108,9 @@ def run_case(name, max_distance, kind, args) -> dict:
            "predicted": report.get("predicted_error"), "estimated": report.get("estimated_error"),
            "fixed_rays_at_achieved": round(equal, 1), "equal_error_ray_ratio": round(rays / equal, 3),
            "trace_seconds": [[round(a, 3), round(f, 3)] for a, f in pairs],
-           "time_ratio": round(ratios[len(ratios) // 2], 3)}
+           "time_ratio": round(float(np.median(ratios)), 3), "time_ratio_mean": round(float(np.mean(ratios)), 3)}
     print(f"{out['case']:11s} fixed {fixed:6.1f} rays | adaptive {rays:6.1f} rays = {out['ray_ratio']:.3f}x, "
-          f"time {out['time_ratio']:.3f}x | achieved {achieved:.4f} ({out['achieved_over_target']:.2f}x target; "
+          f"time {out['time_ratio']:.3f}x (mean {out['time_ratio_mean']:.3f}x) | achieved {achieved:.4f} ({out['achieved_over_target']:.2f}x target; "
           f"predicted {out['predicted']}, estimated {out['estimated']}) | equal-error rays "
           f"{out['equal_error_ray_ratio']:.3f}x", flush=True)
     return out
