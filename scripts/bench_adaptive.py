@@ -110,7 +110,8 @@ def run_case(name, max_distance, kind, args) -> dict:
            "trace_seconds": [[round(a, 3), round(f, 3)] for a, f in pairs],
            "time_ratio": round(float(np.median(ratios)), 3), "time_ratio_mean": round(float(np.mean(ratios)), 3)}
     print(f"{out['case']:11s} fixed {fixed:6.1f} rays | adaptive {rays:6.1f} rays = {out['ray_ratio']:.3f}x, "
-          f"time {out['time_ratio']:.3f}x (mean {out['time_ratio_mean']:.3f}x) | achieved {achieved:.4f} ({out['achieved_over_target']:.2f}x target; "
+          f"time {out['time_ratio']:.3f}x (mean {out['time_ratio_mean']:.3f}x) | achieved {achieved:.4f} "
+          f"({out['achieved_over_target']:.2f}x target; "
           f"predicted {out['predicted']}, estimated {out['estimated']}) | equal-error rays "
           f"{out['equal_error_ray_ratio']:.3f}x", flush=True)
     return out
