@@ -351,10 +351,10 @@ class _TraceState:
         rounds = [(p, c) for p, c in rounds if len(p) and c > 0]
         if not rounds:
             return
-        # chunks of at most RAYS_PER_CHUNK rays and at least 4 per thread, in equal numbers per
+        # chunks of at most RAYS_PER_CHUNK rays and at least 8 per thread, in equal numbers per
         # thread: with big chunks a small bake ends with one thread tracing the last chunk alone
         rays = sum(len(p) * c for p, c in rounds)
-        n_chunks = max(-(-rays // RAYS_PER_CHUNK), 4 * self.threads)
+        n_chunks = max(-(-rays // RAYS_PER_CHUNK), 8 * self.threads)
         n_chunks = -(-n_chunks // self.threads) * self.threads
         chunk_rays = -(-rays // n_chunks)
         work = []
