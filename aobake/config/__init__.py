@@ -8,6 +8,7 @@ beside the fields. declare: the machinery; bake: BakeSettings; terrain: TerrainO
 
 from .bake import (
     ACCUMS,
+    ADAPTIVE_MAX_SAMPLES,
     BENT_SPACES,
     FALLOFFS,
     FIELD_OF_KEY,
@@ -31,7 +32,8 @@ from .bake import (
 from .declare import KINDS, Real, Rule, Spec, check_settings, declared, setting
 from .terrain import TERRAIN_GROUPS, TerrainOptions
 
-__all__ = ["ACCUMS", "BENT_SPACES", "FALLOFFS", "FIELD_OF_KEY", "GROUPS", "KINDS", "MAX_RESOLUTION", "MAX_SAMPLES",
+__all__ = ["ADAPTIVE_MAX_SAMPLES",
+           "ACCUMS", "BENT_SPACES", "FALLOFFS", "FIELD_OF_KEY", "GROUPS", "KINDS", "MAX_RESOLUTION", "MAX_SAMPLES",
            "METHODS", "NORMAL_CONVENTIONS", "PRESETS", "SAMPLERS", "SELF_OCCLUSION", "SETTING_KEYS", "SPEED_ONLY",
            "STOPPING_RULES", "TERRAIN_GROUPS", "UV_MODES", "WEIGHTINGS", "BakeSettings", "Real", "Rule", "Spec",
            "TerrainOptions", "check_settings", "declared", "estimated_bytes", "setting", "specs"]
