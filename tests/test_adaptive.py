@@ -196,9 +196,8 @@ def test_target_error_on_the_command_line_lifts_the_default_ray_cap(tmp_path):
     `--samples` plans up to ADAPTIVE_MAX_SAMPLES; a given `--samples` still caps it."""
     import json
 
-    from click.testing import CliRunner
-
     import trimesh
+    from click.testing import CliRunner
 
     from aobake.cli import main
     from aobake.config import ADAPTIVE_MAX_SAMPLES
