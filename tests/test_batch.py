@@ -129,3 +129,31 @@ def test_dry_run_names_the_setting_when_the_same_file_is_spelled_another_way(tmp
     rows = run_batch(load_config(cfg), build, dry_run=True, echo=lambda m: None)
     assert [r.status for r in rows] == ["would bake", "up to date", "up to date"]
     assert rows[0].reason == "setting changed: samples 16 -> 32"
+
+
+def test_a_batch_config_packs_into_a_texture_beside_it(tmp_path):
+    """Issue 29: `pack_into = "orm.png"` in an [[asset]] was an unknown key; it is a path, read
+    relative to the config like the meshes, and the asset's NAME_ORM.png keeps the G and B
+    channels of that texture exactly (8-bit v is 16-bit v * 257)."""
+    import numpy as np
+    import OpenImageIO as oiio
+
+    from aobake.exchange.images import read_image
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    verts = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]
+    mesh = trimesh.Trimesh(verts, [[0, 1, 2], [0, 2, 3]], process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=[[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]]))
+    mesh.export(meshes / "tile.obj")
+    tex = np.random.default_rng(5).integers(0, 256, size=(16, 16, 3), dtype=np.uint8)
+    out = oiio.ImageOutput.create(str(tmp_path / "orm.png"))
+    assert out.open(str(tmp_path / "orm.png"), oiio.ImageSpec(16, 16, 3, "uint8")) and out.write_image(tex)
+    out.close()
+    cfg = tmp_path / "assets.toml"
+    cfg.write_text(SMALL + '[[asset]]\ninputs = ["meshes/tile.obj"]\nuv = "keep"\npack_into = "orm.png"\n')
+    assert load_config(str(cfg))[0].settings.pack_into == str(tmp_path / "orm.png")
+    r = CliRunner().invoke(main, ["batch", str(cfg), "-o", str(tmp_path / "build"), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    packed, _ = read_image(str(tmp_path / "build" / "tile" / "tile_ORM.png"))
+    assert np.array_equal(np.round(packed[..., 1:] * 65535), tex[..., 1:].astype(np.float64) * 257)
