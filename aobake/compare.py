@@ -168,13 +168,66 @@ def write_comparison(report: dict, a: Maps, b: Maps, json_path=None, heatmap_pat
             write_heatmap(tx.path(heatmap_path), a, b)
 
 
+def side_labels(path_a: str, path_b: str) -> tuple[str, str]:
+    """The shortest trailing parts of two paths that tell them apart: ('a/spot_ao.exr',
+    'b/spot_ao.exr') for out/a/spot_ao.exr and out/b/spot_ao.exr; the same file twice is
+    ('A: NAME', 'B: NAME')."""
+    import os
+
+    parts = [os.path.normpath(os.path.abspath(p)).split(os.sep) for p in (path_a, path_b)]
+    for k in range(1, max(len(parts[0]), len(parts[1])) + 1):
+        a, b = "/".join(parts[0][-k:]), "/".join(parts[1][-k:])
+        if a != b:
+            return a, b
+    name = os.path.basename(path_a)
+    return f"A: {name}", f"B: {name}"
+
+
+def bake_identity(manifest: dict) -> dict:
+    """What two bakes must share to be compared texel by texel: the meshes (their inputs' hashes
+    and triangle count) and the atlas (its source, vertex count and utilization)."""
+    return {"mesh": (sorted(i.get("sha256", "") for i in manifest.get("inputs", [])),
+                     manifest.get("counts", {}).get("triangles"), manifest.get("settings", {}).get("scene")),
+            "atlas": manifest.get("atlas")}
+
+
+MIN_SHARED = 0.5  # of the texels either bake covers, at least this share must be covered by both
+
+
+def comparable(report: dict, identities: tuple[dict | None, dict | None], labels: tuple[str, str]) -> str | None:
+    """Why two bakes are not the same surface on the same atlas, or None: their manifests name
+    different meshes or atlases (where both have a manifest), or fewer than MIN_SHARED of the
+    covered texels are covered by both."""
+    a, b = identities
+    if a is not None and b is not None:
+        if a["mesh"] != b["mesh"]:
+            return f"{labels[0]} and {labels[1]} are bakes of different meshes (their manifests' inputs differ)"
+        if a["atlas"] != b["atlas"]:
+            return f"{labels[0]} and {labels[1]} are bakes on different atlases ({a['atlas']} vs {b['atlas']})"
+    t = report["texels"]
+    union = t["both"] + t["only_a"] + t["only_b"]
+    if t["both"] < MIN_SHARED * union:
+        return (f"only {t['both']} of the {union} texels {labels[0]} or {labels[1]} covers are covered by both "
+                f"(under {MIN_SHARED:.0%}): not bakes of one atlas")
+    return None
+
+
+def sign_note(bias: float, name_a: str, name_b: str) -> str:
+    """Which bake is the more open on average (F = 1 is fully open)."""
+    if bias == 0:
+        return "equal on average"
+    more, less = (name_a, name_b) if bias > 0 else (name_b, name_a)
+    return f"{more} is more open (lighter) than {less}"
+
+
 def format_table(report: dict, name_a: str, name_b: str) -> str:
-    """A few lines for people: coverage counts, F differences, B angles."""
+    """A few lines for people: coverage counts, F differences (with the sign of the mean
+    difference said in words), B angles."""
     t, f, b = report["texels"], report["F"], report["B"]
     lines = [f"{name_a} vs {name_b}: {t['both']} texels covered in both "
              f"({t['only_a']} only in {name_a}, {t['only_b']} only in {name_b})",
              f"  F  |diff|  MAE {f['mae']:.4f}  RMSE {f['rmse']:.4f}  p99 {f['p99']:.4f}  max {f['max']:.4f}"
-             f"  (mean {name_a} - {name_b}: {f['bias']:+.4f})"]
+             f"  (mean F({name_a}) - F({name_b}) = {f['bias']:+.4f}: {sign_note(f['bias'], name_a, name_b)})"]
     if b is None:
         lines.append(f"  B  not compared: no texel has F > {B_MIN_F} in both")
     else:

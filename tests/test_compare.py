@@ -238,3 +238,54 @@ def test_cli_exit_codes_and_outputs(tmp_path):
     mismatch = runner.invoke(main, ["compare", a, c])
     assert mismatch.exit_code == 2
     assert "different resolutions" in mismatch.output
+
+
+def test_sides_are_told_apart_by_the_shortest_path_end():
+    """Issue 29: both sides were labelled by basename, 'spot_ao.exr vs spot_ao.exr'."""
+    from aobake.compare import side_labels
+
+    assert side_labels("out/rt/spot_ao.exr", "out/gl/spot_ao.exr") == ("rt/spot_ao.exr", "gl/spot_ao.exr")
+    assert side_labels("x/a_ao.exr", "x/b_ao.exr") == ("a_ao.exr", "b_ao.exr")
+    assert side_labels("q/m_ao.exr", "q/./m_ao.exr") == ("A: m_ao.exr", "B: m_ao.exr")
+
+
+def test_the_table_names_the_sides_and_says_the_sign(tmp_path):
+    a = bake_files(tmp_path / "one", "m", np.full((R, R), 0.6))
+    b = bake_files(tmp_path / "two", "m", np.full((R, R), 0.5))
+    r = CliRunner().invoke(main, ["compare", a, b])
+    assert r.exit_code == 0, r.output
+    assert "mean F(one/m_ao.exr) - F(two/m_ao.exr) = +0.1000: one/m_ao.exr is more open" in r.output
+
+
+def test_bakes_sharing_under_half_their_texels_are_refused_unless_forced(tmp_path):
+    """Coverage 5 of 8 columns and 5 of 8 offset by 3: both cover 2 of 8, under half."""
+    cov_a, cov_b = np.zeros((R, R), bool), np.zeros((R, R), bool)
+    cov_a[:, :5], cov_b[:, 3:] = True, True
+    a = bake_files(tmp_path / "a", "m", np.full((R, R), 0.5), coverage=cov_a)
+    b = bake_files(tmp_path / "b", "m", np.full((R, R), 0.5), coverage=cov_b)
+    r = CliRunner().invoke(main, ["compare", a, b])
+    assert r.exit_code == 2 and "covered by both" in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    assert CliRunner().invoke(main, ["compare", a, b, "--force"]).exit_code == 0
+
+
+def test_bakes_of_different_meshes_are_refused_unless_forced(tmp_path):
+    """Issue 29: comparing bakes of two meshes exited 0. Two boxes of other sizes keep UVs that
+    cover the same texels, so only their manifests tell them apart."""
+    import trimesh
+
+    from aobake.scenes import box
+
+    runner = CliRunner()
+    paths = []
+    for name, size in (("small", 1.0), ("tall", 2.0)):
+        mesh = tmp_path / name / "box.obj"
+        mesh.parent.mkdir()
+        trimesh.Trimesh(*box([0, 0, 0], [1, size, 1]), process=False).export(mesh)
+        r = runner.invoke(main, ["bake", str(mesh), "-o", str(tmp_path / name / "out"), "-r", "16", "-s", "4",
+                                 "--no-cache", "-q"])
+        assert r.exit_code == 0, r.output
+        paths.append(str(tmp_path / name / "out" / "box_ao.exr"))
+    r = runner.invoke(main, ["compare", *paths])
+    assert r.exit_code == 2 and "different meshes" in r.output and "--force" in r.output, r.output
+    assert runner.invoke(main, ["compare", *paths, "--force"]).exit_code == 0
+    assert runner.invoke(main, ["compare", paths[0], paths[0]]).exit_code == 0
