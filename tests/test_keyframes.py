@@ -380,7 +380,8 @@ def test_cli_bake_anim_and_interpolate_a_sequence(scene, tmp_path):
     run = CliRunner().invoke(main, ["interpolate", os.path.join(out, "sphere_keyframes.json"), "--fps", "4",
                                     "-o", str(tmp_path / "seq")])
     assert run.exit_code == 0, run.output
-    assert sorted(os.listdir(tmp_path / "seq")) == [f"sphere_f{n:04d}_ao.exr" for n in range(4)]
+    assert sorted(os.listdir(tmp_path / "seq")) == [f"sphere_f{n:04d}_ao.exr" for n in range(4)] + [
+        "sphere_frames.json"]
 
 
 def test_cli_errors_are_one_line_and_exit_2(scene, tmp_path):

@@ -9,12 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AobakeError, InputError
-from ..exchange.bakedir import read_maps, write_maps, write_meshes, write_tangent_maps
+from ..exchange.bakedir import BT_CHANNELS, read_maps, write_maps, write_meshes, write_tangent_maps
+from ..exchange.images import read_image
 from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
 from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name, check_regular, inside
-from .keyframes import interpolate_maps, map_stats, posed_mesh, rest_layout, segment
+from .keyframes import interpolate_maps, map_stats, posed_mesh, rest_layout, segment, slerp_unit
 from .sources import open_source
 
 log = logging.getLogger("aobake")
@@ -70,6 +71,7 @@ class KeyframeSet:
     manifest: dict
     times: np.ndarray
     _maps: dict = field(default_factory=dict)
+    _tangents: dict = field(default_factory=dict)
 
     @property
     def loop(self) -> bool:
@@ -94,6 +96,36 @@ class KeyframeSet:
         loop = self.loop if loop is None else loop
         i, j, a = segment(self.times, t, loop, self.period)
         return self.maps(i) if i == j else interpolate_maps(self.maps(i), self.maps(j), a)
+
+    @property
+    def has_tangent(self) -> bool:
+        """Whether the keyframes hold tangent-space B (baked with --bent-space tangent or both)."""
+        return all("Bt_exr" in k["files"] for k in self.manifest["keyframes"])
+
+    def tangent(self, i: int) -> np.ndarray:
+        """(R, R, 3) keyframe i's NAME_kNNN_Bt.exr as stored (in the bake's normal convention)."""
+        if i not in self._tangents:
+            if len(self._tangents) >= 4:
+                self._tangents.pop(next(iter(self._tangents)))
+            folder = os.path.dirname(self.path)
+            path = inside(folder, self.manifest["keyframes"][i]["files"]["Bt_exr"], f"{self.path}: keyframe file")
+            bt, names = read_image(path)
+            if tuple(names[:3]) != BT_CHANNELS or bt.shape[:2] != self.maps(i).F.shape:
+                raise InputError(f"{path}: not this keyframe's tangent-space B (channels {', '.join(names)})")
+            self._tangents[i] = bt[..., :3]
+        return self._tangents[i]
+
+    def tangent_at(self, t: float, loop: bool | None = None) -> np.ndarray:
+        """(R, R, 3) tangent-space B at time t along the great circle between the neighbouring
+        keyframes' (each in its own pose's MikkTSpace frame, as the frames turn with the pose; a
+        green flip of the DirectX convention commutes with the interpolation)."""
+        loop = self.loop if loop is None else loop
+        i, j, a = segment(self.times, t, loop, self.period)
+        if i == j or a == 0:
+            return self.tangent(i)
+        if a == 1:
+            return self.tangent(j)
+        return slerp_unit(self.tangent(i), self.tangent(j), a).astype(np.float32)
 
 
 def read_keyframes(path: str) -> KeyframeSet:
@@ -151,8 +183,22 @@ def keyframe_poser(manifest_path: str, obj_mesh: Mesh):
         log.warning("preview: keyframes shown on the rest pose: %s no longer matches the bake", inputs[0])
         return None
 
-    def pose(t: float):
+    key_times = np.asarray(manifest["times"], dtype=np.float64)
+
+    def at(t: float):
         mesh = posed_mesh(layout, source.pose(t))
         return mesh.vertices[index], mesh.normals[index]
+
+    def pose(t: float):
+        if kind == "gltf" or t in key_times:
+            return at(t)
+        # pose files hold poses at the keyframes only: between them, blend the two neighbours
+        # linearly, as `interpolate` blends their maps
+        j = int(np.clip(np.searchsorted(key_times, t), 1, len(key_times) - 1))
+        t0, t1 = key_times[j - 1], key_times[j]
+        a = float(np.clip((t - t0) / (t1 - t0), 0.0, 1.0)) if t1 > t0 else 0.0
+        (v0, n0), (v1, n1) = at(float(t0)), at(float(t1))
+        n = (1 - a) * n0 + a * n1
+        return (1 - a) * v0 + a * v1, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
     return pose

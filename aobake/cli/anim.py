@@ -80,14 +80,17 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
 @click.option("--time", "-t", "at_time", type=float, default=None, help="Interpolate at this time (seconds).")
 @click.option("--fps", type=float, default=None, help="Interpolate every 1/FPS seconds over the animation.")
 @click.option("--output", "-o", required=True, type=click.Path(),
-              help="OUT.exr with --time; a folder with --fps (NAME_fNNNN_ao.exr).")
+              help="STEM_ao.exr (or OUT.exr) with --time; a folder with --fps (NAME_fNNNN_ao.exr).")
 @click.option("--loop/--no-loop", default=None, help="Wrap times into the animation. [default: as baked]")
 @click.option("--quiet", "-q", is_flag=True, help="No info messages; only the written path.")
 def interpolate(manifest, at_time, fps, output, loop, quiet):
-    """Maps at any time from a NAME_keyframes.json: F linear, B along the great circle between
-    the neighbouring keyframes; times outside the keys clamp (or wrap with --loop).
+    """Maps at any time from a NAME_keyframes.json: F linear, B (and the tangent-space Bt of
+    keyframes baked --bent-space tangent|both) along the great circle between the neighbouring
+    keyframes; times outside the keys clamp (or wrap with --loop).
 
-    Writes the NAME_ao.exr layout (R, G, B = B, A = F, coverage).
+    Writes the NAME_ao.exr layout (R, G, B = B, A = F, coverage), STEM_Bt.exr/.png where the
+    keyframes have Bt, and STEM_frames.json (NAME_frames.json with --fps) naming the keyframes:
+    `aobake preview` shows the frames on the keyframes' mesh, a folder of frames as a strip.
     """
     if (at_time is None) == (fps is None):
         raise UserError("give exactly one of --time T or --fps N")

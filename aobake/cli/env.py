@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import os
-
 import click
 
 from ..anim.keyfile import keyframe_poser
 from ..env.shade import check_exposure, shade_files
 from ..exchange.bakedir import read_obj_atlas
 from ..paths import check_name
-from ..preview.sheet import KEYFRAME_MAP, find_bake, write_sheet
+from ..preview.sheet import find_bake, keyframes_source, write_sheet
 from .errors import Command, UserError, session
 
 
@@ -73,19 +71,21 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
 
     Any bake folder: one row for `aobake bake`; RT above GL for --method both; a row per
     keyframe of `aobake bake-anim` (posed by the animation when its file is still there; --name
-    NAME_kNNN shows one keyframe); the per-vertex values of --per-vertex. Rendered offscreen with
-    OpenGL (EGL), else ray cast with Embree.
+    NAME_kNNN shows one keyframe; frames `interpolate` wrote beside them are theirs, --name STEM
+    shows one on the keyframes' mesh); a folder of `interpolate --fps` frames as a strip (up to 8,
+    evenly spaced); the per-vertex values of --per-vertex. With --bent-space tangent the B map
+    column shows Bt. Rendered offscreen with OpenGL (EGL), else ray cast with Embree.
     """
     check_exposure(exposure)
     if name is not None:
         check_name(name, "--name", UserError)
     found, kind = find_bake(outdir, name)
     poser = None
-    if kind in ("keyframes", "keyframe"):  # posed by the animation: its rest mesh and keyframe file
-        key = KEYFRAME_MAP.match(found)
-        base = key["name"] if kind == "keyframe" and key is not None else found
-        mesh, _ = read_obj_atlas(os.path.join(outdir, f"{base}.obj"))
-        poser = keyframe_poser(os.path.join(outdir, f"{base}_keyframes.json"), mesh)
+    source = keyframes_source(outdir, found, kind)
+    if source is not None:  # keyframes and frames are posed by the animation: its rest mesh and keyframe file
+        manifest, obj = source
+        mesh, _ = read_obj_atlas(obj)
+        poser = keyframe_poser(manifest, mesh)
     result = write_sheet(outdir, output, env_path, found, size, exposure, poser, session().progress)
     if not quiet:
         click.echo(f"{result['name']} ({result['kind']}, {result['rows']} row{'s' * (result['rows'] > 1)}): "

@@ -136,7 +136,7 @@ def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
 def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
     """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
     if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
+        raise InputError(f"{path}: no such file (a bake folder's NAME.obj: the mesh and atlas its maps lie on)")
     mesh = load_meshes([path])
     if mesh.uv is None:
         raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")

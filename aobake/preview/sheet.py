@@ -16,11 +16,13 @@ from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
 from ..exchange.bakedir import read_ao_exr, read_bake, read_obj_atlas, read_vertex_bake
-from ..exchange.images import pixels_of, read_image, resize, write_png8
+from ..exchange.images import read_image, resize, write_png8
 from ..exchange.manifest import read_manifest
 from ..maps import Maps
 from ..mesh import Mesh
 from ..progress import NULL_PROGRESS
+from .frames import belongs_to, frame_entries, frame_sets, framed_files, keyframes_of, lookup, read_tangent, set_kind
+from .grid import grid
 from .views import PANEL, VIEWS, PreviewInputs, camera, pixel_directions, render
 
 BACKGROUND = 0.32  # gray behind the F views (F = 1 is white, the darkest creases near black)
@@ -28,28 +30,39 @@ BACKGROUND = 0.32  # gray behind the F views (F = 1 is white, the darkest crease
 log = logging.getLogger("aobake")
 
 
-LABEL_HEIGHT = 22
-
-
 @dataclass(frozen=True)
 class Row:
-    """One row of a sheet: a label and what it shows."""
+    """One row of a sheet: a label and what it shows.
+
+    tangent : (R, R, 3) tangent-space B (NAME_Bt.exr) shown in place of B's map for bakes made
+        with --bent-space tangent (which write no object-space B picture); None otherwise.
+    """
 
     label: str
     inputs: PreviewInputs
+    tangent: np.ndarray | None = None
 
 
 KEYFRAME_MAP = re.compile(r"^(?P<name>.+)_k(?P<index>\d{3})$")
 
 
 def bakes_in(outdir: str) -> dict[str, str]:
-    """{NAME: kind} of the bakes in a folder: 'maps' (NAME_ao.exr), 'keyframes' (NAME_keyframes.json)
-    or 'per-vertex' (NAME.ply); a keyframe set's own NAME_kNNN maps are not listed apart."""
+    """{NAME: kind} of the bakes in a folder: 'maps' (NAME_ao.exr), 'keyframes' (NAME_keyframes.json),
+    'per-vertex' (NAME.ply), 'frames' or 'frame' (`interpolate`'s STEM_frames.json); a keyframe
+    set's own NAME_kNNN maps, and frames interpolated from a keyframe set of this folder, are not
+    listed apart."""
     if not os.path.isdir(outdir):
         raise InputError(f"{outdir}: no such folder")
     files = [f for f in os.listdir(outdir) if ".tmp-" not in f]
     found = {f[: -len("_keyframes.json")]: "keyframes" for f in files if f.endswith("_keyframes.json")}
+    sets = frame_sets(outdir, files)
+    framed = framed_files(sets)
+    for stem, m in sets.items():
+        if not belongs_to(outdir, m, set(found)):
+            found.setdefault(stem, set_kind(m))
     for f in files:
+        if f in framed:
+            continue
         if f.endswith("_ao.exr") and not f.endswith("_gl_ao.exr"):
             stem = f[: -len("_ao.exr")]
             key = KEYFRAME_MAP.match(stem)
@@ -70,6 +83,9 @@ def find_bake(outdir: str, name: str | None = None) -> tuple[str, str]:
         key = KEYFRAME_MAP.match(name)
         if key and found.get(key["name"]) == "keyframes" and os.path.isfile(os.path.join(outdir, f"{name}_ao.exr")):
             return name, "keyframe"
+        frame = lookup(outdir, frame_sets(outdir, os.listdir(outdir)), name)
+        if frame is not None:
+            return name, frame[0]
         raise InputError(f"{outdir}: no bake named {name!r} here"
                          + (f" (bakes: {', '.join(found)})" if found else ""))
     if not found:
@@ -113,8 +129,12 @@ def read_rows(outdir: str, name: str | None = None, poser=None) -> tuple[str, li
         return name, [Row("per vertex", PreviewInputs(name, mesh, atlas, None, None, F))], kind
     if kind in ("keyframes", "keyframe"):
         return keyframe_rows(outdir, name, kind, poser)
+    if kind in ("frame", "frames"):
+        return frame_rows(outdir, name, poser)
     view = read_bake(os.path.join(outdir, f"{name}_ao.exr"))
     mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{view.name}.obj"))
+    bt_path = os.path.join(outdir, f"{name}_Bt.exr")
+    tangent = view.settings.get("bent_space") == "tangent" and os.path.isfile(bt_path)
     rows: list[Row] = []
     for prefix in ("", "gl_"):
         ao = os.path.join(outdir, f"{name}_{prefix}ao.exr")
@@ -122,7 +142,47 @@ def read_rows(outdir: str, name: str | None = None, poser=None) -> tuple[str, li
             continue
         inputs = map_inputs(outdir, name, mesh, atlas, ao, os.path.join(outdir, f"{name}_{prefix}latlong.exr"),
                             view.weighting)
-        rows.append(Row("gl" if prefix else ("rt" if len(rows) == 0 and _has_gl(outdir, name) else ""), inputs))
+        bt = read_tangent(bt_path, view_shape(inputs)) if tangent and not prefix else None
+        rows.append(Row("gl" if prefix else ("rt" if len(rows) == 0 and _has_gl(outdir, name) else ""), inputs, bt))
+    return name, rows, kind
+
+
+def view_shape(inputs: PreviewInputs) -> tuple:
+    """(R, R) of a row's maps."""
+    assert inputs.maps is not None  # map rows (not per-vertex ones) have maps
+    return inputs.maps.F.shape
+
+
+def keyframes_source(outdir: str, name: str, kind: str) -> tuple[str, str] | None:
+    """(NAME_keyframes.json, NAME.obj) behind a keyframe, keyframe set or interpolated frames
+    (what poses them), or None for other bakes."""
+    if kind in ("keyframes", "keyframe"):
+        key = KEYFRAME_MAP.match(name)
+        base = key["name"] if kind == "keyframe" and key is not None else name
+        return os.path.join(outdir, f"{base}_keyframes.json"), os.path.join(outdir, f"{base}.obj")
+    if kind in ("frame", "frames"):
+        found = lookup(outdir, frame_sets(outdir, os.listdir(outdir)), name)
+        return keyframes_of(found[1]) if found is not None else None
+    return None
+
+
+def posed(mesh: Mesh, poser, t: float) -> Mesh:
+    """`mesh` at the pose of time t (itself without a poser)."""
+    if poser is None:
+        return mesh
+    vertices, normals = poser(t)
+    return Mesh(vertices, mesh.faces, normals, mesh.uv, mesh.sources)
+
+
+def frame_rows(outdir: str, name: str, poser) -> tuple[str, list[Row], str]:
+    """A row per interpolated frame NAME names (at most a strip's), on the keyframes' mesh."""
+    kind, _, obj, settings, entries = frame_entries(outdir, name)
+    mesh, atlas = read_obj_atlas(obj)
+    rows = []
+    for label, t, ao, bt in entries:
+        inputs = map_inputs(outdir, name, posed(mesh, poser, t), atlas, ao, None, settings.get("weighting", "cosine"))
+        tangent = read_tangent(bt, view_shape(inputs)) if bt is not None else None
+        rows.append(Row(label + ("" if poser is not None else " (rest pose)"), inputs, tangent))
     return name, rows, kind
 
 
@@ -144,18 +204,17 @@ def keyframe_rows(outdir: str, name: str, kind: str, poser) -> tuple[str, list[R
         raise InputError(f"{manifest_path}: not a keyframes manifest ({exc})") from None
     mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{base}.obj"))
     weighting = manifest.get("settings", {}).get("weighting", "cosine")
+    tangent = manifest.get("settings", {}).get("bent_space") == "tangent"
     rows = []
     for index, t, files, reused in entries:
         if only is not None and index != only:
             continue
-        posed = mesh
-        if poser is not None:
-            vertices, normals = poser(t)
-            posed = Mesh(vertices, mesh.faces, normals, mesh.uv, mesh.sources)
-        inputs = map_inputs(outdir, base, posed, atlas, os.path.join(outdir, files["ao_exr"]),
+        inputs = map_inputs(outdir, base, posed(mesh, poser, t), atlas, os.path.join(outdir, files["ao_exr"]),
                             os.path.join(outdir, files["latlong_exr"]) if "latlong_exr" in files else None, weighting)
+        bt = read_tangent(os.path.join(outdir, files["Bt_exr"]), view_shape(inputs)) \
+            if tangent and "Bt_exr" in files else None
         note = f" = k{reused:03d}" if reused is not None else ""
-        rows.append(Row(f"k{index:03d} t={t:.3g}s{note}" + ("" if poser is not None else " (rest pose)"), inputs))
+        rows.append(Row(f"k{index:03d} t={t:.3g}s{note}" + ("" if poser is not None else " (rest pose)"), inputs, bt))
     return base if only is None else name, rows, kind
 
 
@@ -187,65 +246,73 @@ def view_panels(renders: list, chain: EnvChain | None, views, scale: float) -> t
     return f_panels, lit_panels
 
 
-def map_panels(maps: Maps, size: int) -> list:
-    """The F map (gray value = F, like the views) and the B map (0.5 + 0.5 B), resized to size."""
+def map_panels(maps: Maps, size: int, tangent: np.ndarray | None = None) -> list:
+    """The F map (gray value = F, like the views) and the B map (0.5 + 0.5 B; of `tangent`, the
+    tangent-space Bt, where given), resized to size."""
     F = np.clip(np.repeat(maps.F[..., None], 3, axis=-1), 0.0, 1.0)
-    B = np.clip(0.5 + 0.5 * maps.B, 0.0, 1.0)
+    B = np.clip(0.5 + 0.5 * (maps.B if tangent is None else tangent), 0.0, 1.0)
     return [resize(np.ascontiguousarray(m, dtype=np.float32), size, size) for m in (F, B)]
 
 
-def labelled(panel: np.ndarray, text: str) -> np.ndarray:
-    """The panel with a strip of text above it."""
-    import OpenImageIO as oiio
+LIT = "F x env(B, level(F))"
 
-    h, w = panel.shape[:2]
-    strip = oiio.ImageBuf(oiio.ImageSpec(w, LABEL_HEIGHT, 3, "float"))
-    oiio.ImageBufAlgo.fill(strip, (0.08, 0.08, 0.08))
-    if not oiio.ImageBufAlgo.render_text(strip, 6, LABEL_HEIGHT - 6, text, 15, textcolor=(0.92, 0.92, 0.92)):
-        log.warning("preview: cannot draw labels (%s)", strip.geterror() or oiio.geterror())
-    return np.concatenate([pixels_of(strip).reshape(LABEL_HEIGHT, w, 3), panel], axis=0)
+
+def _joined(*parts: str) -> str:
+    return "\n".join(p for p in parts if p)
+
+
+def map_labels(tangent: bool) -> list[str]:
+    return ["F map", "Bt map (tangent space, 0.5 + 0.5 Bt)" if tangent else "B map (0.5 + 0.5 B)"]
 
 
 def sheet(rows: list, chain: EnvChain | None, env_name: str | None, views=VIEWS, exposure: float = 0.0) -> np.ndarray:
-    """(h, w, 3) sheet of `rows` [(Row, renders)]: per row, the F views (F x key light) and the F
-    map; under them (with an environment) the lit views and the B map; without one, the B map
-    closes the row. Per-vertex rows have no maps. One exposure for every lit view."""
+    """(h, w, 3) sheet of `rows` [(Row, renders)]: columns are the views, then the F and B maps;
+    per row, the F views (F x key light) and the maps, and under them (with an environment) the
+    lit views. Row and column labels (aobake.preview.grid) are never cut. Per-vertex rows have no
+    maps. One exposure for every lit view."""
     size = rows[0][1][0].F.shape[0]
     lit_renders = [r for _, renders in rows for r in renders if r.lit is not None]
     scale = exposure_scale(lit_renders, exposure) if chain is not None and lit_renders else 1.0
-    names = [f"az {az:g}, el {el:g}" for az, el in views]
-    lines_of_panels = []
+    any_maps = any(row.inputs.maps is not None for row, _ in rows)
+    columns = [f"az {az:g}, el {el:g}" for az, el in views]
+    columns += map_labels(any(row.tangent is not None for row, _ in rows)) if any_maps else []
+    cells, labels = [], []
     for row, renders in rows:
         f_panels, lit_panels = view_panels(renders, chain, views, scale)
-        maps = map_panels(row.inputs.maps, size) if row.inputs.maps is not None else None
-        first = (f"{row.label}: " if row.label else "") + "F x key light"
-        line = [labelled(p, first if k == 0 else n) for k, (p, n) in enumerate(zip(f_panels, names))]
-        if maps is not None:
-            line.append(labelled(maps[0], "F map"))
+        maps = map_panels(row.inputs.maps, size, row.tangent) if row.inputs.maps is not None else []
+        cells.append(f_panels + maps)
+        labels.append(_joined(row.label, "F x key light"))
         if lit_panels:
-            lines_of_panels.append(line)
-            line = [labelled(p, f"F x env(B, level(F))   {env_name}") for p in lit_panels]
-            if maps is not None:
-                line.append(labelled(maps[1], "B map (0.5 + 0.5 B)"))
-        elif maps is not None:
-            line.append(labelled(maps[1], "B map (0.5 + 0.5 B)"))
-        lines_of_panels.append(line)
-    width = max(len(r) for r in lines_of_panels)
-    gap = np.full((LABEL_HEIGHT + size, 4, 3), 0.08)
-    lines = []
-    for r in lines_of_panels:
-        r = r + [np.full_like(r[0], 0.08)] * (width - len(r))
-        lines.append(np.concatenate([x for p in r for x in (p, gap)][:-1], axis=1))
-        lines.append(np.full((4, lines[-1].shape[1], 3), 0.08))
-    return np.concatenate(lines[:-1], axis=0)
+            cells.append(lit_panels)
+            labels.append(_joined(row.label, LIT, f"env: {env_name}"))
+    return grid(cells, labels, columns)
 
 
-def render_rows(rows: list, chain: EnvChain | None, size: int, progress=NULL_PROGRESS) -> tuple[list, str]:
+def strip(rows: list, chain: EnvChain | None, env_name: str | None, view, exposure: float = 0.0) -> np.ndarray:
+    """(h, w, 3) strip of frames `rows` [(Row, renders of the one view)]: a column per frame,
+    labelled by the row's label; the F x key light views, and under them the lit ones."""
+    lit_renders = [r for _, renders in rows for r in renders if r.lit is not None]
+    scale = exposure_scale(lit_renders, exposure) if chain is not None and lit_renders else 1.0
+    shaded, lit = [], []
+    for _, renders in rows:
+        f_panels, lit_panels = view_panels(renders, chain, (view,), scale)
+        shaded += f_panels
+        lit += lit_panels
+    where = f"az {view[0]:g}, el {view[1]:g}"
+    cells, labels = [shaded], [_joined("F x key light", where)]
+    if lit:
+        cells.append(lit)
+        labels.append(_joined(LIT, f"env: {env_name}", where))
+    return grid(cells, labels, [row.label for row, _ in rows])
+
+
+def render_rows(rows: list, chain: EnvChain | None, size: int, progress=NULL_PROGRESS,
+                views=VIEWS) -> tuple[list, str]:
     """[(Row, renders)] and the renderer's name; per-vertex rows are not lit (no lat-long map)."""
     out, backend = [], ""
     progress.start("preview", len(rows), "rows")
     for row in rows:
-        renders, backend = render(row.inputs, chain if row.inputs.latlong is not None else None, size)
+        renders, backend = render(row.inputs, chain if row.inputs.latlong is not None else None, size, views)
         out.append((row, renders))
         progress.advance(1)
     progress.finish()
@@ -253,17 +320,20 @@ def render_rows(rows: list, chain: EnvChain | None, size: int, progress=NULL_PRO
 
 
 def write_image(path: str, rows: list, env_path: str | None = None, size: int = PANEL, exposure: float = 0.0,
-                progress=NULL_PROGRESS) -> str:
-    """Render `rows` (with the environment at env_path, if any) and write the sheet PNG; returns
-    the renderer's name."""
+                progress=NULL_PROGRESS, frames: bool = False) -> str:
+    """Render `rows` (with the environment at env_path, if any) and write the sheet PNG (with
+    `frames`, the strip of one view per row); returns the renderer's name."""
     if not path.lower().endswith(".png"):
         raise OutputError(f"{path}: the contact sheet is a PNG; name it .png")
     chain = prefilter(load_env(env_path), progress=progress) if env_path else None
     if chain is not None and all(row.inputs.latlong is None for row in rows):
         log.warning("preview: per-vertex bakes have no lat-long map; --env adds no lit views")
-    rendered, backend = render_rows(rows, chain, size, progress)
+    views = VIEWS[:1] if frames else VIEWS
+    rendered, backend = render_rows(rows, chain, size, progress, views)
     env_name = os.path.splitext(os.path.basename(env_path))[0] if env_path else None
-    write_png8(path, sheet(rendered, chain, env_name, exposure=exposure))
+    picture = strip(rendered, chain, env_name, views[0], exposure) if frames else \
+        sheet(rendered, chain, env_name, exposure=exposure)
+    write_png8(path, picture)
     return backend
 
 
@@ -277,5 +347,5 @@ def write_sheet(outdir: str, path: str, env_path: str | None = None, name: str |
     if not path.lower().endswith(".png"):
         raise OutputError(f"{path}: the contact sheet is a PNG; name it .png")
     name, rows, kind = read_rows(outdir, name, poser)
-    backend = write_image(path, rows, env_path, size, exposure, progress)
+    backend = write_image(path, rows, env_path, size, exposure, progress, frames=kind == "frames")
     return {"path": path, "renderer": backend, "name": name, "kind": kind, "rows": len(rows)}
