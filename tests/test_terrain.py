@@ -328,11 +328,67 @@ def test_written_files(tmp_path, pit_both):
 
 def test_cli_preset_both_with_preview(tmp_path):
     r = CliRunner().invoke(main, ["terrain", "--preset", "pit", "-o", str(tmp_path), "--resolution", "16",
-                                  "--ao", "both", "-s", "16", "--preview", "-q"])
+                                  "--ao", "both", "-s", "16", "-q"])
     assert r.exit_code == 0, r.output
     assert "density against rt" in r.output
     for name in ("pit.ply", "pit.glb", "pit_density.ply", "pit_manifest.json", "pit_preview.png"):
         assert (tmp_path / name).is_file(), name
+
+
+def test_terrain_defaults_to_rt_and_a_labelled_picture(tmp_path):
+    """Issue 29: --ao density was the default (15x slower than rt here, and biased) and no picture
+    came without --preview. The default is rt, in NAME.ply; NAME_preview.png is written, a row
+    of three views under a header of labels (not only panels: the top strip is label background
+    with light text on it); --no-preview skips it."""
+    from aobake.exchange.images import read_image
+    from aobake.preview.grid import GAP, LABEL_BACKGROUND, ROW_LABEL_WIDTH, header_height
+
+    r = CliRunner().invoke(main, ["terrain", "--preset", "pit", "-o", str(tmp_path), "--resolution", "12", "-s", "8",
+                                  "-q"])
+    assert r.exit_code == 0, r.output
+    m = json.loads((tmp_path / "pit_manifest.json").read_text())
+    assert m["settings"]["ao"] == "rt" and set(m["F"]) == {"rt"} and not (tmp_path / "pit_density.ply").exists()
+    img, _ = read_image(tmp_path / "pit_preview.png")
+    head = header_height(["az 35, el 30"], 320)
+    assert img.shape == (head + 320 + GAP, ROW_LABEL_WIDTH + 3 * (320 + GAP), 3)
+    strip = img[:head, ROW_LABEL_WIDTH + GAP:ROW_LABEL_WIDTH + GAP + 320, 0]
+    assert abs(np.median(strip) - LABEL_BACKGROUND) < 0.01 and strip.max() > 0.5  # text on the label strip
+    row_label = img[head + GAP:head + GAP + 60, :ROW_LABEL_WIDTH, 0]
+    assert row_label.max() > 0.5
+    r = CliRunner().invoke(main, ["terrain", "--preset", "pit", "-o", str(tmp_path / "np"), "--resolution", "12",
+                                  "-s", "8", "--no-preview", "-q"])
+    assert r.exit_code == 0 and not (tmp_path / "np" / "pit_preview.png").exists()
+
+
+def test_name_ply_always_holds_rt(tmp_path, pit_volume):
+    """Issue 29: what NAME.ply held depended on --ao (density with --ao density, RT otherwise). A
+    file's name says its estimator: --ao density writes NAME_density.* and no NAME.*."""
+    d = bake_terrain(pit_volume[1], TerrainSettings(ao="density", samples=8, block=8))
+    files = write_terrain(str(tmp_path), "pit", d)
+    assert set(files) == {"density_ply", "density_glb", "manifest"}
+    _, v = read_ply(files["density_ply"])
+    np.testing.assert_array_equal(v["ao"], d.ao["density"].F)
+
+
+def test_terrain_picture_is_not_washed_out(tmp_path, pit_both):
+    """Issue 29: the picture was F^(1/2.2) (F = 0.5 shown as 0.73) with no light. Now a gray value
+    is F x (0.3 + 0.7 max(0, n.l)): with F = 0.5 everywhere no pixel of the model is above 0.5
+    (one 8-bit step), and the faces turned from the light are darker still."""
+    import dataclasses
+
+    from aobake.exchange.images import read_image
+    from aobake.preview.grid import GAP, ROW_LABEL_WIDTH, header_height
+    from aobake.terrain.preview import BACKGROUND, write_terrain_preview
+
+    half = dataclasses.replace(pit_both.ao["rt"], F=np.full(len(pit_both.mesh.vertices), 0.5))
+    path = write_terrain_preview(str(tmp_path / "p.png"), dataclasses.replace(pit_both, ao={"rt": half}), 96)
+    img, _ = read_image(path)
+    top = header_height(["az 35, el 30"], 96) + GAP
+    for k in range(3):
+        x = ROW_LABEL_WIDTH + GAP + k * (96 + GAP)
+        panel = img[top:top + 96, x:x + 96, 0]
+        model = np.abs(panel - BACKGROUND) > 1.5 / 255
+        assert model.mean() > 0.1 and panel[model].max() <= 0.5 + 1 / 255
 
 
 def test_cli_volume(tmp_path, pit_volume):

@@ -34,7 +34,7 @@ from .options import check_cluster_options, cluster_options, setting_options, se
 @click.option("--tiles", type=click.IntRange(1, 1 << 20), default=None,
               help="Split the texels into N tiles traced by Dask workers (with --scheduler or --cluster); "
                    "the maps are bit-identical to an untiled bake's.")
-@cluster_options
+@cluster_options(command="bake")
 @click.pass_context
 def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cert, tls_key, **opts):
     """Bake F and B for MESH... (OBJ, PLY, STL, OFF, glTF/GLB) into OUTDIR.
@@ -81,7 +81,7 @@ def report(result, quiet: bool) -> None:
 @click.option("--force", is_flag=True, help="Bake every asset, up to date or not.")
 @click.option("--dry-run", is_flag=True, help="Only say what would be baked and why.")
 @click.option("--quiet", "-q", is_flag=True, help="Only the summary table.")
-@cluster_options
+@cluster_options(command="batch")
 def batch(configs, build, force, dry_run, quiet, scheduler, cluster, tls_ca, tls_cert, tls_key):
     """Bake every asset of the TOML CONFIG files into BUILD, skipping those that are up to date.
 

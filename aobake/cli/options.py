@@ -141,9 +141,19 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
     return (list(meshes) or list(asset.inputs)), settings
 
 
-def cluster_options(func):
+SCHEDULER_HELP = {  # what the workers must see, per command
+    "bake": "with --tiles: the workers trace the tiles of this one bake, the rest runs here",
+    "batch": "the workers must see the inputs and BUILD at the same paths",
+    "terrain": "the workers sample, polygonise and density-AO the blocks, the density sent with each task; "
+               "RT and the files run here",
+}
+
+
+def cluster_options(func=None, *, command: str = "bake"):
     """--scheduler and --cluster: run on Dask (the optional extra; imported only when given); the
-    --tls-* files of a tls:// scheduler."""
+    --tls-* files of a tls:// scheduler. `command` picks the --scheduler help."""
+    if func is None:
+        return lambda f: cluster_options(f, command=command)
     for flag, what in (("--tls-key", "private key"), ("--tls-cert", "certificate"), ("--tls-ca", "CA certificate")):
         func = click.option(flag, default=None, type=click.Path(dir_okay=False),
                             help=f"With a tls:// scheduler: this client's {what} file (PEM). "
@@ -151,9 +161,8 @@ def cluster_options(func):
     func = click.option("--cluster", default=None, metavar="local:N",
                         help="Start a local Dask cluster of N worker processes for this run.")(func)
     return click.option("--scheduler", default=None, metavar="ADDRESS",
-                        help="A running Dask scheduler (tcp://host:8786) whose workers do the work "
-                             "(for batch they must see the inputs and BUILD at the same paths; see README, "
-                             "scale out).")(func)
+                        help=f"A running Dask scheduler (tcp://host:8786) whose workers do the work "
+                             f"({SCHEDULER_HELP[command]}; see the scale-out guide).")(func)
 
 
 def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -> bool:

@@ -20,14 +20,17 @@ from .options import check_cluster_options, cluster_options, setting_options, se
 @click.option("--output", "-o", "outdir", required=True, type=click.Path(file_okay=False),
               help="Output folder (created if missing).")
 @setting_options(TerrainOptions, "terrain")
-@cluster_options
+@cluster_options(command="terrain")
 @click.option("--quiet", "-q", is_flag=True, help="No info messages.")
 def terrain(outdir, scheduler, cluster, tls_ca, tls_cert, tls_key, quiet, **opts):
     """Terrain from a density (rock where d > 0): marching cubes in blocks, AO per vertex.
 
-    Give --volume FILE.npy --bounds ..., or --preset. Writes NAME.ply (ao, bent_x/y/z), NAME.glb
-    (COLOR_0 = F, _BENT_NORMAL = B) and NAME_manifest.json; with --ao both, NAME.* hold RT and
-    NAME_density.* the density estimate, and the comparison is printed and kept in the manifest.
+    Give --volume FILE.npy --bounds ..., or --preset. Writes, for the default --ao rt, NAME.ply
+    (ao, bent_x/y/z) and NAME.glb (COLOR_0 = F, _BENT_NORMAL = B) ray traced; for --ao density,
+    NAME_density.ply/.glb instead; for --ao both, both sets, and the comparison is printed and
+    kept in the manifest. A file's name says its estimator, whatever --ao is. Also
+    NAME_preview.png (F x key light from three views, a labelled row per estimator; not with
+    --no-preview) and NAME_manifest.json.
     """
     options = settings_from_options(opts, TerrainOptions)
     job = terrain_job(options)

@@ -36,8 +36,10 @@ class TerrainOptions:
                                      lo=2, hi=1 << 12, shown_default="96")
     block: int = setting(32, "Cells per block side: blocks are sampled, polygonised and density-AO'd one at a time "
                          "(or as Dask tasks) and welded without seams.", "source", lo=2, hi=256)
-    ao: str = setting("density", "rt: Embree on the polygonised mesh (as --per-vertex bakes); density: sampled from "
-                      "the density (GPU Gems 3, ch. 1); both: each, and the comparison.", "ao", choices=TERRAIN_AO)
+    ao: str = setting("rt", "rt: Embree on the polygonised mesh (as --per-vertex bakes), in NAME.ply/.glb; "
+                      "density: sampled from the density (GPU Gems 3, ch. 1: faster per ray on a GPU, slower and "
+                      "biased here), in NAME_density.ply/.glb; both: each, and the comparison.", "ao",
+                      choices=TERRAIN_AO)
     samples: int = setting(64, "rt: rays per surface point (about 6 points per vertex); density: rays per vertex.",
                            "ao", lo=1, hi=1 << 16, short="-s")
     steps: int = setting(24, "Density AO: samples per ray, spaced geometrically from half a cell to the lattice's "
@@ -47,7 +49,8 @@ class TerrainOptions:
     texture: bool = setting(False, "Also bake maps of the polygonised mesh with the atlas pipeline (NAME_tex_*).",
                             "output")
     texture_resolution: int = setting(512, "Map size for --texture.", "output", lo=16, hi=16384)
-    preview: bool = setting(False, "Also NAME_preview.png: the terrain shaded by F (a row per estimator).", "output")
+    preview: bool = setting(True, "Skip NAME_preview.png (the terrain shaded by F x key light from three views, a "
+                            "labelled row per estimator).", "output", invert="--no-preview")
     name: str | None = setting(None, "Output name prefix.", "output", kind="name",
                                shown_default="the preset, or the volume's stem")
     threads: int = setting(0, "RT trace threads, 0 = all cores.", "speed", lo=0, hi=4096, short="-j")

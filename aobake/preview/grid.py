@@ -6,6 +6,7 @@ strips and the terrain preview."""
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -96,7 +97,7 @@ def header_height(col_labels: list[str], width: int) -> int:
     return max(label_height(t, width) for t in col_labels) if col_labels else 0
 
 
-def grid(cells: list[list[np.ndarray | None]], row_labels: list[str], col_labels: list[str]) -> np.ndarray:
+def grid(cells: Sequence[Sequence[np.ndarray | None]], row_labels: list[str], col_labels: list[str]) -> np.ndarray:
     """(h, w, 3) picture: column labels on top, then per row its label and its panels.
 
     cells : rows of (s, s', 3) panels, all one size; None (or a short row) leaves the cell blank.

@@ -19,13 +19,15 @@ from ..exchange.manifest import versions, write_manifest
 from ..exchange.ply import write_ply
 from ..mesh import Mesh
 from ..paths import name_problem
-from ..preview.views import camera, pixel_directions
+from ..preview.grid import grid
+from ..preview.views import KEY_AMBIENT, camera, key_light, pixel_directions
 from ..sampling import hash_uniform, hemisphere_directions
 from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
 __all__ = ["AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field", "InputError", "Mesh",
            "OutputError", "SettingError", "TerrainOptions", "aobake_version", "camera_rays", "first_hits",
+           "grid", "KEY_AMBIENT",
            "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene", "trace_vertices", "transaction",
            "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
 
@@ -52,10 +54,10 @@ def first_hits(scene: OcclusionScene, origins: np.ndarray, directions: np.ndarra
 
 def camera_rays(center: np.ndarray, radius: float, azimuth: float, elevation: float, size: int):
     """The previews' one camera (aobake.preview.views): origins and unit directions (size², 3),
-    row-major from the top."""
+    row-major from the top, and the (3,) unit direction towards its key light."""
     cam = camera(center, radius, azimuth, elevation)
     d = pixel_directions(cam, size).reshape(-1, 3)
-    return np.broadcast_to(cam.eye, d.shape).copy(), d
+    return np.broadcast_to(cam.eye, d.shape).copy(), d, key_light(cam)
 
 
 def aobake_version() -> str:

@@ -46,7 +46,7 @@ class TerrainSettings:
     seed : seeds both estimators; threads : RT trace threads (0 = all cores)
     """
 
-    ao: str = "density"
+    ao: str = "rt"
     samples: int = 64
     block: int = 32
     resolution: int = 96
@@ -116,7 +116,7 @@ class TerrainResult:
 
     @property
     def primary(self) -> VertexAO:
-        """The result that goes into NAME.ply / NAME.glb: RT when it was baked, else density."""
+        """The first estimator baked: RT when it was, else density (what the summary line leads with)."""
         return self.ao["rt"] if "rt" in self.ao else self.ao["density"]
 
 

@@ -2,10 +2,14 @@
 
 | file | content |
 |---|---|
-| NAME.ply | binary PLY: position, normal, gray = F, `ao` = F, `bent_x/y/z` = B (RT with --ao rt or both) |
-| NAME.glb | the mesh, COLOR_0 = (F, F, F), `_BENT_NORMAL` = B (the same estimator) |
-| NAME_density.ply, NAME_density.glb | with --ao both: the same for the density estimator |
+| NAME.ply | with --ao rt (default) or both: binary PLY; position, normal, gray = F, `ao`, `bent_x/y/z`; RT |
+| NAME.glb | the same: the mesh, COLOR_0 = (F, F, F), `_BENT_NORMAL` = B |
+| NAME_density.ply, NAME_density.glb | with --ao density or both: the same for the density estimator |
+| NAME_preview.png | unless --no-preview: F x key light from three views, a labelled row per estimator |
 | NAME_manifest.json | version, source density, lattice, settings, counts, seconds, F statistics, comparison |
+
+A file's name says its estimator, whatever --ao is: NAME.* always hold RT, NAME_density.* the
+density estimate.
 """
 
 from __future__ import annotations
@@ -27,10 +31,15 @@ def prepare_outdir(outdir: str) -> None:
         raise OutputError(f"{outdir}: output folder is not writable")
 
 
+PREFIXES = {"rt": "", "density": "density_"}  # estimator -> output key prefix (NAME.*, NAME_density.*)
+
+
 def file_names(name: str, methods) -> dict:
     """Output keys -> file names for the estimators baked (`methods`: 'rt' and/or 'density')."""
-    files = {"ply": f"{name}.ply", "glb": f"{name}.glb", "manifest": f"{name}_manifest.json"}
-    if "rt" in methods and "density" in methods:
+    files = {"manifest": f"{name}_manifest.json"}
+    if "rt" in methods:
+        files.update(ply=f"{name}.ply", glb=f"{name}.glb")
+    if "density" in methods:
         files.update(density_ply=f"{name}_density.ply", density_glb=f"{name}_density.glb")
     return files
 
@@ -41,10 +50,8 @@ def write_terrain(outdir: str, name: str, result, manifest_extra: dict | None = 
     names = file_names(name, result.ao)
     files = {k: os.path.join(outdir, v) for k, v in names.items()}
     mesh = result.mesh
-    outputs = [("", result.primary)]
-    if "density_ply" in files:
-        outputs.append(("density_", result.ao["density"]))
-    for prefix, ao in outputs:
+    for method, ao in result.ao.items():
+        prefix = PREFIXES[method]
         write_ply(files[f"{prefix}ply"], mesh.vertices, mesh.normals, mesh.faces, ao.F, ao.B)
         write_glb(files[f"{prefix}glb"], mesh.vertices, mesh.normals, mesh.faces,
                   attributes={"COLOR_0": np.repeat(ao.F[:, None], 3, axis=1), "_BENT_NORMAL": ao.B})
@@ -72,7 +79,7 @@ def make_manifest(result, files: dict) -> dict:
             "primary": result.primary.method, "comparison": result.comparison, "files": files}
 
 
-def write_terrain_folder(outdir: str, name: str, result, preview: bool = False) -> dict:
+def write_terrain_folder(outdir: str, name: str, result, preview: bool = True) -> dict:
     """Write a TerrainResult (and with `preview` NAME_preview.png) into `outdir` all or nothing,
     as a bake folder is: staged, moved up when complete, the manifest last. Returns output key ->
     final path."""
