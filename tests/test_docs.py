@@ -89,3 +89,35 @@ def test_the_readme_is_the_front_door():
     assert links, "the README links to no page of the docs"
     missing = [link for link in links if not (ROOT / link).exists()]
     assert not missing, f"README links to files that do not exist: {missing}"
+
+
+def test_bake_help_names_every_file_of_the_outputs_page():
+    """Issue 29: NAME_latlong.exr was missing from `bake --help`'s list of files."""
+    from click.testing import CliRunner
+
+    text = CliRunner().invoke(main, ["bake", "--help"], terminal_width=100).output
+    names = re.findall(r"`(NAME[^`]*)`", "\n".join(line.split("|")[1] for line in page("reference/outputs.md").splitlines()
+                                                  if line.startswith("| `NAME")))
+    assert len(names) > 12
+    missing = [n for n in names if n not in text]
+    assert not missing, f"files docs/reference/outputs.md names that bake --help does not: {missing}"
+
+
+def test_help_says_where_the_cache_writes_and_offers_no_refused_choice():
+    """Issue 29: the atlas cache (~/.cache/aobake, outside the project) was named only in the
+    options table; `bake-anim --method` help offered `both`, which bake-anim refuses."""
+    from click.testing import CliRunner
+
+    runner = CliRunner()
+    bake_help = runner.invoke(main, ["bake", "--help"], terminal_width=100).output
+    assert "~/.cache/aobake" in bake_help.split("Options:")[0]  # in the description, not only --cache-dir
+    anim_help = runner.invoke(main, ["bake-anim", "--help"], terminal_width=100).output
+    method = anim_help.split("--method")[1].split("\n  -")[0]
+    assert "both" not in method and "[rt|gl]" in method
+
+
+def test_environment_variables_are_documented():
+    """Issue 29: AOBAKE_BPY_PYTHON was named only in a pytest skip message."""
+    text = page("contributing.md")
+    for name in ("AOBAKE_BPY_PYTHON", "AOBAKE_CACHE"):
+        assert f"| `{name}` |" in text

@@ -372,3 +372,25 @@ def test_keyframe_tangent_maps_survive_a_rigid_motion_object_maps_do_not(tmp_pat
     assert {"pose0_k000_Bt.exr", "pose0_k001_Bt.png", "pose0_k000_B.png"} <= names
     _, _, tan, _, _ = glb_arrays(r.files["glb"])  # the rest pose's GLB carries TANGENT too
     assert len(tan) and re.fullmatch(r"pose0\.glb", Path(r.files["glb"]).name)
+
+
+def test_unity_hdrp_pack_into_an_rgb_texture_warns_of_its_green(tmp_path):
+    """Issue 29: --preset unity-hdrp --pack-into orm.png wrote F over G (an ORM's roughness)
+    without a word. An RGB texture is no HDRP mask map (those keep smoothness in A): warn."""
+    import OpenImageIO as oiio
+
+    from aobake.cli.bake import pack_warning
+
+    rgb = tmp_path / "orm.png"
+    out = oiio.ImageOutput.create(str(rgb))
+    assert out.open(str(rgb), oiio.ImageSpec(8, 8, 3, "uint8")) and out.write_image(np.zeros((8, 8, 3), np.uint8))
+    out.close()
+    mesh = tmp_path / "two.obj"
+    m = two_quads()
+    trimesh.Trimesh(m.vertices, m.faces, process=False,
+                    visual=trimesh.visual.TextureVisuals(uv=m.uv)).export(mesh)
+    r = CliRunner().invoke(main, ["bake", str(mesh), "-o", str(tmp_path / "o"), "-r", "16", "-s", "2", "--uv", "keep",
+                                  "--preset", "unity-hdrp", "--pack-into", str(rgb), "--no-cache"])
+    assert r.exit_code == 0, r.output
+    assert "orm.png" in r.output and "roughness" in r.output
+    assert pack_warning("m.png", "unity-hdrp", 4) is None and pack_warning("m.png", "godot", 3) is None

@@ -3,6 +3,7 @@ every asset of TOML configs."""
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 
@@ -15,13 +16,15 @@ from ..distributed import TlsFiles, bake_tiled, connect
 from ..distributed import run_batch as run_dask_batch
 from ..exchange.bakedir import write_bake
 from ..exchange.configfile import load_configs
-from ..exchange.engines import read_pack_texture
+from ..exchange.engines import ao_channel, read_pack_texture
 from ..preview.sheet import Row, write_image
 from ..preview.views import PreviewInputs
 from ..scenes import demo_scene
 from ..terrain.demo import demo_terrain
 from .errors import Command, session
 from .options import check_cluster_options, cluster_options, setting_options, settings_for_bake, settings_from_options
+
+log = logging.getLogger("aobake")
 
 
 @click.command(cls=Command)
@@ -41,14 +44,25 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
 
     Several meshes form one scene: they all occlude each other and are baked into one atlas.
     Writes NAME_ao.exr (RGB = bent normal B, A = F), NAME_F.png, NAME_B.png, NAME_stderr.exr,
-    NAME.obj, NAME.glb (F as occlusionTexture, MikkTSpace TANGENT) and NAME_manifest.json; with
-    --bent-space tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --preset
-    the files of an engine's material slots (README, engines).
+    NAME_F_preview.png (sRGB, the OBJ's diffuse map), NAME_latlong.exr (B's lat-long uv, mip
+    level, cone angle and solid angle, for environment lighting), NAME.obj + NAME.mtl, NAME.glb
+    (F as occlusionTexture, MikkTSpace TANGENT) and NAME_manifest.json (last); with --bent-space
+    tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --method both NAME_gl_*,
+    with --preset NAME_PRESET_*.png and --pack-into NAME_ORM.png (an engine's material slots; see
+    the engines guide), with --from NAME_misses.png, with --per-vertex NAME.ply and NAME.glb
+    instead of the maps.
+
+    Writes outside OUTDIR too: the atlas of a mesh is cached in ~/.cache/aobake
+    ($XDG_CACHE_HOME/aobake where that is set, $AOBAKE_CACHE or --cache-dir DIR elsewhere,
+    --no-cache for none), so the next bake of that mesh skips the unwrap.
     """
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
     if settings.pack_into is not None:
-        read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
+        texture = read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
+        warning = pack_warning(settings.pack_into, settings.preset, texture.shape[2])
+        if warning is not None:
+            log.warning(warning)
     if distributed:
         with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
             result = write_bake(outdir, bake_tiled(client, meshes, settings, tiles, session().progress))
@@ -57,6 +71,18 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     report(result, settings.quiet)
     if result.gl_maps is not None:
         click.echo(format_table(compare_maps(result.maps, result.gl_maps), "rt", "gl"))
+
+
+def pack_warning(path: str, preset: str, channels: int) -> str | None:
+    """Why packing F into `path` may destroy data, or None: with an AO channel other than R
+    (unity-hdrp: G of a mask map, whose A is smoothness) a 3-channel texture is no mask map but
+    likely an ORM, whose G is the roughness F would overwrite."""
+    channel = ao_channel(preset)
+    if channel == 0 or channels == 4:
+        return None
+    return (f"--pack-into {path}: --preset {preset} writes F into {'RGBA'[channel]}, a mask map's occlusion "
+            f"channel, but this texture has no alpha (a mask map holds smoothness there): if it is an ORM, "
+            f"the packed copy loses its {'RGBA'[channel]} (roughness)")
 
 
 def report(result, quiet: bool) -> None:

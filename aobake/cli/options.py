@@ -67,7 +67,7 @@ def _number_type(spec: Spec):
 
 def setting_option(name: str, spec: Spec, default, command: str):
     """One click option for the setting `name`, its type from the declared kind."""
-    help_text = spec.help
+    help_text = dict(spec.help_by_command).get(command, spec.help)
     shown = dict(spec.shown_by_command).get(command, spec.shown_default)
     if shown is not None and spec.kind != "flag":  # a flag is off unless given
         help_text += f"  [default: {shown}]"

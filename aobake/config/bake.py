@@ -90,7 +90,9 @@ class BakeSettings:
     method: str = setting("rt", "rt: Embree ray tracing; gl: shadow maps from many directional lights, "
                           "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
                           "comparison.", "essentials", choices=METHODS,
-                          choices_by_command=(("bake-anim", ("rt", "gl")),))
+                          choices_by_command=(("bake-anim", ("rt", "gl")),),
+                          help_by_command=(("bake-anim", "rt: Embree ray tracing; gl: shadow maps from many directional "
+                                                         "lights, accumulated in float32 (GPU or Mesa llvmpipe)."),))
     lights: int = setting(512, "GL bake: directional lights (spherical Fibonacci set, rotated by --seed).", "gl",
                           lo=1, hi=1 << 16)
     shadow_resolution: int = setting(2048, "GL bake: depth-map size per light.", "gl", lo=16, hi=MAX_RESOLUTION)
@@ -105,7 +107,7 @@ class BakeSettings:
     atlas_max_iterations: int = setting(1, "xatlas: chart refinement iterations.", "atlas", lo=1, hi=100)
     atlas_brute_force: bool = setting(False, "xatlas: brute-force packing (slower, tighter).", "atlas")
     cache_dir: str | None = setting(None, "Atlas cache folder.", "speed", speed_only=True, kind="folder",
-                                    shown_default="$AOBAKE_CACHE or ~/.cache/aobake")
+                                    shown_default="$AOBAKE_CACHE, else $XDG_CACHE_HOME/aobake, else ~/.cache/aobake")
     use_cache: bool = setting(True, "Neither read nor write the atlas cache.", "speed", invert="--no-cache",
                               speed_only=True)
     bent_normal: bool = setting(True, "Skip B: NAME_ao.exr's RGB holds the shading normal (saves the direction "

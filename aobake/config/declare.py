@@ -62,7 +62,8 @@ class Spec:
 
     kind : one of KINDS (setting() infers it from the default and the range where not given)
     lo, hi : inclusive range of an int setting; range: the Real range of a float setting
-    choices : allowed strings (choices_by_command: fewer for some commands)
+    choices : allowed strings (choices_by_command: fewer for some commands, whose --help then
+        reads help_by_command's text: it must not offer a choice the command refuses)
     flag : the command-line flag when it is not --NAME ('--occluder' for occluders); short: its
         one-letter alias ('-r')
     invert : a bool shown as an off-switch ('--no-cache' sets use_cache = False)
@@ -89,6 +90,7 @@ class Spec:
     shown_by_command: tuple[tuple[str, str], ...] = ()
     in_config: bool = True
     choices_by_command: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    help_by_command: tuple[tuple[str, str], ...] = ()
     flag: str | None = None
     multiple: bool = False
     metavar: str | None = None
