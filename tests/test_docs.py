@@ -96,8 +96,8 @@ def test_bake_help_names_every_file_of_the_outputs_page():
     from click.testing import CliRunner
 
     text = CliRunner().invoke(main, ["bake", "--help"], terminal_width=100).output
-    names = re.findall(r"`(NAME[^`]*)`", "\n".join(line.split("|")[1] for line in page("reference/outputs.md").splitlines()
-                                                  if line.startswith("| `NAME")))
+    rows = [line.split("|")[1] for line in page("reference/outputs.md").splitlines() if line.startswith("| `NAME")]
+    names = re.findall(r"`(NAME[^`]*)`", "\n".join(rows))
     assert len(names) > 12
     missing = [n for n in names if n not in text]
     assert not missing, f"files docs/reference/outputs.md names that bake --help does not: {missing}"

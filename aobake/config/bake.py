@@ -91,8 +91,9 @@ class BakeSettings:
                           "accumulated in float32 (GPU or Mesa llvmpipe); both: each, plus NAME_gl_* and a "
                           "comparison.", "essentials", choices=METHODS,
                           choices_by_command=(("bake-anim", ("rt", "gl")),),
-                          help_by_command=(("bake-anim", "rt: Embree ray tracing; gl: shadow maps from many directional "
-                                                         "lights, accumulated in float32 (GPU or Mesa llvmpipe)."),))
+                          help_by_command=(("bake-anim", "rt: Embree ray tracing; gl: shadow maps from many "
+                                                         "directional lights, accumulated in float32 (GPU or Mesa "
+                                                         "llvmpipe)."),))
     lights: int = setting(512, "GL bake: directional lights (spherical Fibonacci set, rotated by --seed).", "gl",
                           lo=1, hi=1 << 16)
     shadow_resolution: int = setting(2048, "GL bake: depth-map size per light.", "gl", lo=16, hi=MAX_RESOLUTION)
