@@ -29,7 +29,18 @@ from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
-from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
+from .projection import (
+    Cage,
+    Projection,
+    all_missed,
+    auto_cage_distance,
+    cage_advice,
+    cage_rays,
+    fill_misses,
+    intersect,
+    nearest_source,
+    project,
+)
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
 from .tangent.maps import atlas_tangents, bent_tangent
@@ -129,6 +140,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     watch = Stopwatch()
     with watch("load"), progress.stage("load", None, ""):
         mesh = mesh if mesh is not None else load_meshes(inputs)
+    cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
@@ -136,7 +148,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
     traced_mesh, traced, projected = mesh, texels, None
     if settings.projects:
-        projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
+        projected = projection_stage(inputs, mesh, texels, settings, progress, watch, cage)
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
     occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch)
@@ -275,35 +287,39 @@ def source_paths(inputs, settings: BakeSettings) -> list[str]:
 
 
 def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSettings, progress=NULL_PROGRESS,
-                     watch: Stopwatch | None = None) -> Projected:
-    """Load the source (and cage), cast one projection ray per target texel point; times
-    'load_source' and 'projection'. Misses are logged as a warning (all of them too: the bake then
-    holds F = 0 and says so)."""
+                     watch: Stopwatch | None = None, cage: Cage | None = None) -> Projected:
+    """Load the cage (unless given: make_cage's) before the source, cast one projection ray per
+    target texel point; times 'load_source' and 'projection'. Misses are logged as a warning (all
+    of them too: the bake then holds F = 0 and says so) with cage_advice."""
     watch = watch or Stopwatch()
     paths = source_paths(inputs, settings)
     with watch("load_source"):
+        cage = cage if cage is not None else make_cage(target, settings)  # a wrong cage fails first
         source = load_meshes(paths)
-        cage = make_cage(target, settings)
     with watch("projection"):
         progress.start("projection", len(texels))
         t0 = time.perf_counter()
         rays = cage_rays(target, texels, cage)
-        face, bary, t, embree_seconds, bvh_seconds = intersect(OcclusionScene(source, robust=True), rays,
-                                                                 settings.threads)
+        scene = OcclusionScene(source, robust=True)
+        face, bary, t, embree_seconds, bvh_seconds = intersect(scene, rays, settings.threads)
         seconds = time.perf_counter() - t0
         projection = project(source, texels, rays, face, bary, t)
         progress.advance(len(texels))
         progress.finish()
     summary = projection.summary()
     where = f"cage front {cage.front:g}, back {cage.back:g}" if cage.mesh is None else f"cage {settings.cage}"
+    misses = f"{output_name(settings, inputs)}_misses.png"
+    if summary["points_missed"]:  # where the source lies for the missed points: the cage they need
+        reach = float(np.linalg.norm(np.ptp(np.concatenate([source.vertices, target.vertices]), axis=0)))
+        advice = cage_advice(cage, nearest_source(scene, rays, ~projection.hit, reach, settings.threads))
     if not projection.hit.any():
         log.warning("%s: no projection ray from the target's texels reached the source within the cage (%s): "
-                    "every texel is a miss (F = 0, B = the target's normal; NAME_misses.png is white); widen the "
-                    "cage (--cage-distance)", ", ".join(paths), where)
+                    "every texel is a miss (F = 0, B = the target's normal; %s is white); %s", ", ".join(paths),
+                    where, misses, advice)
     elif summary["texels_missed"]:
         log.warning("%d of %d texels (%.2f%%) found no source within the cage (%s): filled from their "
-                    "neighbours, shown in NAME_misses.png", summary["texels_missed"], summary["texels"],
-                    100 * summary["miss_fraction"], where)
+                    "neighbours, shown in %s; %s", summary["texels_missed"], summary["texels"],
+                    100 * summary["miss_fraction"], where, misses, advice)
     occluding = source
     if settings.low_occludes:
         occluding = Mesh(np.concatenate([source.vertices, target.vertices]),

@@ -23,6 +23,7 @@ Pure: the Embree query is the caller's scene, passed to `intersect` (aobake.trac
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -143,6 +144,44 @@ def smooth_normals(mesh: Mesh) -> np.ndarray:
 def auto_cage_distance(target: Mesh) -> float:
     """The default cage distance: AUTO_CAGE_REL of the target's bounding-box diagonal."""
     return AUTO_CAGE_REL * float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
+
+
+def nearest_source(scene, rays: CageRays, missed: np.ndarray, reach: float, threads: int = 0) -> tuple:
+    """(front, back) a cage needs for the missed points: over the points whose nearest source
+    surface (along their ray's line, within `reach` either way) lies above the target, the
+    farthest such distance, and likewise below; None on a side where none lies (scene: an
+    OcclusionScene of the source; missed: (n,) bool over the rays)."""
+    d = rays.direction[missed]
+    p = rays.origin[missed] + d * rays.front[missed, None]  # the target points themselves
+    length, zero = np.full(len(p), reach), np.zeros(len(p))
+    up = intersect(scene, CageRays(p, -d, length, zero), threads)[2]  # the rays point inwards: -d is out
+    down = intersect(scene, CageRays(p, d, length, zero), threads)[2]
+    above = np.isfinite(up) & (up <= down)
+    below = np.isfinite(down) & (down < up)
+    return (float(up[above].max()) if above.any() else None, float(down[below].max()) if below.any() else None)
+
+
+def _up2(x: float) -> float:
+    """x rounded up to two significant digits (0.3125 -> 0.32)."""
+    if x <= 0:
+        return x
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.ceil(x / scale - 1e-9) * scale
+
+
+def cage_advice(cage: Cage, need: tuple) -> str:
+    """What to try after misses: a cage reaching 1.25 x the distances nearest_source measured
+    (`need`: front, back; never less than the cage had), or, with a cage mesh, to push it out."""
+    front, back = need
+    if front is None and back is None:
+        return "no source lies along the missed texels' normals either: holes in the source?"
+    if cage.mesh is not None:
+        return "push the cage mesh further out, or give a longer --cage-back"
+    had_back = cage.front if cage.back is None else cage.back
+    f = _up2(max(cage.front, 1.25 * front)) if front is not None else cage.front
+    b = _up2(max(had_back, 1.25 * back)) if back is not None else had_back
+    found = " and ".join(f"{v:.3g} {what}" for what, v in (("above", front), ("below", back)) if v is not None)
+    return f"the missed texels' nearest source lies up to {found} the target: try --cage-front {f:g} --cage-back {b:g}"
 
 
 def cage_rays(target: Mesh, texels: Texels, cage: Cage) -> CageRays:

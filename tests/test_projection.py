@@ -542,3 +542,35 @@ def test_projection_at_extreme_scales(tmp_path, scale):
     ref = bake([write_target(tmp_path / "low1.obj")], settings(resolution=8, samples=64, sources=(plain,),
                                                                cage_distance=0.2))
     assert np.abs(result.maps.F - ref.maps.F).max() <= 2 / 64
+
+
+def test_miss_warning_names_the_file_and_suggests_the_cage_it_needs(tmp_path):
+    """Issue 29: the warning said 'shown in NAME_misses.png' with the literal word NAME, and
+    suggested no cage. Half the source at y = 0.05 and half at 0.3 under a roof at 0.6, a cage of
+    0.1: the missed texels' nearest source lies 0.3 above, so the advice is a front of 1.25 x 0.3
+    rounded up (0.38, short of the roof) and the back as it was; a bake with it misses nothing."""
+    roof = floor(0.6, 3.0)
+    high = write_mesh(tmp_path / "high.obj", *combine(floor(0.05, 3.0, x1=0.0), floor(0.3, 3.0, x0=0.0),
+                                                      (roof[0], roof[1][:, ::-1])))
+    low = write_target(tmp_path / "low.obj")
+    args = ["bake", low, "--from", high, "-r", "8", "-s", "8", "--uv", "keep", "--no-cache", "--name", "rock"]
+    r = CliRunner().invoke(main, [*args, "--cage-distance", "0.1", "-o", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    assert "shown in rock_misses.png" in r.output and "NAME_misses" not in r.output
+    assert "lies up to 0.3 above the target: try --cage-front 0.38 --cage-back 0.1" in r.output
+    r = CliRunner().invoke(main, [*args, "--cage-front", "0.38", "--cage-back", "0.1", "-o", str(tmp_path / "b"), "-q"])
+    assert r.exit_code == 0, r.output
+    proj = json.loads((tmp_path / "b" / "rock_manifest.json").read_text())["projection"]
+    assert proj["texels_missed"] == 0 and proj["height"]["max"] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_a_cage_of_the_wrong_topology_fails_before_the_source_loads(tmp_path):
+    """Issue 29: a wrong cage was reported after a 327k-face source had loaded (15 s in). With a
+    source that cannot load at all, the error is the cage's: it was checked first."""
+    low = write_target(tmp_path / "low.obj")
+    cage = write_mesh(tmp_path / "cage.obj", *floor(0.1, 2.0, n=3))  # 18 faces, the target has 2
+    broken = tmp_path / "high.obj"
+    broken.write_text("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
+    r = CliRunner().invoke(main, ["bake", low, "--from", str(broken), "--cage", cage, "-o", str(tmp_path / "o"),
+                                  "-r", "8", "-s", "4", "--uv", "keep", "--no-cache", "-q"])
+    assert r.exit_code == 2 and "cage.obj: a cage needs the target's topology" in r.output, r.output
