@@ -247,6 +247,9 @@ def test_a_folder_of_frames_previews_as_a_strip(interpolated, tmp_path):
     r = CliRunner().invoke(main, ["preview", str(frames), "--name", "p0_f0004", "-o", str(tmp_path / "one.png"),
                                   "--size", str(size), "-q"])
     assert r.exit_code == 0, r.output
+    for ao in (frames / "p0_f0004_ao.exr", interpolated / "p0_t0.3_ao.exr"):  # a map by its own path
+        r = CliRunner().invoke(main, ["preview", str(ao), "-o", str(tmp_path / "map.png"), "--size", str(size)])
+        assert r.exit_code == 0 and "(frame, 1 row)" in r.output, r.output
 
 
 def test_interpolate_carries_the_tangent_space_maps(interpolated):

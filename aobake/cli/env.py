@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
 import click
 
 from ..anim.keyfile import keyframe_poser
 from ..env.shade import check_exposure, shade_files
-from ..exchange.bakedir import read_obj_atlas
+from ..exchange.bakedir import read_obj_atlas, split_ao_path
 from ..paths import check_name
 from ..preview.sheet import find_bake, keyframes_source, write_sheet
 from .errors import Command, UserError, session
@@ -54,7 +56,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
 
 
 @click.command(cls=Command)
-@click.argument("outdir", type=click.Path(file_okay=False))
+@click.argument("outdir", type=click.Path())
 @click.option("--env", "env_path", type=click.Path(dir_okay=False),
               help="Lat-long environment map (.hdr or .exr): adds a row lit by F x env(B, level(F)).")
 @click.option("--output", "-o", required=True, type=click.Path(dir_okay=False), help="SHEET.png")
@@ -66,8 +68,9 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
               help="EV added to the automatic exposure of the lit views.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written path.")
 def preview(outdir, env_path, output, name, size, exposure, quiet):
-    """Contact sheet of a bake in OUTDIR: the model from three views shaded by F (times a key
-    light, no display gamma: gray = F on a lit face) and lit by --env, next to the F and B maps.
+    """Contact sheet of a bake in OUTDIR (or of the one map OUTDIR/NAME_ao.exr): the model from
+    three views shaded by F (times a key light, no display gamma: gray = F on a lit face) and lit
+    by --env, next to the F and B maps.
 
     Any bake folder: one row for `aobake bake`; RT above GL for --method both; a row per
     keyframe of `aobake bake-anim` (posed by the animation when its file is still there; --name
@@ -77,6 +80,11 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     column shows Bt. Rendered offscreen with OpenGL (EGL), else ray cast with Embree.
     """
     check_exposure(exposure)
+    if os.path.isfile(outdir):  # one map of a folder: OUT/NAME_ao.exr is OUT --name NAME
+        if name is not None:
+            raise UserError(f"{outdir}: a map names its bake; give the folder with --name, or the map alone")
+        outdir, name, _ = split_ao_path(outdir)
+        outdir = outdir or "."
     if name is not None:
         check_name(name, "--name", UserError)
     found, kind = find_bake(outdir, name)
