@@ -21,7 +21,7 @@ from .mesh import Mesh
 from .paths import check_regular
 from .pipeline import bake
 from .progress import NULL_PROGRESS
-from .projection import source_paths
+from .highlow import source_paths
 from .scenes import demo_scene
 
 

@@ -33,7 +33,8 @@ from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
-from .projection import Projection, all_missed, fill_misses, projection_stage
+from .highlow import make_cage, projection_stage
+from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
@@ -188,6 +189,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             asset = load_asset(asset_path, settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
+    cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
@@ -197,7 +199,8 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
     traced_mesh, traced, projected = mesh, texels, None
     if settings.projects:
-        projected = projection_stage(inputs, mesh, texels, settings, progress, watch)
+        projected = projection_stage(inputs, mesh, texels, settings, progress, watch, cage,
+                                     output_name(settings, inputs))
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
     occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch,

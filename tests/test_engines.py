@@ -394,3 +394,25 @@ def test_a_truncated_pack_into_png_is_one_line_without_libpng(tmp_path, capfd):
     assert "libpng" not in capfd.readouterr().err
     pixels, _ = read_image(str(full))  # a whole file still reads
     assert pixels.shape == (64, 64, 3)
+
+
+def test_unity_hdrp_pack_into_an_rgb_texture_warns_of_its_green(tmp_path):
+    """Issue 29: --preset unity-hdrp --pack-into orm.png wrote F over G (an ORM's roughness)
+    without a word. An RGB texture is no HDRP mask map (those keep smoothness in A): warn."""
+    import OpenImageIO as oiio
+
+    from aobake.cli.bake import pack_warning
+
+    rgb = tmp_path / "orm.png"
+    out = oiio.ImageOutput.create(str(rgb))
+    assert out.open(str(rgb), oiio.ImageSpec(8, 8, 3, "uint8")) and out.write_image(np.zeros((8, 8, 3), np.uint8))
+    out.close()
+    mesh = tmp_path / "two.obj"
+    m = two_quads()
+    trimesh.Trimesh(m.vertices, m.faces, process=False,
+                    visual=trimesh.visual.TextureVisuals(uv=m.uv)).export(mesh)
+    r = CliRunner().invoke(main, ["bake", str(mesh), "-o", str(tmp_path / "o"), "-r", "16", "-s", "2", "--uv", "keep",
+                                  "--preset", "unity-hdrp", "--pack-into", str(rgb), "--no-cache"])
+    assert r.exit_code == 0, r.output
+    assert "orm.png" in r.output and "roughness" in r.output
+    assert pack_warning("m.png", "unity-hdrp", 4) is None and pack_warning("m.png", "godot", 3) is None

@@ -31,7 +31,7 @@ import numpy as np
 from aobake.config import BakeSettings
 from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import bake, prepare
-from aobake.projection import projection_stage
+from aobake.highlow import projection_stage
 from aobake.trace import trace
 from scripts.bench import _bench
 
