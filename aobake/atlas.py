@@ -17,7 +17,8 @@ class Atlas:
     faces : (F, 3) int64
         Mesh faces, same order, indexing atlas vertices.
     uv : (W, 2) float64
-        Texture coordinates in [0, 1], OBJ convention (v = 0 is the image's bottom row).
+        Texture coordinates, OBJ convention (v = 0 is the image's bottom row): in [0, 1] for
+        xatlas; a file's own may leave it (aobake.raster wraps them as REPEAT reads them).
     source : str
         'mesh' (the file's UVs) or 'xatlas'.
     """

@@ -1,8 +1,9 @@
 """A glTF/GLB input baked as an asset: loaded as its own document (exchange.gltfasset), its UV
 set chosen by --uv-set and checked, so that NAME.glb can be the input plus AO (exchange.gltfwrite).
 
-The set is usable when every baked primitive has it and its UVs lie in [0, 1] without overlap
-(unwrap.uv_problem). When it is not and --uv auto unwraps, the atlas becomes a new TEXCOORD set
+The set is usable when every baked primitive has it and its UVs do not overlap (unwrap.uv_problem;
+UVs outside [0, 1] are wrapped as REPEAT reads them, and under --uv keep overlaps are baked by the
+mean of their faces). When it is not and --uv auto unwraps, the atlas becomes a new TEXCOORD set
 of the output and the user is told so as a warning: the AO then no longer shares the UVs of the
 asset's textures, which is worth knowing.
 """
@@ -42,7 +43,7 @@ def named(doc: dict, pieces: list[Piece]) -> str:
     return ", ".join(labels) + (f" and {len(pieces) - NAMED} more" if len(pieces) > NAMED else "")
 
 
-def set_problem(flat: Flat, uv_set: int, resolution: int) -> str | None:
+def set_problem(flat: Flat, uv_set: int, resolution: int, keep: bool = False, strict: bool = False) -> str | None:
     """Why TEXCOORD_uv_set of the asset cannot be baked into (with the numbers), or None."""
     asset = flat.asset
     lacking = asset.lacking(uv_set)
@@ -51,7 +52,7 @@ def set_problem(flat: Flat, uv_set: int, resolution: int) -> str | None:
         have = ", ".join(f"TEXCOORD_{k}" for k in sets) or "no TEXCOORD set"
         return (f"missing on {len(lacking)} of {len(asset.pieces)} primitives ({named(asset.doc, lacking)}; "
                 f"the file has {have})")
-    return uv_problem(flat.mesh, resolution)
+    return uv_problem(flat.mesh, resolution, reuse_ok=keep and not strict, wrap_ok=not strict)
 
 
 def load_asset(path: str, settings: BakeSettings) -> Flat:
@@ -62,7 +63,7 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
     warn_if_inverted(flat.mesh)
     if settings.uv == "xatlas":
         return flat
-    problem = set_problem(flat, settings.uv_set, settings.resolution)
+    problem = set_problem(flat, settings.uv_set, settings.resolution, settings.uv == "keep", settings.strict_uv)
     if problem is None:
         return flat
     if settings.uv == "keep":

@@ -32,7 +32,7 @@ from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
-from .raster import rasterize, require_coverage
+from .raster import rasterize, report_uv_reuse, require_coverage
 from .surface import OFFSET_REL, Texels
 from .tangent.maps import atlas_tangents, bent_tangent
 from .trace import OcclusionScene
@@ -188,6 +188,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
                         watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt, asset)
+    reuse = report_uv_reuse(mesh, atlas, texels)
+    if reuse is not None:
+        result.extra["uv"] = reuse
     if projected is not None:
         result.misses = projected.projection.missed
         result.projection = projected.projection
@@ -352,7 +355,7 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     watch = watch or Stopwatch()
     with watch("unwrap"):
         atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
-                           atlas_cache(settings))
+                           atlas_cache(settings), settings.strict_uv)
     with watch("raster"):
         texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
                                                          progress))

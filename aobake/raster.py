@@ -8,10 +8,22 @@ Coverage is conservative: a texel whose square touches a triangle (separating-ax
 the triangle's edges) is covered. Its surface point is the triangle point nearest the texel
 centre (the centre itself when inside), and a texel touched by several triangles takes the
 nearest one, so texels on chart borders sit on the surface rather than off it.
+
+Two rules for UVs that reuse texels (docs/guides/texture-sets.md):
+
+- Overlap (mirrored or stacked islands): a texel centre inside several faces at distinct surface
+  points gets one point on each of them, so the trace pools their samples and the texel holds
+  the mean of their F (equal samples per point; adaptive sampling weights by each point's samples, as
+  sub-texel points are pooled). Not the face rasterization order happens to put first.
+- REPEAT wrap: UVs outside [0, 1] are read as a REPEAT sampler reads them. Each face is
+  rasterized at every integer shift (u - i, v - j) that brings part of it into the unit tile: a
+  face wholly in a neighbouring tile moves into [0, 1]^2, a face across a tile boundary is
+  rasterized in pieces on both sides, as the sampler will read it.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 
 import numpy as np
@@ -22,6 +34,8 @@ from .mesh import Mesh
 from .progress import NULL_PROGRESS
 from .surface import Texels, surface_points
 
+log = logging.getLogger("aobake")
+
 CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs per chunk); feeds threads
 
 
@@ -29,34 +43,130 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
     """Conservatively rasterize every atlas triangle into texels with surface attributes.
 
     Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
-    chunk order, so the result does not depend on the thread count.
+    chunk order, so the result does not depend on the thread count. Pixels whose centre lies
+    inside several faces at distinct surface points (overlapping UVs) keep a point on each (see the module's rules).
     """
     from concurrent.futures import ThreadPoolExecutor
 
     fine = resolution * supersample
-    xy = _pixel_coords(atlas.uv, fine)
+    copy_face, xy, tri_faces = wrapped_triangles(atlas.uv, atlas.faces, fine)
     best_dist = np.full(fine * fine, np.inf)
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))
+    first_inside = np.full(fine * fine, -1, dtype=np.int32 if len(copy_face) < 2**31 else np.int64)
+    extra_pix, extra_face = [], []
     progress.start("raster", len(atlas.faces), "triangles")
     pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
     try:
-        for faces_idx, pix, dist, bary in pool.map(lambda job: _chunk_winners(*job, progress=progress),
-                                                   _chunk_jobs(xy, atlas.faces, fine, conservative=True)):
+        jobs = _chunk_jobs(xy, tri_faces, fine, conservative=True)
+        for (faces_idx, pix, dist, bary), (in_face, in_pix) in pool.map(
+                lambda job: _chunk_winners(*job, progress=progress), jobs):
             better = dist < best_dist[pix]  # earlier faces win ties: order-independent of chunking
             pix = pix[better]
             best_dist[pix] = dist[better]
             best_face[pix] = faces_idx[better]
             best_bary[pix] = bary[better, :2]
+            first = np.ones(len(in_pix), dtype=bool)  # in_pix sorted, faces ascending within a pixel
+            first[1:] = in_pix[1:] != in_pix[:-1]
+            new = first & (first_inside[in_pix] < 0)
+            first_inside[in_pix[new]] = in_face[new]
+            extra_pix.append(in_pix[~new])
+            extra_face.append(in_face[~new])
     finally:  # on Ctrl-C or SIGTERM, drop the queued chunks instead of rasterizing them all first
         pool.shutdown(wait=True, cancel_futures=True)
     pixel = np.flatnonzero(best_face >= 0)
     face = best_face[pixel]
     b12 = best_bary[pixel]
     bary = np.column_stack([b12, 1.0 - b12.sum(1)])
-    points = surface_points(mesh, pixel, face, bary, resolution, supersample)
+    pixel, face, bary = _with_overlaps(mesh, copy_face, pixel, face, bary, first_inside, np.concatenate(extra_pix),
+                                       np.concatenate(extra_face), xy, tri_faces, fine)
+    points = surface_points(mesh, pixel, copy_face[face], bary, resolution, supersample)
     progress.finish()
     return points
+
+
+def _with_overlaps(mesh: Mesh, copy_face, pixel, face, bary, first_inside, extra_pix, extra_face, xy, tri_faces,
+                   fine):
+    """The winners (pixel, face, bary) with each overlapped pixel's single winner replaced by a
+    point on every face whose triangle holds its centre, one per distinct surface point (faces
+    that meet on an edge through the centre give one point): (pixel, face, bary), pixel ascending.
+    Faces here are rasterized copies (wrapped_triangles)."""
+    if len(extra_pix) == 0:
+        return pixel, face, bary
+    shared = np.unique(extra_pix)
+    all_pix = np.concatenate([shared, extra_pix])
+    all_face = np.concatenate([first_inside[shared].astype(np.int64), extra_face.astype(np.int64)])
+    order = np.lexsort((all_face, all_pix))
+    all_pix, all_face = all_pix[order], all_face[order]
+    centre = np.column_stack([all_pix % fine + 0.5, all_pix // fine + 0.5])
+    all_bary = np.clip(_barycentrics(centre, xy[tri_faces[all_face]]), 0.0, 1.0)
+    all_bary /= all_bary.sum(axis=1, keepdims=True)
+    position = np.einsum("nk,nkd->nd", all_bary, mesh.vertices[mesh.faces[copy_face[all_face]]])
+    distinct = _distinct_points(all_pix, position, SAME_POINT * max(mesh.radius, 1e-300))
+    all_pix, all_face, all_bary = all_pix[distinct], all_face[distinct], all_bary[distinct]
+    many = np.zeros(len(all_pix), dtype=bool)  # pixels left with several distinct points
+    many[1:] = all_pix[1:] == all_pix[:-1]
+    many[:-1] |= many[1:]
+    all_pix, all_face, all_bary = all_pix[many], all_face[many], all_bary[many]
+    keep = ~np.isin(pixel, all_pix)
+    pixel = np.concatenate([pixel[keep], all_pix])
+    order = np.argsort(pixel, kind="stable")
+    return (pixel[order], np.concatenate([face[keep], all_face])[order],
+            np.concatenate([bary[keep], all_bary])[order])
+
+
+SAME_POINT = 1e-9  # points of one pixel closer than this times the mesh radius are one surface point
+
+
+def _distinct_points(pix: np.ndarray, position: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool: the first of each run of points of one pixel (pix (n,) sorted) at one position
+    (n, 3) within `tol`; groups are a few points, compared pairwise by offset."""
+    keep = np.ones(len(pix), dtype=bool)
+    start = np.searchsorted(pix, pix)  # first index of each point's pixel
+    longest = int((np.arange(len(pix)) - start).max(initial=0))
+    for k in range(1, longest + 1):
+        same = pix[k:] == pix[:-k]
+        near = np.linalg.norm(position[k:] - position[:-k], axis=1) <= tol
+        keep[k:] &= ~(same & near & keep[:-k])
+    return keep
+
+
+def _barycentrics(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(n, 3) barycentrics of points p (n, 2) in triangles tri (n, 3, 2) (non-degenerate)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    area2 = _cross2(b - a, c - a)
+    w = np.stack([_cross2(c - b, p - b), _cross2(a - c, p - c), _cross2(b - a, p - a)], axis=1)
+    return w / area2[:, None]
+
+
+MAX_TILE_SPAN = 4  # a face across more unit tiles than this in u or v is tiling a texture, not a bake layout
+
+
+def tile_shifts(uv: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The REPEAT wrap of the faces (F, 3) of uv (W, 2): (copy_face (m,), shift (m, 2)), one row
+    per integer tile (i, j) a face reaches, face ascending: the copy's UVs are uv - (i, j).
+    A face inside [0, 1]^2 has one copy, shift (0, 0); a face on a tile's closing edge (u = 1)
+    stays in that tile."""
+    t = uv[faces]
+    lo = np.floor(t.min(axis=1)).astype(np.int64)
+    hi = np.maximum(np.ceil(t.max(axis=1)).astype(np.int64) - 1, lo)
+    span = np.minimum(hi - lo + 1, MAX_TILE_SPAN + 1)  # uv_problem refuses wider faces before a bake
+    counts = span[:, 0] * span[:, 1]
+    copy_face = np.repeat(np.arange(len(faces)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    shift = lo[copy_face] + np.column_stack([local % span[copy_face, 0], local // span[copy_face, 0]])
+    return copy_face, shift
+
+
+def wrapped_triangles(uv: np.ndarray, faces: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(copy_face (m,), xy (W', 2), faces (m, 3)): the triangles the rasterizer draws on a
+    `fine`-pixel grid. UVs in [0, 1] are drawn as they are (copy_face = arange(F)); otherwise
+    each face's REPEAT copies (tile_shifts), with their own corners."""
+    if len(faces) == 0 or (uv.min() >= 0 and uv.max() <= 1):
+        return np.arange(len(faces)), _pixel_coords(uv, fine), faces
+    copy_face, shift = tile_shifts(uv, faces)
+    corners = (uv[faces[copy_face]] - shift[:, None, :]).reshape(-1, 2)
+    return copy_face, _pixel_coords(corners, fine), np.arange(len(corners)).reshape(-1, 3)
 
 
 def require_coverage(mesh: Mesh, atlas: Atlas, texels: Texels) -> Texels:
@@ -69,23 +179,55 @@ def require_coverage(mesh: Mesh, atlas: Atlas, texels: Texels) -> Texels:
 
 
 def _chunk_winners(*job, progress=NULL_PROGRESS):
-    """Candidates of one chunk of triangles, reduced to the nearest (then lowest face) per pixel."""
-    faces_idx, pix, dist, bary = _candidates(*job)
+    """Candidates of one chunk of triangles, reduced to the nearest (then lowest face) per pixel;
+    and (face, pixel) of the centres inside a face, sorted by pixel then face."""
+    faces_idx, pix, dist, bary, inside = _candidates(*job)
     progress.advance(len(job[4]))  # job[4]: the chunk's face indices
     order = np.lexsort((faces_idx, dist, pix))
-    pix, dist, faces_idx, bary = pix[order], dist[order], faces_idx[order], bary[order]
+    pix, dist, faces_idx, bary, inside = pix[order], dist[order], faces_idx[order], bary[order], inside[order]
     first = np.ones(len(pix), dtype=bool)
     first[1:] = pix[1:] != pix[:-1]
-    return faces_idx[first], pix[first], dist[first], bary[first]
+    in_face, in_pix = faces_idx[inside], pix[inside]
+    order = np.lexsort((in_face, in_pix))
+    return (faces_idx[first], pix[first], dist[first], bary[first]), (in_face[order], in_pix[order])
 
 
 def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
-    """(resolution, resolution) int: how many triangles hold each texel centre strictly inside."""
-    xy = _pixel_coords(uv, resolution)
+    """(resolution, resolution) int: how many triangles hold each texel centre strictly inside
+    (UVs outside [0, 1] wrapped as REPEAT reads them: wrapped_triangles)."""
+    _, xy, tri_faces = wrapped_triangles(uv, faces, resolution)
     count = np.zeros(resolution * resolution, dtype=np.int64)
-    for _, pix, _, _ in _candidate_chunks(xy, faces, resolution, conservative=False):
+    for _, pix, _, _, _ in _candidate_chunks(xy, tri_faces, resolution, conservative=False):
         count += np.bincount(pix, minlength=resolution * resolution)
     return count.reshape(resolution, resolution)
+
+
+def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels) -> dict | None:
+    """uv_reuse of a bake on the mesh's own UVs, after a warning that counts what was reused
+    (overlapping texels, wrapped faces); None for an unwrapped atlas (it reuses nothing)."""
+    if atlas.source != "mesh":
+        return None
+    reuse = uv_reuse(atlas, texels)
+    where = ", ".join(mesh.sources) or "the mesh"
+    if reuse["overlapping_texels"]:
+        log.warning("%s: %d of %d texels are covered by several faces (mirrored or stacked UVs): each holds the "
+                    "mean of its faces' F", where, reuse["overlapping_texels"], reuse["covered_texels"])
+    if reuse["wrapped_faces"]:
+        log.warning("%s: %d of %d faces have UVs outside [0, 1]: baked where a REPEAT sampler reads them",
+                    where, reuse["wrapped_faces"], len(atlas.faces))
+    return reuse
+
+
+def uv_reuse(atlas: Atlas, texels: Texels) -> dict:
+    """How the bake reused texels (the manifest's `uv` entry): output texels holding points of
+    several faces' interiors (overlapping UVs, baked by their mean), and faces wrapped into the
+    unit tile from outside [0, 1] (REPEAT)."""
+    fine_dup = texels.pixel[1:] == texels.pixel[:-1]  # pixel ascending: repeats are overlaps
+    overlapping = len(np.unique(texels.texel[1:][fine_dup]))
+    t = atlas.uv[atlas.faces]
+    wrapped = int(((t.min(axis=1) < 0) | (t.max(axis=1) > 1)).any(axis=1).sum())
+    return {"overlapping_texels": int(overlapping), "covered_texels": int(texels.coverage().sum()),
+            "wrapped_faces": wrapped, "overlap_rule": "mean of the covering faces' points"}
 
 
 def _pixel_coords(uv: np.ndarray, fine: int) -> np.ndarray:
@@ -93,10 +235,12 @@ def _pixel_coords(uv: np.ndarray, fine: int) -> np.ndarray:
 
 
 def _candidate_chunks(xy: np.ndarray, faces: np.ndarray, fine: int, conservative: bool):
-    """Yield (face, pixel, distance, bary) for texels each triangle touches (or whose centre it holds).
+    """Yield (face, pixel, distance, bary, inside) for texels each triangle touches (or whose
+    centre it holds).
 
     distance is 0 for centres inside the triangle, else the distance from the centre to the
-    triangle in texels; bary (m, 3) are the barycentrics of the nearest triangle point.
+    triangle in texels; bary (m, 3) are the barycentrics of the nearest triangle point; inside
+    (m,) bool: the centre is in the triangle (edges included).
     """
     for job in _chunk_jobs(xy, faces, fine, conservative):
         yield _candidates(*job)
@@ -145,7 +289,7 @@ def _candidates(tri, lo, ext, counts, f, fine, conservative):
     if border.any():
         dist[border], bary[border] = _nearest_on_edges(p[border], a[border], b[border], c[border])
     row_col = row * fine + col
-    return fidx[keep], row_col[keep], dist[keep], bary[keep]
+    return fidx[keep], row_col[keep], dist[keep], bary[keep], inside[keep]
 
 
 def _nearest_on_edges(p, a, b, c):

@@ -20,7 +20,8 @@ class Texels:
     """Surface points to bake, one per covered sub-texel of the fine grid.
 
     pixel : (n,) int64
-        Flat index r * R + c into the fine grid (R = resolution * supersample), ascending.
+        Flat index r * R + c into the fine grid (R = resolution * supersample), ascending; a
+        pixel that several faces' UVs cover holds one point per face (raster's overlap rule).
     face : (n,) int64
         Mesh face under each point.
     bary : (n, 3) float64

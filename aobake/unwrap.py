@@ -15,7 +15,7 @@ from .errors import BackendError, InputError
 from .exchange.atomic import deferred_signals
 from .mesh import Mesh
 from .progress import NULL_PROGRESS
-from .raster import center_coverage_count
+from .raster import MAX_TILE_SPAN, center_coverage_count
 
 log = logging.getLogger("aobake")
 
@@ -52,20 +52,23 @@ class UnwrapOptions:
 
 
 def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None,
-               cache=None) -> Atlas:
+               cache=None, strict: bool = False) -> Atlas:
     """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`.
 
     cache : aobake.cache.Cache or None; xatlas atlases are stored there by a hash of the mesh
     geometry, the options, the resolution and the xatlas version, and reused when valid.
+    strict : --strict-uv: under 'keep', UVs that overlap or leave [0, 1] are an InputError
+    (by default 'keep' bakes them: shared texels by their faces' mean, outside wrapped as REPEAT).
     """
     options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
-        problem = uv_problem(mesh, resolution, flat_ok=mode == "keep")
+        problem = uv_problem(mesh, resolution, flat_ok=mode == "keep", reuse_ok=mode == "keep" and not strict,
+                             wrap_ok=not strict)
         if problem is None and mesh.uv is not None:
             n = len(mesh.vertices)
             return warn_flat_faces(mesh, Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh"))
         if mode == "keep":
-            raise InputError(f"{', '.join(mesh.sources)}: --uv keep: {problem}")
+            raise InputError(f"{', '.join(mesh.sources)}: --uv keep{' --strict-uv' if strict else ''}: {problem}")
         log.info("unwrapping with xatlas: %s", problem)
     if cache is None:
         return warn_flat_faces(mesh, xatlas_atlas(mesh, resolution, progress, options))
@@ -138,29 +141,45 @@ def atlas_inconsistency(mesh: Mesh, stored: dict) -> str | None:
     return None
 
 
-def uv_problem(mesh: Mesh, resolution: int, flat_ok: bool = False) -> str | None:
+def uv_problem(mesh: Mesh, resolution: int, flat_ok: bool = False, reuse_ok: bool = False,
+               wrap_ok: bool = True) -> str | None:
     """Why the mesh's own UVs cannot be baked into, or None when they can.
 
     flat_ok : faces with no UV area are not a reason (--uv keep: the user asked for these UVs;
     the faces are counted by warn_flat_faces), unless no face has any.
+    reuse_ok : overlapping UVs are not a reason (--uv keep: shared texels are baked by the mean
+    of their faces' points, raster's overlap rule).
+    wrap_ok : UVs outside [0, 1] are not a reason (raster wraps them as a REPEAT sampler reads
+    them), unless a face spans more than raster.MAX_TILE_SPAN tiles.
     """
     if mesh.uv is None:
         return "the mesh has no texture coordinates"
-    if mesh.uv.min() < 0 or mesh.uv.max() > 1:
-        return (f"texture coordinates leave [0, 1] (range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
-                f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g})")
+    if not np.isfinite(mesh.uv).all():
+        return "texture coordinates are not finite"
+    outside = mesh.uv.min() < 0 or mesh.uv.max() > 1
+    if outside:
+        ranges = (f"range u {mesh.uv[:, 0].min():.3g}..{mesh.uv[:, 0].max():.3g}, "
+                  f"v {mesh.uv[:, 1].min():.3g}..{mesh.uv[:, 1].max():.3g}")
+        if not wrap_ok:
+            return f"texture coordinates leave [0, 1] ({ranges})"
+        t = mesh.uv[mesh.faces]
+        wide = int((np.ptp(t, axis=1) > MAX_TILE_SPAN).any(axis=1).sum())
+        if wide:
+            return f"{wide} faces span more than {MAX_TILE_SPAN} UV tiles ({ranges}): a tiling texture's UVs"
     flat = int((uv_double_areas(mesh.uv, mesh.faces) <= FLAT_UV).sum())
     if flat == len(mesh.faces):
         return f"all {flat} faces have zero area in UV space (nothing to bake them into)"
     if flat and not flat_ok:
         return f"{flat} faces have zero area in UV space (nothing to bake them into)"
-
+    if reuse_ok:
+        return None
     res = min(resolution, 1024)
     count = center_coverage_count(mesh.uv, mesh.faces, res)
     overlapped = int((count > 1).sum())
     covered = int((count > 0).sum())
     if overlapped > max(4, covered // 10000):  # a few centres exactly on shared edges are not overlap
-        return f"texture coordinates overlap ({overlapped} of {covered} texels at {res}² are covered twice)"
+        wrapped = " once wrapped as REPEAT reads them" if outside else ""
+        return f"texture coordinates overlap{wrapped} ({overlapped} of {covered} texels at {res}² are covered twice)"
     return None
 
 

@@ -109,7 +109,7 @@ def angles_deg(a, b):
 
 @pytest.fixture(scope="module")
 def spot_bake(tmp_path_factory):
-    """spot.obj (its UVs leave [0, 1]: an xatlas atlas) baked with tangent-space B."""
+    """spot.obj (its UVs leave [0, 1] a little: kept, wrapped as REPEAT reads them) baked with tangent-space B."""
     out = tmp_path_factory.mktemp("spot")
     s = BakeSettings(resolution=96, samples=16, padding=4, quiet=True, bent_space="both", name="spot")
     return bake_folder([str(asset("meshes", "spot.obj"))], str(out), s)

@@ -81,10 +81,13 @@ class BakeSettings:
     padding: int = setting(16, "Texels of gutter fill around each chart (0 = none).", "essentials", lo=0, hi=4096)
     supersample: int = setting(1, "K: average K x K points per texel (anti-aliasing of F).", "sampling",
                                lo=1, hi=16)
-    uv: str = setting("auto", "auto: keep the mesh's UVs when they lie in [0,1] without overlap, else unwrap; "
-                      "keep: the mesh's UVs or an error (faces without UV area are named, not baked; a bake's "
-                      "NAME.obj re-bakes onto the same texels); xatlas: always unwrap.", "essentials",
-                      choices=UV_MODES)
+    uv: str = setting("auto", "auto: keep the mesh's UVs when they do not overlap (UVs outside [0,1] are wrapped "
+                      "as a REPEAT sampler reads them), else unwrap; keep: the mesh's UVs, texels that several "
+                      "faces cover baked by the mean of their points (faces without UV area are named, not "
+                      "baked; a bake's NAME.obj re-bakes onto the same texels); xatlas: always unwrap.",
+                      "essentials", choices=UV_MODES)
+    strict_uv: bool = setting(False, "With --uv keep: refuse UVs that overlap or leave [0,1] instead of baking "
+                              "shared texels by their faces' mean and wrapping as REPEAT.", "essentials")
     uv_set: int = setting(0, "glTF inputs: bake onto TEXCOORD_N of the file (occlusionTexture.texCoord names it); "
                           "when it is missing, overlaps or leaves [0,1], --uv auto writes its atlas as a new set.",
                           "essentials", lo=0, hi=31, metavar="N")

@@ -9,7 +9,7 @@ from .atomic import write_bytes
 
 FLOAT, UNSIGNED_INT = 5126, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
-LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE = 9729, 9987, 33071
+LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
 TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
 
 
@@ -86,8 +86,9 @@ def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.n
     doc.materials = [material]
     if occlusion_png is not None and uv is not None:
         doc.images = [pygltflib.Image(bufferView=buf.view(occlusion_png), mimeType="image/png")]
-        doc.samplers = [pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=CLAMP_TO_EDGE,
-                                          wrapT=CLAMP_TO_EDGE)]
+        # UVs outside [0, 1] were baked where a REPEAT sampler reads them (aobake.raster): sample so
+        wraps = REPEAT if uv.min() < 0 or uv.max() > 1 else CLAMP_TO_EDGE
+        doc.samplers = [pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=wraps, wrapT=wraps)]
         doc.textures = [pygltflib.Texture(source=0, sampler=0)]
         material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=0, texCoord=0)
     buf.blob.extend(b"\0" * (-len(buf.blob) % 4))

@@ -30,7 +30,7 @@ log = logging.getLogger("aobake")
 
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 UNSIGNED_SHORT, UNSIGNED_INT = 5123, 5125
-LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE = 9729, 9987, 33071
+LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
 TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
 MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp",
         ".ktx2": "image/ktx2", ".avif": "image/avif"}
@@ -120,7 +120,9 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
             _rewrite_primitive(gltf, asset, blob, change, tex_coord)
     _required_bounds(gltf, asset)
     _embed_images(gltf, asset, blob)
-    texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F")
+    # UVs outside [0, 1] were baked where a REPEAT sampler reads them (aobake.raster): sample so
+    wraps = REPEAT if len(atlas_uv) and (atlas_uv.min() < 0 or atlas_uv.max() > 1) else CLAMP_TO_EDGE
+    texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F", wraps)
     _wire_materials(gltf, asset, texture, tex_coord)
     gltf.asset.generator = "aobake"
     blob._align()
@@ -217,13 +219,14 @@ def _embed_images(gltf, asset: GltfAsset, blob: _Blob) -> None:
         image.uri = None
 
 
-def _add_texture(gltf, blob: _Blob, png: bytes, name: str) -> int:
-    """The AO image, a linear clamped sampler and a texture over them; the texture's index."""
+def _add_texture(gltf, blob: _Blob, png: bytes, name: str, wraps: int = CLAMP_TO_EDGE) -> int:
+    """The AO image, a linear sampler (wrapping as `wraps` says) and a texture over them; the
+    texture's index."""
     import pygltflib
 
     gltf.images.append(pygltflib.Image(bufferView=blob.view(png), mimeType="image/png", name=name))
-    gltf.samplers.append(pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=CLAMP_TO_EDGE,
-                                           wrapT=CLAMP_TO_EDGE))
+    gltf.samplers.append(pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=wraps,
+                                           wrapT=wraps))
     gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=len(gltf.samplers) - 1, name=name))
     return len(gltf.textures) - 1
 
