@@ -32,7 +32,7 @@ from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
-from .raster import rasterize, report_uv_reuse, require_coverage
+from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.maps import atlas_tangents, bent_tangent
 from .trace import OcclusionScene
@@ -91,6 +91,7 @@ class BakeResult:
     vertex_stderr: np.ndarray | None = None
     points_skipped: int = 0
     extra: dict = field(default_factory=dict)  # merged into the manifest (tiled bakes: 'distributed')
+    tiles: dict = field(default_factory=dict)  # UDIM bakes: {tile number: BakeResult} (bake_udim)
     files: dict = field(default_factory=dict)
     manifest: dict = field(default_factory=dict)
 
@@ -119,12 +120,14 @@ def check_memory(settings: BakeSettings) -> None:
 
 
 def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
-         trace_fn=None) -> BakeResult:
+         trace_fn=None, tile: int | None = None, atlas: Atlas | None = None) -> BakeResult:
     """Bake F and B for the scene formed by `inputs` (mesh files); nothing is written.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
-    With `settings.per_vertex`, bakes per vertex instead (bake_vertices).
+    With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
+    (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
+    `atlas` the layout made once for all of them.
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
@@ -138,7 +141,11 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             asset = load_asset(asset_path, settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
-    atlas, texels = prepare(mesh, settings, progress, watch)
+    if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
+        tiles = udim_tiles(mesh.uv, mesh.faces)
+        if tiles is not None:
+            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
+    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -188,7 +195,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = BakeResult(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
                         watch.seconds, gl_maps if settings.method == "both" else None, tangents, Bt, gl_Bt, asset)
-    reuse = report_uv_reuse(mesh, atlas, texels)
+    reuse = report_uv_reuse(mesh, atlas, texels, tile if tile and atlas.source == "mesh" else None)
     if reuse is not None:
         result.extra["uv"] = reuse
     if projected is not None:
@@ -196,6 +203,25 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         result.projection = projected.projection
         result.extra["projection"] = projected.report(info)
     return result
+
+
+def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list) -> BakeResult:
+    """A bake of kept UVs on UDIM tiles: one bake per tile (its faces moved into the unit square,
+    the whole scene occluding), one after another, so memory holds one tile's working set. The
+    first tile's result carries all of them in `tiles` ({UDIM number: BakeResult}); an atlas
+    that is not the mesh's own (--uv auto unwrapped overlapping UVs) is one ordinary bake."""
+    watch = Stopwatch()
+    atlas = layout(mesh, settings, progress, watch)
+    if atlas.source != "mesh":  # unwrapped: an ordinary bake of the whole atlas
+        return bake(inputs, settings, progress, mesh, trace_fn, tile=0, atlas=atlas)
+    results = {}
+    for number in tiles:
+        results[number] = bake(inputs, settings, progress, mesh, trace_fn, tile=number, atlas=atlas)
+    first = results[tiles[0]]
+    first.tiles = results
+    per_face = udim_tiles(atlas.uv, atlas.faces)
+    first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
+    return first
 
 
 def wants_tangent_space(settings: BakeSettings) -> bool:
@@ -349,17 +375,25 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
-            watch: Stopwatch | None = None) -> tuple[Atlas, Texels]:
-    """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution;
-    times 'unwrap' and 'raster' on `watch`."""
+            watch: Stopwatch | None = None, tile: int | None = None,
+            atlas: Atlas | None = None) -> tuple[Atlas, Texels]:
+    """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
+    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all); `atlas`, when
+    given, is the layout (else made: layout()); times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
-    with watch("unwrap"):
-        atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
-                           atlas_cache(settings), settings.strict_uv)
+    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch)
     with watch("raster"):
+        tile = tile if tile and atlas.source == "mesh" else None
         texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
-                                                         progress))
+                                                         progress, tile))
     return atlas, texels
+
+
+def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None) -> Atlas:
+    """The atlas of `mesh` the settings ask for (make_atlas), timed as 'unwrap'."""
+    with (watch or Stopwatch())("unwrap"):
+        return make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
+                          atlas_cache(settings), settings.strict_uv)
 
 
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,

@@ -39,8 +39,10 @@ log = logging.getLogger("aobake")
 CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs per chunk); feeds threads
 
 
-def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, progress=NULL_PROGRESS) -> Texels:
-    """Conservatively rasterize every atlas triangle into texels with surface attributes.
+def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, progress=NULL_PROGRESS,
+              tile: int | None = None) -> Texels:
+    """Conservatively rasterize every atlas triangle (or, with `tile`, those of one UDIM tile:
+    udim_tiles) into texels with surface attributes.
 
     Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
     chunk order, so the result does not depend on the thread count. Pixels whose centre lies
@@ -49,7 +51,7 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
     from concurrent.futures import ThreadPoolExecutor
 
     fine = resolution * supersample
-    copy_face, xy, tri_faces = wrapped_triangles(atlas.uv, atlas.faces, fine)
+    copy_face, xy, tri_faces = wrapped_triangles(atlas.uv, atlas.faces, fine, tile)
     best_dist = np.full(fine * fine, np.inf)
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))
@@ -158,13 +160,38 @@ def tile_shifts(uv: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return copy_face, shift
 
 
-def wrapped_triangles(uv: np.ndarray, faces: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+UDIM_COLUMNS = 10  # UDIM tiles: u in [i, i + 1], v in [j, j + 1] is tile 1001 + i + 10 j, 0 <= i < 10
+
+
+def udim_tiles(uv: np.ndarray, faces: np.ndarray) -> np.ndarray | None:
+    """(F,) int64 UDIM tile number of each face, when the UVs (W, 2) of faces (F, 3) are a UDIM
+    layout: they span more than one unit tile, each face lies within one tile (its closing edges
+    included), and every tile is a UDIM one (u in [0, 10), v >= 0). Else None (one unit tile,
+    or faces across tile edges: wrapped as REPEAT instead)."""
+    if len(faces) == 0:
+        return None
+    t = uv[faces]
+    lo = np.floor(t.min(axis=1)).astype(np.int64)
+    hi = np.maximum(np.ceil(t.max(axis=1)).astype(np.int64) - 1, lo)
+    if (hi != lo).any() or (lo < 0).any() or (lo[:, 0] >= UDIM_COLUMNS).any():
+        return None
+    number = 1001 + lo[:, 0] + UDIM_COLUMNS * lo[:, 1]
+    return number if len(np.unique(number)) > 1 else None
+
+
+def wrapped_triangles(uv: np.ndarray, faces: np.ndarray, fine: int,
+                      tile: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(copy_face (m,), xy (W', 2), faces (m, 3)): the triangles the rasterizer draws on a
     `fine`-pixel grid. UVs in [0, 1] are drawn as they are (copy_face = arange(F)); otherwise
-    each face's REPEAT copies (tile_shifts), with their own corners."""
-    if len(faces) == 0 or (uv.min() >= 0 and uv.max() <= 1):
+    each face's REPEAT copies (tile_shifts), with their own corners. With `tile` (a UDIM
+    number), only the faces of that tile, moved into the unit square."""
+    if tile is None and (len(faces) == 0 or (uv.min() >= 0 and uv.max() <= 1)):
         return np.arange(len(faces)), _pixel_coords(uv, fine), faces
     copy_face, shift = tile_shifts(uv, faces)
+    if tile is not None:
+        i, j = (tile - 1001) % UDIM_COLUMNS, (tile - 1001) // UDIM_COLUMNS
+        mine = (shift[:, 0] == i) & (shift[:, 1] == j)
+        copy_face, shift = copy_face[mine], shift[mine]
     corners = (uv[faces[copy_face]] - shift[:, None, :]).reshape(-1, 2)
     return copy_face, _pixel_coords(corners, fine), np.arange(len(corners)).reshape(-1, 3)
 
@@ -194,22 +221,32 @@ def _chunk_winners(*job, progress=NULL_PROGRESS):
 
 def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
     """(resolution, resolution) int: how many triangles hold each texel centre strictly inside
-    (UVs outside [0, 1] wrapped as REPEAT reads them: wrapped_triangles)."""
-    _, xy, tri_faces = wrapped_triangles(uv, faces, resolution)
-    count = np.zeros(resolution * resolution, dtype=np.int64)
-    for _, pix, _, _, _ in _candidate_chunks(xy, tri_faces, resolution, conservative=False):
-        count += np.bincount(pix, minlength=resolution * resolution)
-    return count.reshape(resolution, resolution)
+    (UVs outside [0, 1] wrapped as REPEAT reads them: wrapped_triangles). A UDIM layout
+    (udim_tiles) counts per tile: (T, resolution, resolution), its tiles in ascending order."""
+    tiles = udim_tiles(uv, faces)
+    out = []
+    for tile in [None] if tiles is None else np.unique(tiles):
+        _, xy, tri_faces = wrapped_triangles(uv, faces, resolution, None if tile is None else int(tile))
+        count = np.zeros(resolution * resolution, dtype=np.int64)
+        for _, pix, _, _, _ in _candidate_chunks(xy, tri_faces, resolution, conservative=False):
+            count += np.bincount(pix, minlength=resolution * resolution)
+        out.append(count.reshape(resolution, resolution))
+    return out[0] if tiles is None else np.stack(out)
 
 
-def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels) -> dict | None:
-    """uv_reuse of a bake on the mesh's own UVs, after a warning that counts what was reused
-    (overlapping texels, wrapped faces); None for an unwrapped atlas (it reuses nothing)."""
+def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels, tile: int | None = None) -> dict | None:
+    """uv_reuse of a bake on the mesh's own UVs (of one UDIM `tile`), after a warning that counts
+    what was reused (overlapping texels, wrapped faces); None for an unwrapped atlas (it reuses
+    nothing)."""
     if atlas.source != "mesh":
         return None
     reuse = uv_reuse(atlas, texels)
+    if tile is not None:  # a UDIM tile's faces are moved into the unit square, not wrapped
+        reuse["wrapped_faces"] = 0
+        reuse["tile"] = int(tile)
     where = ", ".join(mesh.sources) or "the mesh"
     if reuse["overlapping_texels"]:
+        where += f" (UDIM tile {tile})" if tile is not None else ""
         log.warning("%s: %d of %d texels are covered by several faces (mirrored or stacked UVs): each holds the "
                     "mean of its faces' F", where, reuse["overlapping_texels"], reuse["covered_texels"])
     if reuse["wrapped_faces"]:

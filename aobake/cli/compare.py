@@ -8,7 +8,7 @@ import sys
 import click
 
 from ..compare import check_thresholds, compare_maps, format_table, write_comparison
-from ..exchange.bakedir import read_ao_exr
+from ..exchange.bakedir import read_ao_maps
 from .errors import Command
 
 
@@ -23,6 +23,9 @@ from .errors import Command
 def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     """Compare two bakes (NAME_ao.exr files) over the texels both cover.
 
+    A UDIM tile set is read whole: NAME_ao.<UDIM>.exr (or NAME_ao.exr where only its tiles
+    NAME_ao.1001.exr, ... are) compares every tile.
+
     F: mean, RMS, 99th-percentile and max absolute difference; B: angle error (mean, median,
     95th percentile) where both F > 0.05.
 
@@ -34,7 +37,7 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     above; viridis),
     with a legend along its bottom edge; texels outside either bake's charts are dark grey.
     """
-    maps_a, maps_b = read_ao_exr(a), read_ao_exr(b)
+    (maps_a, _), (maps_b, _) = read_ao_maps(a), read_ao_maps(b)  # a UDIM tile set: one mosaic of its tiles
     report = compare_maps(maps_a, maps_b)
     failures = check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99, max_b_angle_deg=max_b_angle_deg)
     report["failures"] = failures

@@ -11,6 +11,7 @@ resolution and supersampling gives the bake's texels again).
 
 from __future__ import annotations
 
+import logging
 import os
 from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
@@ -24,7 +25,7 @@ from ..maps import Maps
 from ..mesh import Mesh, load_meshes
 from ..paths import check_name, inside
 from ..progress import Stopwatch
-from ..raster import rasterize
+from ..raster import rasterize, udim_tiles
 from ..surface import Texels
 from ..tangent.maps import to_convention
 from ..tangent.mikktspace import vertex_tangents
@@ -106,6 +107,75 @@ def split_ao_path(path: str) -> tuple[str, str, str]:
     raise InputError(f"{path}: not a NAME_ao.exr (the name must end in _ao.exr)")
 
 
+UDIM_TOKEN = "<UDIM>"  # Blender's and Mari's stand-in for the tile number in a tile set's file name
+
+
+def udim_tiles_of(ao_path: str) -> tuple[str, list[int]] | None:
+    """(pattern, tile numbers) of the UDIM tile set that `ao_path` names (NAME_ao.<UDIM>.exr, or
+    a NAME_ao.exr that is absent where NAME_ao.1001.exr and the like are), else None. The
+    pattern holds UDIM_TOKEN where the number goes."""
+    folder, base = os.path.split(os.fspath(ao_path))
+    stem, ext = os.path.splitext(base)
+    pattern = os.path.join(folder, stem.replace(f".{UDIM_TOKEN}", "") + f".{UDIM_TOKEN}" + ext)
+    if UDIM_TOKEN not in base and os.path.exists(ao_path):
+        return None
+    head, tail = os.path.basename(pattern).split(UDIM_TOKEN)
+    names = os.listdir(folder or ".") if os.path.isdir(folder or ".") else []
+    tiles = sorted(int(f[len(head):-len(tail)]) for f in names
+                   if f.startswith(head) and f.endswith(tail) and f[len(head):-len(tail)].isdigit()
+                   and 1001 <= int(f[len(head):-len(tail)]) <= 9999)
+    return (pattern, tiles) if tiles else None
+
+
+@dataclass(frozen=True)
+class Mosaic:
+    """Where read_ao_maps put the tiles of a UDIM set in its one square image: tile number ->
+    (column, row counted from the bottom, as v is) of a `side` x `side` grid of tiles."""
+
+    side: int
+    slots: dict
+
+    def atlas(self, atlas: Atlas) -> Atlas:
+        """`atlas` (the set's own UDIM UVs) with its UVs moved onto the mosaic, one vertex per
+        face corner (a vertex on a tile edge may belong to faces of two tiles)."""
+        tiles = udim_tiles(atlas.uv, atlas.faces)
+        if tiles is None:
+            raise InputError("the mesh's UVs are not on UDIM tiles, but its maps are a tile set")
+        missing = sorted(set(np.unique(tiles).tolist()) - set(self.slots))
+        if missing:
+            raise InputError(f"the mesh has faces on UDIM tiles {missing} that the tile set lacks")
+        own = np.array([[(t - 1001) % 10, (t - 1001) // 10] for t in tiles], dtype=np.float64)
+        slot = np.array([self.slots[int(t)] for t in tiles], dtype=np.float64)
+        corners = (atlas.uv[atlas.faces] - own[:, None, :] + slot[:, None, :]) / self.side
+        return Atlas(atlas.vmapping[atlas.faces].reshape(-1), np.arange(corners.size // 2).reshape(-1, 3),
+                     corners.reshape(-1, 2), atlas.source)
+
+
+def read_ao_maps(ao_path: str) -> tuple[Maps, Mosaic | None]:
+    """The Maps of NAME_ao.exr, or of a UDIM tile set (udim_tiles_of) as one square mosaic of its
+    tiles in ascending order, row by row from the bottom (Mosaic says where each went and moves
+    a mesh's UVs onto it). Returns (maps, None) for one texture, (maps, mosaic) for a set."""
+    found = udim_tiles_of(ao_path)
+    if found is None:
+        return read_ao_exr(ao_path), None
+    pattern, tiles = found
+    side = int(np.ceil(np.sqrt(len(tiles))))
+    slots = {t: (k % side, k // side) for k, t in enumerate(tiles)}
+    first = read_ao_exr(pattern.replace(UDIM_TOKEN, str(tiles[0])))
+    n, size = first.resolution, side * first.resolution
+    F, err, cov = np.zeros((size, size), np.float32), np.zeros((size, size), np.float32), np.zeros((size, size), bool)
+    B = np.zeros((size, size, 3), np.float32)
+    for t in tiles:
+        tile = first if t == tiles[0] else read_ao_exr(pattern.replace(UDIM_TOKEN, str(t)))
+        if tile.resolution != n:
+            raise InputError(f"{pattern.replace(UDIM_TOKEN, str(t))}: {tile.resolution}² differs from tile "
+                             f"{tiles[0]}'s {n}² (a UDIM set has one size)")
+        col, row = slots[t]
+        block = np.s_[(side - 1 - row) * n:(side - row) * n, col * n:(col + 1) * n]
+        F[block], B[block], err[block], cov[block] = tile.F, tile.B, tile.stderr, tile.coverage
+    return Maps(F, B, err, cov), Mosaic(side, slots)
+
+
 def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
     """BakeView of the output folder holding `ao_path` (NAME_ao.exr).
 
@@ -113,7 +183,9 @@ def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
     Raises InputError naming the file that is missing or unusable.
     """
     folder, name, _ = split_ao_path(ao_path)
-    maps = read_ao_exr(ao_path)
+    maps, mosaic = read_ao_maps(ao_path)
+    if mosaic is not None and geometry:
+        raise InputError(f"{ao_path}: a UDIM tile set; its texels cannot be traced again as one texture")
     manifest_path = os.path.join(folder, f"{name}_manifest.json")
     settings = {}
     if os.path.isfile(manifest_path):
@@ -165,14 +237,24 @@ def prepare_outdir(outdir: str) -> None:
                           f"{outdir}: cannot create output folder ({head} is not writable)")
 
 
+def tile_path(path: str, tile: int | None) -> str:
+    """The file of UDIM `tile` (1001, ...) of a map: NAME_F.png -> NAME_F.1001.png, Blender's and
+    Mari's naming (path itself for None)."""
+    if tile is None:
+        return path
+    stem, ext = os.path.splitext(path)
+    return f"{stem}.{int(tile)}{ext}"
+
+
 def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine",
-               b_png: bool = True) -> dict:
+               b_png: bool = True, tile: int | None = None) -> dict:
     """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png (unless not `b_png`),
     NAME_stderr.exr and NAME_latlong.exr (env.latlong.LATLONG_DOC: lat-long u, v of B, mip level,
-    cone of F by `weighting`)."""
+    cone of F by `weighting`); of a UDIM `tile`: NAME_F.1001.png and so on (tile_path)."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
     files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
              "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
+    files = {k: tile_path(v, tile) for k, v in files.items()}
     if not b_png:
         del files["B_png"]
     in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
@@ -188,12 +270,13 @@ def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: 
 BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B
 
 
-def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "") -> dict:
+def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "",
+                       tile: int | None = None) -> dict:
     """NAME_Bt.exr (float32 RGB = unit tangent-space B) and NAME_Bt.png (16-bit, 0.5 + 0.5 B).
 
     Bt : (R, R, 3) in the OpenGL convention (aobake.tangentmaps); 'directx' flips green in both."""
     stem = os.path.join(outdir, f"{name}_{prefix}")
-    files = {"Bt_exr": f"{stem}Bt.exr", "Bt_png": f"{stem}Bt.png"}
+    files = {"Bt_exr": tile_path(f"{stem}Bt.exr", tile), "Bt_png": tile_path(f"{stem}Bt.png", tile)}
     bt = to_convention(Bt, convention)
     in_parallel([lambda: write_exr(files["Bt_exr"], bt, BT_CHANNELS),
                  lambda: write_png16(files["Bt_png"], 0.5 + 0.5 * bt)])
@@ -342,6 +425,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
     with watch("write"):
         if result.maps is None:
             files = write_vertex_bake(outdir, result.name, result)
+        elif getattr(result, "tiles", None):
+            files = write_udim_tiles(outdir, result, settings)
         else:
             b_png = settings.bent_space != "tangent"
             files = write_maps(outdir, result.name, result.maps, weighting=settings.weighting, b_png=b_png)
@@ -378,6 +463,30 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
     tx.last(files["manifest"])
     write_manifest(files["manifest"], manifest)
     return files, manifest
+
+
+def write_udim_tiles(outdir: str, result, settings) -> dict:
+    """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
+    NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
+    NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
+    left_out = [what for what, asked in (("--method both's GL maps", result.gl_maps is not None),
+                                         ("--preset files", settings.preset != "none"),
+                                         ("--pack-into", settings.pack_into is not None),
+                                         ("NAME_misses.png", result.misses is not None)) if asked]
+    if left_out:
+        logging.getLogger("aobake").warning("%s: a UDIM bake writes its maps per tile; not written: %s",
+                                            result.name, ", ".join(left_out))
+    files: dict = {}
+    b_png = settings.bent_space != "tangent"
+    for number, tile in sorted(result.tiles.items()):
+        written = write_maps(outdir, result.name, tile.maps, weighting=settings.weighting, b_png=b_png, tile=number)
+        if settings.bent_space != "object":
+            written.update(write_tangent_maps(outdir, result.name, tile.Bt, settings.normal_convention, tile=number))
+        files.update({f"{k}.{number}": v for k, v in written.items()})
+    first = min(result.tiles)
+    files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files[f"F_png.{first}"],
+                              result.tiles[first].maps.F, glb=False))
+    return files
 
 
 def checksums(tx: Transaction) -> dict:

@@ -15,7 +15,7 @@ from ..env.chain import EnvChain, prefilter
 from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
-from ..exchange.bakedir import read_ao_exr, read_bake, read_obj_atlas, read_vertex_bake
+from ..exchange.bakedir import read_ao_maps, read_bake, read_obj_atlas, read_vertex_bake
 from ..exchange.images import pixels_of, read_image, resize, write_png8
 from ..exchange.manifest import read_manifest
 from ..maps import Maps
@@ -42,6 +42,9 @@ class Row:
 KEYFRAME_MAP = re.compile(r"^(?P<name>.+)_k(?P<index>\d{3})$")
 
 
+UDIM_AO = re.compile(r"^(?P<name>.+)_ao\.1\d{3}\.exr$")
+
+
 def bakes_in(outdir: str) -> dict[str, str]:
     """{NAME: kind} of the bakes in a folder: 'maps' (NAME_ao.exr), 'keyframes' (NAME_keyframes.json)
     or 'per-vertex' (NAME.ply); a keyframe set's own NAME_kNNN maps are not listed apart."""
@@ -50,8 +53,9 @@ def bakes_in(outdir: str) -> dict[str, str]:
     files = [f for f in os.listdir(outdir) if ".tmp-" not in f]
     found = {f[: -len("_keyframes.json")]: "keyframes" for f in files if f.endswith("_keyframes.json")}
     for f in files:
-        if f.endswith("_ao.exr") and not f.endswith("_gl_ao.exr"):
-            stem = f[: -len("_ao.exr")]
+        tile = UDIM_AO.match(f)  # a UDIM tile set: NAME_ao.1001.exr, ...
+        if (f.endswith("_ao.exr") and not f.endswith("_gl_ao.exr")) or tile:
+            stem = tile["name"] if tile else f[: -len("_ao.exr")]
             key = KEYFRAME_MAP.match(stem)
             if not (key and key["name"] in found):
                 found.setdefault(stem, "maps")
@@ -82,8 +86,11 @@ def find_bake(outdir: str, name: str | None = None) -> tuple[str, str]:
 
 def map_inputs(outdir: str, name: str, mesh, atlas, ao_path: str, latlong_path: str | None,
                weighting: str) -> PreviewInputs:
-    """PreviewInputs of one set of maps on a mesh and atlas read before."""
-    view = read_ao_exr(ao_path)
+    """PreviewInputs of one set of maps on a mesh and atlas read before (a UDIM tile set as one
+    mosaic, the atlas's UVs moved onto it: bakedir.read_ao_maps)."""
+    view, mosaic = read_ao_maps(ao_path)
+    if mosaic is not None:
+        atlas = mosaic.atlas(atlas)
     if latlong_path and os.path.isfile(latlong_path):
         latlong, names = read_image(latlong_path)
         if tuple(names[:3]) != LATLONG_CHANNELS[:3] or latlong.shape[:2] != view.F.shape:
