@@ -24,7 +24,7 @@ from .errors import ConfigError, InputError
 from .exchange.gltfasset import Flat
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
-from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, set_material, texture_sets
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import SUFFIXES, Mesh, load_meshes, mesh_parts
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
@@ -92,6 +92,7 @@ class BakeResult:
     points_skipped: int = 0
     extra: dict = field(default_factory=dict)  # merged into the manifest (tiled bakes: 'distributed')
     tiles: dict = field(default_factory=dict)  # UDIM bakes: {tile number: BakeResult} (bake_udim)
+    sets: dict = field(default_factory=dict)  # texture sets: {set name: BakeResult} (bake_sets)
     files: dict = field(default_factory=dict)
     manifest: dict = field(default_factory=dict)
 
@@ -120,14 +121,17 @@ def check_memory(settings: BakeSettings) -> None:
 
 
 def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
-         trace_fn=None, tile: int | None = None, atlas: Atlas | None = None) -> BakeResult:
+         trace_fn=None, tile: int | None = None, atlas: Atlas | None = None, faces: np.ndarray | None = None,
+         flat: Flat | None = None) -> BakeResult:
     """Bake F and B for the scene formed by `inputs` (mesh files); nothing is written.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
     (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
-    `atlas` the layout made once for all of them.
+    `atlas` the layout made once for all of them. A glTF asset whose materials' UV spaces overlap
+    each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the set's,
+    `flat` the asset loaded once).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
@@ -136,16 +140,18 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     watch = Stopwatch()
     asset = None
     with watch("load"), progress.stage("load", None, ""):
-        asset_path = asset_input(inputs, settings) if mesh is None else None
-        if asset_path is not None:
-            asset = load_asset(asset_path, settings)
+        asset_path = asset_input(inputs, settings) if mesh is None and flat is None else None
+        if asset_path is not None or flat is not None:
+            asset = flat if flat is not None else load_asset(str(asset_path), settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
+    if faces is None and asset is not None and (sets := texture_sets(asset, settings)) is not None:
+        return bake_sets(inputs, settings, progress, asset, trace_fn, sets)
     if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:
             return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
-    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas)
+    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -221,6 +227,22 @@ def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, ti
     first.tiles = results
     per_face = udim_tiles(atlas.uv, atlas.faces)
     first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
+    return first
+
+
+def bake_sets(inputs, settings: BakeSettings, progress, flat: Flat, trace_fn, sets: dict) -> BakeResult:
+    """One texture set per material of a glTF asset ({set name: (F,) bool faces}), each on the
+    asset's own UVs, the whole scene occluding, one after another. The first set's result
+    carries all of them in `sets` ({name: BakeResult})."""
+    assert flat.mesh.uv is not None  # texture_sets needs the asset's UVs
+    atlas = Atlas(np.arange(len(flat.mesh.vertices)), flat.mesh.faces, flat.mesh.uv, "mesh")
+    results = {name: bake(inputs, settings, progress, None, trace_fn, atlas=atlas, faces=mask, flat=flat)
+               for name, mask in sets.items()}
+    first = next(iter(results.values()))
+    first.sets = results
+    first.extra["texture_sets"] = [{"name": name, "material": set_material(flat, mask), "faces": int(mask.sum()),
+                                    "resolution": settings.resolution, "uv": results[name].extra.get("uv")}
+                                   for name, mask in sets.items()]
     return first
 
 
@@ -376,16 +398,17 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
             watch: Stopwatch | None = None, tile: int | None = None,
-            atlas: Atlas | None = None) -> tuple[Atlas, Texels]:
+            atlas: Atlas | None = None, faces: np.ndarray | None = None) -> tuple[Atlas, Texels]:
     """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
-    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all); `atlas`, when
-    given, is the layout (else made: layout()); times 'unwrap' and 'raster' on `watch`."""
+    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all; `faces`, (F,)
+    bool: only those, a texture set); `atlas`, when given, is the layout (else made: layout());
+    times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
     atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch)
     with watch("raster"):
         tile = tile if tile and atlas.source == "mesh" else None
         texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
-                                                         progress, tile))
+                                                         progress, tile, faces))
     return atlas, texels
 
 

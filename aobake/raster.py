@@ -40,9 +40,10 @@ CHUNK_CANDIDATES = 1_000_000  # bounds memory (candidate texel-triangle pairs pe
 
 
 def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, progress=NULL_PROGRESS,
-              tile: int | None = None) -> Texels:
+              tile: int | None = None, only: np.ndarray | None = None) -> Texels:
     """Conservatively rasterize every atlas triangle (or, with `tile`, those of one UDIM tile:
-    udim_tiles) into texels with surface attributes.
+    udim_tiles; with `only`, an (F,) bool mask, those faces: a texture set) into texels with
+    surface attributes.
 
     Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
     chunk order, so the result does not depend on the thread count. Pixels whose centre lies
@@ -52,6 +53,8 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
 
     fine = resolution * supersample
     copy_face, xy, tri_faces = wrapped_triangles(atlas.uv, atlas.faces, fine, tile)
+    if only is not None:
+        copy_face, tri_faces = copy_face[only[copy_face]], tri_faces[only[copy_face]]
     best_dist = np.full(fine * fine, np.inf)
     best_face = np.full(fine * fine, -1, dtype=np.int64)
     best_bary = np.zeros((fine * fine, 2))

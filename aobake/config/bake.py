@@ -20,6 +20,9 @@ SAMPLERS = ("sobol", "stratified", "random")
 UV_MODES = ("auto", "keep", "xatlas")
 
 
+TEXTURE_SETS = ("auto", "material", "single")
+
+
 METHODS = ("rt", "gl", "both")
 
 
@@ -86,6 +89,10 @@ class BakeSettings:
                       "faces cover baked by the mean of their points (faces without UV area are named, not "
                       "baked; a bake's NAME.obj re-bakes onto the same texels); xatlas: always unwrap.",
                       "essentials", choices=UV_MODES)
+    texture_sets: str = setting("auto", "glTF inputs: material: one set of maps per material on the asset's own UVs "
+                                "(NAME_MATERIAL_F.png, ...); single: one set for the whole asset; auto: material "
+                                "when the materials' UV spaces overlap each other and each material's own UVs "
+                                "are bakeable, else single.", "essentials", choices=TEXTURE_SETS)
     strict_uv: bool = setting(False, "With --uv keep: refuse UVs that overlap or leave [0,1] instead of baking "
                               "shared texels by their faces' mean and wrapping as REPEAT.", "essentials")
     uv_set: int = setting(0, "glTF inputs: bake onto TEXCOORD_N of the file (occlusionTexture.texCoord names it); "

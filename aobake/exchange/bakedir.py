@@ -427,6 +427,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
             files = write_vertex_bake(outdir, result.name, result)
         elif getattr(result, "tiles", None):
             files = write_udim_tiles(outdir, result, settings)
+        elif getattr(result, "sets", None):
+            files, asset_report = write_texture_sets(outdir, result, settings)
         else:
             b_png = settings.bent_space != "tangent"
             files = write_maps(outdir, result.name, result.maps, weighting=settings.weighting, b_png=b_png)
@@ -487,6 +489,29 @@ def write_udim_tiles(outdir: str, result, settings) -> dict:
     files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files[f"F_png.{first}"],
                               result.tiles[first].maps.F, glb=False))
     return files
+
+
+def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
+    """The maps of each texture set (pipeline.bake_sets) as NAME_SET_F.png, NAME_SET_ao.exr, ...
+    (files keyed 'SET.F_png'), and NAME.glb with every material pointing at its own set's F.
+    Returns (files, what the GLB added)."""
+    files: dict = {}
+    pngs = {}
+    b_png = settings.bent_space != "tangent"
+    for entry in result.extra["texture_sets"]:
+        label, part = entry["name"], result.sets[entry["name"]]
+        stem = f"{result.name}_{label}"
+        written = write_maps(outdir, stem, part.maps, weighting=settings.weighting, b_png=b_png)
+        if settings.bent_space != "object":
+            written.update(write_tangent_maps(outdir, stem, part.Bt, settings.normal_convention))
+        files.update({f"{label}.{k}": v for k, v in written.items()})
+        with open(written["F_png"], "rb") as f:
+            pngs[entry["material"]] = (label, f.read())
+    path = os.path.join(outdir, f"{result.name}.glb")
+    report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
+                             tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)
+    files["glb"] = path
+    return files, report
 
 
 def checksums(tx: Transaction) -> dict:

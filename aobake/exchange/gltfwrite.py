@@ -100,13 +100,15 @@ def stored_values(doc: dict, buffers, index: int, path: str) -> tuple[np.ndarray
 
 
 def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np.ndarray,
-                    new_set: bool, occlusion_png: bytes, tangents: bool, name: str = "aobake") -> dict:
+                    new_set: bool, occlusion_png: bytes | dict, tangents: bool, name: str = "aobake") -> dict:
     """Write the round-tripped GLB. Returns {'texCoord': the baked set, 'new_set': bool,
     'tangents_added': primitives given a TANGENT, 'split': primitives whose vertices were split}.
 
     atlas_uv (W, 2) OBJ convention and atlas_faces (F, 3): the bake's atlas over flat.mesh;
     new_set: it is aobake's (written as a new TEXCOORD set), else it is TEXCOORD_flat.uv_set.
     tangents: add a MikkTSpace TANGENT where a primitive with NORMAL has none.
+    occlusion_png: F as one PNG for every material, or texture sets' {material index (None for
+    primitives without one) -> (set name, PNG)}: each material points at its own map.
     """
     import pygltflib
 
@@ -122,8 +124,12 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
     _embed_images(gltf, asset, blob)
     # UVs outside [0, 1] were baked where a REPEAT sampler reads them (aobake.raster): sample so
     wraps = REPEAT if len(atlas_uv) and (atlas_uv.min() < 0 or atlas_uv.max() > 1) else CLAMP_TO_EDGE
-    texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F", wraps)
-    _wire_materials(gltf, asset, texture, tex_coord)
+    if isinstance(occlusion_png, dict):  # texture sets: {material index (None: none) -> (set name, PNG)}
+        textures = {m: _add_texture(gltf, blob, png, f"{name}_{label}_F", wraps)
+                    for m, (label, png) in occlusion_png.items()}
+        _wire_materials(gltf, asset, textures, tex_coord)
+    else:
+        _wire_materials(gltf, asset, _add_texture(gltf, blob, occlusion_png, f"{name}_F", wraps), tex_coord)
     gltf.asset.generator = "aobake"
     blob._align()
     gltf.buffers = [pygltflib.Buffer(byteLength=len(blob.data))]
@@ -231,9 +237,11 @@ def _add_texture(gltf, blob: _Blob, png: bytes, name: str, wraps: int = CLAMP_TO
     return len(gltf.textures) - 1
 
 
-def _wire_materials(gltf, asset: GltfAsset, texture: int, tex_coord: int) -> None:
-    """occlusionTexture on every material; baked primitives with no material (the default one)
-    get one material that is the default plus the occlusion."""
+def _wire_materials(gltf, asset: GltfAsset, texture: int | dict, tex_coord: int) -> None:
+    """occlusionTexture on every material (`texture`: one index, or {material index (None: the
+    default) -> texture index}, texture sets, where only those materials get theirs); baked
+    primitives with no material (the default one) get one material that is the default plus
+    the occlusion."""
     import pygltflib
 
     bare = [(p.mesh, p.primitive) for p in asset.pieces if p.material is None]
@@ -244,5 +252,9 @@ def _wire_materials(gltf, asset: GltfAsset, texture: int, tex_coord: int) -> Non
     replaced = [m.name or f"material {i}" for i, m in enumerate(gltf.materials) if m.occlusionTexture is not None]
     if replaced:  # their own occlusion map stays in the file (its texture may serve metallicRoughness too)
         log.info("%s: occlusionTexture of %s now points at the baked F", asset.path, ", ".join(replaced))
-    for material in gltf.materials:
-        material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=tex_coord)
+    by_material = texture if isinstance(texture, dict) else {i: texture for i in range(len(gltf.materials))}
+    if bare and None in by_material:
+        by_material[len(gltf.materials) - 1] = by_material.pop(None)
+    for i, material in enumerate(gltf.materials):
+        if by_material.get(i) is not None:
+            material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=by_material[i], texCoord=tex_coord)

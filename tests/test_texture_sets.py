@@ -1,0 +1,83 @@
+"""Texture sets: a glTF asset whose materials each fill their own [0, 1] UV square bakes one set
+of maps per material, and its NAME.glb points every material at its own map."""
+
+import os
+
+import numpy as np
+import pygltflib
+from conftest import gltf_validator_available, validate_glbs
+from gltf_builder import GltfBuilder
+from test_uv_reuse import plate, quad_part
+
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
+from aobake.exchange.gltfasset import flatten, read_asset
+from aobake.exchange.images import read_image
+from aobake.gltfbake import texture_sets
+
+R = 16
+
+
+def two_material_asset(path):
+    """'open': a quad facing down into nothing (F = 1); 'shaded': a quad facing up under a plate
+    1000 wide at height 0.5 (F < 4e-7), the plate in the same primitive with no UV area. Both
+    quads fill [0, 1]^2 of TEXCOORD_0."""
+    b = GltfBuilder()
+    b.doc["materials"] = [{"name": "open"}, {"name": "shaded part"}]
+    ov, of, ouv = quad_part(-3, -2, 0, False, lambda x, y: (x + 3, y))
+    sv, sf, suv = quad_part(0, 1, 0, True, lambda x, y: (x, y))
+    pv, pf, puv = plate(0.5)
+    sv, sf, suv = np.concatenate([sv, pv]), np.concatenate([sf, pf + len(sv)]), np.concatenate([suv, puv + 0.5])
+    prims = []
+    for k, (v, f, uv) in enumerate(((ov, of, ouv), (sv, sf, suv))):
+        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        normals = np.zeros_like(v)
+        normals[f.reshape(-1)] = np.repeat(n / np.linalg.norm(n, axis=1, keepdims=True), 3, axis=0)
+        gl_uv = np.column_stack([uv[:, 0], 1 - uv[:, 1]]).astype(np.float32)  # glTF's v runs down
+        prims.append({"attributes": {"POSITION": b.accessor(v.astype(np.float32)),
+                                     "NORMAL": b.accessor(normals.astype(np.float32)), "TEXCOORD_0": b.accessor(gl_uv)},
+                      "indices": b.accessor(f.reshape(-1).astype(np.uint32), 5125), "material": k})
+    b.doc["meshes"] = [{"name": "pair", "primitives": prims}]
+    b.node(mesh=0, name="pair")
+    return b.write(path)
+
+
+def test_each_material_bakes_its_own_set(tmp_path):
+    src = two_material_asset(tmp_path / "pair.glb")
+    s = BakeSettings(resolution=R, samples=32, padding=0, quiet=True, use_cache=False)
+    assert texture_sets(flatten(read_asset(str(src))), s) is not None  # the materials share [0, 1]^2
+    out = tmp_path / "out"
+    result = bake_folder([str(src)], str(out), s)
+    names = set(os.listdir(out))
+    for label in ("open", "shaded_part"):
+        for kind in ("F.png", "ao.exr", "B.png", "stderr.exr"):
+            assert f"pair_{label}_{kind}" in names
+    inner = np.zeros((R, R), bool)
+    inner[1:-1, 1:-1] = True
+    f_open = read_image(str(out / "pair_open_F.png"))[0][..., 0]
+    f_shaded = read_image(str(out / "pair_shaded_part_F.png"))[0][..., 0]
+    # each set holds its own material's faces only: not the mean of both (1/2), not unwrapped
+    np.testing.assert_allclose(f_open[inner], 1.0, atol=1 / 65535)
+    np.testing.assert_allclose(f_shaded[inner], 0.0, atol=1 / 32 + 1 / 65535)
+    sets = result.manifest["texture_sets"]
+    assert [(e["name"], e["material"]) for e in sets] == [("open", 0), ("shaded_part", 1)]
+    assert result.manifest["atlas"]["source"] == "mesh"
+    # NAME.glb: every material at its own map, on the asset's own TEXCOORD_0
+    gltf = pygltflib.GLTF2().load(result.files["glb"])
+    blob = gltf.binary_blob()
+    for material, label in zip(gltf.materials, ("open", "shaded_part")):
+        assert material.occlusionTexture.texCoord == 0
+        image = gltf.images[gltf.textures[material.occlusionTexture.index].source]
+        view = gltf.bufferViews[image.bufferView]
+        with open(out / f"pair_{label}_F.png", "rb") as f:
+            assert blob[view.byteOffset:view.byteOffset + view.byteLength] == f.read()
+    if gltf_validator_available():
+        report = validate_glbs([result.files["glb"]])[0]
+        assert report["errors"] == 0, report
+
+
+def test_single_keeps_one_set(tmp_path):
+    src = two_material_asset(tmp_path / "pair.glb")
+    s = BakeSettings(resolution=R, samples=8, padding=0, quiet=True, use_cache=False, texture_sets="single")
+    result = bake_folder([str(src)], str(tmp_path / "out"), s)
+    assert "texture_sets" not in result.manifest and result.atlas.source == "xatlas"  # overlapping: unwrapped
