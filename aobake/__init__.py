@@ -7,12 +7,13 @@ The public API: `bake(inputs, settings)` computes the maps of a scene and return
 """
 
 from ._version import __version__
+from .bakes import TextureBake, VertexBake
 from .config import BakeSettings
 from .exchange.bakedir import write_bake
 from .exchange.meshfile import read_mesh
 from .maps import Maps
 from .mesh import Mesh
-from .pipeline import TextureBake, VertexBake, bake
+from .pipeline import bake
 
 __all__ = ["BakeSettings", "Maps", "Mesh", "TextureBake", "VertexBake", "__version__", "bake", "read_mesh",
            "write_bake"]

@@ -17,11 +17,11 @@ from .errors import AobakeError, InputError, OutputError
 from .exchange.bakedir import WrittenBake, verify_checksums, write_bake
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
+from .highlow import source_paths
 from .mesh import Mesh
 from .paths import check_regular
 from .pipeline import bake
 from .progress import NULL_PROGRESS
-from .highlow import source_paths
 from .scenes import demo_scene
 
 

@@ -11,13 +11,14 @@ import functools
 import logging
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from .adaptive import adaptive_report
 from .atlas import Atlas
+from .bakes import TextureBake, VertexBake
 from .cache import Cache, default_cache_dir
 from .config import BakeSettings, estimated_bytes
 from .denoise import denoise_maps
@@ -26,16 +27,16 @@ from .errors import ConfigError
 from .exchange.gltfasset import Flat
 from .exchange.meshfile import mesh_parts, read_mesh
 from .gl.bake import compute_gl_maps
-from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, set_material, texture_sets
+from .highlow import make_cage, projection_stage
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh
 from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs_occluders, scene_occluders
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
-from .highlow import make_cage, projection_stage
 from .projection import Projection, all_missed, fill_misses
-from .raster import rasterize, require_coverage
+from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
 from .trace import trace as trace_texels
@@ -43,74 +44,6 @@ from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
 
 log = logging.getLogger("aobake")
-
-
-@dataclass
-class TextureBake:
-    """What a texture bake computed, ready for `exchange.bakedir.write_bake`.
-
-    name : str                      NAME of the output files
-    inputs : list                   the mesh paths (recorded in the manifest)
-    settings : BakeSettings
-    mesh : Mesh                     the baked scene (the target of a high-to-low bake)
-    atlas : Atlas
-    texels : Texels                 the bake's surface points
-    maps : Maps                     F (R, R), B (R, R, 3), stderr, coverage
-    info : dict                     trace (or GL) figures for the manifest
-    seconds : dict                  stage timings
-    gl_maps : Maps or None          with method 'both': the GL bake beside the ray-traced one
-    tangents : (F, 3, 4) float32 or None  MikkTSpace per atlas face corner (NAME.glb's TANGENT)
-    asset : Flat or None            a glTF input as its document, flattened into `mesh` (gltfbake)
-    Bt, gl_Bt : (R, R, 3) float32 or None  tangent-space B of maps / gl_maps (OpenGL convention),
-                                    when settings.bent_space or a preset asks for it
-    misses : (R, R) float32 or None high-to-low bakes: fraction of each texel's points whose
-                                    projection ray found no source (NAME_misses.png)
-    projection : Projection or None high-to-low bakes: the source points traced (keyed by the
-                                    target's texels, which `texels` holds), hits and heights
-    extra : dict                    merged into the manifest ('projection'; tiled bakes: 'distributed')
-    """
-
-    name: str
-    inputs: list
-    settings: BakeSettings
-    mesh: Mesh
-    atlas: Atlas
-    texels: Texels
-    maps: Maps
-    info: dict = field(default_factory=dict)
-    seconds: dict = field(default_factory=dict)
-    gl_maps: Maps | None = None
-    tangents: np.ndarray | None = None
-    Bt: np.ndarray | None = None
-    gl_Bt: np.ndarray | None = None
-    asset: Flat | None = None  # a glTF input baked as an asset: NAME.glb is the input plus AO
-    misses: np.ndarray | None = None
-    projection: Projection | None = None
-    extra: dict = field(default_factory=dict)
-
-
-@dataclass
-class VertexBake:
-    """What a per-vertex bake computed (area-weighted over each vertex's surroundings).
-
-    name, inputs, settings, mesh, info, seconds, extra : as TextureBake's
-    points : Texels                 the traced surface points (3 per face)
-    F : (V,) float64, B : (V, 3) float64, stderr : (V,) float64   per mesh vertex
-    points_skipped : int            points skipped as unoccludable
-    """
-
-    name: str
-    inputs: list
-    settings: BakeSettings
-    mesh: Mesh
-    points: Texels
-    F: np.ndarray
-    B: np.ndarray
-    stderr: np.ndarray
-    info: dict = field(default_factory=dict)
-    seconds: dict = field(default_factory=dict)
-    points_skipped: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class Backend(Protocol):
@@ -170,12 +103,17 @@ def check_memory(settings: BakeSettings) -> None:
 
 
 def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
-         trace_fn=None) -> TextureBake | VertexBake:
+         trace_fn=None, tile: int | None = None, atlas: Atlas | None = None, faces: np.ndarray | None = None,
+         flat: Flat | None = None) -> TextureBake | VertexBake:
     """Bake F and B for the scene formed by `inputs` (mesh files); nothing is written.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
-    With `settings.per_vertex`, bakes per vertex instead (bake_vertices).
+    With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
+    (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
+    `atlas` the layout made once for all of them. A glTF asset whose materials' UV spaces overlap
+    each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the set's,
+    `flat` the asset loaded once).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
@@ -184,13 +122,19 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     watch = Stopwatch()
     asset = None
     with watch("load"), progress.stage("load", None, ""):
-        asset_path = asset_input(inputs, settings) if mesh is None else None
-        if asset_path is not None:
-            asset = load_asset(asset_path, settings)
+        asset_path = asset_input(inputs, settings) if mesh is None and flat is None else None
+        if asset_path is not None or flat is not None:
+            asset = flat if flat is not None else load_asset(str(asset_path), settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
+    if faces is None and asset is not None and (sets := texture_sets(asset, settings)) is not None:
+        return bake_sets(inputs, settings, progress, asset, trace_fn, sets)
+    if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
+        tiles = udim_tiles(mesh.uv, mesh.faces)
+        if tiles is not None:
+            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
-    atlas, texels = prepare(mesh, settings, progress, watch)
+    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces)
     check_pack_uvs(settings, atlas)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -220,6 +164,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = TextureBake(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
                          watch.seconds, gl_maps, tangents, Bt, gl_Bt, asset)
+    reuse = report_uv_reuse(mesh, atlas, texels, tile if tile and atlas.source == "mesh" else None)
+    if reuse is not None:
+        result.extra["uv"] = reuse
     if projected is not None:
         result.misses = projected.projection.missed
         result.projection = projected.projection
@@ -267,17 +214,26 @@ def check_pack_uvs(settings: BakeSettings, atlas: Atlas) -> None:
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
-            watch: Stopwatch | None = None) -> tuple[Atlas, Texels]:
-    """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution;
+            watch: Stopwatch | None = None, tile: int | None = None,
+            atlas: Atlas | None = None, faces: np.ndarray | None = None) -> tuple[Atlas, Texels]:
+    """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
+    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all; `faces`, (F,)
+    bool: only those, a texture set); `atlas`, when given, is the layout (else made: layout());
     times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
-    with watch("unwrap"):
-        atlas = make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
-                           atlas_cache(settings))
+    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch)
     with watch("raster"):
+        tile = tile if tile and atlas.source == "mesh" else None
         texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
-                                                         progress))
+                                                         progress, tile, faces))
     return atlas, texels
+
+
+def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None) -> Atlas:
+    """The atlas of `mesh` the settings ask for (make_atlas), timed as 'unwrap'."""
+    with (watch or Stopwatch())("unwrap"):
+        return make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
+                          atlas_cache(settings), settings.strict_uv)
 
 
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,
@@ -379,3 +335,45 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     direction[traced] = part.direction
     return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
 
+
+
+def texture_bake(*args, **kwargs) -> TextureBake:
+    """bake() of one tile or set: always maps (per-vertex bakes never reach bake_udim or bake_sets)."""
+    result = bake(*args, **kwargs)
+    assert isinstance(result, TextureBake)
+    return result
+
+
+def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list) -> TextureBake:
+    """A bake of kept UVs on UDIM tiles: one bake per tile (its faces moved into the unit square,
+    the whole scene occluding), one after another, so memory holds one tile's working set. The
+    first tile's result carries all of them in `tiles` ({UDIM number: TextureBake}); an atlas
+    that is not the mesh's own (--uv auto unwrapped overlapping UVs) is one ordinary bake."""
+    watch = Stopwatch()
+    atlas = layout(mesh, settings, progress, watch)
+    if atlas.source != "mesh":  # unwrapped: an ordinary bake of the whole atlas
+        return texture_bake(inputs, settings, progress, mesh, trace_fn, tile=0, atlas=atlas)
+    results = {}
+    for number in tiles:
+        results[number] = texture_bake(inputs, settings, progress, mesh, trace_fn, tile=number, atlas=atlas)
+    first = results[tiles[0]]
+    first.tiles = results
+    per_face = udim_tiles(atlas.uv, atlas.faces)
+    first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
+    return first
+
+
+def bake_sets(inputs, settings: BakeSettings, progress, flat: Flat, trace_fn, sets: dict) -> TextureBake:
+    """One texture set per material of a glTF asset ({set name: (F,) bool faces}), each on the
+    asset's own UVs, the whole scene occluding, one after another. The first set's result
+    carries all of them in `sets` ({name: TextureBake})."""
+    assert flat.mesh.uv is not None  # texture_sets needs the asset's UVs
+    atlas = Atlas(np.arange(len(flat.mesh.vertices)), flat.mesh.faces, flat.mesh.uv, "mesh")
+    results = {name: texture_bake(inputs, settings, progress, None, trace_fn, atlas=atlas, faces=mask, flat=flat)
+               for name, mask in sets.items()}
+    first = next(iter(results.values()))
+    first.sets = results
+    first.extra["texture_sets"] = [{"name": name, "material": set_material(flat, mask), "faces": int(mask.sum()),
+                                    "resolution": settings.resolution, "uv": results[name].extra.get("uv")}
+                                   for name, mask in sets.items()]
+    return first

@@ -49,7 +49,7 @@ def chart_ids(atlas) -> np.ndarray:
 def conservative_pairs(atlas, resolution: int) -> tuple[np.ndarray, np.ndarray]:
     """(face, pixel) of every texel each face touches (aobake.raster's conservative test)."""
     faces, pixels = [], []
-    for face, pixel, _, _ in _candidate_chunks(_pixel_coords(atlas.uv, resolution), atlas.faces, resolution, True):
+    for face, pixel, *_ in _candidate_chunks(_pixel_coords(atlas.uv, resolution), atlas.faces, resolution, True):
         faces.append(face)
         pixels.append(pixel)
     return np.concatenate(faces), np.concatenate(pixels)

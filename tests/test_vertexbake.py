@@ -6,10 +6,10 @@ import struct
 import numpy as np
 import trimesh
 
+from aobake.bakes import VertexBake
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
-from aobake.pipeline import VertexBake
 from aobake.scenes import combine, icosphere, quad
 from aobake.vertexbake import DUAL_CELL_CENTROID, vertex_points
 

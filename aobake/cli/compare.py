@@ -17,7 +17,7 @@ from ..compare import (
     write_comparison,
 )
 from ..errors import InputError
-from ..exchange.bakedir import read_ao_exr, split_ao_path
+from ..exchange.bakedir import read_ao_maps, split_ao_path
 from ..exchange.manifest import read_manifest
 from .errors import Command, UserError
 
@@ -51,6 +51,9 @@ def identity_of(ao_path: str) -> dict | None:
 def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg, force):
     """Compare two bakes (NAME_ao.exr files) over the texels both cover.
 
+    A UDIM tile set is read whole: NAME_ao.<UDIM>.exr (or NAME_ao.exr where only its tiles
+    NAME_ao.1001.exr, ... are) compares every tile.
+
     F: mean, RMS, 99th-percentile and max absolute difference; B: angle error (mean, median,
     95th percentile) where both F > 0.05.
 
@@ -68,7 +71,7 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg, forc
     """
     labels = side_labels(a, b)
     identities = (identity_of(a), identity_of(b))
-    maps_a, maps_b = read_ao_exr(a), read_ao_exr(b)
+    (maps_a, _), (maps_b, _) = read_ao_maps(a), read_ao_maps(b)  # a UDIM tile set: one mosaic of its tiles
     report = compare_maps(maps_a, maps_b, labels)
     problem = None if force else comparable(report, identities, labels)
     if problem is not None:
