@@ -1,59 +1,16 @@
-"""Shared fixtures: shared assets folder, procedural scenes, a point-bake helper."""
+"""Fixtures shared by every test: the GL context, the output folder, the atlas cache, and the
+glTF validation of every GLB written. Helpers and scene builders are in tests/helpers."""
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from aobake.config import BakeSettings
 from aobake.errors import BackendUnavailable
 from aobake.gl.context import get_context
-from aobake.maps import PointSums
-from aobake.mesh import Mesh
-from aobake.surface import texels_for_points
-from aobake.trace import trace
-
-ROOT = Path(__file__).resolve().parent.parent
-ASSETS = ROOT.parent / "shared" / "assets"
-VALIDATOR = ROOT / ".venv" / "node" / "node_modules" / "gltf-validator"  # make install puts it there
-
-
-def gltf_validator_available() -> bool:
-    return shutil.which("node") is not None and VALIDATOR.is_dir()
-
-
-def validate_glbs(paths) -> list[dict]:
-    """The Khronos glTF-Validator's report of each GLB: {'path', 'errors', 'warnings', 'messages'}."""
-    env = dict(os.environ, GLTF_VALIDATOR=str(VALIDATOR))
-    out = subprocess.run(["node", str(ROOT / "tests" / "gltf_validator.js"), *map(str, paths)], env=env,
-                         capture_output=True, text=True, timeout=600, check=True).stdout
-    return [json.loads(line) for line in out.splitlines() if line.strip()]
-
-
-def asset(*parts) -> Path:
-    """Path of a shared asset; skips the test when the shared folder is absent."""
-    path = ASSETS.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"shared asset {path} not present")
-    return path
-
-
-def point_F(mesh: Mesh, points, samples: int = 256, **settings) -> tuple[np.ndarray, PointSums]:
-    """F at surface points (traced, no atlas): (n,) float64 and the raw sums."""
-    texels = texels_for_points(mesh, np.asarray(points, dtype=np.float64))
-    sums, _ = trace(mesh, texels, BakeSettings(samples=samples, **settings))
-    return sums.clear / sums.total, sums
-
-
-def mc_tolerance(samples: int, points: int = 1) -> float:
-    """4 sigma of a mean of binary visibility (sigma <= 0.5 / sqrt(N)), averaged over points."""
-    return 4 * 0.5 / np.sqrt(samples * points)
+from tests.helpers.scenes import gltf_validator_available, validate_glbs
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,7 @@
 engine's conventions; and F packed into the AO channel of an existing ORM / mask texture.
 
 Every preset image is a 16-bit PNG of linear data (docs/guides/engines.md: import them with sRGB off).
-The tables of docs/guides/engines.md list the same files; tests/test_engines.py checks it.
+The tables of docs/guides/engines.md list the same files; tests/exchange/test_engines.py checks it.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 Runs only where Blender's Python module is installed in a venv of its own (never a dependency:
 `python3 -m venv BPY_VENV && BPY_VENV/bin/pip install bpy`, then pass --bpy or set
 AOBAKE_BPY_PYTHON=BPY_VENV/bin/python); without it, says so and exits 0 (--smoke then
-runs aobake's side alone). The scene is the floor under a thin disk of tests/test_denoise.py,
+runs aobake's side alone). The scene is disk_scene of tests/helpers/scenes.py (a floor under a thin disk),
 whose floor texels have an exact F. aobake unwraps it (xatlas) and writes the OBJ with its atlas
 UVs; Blender imports that OBJ and bakes AO into the same atlas (scripts/bench/_blender_ao.py, 2 threads, as aobake).
 For each sample count, both errors are measured over the floor texels both cover against the
@@ -32,7 +32,7 @@ from aobake.progress import NULL_PROGRESS
 from aobake.raster import center_coverage_count, rasterize
 from aobake.unwrap import make_atlas
 from scripts.bench import _bench
-from tests.test_denoise import disk_scene, exact_floor_F
+from tests.helpers.scenes import disk_scene, exact_floor_F
 
 BLENDER_SIDE = os.path.join(os.path.dirname(__file__), "_blender_ao.py")
 

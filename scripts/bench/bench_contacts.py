@@ -13,7 +13,7 @@ Methods, on the same texels, rays and seed:
 
 Scenes: an icosphere (2 subdivisions) on one vertex on a single-sided floor, the same on a
 closed slab, a box on the floor, a sphere sunk 5 % into it, and the demo scene. The measure is
-the analytic bound of tests/test_contacts.py: above an infinite plane F <= (1 + n_up) / 2, plus
+the analytic bound of tests/occlusion/test_contacts.py: above an infinite plane F <= (1 + n_up) / 2, plus
 2 h / (W - rho) for the floor's rim; a texel violates it when its k of N clear rays exceed the
 binomial 1e-9 quantile of that bound. Reported: violating object texels, their mean excess, and
 the seconds the method adds to the trace (its set-up; the rays are the same).

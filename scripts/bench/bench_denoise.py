@@ -39,7 +39,7 @@ from aobake.progress import NULL_PROGRESS
 from aobake.raster import rasterize
 from aobake.unwrap import make_atlas
 from scripts.bench import _bench
-from tests.test_denoise import disk_scene, exact_floor_F
+from tests.helpers.scenes import disk_scene, exact_floor_F
 
 
 def prepare(name: str, resolution: int, ref_samples: int, cache: str):

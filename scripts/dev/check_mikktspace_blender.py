@@ -34,7 +34,7 @@ pixel, for our default (MikkTSpace) frames and for three other conventions (Gram
 orthonormalised, unit interpolated normal, transpose instead of inverse), to show which one
 Blender's baker uses.
 
---fixture writes a small reference for tests/test_tangents.py: Blender's result on a subset of
+--fixture writes a small reference for tests/exchange/test_tangents.py: Blender's result on a subset of
 spot.obj (file UVs with seams and mirrored faces), on a procedural mesh with edge cases
 (mirrored UVs, zero-area UV triangles, a degenerate triangle, a non-manifold edge, a vertex
 duplicated at another's position) and 1500 pixels of the torus bake, so the tests compare

@@ -5,8 +5,6 @@ arithmetic, analytic rotations), and the shared animated assets."""
 import numpy as np
 import pytest
 import trimesh
-from conftest import asset
-from gltf_builder import SHORT, UBYTE, GltfBuilder, quat
 
 from aobake.anim.gltf import GltfFile
 from aobake.anim.gltfread import read_gltf
@@ -14,6 +12,8 @@ from aobake.anim.rig import slerp_quaternion, trs_matrix
 from aobake.anim.sources import check_same_topology, read_mesh_file
 from aobake.errors import InputError
 from aobake.mesh import load_meshes
+from tests.helpers.gltf_builder import SHORT, UBYTE, GltfBuilder, quat
+from tests.helpers.scenes import asset
 
 # A unit square in the xy plane (two triangles, facing +z); values exact in float32.
 SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
-from conftest import asset, mc_tolerance
-from gltf_builder import GltfBuilder
 
 from aobake.anim.bake import PoseBaker, bake_keyframes
 from aobake.anim.keyfile import read_keyframes
@@ -38,14 +36,11 @@ from aobake.mesh import from_arrays, load_meshes
 from aobake.raster import rasterize
 from aobake.scenes import icosphere, quad
 from aobake.unwrap import make_atlas
+from tests.helpers.scenes import MOVING_SPHERE_R as R
+from tests.helpers.scenes import asset, mc_tolerance, moving_sphere_glb
+from tests.helpers.scenes import moving_sphere_height as height
 
-R = 0.25  # sphere radius
 SMALL = dict(resolution=64, samples=64, padding=2, quiet=True)
-
-
-def height(t):
-    """Sphere centre height over the floor: 0.4 at t = 0 to 1.2 at t = 1 (linear keys)."""
-    return 0.4 + 0.8 * np.asarray(t, float)
 
 
 def analytic_F(x, d):
@@ -55,21 +50,9 @@ def analytic_F(x, d):
     return 1.0 - (R / D) ** 2 * (d / D)
 
 
-def sphere_over_floor(path, keys=(0.0, 1.0), heights=None, interp="LINEAR"):
-    """A GLB: a 4 x 4 floor (z = 0, facing +z) and a sphere whose node moves along z."""
-    b = GltfBuilder()
-    fv, ff, _ = quad([-2, -2, 0], [4, 0, 0], [0, 4, 0], n=8)
-    sv, sf = icosphere([0, 0, 0], R, 3)
-    b.node(mesh=b.mesh(fv, ff))
-    sphere = b.node(mesh=b.mesh(sv, sf), translation=[0, 0, 1.0])
-    hs = height(keys) if heights is None else heights
-    b.animation([(sphere, "translation", list(keys), [[0, 0, h] for h in hs], interp)], name="move")
-    return str(b.write(path))
-
-
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    return sphere_over_floor(tmp_path_factory.mktemp("scene") / "sphere.glb")
+    return moving_sphere_glb(tmp_path_factory.mktemp("scene") / "sphere.glb")
 
 
 def floor_texels_near_origin(result, radius=0.3):
@@ -145,7 +128,7 @@ def test_midpoint_error_falls_as_keyframes_grow(scene, tmp_path):
 
 def test_repeated_poses_are_baked_once(tmp_path):
     """Up and back down: the poses at t and 2 - t are one pose, baked once and listed as reused."""
-    path = sphere_over_floor(tmp_path / "bob.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
+    path = moving_sphere_glb(tmp_path / "bob.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
     r = bake_keyframes(open_source([path]), str(tmp_path / "out"), BakeSettings(**SMALL),
                        times=[0, 0.5, 1, 1.5, 2])
     m = r.manifest
@@ -208,7 +191,7 @@ def test_max_error_inserts_keyframes_until_under_or_capped(scene, tmp_path):
 
 
 def test_loop_places_keys_over_one_cycle_and_wraps(tmp_path):
-    path = sphere_over_floor(tmp_path / "loop.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
+    path = moving_sphere_glb(tmp_path / "loop.glb", keys=(0.0, 1.0, 2.0), heights=(0.5, 1.0, 0.5))
     r = bake_keyframes(open_source([path]), str(tmp_path / "out"), BakeSettings(**SMALL), keyframes=4, loop=True,
                        check_error=True)
     assert [k.time for k in r.keyframes] == [0.0, 0.5, 1.0, 1.5]

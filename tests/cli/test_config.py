@@ -13,6 +13,7 @@ from aobake.cli.options import option_values
 from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, Real, TerrainOptions, declared, specs
 from aobake.errors import ConfigError, SettingError
 from aobake.exchange.configfile import PATH_KEYS, load_config
+from tests.helpers.scenes import REPO
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -39,9 +40,7 @@ def test_defaults_then_asset_then_overrides(tmp_path):
 def test_default_toml_documents_every_setting():
     """configs/default.toml sets every setting to its default (those whose default is "none",
     cache_dir and target_error, in a comment: TOML has no null)."""
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
+    path = REPO / "configs" / "default.toml"
     text = path.read_text()
     for key in SETTING_KEYS:
         field = FIELD_OF_KEY.get(key, key)  # 'from' is the TOML key of sources

@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-from pathlib import Path
 
 import click
 import numpy as np
@@ -20,8 +19,8 @@ from aobake.cli import main
 from aobake.config import BakeSettings, specs
 from aobake.mesh import from_arrays
 from aobake.scenes import quad
+from tests.helpers.scenes import REPO as ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 SMALL = dict(resolution=32, samples=8, padding=2, quiet=True, use_cache=False)
 

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from aobake.cli import main
 from aobake.exchange.images import write_exr
 from aobake.scenes import icosphere
+from tests.helpers.scenes import moving_sphere_glb
 
 EXAMPLES = 25
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
@@ -28,12 +29,10 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
 @pytest.fixture(scope="module")
 def seeds(tmp_path_factory):
     """Valid inputs of every kind, baked once: the fuzzer mutates copies of them."""
-    from test_keyframes import sphere_over_floor
-
     root = tmp_path_factory.mktemp("seeds")
     trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(root / "m.obj")
     trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(root / "m.ply")
-    sphere_over_floor(root / "anim.glb")
+    moving_sphere_glb(root / "anim.glb")
     (root / "c.toml").write_text('resolution = 8\nsamples = 2\npadding = 1\ninputs = ["m.obj"]\n')
     write_exr(str(root / "env.exr"), np.ones((32, 64, 3), np.float32), ("R", "G", "B"))
     runner = CliRunner()

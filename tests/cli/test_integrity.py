@@ -18,8 +18,6 @@ import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
-from gltf_builder import GltfBuilder
-from test_stress import sphere_over_floor
 
 from aobake.batch import asset_lock
 from aobake.cli import main
@@ -29,8 +27,9 @@ from aobake.exchange.bakedir import verify_checksums
 from aobake.exchange.configfile import load_config
 from aobake.exchange.images import png_chunks, read_image, write_exr, write_png16
 from aobake.scenes import icosphere
+from tests.helpers.gltf_builder import GltfBuilder
+from tests.helpers.scenes import REPO, moving_sphere_glb, sphere_over_floor
 
-REPO = str(Path(__file__).resolve().parent.parent)
 TINY = ["-r", "16", "-s", "4", "--padding", "1", "-q", "--no-cache"]
 
 
@@ -52,7 +51,7 @@ def cli(args, limit_bytes: int | None = None, **kw):
     if limit_bytes is not None:
         code = (f"import resource; resource.setrlimit(resource.RLIMIT_FSIZE, ({limit_bytes}, {limit_bytes})); "
                 + code)
-    env = kw.pop("env", dict(os.environ, PYTHONPATH=REPO))
+    env = kw.pop("env", dict(os.environ, PYTHONPATH=str(REPO)))
     kw.setdefault("timeout", 180)
     return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env=env,
                           **kw)
@@ -77,10 +76,8 @@ def temporaries(folder: Path) -> list:
 @pytest.fixture(scope="module")
 def keyframes(tmp_path_factory):
     """A small keyframe bake (a sphere rising over a floor): its folder and NAME_keyframes.json."""
-    from test_keyframes import sphere_over_floor
-
     root = tmp_path_factory.mktemp("keys")
-    glb = sphere_over_floor(root / "bob.glb")
+    glb = moving_sphere_glb(root / "bob.glb")
     out = root / "bake"
     r = run(["bake-anim", glb, "-o", out, "-k", "2", "-r", "16", "-s", "4", "--padding", "1", "-q"])
     assert r.exit_code == 0, r.output
@@ -278,7 +275,7 @@ def test_signal_during_the_writes_leaves_nothing(tmp_path, sig, code):
 def test_sigterm_during_the_trace_exits_143_with_nothing(tmp_path):
     """SIGTERM (what timeout and batch systems send) during the trace: exit 143 within a second."""
     mesh = tmp_path / "scene.obj"
-    m = sphere_over_floor()
+    m = sphere_over_floor(half=50.0)
     trimesh.Trimesh(m.vertices, m.faces, process=False).export(mesh)
     out = tmp_path / "out"
     p = start_bake(mesh, out, "-r", "256", "-s", "4096")
@@ -290,7 +287,7 @@ def test_sigterm_during_the_trace_exits_143_with_nothing(tmp_path):
 def start_bake(mesh, out, *args, progress: bool = True) -> subprocess.Popen:
     """`aobake bake MESH -o OUT ARGS --no-cache` in a child process, stderr piped as text (with
     progress lines forced on, so a test can tell which stage it has reached)."""
-    env = dict(os.environ, PYTHONPATH=REPO, **({"AOBAKE_PROGRESS": "1"} if progress else {}))
+    env = dict(os.environ, PYTHONPATH=str(REPO), **({"AOBAKE_PROGRESS": "1"} if progress else {}))
     return subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, *args, "--no-cache"],
                             env=env, stderr=subprocess.PIPE, text=True)
 
@@ -334,7 +331,7 @@ def test_concurrent_batches_take_turns(tmp_path):
     cfg.write_text(f'resolution = 16\nsamples = 4\npadding = 1\ninputs = ["{mesh.name}"]\n')
     build = tmp_path / "build"
     asset = load_config(str(cfg))[0]
-    env = dict(os.environ, PYTHONPATH=REPO)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
     with asset_lock(str(build), asset, echo=lambda m: None):
         p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "batch", cfg, "-o", build], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -521,7 +518,7 @@ def test_a_local_batch_turns_any_exception_into_a_failed_row(tmp_path):
         pytest.skip("the 8192² asset must pass the physical-memory check (16 GiB) to reach its allocation")
     code = ("import resource; resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30)); import sys; "
             "from aobake.cli import main; sys.argv = ['aobake'] + sys.argv[1:]; main()")
-    env = dict(os.environ, PYTHONPATH=REPO, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     r = subprocess.run([sys.executable, "-c", code, "batch", str(cfg), "-o", str(tmp_path / "build"), "-q"],
                        capture_output=True, text=True, env=env, timeout=180)
     assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
@@ -548,7 +545,7 @@ def test_an_unreachable_scheduler_fails_in_bounded_time(tmp_path):
     cfg.write_text('scene = "demo"\n')
     t0 = time.perf_counter()
     r = cli(["batch", cfg, "-o", tmp_path / "b", "--scheduler", "tcp://127.0.0.1:9"], timeout=120,
-            env=dict(os.environ, PYTHONPATH=REPO, AOBAKE_CONNECT_TIMEOUT="3"))
+            env=dict(os.environ, PYTHONPATH=str(REPO), AOBAKE_CONNECT_TIMEOUT="3"))
     assert r.returncode == 2 and "cannot connect within 3 s" in r.stderr and one_line_error(r.stderr), r.stderr
     assert time.perf_counter() - t0 < 3 + 15  # the timeout plus start-up (imports), never a hang
 

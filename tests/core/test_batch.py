@@ -13,30 +13,9 @@ from aobake.batch import process_asset, run_batch
 from aobake.cli import main
 from aobake.exchange.configfile import load_config
 from aobake.progress import Progress
-from aobake.scenes import box, combine, icosphere, quad
-
-SMALL = "[defaults]\nresolution = 32\nsamples = 16\npadding = 2\n"
-
-
-def make_assets(tmp_path, bad: bool = False):
-    meshes = tmp_path / "meshes"
-    meshes.mkdir(exist_ok=True)
-    trimesh.Trimesh(*icosphere([0, 0, 0], 1, 1), process=False).export(meshes / "ball.obj")
-    trimesh.Trimesh(*box([0, 0, 0], [1, 2, 1]), process=False).export(meshes / "crate.ply")
-    floor = quad([-2, -2, 0], [4, 0, 0], [0, 4, 0], 2)[:2]
-    trimesh.Trimesh(*combine(floor, icosphere([0, 0, 1], 0.5, 1)), process=False).export(meshes / "scene.obj")
-    (meshes / "broken.obj").write_text("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
-    text = SMALL + "".join(f'[[asset]]\ninputs = ["meshes/{n}"]\n' for n in ("ball.obj", "crate.ply", "scene.obj"))
-    if bad:
-        text += '[[asset]]\ninputs = ["meshes/broken.obj"]\n'
-    cfg = tmp_path / "assets.toml"
-    cfg.write_text(text)
-    return cfg
-
-
-def mtimes(folder):
-    return {os.path.join(d, f): os.stat(os.path.join(d, f)).st_mtime_ns
-            for d, _, files in os.walk(folder) for f in files}
+from aobake.scenes import box, icosphere
+from tests.helpers.scenes import BATCH_DEFAULTS as SMALL
+from tests.helpers.scenes import make_assets, mtimes
 
 
 def test_second_build_bakes_nothing_and_touches_nothing(tmp_path):

@@ -12,37 +12,12 @@ import pytest
 from aobake.config import BakeSettings
 from aobake.denoise import denoise
 from aobake.lpa import ici, intercept_row, ldl
-from aobake.mesh import from_arrays
 from aobake.pipeline import bake, compute_maps, unwrap_options
 from aobake.progress import Progress
 from aobake.raster import rasterize
-from aobake.scenes import combine, demo_scene, quad
+from aobake.scenes import demo_scene
 from aobake.unwrap import make_atlas
-
-RADIUS, HEIGHT, OFFSET, THICK = 1.0, 0.5, 0.7, 1e-3
-
-
-def disk_scene():
-    """A floor (z = 0, 6 x 6) under a thin closed disk of radius 1 whose underside is at 0.5."""
-    import trimesh
-
-    floor = quad([-3, -3, 0], [6, 0, 0], [0, 6, 0], n=24)[:2]
-    disk = trimesh.creation.cylinder(radius=RADIUS, height=THICK, sections=96)
-    disk.apply_translation([OFFSET, 0, HEIGHT + THICK / 2])
-    return from_arrays(*combine(floor, (np.asarray(disk.vertices), np.asarray(disk.faces))))
-
-
-def exact_floor_F(p):
-    """1 - view factor from a floor point to the parallel disk above it (cosine-weighted F).
-
-    View factor of a differential element to a parallel coaxial disk of radius a at height h,
-    offset r: (1 - (h^2 + r^2 - a^2) / sqrt((h^2 + r^2 + a^2)^2 - 4 r^2 a^2)) / 2. The 96-gon
-    disk is the circle to 0.05% of its area.
-    """
-    r = np.hypot(p[:, 0] - OFFSET, p[:, 1])
-    h, a = HEIGHT, RADIUS
-    view = 0.5 * (1 - (h * h + r * r - a * a) / np.sqrt((h * h + r * r + a * a) ** 2 - 4 * r * r * a * a))
-    return 1 - view
+from tests.helpers.scenes import disk_scene, exact_floor_F
 
 
 @pytest.fixture(scope="module")

@@ -18,8 +18,6 @@ from click.testing import CliRunner
 
 distributed = pytest.importorskip("distributed")
 
-from test_batch import make_assets, mtimes  # noqa: E402  (after the skip: shared batch fixtures)
-
 from aobake import distributed as ad  # noqa: E402
 from aobake.batch import bake_folder, run_batch  # noqa: E402
 from aobake.cli import main  # noqa: E402
@@ -28,6 +26,7 @@ from aobake.exchange.bakedir import write_bake  # noqa: E402
 from aobake.exchange.configfile import load_config  # noqa: E402
 from aobake.mesh import from_arrays  # noqa: E402
 from aobake.scenes import combine, demo_scene, icosphere  # noqa: E402
+from tests.helpers.scenes import disk, floor, make_assets, mtimes, write_mesh, write_target  # noqa: E402
 
 MAP_FILES = ("ao_exr", "stderr_exr", "F_png", "B_png")
 
@@ -146,8 +145,6 @@ def test_tiled_bake_equals_untiled_bit_for_bit(client, tmp_path, settings):
 def test_tiled_projection_equals_untiled_bit_for_bit(client, tmp_path, low_occludes):
     """High-to-low: the tiles trace the projected source points (in the target's texels) against
     what occludes (the source, or source and target), exactly as the untiled bake does."""
-    from test_projection import disk, floor, write_mesh, write_target
-
     high = write_mesh(tmp_path / "high.obj", *combine(floor(-0.05, 3.0), disk(0.8, 1.0, 64)))
     low = write_target(tmp_path / "low.obj")
     s = BakeSettings(quiet=True, name="p", resolution=32, samples=32, uv="keep", sources=(high,),

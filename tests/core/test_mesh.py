@@ -167,7 +167,7 @@ def test_obj_and_mtl_in_any_byte_encoding_load(tmp_path, encoding):
 def test_cornell_box_duplicates_are_dropped_with_a_count(caplog):
     """Story: the Cornell box's relative indices repeat two quads (4 triangles); they baked twice
     over without the warning the README promises. A reversed copy (a two-sided sheet) is kept."""
-    from conftest import asset
+    from tests.helpers.scenes import asset
 
     with caplog.at_level(logging.WARNING, logger="aobake"):
         mesh = load_meshes([asset("meshes", "CornellBox-Original.obj")])

@@ -12,7 +12,6 @@ import logging
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import mc_tolerance
 
 from aobake.batch import run_batch
 from aobake.cli import main
@@ -25,40 +24,8 @@ from aobake.mesh import load_meshes
 from aobake.pipeline import bake
 from aobake.projection import smooth_normals
 from aobake.scenes import combine, quad
-
-HALF = 2.0  # the target plane spans [-HALF, HALF]^2 in x and z, at y = 0, facing +y
-
-
-def write_target(path, half=HALF, y=0.0, n=1):
-    """A square plane facing +y with its own UVs (u along +x, v along -z): texel (r, c) of an
-    R x R map is centred over x = -half + 2 half (c + 1/2) / R, z = -half + 2 half (r + 1/2) / R."""
-    v, f, uv = quad([-half, y, half], [2 * half, 0, 0], [0, 0, -2 * half], n=n)
-    write_obj(str(path), v, np.tile([0.0, 1.0, 0.0], (len(v), 1)), uv, f)
-    return str(path)
-
-
-def write_mesh(path, vertices, faces):
-    import trimesh
-
-    trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=False).export(str(path))
-    return str(path)
-
-
-def disk(radius, height, segments=256):
-    """A horizontal disk (a fan), centred on the y axis at `height`."""
-    a = np.linspace(0, 2 * np.pi, segments + 1)[:-1]
-    v = np.vstack([[0.0, height, 0.0], np.column_stack([radius * np.cos(a), np.full(segments, height),
-                                                       radius * np.sin(a)])])
-    f = np.array([[0, 1 + (i + 1) % segments, 1 + i] for i in range(segments)])
-    return v, f
-
-
-def floor(height, half, n=8, x0=None, x1=None):
-    """A horizontal floor at `height` facing +y over [x0, x1] x [-half, half] (default [-half, half])."""
-    x0 = -half if x0 is None else x0
-    x1 = half if x1 is None else x1
-    v, f, _ = quad([x0, height, half], [x1 - x0, 0, 0], [0, 0, -2 * half], n=n)
-    return v, f
+from tests.helpers.scenes import TARGET_HALF as HALF
+from tests.helpers.scenes import disk, floor, mc_tolerance, write_mesh, write_target
 
 
 def disk_view_factor(r, h, a):

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from conftest import asset
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.preview.views import sample_map
+from tests.helpers.scenes import asset
 
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
 

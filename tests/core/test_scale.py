@@ -12,7 +12,6 @@ import logging
 
 import numpy as np
 import pytest
-from conftest import asset, mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.errors import InputError
@@ -20,6 +19,7 @@ from aobake.mesh import Mesh, from_arrays, load_meshes
 from aobake.pipeline import bake
 from aobake.raster import rasterize, require_coverage
 from aobake.unwrap import Atlas, flat_faces, xatlas_atlas
+from tests.helpers.scenes import asset, mc_tolerance
 
 SMALL = dict(resolution=64, samples=32, quiet=True, padding=2, use_cache=False, uv="xatlas")
 CASES = [(1e-6, 0.0), (1e-6, 1e3), (1e9, 0.0), (1e9, -1e3)]  # (scale, offset in sizes of the mesh)

@@ -12,22 +12,12 @@ import time
 import numpy as np
 import pytest
 import trimesh
-from conftest import mc_tolerance, point_F
 
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
 from aobake.mesh import from_arrays, inverted_parts, load_meshes
 from aobake.scenes import box, combine, icosphere, quad
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def sphere_over_floor(scale=1.0, offset=(0.0, 0.0, 0.0)):
-    o = np.asarray(offset, float)
-    floor = quad(np.array([-50, -50, 0]) * scale + o, [100 * scale, 0, 0], [0, 100 * scale, 0], n=2)[:2]
-    sphere = icosphere(np.array([0, 0, 2.0]) * scale + o, 1.0 * scale, 4)
-    return from_arrays(*combine(floor, sphere))
-
+from tests.helpers.scenes import REPO, mc_tolerance, point_F, sphere_over_floor
 
 # --- 1. scale ------------------------------------------------------------------------------------
 
@@ -35,7 +25,7 @@ def sphere_over_floor(scale=1.0, offset=(0.0, 0.0, 0.0)):
 def test_scaled_scenes_give_the_same_F(scale):
     """Offsets and biases scale with the scene: F = 1 - (r/d)^2 below the sphere at every scale,
     and F = 0.5 at the foot of a wall."""
-    mesh = sphere_over_floor(scale)
+    mesh = sphere_over_floor(half=50.0, scale=scale)
     F, _ = point_F(mesh, [[0.0, 0.0, 0.0]], 4096)
     assert abs(F[0] - 0.75) < mc_tolerance(4096) + 2e-3
     floor = quad([0, -500 * scale, 0], [500 * scale, 0, 0], [0, 1000 * scale, 0], n=2)
@@ -50,7 +40,7 @@ def test_scaled_scenes_give_the_same_F(scale):
 def test_far_from_the_origin_no_acne_no_leaks(offset):
     """float32 keeps about 0.06 units at 1e6: without recentring every ray would self-hit (acne)
     or start below the surface (leaks). Open points stay exactly 1, the analytic one holds."""
-    mesh = sphere_over_floor(1.0, (offset, -offset, offset))
+    mesh = sphere_over_floor(half=50.0, offset=(offset, -offset, offset))
     o = np.array([offset, -offset, offset])
     F, _ = point_F(mesh, [o + [0.0, 0.0, 0.0]], 4096)
     assert abs(F[0] - 0.75) < mc_tolerance(4096) + 2e-3
@@ -207,7 +197,7 @@ def test_absurd_resolution_says_how_much_memory_before_allocating():
 
 
 def _cli(args, **kw):
-    env = dict(os.environ, PYTHONPATH=REPO)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "aobake.cli", *args], capture_output=True, text=True, env=env,
                           timeout=120, **kw)
 
@@ -234,7 +224,7 @@ def test_full_disk_leaves_no_partial_output(tmp_path):
     code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
             "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000)); "
             "from aobake.cli import main; sys.argv = ['aobake'] + sys.argv[1:]; main()")
-    env = dict(os.environ, PYTHONPATH=REPO)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
     r = subprocess.run([sys.executable, "-c", code, "bake", str(p), "-o", str(out), "-r", "128", "-s", "4", "-q"],
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 2, r.stderr
@@ -244,10 +234,10 @@ def test_full_disk_leaves_no_partial_output(tmp_path):
 
 def test_ctrl_c_during_the_trace_exits_130_with_no_output(tmp_path):
     p = tmp_path / "scene.obj"
-    m = sphere_over_floor()
+    m = sphere_over_floor(half=50.0)
     trimesh.Trimesh(m.vertices, m.faces, process=False).export(p)
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=REPO, AOBAKE_PROGRESS="1")
+    env = dict(os.environ, PYTHONPATH=str(REPO), AOBAKE_PROGRESS="1")
     proc = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", str(p), "-o", str(out), "-r", "256",
                              "-s", "4096", "--no-cache"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     seen = b""

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from conftest import mc_tolerance, point_F
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import texels_for_points
 from aobake.trace import trace
+from tests.helpers.scenes import mc_tolerance, point_F
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]

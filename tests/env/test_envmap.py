@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import asset
 
 from aobake.env.chain import COSINE_MIN_ALPHA, EnvChain, box_chain, cap_half_angle, lookup, prefilter, shade
 from aobake.env.envfile import load_env
@@ -26,6 +25,7 @@ from aobake.env.latlong import (
 )
 from aobake.errors import InputError
 from aobake.maps import Maps
+from tests.helpers.scenes import asset
 
 AXES = np.eye(3)
 

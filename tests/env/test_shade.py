@@ -18,20 +18,16 @@ from aobake.env.reference import reference_radiance, view_reference
 from aobake.exchange.bakedir import from_result, read_bake, split_ao_path
 from aobake.exchange.images import read_image, write_exr
 from aobake.mesh import from_arrays
-from aobake.scenes import box, combine, icosphere, quad
+from aobake.scenes import box, quad
+from tests.helpers.scenes import sphere_over_yup_floor
 
 SMALL = dict(resolution=40, samples=64, quiet=True, padding=2)
-
-
-def sphere_over_floor():
-    v, f = combine(quad([-3, 0, -3], [0, 0, 6], [6, 0, 0], n=2), icosphere([0, 1.1, 0], 1.0, 2))
-    return from_arrays(v, f, name="sphere_floor")
 
 
 @pytest.fixture(scope="module")
 def sphere_bake(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("sphere"))
-    return bake_folder([], out, BakeSettings(name="sf", **SMALL), mesh=sphere_over_floor()), out
+    return bake_folder([], out, BakeSettings(name="sf", **SMALL), mesh=sphere_over_yup_floor()), out
 
 
 def write_env(path, pixels):
@@ -62,7 +58,7 @@ def test_bake_writes_the_latlong_map(sphere_bake):
 
 
 def test_uniform_bake_writes_the_uniform_cone(tmp_path):
-    mesh = sphere_over_floor()
+    mesh = sphere_over_yup_floor()
     result = bake_folder([], str(tmp_path), BakeSettings(name="u", weighting="uniform", **SMALL), mesh=mesh)
     pixels, _ = read_image(result.files["latlong_exr"])
     cov = result.maps.coverage

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,9 @@ from aobake.config import BakeSettings
 from aobake.exchange.images import read_image
 from aobake.mesh import from_arrays
 from aobake.scenes import combine, icosphere, quad
+from tests.helpers.scenes import REPO
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "tools" / "blender_view.py"
+SCRIPT = REPO / "scripts" / "tools" / "blender_view.py"
 BPY_PYTHON = os.environ.get("AOBAKE_BPY_PYTHON", "")
 
 

@@ -16,7 +16,6 @@ import pygltflib
 import pytest
 import trimesh
 from click.testing import CliRunner
-from conftest import asset, gltf_validator_available, validate_glbs
 
 from aobake.anim.bake import bake_keyframes
 from aobake.anim.sources import open_source
@@ -29,9 +28,9 @@ from aobake.exchange.images import read_image
 from aobake.mesh import from_arrays
 from aobake.scenes import demo_scene, quad
 from aobake.tangent.mikktspace import mikktspace
+from tests.helpers.scenes import DATA, REPO, asset, gltf_validator_available, validate_glbs
 
-DATA = Path(__file__).resolve().parent / "data"
-ENGINES_PAGE = Path(__file__).resolve().parent.parent / "docs" / "guides" / "engines.md"
+ENGINES_PAGE = REPO / "docs" / "guides" / "engines.md"
 SMALL = dict(resolution=64, samples=16, padding=4, quiet=True)
 
 

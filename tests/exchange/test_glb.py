@@ -4,12 +4,12 @@ import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from conftest import gltf_validator_available, validate_glbs
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.exchange.glb import write_glb
 from aobake.scenes import demo_scene
+from tests.helpers.scenes import gltf_validator_available, validate_glbs
 
 
 def test_glb_round_trips_through_trimesh_and_pygltflib(tmp_path):

@@ -8,9 +8,16 @@ import logging
 import numpy as np
 import pygltflib
 import pytest
-from conftest import gltf_validator_available, point_F, validate_glbs
-from gltf_builder import GltfBuilder
-from gltf_roundtrip import (
+
+from aobake.batch import bake_folder
+from aobake.errors import InputError
+from aobake.exchange.gltfasset import expand, flatten, read_asset, scene_nodes
+from aobake.exchange.gltfspec import decode_accessor
+from aobake.exchange.images import read_image
+from aobake.pipeline import bake
+from aobake.scenes import quad
+from tests.helpers.gltf_builder import GltfBuilder
+from tests.helpers.gltf_roundtrip import (
     asset_buffers,
     check_round_trip,
     doc_of,
@@ -20,14 +27,7 @@ from gltf_roundtrip import (
     table_cup,
     texture_png,
 )
-
-from aobake.batch import bake_folder
-from aobake.errors import InputError
-from aobake.exchange.gltfasset import expand, flatten, read_asset, scene_nodes
-from aobake.exchange.gltfspec import decode_accessor
-from aobake.exchange.images import read_image
-from aobake.pipeline import bake
-from aobake.scenes import quad
+from tests.helpers.scenes import gltf_validator_available, point_F, validate_glbs
 
 
 def test_scene_nodes_compose_parent_transforms(tmp_path):

@@ -4,11 +4,20 @@ the asset's own frame."""
 
 import numpy as np
 import pytest
-from conftest import asset
-from gltf_roundtrip import asset_buffers, check_round_trip, contains, doc_of, json_targets, settings, sha, table_cup
 
 from aobake.batch import bake_folder
 from aobake.exchange.gltfspec import decode_accessor
+from tests.helpers.gltf_roundtrip import (
+    asset_buffers,
+    check_round_trip,
+    contains,
+    doc_of,
+    json_targets,
+    settings,
+    sha,
+    table_cup,
+)
+from tests.helpers.scenes import asset
 
 
 def test_fox_keeps_its_skin_animations_and_texture(tmp_path):

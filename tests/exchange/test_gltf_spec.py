@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 import pytest
-from gltf_builder import BYTE, SHORT, UBYTE, USHORT, GltfBuilder
 
 from aobake.anim.gltfread import read_gltf
 from aobake.config import BakeSettings
@@ -17,8 +16,8 @@ from aobake.errors import InputError
 from aobake.mesh import load_meshes
 from aobake.pipeline import bake
 from aobake.scenes import combine, quad
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from tests.helpers.gltf_builder import BYTE, SHORT, UBYTE, USHORT, GltfBuilder
+from tests.helpers.scenes import REPO
 
 
 def cube_faces():
@@ -143,7 +142,7 @@ def test_required_extensions_that_cannot_be_decoded_are_refused(tmp_path, extens
     assert message.startswith(str(path)) and extension in message and "\n" not in message
     with pytest.raises(InputError, match=extension):
         read_gltf(str(path))
-    env = dict(os.environ, PYTHONPATH=REPO)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
     r = subprocess.run([sys.executable, "-m", "aobake.cli", "bake", str(path), "-o", str(tmp_path / "out"), "-q"],
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and extension in r.stderr

@@ -10,13 +10,13 @@ import os
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import asset, mc_tolerance
 
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.exchange.bakedir import write_bake
 from aobake.mesh import load_meshes
 from aobake.pipeline import bake
+from tests.helpers.scenes import asset, mc_tolerance
 
 MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "CornellBox-Original.obj"]
 SAMPLES = 16

@@ -6,15 +6,13 @@ scripts/dev/check_mikktspace_blender.py --fixture with bpy 5.0.1 (Mesh.calc_tang
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from aobake.tangent.maps import mean_frames, object_to_tangent, tangent_to_object, texel_frames
 from aobake.tangent.mikktspace import mikktspace, tangent_space, vertex_tangents
+from tests.helpers.scenes import DATA
 
-DATA = Path(__file__).resolve().parent / "data"
 FLOAT32_TOL = 1e-6  # a few float32 ulps of a unit vector
 
 

@@ -35,6 +35,7 @@ from aobake.gl.lights import light_directions, light_weights, weight_sums
 from aobake.mesh import Mesh, from_arrays
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import texels_for_points
+from tests.helpers.scenes import sphere_over_floor
 
 L = 512
 ENSEMBLE = 64
@@ -93,13 +94,6 @@ def band(normal, clearance, weighting: str, delta: float, seed: int = 0) -> floa
 
 
 # --- sphere of radius r, centre at height d above a floor point ----------------------------------
-
-
-def sphere_over_floor(r: float, d: float = 2.0) -> Mesh:
-    # the floor only has to hold the point: it is a plane facing up, so no ray about +z meets it,
-    # and a small one keeps shadow texels (relative to the bounding sphere) small
-    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)
-    return from_arrays(*combine(floor, icosphere([0, 0, d], r, subdivisions=4)))
 
 
 def sphere_clearance(r: float, d: float):
@@ -367,14 +361,13 @@ def test_seed_rotates_the_lights():
 def test_shadow_band_bounds_the_shadow_map_error_on_spot():
     """shadow_band (Embree, displaced rays) against the shadow map's actual error at every
     texel point of spot: |F_GL - F_L| <= band, with F_L traced exactly for the same lights."""
-    from conftest import asset
-
     from aobake.crosscheck import shadow_band
     from aobake.mesh import load_meshes
     from aobake.raster import rasterize
     from aobake.surface import ray_origins
     from aobake.trace import OcclusionScene
     from aobake.unwrap import make_atlas
+    from tests.helpers.scenes import asset
 
     mesh = load_meshes([asset("meshes", "spot.obj")])
     texels = rasterize(mesh, make_atlas(mesh, "auto", 64), 64)
@@ -433,7 +426,7 @@ def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
 @pytest.mark.parametrize("name", ["spot", "fandisk"])
 def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
     """The CI check itself (scripts/bench/ci_compare.py) at CI-sized settings, through `aobake compare`."""
-    from conftest import asset
+    from tests.helpers.scenes import asset
 
     asset("meshes", f"{name}.obj")
     module = ci_compare()

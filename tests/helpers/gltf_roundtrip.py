@@ -4,14 +4,14 @@ trip must pass: counts, names, transforms, materials' own fields, occlusionTextu
 import hashlib
 
 import numpy as np
-from conftest import gltf_validator_available, validate_glbs
-from gltf_builder import GltfBuilder, quat
 
 from aobake.config import BakeSettings
 from aobake.exchange.gltfasset import read_asset
 from aobake.exchange.gltfspec import read_container
 from aobake.exchange.images import write_png8
 from aobake.scenes import quad
+from tests.helpers.gltf_builder import GltfBuilder, quat
+from tests.helpers.scenes import gltf_validator_available, validate_glbs
 
 COUNTED = ("nodes", "meshes", "materials", "skins", "animations", "cameras", "scenes")
 

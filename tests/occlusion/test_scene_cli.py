@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
-from conftest import asset
 
 from aobake.cli import main
 from aobake.config import BakeSettings
@@ -27,6 +26,7 @@ from aobake.occlusion.occluders import occluders_from
 from aobake.pipeline import bake as run_bake
 from aobake.scenes import quad
 from aobake.surface import texels_for_points
+from tests.helpers.scenes import asset
 
 SMALL = ["-r", "32", "-s", "16", "--padding", "2", "--no-cache", "-q"]
 

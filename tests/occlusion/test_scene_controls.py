@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import mc_tolerance
 
 from aobake.config import BakeSettings
 from aobake.mesh import Mesh, from_arrays
@@ -32,6 +31,7 @@ from aobake.sampling import cone_directions, cone_pdf, hemisphere_directions
 from aobake.scenes import box, combine, quad
 from aobake.surface import OFFSET_REL, ray_origins, texels_for_points
 from aobake.trace import OcclusionScene, occluding_scene, trace
+from tests.helpers.scenes import mc_tolerance
 
 N = 4096
 SEGMENTS = 512
