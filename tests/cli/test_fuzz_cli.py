@@ -201,6 +201,7 @@ def test_fuzz_shade_compare_preview(tmp_path, seeds, data):
     check_run(work, out, args)
 
 
+@pytest.mark.slow  # each example bakes a whole demo scene; the other commands are fuzzed in make test
 @settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_fuzz_demo(tmp_path, data):

@@ -141,6 +141,7 @@ def test_a_long_input_stem_fails_before_the_bake(tmp_path):
 
 # --- all or nothing -----------------------------------------------------------------------------
 
+@pytest.mark.slow  # test_stress.py checks a full disk leaves no partial output in make test
 def test_full_disk_leaves_the_previous_complete_set(tmp_path):
     """A full disk during the writes (a file-size limit: the kernel cuts the write short and says
     EFBIG, as ENOSPC would) left a truncated PNG under its final name (spot_B.png at 61,440 of

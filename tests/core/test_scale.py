@@ -52,6 +52,7 @@ def test_scaled_and_moved_meshes_cover_the_same_texels_with_the_same_F(unit_bake
     assert dF <= mc_tolerance(SMALL["samples"], int(both.sum()))
 
 
+@pytest.mark.slow  # the scaled-and-moved meshes check small scales in make test
 def test_bunny_at_5_cm_keeps_every_face():
     """Story: the Stanford bunny scaled by 0.3 (5 cm across) baked with exit 0, but xatlas gave
     67,669 of its 69,451 faces zero UV area (its float32 area tolerance, FLT_EPSILON square

@@ -22,7 +22,8 @@ MESHES = ["spot.obj", "stanford-bunny.obj", "fandisk.obj", "teapot.obj", "Cornel
 SAMPLES = 16
 
 
-@pytest.mark.parametrize("name", MESHES)
+@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.slow) if m == "stanford-bunny.obj" else m
+                                  for m in MESHES])  # the bunny takes as long as the other four
 def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
     """Story: `aobake bake NAME.obj --uv keep` on a bunny bake's NAME.obj refused: "13 faces have
     zero area in UV space" (xatlas had dropped them). Now the re-bake keeps the atlas: the same

@@ -123,6 +123,7 @@ def cap_F(r: float, d: float, weighting: str) -> float:
     return 1 - s2 if weighting == "cosine" else math.sqrt(1 - s2)
 
 
+@pytest.mark.slow  # the closed box, the convex solids and spot bound the GL error in make test
 @pytest.mark.parametrize("weighting", ["cosine", "uniform"])
 @pytest.mark.parametrize("r_over_d", [0.3, 0.6])
 def test_sphere_above_floor_point(weighting, r_over_d):
@@ -215,6 +216,7 @@ def wall_visible(p):
     return visible
 
 
+@pytest.mark.slow  # as the sphere above a floor point
 @pytest.mark.parametrize("weighting", ["cosine", "uniform"])
 def test_foot_of_wall_is_half_open(weighting):
     """Floor points 0.25 from a wall 8 tall and 16 wide: F = 1/2 plus what escapes over the top
@@ -423,6 +425,7 @@ def test_rt_and_gl_agree_on_the_demo_scene(tmp_path):
     assert failures and "F MAE" in failures[0]
 
 
+@pytest.mark.slow  # the demo scene runs the same check in make test
 @pytest.mark.parametrize("name", ["spot", "fandisk"])
 def test_rt_and_gl_agree_on_shared_meshes(tmp_path, name):
     """The CI check itself (scripts/bench/ci_compare.py) at CI-sized settings, through `aobake compare`."""

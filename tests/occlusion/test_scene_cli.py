@@ -298,6 +298,7 @@ def test_gl_ground_is_exact_per_light(gl_ctx):
     assert abs(F[0] - (1 + math.cos(t)) / 2) <= 4 * np.std(values, ddof=1) + 1e-4
 
 
+@pytest.mark.slow  # test_gl_ground_is_exact_per_light checks GL occluders in make test
 def test_gl_occluder_disk_over_a_floor_point(gl_ctx):
     """An occluder-only disk in the depth maps: within the shadow band (lights whose ray meets the
     disk's plane within delta / l_y of its rim) of the exact-visibility quadrature, and within

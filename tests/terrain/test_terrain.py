@@ -263,6 +263,7 @@ def test_pit_volume_by_both_methods(pit_volume, pit_both):
     assert np.all(rt.F[ground] == 1.0) and np.all(dens.F[ground] == 1.0)
 
 
+@pytest.mark.slow  # the pit runs both methods in make test
 def test_planet_volume_is_open_everywhere():
     g = grid_of(Planet(radius=0.8), [[-1, -1, -1], [1, 1, 1]], (21, 21, 21))
     r = bake_terrain(g, TerrainSettings(ao="both", samples=32, block=8))
