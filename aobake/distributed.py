@@ -173,7 +173,10 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
     # silence the workers' logs: their failures reach the client as task errors, and a loaded
     # machine makes them log heartbeat errors while the cluster shuts down
     config: dict = {NANNY_TRIM: None, "distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
-    with dask.config.set(config), dd.LocalCluster(
+    # a nanny started earlier in this process (another cluster's) leaves MALLOC_TRIM_THRESHOLD_ in
+    # os.environ, which every worker spawned later inherits whatever the config says
+    trim = os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with _restored_env("MALLOC_TRIM_THRESHOLD_", trim), dask.config.set(config), dd.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, protocol="tls://", host="127.0.0.1",
             # the scheduler's HTTP server listens before _stop_http can close it: on a free
             # loopback port, not on 8787 (where it answered /sitemap.json, and a taken 8787 made
@@ -185,6 +188,16 @@ def connect(scheduler: str | None = None, cluster: str | None = None, tls: TlsFi
         with dd.Client(local, security=security) as client:
             client.run(_stop_worker_http)
             yield client
+
+
+@contextlib.contextmanager
+def _restored_env(name: str, value: str | None):
+    """Put os.environ[name] back to `value` (None: leave it unset) on the way out."""
+    try:
+        yield
+    finally:
+        if value is not None:
+            os.environ[name] = value
 
 
 def _stop_http(server) -> None:

@@ -1,0 +1,142 @@
+"""Surface denoiser: parts never mix, the gutter stays, an analytic floor comes out closer to
+the exact F with no lightened contact and a truthful error estimate; its pieces (the nested
+LDL^T solves, ICI) against their definitions; its time is its own stage."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from aobake.config import BakeSettings
+from aobake.denoise import denoise
+from aobake.lpa import ici, intercept_row, ldl
+from aobake.pipeline import bake, compute_rt_maps, unwrap_options
+from aobake.progress import Progress
+from aobake.raster import rasterize
+from aobake.scenes import demo_scene
+from aobake.unwrap import make_atlas
+from tests.helpers.scenes import disk_scene, exact_floor_F
+
+
+@pytest.fixture(scope="module")
+def disk_bake():
+    mesh = disk_scene()
+    settings = BakeSettings(resolution=128, samples=64, quiet=True)
+    atlas = make_atlas(mesh, "xatlas", 128, options=unwrap_options(settings))
+    texels = rasterize(mesh, atlas, 128)
+    raw, _ = compute_rt_maps(mesh, texels, settings)
+    den, info = compute_rt_maps(mesh, texels, settings.replace(denoise=True))
+    floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
+    return texels, raw, den, info, floor
+
+
+def test_analytic_floor_closer_to_exact(disk_bake):
+    texels, raw, den, info, floor = disk_bake
+    tex = texels.texel[floor]
+    exact = exact_floor_F(texels.position[floor])
+    e_raw = raw.F.ravel()[tex] - exact
+    e_den = den.F.ravel()[tex] - exact
+    rmse_raw, rmse_den = np.sqrt(np.mean(e_raw ** 2)), np.sqrt(np.mean(e_den ** 2))
+    assert rmse_den < 0.75 * rmse_raw
+    assert rmse_den < 0.02  # the issue's bar for the denoised analytic scene
+    # contacts: the darkest 2% (by the exact F) do not come out lighter. The mean of m texels'
+    # raw errors has sigma <= rms(raw error) / sqrt(m): the denoised mean stays within 4 of them
+    dark = exact <= np.quantile(exact, 0.02)
+    assert e_den[dark].mean() < 4 * rmse_raw / np.sqrt(dark.sum())
+    assert info["denoise"]["noise_factor"] < 1.0  # Sobol beats the binomial bound
+
+
+def test_denoised_stderr_is_truthful(disk_bake):
+    """The claimed error of the denoised map matches its real error within a factor of 2."""
+    texels, raw, den, info, floor = disk_bake
+    tex = texels.texel[floor]
+    err2 = np.mean((den.F.ravel()[tex] - exact_floor_F(texels.position[floor])) ** 2)
+    claimed2 = np.mean(den.stderr.ravel()[tex] ** 2)
+    assert 0.25 * claimed2 < err2 < 4.0 * claimed2
+    assert np.mean(den.stderr[den.coverage]) < np.mean(raw.stderr[raw.coverage])
+
+
+def test_gutter_untouched_and_B_unit(disk_bake):
+    texels, raw, den, info, floor = disk_bake
+    assert np.array_equal(raw.coverage, den.coverage)
+    gutter = ~raw.coverage
+    assert np.array_equal(raw.F[gutter], den.F[gutter]) and np.array_equal(raw.B[gutter], den.B[gutter])
+    length = np.linalg.norm(den.B[den.coverage], axis=1)
+    assert np.allclose(length, 1.0, atol=1e-5)
+    assert ((den.F >= 0) & (den.F <= 1)).all()
+
+
+def test_parts_never_mix():
+    """Two parts on the very same points, one all open (F = 1), one all blocked (F = 0): each
+    keeps its value exactly, though every texel's 3-D neighbours include the other part's."""
+    rng = np.random.default_rng(0)
+    xy = rng.random((4000, 2))
+    position = np.concatenate([np.c_[xy, np.zeros(4000)]] * 2)
+    normal = np.tile([0.0, 0.0, 1.0], (8000, 1))
+    part = np.repeat([0, 1], 4000)
+    F = np.repeat([1.0, 0.0], 4000)
+    binom = np.full(8000, 0.25 / 64 / 64)
+    out = denoise(position, normal, F, binom, part)
+    assert np.allclose(out.F, F, atol=1e-5)  # float32 kernels; a mix would be off by ~0.5
+
+
+def test_noisy_plane_mean_kept():
+    """A plane of constant F = 0.7 with independent noise of known sigma: the denoised mean is
+    within 4 sigma of 0.7 and the denoised spread is well below the input's."""
+    rng = np.random.default_rng(1)
+    n, samples = 6000, 64
+    side = int(np.sqrt(n))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2).astype(float)
+    position = np.c_[g, np.zeros(len(g))]
+    F = rng.binomial(samples, 0.7, len(g)) / samples
+    binom = np.maximum(F * (1 - F), 0.25 / samples) / samples
+    out = denoise(position, np.tile([0.0, 0.0, 1.0], (len(g), 1)), F, binom, np.zeros(len(g), dtype=int))
+    sigma = np.sqrt(0.7 * 0.3 / samples)
+    assert abs(out.F.mean() - 0.7) < 4 * sigma / np.sqrt(len(g))  + 4 * sigma / 7  # kernel-correlated mean
+    assert out.F.std() < 0.5 * F.std()
+
+
+def test_ldl_solves_every_nested_fit():
+    """One factorisation of A gives A[:q, :q]^-1 e0 for each leading block q (the linear fit
+    inside the quadratic one). Backward error of LDL^T is a few p eps |A|, so the solution's
+    relative error is at most about p eps cond(A_q): 100 p eps cond leaves room and still fails a
+    wrong solve (off by O(1))."""
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((50, 40, 9)) * np.r_[1.0, rng.uniform(0.1, 3.0, 8)]
+    A = np.einsum("mki,mkj->mij", X, X) + 1e-3 * np.eye(9)
+    L, d = ldl(A)
+    assert np.allclose(np.tril(L, -1) + np.eye(9), L) and (d > 0).all()
+    for q in (1, 6, 9):
+        z = intercept_row(L, d, q)
+        ref = np.linalg.solve(A[:, :q, :q], np.tile(np.eye(q)[:, :1], (50, 1, 1)))[..., 0]
+        cond = np.linalg.cond(A[:, :q, :q])
+        err = np.abs(z - ref).max(axis=1) / np.abs(ref).max(axis=1)
+        assert (err <= 100 * q * np.finfo(float).eps * cond).all()
+
+
+def test_ici_picks_the_widest_radius_all_intervals_meet():
+    """Row 0: intervals around 0.5, 0.52, 0.51 (half-width 0.05) all meet: the widest (2).
+    Row 1: the third, 0.7 +- 0.05, misses the first, 0.5 +- 0.05: the second (1).
+    Row 2: the second already misses: the first (0). Row 3: not finite from the start: -1."""
+    e = np.array([[0.5, 0.52, 0.51], [0.5, 0.52, 0.7], [0.5, 0.8, 0.5], [np.nan, 0.5, 0.5]])
+    width = np.full_like(e, 0.05)
+    assert ici(e, width, 1.0).tolist() == [2, 1, 0, -1]
+    # a per-row gamma: row 1 with gamma 2.5 (half-width 0.125) keeps the third too
+    assert ici(e, width, np.array([1.0, 2.5, 1.0, 1.0])).tolist() == [2, 2, 0, -1]
+
+
+def test_denoise_is_its_own_stage(monkeypatch):
+    """Issue 29: --denoise time hid inside 'trace'. It is a stage of its own in the progress
+    log and in the bake's timings (the manifest's seconds), and the trace stage excludes it."""
+    monkeypatch.setenv("AOBAKE_PROGRESS", "1")
+    stream = io.StringIO()
+    settings = BakeSettings(resolution=32, samples=8, use_cache=False, denoise=True)
+    result = bake([], settings, Progress(stream=stream), mesh=demo_scene())
+    started = [line.split(":")[1].strip() for line in stream.getvalue().splitlines() if "started" in line]
+    assert "denoise" in started and started.index("denoise") > started.index("trace")
+    # the stage's clock holds the filter's own (rounded to 0.1 ms in the manifest)
+    assert result.seconds["denoise"] >= result.info["denoise"]["seconds"] - 5e-5 > 0
+    plain = bake([], settings.replace(denoise=False), mesh=demo_scene())
+    assert "denoise" not in plain.seconds
