@@ -34,7 +34,9 @@ def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
     assert second.atlas.source == "mesh"
     np.testing.assert_array_equal(second.maps.coverage, first.maps.coverage)
     np.testing.assert_array_equal(second.texels.pixel, first.texels.pixel)
-    np.testing.assert_array_equal(second.texels.face, first.texels.face)
+    # the same faces: by their corners, as the reader may list a many-material OBJ's in another order
+    np.testing.assert_array_equal(second.mesh.vertices[second.mesh.faces[second.texels.face]],
+                                  first.mesh.vertices[first.mesh.faces[first.texels.face]])
     np.testing.assert_allclose(second.texels.position, first.texels.position, rtol=0, atol=1e-12 * first.mesh.radius)
     cov = first.maps.coverage
     assert np.abs(second.maps.F[cov] - first.maps.F[cov]).mean() <= mc_tolerance(SAMPLES, int(cov.sum()))

@@ -42,6 +42,7 @@ from .manifest import (
     write_manifest,
 )
 from .obj import write_obj
+from .objasset import obj_layout
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
 from .ply import VERTEX_DTYPE as PLY_VERTEX
@@ -255,7 +256,8 @@ def in_parallel(jobs) -> None:
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
-                 tangents: np.ndarray | None = None, glb: bool = True) -> dict:
+                 tangents: np.ndarray | None = None, glb: bool = True, inputs=(),
+                 final_folder: str | None = None) -> dict:
     """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs: the GLB takes NAME_F.png (linear data)
     as its occlusionTexture; the OBJ's material takes NAME_F_preview.png, F sRGB-encoded, as its
     diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
@@ -263,6 +265,8 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
 
     tangents : (F, 3, 4) MikkTSpace per atlas face corner (tangentmaps.atlas_tangents), written as
         NAME.glb's TANGENT; the GLB's vertices split where a vertex's corners have different ones.
+    inputs, final_folder : the bake's input meshes, whose OBJ groups and materials NAME.obj/.mtl
+        keep (exchange.objasset), and the folder the files end in (default `outdir`).
     """
     positions = mesh.vertices[atlas.vmapping]
     normals = mesh.normals[atlas.vmapping]
@@ -273,10 +277,11 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
     if tangents is not None:
         glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
+    layout = obj_layout(inputs, positions[atlas.faces], name, final_folder or outdir,
+                        os.path.basename(files["F_preview_png"]), os.path.basename(f_png))
     in_parallel([
         lambda: write_png8(files["F_preview_png"], srgb(F)),
-        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces,
-                          texture=os.path.basename(files["F_preview_png"])),
+        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, layout=layout),
         *([lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
                              occlusion_png=png, tangents=glb_tangents)] if glb else []),
     ])
@@ -359,7 +364,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
                 files["misses_png"] = write_misses(outdir, result.name, result.misses)
             asset = getattr(result, "asset", None)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
-                                      result.maps.F, result.tangents, glb=asset is None))
+                                      result.maps.F, result.tangents, glb=asset is None, inputs=result.inputs,
+                                      final_folder=os.path.dirname(outdir)))
             if asset is not None:
                 files["glb"], asset_report = write_asset(outdir, result, files["F_png"])
     seconds = {**result.seconds, **watch.seconds}

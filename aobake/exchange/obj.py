@@ -15,18 +15,23 @@ from .atomic import write_text
 
 def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndarray,
               faces: np.ndarray, texture: str | None = None, final: str | None = None,
-              mtl_path: str | None = None) -> None:
+              mtl_path: str | None = None, layout=None) -> None:
     """OBJ with v/vt/vn; uv in the OBJ convention (v = 0 is the image's bottom row).
 
     With `texture` (an sRGB-encoded picture: viewers decode map_Kd as colour), a sibling .mtl
     maps it as the diffuse colour so viewers show the bake.
     final, mtl_path : when `path` is a temporary name (a bake folder's transaction), the OBJ's
     final path (which names the .mtl) and where to write the .mtl meanwhile.
+    layout : an objasset.ObjLayout (the input's groups and materials: face order, statements,
+    the .mtl's text), which replaces `texture`'s one-material .mtl.
     """
     out = io.StringIO()
     out.write("# written by aobake\n")
-    if texture:
-        mtl = os.path.splitext(final or path)[0] + ".mtl"
+    mtl = os.path.splitext(final or path)[0] + ".mtl"
+    if layout is not None:
+        write_text(mtl_path or mtl, layout.mtl)
+        out.write(f"mtllib {os.path.basename(mtl)}\n")
+    elif texture:
         write_text(mtl_path or mtl, f"# written by aobake\nnewmtl aobake\nKd 1 1 1\nKa 1 1 1\nmap_Kd {texture}\n")
         out.write(f"mtllib {os.path.basename(mtl)}\nusemtl aobake\n")
     # 17 digits: float64 read back bit for bit, so that `aobake bake NAME.obj --uv keep` lands on the
@@ -34,7 +39,16 @@ def write_obj(path: str, positions: np.ndarray, normals: np.ndarray, uv: np.ndar
     out.write(_rows("v %.17g %.17g %.17g\n", positions))
     out.write(_rows("vt %.17g %.17g\n", uv))
     out.write(_rows("vn %.6g %.6g %.6g\n", normals))
-    out.write(_rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(faces + 1, 3, axis=1)))
+    corners = np.repeat(faces + 1, 3, axis=1)
+    if layout is None:
+        out.write(_rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", corners))
+    else:
+        corners = corners[layout.order]
+        cuts = [0] + [pos for pos, _ in layout.statements] + [len(corners)]
+        lines = [""] + [text + "\n" for _, text in layout.statements]
+        for k, text in enumerate(lines):
+            out.write(text)
+            out.write(_rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", corners[cuts[k]:cuts[k + 1]]))
     write_text(path, out.getvalue())
 
 
