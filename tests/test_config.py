@@ -207,3 +207,13 @@ def test_terrain_rules_are_a_table_of_named_fields(values, fields, text):
         TerrainOptions(**values)
     assert raised.value.fields == fields and str(raised.value).startswith(text)
     assert raised.value.owner is TerrainOptions
+
+
+def test_every_per_asset_setting_is_a_config_key():
+    """Issue 29: pack_into was command-line only, so a batch could not pack. Only quiet (how the
+    run talks) and name (an [[asset]]'s own `name` key) stay off the config."""
+    from aobake.config import specs
+    from aobake.exchange.configfile import ASSET_KEYS
+
+    missing = {n for n, spec in specs().items() if not spec.in_config}
+    assert missing == {"quiet", "name"} and "name" in ASSET_KEYS

@@ -127,7 +127,7 @@ class BakeSettings:
     pack_into: str | None = setting(None, "Write F into the AO channel of a copy of this existing ORM / "
                                     "metal-rough texture (R; G of a Unity HDRP mask map), keeping the other "
                                     "channels: NAME_ORM.png (or the preset's name). Needs the mesh's own UVs.",
-                                    "engine", commands=("bake",), in_config=False, shown_default="none")
+                                    "engine", commands=("bake",), shown_default="none")
     target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
                                          "F is below this; --samples is then the maximum.", "sampling",
                                          shown_default="off, fixed --samples", range=Real(0, 1, True, True))

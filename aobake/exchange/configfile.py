@@ -20,8 +20,9 @@ SCENES = ("demo",)  # built-in procedural scenes an asset may name instead of in
 MAX_CONFIG_BYTES = 64 << 20  # far above any hand-written config; a bound on what the reader holds
 
 
-# mesh paths in a config, relative to it (command-line ones: to the working folder)
-PATH_KEYS = ("from", "cage", "occluders")
+# paths in a config (meshes, the texture to pack into), relative to it (command-line ones: to the
+# working folder)
+PATH_KEYS = ("from", "cage", "occluders", "pack_into")
 
 
 @dataclass(frozen=True)
