@@ -21,7 +21,9 @@ from .config import BakeSettings, estimated_bytes
 from .denoise import denoise_maps
 from .dilate import dilate
 from .errors import ConfigError, InputError
+from .exchange.engines import ORM
 from .exchange.gltfasset import Flat
+from .exchange.gltfpack import baked_set, pack_problem
 from .exchange.manifest import sha256_file
 from .gl.bake import bake_gl
 from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset
@@ -139,7 +141,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             mesh = asset.mesh
         mesh = mesh if mesh is not None else load_meshes(inputs)
     atlas, texels = prepare(mesh, settings, progress, watch)
-    check_pack_uvs(settings, atlas)
+    check_pack_uvs(settings, atlas, asset)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
         if asset is not None and wants_tangent_space(settings):  # B in the frames of the GLB written
@@ -206,8 +208,18 @@ def tangent_space_B(mesh: Mesh, atlas: Atlas, texels: Texels, maps: Maps, tangen
     return bent_tangent(maps, texels, tangents, normals, settings.padding)
 
 
-def check_pack_uvs(settings: BakeSettings, atlas: Atlas) -> None:
-    """--pack-into writes F into a texture laid out on the mesh's own UVs: refuse an unwrapped atlas."""
+def check_pack_uvs(settings: BakeSettings, atlas: Atlas, asset=None) -> None:
+    """--pack-into writes F into a texture laid out on the mesh's own UVs: refuse an unwrapped atlas.
+    --pack-into orm (each glTF material's own texture; `asset` the gltfasset.Flat or None): refuse
+    what exchange.gltfpack.pack_problem refuses, and inputs that are not one glTF."""
+    if settings.pack_into == ORM:
+        if asset is None:
+            raise ConfigError("--pack-into orm packs F into each material of one glTF/GLB input baked into maps; "
+                              "for other inputs give --pack-into TEXTURE.png")
+        problem = pack_problem(asset.asset, baked_set(asset, atlas.source != "mesh"))
+        if problem:
+            raise ConfigError(f"--pack-into orm: {asset.asset.path}: {problem}")
+        return
     if settings.pack_into is not None and atlas.source != "mesh":
         raise ConfigError(f"--pack-into {settings.pack_into}: the texture is laid out on the mesh's own UVs, but "
                           f"this bake unwrapped the mesh ({atlas.source}); give a mesh with UVs in [0, 1] "

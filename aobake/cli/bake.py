@@ -15,7 +15,7 @@ from ..distributed import TlsFiles, bake_tiled, connect
 from ..distributed import run_batch as run_dask_batch
 from ..exchange.bakedir import write_bake
 from ..exchange.configfile import load_configs
-from ..exchange.engines import read_pack_texture
+from ..exchange.engines import ORM, read_pack_texture
 from ..preview.sheet import Row, write_image
 from ..preview.views import PreviewInputs
 from ..scenes import demo_scene
@@ -47,7 +47,7 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     """
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
-    if settings.pack_into is not None:
+    if settings.pack_into not in (None, ORM):
         read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
     if distributed:
         with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:

@@ -126,7 +126,9 @@ class BakeSettings:
                           commands=("bake", "demo"))
     pack_into: str | None = setting(None, "Write F into the AO channel of a copy of this existing ORM / "
                                     "metal-rough texture (R; G of a Unity HDRP mask map), keeping the other "
-                                    "channels: NAME_ORM.png (or the preset's name). Needs the mesh's own UVs.",
+                                    "channels: NAME_ORM.png (or the preset's name). Needs the mesh's own UVs. "
+                                    "'orm': a glTF input's own metallicRoughness texture, per material, F in R "
+                                    "(NAME_ORM_*.png, wired into NAME.glb).",
                                     "engine", commands=("bake",), shown_default="none")
     target_error: float | None = setting(None, "Adaptive sampling: stop each point once the standard error of its "
                                          "F is below this; --samples is then the maximum.", "sampling",

@@ -28,10 +28,11 @@ from ..raster import rasterize
 from ..surface import Texels
 from ..tangent.maps import to_convention
 from ..tangent.mikktspace import vertex_tangents
-from .atomic import Transaction, file_record, transaction
-from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
+from .atomic import Transaction, file_record, transaction, write_bytes
+from .engines import ORM, ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
+from .gltfpack import packed_images
 from .gltfwrite import write_asset_glb
 from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import (
@@ -290,15 +291,25 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     return files
 
 
-def write_asset(outdir: str, result, f_png: str) -> tuple[str, dict]:
-    """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite): (its path, what was added)."""
-    path = os.path.join(outdir, f"{result.name}.glb")
+def write_asset(outdir: str, result, f_png: str) -> tuple[dict, dict]:
+    """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite), with --pack-into orm its
+    ORM images beside it (exchange.gltfpack): ({key: path}, what was added)."""
+    files = {"glb": os.path.join(outdir, f"{result.name}.glb")}
     with open(f_png, "rb") as f:
         png = f.read()
     s = result.settings
-    report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, result.atlas.source != "mesh",
-                             png, tangents=s.bent_space != "object" or s.preset != "none", name=result.name)
-    return path, report
+    new_set = result.atlas.source != "mesh"
+    packed = packed_images(result.asset.asset, result.maps.F, result.name) if s.pack_into == ORM else []
+    for image in packed:  # NAME_ORM.png -> key ORM_png, NAME_ORM_3.png -> ORM_3_png
+        files[f"{image.name[len(result.name) + 1:-4]}_png"] = os.path.join(outdir, image.name)
+        write_bytes(files[f"{image.name[len(result.name) + 1:-4]}_png"], image.png)
+    report = write_asset_glb(files["glb"], result.asset, result.atlas.uv, result.atlas.faces, new_set,
+                             png, tangents=s.bent_space != "object" or s.preset != "none", name=result.name,
+                             packed=tuple(packed))
+    if packed:
+        report["orm"] = [{"file": p.name, "materials": "without metallicRoughnessTexture" if p.materials is None
+                          else list(p.materials), "from_image": p.image} for p in packed]
+    return files, report
 
 
 def write_bake(outdir: str, result, manifest_extra: dict | None = None):
@@ -317,7 +328,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
     settings = result.settings
     check_name(result.name, "the output name", OutputError)
     check_inputs_kept(outdir, result.name, result.inputs)
-    texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
+    texture = read_pack_texture(settings.pack_into) if settings.pack_into not in (None, ORM) else None  # fail now
     prepare_outdir(outdir)
     with transaction() as tx:
         files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
@@ -367,7 +378,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
                                       result.maps.F, result.tangents, glb=asset is None, inputs=result.inputs,
                                       final_folder=os.path.dirname(outdir)))
             if asset is not None:
-                files["glb"], asset_report = write_asset(outdir, result, files["F_png"])
+                glb_files, asset_report = write_asset(outdir, result, files["F_png"])
+                files.update(glb_files)
     seconds = {**result.seconds, **watch.seconds}
     manifest = (vertex_manifest(result, seconds, files) if result.maps is None else
                 bake_manifest(result, seconds, files))

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from ..config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings
 from ..errors import ConfigError
 from ..paths import check_regular, name_problem
+from .engines import ORM
 
 ASSET_KEYS = ("name", "inputs", "scene")  # keys of an [[asset]] table besides the settings
 
@@ -120,6 +121,8 @@ def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: 
         raise ConfigError(f"{path}: [{label}] name {problem}")
     values = {**defaults, **{k: v for k, v in table.items() if k not in ASSET_KEYS}}
     for key in PATH_KEYS:
+        if key == "pack_into" and values.get(key) == ORM:
+            continue  # --pack-into orm: each material's own texture, not a file beside the config
         values[key] = _relative_to(base, values[key]) if key in values else None
         if values[key] is None:
             del values[key]

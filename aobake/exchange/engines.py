@@ -49,6 +49,7 @@ PRESETS = {
     "unity-hdrp": Preset("hdrp", ao=None, bent="BentNormalMap", convention="opengl", packed="MaskMap",
                          ao_channel=1, bent_object="BentNormalMapOS", mask="MaskMap"),
 }
+ORM = "orm"  # --pack-into orm: F into each glTF material's own metallicRoughness texture (exchange.gltfpack)
 DEFAULT_PACKED = "ORM"  # --pack-into without a preset: NAME_ORM.png, F in R
 # A generated HDRP mask map: R metallic 0, G = F, B detail mask 1 (what HDRP assumes without a
 # mask map), A smoothness 1 (so the material's Smoothness Remapping max is its smoothness).

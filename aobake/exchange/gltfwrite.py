@@ -100,13 +100,15 @@ def stored_values(doc: dict, buffers, index: int, path: str) -> tuple[np.ndarray
 
 
 def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np.ndarray,
-                    new_set: bool, occlusion_png: bytes, tangents: bool, name: str = "aobake") -> dict:
+                    new_set: bool, occlusion_png: bytes, tangents: bool, name: str = "aobake",
+                    packed: tuple = ()) -> dict:
     """Write the round-tripped GLB. Returns {'texCoord': the baked set, 'new_set': bool,
     'tangents_added': primitives given a TANGENT, 'split': primitives whose vertices were split}.
 
     atlas_uv (W, 2) OBJ convention and atlas_faces (F, 3): the bake's atlas over flat.mesh;
     new_set: it is aobake's (written as a new TEXCOORD set), else it is TEXCOORD_flat.uv_set.
     tangents: add a MikkTSpace TANGENT where a primitive with NORMAL has none.
+    packed: --pack-into orm's images (exchange.gltfpack.PackedImage), wired by _wire_packed.
     """
     import pygltflib
 
@@ -122,6 +124,7 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
     _embed_images(gltf, asset, blob)
     texture = _add_texture(gltf, blob, occlusion_png, f"{name}_F")
     _wire_materials(gltf, asset, texture, tex_coord)
+    _wire_packed(gltf, blob, packed, tex_coord)
     gltf.asset.generator = "aobake"
     blob._align()
     gltf.buffers = [pygltflib.Buffer(byteLength=len(blob.data))]
@@ -243,3 +246,31 @@ def _wire_materials(gltf, asset: GltfAsset, texture: int, tex_coord: int) -> Non
         log.info("%s: occlusionTexture of %s now points at the baked F", asset.path, ", ".join(replaced))
     for material in gltf.materials:
         material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=tex_coord)
+
+
+def _wire_packed(gltf, blob: _Blob, packed, tex_coord: int) -> None:
+    """--pack-into orm: each new ORM image (exchange.gltfpack) embedded, and the materials it is
+    for pointing both occlusionTexture and metallicRoughnessTexture at it (the latter keeping its
+    texCoord, extensions and extras). The image for materials without a metallicRoughness texture
+    goes first, before the others give theirs one."""
+    import pygltflib
+
+    for image in sorted(packed, key=lambda p: p.materials is not None):
+        targets = image.materials if image.materials is not None else [
+            i for i, m in enumerate(gltf.materials)
+            if m.pbrMetallicRoughness is None or m.pbrMetallicRoughness.metallicRoughnessTexture is None]
+        if image.sampler is None:
+            texture = _add_texture(gltf, blob, image.png, image.name)
+        else:
+            gltf.images.append(pygltflib.Image(bufferView=blob.view(image.png), mimeType="image/png", name=image.name))
+            gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=image.sampler, name=image.name))
+            texture = len(gltf.textures) - 1
+        for i in targets:
+            material = gltf.materials[i]
+            material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=tex_coord)
+            pbr = material.pbrMetallicRoughness or pygltflib.PbrMetallicRoughness()
+            if pbr.metallicRoughnessTexture is None:
+                pbr.metallicRoughnessTexture = pygltflib.TextureInfo(index=texture, texCoord=tex_coord)
+            else:
+                pbr.metallicRoughnessTexture.index = texture
+            material.pbrMetallicRoughness = pbr
