@@ -19,12 +19,16 @@ as its diffuse map, so viewers show the bake, as before.
 
 from __future__ import annotations
 
+import logging
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from .obj import clean_obj_text, obj_needs_cleaning, read_text
+
+log = logging.getLogger("aobake")
 
 MAP_KEYWORDS = ("bump", "disp", "decal", "refl", "norm")  # and every map_*
 # MTL map options and how many arguments each takes (-o, -s and -t take 1 to 3 numbers)
@@ -32,6 +36,7 @@ MAP_OPTIONS = {"-blendu": 1, "-blendv": 1, "-bm": 1, "-boost": 1, "-cc": 1, "-cl
                "-mm": 2, "-o": 3, "-s": 3, "-t": 3, "-texres": 1, "-type": 1}
 DEFAULT_MATERIAL = "aobake"
 STATE_KEYWORDS = ("o", "g", "s", "usemtl")  # the statements a face carries, in the order written
+STATEMENTS = re.compile(r"^[ \t]*(?:o|g|s|usemtl|mtllib)[ \t]", re.MULTILINE)
 
 
 @dataclass(frozen=True)
@@ -56,41 +61,75 @@ def triangle_keys(corners: np.ndarray) -> list[bytes]:
     corners = np.asarray(corners, dtype=np.float64) + 0.0
     order = np.lexsort((corners[..., 2], corners[..., 1], corners[..., 0]), axis=-1)
     ordered = np.ascontiguousarray(np.take_along_axis(corners, order[..., None], axis=1))
-    return [row.tobytes() for row in ordered.reshape(len(ordered), 9)]
+    data, size = ordered.tobytes(), 9 * 8
+    return [data[i:i + size] for i in range(0, len(data), size)]
 
 
 def read_obj_input(path: str) -> ObjInput:
     """The groups and materials of the OBJ at `path` per triangle (see the module's note)."""
     text = read_text(path)
+    if STATEMENTS.search(text) is None:  # no groups, no materials: nothing to keep, nothing to parse
+        return ObjInput({}, [], np.zeros(0, dtype=np.int64), [])
     if obj_needs_cleaning(text):
         text = clean_obj_text(text)
-    vertices: list = []
     state = dict.fromkeys(STATE_KEYWORDS)
-    states: dict = {}
-    tris, tri_state, mtllibs = [], [], []
+    states: dict = {(None,) * len(STATE_KEYWORDS): 0}
+    current = 0
+    v_rows, f_rows, f_state, mtllibs = [], [], [], []
     for line in text.replace("\\\n", " ").splitlines():
+        if line.startswith("v "):  # the bulk of a file: parsed together below
+            v_rows.append(line[2:])
+            continue
+        if line.startswith("f "):
+            f_rows.append(line[2:])
+            f_state.append(current)
+            continue
         head, _, rest = line.strip().partition(" ")
         rest = rest.split("#", 1)[0].strip() if head != "usemtl" else rest.strip()
         if head == "v":
-            vertices.append([float(x) for x in rest.split()[:3]])
+            v_rows.append(rest)
         elif head == "f":
-            corners = [int(c.split("/")[0]) for c in rest.split()]
-            corners = [c - 1 if c > 0 else len(vertices) + c for c in corners]
-            index = states.setdefault(tuple(state[k] for k in STATE_KEYWORDS), len(states))
-            for k in range(1, len(corners) - 1):  # a fan, as trimesh triangulates
-                tris.append((corners[0], corners[k], corners[k + 1]))
-                tri_state.append(index)
+            f_rows.append(rest)
+            f_state.append(current)
         elif head in STATE_KEYWORDS:
             state[head] = rest or None
+            current = states.setdefault(tuple(state[k] for k in STATE_KEYWORDS), len(states))
         elif head == "mtllib" and rest:
             mtllibs.append(os.path.join(os.path.dirname(path), rest.replace("\\", "/")))
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    vertices = np.array([r.split("#", 1)[0].split()[:3] for r in v_rows], dtype=np.float64).reshape(-1, 3)
+    tris, tri_face = fan(f_rows)
+    tri_state = np.asarray(f_state, dtype=np.int64)[tri_face]
+    v, t = vertices, tris
     ok = (t >= 0).all(axis=1) & (t < len(v)).all(axis=1)
     keys: dict = {}
     for i, key in zip(np.flatnonzero(ok), triangle_keys(v[t[ok]])):
         keys.setdefault(key, int(i))
-    return ObjInput(keys, list(states), np.asarray(tri_state, dtype=np.int64), mtllibs)
+    return ObjInput(keys, list(states), tri_state, mtllibs)
+
+
+SLASHES = re.compile(r"/\S*")  # a corner's vt and vn indices
+
+
+def fan(rows: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) int64 zero-based vertex triangles of OBJ `f` rows (without the `f`: corners
+    v, v/vt, v//vn, v/vt/vn; positive indices) fanned as trimesh fans a polygon, and the row
+    of each triangle (T,)."""
+    rows = [SLASHES.sub("", r.split("#", 1)[0]) for r in rows]
+    counts = np.array([len(r.split()) for r in rows], dtype=np.int64)
+    corners = np.array(" ".join(rows).split(), dtype=np.int64) - 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    tris, rows_of = [], []
+    for k in np.unique(counts[counts >= 3]).tolist():
+        mine = np.flatnonzero(counts == k)
+        j = np.arange(1, k - 1)
+        s = starts[mine][:, None]
+        tris.append(np.stack([np.broadcast_to(corners[s], (len(mine), k - 2)), corners[s + j], corners[s + j + 1]],
+                             axis=-1).reshape(-1, 3))
+        rows_of.append(np.repeat(mine, k - 2))
+    if not tris:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    order = np.argsort(np.concatenate(rows_of), kind="stable")  # the file's order
+    return np.concatenate(tris)[order], np.concatenate(rows_of)[order]
 
 
 @dataclass(frozen=True)
@@ -115,29 +154,39 @@ def obj_layout(inputs, corners: np.ndarray, name: str, final_folder: str, previe
     preview, f_png : file names of F sRGB-encoded and of F (linear) beside NAME.mtl.
     """
     n = len(corners)
-    state_of = [None] * n
+    states: list = [(None, None, None, None)]  # index 0: no input statement (another format, unmatched)
+    state_of = np.zeros(n, dtype=np.int64)
     mtl_parts: list = []
-    keys = triangle_keys(corners) if n else []
+    keys: list | None = None  # the bake's triangle keys, made when an input has statements to match
     for path in inputs:
         if os.path.splitext(os.fspath(path))[1].lower() != ".obj":
             continue
-        source = read_obj_input(os.fspath(path))
-        for f, key in enumerate(keys):
-            tri = source.keys.get(key)
-            if tri is not None and state_of[f] is None:
-                state_of[f] = source.states[source.tri_state[tri]]
+        try:
+            source = read_obj_input(os.fspath(path))
+        except (ValueError, IndexError, OSError) as exc:  # the mesh reader took it: keep the bake, say so
+            log.warning("%s: its groups and materials are not kept in %s.obj (%s: %s)", path, name,
+                        type(exc).__name__, exc)
+            continue
         mtl_parts += [mtl for mtl in source.mtllibs if mtl not in mtl_parts]
+        if not source.keys:
+            continue
+        keys = triangle_keys(corners) if keys is None else keys
+        tri = np.array([source.keys.get(key, -1) for key in keys], dtype=np.int64)
+        take = (tri >= 0) & (state_of == 0)
+        state_of[take] = len(states) + source.tri_state[tri[take]]
+        states += source.states
     # the bake's face order, which is the reader's (trimesh groups an OBJ's faces by material):
     # NAME.obj read again gives the same faces in the same order, so a re-bake lands on the same texels
     order = np.arange(n)
+    named = [dict(zip(STATE_KEYWORDS, s), usemtl=s[3] or DEFAULT_MATERIAL) for s in states]
     statements, current = [], dict.fromkeys(STATE_KEYWORDS)
     used: list = []
-    for pos, f in enumerate(order.tolist()):
-        state = dict(zip(STATE_KEYWORDS, state_of[f] or (None, None, None, None)))
-        state["usemtl"] = state["usemtl"] or DEFAULT_MATERIAL
+    runs = np.flatnonzero(np.diff(state_of[order], prepend=-1))  # where the state changes
+    for pos in runs.tolist():
+        state = named[state_of[order[pos]]]
         for k in STATE_KEYWORDS:
-            if state[k] != current[k] and (state[k] is not None or k == "s"):
-                statements.append((pos, f"{k} {state[k] if state[k] is not None else 'off'}"))
+            if state[k] != current[k]:  # a bare `g` / `o` ends a group, `s off` smoothing
+                statements.append((pos, f"{k} {state[k]}" if state[k] is not None else "s off" if k == "s" else k))
         current = state
         if state["usemtl"] not in used:
             used.append(state["usemtl"])
