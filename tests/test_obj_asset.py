@@ -129,3 +129,14 @@ def test_triangle_keys_ignore_order_winding_and_signed_zero():
     moved = t.copy()
     moved[0, 0, 2] += 1e-12
     assert triangle_keys(t) != triangle_keys(moved)
+
+
+def test_a_missing_mtl_keeps_its_materials_with_F_alone(tmp_path):
+    """mtllib names a file that is not there: the bake goes on (trimesh reads the OBJ without
+    it); each material the faces name still gets a block, F as map_Ka."""
+    (tmp_path / "m.obj").write_text("mtllib gone.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+                                    "g top\nusemtl paint\nf 1 2 3\nf 1 3 4\n")
+    res = bake_folder([str(tmp_path / "m.obj")], str(tmp_path / "out"), BakeSettings(**SMALL))
+    text = open(res.files["mtl"]).read()
+    assert "# gone.mtl: cannot be read" in text and mtl_blocks(text) == {"paint": ["map_Ka m_F.png"]}
+    assert {s[1:] for s in face_states(res.files["obj"]).values()} == {("top", None, "paint")}

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+from ..paths import check_regular
 from .obj import clean_obj_text, obj_needs_cleaning, read_text
 
 log = logging.getLogger("aobake")
@@ -200,8 +202,8 @@ def mtl_text(mtl_paths, used, final_folder: str, preview: str, f_png: str) -> st
     defined: list = []
     for path in mtl_paths:
         try:
-            text = read_text(path)
-        except OSError:
+            text = read_text(check_regular(path))  # a FIFO named by mtllib would block the writer
+        except (OSError, InputError):
             out.append(f"# {os.path.basename(path)}: cannot be read; its materials hold F alone")
             continue
         out.append(f"# from {os.path.basename(path)}")
