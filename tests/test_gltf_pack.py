@@ -131,10 +131,17 @@ def test_orm_needs_a_gltf_input(tmp_path):
 
 
 def test_a_batch_config_takes_orm_as_it_is(tmp_path):
-    """pack_into = "orm" in a config is the per-material packing, not a file beside the config."""
+    """pack_into = "orm" in a config is the per-material packing, not a file beside the config:
+    a batch writes the asset's ORM images as `bake --pack-into orm` does."""
+    src, mr = textured_asset(tmp_path)
     cfg = tmp_path / "a.toml"
-    cfg.write_text('[[asset]]\ninputs = ["tc.glb"]\npack_into = "orm"\n')
+    cfg.write_text(f'[[asset]]\ninputs = ["{src.name}"]\npack_into = "orm"\nuv_set = 1\nuv = "keep"\n'
+                   'resolution = 64\nsamples = 8\npadding = 2\n')
     assert load_config(str(cfg))[0].settings.pack_into == "orm"
+    r = CliRunner().invoke(main, ["batch", str(cfg), "-o", str(tmp_path / "build"), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    pixels = read_u8(tmp_path / "build" / "tc" / "tc_ORM_2.png")
+    assert np.array_equal(pixels[..., 1:], mr[..., 1:])
 
 
 def test_an_embedded_texture_packs_too(tmp_path):
