@@ -30,10 +30,11 @@ from ..raster import rasterize, udim_tiles
 from ..surface import Texels
 from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
-from .atomic import Transaction, file_record, transaction
-from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
+from .atomic import Transaction, file_record, transaction, write_bytes
+from .engines import ORM, ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
+from .gltfpack import packed_images
 from .gltfwrite import write_asset_glb
 from .images import read_image, write_exr, write_png8, write_png16
 from .manifest import (
@@ -45,6 +46,7 @@ from .manifest import (
 )
 from .meshfile import read_mesh
 from .obj import write_obj
+from .objasset import obj_layout
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
 from .ply import VERTEX_DTYPE as PLY_VERTEX
@@ -340,7 +342,8 @@ def in_parallel(jobs) -> None:
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
-                 tangents: np.ndarray | None = None, glb: bool = True) -> dict:
+                 tangents: np.ndarray | None = None, glb: bool = True, inputs=(),
+                 final_folder: str | None = None) -> dict:
     """NAME.obj (+ .mtl) and NAME.glb with the atlas UVs: the GLB takes NAME_F.png (linear data)
     as its occlusionTexture; the OBJ's material takes NAME_F_preview.png, F sRGB-encoded, as its
     diffuse map, because OBJ viewers (Blender among them) read map_Kd as sRGB colour: with the
@@ -348,6 +351,8 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
 
     tangents : (F, 3, 4) MikkTSpace per atlas face corner (aobake.tangent.bent.atlas_tangents), written as
         NAME.glb's TANGENT; the GLB's vertices split where a vertex's corners have different ones.
+    inputs, final_folder : the bake's input meshes, whose OBJ groups and materials NAME.obj/.mtl
+        keep (exchange.objasset), and the folder the files end in (default `outdir`).
     """
     positions = mesh.vertices[atlas.vmapping]
     normals = mesh.normals[atlas.vmapping]
@@ -358,10 +363,11 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
     if tangents is not None:
         glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
+    layout = obj_layout(inputs, positions[atlas.faces], name, final_folder or outdir,
+                        os.path.basename(files["F_preview_png"]), os.path.basename(f_png))
     in_parallel([
         lambda: write_png8(files["F_preview_png"], srgb(F)),
-        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces,
-                          texture=os.path.basename(files["F_preview_png"])),
+        lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, layout=layout),
         *([lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
                              occlusion_png=png, tangents=glb_tangents)] if glb else []),
     ])
@@ -370,15 +376,25 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     return files
 
 
-def write_asset(outdir: str, result, f_png: str) -> tuple[str, dict]:
-    """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite): (its path, what was added)."""
-    path = os.path.join(outdir, f"{result.name}.glb")
+def write_asset(outdir: str, result, f_png: str) -> tuple[dict, dict]:
+    """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite), with --pack-into orm its
+    ORM images beside it (exchange.gltfpack): ({key: path}, what was added)."""
+    files = {"glb": os.path.join(outdir, f"{result.name}.glb")}
     with open(f_png, "rb") as f:
         png = f.read()
     s = result.settings
-    report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, result.atlas.source != "mesh",
-                             png, tangents=s.bent_space != "object" or s.preset != "none", name=result.name)
-    return path, report
+    new_set = result.atlas.source != "mesh"
+    packed = packed_images(result.asset.asset, result.maps.F, result.name) if s.pack_into == ORM else []
+    for image in packed:  # NAME_ORM.png -> key ORM_png, NAME_ORM_3.png -> ORM_3_png
+        files[f"{image.name[len(result.name) + 1:-4]}_png"] = os.path.join(outdir, image.name)
+        write_bytes(files[f"{image.name[len(result.name) + 1:-4]}_png"], image.png)
+    report = write_asset_glb(files["glb"], result.asset, result.atlas.uv, result.atlas.faces, new_set,
+                             png, tangents=s.bent_space != "object" or s.preset != "none", name=result.name,
+                             packed=tuple(packed))
+    if packed:
+        report["orm"] = [{"file": p.name, "materials": "without metallicRoughnessTexture" if p.materials is None
+                          else list(p.materials), "from_image": p.image} for p in packed]
+    return files, report
 
 
 @dataclass(frozen=True)
@@ -411,7 +427,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> Writt
     settings = result.settings
     check_name(result.name, "the output name", OutputError)
     check_inputs_kept(outdir, result.name, result.inputs)
-    texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
+    texture = read_pack_texture(settings.pack_into) if settings.pack_into not in (None, ORM) else None  # fail now
     prepare_outdir(outdir)
     with transaction() as tx:
         files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
@@ -462,9 +478,11 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
                 files["misses_png"] = write_misses(outdir, result.name, result.misses)
             asset = getattr(result, "asset", None)
             files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files["F_png"],
-                                      result.maps.F, result.tangents, glb=asset is None))
+                                      result.maps.F, result.tangents, glb=asset is None, inputs=result.inputs,
+                                      final_folder=os.path.dirname(outdir)))
             if asset is not None:
-                files["glb"], asset_report = write_asset(outdir, result, files["F_png"])
+                glb_files, asset_report = write_asset(outdir, result, files["F_png"])
+                files.update(glb_files)
     seconds = {**result.seconds, **watch.seconds}
     manifest = (vertex_manifest(result, seconds, files) if settings.per_vertex else
                 bake_manifest(result, seconds, files))

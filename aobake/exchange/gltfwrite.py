@@ -100,7 +100,8 @@ def stored_values(doc: dict, buffers, index: int, path: str) -> tuple[np.ndarray
 
 
 def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np.ndarray,
-                    new_set: bool, occlusion_png: bytes | dict, tangents: bool, name: str = "aobake") -> dict:
+                    new_set: bool, occlusion_png: bytes | dict, tangents: bool, name: str = "aobake",
+                    packed: tuple = ()) -> dict:
     """Write the round-tripped GLB. Returns {'texCoord': the baked set, 'new_set': bool,
     'tangents_added': primitives given a TANGENT, 'split': primitives whose vertices were split}.
 
@@ -109,6 +110,7 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
     tangents: add a MikkTSpace TANGENT where a primitive with NORMAL has none.
     occlusion_png: F as one PNG for every material, or texture sets' {material index (None for
     primitives without one) -> (set name, PNG)}: each material points at its own map.
+    packed: --pack-into orm's images (exchange.gltfpack.PackedImage), wired by _wire_packed.
     """
     import pygltflib
 
@@ -130,6 +132,7 @@ def write_asset_glb(path: str, flat: Flat, atlas_uv: np.ndarray, atlas_faces: np
         _wire_materials(gltf, asset, textures, tex_coord)
     else:
         _wire_materials(gltf, asset, _add_texture(gltf, blob, occlusion_png, f"{name}_F", wraps), tex_coord)
+    _wire_packed(gltf, blob, packed, tex_coord)
     gltf.asset.generator = "aobake"
     blob._align()
     gltf.buffers = [pygltflib.Buffer(byteLength=len(blob.data))]
@@ -258,3 +261,31 @@ def _wire_materials(gltf, asset: GltfAsset, texture: int | dict, tex_coord: int)
     for i, material in enumerate(gltf.materials):
         if by_material.get(i) is not None:
             material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=by_material[i], texCoord=tex_coord)
+
+
+def _wire_packed(gltf, blob: _Blob, packed, tex_coord: int) -> None:
+    """--pack-into orm: each new ORM image (exchange.gltfpack) embedded, and the materials it is
+    for pointing both occlusionTexture and metallicRoughnessTexture at it (the latter keeping its
+    texCoord, extensions and extras). The image for materials without a metallicRoughness texture
+    goes first, before the others give theirs one."""
+    import pygltflib
+
+    for image in sorted(packed, key=lambda p: p.materials is not None):
+        targets = image.materials if image.materials is not None else [
+            i for i, m in enumerate(gltf.materials)
+            if m.pbrMetallicRoughness is None or m.pbrMetallicRoughness.metallicRoughnessTexture is None]
+        if image.sampler is None:
+            texture = _add_texture(gltf, blob, image.png, image.name)
+        else:
+            gltf.images.append(pygltflib.Image(bufferView=blob.view(image.png), mimeType="image/png", name=image.name))
+            gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=image.sampler, name=image.name))
+            texture = len(gltf.textures) - 1
+        for i in targets:
+            material = gltf.materials[i]
+            material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=tex_coord)
+            pbr = material.pbrMetallicRoughness or pygltflib.PbrMetallicRoughness()
+            if pbr.metallicRoughnessTexture is None:
+                pbr.metallicRoughnessTexture = pygltflib.TextureInfo(index=texture, texCoord=tex_coord)
+            else:
+                pbr.metallicRoughnessTexture.index = texture
+            material.pbrMetallicRoughness = pbr

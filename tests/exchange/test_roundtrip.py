@@ -35,7 +35,9 @@ def test_name_obj_rebakes_with_uv_keep_onto_the_same_texels(tmp_path, name):
     assert second.atlas.source == "mesh"
     np.testing.assert_array_equal(second.maps.coverage, first.bake.maps.coverage)
     np.testing.assert_array_equal(second.texels.pixel, first.bake.texels.pixel)
-    np.testing.assert_array_equal(second.texels.face, first.bake.texels.face)
+    # the same faces: by their corners, as the reader may list a many-material OBJ's in another order
+    np.testing.assert_array_equal(second.mesh.vertices[second.mesh.faces[second.texels.face]],
+                                  first.bake.mesh.vertices[first.bake.mesh.faces[first.bake.texels.face]])
     np.testing.assert_allclose(second.texels.position, first.bake.texels.position, rtol=0,
                                atol=1e-12 * first.bake.mesh.radius)
     cov = first.bake.maps.coverage
