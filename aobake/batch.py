@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from ._version import __version__
 from .config import BakeSettings
 from .errors import AobakeError, InputError, OutputError
-from .exchange.bakedir import WrittenBake, verify_checksums, write_bake
+from .exchange.bakedir import WrittenBake, write_bake
+from .exchange.bakeread import verify_checksums
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
 from .mesh import Mesh

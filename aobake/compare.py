@@ -13,7 +13,8 @@ import json
 import numpy as np
 
 from .errors import InputError
-from .exchange.atomic import transaction, write_text
+from .exchange.atomic import write_text
+from .exchange.folder import output_files
 from .exchange.images import write_png8
 from .maps import Maps
 
@@ -161,11 +162,11 @@ def write_heatmap(path, a: Maps, b: Maps, full_scale: float = HEATMAP_FULL_SCALE
 def write_comparison(report: dict, a: Maps, b: Maps, json_path=None, heatmap_path=None) -> None:
     """The report as JSON (`json_path`) and the heat map of a against b (`heatmap_path`), each
     where given: both files or neither."""
-    with transaction() as tx:
+    with output_files() as out:
         if json_path:
-            write_report(tx.path(json_path), report)
+            write_report(out.path(json_path), report)
         if heatmap_path:
-            write_heatmap(tx.path(heatmap_path), a, b)
+            write_heatmap(out.path(heatmap_path), a, b)
 
 
 def format_table(report: dict, name_a: str, name_b: str) -> str:

@@ -20,7 +20,8 @@ from aobake.compare import (
     write_report,
 )
 from aobake.errors import InputError
-from aobake.exchange.bakedir import read_ao_exr, write_maps
+from aobake.exchange.bakedir import write_maps
+from aobake.exchange.bakeread import read_ao_exr
 from aobake.exchange.images import read_image, write_exr
 from aobake.maps import Maps
 

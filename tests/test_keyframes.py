@@ -31,7 +31,7 @@ from aobake.anim.sources import open_source
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.errors import ConfigError, InputError
-from aobake.exchange.bakedir import read_maps
+from aobake.exchange.bakeread import read_maps
 from aobake.exchange.images import read_image
 from aobake.exchange.meshfile import read_mesh
 from aobake.maps import Maps

@@ -462,7 +462,7 @@ def test_gl_bake_projects_too(tmp_path, gl_ctx):
 def test_reference_refuses_a_projected_bake_folder(tmp_path):
     """`aobake shade --reference` re-traces a bake's texels from NAME.obj, the target: a high-to-low
     bake's F was traced on the source, so the folder cannot give them; one clear error."""
-    from aobake.exchange.bakedir import read_bake
+    from aobake.exchange.bakeread import read_bake
 
     high = write_mesh(tmp_path / "high.obj", *floor(0.05, 3.0))
     low = write_target(tmp_path / "low.obj")

@@ -340,7 +340,7 @@ def test_gl_bake_of_occluder_and_ground_through_the_cli(tmp_path, gl_ctx):
     assert m["trace"]["scene"]["occluder_triangles"] == 64
     assert m["trace"]["gl"]["scene"]["occluder_triangles"] == 64 and m["trace"]["gl"]["scene"]["lights_drawn"] < 128
     from aobake.compare import compare_maps
-    from aobake.exchange.bakedir import read_ao_exr
+    from aobake.exchange.bakeread import read_ao_exr
 
     report = compare_maps(read_ao_exr(out / "floor_ao.exr"), read_ao_exr(out / "floor_gl_ao.exr"))
     assert report["F"]["mae"] < 0.05  # 256 rays (sigma <= 0.031) against 128 lights: a coarse, loud check

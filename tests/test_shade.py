@@ -15,7 +15,7 @@ from aobake.env.chain import prefilter
 from aobake.env.envfile import load_env, read_chain_levels
 from aobake.env.latlong import LATLONG_CHANNELS, bilinear, latlong_channels, luminance, row_band_areas, uv_to_direction
 from aobake.env.reference import reference_radiance, view_reference
-from aobake.exchange.bakedir import from_result, read_bake, split_ao_path
+from aobake.exchange.bakeread import from_result, read_bake, split_ao_path
 from aobake.exchange.images import read_image, write_exr
 from aobake.mesh import from_arrays
 from aobake.scenes import box, combine, icosphere, quad

@@ -37,7 +37,7 @@ from aobake.terrain import (
     bake_terrain,
     compare_vertex_ao,
     preset,
-    write_terrain,
+    write_terrain_folder,
 )
 from aobake.terrain.ao import Pattern, density_ao, occupancy
 from aobake.terrain.density import Noisy, signed_distance
@@ -313,7 +313,7 @@ def glb_attributes(path):
 
 
 def test_written_files(tmp_path, pit_both):
-    files = write_terrain(str(tmp_path), "pit", pit_both)
+    files = write_terrain_folder(str(tmp_path), "pit", pit_both)
     header, v = read_ply(files["ply"])
     assert header.startswith("ply\nformat binary_little_endian") and "property float ao" in header
     assert all(f"property float bent_{c}" in header for c in "xyz")

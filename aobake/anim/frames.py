@@ -7,8 +7,8 @@ import math
 import os
 
 from ..errors import ConfigError
-from ..exchange.atomic import transaction
-from ..exchange.bakedir import prepare_outdir, write_ao_exr
+from ..exchange.bakedir import write_ao_exr
+from ..exchange.folder import output_files, prepare_outdir
 from .keyfile import KeyframeSet
 from .keyframes import frame_times
 
@@ -17,7 +17,9 @@ MAX_FRAMES = 100_000  # an hour at 24 fps, plenty; a bound on what --fps may ask
 
 def write_at_time(keys: KeyframeSet, path: str, t: float, loop: bool | None = None) -> str:
     """PATH (a NAME_ao.exr layout) holding the maps at time `t`; returns the path."""
-    write_ao_exr(path, keys.at(t, loop))
+    maps = keys.at(t, loop)
+    with output_files() as out:
+        write_ao_exr(out.path(path), maps)
     return path
 
 
@@ -32,8 +34,8 @@ def write_frames(keys: KeyframeSet, folder: str, fps: float, loop: bool | None =
     prepare_outdir(folder)
     name = keys.manifest.get("name", "anim")
     frames = frame_times(start, end, fps, wrap)
-    with transaction() as tx:
-        tx.folder(folder)
+    with output_files() as out:
+        out.folder(folder)
         for n, t in enumerate(frames):
-            write_ao_exr(tx.path(os.path.join(folder, f"{name}_f{n:04d}_ao.exr")), keys.at(float(t), loop))
+            write_ao_exr(out.path(os.path.join(folder, f"{name}_f{n:04d}_ao.exr")), keys.at(float(t), loop))
     return len(frames), (start, end)

@@ -9,20 +9,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AobakeError, InputError
-from ..exchange.atomic import transaction
 from ..exchange.bakedir import (
     WrittenBake,
     check_inputs_kept,
-    checksums,
-    prepare_outdir,
-    read_maps,
     write_maps,
     write_meshes,
     write_tangent_maps,
 )
+from ..exchange.bakeread import read_maps
+from ..exchange.folder import output_folder, prepare_outdir
 from ..exchange.gltfasset import is_gltf
 from ..exchange.gltfwrite import write_asset_glb
-from ..exchange.manifest import atlas_summary, manifest_header, read_manifest, write_manifest
+from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
 from ..gltfbake import rest_flat
 from ..maps import Maps
 from ..mesh import Mesh
@@ -36,19 +34,16 @@ log = logging.getLogger("aobake")
 def write_keyframe_bake(outdir: str, anim) -> WrittenBake:
     """Write an anim.bake.AnimBake as an output folder; returns what it wrote.
 
-    All or nothing, as exchange.bakedir.write_bake: every file staged and checked, NAME_keyframes.json
-    (with the checksums of the others) last.
+    All or nothing (exchange.folder): every file staged and checked, NAME_keyframes.json (with
+    the checksums of the others) last.
     """
-    prepare_outdir(outdir)
+    prepare_outdir(outdir)  # an unusable folder is reported before an input it would replace
     check_inputs_kept(outdir, anim.name, anim.source.inputs)
-    with transaction() as tx:
-        files, manifest = write_keyframes(tx.staging(outdir), anim)
+    with output_folder(outdir) as out:
+        files, manifest = write_keyframes(out.stage, anim)
         manifest["seconds"] = {k: round(v, 4) for k, v in anim.seconds.items()}
-        manifest["checksums"] = checksums(tx)
-        tx.last(files["manifest"])
-        write_manifest(files["manifest"], manifest)
-    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return WrittenBake(anim, files, manifest)
+        out.write_manifest(os.path.basename(files["manifest"]), manifest)
+    return WrittenBake(anim, out.final(files), manifest)
 
 
 def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:

@@ -8,7 +8,7 @@ import sys
 import click
 
 from ..compare import check_thresholds, compare_maps, format_table, write_comparison
-from ..exchange.bakedir import read_ao_exr
+from ..exchange.bakeread import read_ao_exr
 from .errors import Command
 
 

@@ -8,7 +8,7 @@ import click
 
 from ..anim.keyfile import keyframe_poser
 from ..env.shade import check_exposure, shade_files
-from ..exchange.bakedir import read_obj_atlas
+from ..exchange.bakeread import read_obj_atlas
 from ..paths import check_name
 from ..preview.sheet import KEYFRAME_MAP, find_bake, write_sheet
 from .errors import Command, UserError, session

@@ -9,7 +9,7 @@ import click
 from ..batch import bake_folder
 from ..config import BakeSettings, TerrainOptions
 from ..distributed import TlsFiles, connect
-from ..exchange.bakedir import prepare_outdir
+from ..exchange.folder import prepare_outdir
 from ..terrain import bake_terrain, terrain_job, write_terrain_folder
 from ..terrain.bake import format_comparison
 from .errors import Command

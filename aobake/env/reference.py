@@ -3,7 +3,7 @@ surface under a lat-long map (MIS of cosine and luminance rays through Embree), 
 own surface points.  [edge: embreex]
 
 Both tools that need it (shade --reference, the benchmarks) get the mesh and texels as an
-`exchange.bakedir.BakeView`: from memory, or re-derived from a bake folder."""
+`exchange.bakeread.BakeView`: from memory, or re-derived from a bake folder."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..exchange.bakedir import BakeView
+from ..exchange.bakeread import BakeView
 from ..mesh import Mesh
 from ..occlusion.clearance import cleared_origins
 from ..progress import NULL_PROGRESS

@@ -9,8 +9,9 @@ import os
 import numpy as np
 
 from ..errors import ConfigError, InputError, OutputError
-from ..exchange.atomic import Transaction, transaction, write_text
-from ..exchange.bakedir import read_bake
+from ..exchange.atomic import write_text
+from ..exchange.bakeread import read_bake
+from ..exchange.folder import OutputFiles, output_files
 from ..exchange.images import write_exr, write_png8
 from ..progress import NULL_PROGRESS
 from .chain import error_report, prefilter, shade
@@ -58,10 +59,10 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
                   "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
         files["reference_exr"] = f"{stem}_reference.exr"
         files["report_json"] = report_path or f"{stem}_error.json"
-    with transaction() as tx:  # every output or none
-        _write_shade_outputs(files, lit, ref, report, exposure, tx)
+    with output_files() as out:  # every output or none
+        _write_shade_outputs(files, lit, ref, report, exposure, out)
         if chain_path:
-            write_chain(tx.path(chain_path), chain)
+            write_chain(out.path(chain_path), chain)
             files["env_mips"] = chain_path
     return {"files": files, "report": report}
 
@@ -88,17 +89,17 @@ def _check_suffix(path: str, suffix: str) -> None:
 
 
 def _write_shade_outputs(files: dict, lit: np.ndarray, ref: Reference | None, report: dict | None,
-                         exposure: float, tx: Transaction) -> None:
+                         exposure: float, out: OutputFiles) -> None:
     import json
 
-    write_exr(tx.path(files["lit_exr"]), lit, ("R", "G", "B"))
+    write_exr(out.path(files["lit_exr"]), lit, ("R", "G", "B"))
     if "lit_png" in files:
-        write_png8(tx.path(files["lit_png"]), srgb(lit * 2.0**exposure))
+        write_png8(out.path(files["lit_png"]), srgb(lit * 2.0**exposure))
     if ref is not None:
         pixels = np.concatenate([ref.radiance, ref.stderr[..., None], ref.mask[..., None].astype(np.float32)], axis=-1)
-        write_exr(tx.path(files["reference_exr"]), pixels, ("R", "G", "B", "stderr", "texel"))
+        write_exr(out.path(files["reference_exr"]), pixels, ("R", "G", "B", "stderr", "texel"))
         # strict JSON: a non-finite statistic is null, never NaN or Infinity (which JSON has not)
-        write_text(tx.path(files["report_json"]), json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
+        write_text(out.path(files["report_json"]), json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
 
 
 def _finite(value):

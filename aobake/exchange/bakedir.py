@@ -1,12 +1,9 @@
-"""The bake folder: the names and layout of its NAME_* files, written and read in one place.
+"""The bake folder: the names and layout of its NAME_* files, written here (write_bake) through
+the one folder writer (exchange.folder) and read back in exchange.bakeread.
 
-Written (write_bake): NAME_ao.exr (R, G, B = B, A = F, coverage), NAME_F.png, NAME_B.png,
+Written: NAME_ao.exr (R, G, B = B, A = F, coverage), NAME_F.png, NAME_B.png,
 NAME_stderr.exr, NAME_latlong.exr, NAME_misses.png (high-to-low bakes), NAME.obj/.mtl and
-NAME.glb, NAME_manifest.json last (or
-NAME.glb and NAME.ply for per-vertex bakes). Read back: NAME_ao.exr as Maps, a bake as a
-`BakeView` (maps, settings and, when asked, the traced mesh and texels re-derived from NAME.obj:
-the OBJ holds the traced triangles with their atlas UVs, and rasterizing them at the bake's
-resolution and supersampling gives the bake's texels again).
+NAME.glb, NAME_manifest.json last (or NAME.glb and NAME.ply for per-vertex bakes).
 """
 
 from __future__ import annotations
@@ -20,151 +17,34 @@ import numpy as np
 
 from ..atlas import Atlas
 from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
-from ..errors import InputError, OutputError
+from ..errors import OutputError
 from ..maps import Maps
 from ..mesh import Mesh
-from ..paths import check_name, inside
+from ..paths import check_name
 from ..progress import Stopwatch
-from ..raster import rasterize
-from ..surface import Texels
 from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
-from .atomic import Transaction, file_record, transaction
 from .engines import ao_channel, pack, packed_name, preset_images, read_pack_texture
+from .folder import OutputFolder, output_folder
 from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
 from .gltfwrite import write_asset_glb
-from .images import read_image, write_exr, write_png8, write_png16
+from .images import write_exr, write_png8, write_png16
 from .manifest import (
     bake_manifest,
-    read_manifest,
     sha256_file,
     vertex_manifest,
-    write_manifest,
 )
-from .meshfile import read_mesh
 from .obj import write_obj
-from .ply import COMMENT as PLY_COMMENT
-from .ply import FACE_DTYPE as PLY_FACE
-from .ply import VERTEX_DTYPE as PLY_VERTEX
 from .ply import write_ply
 
 AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
-
-
-def read_maps(ao_path: str, stderr_path: str) -> Maps:
-    """Maps from NAME_ao.exr (R, G, B = B, A = F, coverage) and NAME_stderr.exr."""
-    ao, names = read_image(ao_path)
-    if tuple(names[:5]) != AO_CHANNELS:
-        raise InputError(f"{ao_path}: channels {names} are not an aobake AO map ({', '.join(AO_CHANNELS)})")
-    err, _ = read_image(stderr_path)
-    if err.shape[:2] != ao.shape[:2]:
-        raise InputError(f"{stderr_path}: size {err.shape[:2]} differs from {ao_path}'s {ao.shape[:2]}")
-    return Maps(ao[..., 3].copy(), ao[..., :3].copy(), err[..., 0].copy(), ao[..., 4] > 0.5)
 
 
 def write_ao_exr(path: str, maps: Maps) -> None:
     """NAME_ao.exr layout (R, G, B = B, A = F, coverage)."""
     ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
     write_exr(path, ao, AO_CHANNELS)
-
-
-@dataclass(frozen=True)
-class BakeView:
-    """A finished bake as environment lighting needs it.
-
-    name : str                the bake's NAME
-    maps : Maps               F, B, coverage (from NAME_ao.exr or memory)
-    settings : dict           the bake's settings (BakeSettings.to_dict(): weighting, seed, ...)
-    mesh : Mesh or None       the traced mesh (None until needed when read from files)
-    atlas : Atlas or None
-    texels : Texels or None   the bake's surface points
-    """
-
-    name: str
-    maps: Maps
-    settings: dict
-    mesh: Mesh | None = None
-    atlas: Atlas | None = None
-    texels: Texels | None = None
-
-    @property
-    def weighting(self) -> str:
-        return self.settings.get("weighting", "cosine")
-
-
-def from_result(result, name: str = "bake") -> BakeView:
-    """BakeView of a pipeline.TextureBake (nothing re-read)."""
-    return BakeView(name, result.maps, result.settings.to_dict(), result.mesh, result.atlas, result.texels)
-
-
-def split_ao_path(path: str) -> tuple[str, str, str]:
-    """(folder, NAME, prefix) of a NAME_ao.exr or NAME_gl_ao.exr path."""
-    folder, base = os.path.split(os.fspath(path))
-    for prefix in ("gl_", ""):
-        suffix = f"_{prefix}ao.exr"
-        if base.endswith(suffix) and len(base) > len(suffix):
-            return folder, base[: -len(suffix)], prefix
-    raise InputError(f"{path}: not a NAME_ao.exr (the name must end in _ao.exr)")
-
-
-def read_bake(ao_path: str, geometry: bool = False) -> BakeView:
-    """BakeView of the output folder holding `ao_path` (NAME_ao.exr).
-
-    geometry : also load NAME.obj and re-rasterize the texels (needed by the reference only).
-    Raises InputError naming the file that is missing or unusable.
-    """
-    folder, name, _ = split_ao_path(ao_path)
-    maps = read_ao_exr(ao_path)
-    manifest_path = os.path.join(folder, f"{name}_manifest.json")
-    settings = {}
-    if os.path.isfile(manifest_path):
-        try:
-            settings = read_manifest(manifest_path).get("settings", {})
-        except (OSError, ValueError, RecursionError, AttributeError) as exc:
-            raise InputError(f"{manifest_path}: cannot read manifest ({type(exc).__name__}: {exc})") from None
-    elif geometry:
-        raise InputError(f"{manifest_path}: no such file (the reference needs the bake's settings)")
-    view = BakeView(name, maps, settings)
-    if not geometry:
-        return view
-    if settings.get("sources") or settings.get("from_rule"):
-        raise InputError(f"{ao_path}: a high-to-low bake: its F was traced on the source mesh, which {name}.obj "
-                         "(the target) does not hold, so its texels cannot be traced again from this folder")
-    mesh, atlas = read_obj_atlas(os.path.join(folder, f"{name}.obj"))
-
-    texels = rasterize(mesh, atlas, maps.resolution, int(settings.get("supersample", 1)))
-    return BakeView(name, maps, settings, mesh, atlas, texels)
-
-
-def read_obj_atlas(path: str) -> tuple[Mesh, Atlas]:
-    """The mesh of a bake's NAME.obj and its atlas (the OBJ's own UVs, one vertex per UV)."""
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file (the reference traces the bake's mesh)")
-    mesh = read_mesh([path])
-    if mesh.uv is None:
-        raise InputError(f"{path}: has no texture coordinates; not an aobake NAME.obj")
-    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
-    return mesh, atlas
-
-
-def prepare_outdir(outdir: str) -> None:
-    """Check that `outdir` is, or can be made, a writable folder, without making it (a failed
-    run leaves no empty folder): the nearest existing ancestor must be a writable folder."""
-    path = os.path.abspath(os.fspath(outdir))
-    if "\x00" in path:
-        raise OutputError(f"{outdir!r}: holds a NUL character")
-    head = path
-    while not os.path.exists(head):
-        parent = os.path.dirname(head)
-        if parent == head:
-            break
-        head = parent
-    if not os.path.isdir(head):
-        raise OutputError(f"{outdir}: cannot create output folder ({head} is not a folder)")
-    if not os.access(head, os.W_OK | os.X_OK):
-        raise OutputError(f"{outdir}: output folder is not writable" if head == path else
-                          f"{outdir}: cannot create output folder ({head} is not writable)")
 
 
 def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine",
@@ -329,11 +209,9 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> Writt
     check_name(result.name, "the output name", OutputError)
     check_inputs_kept(outdir, result.name, result.inputs)
     texture = read_pack_texture(settings.pack_into) if settings.pack_into is not None else None  # fail before writing
-    prepare_outdir(outdir)
-    with transaction() as tx:
-        files, manifest = _write_bake_files(tx.staging(outdir), result, settings, texture, manifest_extra, tx)
-    files = {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}
-    return WrittenBake(result, files, manifest)
+    with output_folder(outdir) as out:
+        files, manifest = _write_bake_files(out.stage, result, settings, texture, manifest_extra, out)
+    return WrittenBake(result, out.final(files), manifest)
 
 
 def check_inputs_kept(outdir: str, name: str, inputs) -> None:
@@ -351,8 +229,8 @@ def check_inputs_kept(outdir: str, name: str, inputs) -> None:
                               "give another output folder (-o) or --name")
 
 
-def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):
-    """Every file of the bake folder into `outdir` (the transaction's staging folder), the manifest last."""
+def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, out: OutputFolder):
+    """Every file of the bake folder into `outdir` (out's staging folder), the manifest last."""
     watch = Stopwatch()
     asset_report: dict = {}
     with watch("write"):
@@ -389,39 +267,8 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx
         manifest["gltf_asset"] = asset_report
     manifest.update(result.extra)
     manifest.update(manifest_extra or {})
-    manifest["checksums"] = checksums(tx)
-    files["manifest"] = os.path.join(outdir, f"{result.name}_manifest.json")
-    tx.last(files["manifest"])
-    write_manifest(files["manifest"], manifest)
+    files["manifest"] = out.write_manifest(f"{result.name}_manifest.json", manifest)
     return files, manifest
-
-
-def checksums(tx: Transaction) -> dict:
-    """{file name: {'size', 'sha256'}} of the files `tx` wrote so far (for the manifest)."""
-    return {os.path.basename(f): record for f, record in tx.records().items()}
-
-
-def verify_checksums(folder: str, manifest: dict) -> str | None:
-    """Why the files of a bake folder are not the ones its manifest lists, or None when they
-    all are (each present, of the recorded size and sha256)."""
-    records = manifest.get("checksums")
-    if not isinstance(records, dict) or not records:
-        return "manifest lists no checksums"
-    for name, record in records.items():
-        try:
-            path = inside(folder, name, "manifest file entry")
-        except InputError as exc:
-            return str(exc)
-        if not isinstance(record, dict):
-            return f"checksum of {name} unreadable"
-        try:
-            if os.path.getsize(path) != record.get("size"):
-                return f"output changed: {name} (size)"
-            if file_record(path)["sha256"] != record.get("sha256"):
-                return f"output changed: {name} (sha256)"
-        except OSError:
-            return f"output missing: {name}"
-    return None
 
 
 def write_vertex_bake(outdir: str, name: str, result) -> dict:
@@ -433,49 +280,3 @@ def write_vertex_bake(outdir: str, name: str, result) -> dict:
               attributes={"COLOR_0": color, "_BENT_NORMAL": result.B})
     write_ply(files["ply"], mesh.vertices, mesh.normals, mesh.faces, result.F, result.B)
     return files
-
-
-def read_ao_exr(path) -> Maps:
-    """Read a NAME_ao.exr (R, G, B = bent normal, A = F, coverage) into Maps.
-
-    The stderr of the returned Maps is zero (it lives in NAME_stderr.exr, not needed here).
-    Raises InputError naming the file when it is missing, unreadable, not square, lacks a
-    channel or holds non-finite values on covered texels.
-    """
-    pixels, names = read_image(path)
-    missing = [c for c in AO_CHANNELS if c not in names]
-    if missing:
-        raise InputError(f"{path}: not an aobake NAME_ao.exr: channels are ({', '.join(names)}), "
-                         f"missing {', '.join(missing)} (expected {', '.join(AO_CHANNELS)})")
-    h, w = pixels.shape[:2]
-    if h != w:
-        raise InputError(f"{path}: maps are square, this image is {w} x {h}")
-    channel = {c: pixels[..., names.index(c)] for c in AO_CHANNELS}
-    coverage = channel["coverage"] > 0.5
-    F = channel["A"].astype(np.float32)
-    B = np.stack([channel["R"], channel["G"], channel["B"]], axis=-1).astype(np.float32)
-    bad = coverage & ~(np.isfinite(F) & np.isfinite(B).all(axis=-1))
-    if bad.any():
-        raise InputError(f"{path}: {int(bad.sum())} covered texels hold NaN or infinite values")
-    return Maps(F, B, np.zeros_like(F), coverage)
-
-
-def read_vertex_bake(path: str) -> tuple[Mesh, np.ndarray, np.ndarray]:
-    """(mesh, F (V,), B (V, 3)) of a per-vertex bake's NAME.ply (exchange.ply.write_ply's layout)."""
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such file (a per-vertex bake writes NAME.ply)")
-    with open(path, "rb") as f:
-        data = f.read()
-    end = data.find(b"end_header\n")
-    header = data[:end].decode("ascii", "replace").splitlines() if end > 0 else []
-    counts = {line.split()[1]: int(line.split()[2]) for line in header if line.startswith("element ")}
-    if PLY_COMMENT not in header or set(counts) != {"vertex", "face"}:
-        raise InputError(f"{path}: not a per-vertex bake written by aobake (PLY with ao and bent_* properties)")
-    body = end + len(b"end_header\n")
-    nv, nf = counts["vertex"], counts["face"]
-    if len(data) != body + nv * PLY_VERTEX.itemsize + nf * PLY_FACE.itemsize:
-        raise InputError(f"{path}: truncated or not aobake's binary layout")
-    v = np.frombuffer(data, PLY_VERTEX, nv, body)
-    faces = np.frombuffer(data, PLY_FACE, nf, body + nv * PLY_VERTEX.itemsize)["i"].astype(np.int64)
-    mesh = Mesh(v["p"].astype(np.float64), faces, v["n"].astype(np.float64), None, (path,))
-    return mesh, v["ao"].astype(np.float64), v["b"].astype(np.float64)

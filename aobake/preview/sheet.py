@@ -15,7 +15,7 @@ from ..env.chain import EnvChain, prefilter
 from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
-from ..exchange.bakedir import read_ao_exr, read_bake, read_obj_atlas, read_vertex_bake
+from ..exchange.bakeread import read_ao_exr, read_bake, read_obj_atlas, read_vertex_bake
 from ..exchange.images import pixels_of, read_image, resize, write_png8
 from ..exchange.manifest import read_manifest
 from ..maps import Maps

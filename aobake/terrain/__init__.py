@@ -2,9 +2,9 @@
 cubes in blocks, with per-vertex F and B by ray tracing and from the density itself (the
 lecture's third technique; GPU Gems 3, ch. 1).
 
-    from aobake.terrain import bake_terrain, preset, write_terrain
+    from aobake.terrain import bake_terrain, preset, write_terrain_folder
     result = bake_terrain(preset("noise", seed=3), TerrainSettings(ao="both"))
-    write_terrain("out", "hills", result)
+    write_terrain_folder("out", "hills", result)
 
 Modules: density [pure], polygonise (scikit-image), ao [pure], bake (the flow, returns data),
 job (the command's options to a density and settings), write (the files), preview (pictures),
@@ -15,8 +15,8 @@ from .ao import DensityAOSettings
 from .bake import TerrainResult, TerrainSettings, bake_terrain, compare_vertex_ao, load_volume, parse_bounds
 from .density import PRESETS, Flat, Grid, Noisy, Pit, Planet, preset
 from .job import TerrainJob, terrain_job
-from .write import write_terrain, write_terrain_folder
+from .write import write_terrain_folder
 
 __all__ = ["DensityAOSettings", "TerrainResult", "TerrainSettings", "bake_terrain", "compare_vertex_ao",
            "load_volume", "parse_bounds", "PRESETS", "Flat", "Grid", "Noisy", "Pit", "Planet", "preset",
-           "write_terrain", "TerrainJob", "terrain_job", "write_terrain_folder"]
+           "TerrainJob", "terrain_job", "write_terrain_folder"]

@@ -12,10 +12,10 @@ import numpy as np
 from .._version import __version__
 from ..config import BakeSettings, TerrainOptions
 from ..errors import AobakeError, BackendUnavailable, ConfigError, Field, InputError, OutputError, SettingError
-from ..exchange.atomic import transaction
+from ..exchange.folder import OutputFolder, output_folder
 from ..exchange.glb import write_glb
 from ..exchange.images import write_png8
-from ..exchange.manifest import versions, write_manifest
+from ..exchange.manifest import versions
 from ..exchange.ply import write_ply
 from ..mesh import Mesh
 from ..paths import check_regular, name_problem
@@ -26,9 +26,9 @@ from ..trace import OcclusionScene, trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
 __all__ = ["NULL_PROGRESS", "AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field", "InputError",
-           "Mesh", "OutputError", "SettingError", "TerrainOptions", "aobake_version", "camera_rays", "check_regular",
-           "first_hits", "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene", "trace_vertices",
-           "transaction", "versions", "write_glb", "write_manifest", "write_ply", "write_png8"]
+           "Mesh", "OutputError", "OutputFolder", "SettingError", "TerrainOptions", "aobake_version", "camera_rays",
+           "check_regular", "first_hits", "hash_uniform", "hemisphere_directions", "name_problem", "occlusion_scene",
+           "output_folder", "trace_vertices", "versions", "write_glb", "write_ply", "write_png8"]
 
 
 def trace_vertices(mesh: Mesh, settings: BakeSettings):

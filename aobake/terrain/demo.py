@@ -3,12 +3,9 @@ pictured, so crevices can be seen darkening."""
 
 from __future__ import annotations
 
-import os
-
 from .bake import TerrainSettings, bake_terrain
 from .density import Flat, Noisy
-from .preview import write_terrain_preview
-from .write import write_terrain
+from .write import write_terrain_folder
 
 DEMO_NAME = "terrain"
 # rougher than the noise preset (6 octaves of twice its amplitude, warped), so that the crevices,
@@ -24,6 +21,5 @@ def demo_terrain(outdir: str, resolution: int = 48, samples: int = 32, seed: int
     result = bake_terrain(Noisy(base=Flat(), seed=seed, **DEMO_DENSITY),
                           TerrainSettings(ao="both", samples=samples, resolution=resolution, seed=seed),
                           bounds=DEMO_BOUNDS)
-    files = write_terrain(outdir, DEMO_NAME, result)
-    files["preview"] = write_terrain_preview(os.path.join(outdir, f"{DEMO_NAME}_preview.png"), result)
+    files = write_terrain_folder(outdir, DEMO_NAME, result, preview=True)
     return {"files": files, "comparison": result.comparison}

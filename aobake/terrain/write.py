@@ -14,17 +14,8 @@ import os
 
 import numpy as np
 
-from ._deps import OutputError, aobake_version, transaction, versions, write_glb, write_manifest, write_ply
+from ._deps import OutputFolder, aobake_version, output_folder, versions, write_glb, write_ply
 from .preview import write_terrain_preview
-
-
-def prepare_outdir(outdir: str) -> None:
-    try:
-        os.makedirs(outdir, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{outdir}: cannot create output folder ({exc.strerror or exc})") from None
-    if not os.access(outdir, os.W_OK):
-        raise OutputError(f"{outdir}: output folder is not writable")
 
 
 def file_names(name: str, methods) -> dict:
@@ -35,11 +26,23 @@ def file_names(name: str, methods) -> dict:
     return files
 
 
-def write_terrain(outdir: str, name: str, result, manifest_extra: dict | None = None) -> dict:
-    """Write a TerrainResult into `outdir`; returns output key -> path."""
-    prepare_outdir(outdir)
+def write_terrain_folder(outdir: str, name: str, result, preview: bool = False,
+                         manifest_extra: dict | None = None) -> dict:
+    """Write a TerrainResult (and with `preview` NAME_preview.png) into `outdir` all or nothing
+    (exchange.folder): staged, moved up when complete, the manifest last. Returns output key ->
+    final path."""
+    with output_folder(outdir) as out:
+        files = _write_terrain_files(out, name, result, manifest_extra)
+        if preview:
+            files["preview"] = write_terrain_preview(out.path(f"{name}_preview.png"), result)
+    return out.final(files)
+
+
+def _write_terrain_files(out: OutputFolder, name: str, result, manifest_extra: dict | None) -> dict:
+    """The meshes and the manifest (written last) of a TerrainResult into `out`; returns output
+    key -> staged path."""
     names = file_names(name, result.ao)
-    files = {k: os.path.join(outdir, v) for k, v in names.items()}
+    files = {k: out.path(v) for k, v in names.items()}
     mesh = result.mesh
     outputs = [("", result.primary)]
     if "density_ply" in files:
@@ -50,7 +53,7 @@ def write_terrain(outdir: str, name: str, result, manifest_extra: dict | None = 
                   attributes={"COLOR_0": np.repeat(ao.F[:, None], 3, axis=1), "_BENT_NORMAL": ao.B})
     manifest = make_manifest(result, {k: os.path.basename(v) for k, v in files.items()})
     manifest.update(manifest_extra or {})
-    write_manifest(files["manifest"], manifest)
+    out.write_manifest(names["manifest"], manifest, checksums=False)
     return files
 
 
@@ -70,18 +73,3 @@ def make_manifest(result, files: dict) -> dict:
             "counts": result.counts, "seconds": {k: round(v, 4) for k, v in result.seconds.items()},
             "F": {method: stats(ao) for method, ao in result.ao.items()},
             "primary": result.primary.method, "comparison": result.comparison, "files": files}
-
-
-def write_terrain_folder(outdir: str, name: str, result, preview: bool = False) -> dict:
-    """Write a TerrainResult (and with `preview` NAME_preview.png) into `outdir` all or nothing,
-    as a bake folder is: staged, moved up when complete, the manifest last. Returns output key ->
-    final path."""
-    with transaction() as tx:
-        stage = tx.staging(outdir)
-        files = write_terrain(stage, name, result)
-        if preview:
-            files["preview"] = write_terrain_preview(os.path.join(stage, f"{name}_preview.png"), result)
-        for f in files.values():
-            if str(f).endswith("_manifest.json"):
-                tx.last(f)
-    return {k: os.path.join(outdir, os.path.basename(v)) for k, v in files.items()}

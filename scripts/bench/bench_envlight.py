@@ -29,7 +29,7 @@ from aobake.env.chain import EnvChain, box_chain, error_report, lookup, prefilte
 from aobake.env.envfile import load_env
 from aobake.env.latlong import HEMISPHERE_WIDTH, LOD_BIAS, cone_solid_angle, direction_to_uv, texel_footprint_level
 from aobake.env.reference import view_reference
-from aobake.exchange.bakedir import from_result
+from aobake.exchange.bakeread import from_result
 from aobake.exchange.meshfile import read_mesh
 from aobake.mesh import from_arrays
 from aobake.scenes import combine, icosphere, quad
