@@ -579,7 +579,7 @@ def test_local_cluster_ports_admit_no_one_else():
     import socket
     import ssl
 
-    from aobake.distributed import connect
+    from aobake.cluster import connect
 
     before = set(listening_ports())
     with connect(cluster="local:2") as client:

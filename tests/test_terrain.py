@@ -392,7 +392,7 @@ def test_demo_terrain(tmp_path):
 
 def test_blocks_as_dask_tasks_equal_the_local_bake():
     pytest.importorskip("distributed")
-    from aobake.distributed import connect
+    from aobake.cluster import connect
 
     d = preset("noise", octaves=3, seed=4)
     settings = TerrainSettings(ao="density", samples=8, resolution=12, block=6)

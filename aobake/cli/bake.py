@@ -9,9 +9,10 @@ import sys
 import click
 
 from ..batch import bake_folder, format_summary, run_batch
+from ..cluster import TlsFiles, connect
 from ..compare import compare_maps, format_table
 from ..config import BakeSettings
-from ..distributed import TlsFiles, bake_tiled, connect
+from ..distributed import bake_tiled
 from ..distributed import run_batch as run_dask_batch
 from ..exchange.bakedir import write_bake
 from ..exchange.configfile import load_configs

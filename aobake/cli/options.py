@@ -9,8 +9,8 @@ from typing import Any
 
 import click
 
+from ..cluster import check_address, parse_cluster
 from ..config import GROUPS, TERRAIN_GROUPS, BakeSettings, Spec, TerrainOptions, declared
-from ..distributed import check_address, parse_cluster
 from ..exchange.configfile import load_config
 from .errors import UserError
 

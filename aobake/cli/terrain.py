@@ -7,8 +7,8 @@ import os
 import click
 
 from ..batch import bake_folder
+from ..cluster import TlsFiles, connect
 from ..config import BakeSettings, TerrainOptions
-from ..distributed import TlsFiles, connect
 from ..exchange.folder import prepare_outdir
 from ..terrain import bake_terrain, terrain_job, write_terrain_folder
 from ..terrain.bake import format_comparison

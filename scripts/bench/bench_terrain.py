@@ -177,7 +177,7 @@ def blocks(resolution: int, samples: int, dask: bool) -> dict:
                                 "same_as_block_8": bool(same)})
         print(json.dumps(out["by_block"][-1]), flush=True)
     if dask:
-        from aobake.distributed import connect
+        from aobake.cluster import connect
 
         settings = TerrainSettings(ao="density", samples=samples, resolution=resolution, block=32)
         t = time.perf_counter()
