@@ -40,7 +40,8 @@ from aobake.terrain import (
     write_terrain_folder,
 )
 from aobake.terrain.ao import Pattern, density_ao, occupancy
-from aobake.terrain.density import Noisy, signed_distance
+from aobake.terrain.density import Noisy
+from aobake.terrain.grid import signed_distance
 from aobake.terrain.noise import perlin, perlin_table
 from aobake.terrain.polygonise import Lattice, block_indices, lattice_of, polygonise_block, sample_block, weld
 

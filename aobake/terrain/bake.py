@@ -12,7 +12,7 @@ import numpy as np
 
 from ._deps import NULL_PROGRESS, BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
 from .ao import DensityAOSettings, Pattern, density_ao
-from .density import Grid
+from .grid import Grid
 from .limits import bounds_problem
 from .polygonise import (
     MAX_BLOCK,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .density import trilinear
+from .grid import trilinear
 
 SNAP = 1e-3  # vertices closer than this (in cells) to a lattice point are that point
 MIN_BLOCK, MAX_BLOCK = 2, 256  # cells per block side (float32 block coordinates stay exact to SNAP)
@@ -49,7 +49,7 @@ class Lattice:
 
     @classmethod
     def of_grid(cls, grid) -> Lattice:
-        """A density volume's own lattice (density.Grid): its samples are the lattice points."""
+        """A density volume's own lattice (grid.Grid): its samples are the lattice points."""
         return cls.make(grid.lo, grid.spacing, np.asarray(grid.values.shape) - 1)
 
     @classmethod
