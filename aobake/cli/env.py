@@ -7,7 +7,7 @@ import os
 import click
 
 from ..anim.keyfile import keyframe_poser
-from ..env.shade import check_exposure, shade_files
+from ..env.shade import check_exposure, write_shade
 from ..exchange.bakeread import read_obj_atlas
 from ..paths import check_name
 from ..preview.sheet import KEYFRAME_MAP, find_bake, write_sheet
@@ -42,7 +42,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
     With --reference, also the same by Monte Carlo integration over the unoccluded directions,
     and the approximation's relative error (mean, median, p95 of luminance).
     """
-    result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
+    result = write_shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                          reference_texels or None, json_out, threads, save_env_mips, session().progress)
     report = result["report"]
     if report is not None and not quiet:

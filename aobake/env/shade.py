@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +24,42 @@ from .reference import REFERENCE_SAMPLES, Reference, view_reference
 DEFAULT_MAX_TEXELS = 16384  # reference texels by default: ~16M rays, tens of seconds on two cores
 
 
-def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
+@dataclass(frozen=True)
+class Shaded:
+    """A bake lit by an environment map, as `shade_bake` computed it.
+
+    lit : (R, R, 3) linear RGB radiance per texel
+    chain : the prefiltered mip chain (env.chain.prefilter)
+    reference : the Monte Carlo reference (env.reference.Reference), or None
+    report : the approximation's error report (plain JSON), or None
+    """
+
+    lit: np.ndarray
+    chain: Any
+    reference: Reference | None
+    report: dict | None
+
+
+def shade_bake(ao_path: str, env_path: str, reference: bool = False, samples: int = REFERENCE_SAMPLES,
+               max_texels: int | None = DEFAULT_MAX_TEXELS, threads: int = 0, progress=NULL_PROGRESS) -> Shaded:
+    """The bake of `ao_path` (NAME_ao.exr) lit by `env_path`, and with `reference` the Monte Carlo
+    reference and the error report: reads the bake and the map, writes nothing."""
+    view = read_bake(ao_path, geometry=reference)
+    env = load_env(env_path)
+    chain = prefilter(env, progress=progress)
+    lit = shade(view.maps, chain, view.weighting)
+    if not reference:
+        return Shaded(lit, chain, None, None)
+    ref = view_reference(view, env, samples, max_texels or None, threads, progress)
+    mask = ref.mask & view.maps.coverage
+    report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
+              "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
+              "covered_texels": int(view.maps.coverage.sum()),
+              "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
+    return Shaded(lit, chain, ref, report)
+
+
+def write_shade(ao_path: str, env_path: str, out_exr: str, png: str | None = None, exposure: float = 0.0,
                 reference: bool = False, samples: int = REFERENCE_SAMPLES, max_texels: int | None = DEFAULT_MAX_TEXELS,
                 report_path: str | None = None, threads: int = 0, chain_path: str | None = None,
                 progress=NULL_PROGRESS) -> dict:
@@ -30,8 +67,8 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
     with `reference` LIT_reference.exr (R, G, B, stderr, mask) and the error report JSON, and with
     `chain_path` the prefiltered chain as a MIP-mapped EXR (env.envfile.write_chain).
 
-    Everything is read and computed before the first file is written, so bad input leaves no output.
-    Returns {'files': {...}, 'report': dict or None}.
+    The output paths are checked, and everything read and computed (shade_bake), before the
+    first file is written, so bad input leaves no output. Returns {'files': {...}, 'report': dict or None}.
     """
     check_exposure(exposure)
     _check_suffix(out_exr, ".exr")
@@ -45,26 +82,16 @@ def shade_files(ao_path: str, env_path: str, out_exr: str, png: str | None = Non
     files = {"lit_exr": out_exr}
     if png:
         files["lit_png"] = png
-    view = read_bake(ao_path, geometry=reference)
-    env = load_env(env_path)
-    chain = prefilter(env, progress=progress)
-    lit = shade(view.maps, chain, view.weighting)
-    report = ref = None
+    shaded = shade_bake(ao_path, env_path, reference, samples, max_texels, threads, progress)
     if reference:
-        ref = view_reference(view, env, samples, max_texels or None, threads, progress)
-        mask = ref.mask & view.maps.coverage
-        report = {"ao": os.path.basename(ao_path), "env": os.path.basename(env_path), "weighting": view.weighting,
-                  "reference_samples": ref.samples, "reference_texels": int(mask.sum()),
-                  "covered_texels": int(view.maps.coverage.sum()),
-                  "luminance": error_report(lit, ref.radiance, mask, ref.stderr)}
         files["reference_exr"] = f"{stem}_reference.exr"
         files["report_json"] = report_path or f"{stem}_error.json"
     with output_files() as out:  # every output or none
-        _write_shade_outputs(files, lit, ref, report, exposure, out)
+        _write_shade_outputs(files, shaded.lit, shaded.reference, shaded.report, exposure, out)
         if chain_path:
-            write_chain(out.path(chain_path), chain)
+            write_chain(out.path(chain_path), shaded.chain)
             files["env_mips"] = chain_path
-    return {"files": files, "report": report}
+    return {"files": files, "report": shaded.report}
 
 
 MAX_EXPOSURE = 64.0  # EV: 2^64 scales any radiance past what an 8-bit PNG can tell apart
