@@ -20,6 +20,7 @@ distributed = pytest.importorskip("distributed")
 
 from test_batch import make_assets, mtimes  # noqa: E402  (after the skip: shared batch fixtures)
 
+from aobake import cluster  # noqa: E402
 from aobake import distributed as ad  # noqa: E402
 from aobake.batch import bake_folder, run_batch  # noqa: E402
 from aobake.cli import main  # noqa: E402
@@ -38,7 +39,7 @@ def client(tmp_path_factory):
     per-session atlas cache of conftest, set before they are spawned."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("AOBAKE_CACHE", str(tmp_path_factory.getbasetemp() / "aobake-cache"))
-        with ad.connect(cluster="local:2") as c:
+        with cluster.connect(cluster="local:2") as c:
             c.wait_for_workers(2, timeout=60)
             yield c
 
@@ -274,7 +275,7 @@ def test_local_cluster_never_binds_8787_and_warns_nothing():
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            with ad.connect(cluster="local:1") as c:
+            with cluster.connect(cluster="local:1") as c:
                 assert c.submit(sum, [1, 2], pure=False).result() == 3
                 assert c.cluster.scheduler.http_server.port != 8787
         assert not [w for w in caught if "already in use" in str(w.message)]
@@ -324,5 +325,5 @@ def test_tls_without_certificates_is_a_config_error():
 
     with dask.config.set({"distributed.comm.tls.ca-file": None, "distributed.comm.tls.client.cert": None}):
         with pytest.raises(ConfigError, match="--tls-ca and --tls-cert"):
-            with ad.connect(scheduler="tls://127.0.0.1:9"):
+            with cluster.connect(scheduler="tls://127.0.0.1:9"):
                 pass

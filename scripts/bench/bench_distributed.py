@@ -29,6 +29,7 @@ from functools import partial
 
 import numpy as np
 
+from aobake import cluster
 from aobake import distributed as ad
 from aobake.batch import bake_folder, run_batch
 from aobake.config import BakeSettings
@@ -76,7 +77,7 @@ def tiled_rows(args, out: str) -> list[dict]:
         ref = ref or result
         rows.append(row("tiled bake", f"untiled -j{threads}", seconds, result.manifest, l0, l1, True))
     for workers in args.workers:
-        with ad.connect(cluster=f"local:{workers}") as client:
+        with cluster.connect(cluster=f"local:{workers}") as client:
             warm_up(client, workers, out)
             for threads in (1, 0):
                 s = base.replace(threads=threads)
@@ -139,7 +140,7 @@ def batch_rows(args, out: str) -> list[dict]:
                                               force=True, echo=quiet))
         rows.append(row("batch", f"sequential -j{threads}", seconds, None, l0, l1, None, asset_seconds(done)))
     for workers in args.workers:
-        with ad.connect(cluster=f"local:{workers}") as client:
+        with cluster.connect(cluster=f"local:{workers}") as client:
             warm_up(client, workers, out)
             # the batch's own imports (trimesh, xatlas, OpenImageIO) are paid once per worker process
             ad.run_batch(client, warm, os.path.join(out, "warm-batch"), force=True, echo=quiet)
