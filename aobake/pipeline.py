@@ -335,7 +335,7 @@ def compute_rt_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress
     if stats.scene is not None:
         info["scene"] = stats.scene
     if settings.target_error is not None:
-        info["adaptive"] = adaptive_report(sums, maps, settings, stats.rays)
+        info["adaptive"] = adaptive_report(sums, settings, stats.rays, stats.predicted_error, stats.estimated_error)
     if settings.denoise:
         with watch("denoise"), progress.stage("denoise", None, ""):
             t = time.perf_counter()

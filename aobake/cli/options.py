@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from ..cluster import check_address, parse_cluster
-from ..config import GROUPS, TERRAIN_GROUPS, BakeSettings, Spec, TerrainOptions, declared
+from ..config import ADAPTIVE_MAX_SAMPLES, GROUPS, TERRAIN_GROUPS, BakeSettings, Spec, TerrainOptions, declared
 from ..exchange.configfile import load_config
 from .errors import UserError
 
@@ -127,6 +127,9 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
     if config is None:
         if not meshes:
             raise UserError("give MESH files or --config FILE")
+        if opts.get("target_error") is not None and "samples" not in explicit_options(ctx, opts):
+            # --samples is the adaptive plan's cap; its fixed-count default would stop p99 0.01 short
+            opts = {**opts, "samples": ADAPTIVE_MAX_SAMPLES}
         return list(meshes), settings_from_options(opts)
 
     given = explicit_options(ctx, opts)
