@@ -20,7 +20,8 @@ import numpy as np
 from .._version import __version__
 from ..errors import ConfigError, InputError
 from ..exchange.atomic import transaction
-from ..exchange.bakedir import BT_CHANNELS, prepare_outdir, write_ao_exr
+from ..exchange.bakedir import BT_CHANNELS, write_ao_exr
+from ..exchange.folder import prepare_outdir
 from ..exchange.images import write_exr, write_png16
 from ..exchange.manifest import read_manifest, write_manifest
 from .keyfile import KeyframeSet

@@ -17,7 +17,7 @@ from ..compare import (
     write_comparison,
 )
 from ..errors import InputError
-from ..exchange.bakedir import read_ao_maps, split_ao_path
+from ..exchange.bakeread import read_ao_maps, split_ao_path
 from ..exchange.manifest import read_manifest
 from .errors import Command, UserError
 

@@ -15,7 +15,7 @@ from ..env.chain import EnvChain, prefilter
 from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
-from ..exchange.bakedir import read_ao_maps, read_bake, read_obj_atlas, read_vertex_bake
+from ..exchange.bakeread import read_ao_maps, read_bake, read_obj_atlas, read_vertex_bake
 from ..exchange.images import read_image, resize, write_png8
 from ..exchange.manifest import read_manifest
 from ..maps import Maps
@@ -103,7 +103,7 @@ def find_bake(outdir: str, name: str | None = None) -> tuple[str, str]:
 def map_inputs(outdir: str, name: str, mesh, atlas, ao_path: str, latlong_path: str | None,
                weighting: str) -> PreviewInputs:
     """PreviewInputs of one set of maps on a mesh and atlas read before (a UDIM tile set as one
-    mosaic, the atlas's UVs moved onto it: bakedir.read_ao_maps)."""
+    mosaic, the atlas's UVs moved onto it: bakeread.read_ao_maps)."""
     view, mosaic = read_ao_maps(ao_path)
     if mosaic is not None:
         atlas = mosaic.atlas(atlas)

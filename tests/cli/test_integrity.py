@@ -23,7 +23,7 @@ from aobake.batch import asset_lock
 from aobake.cli import main
 from aobake.errors import InputError, OutputError
 from aobake.exchange.atomic import remove_stale, transaction
-from aobake.exchange.bakedir import verify_checksums
+from aobake.exchange.bakeread import verify_checksums
 from aobake.exchange.configfile import load_config
 from aobake.exchange.images import png_chunks, read_image, write_exr, write_png16
 from aobake.scenes import icosphere
@@ -577,7 +577,7 @@ def test_local_cluster_ports_admit_no_one_else():
     import socket
     import ssl
 
-    from aobake.distributed import connect
+    from aobake.cluster import connect
 
     before = set(listening_ports())
     with connect(cluster="local:2") as client:

@@ -219,7 +219,7 @@ def test_interpolated_frames_preview_on_the_keyframes_mesh(interpolated, tmp_pat
                              "--size", "64"])
     assert r.exit_code == 0 and "p0_t0.3 (frame, 1 row)" in r.output, r.output
     from aobake.anim.keyfile import keyframe_poser
-    from aobake.exchange.bakedir import read_obj_atlas
+    from aobake.exchange.bakeread import read_obj_atlas
 
     mesh, _ = read_obj_atlas(str(interpolated / "p0.obj"))
     poser = keyframe_poser(str(interpolated / "p0_keyframes.json"), mesh)

@@ -37,10 +37,11 @@ from aobake.terrain import (
     bake_terrain,
     compare_vertex_ao,
     preset,
-    write_terrain,
+    write_terrain_folder,
 )
 from aobake.terrain.ao import Pattern, density_ao, occupancy
-from aobake.terrain.density import Noisy, signed_distance
+from aobake.terrain.density import Noisy
+from aobake.terrain.grid import signed_distance
 from aobake.terrain.noise import perlin, perlin_table
 from aobake.terrain.polygonise import Lattice, block_indices, lattice_of, polygonise_block, sample_block, weld
 
@@ -314,7 +315,7 @@ def glb_attributes(path):
 
 
 def test_written_files(tmp_path, pit_both):
-    files = write_terrain(str(tmp_path), "pit", pit_both)
+    files = write_terrain_folder(str(tmp_path), "pit", pit_both)
     header, v = read_ply(files["ply"])
     assert header.startswith("ply\nformat binary_little_endian") and "property float ao" in header
     assert all(f"property float bent_{c}" in header for c in "xyz")
@@ -366,7 +367,7 @@ def test_name_ply_always_holds_rt(tmp_path, pit_volume):
     """Issue 29: what NAME.ply held depended on --ao (density with --ao density, RT otherwise). A
     file's name says its estimator: --ao density writes NAME_density.* and no NAME.*."""
     d = bake_terrain(pit_volume[1], TerrainSettings(ao="density", samples=8, block=8))
-    files = write_terrain(str(tmp_path), "pit", d)
+    files = write_terrain_folder(str(tmp_path), "pit", d, preview=False)
     assert set(files) == {"density_ply", "density_glb", "manifest"}
     _, v = read_ply(files["density_ply"])
     np.testing.assert_array_equal(v["ao"], d.ao["density"].F)
@@ -449,7 +450,7 @@ def test_demo_terrain(tmp_path):
 
 def test_blocks_as_dask_tasks_equal_the_local_bake():
     pytest.importorskip("distributed")
-    from aobake.distributed import connect
+    from aobake.cluster import connect
 
     d = preset("noise", octaves=3, seed=4)
     settings = TerrainSettings(ao="density", samples=8, resolution=12, block=6)
