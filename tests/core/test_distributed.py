@@ -162,7 +162,7 @@ def test_scene_built_once_per_worker_not_per_tile(client, tmp_path):
     s = BakeSettings(resolution=48, samples=16, quiet=True, name="s", padding=2)
     result = write_bake(str(tmp_path / "out"), ad.bake_tiled(client, [], s, 8, mesh=mesh))
     info = result.manifest["distributed"]
-    assert info["tiles"] == 8
+    assert 2 <= info["tiles"] <= 8  # up to 8: the cuts move to band starts (distributed.tile_bounds)
     assert info["scenes_built"] == info["workers"]
     key = ad.mesh_key(mesh)
     builds = client.run(lambda k: __import__("aobake.distributed").distributed.SCENE_BUILDS[k], key)
