@@ -222,6 +222,6 @@ def test_a_bake_beside_its_input_never_replaces_it(tmp_path):
     gltf = table_cup(sub / "scene.gltf", how="bin", texture_uri="scene_F.png")
     (sub / "scene_F.png").write_bytes(texture_png(sub / "t"))
     r = CliRunner().invoke(main, ["bake", str(gltf), "-o", str(sub), "-r", "16", "-s", "4"])
-    assert r.exit_code == 2 and "scene_F.png: the bake's scene.* files" in r.output
+    assert r.exit_code == 2 and "scene_F.png: the output files scene_*" in r.output
     r = CliRunner().invoke(main, ["bake", str(gltf), "-o", str(sub), "--name", "other", "-r", "16", "-s", "4"])
     assert r.exit_code == 0, r.output  # other names beside the input are fine

@@ -233,7 +233,7 @@ def test_shade_cli_bad_input_is_one_line_and_leaves_nothing(sphere_bake, tmp_pat
     ao.write_bytes(open(result.files["ao_exr"], "rb").read())
     (lone / "sf_manifest.json").write_bytes(open(result.files["manifest"], "rb").read())
     env = write_env(tmp_path / "white.exr", np.ones((64, 128, 3)))
-    r = runner.invoke(main, ["shade", str(ao), "--env", env, "-o", str(lone / "lit.exr"), "--reference"])
+    r = runner.invoke(main, ["shade", str(ao), "--env", env, "-o", str(tmp_path / "lone_lit.exr"), "--reference"])
     assert r.exit_code == 2 and "sf.obj: no such file" in r.output
     assert sorted(os.listdir(lone)) == ["sf_ao.exr", "sf_manifest.json"]
     r = runner.invoke(main, ["shade", result.files["ao_exr"], "--env", env, "-o", str(tmp_path / "no" / "lit.exr")])

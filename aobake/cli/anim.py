@@ -4,6 +4,7 @@ the maps at any time read back from its NAME_keyframes.json."""
 from __future__ import annotations
 
 import math
+import os
 
 import click
 
@@ -15,6 +16,7 @@ from ..anim.sources import open_source
 from ..config import BakeSettings
 from .errors import Command, UserError, session
 from .options import setting_options, settings_from_options
+from .outputs import Claim, check_bake_outputs, check_outputs
 
 
 def parse_times(text: str | None):
@@ -60,6 +62,7 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
         raise UserError("give --keyframes or --times, not both")
     settings = settings_from_options(opts)
     time_list = parse_times(times)
+    check_bake_outputs(list(inputs), settings, outdir)
     source = open_source(list(inputs), animation, time_list)
     result = bake_keyframes(source, outdir, settings, times=time_list, keyframes=keyframe_count or 8,
                             check_error=check_error, max_error=max_error, error_metric=error_metric,
@@ -96,6 +99,7 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise UserError(f"--fps must be a positive finite number, got {fps}")
     keys = read_keyframes(manifest)  # checks the name, every keyframe file and the times first
+    check_interpolate_outputs(manifest, keys, output, at_time is not None)
     if at_time is not None:
         click.echo(write_at_time(keys, output, at_time, loop))
         return
@@ -103,3 +107,24 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
     if not quiet:
         click.echo(f"{count} frames at {fps:g} fps over [{start:g}, {end:g}] s", err=True)
     click.echo(output)
+
+
+def check_interpolate_outputs(manifest, keys, output, one: bool) -> None:
+    """Refuse an output that would replace the keyframe manifest or a keyframe map, or that lands
+    in a bake folder (`-o A/NAME_k000_ao.exr`)."""
+    folder = os.path.dirname(os.fspath(manifest))
+    inputs = [manifest, *(os.path.join(folder, f) for f in keyframe_files(keys.manifest))]
+    if one:
+        check_outputs(inputs, files=[output])
+    else:
+        check_outputs(inputs, claims=[Claim(output, (f"{keys.manifest.get('name', 'anim')}_f",))])
+
+
+def keyframe_files(manifest: dict) -> list[str]:
+    """The file names a keyframe manifest lists (its keyframes' maps and its checksums)."""
+    names = list((manifest.get("checksums") or {}) if isinstance(manifest.get("checksums"), dict) else ())
+    for key in manifest.get("keyframes") or ():
+        if isinstance(key, dict):
+            names += [v for v in (key.get("files") or {}).values() if isinstance(v, str)] \
+                if isinstance(key.get("files"), dict) else []
+    return [n for n in names if isinstance(n, str) and n and "/" not in n]

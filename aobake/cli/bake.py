@@ -19,9 +19,10 @@ from ..exchange.engines import read_pack_texture
 from ..preview.sheet import Row, write_image
 from ..preview.views import PreviewInputs
 from ..scenes import demo_scene
-from ..terrain.demo import demo_terrain
+from ..terrain.demo import DEMO_NAME, demo_terrain
 from .errors import Command, session
 from .options import check_cluster_options, cluster_options, setting_options, settings_for_bake, settings_from_options
+from .outputs import Claim, bake_inputs, check_bake_outputs, check_outputs
 
 
 @click.command(cls=Command)
@@ -47,6 +48,7 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     """
     distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
+    check_bake_outputs(meshes, settings, outdir, extra=[config])
     if settings.pack_into is not None:
         read_pack_texture(settings.pack_into)  # a bad texture fails now, not after the trace
     if distributed:
@@ -93,6 +95,8 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster, tls_ca, tls
     """
     distributed = check_cluster_options(scheduler, cluster)
     assets = load_configs(configs)
+    check_outputs([*configs, *(p for a in assets for p in bake_inputs(list(a.inputs), a.settings))],
+                  claims=[Claim.bake(os.path.join(build, a.name), a.name) for a in assets])
     echo = (lambda m: None) if quiet else (lambda m: click.echo(f"aobake: {m}", err=True))
     if distributed:
         with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
@@ -114,6 +118,7 @@ def demo(outdir, terrain, **opts):
     """Bake the built-in procedural scene (objects on a ground plane) and write a preview; and a small
     terrain from a density function, its AO both ray traced and sampled from the density."""
     settings = settings_from_options({**opts, "name": opts["name"] or "demo"})
+    check_bake_outputs([], settings, outdir, more_names=[DEMO_NAME] if terrain else [])
     result = bake_folder([], outdir, settings, session().progress, mesh=demo_scene())
     report(result, settings.quiet)
     assert result.atlas is not None and result.maps is not None  # demo takes no --per-vertex

@@ -10,6 +10,7 @@ import click
 from ..compare import check_thresholds, compare_maps, format_table, write_comparison
 from ..exchange.bakedir import read_ao_exr
 from .errors import Command
+from .outputs import check_outputs
 
 
 @click.command(cls=Command)
@@ -34,6 +35,7 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg):
     above; viridis),
     with a legend along its bottom edge; texels outside either bake's charts are dark grey.
     """
+    check_outputs([a, b], files=[p for p in (json_out, heatmap) if p])
     maps_a, maps_b = read_ao_exr(a), read_ao_exr(b)
     report = compare_maps(maps_a, maps_b)
     failures = check_thresholds(report, max_f_mae=max_f_mae, max_f_p99=max_f_p99, max_b_angle_deg=max_b_angle_deg)

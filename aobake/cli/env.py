@@ -12,6 +12,7 @@ from ..exchange.bakedir import read_obj_atlas
 from ..paths import check_name
 from ..preview.sheet import KEYFRAME_MAP, find_bake, write_sheet
 from .errors import Command, UserError, session
+from .outputs import check_outputs, folder_files
 
 
 @click.command(cls=Command)
@@ -42,6 +43,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
     With --reference, also the same by Monte Carlo integration over the unoccluded directions,
     and the approximation's relative error (mean, median, p95 of luminance).
     """
+    check_shade_outputs(ao_exr, env_path, output, png, reference, json_out, save_env_mips)
     result = shade_files(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                          reference_texels or None, json_out, threads, save_env_mips, session().progress)
     report = result["report"]
@@ -79,6 +81,7 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
     check_exposure(exposure)
     if name is not None:
         check_name(name, "--name", UserError)
+    check_outputs([*folder_files(outdir), env_path], files=[output])
     found, kind = find_bake(outdir, name)
     poser = None
     if kind in ("keyframes", "keyframe"):  # posed by the animation: its rest mesh and keyframe file
@@ -91,3 +94,15 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
         click.echo(f"{result['name']} ({result['kind']}, {result['rows']} row{'s' * (result['rows'] > 1)}): "
                    f"rendered by {result['renderer']}", err=True)
     click.echo(result["path"])
+
+
+def check_shade_outputs(ao_exr, env_path, output, png, reference, json_out, save_env_mips) -> None:
+    """Refuse shade outputs that would replace its inputs (the bake's NAME_ao.exr, and with
+    --reference NAME.obj, .mtl and NAME_manifest.json beside it; the env map) or land in a bake
+    folder (`shade B/spot_ao.exr -o B/spot_ao.exr`, `--png B/spot_B.png`)."""
+    folder, base = os.path.split(os.fspath(ao_exr))
+    name = base[:-len("_ao.exr")] if base.endswith("_ao.exr") else os.path.splitext(base)[0]
+    inputs = [ao_exr, env_path, *(os.path.join(folder, f"{name}{end}") for end in (".obj", ".mtl", "_manifest.json"))]
+    stem = os.path.splitext(os.fspath(output))[0]
+    derived = [f"{stem}_reference.exr", json_out or f"{stem}_error.json"] if reference else [json_out]
+    check_outputs(inputs, files=[p for p in (output, png, *derived, save_env_mips) if p])

@@ -14,6 +14,7 @@ from ..terrain import bake_terrain, terrain_job, write_terrain_folder
 from ..terrain.bake import format_comparison
 from .errors import Command
 from .options import check_cluster_options, cluster_options, setting_options, settings_from_options
+from .outputs import Claim, check_outputs
 
 
 @click.command(cls=Command)
@@ -31,6 +32,9 @@ def terrain(outdir, scheduler, cluster, tls_ca, tls_cert, tls_key, quiet, **opts
     """
     options = settings_from_options(opts, TerrainOptions)
     job = terrain_job(options)
+    own = Claim.bake(outdir, job.name)
+    check_outputs([options.volume] if options.volume else [],
+                  claims=[Claim(own.folder, own.prefixes, (*own.own, f"{job.name}_tex_manifest.json"), own.exact)])
     prepare_outdir(outdir)
     if check_cluster_options(scheduler, cluster):
         with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:

@@ -22,7 +22,7 @@ from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import InputError, OutputError
 from ..maps import Maps
 from ..mesh import Mesh, load_meshes
-from ..paths import check_name, inside
+from ..paths import Claim, check_name, check_outputs, inside
 from ..progress import Stopwatch
 from ..raster import rasterize
 from ..surface import Texels
@@ -323,16 +323,11 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None):
 def check_inputs_kept(outdir: str, name: str, inputs) -> None:
     """OutputError when a file of the bake folder (NAME.*, NAME_*) would replace an input or a
     file an input glTF names (its .bin, its images): `aobake bake hero.glb -o .` wrote its
-    NAME.glb over hero.glb itself. The inputs are only read."""
+    NAME.glb over hero.glb itself. The inputs are only read (paths.check_outputs, which the
+    commands call with all their inputs before any work)."""
     paths = [os.fspath(p) for p in inputs]
     paths += [f for p in paths if is_gltf(p) for f in referenced_files(p)]
-    folder = os.path.realpath(outdir)
-    for path in paths:
-        base = os.path.basename(path)
-        ours = base.startswith(f"{name}_") or base in {f"{name}{ext}" for ext in (".glb", ".obj", ".mtl", ".ply")}
-        if ours and os.path.dirname(os.path.realpath(path)) == folder:
-            raise OutputError(f"{path}: the bake's {name}.* files in {outdir} would replace this input; "
-                              "give another output folder (-o) or --name")
+    check_outputs(paths, claims=[Claim.bake(outdir, name)], others=False)
 
 
 def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, tx: Transaction):
