@@ -102,17 +102,27 @@ def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: in
 
     tree = cKDTree(position)
     every = position[:: max(1, len(position) // NOISE_ROWS)]  # a sample fixes one median spacing
-    d4, _ = tree.query(every, k=min(5, len(position)), workers=-1)
+    d4, _ = _query(tree, every, k=min(5, len(position)))
     h = float(np.median(d4[:, 1:])) if len(position) > 1 else 1.0
     h = h if h > 0 else 1.0
     k = min(k, len(position))
-    d, j = tree.query(position, k=k, distance_upper_bound=SCALES[-1] * h, workers=-1)
+    d, j = _query(tree, position, k=k, distance_upper_bound=SCALES[-1] * h)
     j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
     jj = np.where(j >= 0, j, 0)
     ok = (j >= 0) & (np.take(part, jj) == part[:, None])  # np.take: several times faster than [jj]
     unit = normal.astype(np.float32)  # the facing test needs no more, and gathers half the bytes
     ok &= np.einsum("nd,nkd->nk", unit, np.take(unit, jj, axis=0)) > NORMAL_COS
     return np.where(ok, j, -1), h
+
+
+def _query(tree, points: np.ndarray, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """tree.query(points, **kw) by blocks on our threads (scipy releases the GIL): scipy's own
+    workers=-1 threads ran on after a Ctrl-C interrupted its join, writing into freed arrays
+    (rc -11); ours are joined before the interrupt goes on."""
+    parts = _each_block(np.arange(len(points)), lambda rows: tree.query(points[rows], **kw))
+    if not parts:
+        return tree.query(points, **kw)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 class _Block:
