@@ -3,12 +3,17 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
+import sys
+import textwrap
 import time
 
 import pytest
-from test_integrity import ball, read_until, start_bake
+from test_integrity import REPO, assert_prompt_exit, ball, read_until, start_bake
+
+from aobake.cli import signals
 
 CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -37,3 +42,57 @@ def test_signal_during_the_denoiser_exits_cleanly(tmp_path, sig, delay):
     p.send_signal(sig)
     finish(p, sig)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_as_the_mesh_loads_is_not_lost(tmp_path, sig):
+    """trimesh's optional imports catch BaseException: a Ctrl-C during `import trimesh` (1.0-1.5 s
+    after start, as the first mesh loads) was swallowed and the bake ran to its end, rc 0.
+    trimesh loads first now, with the signals deferred, and one that came meanwhile is raised."""
+    mesh = ball(tmp_path, subdivisions=3)
+    out = tmp_path / "out"
+    p = start_bake(mesh, out, "-r", "256", "-s", "4096")
+    read_until(p, "load: started")
+    assert_prompt_exit(p, sig, CODES[sig], within=5.0)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("sig, delay", [(signal.SIGINT, 0.05), (signal.SIGINT, 0.1), (signal.SIGINT, 0.3),
+                                        (signal.SIGINT, 0.6), (signal.SIGINT, 1.0), (signal.SIGINT, 1.5),
+                                        (signal.SIGTERM, 0.05), (signal.SIGTERM, 0.3)])
+def test_signal_at_import_time_ends_the_run(tmp_path, sig, delay):
+    """A Ctrl-C while aobake.cli loads printed a traceback from inside click or numpy (or was lost
+    inside trimesh), a SIGTERM killed it with -15: each is recorded until the modules are loaded,
+    then ends the run. The clock starts once Python itself is up (its site import is not ours);
+    the first few ms, while runpy finds the package, come before aobake's first line."""
+    mesh = ball(tmp_path, subdivisions=3)
+    out = tmp_path / "out"
+    code = ("import runpy, sys; sys.stderr.write('up\\n'); sys.stderr.flush(); "
+            "sys.argv = ['aobake'] + sys.argv[1:]; runpy.run_module('aobake.cli', run_name='__main__')")
+    p = subprocess.Popen([sys.executable, "-c", code, "bake", mesh, "-o", out, "-r", "256", "-s", "4096",
+                          "--no-cache"], env=dict(os.environ, PYTHONPATH=REPO), stderr=subprocess.PIPE, text=True)
+    read_until(p, "up\n")
+    time.sleep(delay)
+    p.send_signal(sig)
+    finish(p, sig)
+    assert not out.exists()
+
+
+def test_preload_raises_a_signal_a_module_swallowed(tmp_path, monkeypatch):
+    """signals.preload: a module whose import catches BaseException (as trimesh's optional imports
+    do) swallows the KeyboardInterrupt of a Ctrl-C; the deferred signal is raised after it."""
+    (tmp_path / "swallows_ctrl_c.py").write_text(textwrap.dedent("""
+        import os, signal, time
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here
+        except BaseException:
+            pass
+        """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    code = ("import sys; from aobake.cli import signals; signals.honour()\n"
+            "try:\n    signals.preload(['swallows_ctrl_c'])\nexcept KeyboardInterrupt:\n    sys.exit(130)\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([REPO, str(tmp_path)]))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 130, r.stderr
+    assert signals.PENDING == []

@@ -8,15 +8,19 @@ terrain.
 
 from __future__ import annotations
 
-import click
+from . import signals
 
-from .._version import __version__
-from .anim import bake_anim, interpolate
-from .bake import bake, batch, demo
-from .compare import compare
-from .env import preview, shade
-from .errors import Group, Session
-from .terrain import terrain
+_DEFERRED = signals.defer()  # a signal while the modules below load is raised once the command starts
+
+import click  # noqa: E402
+
+from .._version import __version__  # noqa: E402
+from .anim import bake_anim, interpolate  # noqa: E402
+from .bake import bake, batch, demo  # noqa: E402
+from .compare import compare  # noqa: E402
+from .env import preview, shade  # noqa: E402
+from .errors import Group, Session  # noqa: E402
+from .terrain import terrain  # noqa: E402
 
 
 @click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -29,6 +33,8 @@ def main(ctx):
     """
     ctx.ensure_object(Session)  # the run's progress and logging, set up once by its command
 
+
+signals.restore(_DEFERRED)  # the signals recorded meanwhile stay PENDING
 
 for command in (bake, compare, batch, demo, bake_anim, interpolate, shade, preview, terrain):
     main.add_command(command)

@@ -14,7 +14,7 @@ from ..anim.keyfile import read_keyframes
 from ..anim.keyframes import format_segments
 from ..anim.sources import open_source
 from ..config import BakeSettings
-from .errors import Command, UserError, session
+from .errors import Command, ImageCommand, UserError, session
 from .options import setting_options, settings_from_options
 from .outputs import Claim, check_bake_outputs, check_outputs
 
@@ -78,7 +78,7 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
         click.echo(path)
 
 
-@click.command(cls=Command)
+@click.command(cls=ImageCommand)
 @click.argument("manifest", type=click.Path(dir_okay=False))
 @click.option("--time", "-t", "at_time", type=float, default=None, help="Interpolate at this time (seconds).")
 @click.option("--fps", type=float, default=None, help="Interpolate every 1/FPS seconds over the animation.")

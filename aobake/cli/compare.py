@@ -9,11 +9,11 @@ import click
 
 from ..compare import check_thresholds, compare_maps, format_table, write_comparison
 from ..exchange.bakedir import read_ao_exr
-from .errors import Command
+from .errors import ImageCommand
 from .outputs import check_outputs
 
 
-@click.command(cls=Command)
+@click.command(cls=ImageCommand)
 @click.argument("a", type=click.Path(dir_okay=False))
 @click.argument("b", type=click.Path(dir_okay=False))
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the statistics as JSON.")

@@ -11,11 +11,11 @@ from ..env.shade import check_exposure, shade_files
 from ..exchange.bakedir import read_obj_atlas
 from ..paths import check_name
 from ..preview.sheet import KEYFRAME_MAP, find_bake, write_sheet
-from .errors import Command, UserError, session
+from .errors import Command, ImageCommand, UserError, session
 from .outputs import check_outputs, folder_files
 
 
-@click.command(cls=Command)
+@click.command(cls=ImageCommand)
 @click.argument("ao_exr", type=click.Path(dir_okay=False))
 @click.option("--env", "env_path", required=True, type=click.Path(dir_okay=False),
               help="Lat-long environment map (.hdr or .exr, OpenEXR LATLONG convention).")

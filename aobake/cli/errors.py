@@ -19,19 +19,12 @@ import click
 from ..config import declared
 from ..errors import AobakeError, SettingError
 from ..progress import Progress
+from . import signals
+from .signals import Terminated
 
 
 class UserError(click.ClickException):
     exit_code = 2
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (what `timeout`, batch systems and process managers send), raised like Ctrl-C so
-    that the same clean-up runs: temporaries removed, queued work cancelled."""
-
-
-def _terminate(signum, frame):
-    raise Terminated()
 
 
 _ARGV: ContextVar[tuple[str, ...]] = ContextVar("aobake_argv", default=())  # the arguments as typed
@@ -70,15 +63,19 @@ def one_line(text: str) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip()) or "error"
 
 
-def report_errors(func):
+def report_errors(func, preload=()):
     """Every way a command can fail ends in one line on stderr and an exit code, never a traceback:
     AobakeError (bad input, settings, output) -> 2; anything else -> 2 with its type named (a
-    bug: AOBAKE_DEBUG=1 shows the traceback); Ctrl-C -> 130, SIGTERM -> 143, after the clean-up."""
+    bug: AOBAKE_DEBUG=1 shows the traceback); Ctrl-C -> 130, SIGTERM -> 143, after the clean-up,
+    a signal that came while modules loaded included. `preload`: modules that swallow a signal
+    raised during their import, loaded first (signals.preload)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        previous = _honour_sigterm()
+        previous = signals.honour()
         try:
+            signals.raise_pending()
+            signals.preload(preload)
             return func(*args, **kwargs)
         except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
             raise
@@ -104,27 +101,9 @@ def report_errors(func):
             raise UserError(one_line(f"unexpected {type(exc).__name__}: {exc} (AOBAKE_DEBUG=1 shows where)")) \
                 from None
         finally:
-            _restore_sigterm(previous)
+            signals.restore(previous)
 
     return wrapper
-
-
-def _honour_sigterm():
-    """SIGTERM raises Terminated in the main thread (elsewhere signals cannot be set); returns the
-    handler it replaced (None off the main thread)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _terminate)
-
-
-def _restore_sigterm(previous) -> None:
-    import signal
-
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
 
 
 class _WarningFormatter(logging.Formatter):
@@ -182,11 +161,20 @@ def session() -> Session:
 
 class Command(click.Command):
     """Every aobake command: logging set up from its --quiet, then its callback under
-    report_errors (the one exit point)."""
+    report_errors (the one exit point). `preload`: the modules it loads first, signals deferred
+    (trimesh, for the commands that read meshes)."""
+
+    preload: tuple[str, ...] = ("trimesh",)
 
     def invoke(self, ctx: click.Context):
         ctx.ensure_object(Session).begin(bool(ctx.params.get("quiet", False)))
-        return report_errors(super().invoke)(ctx)
+        return report_errors(super().invoke, self.preload)(ctx)
+
+
+class ImageCommand(Command):
+    """A command that reads no mesh through trimesh (compare, interpolate, shade)."""
+
+    preload = ()
 
 
 def usage_line(exc: click.UsageError, argv) -> str:
@@ -214,7 +202,9 @@ class Group(click.Group):
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         argv = tuple(sys.argv[1:] if args is None else args)
         token = _ARGV.set(argv)
+        previous = signals.honour()
         try:
+            signals.raise_pending()  # one that came while aobake.cli loaded
             rv = super().main(list(argv), prog_name or "aobake", complete_var, standalone_mode=False, **extra)
         except click.UsageError as exc:
             click.echo(usage_line(exc, argv), err=True)
@@ -222,9 +212,15 @@ class Group(click.Group):
         except click.ClickException as exc:
             exc.show()
             sys.exit(exc.exit_code)
-        except click.Abort:
+        except (click.Abort, KeyboardInterrupt) as exc:
+            cause = exc.__cause__ if isinstance(exc, click.Abort) else exc
+            if isinstance(cause, KeyboardInterrupt):  # a signal outside a command (while parsing)
+                terminated = isinstance(cause, Terminated)
+                click.echo(f"aobake: {'terminated' if terminated else 'interrupted'}", err=True)
+                sys.exit(143 if terminated else 130)
             click.echo("aborted", err=True)
             sys.exit(1)
         finally:
+            signals.restore(previous)
             _ARGV.reset(token)
         sys.exit(rv if isinstance(rv, int) else 0)
