@@ -135,6 +135,13 @@ def atlas_inconsistency(mesh: Mesh, stored: dict) -> str | None:
         return "vertex mapping does not reproduce the mesh's faces"
     if not np.isfinite(uv).all() or uv.min() < 0 or uv.max() > 1:
         return "texture coordinates outside [0, 1]"
+    # xatlas gives every face with 3-D area a chart with UV area: an entry whose faces have
+    # collapsed (a damaged or planted file) failed every rebake instead of being rebuilt
+    p = mesh.vertices[mesh.faces]
+    solid = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) > 0
+    flat = int(((uv_double_areas(uv, faces) <= FLAT_UV) & solid).sum())
+    if flat > max(4, int(solid.sum()) // 100) or (flat and flat == int(solid.sum())):
+        return f"texture coordinates collapsed ({flat} faces without UV area)"
     return None
 
 

@@ -59,7 +59,7 @@ def test_changed_option_never_reuses_a_stale_atlas(mesh, tmp_path, change):
     assert len(list(tmp_path.rglob("*.npz"))) == 3
 
 
-@pytest.mark.parametrize("damage", ["truncate", "garbage", "other_key", "wrong_faces"])
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "other_key", "wrong_faces", "collapsed", "one_chart_flat"])
 def test_damaged_entry_is_detected_and_rebuilt(mesh, tmp_path, damage, caplog):
     cache = Cache(str(tmp_path))
     good = unwrap(mesh, cache)
@@ -72,9 +72,16 @@ def test_damaged_entry_is_detected_and_rebuilt(mesh, tmp_path, damage, caplog):
         data = dict(np.load(path))
         data["__key__"] = np.array("0" * 64)
         np.savez(open(path, "wb"), **data)
-    else:
+    elif damage == "wrong_faces":
         data = dict(np.load(path))
         data["faces"] = data["faces"][::-1].copy()
+        np.savez(open(path, "wb"), **data)
+    else:  # issue 30.15: collapsed UVs in the entry were trusted, and every rebake then failed
+        data = dict(np.load(path))
+        if damage == "collapsed":
+            data["uv"] = np.full_like(data["uv"], 0.5)
+        else:  # the quad's 18 faces (of 338) flattened onto a line
+            data["uv"][data["faces"][:18].ravel(), 1] = 0.25
         np.savez(open(path, "wb"), **data)
     with caplog.at_level(logging.WARNING, logger="aobake"):
         again = unwrap(mesh, cache)
