@@ -207,3 +207,28 @@ def test_terrain_rules_are_a_table_of_named_fields(values, fields, text):
         TerrainOptions(**values)
     assert raised.value.fields == fields and str(raised.value).startswith(text)
     assert raised.value.owner is TerrainOptions
+
+
+@pytest.mark.parametrize("values, fields", [
+    ({"normal_convention": "directx"}, ("normal_convention",)),
+    ({"same_mesh_suffixes": ("_low",)}, ("same_mesh_suffixes", "self_occlusion")),
+])
+def test_settings_that_do_nothing_alone_are_refused(values, fields):
+    """Issue 30.15: --normal-convention with object-space B and --same-mesh-suffix without
+    same-mesh were accepted and did nothing. Each is a rule of BAKE_RULES now; with its partner
+    the setting is taken."""
+    with pytest.raises(SettingError) as raised:
+        BakeSettings(**values)
+    assert raised.value.fields == fields
+    partner = {"normal_convention": {"bent_space": "tangent"}, "same_mesh_suffixes": {"self_occlusion": "same-mesh"}}
+    BakeSettings(**values, **partner[fields[0]])
+
+
+@pytest.mark.parametrize("name", ['""', "0", "false"])
+def test_a_config_name_given_is_checked_as_given(tmp_path, name):
+    """Issue 30.15: name = "" or 0 in a config silently meant the mesh's stem."""
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = tmp_path / "a.toml"
+    path.write_text(f'name = {name}\ninputs = ["m.obj"]\n')
+    with pytest.raises(ConfigError, match="name must be a non-empty string"):
+        load_config(str(path))

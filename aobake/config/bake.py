@@ -321,6 +321,12 @@ BAKE_RULES = (
     Rule(lambda s: _gl(s) and s.spread_angle != 180.0,
          _unsupported_by_gl(lambda s: (Field("spread_angle"), f" {s.spread_angle:g}"),
                             "its lights weigh the whole hemisphere")),
+    Rule(lambda s: s.normal_convention != "opengl" and not _engine(s),
+         lambda s: (Field("normal_convention"), f" {s.normal_convention} flips the green channel of tangent-space "
+                    "maps; object-space B has none: give --bent-space tangent/both (or a --preset) or drop it")),
+    Rule(lambda s: bool(s.same_mesh_suffixes) and s.self_occlusion != "same-mesh",
+         lambda s: (Field("same_mesh_suffixes"), " groups meshes for ", Field("self_occlusion"),
+                    " same-mesh: give that too, or drop it")),
     Rule(lambda s: s.resolution * s.supersample > MAX_RESOLUTION,
          lambda s: (Field("resolution"), " x ", Field("supersample"), f" = {s.resolution * s.supersample} exceeds "
                     f"{MAX_RESOLUTION}; lower one of them")),

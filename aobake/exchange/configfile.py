@@ -113,7 +113,9 @@ def _asset(path, base: str, label: str, table: dict, defaults: dict, overrides: 
     if bool(inputs) == bool(scene):
         raise ConfigError(f"{path}: [{label}] give either inputs (mesh files) or scene (one of {', '.join(SCENES)})")
     resolved = tuple(p if os.path.isabs(p) else os.path.normpath(os.path.join(base, p)) for p in inputs)
-    name = table.get("name") or (os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
+    # a name given is checked as given: "" and 0 are not "no name" (they silently meant the stem)
+    name = table["name"] if "name" in table else (
+        os.path.splitext(os.path.basename(resolved[0]))[0] if resolved else scene)
     problem = name_problem(name)
     if problem is not None or not isinstance(name, str):
         raise ConfigError(f"{path}: [{label}] name {problem}")
