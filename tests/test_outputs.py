@@ -151,3 +151,13 @@ def test_interpolate_does_not_write_into_its_keyframe_folder(assets, tmp_path):
     refused(run("bake", p0, "-o", a, "--name", "p0_k000", *SMALL))
     assert snapshot(a) == before
     assert run("interpolate", manifest, "-t", "0.5", "-o", tmp_path / "mid.exr").exit_code == 0
+
+
+def test_tls_files_with_a_local_cluster_are_refused(assets, tmp_path):
+    """Issue 30.15: --tls-* with --cluster local:N were accepted and unused (the local cluster
+    makes its own certificates)."""
+    pem = tmp_path / "ca.pem"
+    pem.write_text("x")
+    refused(run("bake", assets / "quad.obj", "-o", tmp_path / "o", "--cluster", "local:1", "--tiles", "2",
+                "--tls-ca", pem, *SMALL), "--tls-ca")
+    assert not (tmp_path / "o").exists()

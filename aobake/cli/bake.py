@@ -46,7 +46,7 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     --bent-space tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --preset
     the files of an engine's material slots (README, engines).
     """
-    distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True)
+    distributed = check_cluster_options(scheduler, cluster, tiles, tiled=True, tls=(tls_ca, tls_cert, tls_key))
     meshes, settings = settings_for_bake(ctx, meshes, config, opts)
     check_bake_outputs(meshes, settings, outdir, extra=[config])
     if settings.pack_into is not None:
@@ -93,7 +93,7 @@ def batch(configs, build, force, dry_run, quiet, scheduler, cluster, tls_ca, tls
     stop the others; the exit code is 1 when any failed. With --scheduler or --cluster each
     asset is a Dask task, baked by a worker into the shared BUILD folder.
     """
-    distributed = check_cluster_options(scheduler, cluster)
+    distributed = check_cluster_options(scheduler, cluster, tls=(tls_ca, tls_cert, tls_key))
     assets = load_configs(configs)
     check_outputs([*configs, *(p for a in assets for p in bake_inputs(list(a.inputs), a.settings))],
                   claims=[Claim.bake(os.path.join(build, a.name), a.name) for a in assets])

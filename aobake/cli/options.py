@@ -156,10 +156,15 @@ def cluster_options(func):
                              "scale out).")(func)
 
 
-def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False) -> bool:
-    """Whether the run goes to Dask; bad combinations are UserErrors (before any cluster starts)."""
+def check_cluster_options(scheduler, cluster, tiles=None, tiled: bool = False, tls=()) -> bool:
+    """Whether the run goes to Dask; bad combinations are UserErrors (before any cluster starts).
+    `tls`: the --tls-ca, --tls-cert, --tls-key files given (None where not)."""
     if scheduler is not None and cluster is not None:
         raise UserError("give --scheduler ADDRESS or --cluster local:N, not both")
+    given = [flag for flag, value in zip(("--tls-ca", "--tls-cert", "--tls-key"), tls) if value is not None]
+    if given and scheduler is None:
+        raise UserError(f"{given[0]} is a file for a tls:// scheduler: give --scheduler tls://HOST:PORT "
+                        f"({'--cluster starts its own, with its own certificates' if cluster else 'none given'})")
     distributed = scheduler is not None or cluster is not None
     if tiled and tiles is not None and not distributed:
         raise UserError("--tiles N traces tiles on a Dask cluster: give --scheduler ADDRESS or --cluster local:N too")

@@ -36,7 +36,7 @@ def terrain(outdir, scheduler, cluster, tls_ca, tls_cert, tls_key, quiet, **opts
     check_outputs([options.volume] if options.volume else [],
                   claims=[Claim(own.folder, own.prefixes, (*own.own, f"{job.name}_tex_manifest.json"), own.exact)])
     prepare_outdir(outdir)
-    if check_cluster_options(scheduler, cluster):
+    if check_cluster_options(scheduler, cluster, tls=(tls_ca, tls_cert, tls_key)):
         with connect(scheduler, cluster, TlsFiles(tls_ca, tls_cert, tls_key)) as client:
             result = bake_terrain(job.density, job.settings, bounds=job.bounds, client=client)
     else:
