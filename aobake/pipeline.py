@@ -31,7 +31,17 @@ from .occlusion.occluders import SceneOccluders, faces_clear_of_occluders, needs
 from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
-from .projection import Cage, Projection, all_missed, auto_cage_distance, cage_rays, fill_misses, intersect, project
+from .projection import (
+    Cage,
+    Projection,
+    all_missed,
+    auto_cage_distance,
+    cage_rays,
+    check_cage_reach,
+    fill_misses,
+    intersect,
+    project,
+)
 from .raster import rasterize, require_coverage
 from .surface import OFFSET_REL, Texels
 from .tangent.maps import atlas_tangents, bent_tangent
@@ -331,17 +341,21 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
             raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
                              f"faces, the target {len(target.faces)}")
         offset = (cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).mean(axis=1)
+        if not np.abs(cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).any():
+            raise InputError(f"{settings.cage}: the cage is the target itself (no vertex pushed out): its rays "
+                             "have no length and find no source; push it outwards, or give --cage-distance")
         inside = int((np.einsum("fd,fd->f", offset, target.face_normals()) < 0).sum())
         if inside:
             log.warning("%s: %d of %d cage faces lie inside the target (a cage is the target pushed outwards; are "
                         "its faces in the target's order?)", settings.cage, inside, len(target.faces))
         return Cage(0.0, settings.cage_back, cage_mesh)
     if settings.cage_distance is not None:
-        return Cage(settings.cage_distance, settings.cage_distance)
+        return check_cage_reach(target, Cage(settings.cage_distance, settings.cage_distance))
     if settings.cage_front is not None and settings.cage_back is not None:
-        return Cage(settings.cage_front, settings.cage_back)
+        return check_cage_reach(target, Cage(settings.cage_front, settings.cage_back))
     d = auto_cage_distance(target)
     return Cage(d, d)
+
 
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,

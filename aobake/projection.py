@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import BakeSettings
+from .errors import Field, SettingError
 from .exchange.images import fill_holes
 from .maps import Maps, PointSums, reduce_to_maps, unit
 from .mesh import Mesh, weld_index
@@ -143,6 +145,23 @@ def smooth_normals(mesh: Mesh) -> np.ndarray:
 def auto_cage_distance(target: Mesh) -> float:
     """The default cage distance: AUTO_CAGE_REL of the target's bounding-box diagonal."""
     return AUTO_CAGE_REL * float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
+
+
+CAGE_MAX_REL = 1000.0  # a cage offset past this many target diagonals loses the target in float32
+
+
+def check_cage_reach(target: Mesh, cage: Cage) -> Cage:
+    """`cage` when its offsets are within CAGE_MAX_REL target diagonals; past that a ray's start
+    (float32 in Embree, 7 digits) no longer tells the target's texels apart, and every ray missed
+    (--cage-distance 1e300 gave overflow warnings and an F = 0 map, rc 0)."""
+    size = float(np.linalg.norm(np.ptp(target.vertices, axis=0)))
+    for field, value in (("cage_distance" if cage.front == cage.back else "cage_front", cage.front),
+                         ("cage_back", cage.back)):
+        if value is not None and value > CAGE_MAX_REL * size:
+            raise SettingError(Field(field), f" {value:g} is more than {CAGE_MAX_REL:g} times the target's size "
+                               f"(bounding-box diagonal {size:g}): rays from that far cannot find its surface; give "
+                               "about the gap between target and source", owner=BakeSettings)
+    return cage
 
 
 def cage_rays(target: Mesh, texels: Texels, cage: Cage) -> CageRays:

@@ -140,9 +140,9 @@ def test_float_ranges_are_declared_and_checked_from_the_declaration():
     unlimited = reals["max_distance"].range
     assert math.inf in unlimited and 0.0 not in unlimited and math.nan not in unlimited
     cage = reals["cage_distance"].range
-    assert 0.0 in cage and math.inf not in cage and cage.describe() == "a finite distance >= 0"
+    assert 0.0 in cage and math.inf not in cage and 1e300 not in cage and cage.describe() == "a distance in [0, 1e+30]"
     ground = reals["ground_height"].range
-    assert -1e300 in ground and -math.inf not in ground and ground.describe() == "a finite number"
+    assert -1e30 in ground and -1e300 not in ground and -math.inf not in ground  # issue 30.10: float32 bounds
     assert reals["spread_angle"].range.describe() == "a number of degrees in (0, 180]"
     assert Real(0, 1, True, True).describe() == "a number in (0, 1)"
     with pytest.raises(SettingError, match=r"^spread_angle must be a number of degrees in \(0, 180\], got 181$"):

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..errors import Field
-from .declare import FINITE, Real, Rule, Spec, check_settings, declared, setting
+from .declare import Real, Rule, Spec, check_settings, declared, setting
 
 WEIGHTINGS = ("cosine", "uniform")
 
@@ -50,7 +50,12 @@ MAX_RESOLUTION = 16384
 MAX_SAMPLES = 1 << 16
 
 
-CAGE = Real(0, math.inf, hi_open=True, noun="a finite distance")  # the projection's cage offsets
+# scene units beyond which a distance cannot be traced: Embree works in float32 (3.4e38 at most,
+# and squares of lengths), and scenes are guaranteed from 1e-30 to 1e30 across
+MAX_DISTANCE = 1e30
+
+
+CAGE = Real(0, MAX_DISTANCE, noun="a distance")  # the projection's cage offsets
 
 
 # Option groups, in the order `--help` lists them: what a user needs first comes first.
@@ -172,7 +177,8 @@ class BakeSettings:
     ground_plane: bool = setting(False, "An infinite solid ground below y = the lowest y of the baked meshes: it "
                                  "occludes from below.", "scene")
     ground_height: float | None = setting(None, "The ground's height y (implies --ground-plane).", "scene",
-                                          range=FINITE, shown_default="the lowest y of the baked meshes")
+                                          range=Real(-MAX_DISTANCE, MAX_DISTANCE, noun="a height"),
+                                          shown_default="the lowest y of the baked meshes")
     ignore_backfaces: bool = setting(False, "A ray that meets a triangle from its back side passes through it "
                                      "(floating and interpenetrating parts).", "scene")
     self_occlusion: str = setting("all", "same-mesh: each input mesh (a file, or a glTF mesh node) is occluded only "
@@ -321,6 +327,9 @@ BAKE_RULES = (
     Rule(lambda s: _gl(s) and s.spread_angle != 180.0,
          _unsupported_by_gl(lambda s: (Field("spread_angle"), f" {s.spread_angle:g}"),
                             "its lights weigh the whole hemisphere")),
+    Rule(lambda s: MAX_DISTANCE < s.max_distance < math.inf,
+         lambda s: (Field("max_distance"), f" {s.max_distance:g} is past what float32 ray tracing can measure "
+                    f"(at most {MAX_DISTANCE:g} scene units): give inf for no limit")),
     Rule(lambda s: s.normal_convention != "opengl" and not _engine(s),
          lambda s: (Field("normal_convention"), f" {s.normal_convention} flips the green channel of tangent-space "
                     "maps; object-space B has none: give --bent-space tangent/both (or a --preset) or drop it")),

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import Field, SettingError
 from ..exchange.manifest import sha256_file
 from ..mesh import Mesh, load_meshes, mesh_parts
 from .proximity import box_gaps, far_triangles, triangle_boxes
@@ -164,6 +165,11 @@ def scene_occluders(settings, mesh: Mesh, parts: tuple[np.ndarray, tuple] | None
     if settings.wants_ground:
         lowest = float(mesh.vertices[:, 1].min())
         ground = float(settings.ground_height) if settings.ground_height is not None else lowest
+        highest = float(mesh.vertices[:, 1].max())
+        if ground > highest:  # every point lies inside the solid ground: F = 0 everywhere, silently
+            raise SettingError(Field("ground_height"), f" {ground:g} is above the whole mesh (its highest y is "
+                               f"{highest:g}): every point would lie inside the solid ground; give a height at "
+                               "or below the mesh", owner=type(settings))
     return SceneOccluders(
         np.concatenate(vertices) if vertices else np.zeros((0, 3)),
         np.concatenate(faces).astype(np.int64) if faces else np.zeros((0, 3), np.int64),
