@@ -354,7 +354,7 @@ def test_smooth_normals_weld_crease_splits():
     (dict(sources=("h.obj",), cage_front=0.1), "go together"),
     (dict(sources=("h.obj",), cage="c.obj", cage_distance=0.1), "drop --cage-distance"),
     (dict(sources=("h.obj",), cage_distance=0.0), "no depth"),
-    (dict(sources=("h.obj",), cage_distance=-1.0), "finite distance"),
+    (dict(sources=("h.obj",), cage_distance=-1.0), r"a distance in \[0, 1e\+30\]"),
     (dict(sources=("h.obj",), per_vertex=True), "not with --per-vertex"),
     (dict(from_rule="_low"), "LOW:HIGH"),
     (dict(from_rule="_low:_high", sources=("h.obj",)), "not both"),

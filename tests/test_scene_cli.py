@@ -131,7 +131,7 @@ def test_config_errors_name_the_key(tmp_path):
     cfg = tmp_path / "c.toml"
     for text, message in (('occluders = [1]\n', "occluders must be a list of non-empty strings"),
                           ('self_occlusion = "none"\n', "self_occlusion must be one of all, same-mesh"),
-                          ('ground_height = "low"\n', "ground_height must be a finite number")):
+                          ('ground_height = "low"\n', "ground_height must be a height in")):
         cfg.write_text('inputs = ["a.obj"]\n' + text)
         with pytest.raises(ConfigError, match=message):
             load_config(cfg)
