@@ -161,3 +161,29 @@ def test_tls_files_with_a_local_cluster_are_refused(assets, tmp_path):
     refused(run("bake", assets / "quad.obj", "-o", tmp_path / "o", "--cluster", "local:1", "--tiles", "2",
                 "--tls-ca", pem, *SMALL), "--tls-ca")
     assert not (tmp_path / "o").exists()
+
+
+def test_name_given_with_a_config_is_the_bake_name(assets, tmp_path):
+    """`bake --config c.toml --name new` baked as the config's asset name: the asset's name was
+    set after the command-line overrides, so --name was dropped without a word (found by the
+    fuzz of outputs over another bake: the run then replaced that bake's own set)."""
+    config = tmp_path / "c.toml"
+    config.write_text(f'resolution = 16\nsamples = 4\npadding = 1\ninputs = ["{assets / "quad.obj"}"]\n')
+    out = tmp_path / "o"
+    r = run("bake", "--config", config, "--name", "new", "-o", out, "--no-cache", "-q")
+    assert r.exit_code == 0, r.output
+    assert (out / "new_manifest.json").exists() and not (out / "quad_manifest.json").exists()
+
+
+def test_a_bake_never_takes_over_a_bake_anim_folder_of_its_name(tmp_path):
+    """A bake NAME owns NAME_manifest.json, not a bake-anim's NAME_keyframes.json: baking NAME
+    into that folder would replace its rest pose NAME.obj/.glb beside the keyframes."""
+    p0, p1 = tmp_path / "p0.obj", tmp_path / "p1.obj"
+    p0.write_text(QUAD_OBJ.replace("mtllib quad.mtl\n", ""))
+    p1.write_text(QUAD_OBJ.replace("mtllib quad.mtl\n", "").replace("v 1 0 1", "v 1 0.2 1"))
+    a = tmp_path / "A"
+    assert run("bake-anim", p0, p1, "--times", "0,1", "-o", a, *SMALL).exit_code == 0
+    before = snapshot(a)
+    refused(run("bake", p0, "-o", a, *SMALL), "p0_keyframes.json")
+    assert snapshot(a) == before
+    assert run("bake-anim", p0, p1, "--times", "0,1", "-o", a, *SMALL).exit_code == 0  # its own again

@@ -137,7 +137,8 @@ def settings_for_bake(ctx: click.Context, meshes, config, opts: dict):
     asset = assets[0]
     if asset.scene:
         raise UserError(f"{config}: scene assets are baked by `aobake batch` or `aobake demo`")
-    settings = asset.settings if "name" in given else asset.settings.replace(name=asset.name)
+    # the asset's name is set after the overrides (configfile._asset): --name given wins again here
+    settings = asset.settings.replace(name=given["name"] if "name" in given else asset.name)
     return (list(meshes) or list(asset.inputs)), settings
 
 
