@@ -105,11 +105,10 @@ class Claim:
     exact: tuple[str, ...] = ()
 
     @staticmethod
-    def bake(folder, name: str) -> Claim:
-        """A bake folder's NAME_* files and NAME.obj/.mtl/.glb/.ply, its NAME_manifest.json or
-        NAME_keyframes.json."""
-        return Claim(os.fspath(folder), (f"{name}_",), tuple(name + end for end in MANIFEST_ENDS),
-                     tuple(name + ext for ext in MESH_OUTPUTS))
+    def bake(folder, name: str, manifest: str = "_manifest.json") -> Claim:
+        """A bake folder's NAME_* files and NAME.obj/.mtl/.glb/.ply; it owns its NAME_manifest.json
+        (`manifest`: '_keyframes.json' for a bake-anim's), not another kind's of the same NAME."""
+        return Claim(os.fspath(folder), (f"{name}_",), (name + manifest,), tuple(name + ext for ext in MESH_OUTPUTS))
 
     def covers(self, base: str) -> bool:
         return base.startswith(self.prefixes) or base in self.exact

@@ -255,3 +255,76 @@ def test_fuzz_terrain(tmp_path, data):
     if data.draw(st.booleans()):
         args += ["--name", data.draw(st.sampled_from(["t", "../t", "a\u0000", "x" * 240]))]
     check_run(work, out, args)
+
+
+# --- issue 30: outputs over inputs, absurd finite values ---------------------------------------
+
+def snapshot(root: Path) -> dict:
+    return {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+@FUZZ
+@given(data=st.data())
+def test_fuzz_output_over_an_input_or_another_bake(tmp_path, seeds, data):
+    """An output path equal to an input, or to a file (or into the folder) of another bake, is
+    refused in one line, before any work, and every file keeps its bytes."""
+    work = fresh(tmp_path, seeds)
+    ao, env, keys = work / "bake" / "m_ao.exr", work / "env.exr", work / "keys" / "anim_keyframes.json"
+    other = [work / "bake" / "new.exr", *sorted((work / "bake").iterdir()), *sorted((work / "keys").iterdir())]
+    command = data.draw(st.sampled_from(["shade", "shade-png", "compare", "preview", "interpolate", "bake"]))
+    own = {"shade": [ao, env], "shade-png": [ao, env], "compare": [ao], "interpolate": [keys], "preview": [env],
+           "bake": [work / "m.obj"]}[command]
+    target = data.draw(st.sampled_from(own + other))
+    r8 = ["-r", "8", "-s", "2", "--padding", "1", "-q", "--no-cache"]
+    command = {"shade": ["shade", ao, "--env", env, "-o", target],
+               "shade-png": ["shade", ao, "--env", env, "-o", work / "lit.exr", "--png", target],
+               "compare": ["compare", ao, ao, data.draw(st.sampled_from(["--json", "--heatmap"])), target],
+               "preview": ["preview", work / "bake", "--env", env, "-o", target, "--size", "64"],
+               "interpolate": ["interpolate", keys, "-t", "0", "-o", target],
+               "bake": ["bake", work / "m.obj", "-o", target.parent, "--config", work / "c.toml",
+                        "--name", "m" if target.parent == work else data.draw(st.sampled_from(["other", "anim"])),
+                        *r8]}[command]
+    command = [str(a) for a in command]
+    before = snapshot(work)
+    r = CliRunner().invoke(main, command)
+    assert r.exit_code == 2, (command, r.output)
+    assert len(r.output.strip().splitlines()) == 1, (command, r.output)
+    assert snapshot(work) == before, command
+
+
+def absurd_settings() -> list[tuple[str, list[str]]]:
+    """Every declared float setting of `bake` (its flag) with the partners its rules ask for."""
+    from aobake.config import specs
+
+    partners = {"cage_distance": ["--from", "{mesh}"], "cage_front": ["--from", "{mesh}", "--cage-back", "0.1"],
+                "cage_back": ["--from", "{mesh}", "--cage-front", "0.1"]}
+    return [(spec.flags(name)[0], partners.get(name, [])) for name, spec in specs().items()
+            if spec.kind == "real" and (spec.commands is None or "bake" in spec.commands)]
+
+
+ABSURD = [1e300, -1e300, 1e-300, -1e-300, 5e-324, 3.5e38, -3.5e38, 1e30, -1e30, 1e-30, 0.0, -0.0, 1e15, 2.0 ** 64]
+
+
+@settings(max_examples=40, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzz_absurd_finite_float_settings(tmp_path, seeds, data):
+    """Issue 30.10: --cage-distance 1e300 gave float32 overflow warnings and an F = 0 map, rc 0.
+    Every float setting with an absurd finite value is refused in one line, or bakes without a
+    traceback or a Python warning."""
+    import warnings
+
+    work = fresh(tmp_path, seeds)
+    flag, partners = data.draw(st.sampled_from(absurd_settings()))
+    value = data.draw(st.sampled_from(ABSURD))
+    mesh = str(work / "m.obj")
+    args = ["bake", mesh, "-o", str(work / "out"), "-r", "8", "-s", "2", "--padding", "1", "-q", "--no-cache",
+            flag, repr(value), *(p.format(mesh=mesh) for p in partners)]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = CliRunner().invoke(main, args)
+    assert r.exception is None or isinstance(r.exception, SystemExit), (args, r.exc_info)
+    assert r.exit_code in (0, 2), (args, r.output)
+    assert "Traceback" not in r.output and not caught, (args, r.output, [str(w.message) for w in caught])
+    if r.exit_code == 2:
+        assert len(r.output.strip().splitlines()) == 1 and not (work / "out").exists(), (args, r.output)

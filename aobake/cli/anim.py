@@ -62,7 +62,7 @@ def bake_anim(inputs, outdir, animation, keyframe_count, times, check_error, max
         raise UserError("give --keyframes or --times, not both")
     settings = settings_from_options(opts)
     time_list = parse_times(times)
-    check_bake_outputs(list(inputs), settings, outdir)
+    check_bake_outputs(list(inputs), settings, outdir, manifest="_keyframes.json")
     source = open_source(list(inputs), animation, time_list)
     result = bake_keyframes(source, outdir, settings, times=time_list, keyframes=keyframe_count or 8,
                             check_error=check_error, max_error=max_error, error_metric=error_metric,

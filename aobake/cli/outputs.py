@@ -75,11 +75,12 @@ def bake_inputs(meshes, settings, extra=()) -> list[str]:
             *(os.fspath(p) for p in extra if p)]
 
 
-def check_bake_outputs(meshes, settings, outdir, extra=(), more_names=()) -> str:
+def check_bake_outputs(meshes, settings, outdir, extra=(), more_names=(), manifest="_manifest.json") -> str:
     """Refuse a bake whose folder `outdir` would replace one of its inputs or is another bake's;
-    returns its NAME. `more_names`: other bakes written into the same folder (demo's terrain)."""
+    returns its NAME. `more_names`: other bakes written into the same folder (demo's terrain);
+    `manifest`: the end of the manifest's name ('_keyframes.json' for bake-anim)."""
     name = output_name(settings, list(meshes))
-    claims = [Claim.bake(outdir, n) for n in (name, *more_names)]
+    claims = [Claim.bake(outdir, name, manifest), *(Claim.bake(outdir, n) for n in more_names)]
     check_outputs(bake_inputs(meshes, settings, extra), claims=claims)
     return name
 
