@@ -24,7 +24,8 @@ def finish(p: subprocess.Popen, sig) -> str:
     code = p.wait(timeout=120)
     assert code == CODES[sig], (code, rest[-2000:])
     assert "Traceback" not in rest and "Fatal Python error" not in rest, rest[-2000:]
-    assert {"aobake: interrupted", "aobake: terminated"} & set(rest.splitlines()), rest[-2000:]
+    # (forced progress lines may leave a partial line before it)
+    assert any(line.endswith(("aobake: interrupted", "aobake: terminated")) for line in rest.splitlines()), rest[-2000:]
     return rest
 
 
@@ -96,3 +97,18 @@ def test_preload_raises_a_signal_a_module_swallowed(tmp_path, monkeypatch):
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 130, r.stderr
     assert signals.PENDING == []
+
+
+@pytest.mark.parametrize("stage", ["load: started", "unwrap: started", "raster: started", "trace: started",
+                                   "denoise: started", "dilate: started"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_at_every_stage_ends_the_run(tmp_path, stage, sig):
+    """The stages in the order progress reports them: a signal right as each starts ends the run
+    with 130 or 143, one line, and leaves no folder."""
+    mesh = ball(tmp_path, subdivisions=4)
+    out = tmp_path / "out"
+    p = start_bake(mesh, out, "-r", "256", "-s", "64", "--denoise", "--uv", "xatlas")
+    read_until(p, stage)
+    p.send_signal(sig)
+    finish(p, sig)
+    assert not out.exists()
