@@ -338,10 +338,11 @@ def test_concurrent_batches_take_turns(tmp_path):
     with asset_lock(str(build), asset, echo=lambda m: None):
         p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "batch", cfg, "-o", build], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
-        assert p.poll() is None and not (build / "ball").exists()  # waiting for the lock
+        read_until(p, "waiting")  # it reached the lock (not a fixed sleep: start-up time varies with load)
+        time.sleep(0.5)
+        assert p.poll() is None and not (build / "ball").exists()
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 0 and "waiting" in err and "baked" in out
+    assert p.returncode == 0 and "baked" in out
     assert verify_checksums(str(build / "ball"), json.loads((build / "ball" / "ball_manifest.json").read_text())) \
         is None
 
