@@ -114,7 +114,7 @@ def test_measured_midpoint_error_is_the_true_interpolation_error(scene):
 
 
 def test_interpolating_at_a_keyframe_time_returns_its_maps_exactly(scene, tmp_path):
-    out = str(tmp_path)
+    out = str(tmp_path / "anim")  # the CLI's output below goes beside it: a bake folder is only its own
     result = bake_keyframes(open_source([scene]), out, BakeSettings(**SMALL), keyframes=4)
     keys = read_keyframes(result.files["manifest"])
     for i, key in enumerate(result.keyframes):
