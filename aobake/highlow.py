@@ -24,6 +24,7 @@ from .projection import (
     auto_cage_distance,
     cage_advice,
     cage_rays,
+    check_cage_reach,
     intersect,
     nearest_source,
     project,
@@ -154,6 +155,9 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
         if len(cage_mesh.faces) != len(target.faces):
             raise InputError(f"{settings.cage}: a cage needs the target's topology: it has {len(cage_mesh.faces)} "
                              f"faces, the target {len(target.faces)}")
+        if not np.abs(cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).any():
+            raise InputError(f"{settings.cage}: the cage is the target itself (no vertex pushed out): its rays "
+                             "have no length and find no source; push it outwards, or give --cage-distance")
         offset = (cage_mesh.vertices[cage_mesh.faces] - target.vertices[target.faces]).mean(axis=1)
         inside = int((np.einsum("fd,fd->f", offset, target.face_normals()) < 0).sum())
         if inside:
@@ -161,8 +165,8 @@ def make_cage(target: Mesh, settings: BakeSettings) -> Cage:
                         "its faces in the target's order?)", settings.cage, inside, len(target.faces))
         return Cage(0.0, settings.cage_back, cage_mesh)
     if settings.cage_distance is not None:
-        return Cage(settings.cage_distance, settings.cage_distance)
+        return check_cage_reach(target, Cage(settings.cage_distance, settings.cage_distance))
     if settings.cage_front is not None and settings.cage_back is not None:
-        return Cage(settings.cage_front, settings.cage_back)
+        return check_cage_reach(target, Cage(settings.cage_front, settings.cage_back))
     d = auto_cage_distance(target)
     return Cage(d, d)

@@ -19,7 +19,8 @@ from ..compare import (
 from ..errors import InputError
 from ..exchange.bakeread import read_ao_maps, split_ao_path
 from ..exchange.manifest import read_manifest
-from .errors import Command, UserError
+from .errors import ImageCommand, UserError
+from .outputs import check_outputs
 
 
 def identity_of(ao_path: str) -> dict | None:
@@ -38,7 +39,7 @@ def identity_of(ao_path: str) -> dict | None:
         raise InputError(f"{path}: cannot read manifest ({type(exc).__name__}: {exc})") from None
 
 
-@click.command(cls=Command)
+@click.command(cls=ImageCommand)
 @click.argument("a", type=click.Path(dir_okay=False))
 @click.argument("b", type=click.Path(dir_okay=False))
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the statistics as JSON.")
@@ -69,6 +70,7 @@ def compare(a, b, json_out, heatmap, max_f_mae, max_f_p99, max_b_angle_deg, forc
     above; viridis),
     with a legend along its bottom edge; texels outside either bake's charts are dark grey.
     """
+    check_outputs([a, b], files=[p for p in (json_out, heatmap) if p])
     labels = side_labels(a, b)
     identities = (identity_of(a), identity_of(b))
     (maps_a, _), (maps_b, _) = read_ao_maps(a), read_ao_maps(b)  # a UDIM tile set: one mosaic of its tiles

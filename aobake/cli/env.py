@@ -11,10 +11,11 @@ from ..env.shade import check_exposure, write_shade
 from ..exchange.bakeread import read_obj_atlas, split_ao_path
 from ..paths import check_name
 from ..preview.sheet import find_bake, keyframes_source, write_sheet
-from .errors import Command, UserError, session
+from .errors import Command, ImageCommand, UserError, session
+from .outputs import check_outputs, folder_files
 
 
-@click.command(cls=Command)
+@click.command(cls=ImageCommand)
 @click.argument("ao_exr", type=click.Path(dir_okay=False))
 @click.option("--env", "env_path", required=True, type=click.Path(dir_okay=False),
               help="Lat-long environment map (.hdr or .exr, OpenEXR LATLONG convention).")
@@ -42,6 +43,7 @@ def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
     With --reference, also the same by Monte Carlo integration over the unoccluded directions,
     and the approximation's relative error (mean, median, p95 of luminance).
     """
+    check_shade_outputs(ao_exr, env_path, output, png, reference, json_out, save_env_mips)
     result = write_shade(ao_exr, env_path, output, png, exposure, reference, reference_samples,
                          reference_texels or None, json_out, threads, save_env_mips, session().progress)
     report = result["report"]
@@ -87,6 +89,7 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
         outdir = outdir or "."
     if name is not None:
         check_name(name, "--name", UserError)
+    check_outputs([*folder_files(outdir), env_path], files=[output])
     found, kind = find_bake(outdir, name)
     poser = None
     source = keyframes_source(outdir, found, kind)
@@ -99,3 +102,15 @@ def preview(outdir, env_path, output, name, size, exposure, quiet):
         click.echo(f"{result['name']} ({result['kind']}, {result['rows']} row{'s' * (result['rows'] > 1)}): "
                    f"rendered by {result['renderer']}", err=True)
     click.echo(result["path"])
+
+
+def check_shade_outputs(ao_exr, env_path, output, png, reference, json_out, save_env_mips) -> None:
+    """Refuse shade outputs that would replace its inputs (the bake's NAME_ao.exr, and with
+    --reference NAME.obj, .mtl and NAME_manifest.json beside it; the env map) or land in a bake
+    folder (`shade B/spot_ao.exr -o B/spot_ao.exr`, `--png B/spot_B.png`)."""
+    folder, base = os.path.split(os.fspath(ao_exr))
+    name = base[:-len("_ao.exr")] if base.endswith("_ao.exr") else os.path.splitext(base)[0]
+    inputs = [ao_exr, env_path, *(os.path.join(folder, f"{name}{end}") for end in (".obj", ".mtl", "_manifest.json"))]
+    stem = os.path.splitext(os.fspath(output))[0]
+    derived = [f"{stem}_reference.exr", json_out or f"{stem}_error.json"] if reference else [json_out]
+    check_outputs(inputs, files=[p for p in (output, png, *derived, save_env_mips) if p])

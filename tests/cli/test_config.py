@@ -139,9 +139,9 @@ def test_float_ranges_are_declared_and_checked_from_the_declaration():
     unlimited = reals["max_distance"].range
     assert math.inf in unlimited and 0.0 not in unlimited and math.nan not in unlimited
     cage = reals["cage_distance"].range
-    assert 0.0 in cage and math.inf not in cage and cage.describe() == "a finite distance >= 0"
+    assert 0.0 in cage and math.inf not in cage and 1e300 not in cage and cage.describe() == "a distance in [0, 1e+30]"
     ground = reals["ground_height"].range
-    assert -1e300 in ground and -math.inf not in ground and ground.describe() == "a finite number"
+    assert -1e30 in ground and -1e300 not in ground and -math.inf not in ground  # issue 30.10: float32 bounds
     assert reals["spread_angle"].range.describe() == "a number of degrees in (0, 180]"
     assert Real(0, 1, True, True).describe() == "a number in (0, 1)"
     with pytest.raises(SettingError, match=r"^spread_angle must be a number of degrees in \(0, 180\], got 181$"):
@@ -216,3 +216,28 @@ def test_every_per_asset_setting_is_a_config_key():
 
     missing = {n for n, spec in specs().items() if not spec.in_config}
     assert missing == {"quiet", "name"} and "name" in ASSET_KEYS
+
+
+@pytest.mark.parametrize("values, fields", [
+    ({"normal_convention": "directx"}, ("normal_convention",)),
+    ({"same_mesh_suffixes": ("_low",)}, ("same_mesh_suffixes", "self_occlusion")),
+])
+def test_settings_that_do_nothing_alone_are_refused(values, fields):
+    """Issue 30.15: --normal-convention with object-space B and --same-mesh-suffix without
+    same-mesh were accepted and did nothing. Each is a rule of BAKE_RULES now; with its partner
+    the setting is taken."""
+    with pytest.raises(SettingError) as raised:
+        BakeSettings(**values)
+    assert raised.value.fields == fields
+    partner = {"normal_convention": {"bent_space": "tangent"}, "same_mesh_suffixes": {"self_occlusion": "same-mesh"}}
+    BakeSettings(**values, **partner[fields[0]])
+
+
+@pytest.mark.parametrize("name", ['""', "0", "false"])
+def test_a_config_name_given_is_checked_as_given(tmp_path, name):
+    """Issue 30.15: name = "" or 0 in a config silently meant the mesh's stem."""
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = tmp_path / "a.toml"
+    path.write_text(f'name = {name}\ninputs = ["m.obj"]\n')
+    with pytest.raises(ConfigError, match="name must be a non-empty string"):
+        load_config(str(path))

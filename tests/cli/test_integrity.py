@@ -26,17 +26,11 @@ from aobake.exchange.atomic import remove_stale, transaction
 from aobake.exchange.bakeread import verify_checksums
 from aobake.exchange.configfile import load_config
 from aobake.exchange.images import png_chunks, read_image, write_exr, write_png16
-from aobake.scenes import icosphere
 from tests.helpers.gltf_builder import GltfBuilder
+from tests.helpers.processes import assert_prompt_exit, ball, read_until, start_bake
 from tests.helpers.scenes import REPO, moving_sphere_glb, sphere_over_floor
 
 TINY = ["-r", "16", "-s", "4", "--padding", "1", "-q", "--no-cache"]
-
-
-def ball(folder: Path, name: str = "ball", subdivisions: int = 2) -> Path:
-    path = folder / f"{name}.obj"
-    trimesh.Trimesh(*icosphere([0, 0, 0], 1, subdivisions), process=False).export(path)
-    return path
 
 
 def run(args, **kw):
@@ -285,33 +279,6 @@ def test_sigterm_during_the_trace_exits_143_with_nothing(tmp_path):
     assert not out.exists()
 
 
-def start_bake(mesh, out, *args, progress: bool = True) -> subprocess.Popen:
-    """`aobake bake MESH -o OUT ARGS --no-cache` in a child process, stderr piped as text (with
-    progress lines forced on, so a test can tell which stage it has reached)."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), **({"AOBAKE_PROGRESS": "1"} if progress else {}))
-    return subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", mesh, "-o", out, *args, "--no-cache"],
-                            env=env, stderr=subprocess.PIPE, text=True)
-
-
-def read_until(p: subprocess.Popen, marker: str) -> None:
-    """Read the child's stderr until `marker` appears; the child must still be running then."""
-    seen = ""
-    while marker not in seen:
-        seen += p.stderr.read(1)
-        assert p.poll() is None, seen
-
-
-def assert_prompt_exit(p, sig, code, within: float = 1.0):
-    """Send `sig`: the clean-up is done and the one line out `within` seconds, the exit follows."""
-    t0 = time.monotonic()
-    p.send_signal(sig)
-    rest = ""
-    while "aobake: " not in rest.rpartition("\n")[2] and p.poll() is None:
-        rest += p.stderr.read(1)
-    assert time.monotonic() - t0 < within, rest
-    assert p.wait(timeout=30) == code and time.monotonic() - t0 < within + 5.0
-
-
 def test_ctrl_c_during_the_unwrap_does_not_wait_for_xatlas(tmp_path):
     """Ctrl-C during the unwrap waited for xatlas to return (117 s on 2M triangles): xatlas holds
     the GIL throughout. It runs in a forked child now, killed on the interrupt."""
@@ -336,10 +303,11 @@ def test_concurrent_batches_take_turns(tmp_path):
     with asset_lock(str(build), asset, echo=lambda m: None):
         p = subprocess.Popen([sys.executable, "-m", "aobake.cli", "batch", cfg, "-o", build], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
-        assert p.poll() is None and not (build / "ball").exists()  # waiting for the lock
+        read_until(p, "waiting")  # it reached the lock (not a fixed sleep: start-up time varies with load)
+        time.sleep(0.5)
+        assert p.poll() is None and not (build / "ball").exists()
     out, err = p.communicate(timeout=120)
-    assert p.returncode == 0 and "waiting" in err and "baked" in out
+    assert p.returncode == 0 and "baked" in out
     assert verify_checksums(str(build / "ball"), json.loads((build / "ball" / "ball_manifest.json").read_text())) \
         is None
 
