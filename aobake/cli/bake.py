@@ -51,8 +51,8 @@ def bake(ctx, meshes, outdir, config, tiles, scheduler, cluster, tls_ca, tls_cer
     (F as occlusionTexture, MikkTSpace TANGENT) and NAME_manifest.json (last); with --bent-space
     tangent|both NAME_Bt.exr/.png (B in NAME.glb's tangent frames), with --method both NAME_gl_*,
     with --preset NAME_PRESET_*.png and --pack-into NAME_ORM.png (an engine's material slots; see
-    the engines guide), with --from NAME_misses.png, with --per-vertex NAME.ply and NAME.glb
-    instead of the maps.
+    the engines guide; --pack-into orm: NAME_ORM_N.png per glTF image), with --from
+    NAME_misses.png, with --per-vertex NAME.ply and NAME.glb instead of the maps.
 
     Writes outside OUTDIR too: the atlas of a mesh is cached in ~/.cache/aobake
     ($XDG_CACHE_HOME/aobake where that is set, $AOBAKE_CACHE or --cache-dir DIR elsewhere,
