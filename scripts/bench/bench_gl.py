@@ -12,7 +12,6 @@ with the machine, versions and the renderer.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -87,9 +86,7 @@ def main() -> None:
     out = {"machine": _bench.machine(),
            "settings": vars(args), "points": int(len(texels)), "reference_seconds": ref_seconds,
            "gl": gl, "rt": rt}
-    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(out, f, indent=2)
+    _bench.write_report(args.json, out)
     print(f"wrote {args.json}")
 
 

@@ -12,7 +12,6 @@ Atlases are cached in build/rt_vs_gl (xatlas takes ~20 s on the bunny).
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -106,10 +105,7 @@ def main() -> None:
             print(f"  {args.drift_lights} lights: float16 - float32 F MAE {d['mae']:.2e} max {d['max']:.2e} "
                   f"bias {d['bias']:+.2e}; vs RT: float32 MAE {r['float32_vs_rt']['F']['mae']:.4f}, "
                   f"float16 MAE {r['float16_vs_rt']['F']['mae']:.4f}")
-    out = {"machine": _bench.machine(), "settings": vars(args), "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(out, f, indent=2)
+    _bench.write_report(args.json, {"settings": vars(args), "rows": rows})
     print(f"wrote {args.json}")
 
 
