@@ -114,14 +114,18 @@ def interpolate(manifest, at_time, fps, output, loop, quiet):
 
 
 def check_interpolate_outputs(manifest, keys, output, one: bool) -> None:
-    """Refuse an output that would replace the keyframe manifest or a keyframe map, or that lands
-    in a bake folder (`-o A/NAME_k000_ao.exr`)."""
+    """Refuse an output that would replace the keyframe manifest or a keyframe map
+    (`-o A/NAME_k000_ao.exr`), or that lands in another bake's folder. New frames may go beside
+    the keyframes they come from: their STEM_frames.json names that bake, and `preview` of the
+    folder shows them on its mesh."""
     folder = os.path.dirname(os.fspath(manifest))
     inputs = [manifest, *(os.path.join(folder, f) for f in keyframe_files(keys.manifest))]
+    keyframes = os.path.basename(os.fspath(manifest))
     if one:
-        check_outputs(inputs, files=[output])
+        check_outputs(inputs, files=[output], claims=[Claim(os.path.dirname(os.fspath(output)) or ".", (),
+                                                            (keyframes,))])
     else:
-        check_outputs(inputs, claims=[Claim(output, (f"{keys.manifest.get('name', 'anim')}_f",))])
+        check_outputs(inputs, claims=[Claim(output, (f"{keys.manifest.get('name', 'anim')}_f",), (keyframes,))])
 
 
 def keyframe_files(manifest: dict) -> list[str]:

@@ -71,8 +71,10 @@ def test_signal_at_import_time_ends_the_run(tmp_path, sig, delay):
     out = tmp_path / "out"
     code = ("import runpy, sys; sys.stderr.write('up\\n'); sys.stderr.flush(); "
             "sys.argv = ['aobake'] + sys.argv[1:]; runpy.run_module('aobake.cli', run_name='__main__')")
+    # a ground under the ball: a convex mesh alone needs no rays and is done before the last delay
     p = subprocess.Popen([sys.executable, "-c", code, "bake", mesh, "-o", out, "-r", "256", "-s", "4096",
-                          "--no-cache"], env=dict(os.environ, PYTHONPATH=REPO), stderr=subprocess.PIPE, text=True)
+                          "--ground-height", "-1.2", "--no-cache"], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                         stderr=subprocess.PIPE, text=True)
     read_until(p, "up\n")
     time.sleep(delay)
     p.send_signal(sig)
@@ -94,7 +96,7 @@ def test_preload_raises_a_signal_a_module_swallowed(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     code = ("import sys; from aobake.cli import signals; signals.honour()\n"
             "try:\n    signals.preload(['swallows_ctrl_c'])\nexcept KeyboardInterrupt:\n    sys.exit(130)\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([REPO, str(tmp_path)]))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(tmp_path)]))
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 130, r.stderr
     assert signals.PENDING == []

@@ -135,7 +135,10 @@ def test_batch_refuses_an_asset_that_bakes_over_an_input(assets, tmp_path):
     assert sha(mesh) == before
 
 
-def test_interpolate_does_not_write_into_its_keyframe_folder(assets, tmp_path):
+def test_interpolate_never_replaces_a_file_of_its_keyframe_bake(assets, tmp_path):
+    """Issue 30.2: `interpolate ... -o A/NAME_k000_ao.exr` replaced a keyframe map. New frames may
+    go beside their keyframes (issue 29: STEM_frames.json names the bake and `preview A` shows
+    them on its mesh), but never over one of the bake's files, and no other bake writes there."""
     a = tmp_path / "A"
     p1 = tmp_path / "p1.obj"
     p1.write_text(QUAD_OBJ.replace("mtllib quad.mtl\n", "").replace("v 1 0 1", "v 1 0.2 1"))
@@ -146,10 +149,11 @@ def test_interpolate_does_not_write_into_its_keyframe_folder(assets, tmp_path):
     before = snapshot(a)
     manifest = a / "p0_keyframes.json"
     refused(run("interpolate", manifest, "-t", "0.5", "-o", a / "p0_k000_ao.exr"), "p0_k000_ao.exr")
-    refused(run("interpolate", manifest, "-t", "0.5", "-o", a / "new.exr"))
-    refused(run("interpolate", manifest, "--fps", "2", "-o", a))
     refused(run("bake", p0, "-o", a, "--name", "p0_k000", *SMALL))
     assert snapshot(a) == before
+    assert run("interpolate", manifest, "-t", "0.5", "-o", a / "p0_t0.5_ao.exr").exit_code == 0
+    after = snapshot(a)
+    assert {k: after[k] for k in before} == before  # every file of the bake as it was
     assert run("interpolate", manifest, "-t", "0.5", "-o", tmp_path / "mid.exr").exit_code == 0
 
 
