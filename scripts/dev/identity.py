@@ -1,7 +1,7 @@
 """Output identity check for behaviour-neutral changes: sha256 of every output of a fixed set of runs.
 
-    .venv/bin/python scripts/identity.py record OUT.json [--work DIR]
-    .venv/bin/python scripts/identity.py check OUT.json [--work DIR]
+    .venv/bin/python scripts/dev/identity.py record OUT.json [--work DIR]
+    .venv/bin/python scripts/dev/identity.py check OUT.json [--work DIR]
 
 Runs, through the command line only (so it survives any internal restructuring):
   - `aobake demo` as `make demo` runs it;
@@ -25,7 +25,7 @@ import shutil
 import subprocess
 import sys
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 ASSETS = os.path.join(ROOT, "..", "shared", "assets")
 TIMING_KEYS = ("second", "per_light_ms", "rate", "cpu_", "speedup")
 
