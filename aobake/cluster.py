@@ -56,7 +56,7 @@ def connect_timeout() -> float:
     if not 0 < value <= 3600:
         raise ConfigError(f"AOBAKE_CONNECT_TIMEOUT={value:g}: seconds in (0, 3600]")
     return value
-SCHEMES = ("tcp", "tls")  # what --scheduler takes (tcp: trusted networks only, see README, scale out)
+SCHEMES = ("tcp", "tls")  # what --scheduler takes (tcp: trusted networks only; docs: the scale-out guide)
 
 
 def check_address(address) -> str:

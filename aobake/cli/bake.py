@@ -154,7 +154,7 @@ def demo(outdir, terrain, **opts):
     b_png = result.files.get("B_png") or result.files["Bt_png"]
     click.echo(f"pictures: {shot} (the scene shaded by F x a key light), {result.files['F_png']} (F), "
                f"{b_png} (B); open {result.files['glb']} in a glTF viewer that renders occlusion "
-               "(README: your first bake)")
+               "(docs/getting-started.md)")
     if terrain:
         t = demo_terrain(outdir)
         click.echo(f"terrain: {t['files']['preview']} (crevices darkening: RT row above the density row)")

@@ -33,12 +33,12 @@ from .outputs import check_outputs, folder_files
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Where to write the error report.")
 @click.option("--threads", "-j", type=int, default=0, show_default=True, help="Reference trace threads, 0 = all.")
 @click.option("--save-env-mips", type=click.Path(dir_okay=False),
-              help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the README's shader).")
+              help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the shader of the environment-lighting guide).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written paths.")
 def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples, reference_texels, json_out,
           threads, save_env_mips, quiet):
     """Light a bake by an environment map: per texel radiance = F x env(B, level(F)), from a
-    prefiltered mip chain of the map (see README, environment lighting).
+    prefiltered mip chain of the map (docs: the environment-lighting guide).
 
     With --reference, also the same by Monte Carlo integration over the unoccluded directions,
     and the approximation's relative error (mean, median, p95 of luminance).

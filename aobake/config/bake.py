@@ -87,7 +87,7 @@ class BakeSettings:
     max_distance: float = setting(math.inf, "Occluders farther than this (scene units) are ignored.",
                                   "essentials", shown_default="unlimited",
                                   range=Real(0, math.inf, lo_open=True, words="a positive number (or inf)"))
-    sampler: str = setting("sobol", "Hemisphere point set; sobol converges fastest (see README, performance).",
+    sampler: str = setting("sobol", "Hemisphere point set; sobol converges fastest (docs: benchmarks).",
                            "sampling", choices=SAMPLERS)
     seed: int = setting(0, "Same seed, same maps, bit for bit.", "sampling", lo=0, hi=2**63 - 1)
     padding: int = setting(16, "Texels of gutter fill around each chart (0 = none).", "essentials", lo=0, hi=4096)
@@ -144,7 +144,7 @@ class BakeSettings:
     normal_convention: str = setting("opengl", "Tangent-space maps: opengl (Y+, glTF, Blender, Godot, Unity) or "
                                      "directx (green flipped, Unreal).", "engine", choices=NORMAL_CONVENTIONS)
     preset: str = setting("none", "Also write the files an engine's material slots take, named for their slots, in "
-                          "its conventions (README, engines).", "engine", choices=PRESETS,
+                          "its conventions (docs: the engines guide).", "engine", choices=PRESETS,
                           commands=("bake", "demo"))
     pack_into: str | None = setting(None, "Write F into the AO channel of a copy of this existing ORM / "
                                     "metal-rough texture (R; G of a Unity HDRP mask map), keeping the other "

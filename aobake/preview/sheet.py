@@ -1,5 +1,5 @@
 """Contact sheets of a bake folder: the model from three views, shaded by F alone and lit by an
-environment map (F x env(B, level(F)), the README's GLSL), next to the F and B maps."""
+environment map (F x env(B, level(F)), the environment-lighting guide's GLSL), next to the F and B maps."""
 
 from __future__ import annotations
 
