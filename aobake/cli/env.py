@@ -33,7 +33,8 @@ from .outputs import check_outputs, folder_files
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Where to write the error report.")
 @click.option("--threads", "-j", type=int, default=0, show_default=True, help="Reference trace threads, 0 = all.")
 @click.option("--save-env-mips", type=click.Path(dir_okay=False),
-              help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the shader of the environment-lighting guide).")
+              help="Also write the prefiltered chain as a MIP-mapped lat-long EXR (for the shader of the "
+                   "environment-lighting guide).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress or info messages; only the written paths.")
 def shade(ao_exr, env_path, output, png, exposure, reference, reference_samples, reference_texels, json_out,
           threads, save_env_mips, quiet):
