@@ -63,16 +63,11 @@ def cpu_seconds() -> float:
 
 
 def one_bake(mesh_path: str, settings: BakeSettings, outdir: str):
-    """(result, stage seconds, wall seconds, CPU seconds) of a bake written to outdir."""
+    """(the TextureBake, stage seconds, wall seconds, CPU seconds) of a bake written to outdir."""
     t0, c0 = time.perf_counter(), cpu_seconds()
-    result = write_bake(outdir, bake([mesh_path], settings))
+    written = write_bake(outdir, bake([mesh_path], settings))
     wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
-    seconds = dict(result.manifest.get("seconds", {}))
-    denoise = result.info.get("denoise")
-    if denoise and "denoise" not in seconds:  # timed inside the trace stage (compute_maps): shown apart
-        seconds["denoise"] = denoise["seconds"]
-        seconds["trace"] = seconds.get("trace", 0.0) - denoise["seconds"]
-    return result, seconds, wall, cpu
+    return written.bake, dict(written.manifest.get("seconds", {})), wall, cpu  # --denoise: its own stage
 
 
 def loglog_at(xs, ys, target: float) -> float:
