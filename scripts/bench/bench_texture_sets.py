@@ -82,7 +82,7 @@ def write_asset(path: str, patches, cells: bool) -> None:
 
 def _child(send, path, out, settings) -> None:
     t0 = time.perf_counter()
-    result = bake_folder([path], out, settings)
+    result = bake_folder([path], out, settings).bake
     parts = list(result.sets.values()) or [result]
     rays = sum(int(r.info.get("rays", 0)) for r in parts)
     send.send({"seconds": time.perf_counter() - t0, "trace_seconds": sum(r.seconds.get("trace", 0.0) for r in parts),
