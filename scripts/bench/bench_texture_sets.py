@@ -96,7 +96,12 @@ def run(path: str, out: str, settings: BakeSettings) -> dict:
     receive, send = ctx.Pipe(duplex=False)
     child = ctx.Process(target=_child, args=(send, path, out, settings))
     child.start()
-    figures = receive.recv()
+    send.close()  # the child's end only: a child that dies then ends recv() instead of hanging it
+    try:
+        figures = receive.recv()
+    except EOFError:
+        child.join()
+        raise SystemExit(f"the bake of {path} died (exit code {child.exitcode})") from None
     child.join()
     return figures
 
