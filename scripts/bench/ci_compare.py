@@ -71,10 +71,10 @@ def run_scene(name: str, args) -> dict:
     if inputs is None:
         print(f"{name}: skipped, {name}.obj not in {MESHES}")
         return {"scene": name, "skipped": True}
-    outdir = os.path.join(args.out, name)
+    outdir = os.path.join(args.out, name)  # the comparison's files; the bake folder inside it is only the bake's
     settings = BakeSettings(resolution=args.resolution, samples=args.samples, lights=args.lights,
                             shadow_resolution=args.shadow_resolution, method="both", name=name, quiet=True)
-    result = bake_folder(inputs[0], outdir, settings, mesh=inputs[1])
+    result = bake_folder(inputs[0], os.path.join(outdir, "bake"), settings, mesh=inputs[1])
     limits = agreement(result.bake, settings)
     cmd = [sys.executable, "-m", "aobake.cli", "compare", result.files["ao_exr"], result.files["gl_ao_exr"],
            "--json", os.path.join(outdir, f"{name}_compare.json"),
