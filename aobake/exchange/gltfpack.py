@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from .gltfasset import Flat, GltfAsset
-from .images import PNG_COLOUR_TYPES, check_declared_size, png_bytes
+from .images import PNG_COLOUR_TYPES, decode_image, png_bytes
 
 
 @dataclass(frozen=True)
@@ -107,30 +107,13 @@ def image_bytes(asset: GltfAsset, index: int) -> bytes:
 
 def stored_pixels(asset: GltfAsset, index: int) -> np.ndarray:
     """(h, w, c) image `index` as stored: uint8 or uint16, alpha unassociated, no colour change."""
-    import OpenImageIO as oiio
-
     data = image_bytes(asset, index)
     label = f"image {index} ({unquote(asset.doc['images'][index].get('uri', '')) or 'embedded'})"
     with tempfile.TemporaryDirectory(prefix="aobake-orm-") as folder:
         path = os.path.join(folder, "image")
         with open(path, "wb") as f:
             f.write(data)
-        config = oiio.ImageSpec()
-        config.attribute("oiio:UnassociatedAlpha", 1)
-        inp = oiio.ImageInput.open(path, config)
-        if inp is None:
-            raise InputError(f"{asset.path}: cannot decode {label} ({oiio.geterror() or 'unknown format'})")
-        try:
-            spec = inp.spec()
-            check_declared_size(f"{asset.path}: {label}", spec.width, spec.height, spec.nchannels)
-            native = "uint16" if spec.format.basetype in (oiio.UINT16, oiio.HALF, oiio.FLOAT) else "uint8"
-            pixels = inp.read_image(0, 0, 0, spec.nchannels, native)
-        finally:
-            inp.close()
-    if pixels is None or isinstance(pixels, bool):
-        raise InputError(f"{asset.path}: cannot decode {label}")
-    pixels = np.asarray(pixels)
-    return pixels[..., None] if pixels.ndim == 2 else pixels
+        return decode_image(path, f"{asset.path}: {label}", None, unassociated_alpha=True)[0]
 
 
 def sample_F(F: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -182,35 +182,42 @@ def read_image(path: str, unassociated_alpha: bool = False) -> tuple[np.ndarray,
     """Read an image as (h, w, c) float32 pixels and its channel names.
 
     unassociated_alpha : return a PNG's RGBA as stored (data textures), not colour x alpha."""
+    path = check_regular(path)
+    pixels, names = decode_image(path, path, "float", unassociated_alpha)
+    return np.asarray(pixels, dtype=np.float32), names
+
+
+def decode_image(path: str, name: str, pixel_type: str | None, unassociated_alpha: bool):
+    """((h, w, c) pixels, channel names) of the image file `path`; errors name `name` (the file
+    the user knows, where `path` is a temporary copy). pixel_type: 'float', or None for the
+    stored type (uint16 for 16-bit and float files, else uint8)."""
     import OpenImageIO as oiio
 
-    path = check_regular(path)
-    check_png_complete(path)
+    check_png_complete(path, name)
     config = oiio.ImageSpec()
     if unassociated_alpha:
         config.attribute("oiio:UnassociatedAlpha", 1)
     inp = oiio.ImageInput.open(path, config)
     if inp is None:
-        raise InputError(f"{path}: cannot read image ({oiio.geterror() or 'unknown format'})")
+        raise InputError(f"{name}: cannot read image ({oiio.geterror() or 'unknown format'})")
     try:
         spec = inp.spec()
-        check_declared_size(path, spec.width, spec.height, spec.nchannels)
-        pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
+        check_declared_size(name, spec.width, spec.height, spec.nchannels)
+        if pixel_type is None:
+            pixel_type = "uint16" if spec.format.basetype in (oiio.UINT16, oiio.HALF, oiio.FLOAT) else "uint8"
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, pixel_type)
         if pixels is None or isinstance(pixels, bool):
-            raise InputError(f"{path}: cannot read pixels ({inp.geterror() or oiio.geterror()})")
+            raise InputError(f"{name}: cannot read pixels ({inp.geterror() or oiio.geterror()})")
         names = tuple(spec.channelnames)
     finally:
         inp.close()
-    pixels = np.asarray(pixels, dtype=np.float32)
-    if pixels.ndim == 2:
-        pixels = pixels[..., None]
-    return pixels, names
+    pixels = np.asarray(pixels)
+    return (pixels[..., None] if pixels.ndim == 2 else pixels), names
 
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def check_png_complete(path: str) -> None:
+def check_png_complete(path: str, name: str | None = None) -> None:
     """InputError when `path` is a PNG that ends before its IEND chunk. libpng prints its own
     'libpng error: ...' line to stderr on a truncated file, beside aobake's one-line error, so a
     truncated PNG is found here first, by walking the chunk headers (8 bytes each, no pixels read)."""
@@ -221,10 +228,10 @@ def check_png_complete(path: str) -> None:
         while True:
             head = f.read(8)
             if len(head) < 8:
-                raise InputError(f"{path}: truncated PNG (ends before its IEND chunk)")
+                raise InputError(f"{name or path}: truncated PNG (ends before its IEND chunk)")
             length, kind = int.from_bytes(head[:4], "big"), head[4:]
             if f.tell() + length + 4 > size:
-                raise InputError(f"{path}: truncated PNG (its {kind.decode('latin-1')!r} chunk is cut short)")
+                raise InputError(f"{name or path}: truncated PNG (its {kind.decode('latin-1')!r} chunk is cut short)")
             if kind == b"IEND":
                 return
             f.seek(length + 4, os.SEEK_CUR)  # data and CRC
