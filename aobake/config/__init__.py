@@ -3,7 +3,8 @@
 Every knob lives in a declaration (`setting()`: default, kind, range or choices, help text,
 group, command-line form), so the command line (aobake.cli.options), TOML configs, the checks
 and the docs' option reference are all made from it; rules between settings sit in a table
-beside the fields. declare: the machinery; bake: BakeSettings; terrain: TerrainOptions.
+beside the fields. declare: the machinery; bake: BakeSettings; terrain: TerrainOptions;
+density: the --texel-density list read.
 """
 
 from .bake import (

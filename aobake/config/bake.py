@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from ..errors import Field
 from .declare import Real, Rule, Spec, check_settings, declared, setting
+from .density import entry_problem
 
 WEIGHTINGS = ("cosine", "uniform")
 
@@ -102,6 +103,11 @@ class BakeSettings:
                                 "(NAME_MATERIAL_F.png, ...); single: one set for the whole asset; auto: material "
                                 "when the materials' UV spaces overlap each other and each material's own UVs "
                                 "are bakeable, else single.", "essentials", choices=TEXTURE_SETS)
+    texel_density: tuple = setting((), "Texels per scene unit of surface: D for the asset, NAME=D for the meshes "
+                                   "(texture sets: materials) whose name matches NAME (a shell pattern); "
+                                   "repeatable. Texture sets get the smallest of -r halved that reaches it; "
+                                   "--uv auto's atlas gives each mesh its share by it.", "atlas",
+                                   multiple=True, metavar="[NAME=]D", shown_default="none")
     strict_uv: bool = setting(False, "With --uv keep: refuse UVs that overlap or leave [0,1] instead of baking "
                               "shared texels by their faces' mean and wrapping as REPEAT.", "essentials")
     uv_set: int = setting(0, "glTF inputs: bake onto TEXCOORD_N of the file (occlusionTexture.texCoord names it); "
@@ -254,7 +260,7 @@ class BakeSettings:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if math.isinf(d["max_distance"]):
             d["max_distance"] = None
-        for key in ("sources", "occluders", "same_mesh_suffixes"):
+        for key in ("sources", "occluders", "same_mesh_suffixes", "texel_density"):
             d[key] = list(d[key])
         return d
 
@@ -361,6 +367,8 @@ BAKE_RULES = (
     Rule(lambda s: bool(s.same_mesh_suffixes) and s.self_occlusion != "same-mesh",
          lambda s: (Field("same_mesh_suffixes"), " groups meshes for ", Field("self_occlusion"),
                     " same-mesh: give that too, or drop it")),
+    Rule(lambda s: any(entry_problem(e) for e in s.texel_density),
+         lambda s: (Field("texel_density"), " ", next(p for e in s.texel_density if (p := entry_problem(e))))),
     Rule(lambda s: s.resolution * s.supersample > MAX_RESOLUTION,
          lambda s: (Field("resolution"), " x ", Field("supersample"), f" = {s.resolution * s.supersample} exceeds "
                     f"{MAX_RESOLUTION}; lower one of them")),

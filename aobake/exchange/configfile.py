@@ -8,6 +8,7 @@ import sys
 from dataclasses import dataclass
 
 from ..config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings
+from ..config.density import from_config as density_from_config
 from ..errors import ConfigError
 from ..paths import check_regular, name_problem
 from .engines import ORM
@@ -91,6 +92,8 @@ def load_configs(paths) -> list[AssetConfig]:
 def settings_from_table(path, label: str, values: dict) -> BakeSettings:
     """BakeSettings from config values; a bad value becomes an error naming file and table."""
     values = {FIELD_OF_KEY.get(k, k): v for k, v in values.items()}
+    if "texel_density" in values:
+        values["texel_density"] = density_from_config(values["texel_density"])
     md = values.get("max_distance")
     if md in ("inf", "unlimited") or (isinstance(md, float) and md == math.inf):  # -inf is refused
         values["max_distance"] = math.inf

@@ -57,7 +57,7 @@ def test_every_option_has_a_row_in_the_options_reference():
     for name, spec in specs().items():
         switch = spec.invert if spec.invert and isinstance(defaults[name], bool) else None
         flag = switch or spec.flag or f"--{name.replace('_', '-')}"
-        assert re.search(rf"^\| `(-\w, )?{re.escape(flag)}( [A-Z0-9_:]+)?` \|", text, re.M), name
+        assert re.search(rf"^\| `(-\w, )?{re.escape(flag)}( [A-Z0-9_:=\[\]]+)?` \|", text, re.M), name
 
 
 def two_quads():
