@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from aobake import denoise_design
 from aobake.config import BakeSettings
 from aobake.denoise import denoise_maps
 from aobake.dilate import dilate
@@ -147,6 +148,7 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
     mesh, _, texels, _, ref = prepare(args.mesh, resolution, args.reference_samples, args.reference_cache)
     rmse = lambda F: float(np.sqrt(np.mean((F - ref) ** 2)))  # noqa: E731
     timed_bake(mesh, texels, resolution, 16, 0, True)  # warm: imports, first-call costs
+    build = design_build_seconds(texels, resolution, mesh)  # what a first bake of this atlas adds
     fixed, den = [], {n: [] for n in ladder}
     for r in range(rounds):
         F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False)
@@ -162,11 +164,28 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
            "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": med(den[n], 1),
                           "cpu": med(den[n], 2)} for n in ladder}}
     curve = [out["ladder"][n]["rmse"] for n in ladder]
-    for clock in ("wall", "cpu"):
+    for clock, extra in zip(("wall", "cpu"), build):
         hit = crossing(ladder, curve, [out["ladder"][n][clock] for n in ladder], target)
         out[f"rays_{clock}"] = None if hit is None else hit[0]
         out[f"ratio_{clock}"] = None if hit is None else hit[1] / out[f"fixed_{clock}"]
+        out[f"design_{clock}"] = extra
+        out[f"ratio_cold_{clock}"] = None if hit is None else (hit[1] + extra) / out[f"fixed_{clock}"]
     return out
+
+
+def design_build_seconds(texels, resolution: int, mesh) -> tuple[float, float]:
+    """(wall, CPU) seconds the denoiser's design (aobake.denoise_design) takes to build, less its
+    look-up: the ladder's bakes find it kept, a first bake of an atlas builds it."""
+    settings = BakeSettings(resolution=resolution, samples=4, seed=0, quiet=True)
+    sums, _, _ = trace_points(mesh, texels, settings)
+    maps = reduce_to_maps(texels.texel, sums, resolution)
+    t, c = time.perf_counter(), time.process_time()
+    denoise_maps(maps, texels, sums, mesh)  # kept
+    kept = time.perf_counter() - t, time.process_time() - c
+    denoise_design.forget()
+    t, c = time.perf_counter(), time.process_time()
+    denoise_maps(maps, texels, sums, mesh)  # built again
+    return time.perf_counter() - t - kept[0], time.process_time() - c - kept[1]
 
 
 def print_equal_error(e: dict) -> None:
@@ -176,9 +195,10 @@ def print_equal_error(e: dict) -> None:
     for n, d in e["ladder"].items():
         print(f"| {n} | {d['rmse']:.5f} | {d['wall']:.2f} | {d['cpu']:.2f} |")
     for clock in ("wall", "cpu"):
-        ratio = e[f"ratio_{clock}"]
+        ratio, cold = e[f"ratio_{clock}"], e[f"ratio_cold_{clock}"]
         print(f"time to equal error ({clock}): " + ("not reached on the ladder" if ratio is None else
-              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's"), flush=True)
+              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's with the design kept, "
+              f"{cold:.2f}x building it ({e[f'design_{clock}']:.2f} s)"), flush=True)
 
 
 def main() -> None:

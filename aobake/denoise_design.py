@@ -1,0 +1,233 @@
+"""The surface denoiser's design: neighbours and equivalent kernels, built once per atlas.
+[pure numeric core; scipy KD-tree]
+
+Every local polynomial fit aobake.denoise uses is a linear smoother, estimate = sum_k l_k F_k,
+and its weights l (the equivalent kernel) depend only on the texels' positions, normals and
+parts: on the atlas, never on the bake. So they are built once (a KD-tree query, a design matrix
+and a small LDL^T solve per texel and radius) and kept for the next bake of the same texels
+(`design`): a bake is then a few gathers and batched dot products, about 1 us of CPU per texel
+against about 20 us for the build (bunny, 256²).
+
+Neighbours are the texels nearest in 3-D on the same connected part of the mesh that face the
+same way (see aobake.denoise). The kernels, per texel, are the linear fit (1, u, v, the
+normal's two tilts, height) and the quadratic one (also u^2, uv, v^2) at each of SCALES; and,
+on a sample of NOISE_ROWS texels, the widest quadratic fit with the texel itself left out (the
+noise factor's residuals).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lpa import equivalent_kernels
+
+SCALES = (1.5, 2.2, 3.3)  # kernel radii in texel spacings, smallest first (wider ones: see aobake.denoise)
+MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support
+NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
+CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
+NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
+WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
+KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
+
+
+@dataclass(frozen=True)
+class Design:
+    """What every bake of the same texels shares. n texels, K = MAX_NEIGHBOURS, S = len(SCALES).
+
+    nbr (n, K) int32 neighbours, nearest first, -1 = none (the texel itself is the first);
+    jj (n, K) the same with 0 for none (safe to gather; its kernel weight is 0);
+    r2 (n, K) float32 squared distance in texel spacings (inf for none);
+    L (n, K, 2S) float32 equivalent kernels: the linear fits at SCALES, then the quadratic ones;
+    l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
+    loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
+    loo_good (m,) bool (enough neighbours); h the texel spacing in model units."""
+
+    nbr: np.ndarray
+    jj: np.ndarray
+    r2: np.ndarray
+    L: np.ndarray
+    l2: np.ndarray
+    lself: np.ndarray
+    loo_rows: np.ndarray
+    loo_L: np.ndarray
+    loo_l2: np.ndarray
+    loo_good: np.ndarray
+    h: float
+
+
+_cache: list[tuple[bytes, Design]] = []
+_lock = threading.Lock()
+
+
+def design(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> tuple[Design, bool]:
+    """(Design, True if it was kept from an earlier bake) of texels at position (n, 3), unit
+    normal (n, 3), part (n,) labels. Kept by a digest of exactly these arrays, so another atlas,
+    resolution or mesh never reuses one."""
+    key = _digest(position, normal, part)
+    with _lock:
+        for i, (k, d) in enumerate(_cache):
+            if k == key:
+                _cache.insert(0, _cache.pop(i))
+                return d, True
+    d = build(position, normal, part)
+    with _lock:
+        _cache.insert(0, (key, d))
+        del _cache[KEEP:]
+    return d, False
+
+
+def _digest(*arrays: np.ndarray) -> bytes:
+    h = hashlib.blake2b(digest_size=20)
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.view(np.uint8).ravel().data)  # the bytes themselves, no copy
+    return h.digest()
+
+
+def tangent_frames(normal: np.ndarray):
+    """Orthonormal (t, b) about unit normals (n, 3) (Duff et al. 2017)."""
+    nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+    sign = np.where(nz >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=-1)
+    bt = np.stack([b, sign + ny * ny * a, -ny], axis=-1)
+    return t, bt
+
+
+def neighbours(position: np.ndarray, normal: np.ndarray, part: np.ndarray, k: int = MAX_NEIGHBOURS):
+    """(n, k) neighbour indices (-1 = none), nearest first, and the texel spacing h.
+
+    Neighbours lie within SCALES[-1] * h in 3-D, on the same part, facing alike (normals within
+    about 45 degrees). The texel itself is its own first neighbour. h is the median distance to
+    the four nearest texels (an atlas has one texel density), over a sample of NOISE_ROWS.
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(position)
+    every = position[:: max(1, len(position) // NOISE_ROWS)]  # a sample fixes one median spacing
+    d4, _ = _query(tree, every, k=min(5, len(position)))
+    h = float(np.median(d4[:, 1:])) if len(position) > 1 else 1.0
+    h = h if h > 0 else 1.0
+    k = min(k, len(position))
+    d, j = _query(tree, position, k=k, distance_upper_bound=SCALES[-1] * h)
+    j = np.where(np.isfinite(d), j, -1).reshape(len(position), k)
+    jj = np.where(j >= 0, j, 0)
+    ok = (j >= 0) & (np.take(part, jj) == part[:, None])  # np.take: several times faster than [jj]
+    unit = normal.astype(np.float32)  # the facing test needs no more, and gathers half the bytes
+    ok &= np.einsum("nd,nkd->nk", unit, np.take(unit, jj, axis=0)) > NORMAL_COS
+    return np.where(ok, j, -1), h
+
+
+def _query(tree, points: np.ndarray, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """tree.query(points, **kw) by blocks on our threads (scipy releases the GIL): scipy's own
+    workers=-1 threads ran on after a Ctrl-C interrupted its join, writing into freed arrays
+    (rc -11); ours are joined before the interrupt goes on."""
+    parts = each_block(np.arange(len(points)), lambda rows: tree.query(points[rows], **kw))
+    if not parts:
+        return tree.query(points, **kw)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def each_block(rows: np.ndarray, work) -> list:
+    """work(block rows) for blocks of CHUNK of `rows`, on up to WORKERS threads (numpy's kernels
+    release the GIL; blocks write disjoint rows). Returns the results in order."""
+    blocks = [rows[s:s + CHUNK] for s in range(0, len(rows), CHUNK)]
+    if len(blocks) > 1 and WORKERS > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(WORKERS, os.cpu_count() or 1)) as pool:
+            return list(pool.map(work, blocks))
+    return [work(b) for b in blocks]
+
+
+def support(radius: float, k: int) -> int:
+    """Neighbours a kernel of this radius looks at: twice its disk's texels, at most k."""
+    return min(k, int(2.0 * np.pi * radius * radius) + 4)
+
+
+class _Block:
+    """Regressors of one block of texels against their neighbours (float32: memory bound)."""
+
+    def __init__(self, sl, position, normal, t, b, nbr):
+        """position (n, 3) float32 in texel spacings (from any common origin), unit normal, t, b
+        (n, 3) float32 of the texels; nbr (n, K) their neighbours (-1 = none); sl the block's rows."""
+        j = nbr[sl]
+        self.ok = j >= 0
+        self.jj = np.where(self.ok, j, 0)
+        rel = np.take(position, self.jj, axis=0) - position[sl, None, :]  # np.take: faster than [jj]
+        frame = np.stack([t[sl], b[sl], normal[sl]], axis=2)  # (m, 3, 3): columns t, b, n
+        local = np.matmul(rel, frame)  # (m, k, 3): u, v, height
+        self.r2 = np.einsum("mkd,mkd->mk", local, local)
+        tilt = np.matmul(np.take(normal, self.jj, axis=0) - normal[sl, None, :], frame[:, :, :2])  # (m, k, 2)
+        c = np.float32(1.0 / SCALES[-1])  # regressors in units of the widest radius: A stays well scaled
+        phi = np.empty(local.shape[:2] + (9,), dtype=np.float32)  # (m, k, 9): linear fits use the first 6
+        phi[..., 0] = 1.0
+        np.multiply(local[..., :2], c, out=phi[..., 1:3])
+        phi[..., 3:5] = tilt
+        np.multiply(local[..., 2], c, out=phi[..., 5])
+        np.multiply(phi[..., 1], phi[..., 1], out=phi[..., 6])
+        np.multiply(phi[..., 1], phi[..., 2], out=phi[..., 7])
+        np.multiply(phi[..., 2], phi[..., 2], out=phi[..., 8])
+        self.phi = phi
+
+    def weights(self, radius: float, ks: int) -> np.ndarray:
+        """(m, ks) Epanechnikov weights of the first ks neighbours at this radius."""
+        return epanechnikov(self.r2[:, :ks], self.ok[:, :ks], radius)
+
+
+def epanechnikov(r2: np.ndarray, ok: np.ndarray, radius) -> np.ndarray:
+    """Kernel weights max(0, 1 - r^2 / radius^2) (float32) where ok, else 0; radius a scalar or
+    a column (m, 1)."""
+    w = 1.0 - r2 * (np.float32(1.0) / np.square(np.asarray(radius, dtype=np.float32)))
+    return np.where(ok, np.maximum(w, 0.0), 0.0).astype(np.float32)
+
+
+def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
+    """The Design (see its fields) of texels at position (n, 3), unit normal (n, 3), part (n,)."""
+    position = np.asarray(position, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    nbr, h = neighbours(position, normal, part)
+    n, k = nbr.shape
+    t, b = tangent_frames(normal)
+    frames = (((position - position.mean(axis=0)) / h).astype(np.float32), normal.astype(np.float32),
+              t.astype(np.float32), b.astype(np.float32))  # the regressors' inputs, in texel spacings
+    S = len(SCALES)
+    L = np.zeros((n, k, 2 * S), dtype=np.float32)
+    r2 = np.empty((n, k), dtype=np.float32)
+    step = max(1, n // NOISE_ROWS)
+
+    def block(rows: np.ndarray):
+        blk = _Block(rows, *frames, nbr)
+        r2[rows] = np.where(blk.ok, blk.r2, np.inf)
+        for si, radius in enumerate(SCALES):
+            ks = support(radius, k)
+            lin, quad = equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, SCALES[-1], (6, 9))
+            L[rows, :ks, si], L[rows, :ks, S + si] = lin, quad
+        sample = np.flatnonzero(rows % step == 0)  # the noise factor's left-out fits
+        ks = support(SCALES[-1], k)
+        w = blk.weights(SCALES[-1], ks)[sample]
+        w[:, 0] = 0.0
+        lk = np.zeros((len(sample), k), dtype=np.float32)
+        lk[:, :ks] = equivalent_kernels(blk.phi[sample, :ks], w, SCALES[-1], SCALES[-1], (9,))[0]
+        return rows[sample], lk, w[:, 1:].sum(axis=1) > 3.0
+
+    parts = each_block(np.arange(n), block)
+    loo_rows = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
+    loo_L = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k), dtype=np.float32)
+    loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
+    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
+    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), r2, L, l2, L[:, 0, :].astype(np.float64),
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h)
+
+
+def forget() -> None:
+    """Drop every kept design (a benchmark's cold start; memory)."""
+    with _lock:
+        _cache.clear()
