@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .denoise_design import SCALES, Design, design, each_block, epanechnikov, support
+from .denoise_design import CHUNK, SCALES, Design, design, epanechnikov, support
 from .lpa import ici
 from .maps import Maps
 from .topology import face_components
@@ -61,6 +61,9 @@ DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are cont
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
+NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
+NOISE_MIN_ROWS = 50  # sampled texels a bin needs for its own factor, else the global one
+TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise variance
 
 
 @dataclass(frozen=True)
@@ -97,20 +100,18 @@ class _Fits:
         return _Fits(*(x[:, len(SCALES):] for x in (self.e, self.l2b, self.l2, self.self)))
 
 
-def apply(des: Design, F: np.ndarray, binom: np.ndarray) -> _Fits:
-    """Every fit of every texel on this bake's F and binomial variances binom (n,): batched
-    dot products of the kept kernels with the gathered neighbours, by blocks on threads."""
+def apply(des: Design, F: np.ndarray, var: np.ndarray) -> _Fits:
+    """Every fit of every texel on this bake's F (n,): batched dot products of the kept
+    kernels with the gathered neighbours, by blocks. Their noise variances sum l^2 v take the
+    neighbourhood's mean variance (des.pool @ var, (n,)) for each neighbour's own: the same
+    to first order, and no second pass over the kernels."""
     n, _, c = des.L.shape
-    e, l2b = np.empty((n, c)), np.empty((n, c))
-    F32, b32 = F.astype(np.float32), binom.astype(np.float32)
-
-    def block(rows: np.ndarray) -> None:
-        Lk, jj = des.L[rows], des.jj[rows]
-        e[rows] = np.matmul(np.take(F32, jj)[:, None, :], Lk)[:, 0]
-        l2b[rows] = np.matmul(np.take(b32, jj)[:, None, :], Lk * Lk)[:, 0]
-
-    each_block(np.arange(n), block)
-    return _Fits(e, l2b, des.l2, des.lself)
+    e = np.empty((n, c))
+    F32 = F.astype(np.float32)
+    for s in range(0, n, CHUNK):  # one thread: memory bound, threads bought nothing (bunny, 256²)
+        rows = slice(s, min(s + CHUNK, n))
+        e[rows] = np.matmul(np.take(F32, des.jj[rows])[:, None, :], des.L[rows])[:, 0]
+    return _Fits(e, np.asarray(des.pool @ var)[:, None] * des.l2, des.l2, des.lself)
 
 
 def noise_factor(num: float, den: float) -> float:
@@ -120,6 +121,38 @@ def noise_factor(num: float, den: float) -> float:
     so num / den = sum r^2 / sum binom (1 + sum l^2) errs on the high side where F has structure
     (a conservative sigma)."""
     return float(np.clip(num / den, 0.02, 1.0)) if den > 0 else 1.0
+
+
+def noise_factors(des: Design, F: np.ndarray, binom: np.ndarray) -> tuple[float, np.ndarray]:
+    """(global noise factor, (n,) each texel's): measured noise variance over binomial variance
+    from the design's left-out residuals (noise_factor), per bin of F (NOISE_EDGES). Sobol's error
+    is not the binomial one scaled: on the bunny at 96 rays, its ratio to the binomial variance
+    is about 0.11 at F = 0.6, 0.23 at 0.9 and 0.62 above 0.99; one global factor overstates
+    the noise of half-lit texels twice and understates the open ones'."""
+    rows, good = des.loo_rows, des.loo_good
+    r2 = (F[rows] - np.einsum("mk,mk->m", des.loo_L, np.take(F, des.jj[rows]))) ** 2
+    den = binom[rows] * (1.0 + des.loo_l2)
+    kappa = noise_factor(float(r2[good].sum()), float(den[good].sum()))
+    bins = np.searchsorted(NOISE_EDGES, F, side="right")
+    nb = len(NOISE_EDGES) + 1
+    sb = bins[rows][good]
+    num, dsum = np.bincount(sb, r2[good], nb), np.bincount(sb, den[good], nb)
+    per = np.where(np.bincount(sb, minlength=nb) >= NOISE_MIN_ROWS,
+                   np.clip(num / np.maximum(dsum, 1e-300), 0.02, 1.0), kappa)
+    return kappa, per[bins]
+
+
+def aggregate(des: Design, C: np.ndarray, S: np.ndarray, F: np.ndarray, var: np.ndarray):
+    """(estimate (n,), weights (n, c)): the candidates C (n, c) (linear smoothers of F with
+    self-weights S (n, c); the raw F is one, S = 1) weighted by exp(-risk / (TEMPERATURE v)),
+    risk each one's Stein unbiased risk, (D - F)^2 - v + 2 S v, pooled over the texel's POOL
+    nearest neighbours (des.pool), v the pooled noise variance. Where a fit's bias shows in its
+    residuals it loses weight to narrower fits and to the texel's own value."""
+    risk = np.asarray(des.pool @ ((C - F[:, None]) ** 2 + (2.0 * S - 1.0) * var[:, None]))
+    v = np.asarray(des.pool @ var)
+    w = np.exp(-(risk - risk.min(axis=1, keepdims=True)) / np.maximum(TEMPERATURE * v, 1e-300)[:, None])
+    w /= w.sum(axis=1, keepdims=True)
+    return (w * C).sum(axis=1), w
 
 
 def _picked(x: np.ndarray, pick: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -140,9 +173,10 @@ def dark_blend(pilot: np.ndarray, part: np.ndarray) -> np.ndarray:
     return np.clip((pilot - lo_q) / np.maximum(hi_q - lo_q, 1e-9), 0.0, 1.0)
 
 
-def denoise(position, normal, F, binom, part, B=None) -> Denoised:
+def denoise(position, normal, F, binom, part, B=None, fixing: tuple = ()) -> Denoised:
     """Denoise per-texel F (n,) (and B (n, 3)) given positions (n, 3), unit shading normals,
-    binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh)."""
+    binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh), or a
+    function returning them with the arrays `fixing` that determine them (denoise_design.design)."""
     F = np.asarray(F, dtype=np.float64)
     binom = np.asarray(binom, dtype=np.float64)
     n = len(F)
@@ -150,28 +184,31 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
         return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
     t0 = time.perf_counter()
     des, kept = design(np.asarray(position, dtype=np.float64), np.asarray(normal, dtype=np.float64),
-                       np.asarray(part))
+                       part, fixing)
     seconds = time.perf_counter() - t0
-    fits = apply(des, F, binom)
-    linear, quadratic = fits.linear(), fits.quadratic()
-    kappa = noise_factor(*_loo_sums(des, F, binom))
-    var = kappa * binom
+    kappa, kb = noise_factors(des, F, binom)
+    var = kb * binom
     sigma0 = np.sqrt(var)
+    fits = apply(des, F, var)  # l2b: the fits' noise variances
+    linear, quadratic = fits.linear(), fits.quadratic()
     # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
-    pilot = _picked(linear.e, ici(linear.e, np.sqrt(kappa * linear.l2b), GAMMA_PILOT), F)
-    a = dark_blend(pilot, part)  # 0 = contact: quadratic fit, tight ICI, little room to lighten
+    pilot = _picked(linear.e, ici(linear.e, np.sqrt(linear.l2b), GAMMA_PILOT), F)
+    a = dark_blend(pilot, des.part)  # 0 = contact: quadratic fit, tight ICI, little room to lighten
     g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a
     flat = np.sqrt(var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
     pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
     pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
-    est = a * _picked(linear.e, pick_l, F) + (1 - a) * _picked(quadratic.e, pick_q, F)
+    C = np.concatenate([F[:, None], fits.e], axis=1)  # the texel's own F, then every fit
+    agg, w = aggregate(des, C, np.concatenate([np.ones((n, 1)), fits.self], axis=1), F, var)
+    est = a * agg + (1 - a) * _picked(quadratic.e, pick_q, F)
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
     up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
     out_F = np.clip(np.clip(est, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
-    sig = (a * np.sqrt(kappa * _picked(linear.l2b, pick_l, binom))
-           + (1 - a) * np.sqrt(kappa * _picked(quadratic.l2b, pick_q, binom)))  # >= the blend's sigma
-    lself = a * _picked(linear.self, pick_l, np.ones(n)) + (1 - a) * _picked(quadratic.self, pick_q, np.ones(n))
+    sd = np.sqrt(np.concatenate([var[:, None], fits.l2b], axis=1))  # each candidate's noise sigma
+    sig = a * (w * sd).sum(axis=1) + (1 - a) * np.sqrt(_picked(quadratic.l2b, pick_q, var))  # >= the blend's
+    lself = (a * (w * np.concatenate([np.ones((n, 1)), fits.self], axis=1)).sum(axis=1)
+             + (1 - a) * _picked(quadratic.self, pick_q, np.ones(n)))
     out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
@@ -184,14 +221,6 @@ def denoise(position, normal, F, binom, part, B=None) -> Denoised:
     return Denoised(out_F, out_s, out_B, scale, kappa, kept, seconds)
 
 
-def _loo_sums(des: Design, F: np.ndarray, binom: np.ndarray) -> tuple[float, float]:
-    """(num, den) of noise_factor over the design's noise sample: r = F_i - (the widest
-    quadratic fit of its neighbours, the texel left out)."""
-    rows, good = des.loo_rows, des.loo_good
-    r = F[rows] - np.einsum("mk,mk->m", des.loo_L, np.take(F, des.jj[rows]))
-    return float((r[good] ** 2).sum()), float((binom[rows][good] * (1.0 + des.loo_l2[good])).sum())
-
-
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """(n, 3) unit B: the picked linear fit's (positive) kernel weights over B, renormalised;
     the texel's own B where no fit was picked (pick -1)."""
@@ -199,7 +228,7 @@ def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     radius = np.asarray(SCALES, dtype=np.float32)[np.maximum(pick, 0)][:, None]
     ks = np.array([support(r, k) for r in SCALES])[np.maximum(pick, 0)]
     w = epanechnikov(des.r2, (des.nbr >= 0) & (np.arange(k) < ks[:, None]), radius)
-    acc = np.where(pick[:, None] >= 0, np.matmul(w[:, None, :], np.take(B, des.jj, axis=0))[:, 0], B)
+    acc = np.where(pick[:, None] >= 0, np.einsum("nk,nkd->nd", w, np.take(B.astype(np.float32), des.jj, axis=0)), B)
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 
@@ -222,17 +251,19 @@ def denoise_maps(maps, texels, sums, mesh):
     normal = np.stack([np.bincount(tex, weights=texels.normal[:, d], minlength=size)[covered]
                        for d in range(3)], axis=1).astype(np.float64)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    part_of_face = face_components(mesh)
-    part = np.zeros(size, dtype=np.int64)
-    part[tex] = part_of_face[texels.face]  # supersampled texels: any of their points' parts
-    part = part[covered]
+
+    def part() -> np.ndarray:  # only when the design is built: it keeps them
+        labels = np.zeros(size, dtype=np.int64)
+        labels[tex] = face_components(mesh)[texels.face]  # supersampled texels: any of their points' parts
+        return labels[covered]
+
     total = np.bincount(tex, weights=sums.total, minlength=size)[covered]
     F = maps.F.ravel()[covered].astype(np.float64)
     # binomial variance, floored at a quarter ray so an all-clear or all-blocked texel still
     # owes some noise (a thin occluder every ray missed)
     binom = np.maximum(F * (1.0 - F), 0.25 / np.maximum(total, 1)) / np.maximum(total, 1)
     B = maps.B.reshape(-1, 3)[covered].astype(np.float64)
-    d = denoise(position, normal, F, binom, part, B)
+    d = denoise(position, normal, F, binom, part, B, (mesh.vertices, mesh.faces, texels.face, tex))
     Fo, So, Bo = maps.F.copy().ravel(), maps.stderr.copy().ravel(), maps.B.copy().reshape(-1, 3)
     Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
     out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),

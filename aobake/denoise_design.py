@@ -32,6 +32,7 @@ NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another sur
 CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
+POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
 
@@ -45,7 +46,9 @@ class Design:
     L (n, K, 2S) float32 equivalent kernels: the linear fits at SCALES, then the quadratic ones;
     l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
     loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
-    loo_good (m,) bool (enough neighbours); h the texel spacing in model units."""
+    loo_good (m,) bool (enough neighbours); h the texel spacing in model units;
+    pool: pool @ x (n, c) is each texel's mean of x over its first POOL neighbours;
+    part (n,) the texels' part labels."""
 
     nbr: np.ndarray
     jj: np.ndarray
@@ -58,23 +61,26 @@ class Design:
     loo_l2: np.ndarray
     loo_good: np.ndarray
     h: float
+    pool: object  # scipy.sparse CSR (n, n): the mean over each texel's first POOL neighbours
+    part: np.ndarray
 
 
 _cache: list[tuple[bytes, Design]] = []
 _lock = threading.Lock()
 
 
-def design(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> tuple[Design, bool]:
+def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = ()) -> tuple[Design, bool]:
     """(Design, True if it was kept from an earlier bake) of texels at position (n, 3), unit
-    normal (n, 3), part (n,) labels. Kept by a digest of exactly these arrays, so another atlas,
-    resolution or mesh never reuses one."""
-    key = _digest(position, normal, part)
+    normal (n, 3) and part (n,) labels, or a function returning them (called only to build;
+    then the arrays `fixing`, which determine the labels, stand for them in the digest). Kept by
+    a digest of exactly these arrays, so another atlas, resolution or mesh never reuses one."""
+    key = _digest(position, normal, *(fixing if callable(part) else (part,)))
     with _lock:
         for i, (k, d) in enumerate(_cache):
             if k == key:
                 _cache.insert(0, _cache.pop(i))
                 return d, True
-    d = build(position, normal, part)
+    d = build(position, normal, part() if callable(part) else np.asarray(part))
     with _lock:
         _cache.insert(0, (key, d))
         del _cache[KEEP:]
@@ -224,7 +230,18 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
     l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
     return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), r2, L, l2, L[:, 0, :].astype(np.float64),
-                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h)
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part)
+
+
+def _pool(nbr: np.ndarray):
+    """CSR (n, n): row i averages its first POOL neighbours (itself included)."""
+    from scipy.sparse import csr_matrix
+
+    near = nbr[:, :POOL]
+    ok = near >= 0
+    count = ok.sum(axis=1)
+    rows = np.repeat(np.arange(len(nbr)), count)
+    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), (rows, near[ok])), shape=(len(nbr),) * 2)
 
 
 def forget() -> None:

@@ -72,8 +72,14 @@ def ici(e: np.ndarray, width: np.ndarray, gamma) -> np.ndarray:
     """(n,) index of the widest radius whose confidence interval e +- gamma * width (n, S) still
     meets all narrower ones' (intersection of confidence intervals); -1 where even the first
     is unusable (not finite). gamma : scalar or (n,)."""
-    g = np.asarray(gamma, dtype=np.float64).reshape(-1, 1)
-    lo = np.maximum.accumulate(e - g * width, axis=1)
-    hi = np.minimum.accumulate(e + g * width, axis=1)
-    alive = np.logical_and.accumulate((lo <= hi) & np.isfinite(e), axis=1)
-    return alive.sum(axis=1) - 1
+    g = np.asarray(gamma, dtype=np.float64).reshape(-1)
+    e = np.asarray(e, dtype=np.float64)
+    lo, hi = np.full(len(e), -np.inf), np.full(len(e), np.inf)
+    alive = np.ones(len(e), dtype=bool)
+    pick = np.full(len(e), -1)
+    for s in range(e.shape[1]):  # S is small: a loop over columns beats ufunc.accumulate along rows
+        lo = np.maximum(lo, e[:, s] - g * width[:, s])
+        hi = np.minimum(hi, e[:, s] + g * width[:, s])
+        alive &= (lo <= hi) & np.isfinite(e[:, s])
+        pick += alive
+    return pick
