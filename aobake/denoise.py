@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .denoise_design import CHUNK, SCALES, Design, design, epanechnikov, support
+from .denoise_design import CHUNK, SCALES, Design, design
 from .lpa import ici
 from .maps import Maps
 from .topology import face_components
@@ -142,14 +142,18 @@ def noise_factors(des: Design, F: np.ndarray, binom: np.ndarray) -> tuple[float,
     return kappa, per[bins]
 
 
-def aggregate(des: Design, C: np.ndarray, S: np.ndarray, F: np.ndarray, var: np.ndarray):
-    """(estimate (n,), weights (n, c)): the candidates C (n, c) (linear smoothers of F with
-    self-weights S (n, c); the raw F is one, S = 1) weighted by exp(-risk / (TEMPERATURE v)),
-    risk each one's Stein unbiased risk, (D - F)^2 - v + 2 S v, pooled over the texel's POOL
-    nearest neighbours (des.pool), v the pooled noise variance. Where a fit's bias shows in its
-    residuals it loses weight to narrower fits and to the texel's own value."""
-    risk = np.asarray(des.pool @ ((C - F[:, None]) ** 2 + (2.0 * S - 1.0) * var[:, None]))
-    v = np.asarray(des.pool @ var)
+def pooled_risk(des: Design, C: np.ndarray, S: np.ndarray, F: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """(n, c) each candidate's Stein unbiased risk, (D - F)^2 - v + 2 S v, pooled over the
+    texel's POOL nearest neighbours (des.pool): C (n, c) linear smoothers of F with self-weights
+    S (n, c) (the raw F is one, S = 1), v = var (n,) the noise variance."""
+    return np.asarray(des.pool @ ((C - F[:, None]) ** 2 + (2.0 * S - 1.0) * var[:, None]))
+
+
+def aggregate(C: np.ndarray, risk: np.ndarray, v: np.ndarray):
+    """(estimate (n,), weights (n, c)): the candidates C (n, c) weighted by
+    exp(-risk / (TEMPERATURE v)), risk their pooled_risk, v (n,) the pooled noise variance.
+    Where a fit's bias shows in its residuals it loses weight to narrower fits and to the
+    texel's own value (exponential weights: Leung and Barron 2006)."""
     w = np.exp(-(risk - risk.min(axis=1, keepdims=True)) / np.maximum(TEMPERATURE * v, 1e-300)[:, None])
     w /= w.sum(axis=1, keepdims=True)
     return (w * C).sum(axis=1), w
@@ -199,16 +203,25 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = ()) -> Den
     pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
     pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
     C = np.concatenate([F[:, None], fits.e], axis=1)  # the texel's own F, then every fit
-    agg, w = aggregate(des, C, np.concatenate([np.ones((n, 1)), fits.self], axis=1), F, var)
-    est = a * agg + (1 - a) * _picked(quadratic.e, pick_q, F)
+    Sc = np.concatenate([np.ones((n, 1)), fits.self], axis=1)
+    sd = np.sqrt(np.concatenate([var[:, None], fits.l2b], axis=1))  # each candidate's noise sigma
+    risk = pooled_risk(des, C, Sc, F, var)
+    v = np.asarray(des.pool @ var)
+    agg, w = aggregate(C, risk, v)
+    # contacts: no linear fit (it lifts a minimum): half the quadratic ICI pick, half the
+    # aggregate of the texel's own F and the quadratic fits
+    q = np.r_[0, 1 + len(SCALES):C.shape[1]]
+    agg_q, w_q = aggregate(C[:, q], risk[:, q], v)
+    est = a * agg + (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F))
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
     up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
     out_F = np.clip(np.clip(est, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
-    sd = np.sqrt(np.concatenate([var[:, None], fits.l2b], axis=1))  # each candidate's noise sigma
-    sig = a * (w * sd).sum(axis=1) + (1 - a) * np.sqrt(_picked(quadratic.l2b, pick_q, var))  # >= the blend's
-    lself = (a * (w * np.concatenate([np.ones((n, 1)), fits.self], axis=1)).sum(axis=1)
-             + (1 - a) * _picked(quadratic.self, pick_q, np.ones(n)))
+    # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
+    sig = a * (w * sd).sum(axis=1) + (1 - a) * 0.5 * ((w_q * sd[:, q]).sum(axis=1)
+                                                      + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
+    lself = a * (w * Sc).sum(axis=1) + (1 - a) * 0.5 * ((w_q * Sc[:, q]).sum(axis=1)
+                                                        + _picked(quadratic.self, pick_q, np.ones(n)))
     out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
@@ -224,10 +237,7 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = ()) -> Den
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """(n, 3) unit B: the picked linear fit's (positive) kernel weights over B, renormalised;
     the texel's own B where no fit was picked (pick -1)."""
-    n, k = des.nbr.shape
-    radius = np.asarray(SCALES, dtype=np.float32)[np.maximum(pick, 0)][:, None]
-    ks = np.array([support(r, k) for r in SCALES])[np.maximum(pick, 0)]
-    w = epanechnikov(des.r2, (des.nbr >= 0) & (np.arange(k) < ks[:, None]), radius)
+    w = np.take_along_axis(des.W, np.maximum(pick, 0)[:, None, None], axis=2)[..., 0]
     acc = np.where(pick[:, None] >= 0, np.einsum("nk,nkd->nd", w, np.take(B.astype(np.float32), des.jj, axis=0)), B)
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)

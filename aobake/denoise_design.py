@@ -26,7 +26,7 @@ import numpy as np
 
 from .lpa import equivalent_kernels
 
-SCALES = (1.5, 2.2, 3.3)  # kernel radii in texel spacings, smallest first (wider ones: see aobake.denoise)
+SCALES = (1.5, 3.3)  # kernel radii in texel spacings, smallest first (others: see aobake.denoise)
 MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support
 NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
 CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
@@ -42,7 +42,7 @@ class Design:
 
     nbr (n, K) int32 neighbours, nearest first, -1 = none (the texel itself is the first);
     jj (n, K) the same with 0 for none (safe to gather; its kernel weight is 0);
-    r2 (n, K) float32 squared distance in texel spacings (inf for none);
+    W (n, K, S) float32 the linear fits' Epanechnikov weights at SCALES (0 beyond each support);
     L (n, K, 2S) float32 equivalent kernels: the linear fits at SCALES, then the quadratic ones;
     l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
     loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
@@ -52,7 +52,7 @@ class Design:
 
     nbr: np.ndarray
     jj: np.ndarray
-    r2: np.ndarray
+    W: np.ndarray
     L: np.ndarray
     l2: np.ndarray
     lself: np.ndarray
@@ -206,15 +206,15 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
               t.astype(np.float32), b.astype(np.float32))  # the regressors' inputs, in texel spacings
     S = len(SCALES)
     L = np.zeros((n, k, 2 * S), dtype=np.float32)
-    r2 = np.empty((n, k), dtype=np.float32)
+    W = np.zeros((n, k, S), dtype=np.float32)
     step = max(1, n // NOISE_ROWS)
 
     def block(rows: np.ndarray):
         blk = _Block(rows, *frames, nbr)
-        r2[rows] = np.where(blk.ok, blk.r2, np.inf)
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
-            lin, quad = equivalent_kernels(blk.phi[:, :ks], blk.weights(radius, ks), radius, SCALES[-1], (6, 9))
+            W[rows, :ks, si] = w = blk.weights(radius, ks)
+            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6, 9))
             L[rows, :ks, si], L[rows, :ks, S + si] = lin, quad
         sample = np.flatnonzero(rows % step == 0)  # the noise factor's left-out fits
         ks = support(SCALES[-1], k)
@@ -229,7 +229,7 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     loo_L = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k), dtype=np.float32)
     loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
     l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
-    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), r2, L, l2, L[:, 0, :].astype(np.float64),
+    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), W, L, l2, L[:, 0, :].astype(np.float64),
                   loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part)
 
 
