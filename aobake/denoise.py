@@ -8,39 +8,37 @@ the mesh that face the same way. So a texel takes values across a UV seam (where
 a cut and the surface has none) but never from another part (an object resting on a floor,
 another chart packed next to it in the image), never from the gutter or an uncovered texel.
 
-The estimate at a texel is a local polynomial fit of F over its neighbours (LPA; Katkovnik,
-Foi, Egiazarian and Astola 2004), in the texel's tangent plane (u, v), with the neighbours'
-normal tilt (two components) and height above the tangent plane as extra regressors: at 256²
-a real scan's F changes from texel to texel mostly with the normal, which a plain spatial
-smoother averages away (measured on the bunny at 256², noise-free input: the bias of a linear
-fit over 2.3 texels falls from 0.016 to 0.006 RMSE with them, of a quadratic from 0.008 to
-0.005). The bandwidth is chosen per texel by the intersection-of-confidence-intervals rule
-(ICI, Goldenshluger and Nemirovski 1997): fits of growing radius are accepted while their
-intervals (estimate +- gamma * sigma) all overlap, so
-the widening stops where F bends faster than the noise can hide.
+Its fits are local polynomial fits of F over the neighbours (LPA; Katkovnik, Foi, Egiazarian
+and Astola 2004), in the texel's tangent plane (u, v), with the neighbours' normal tilt (two
+components) and height above the tangent plane as extra regressors: at 256² a real scan's F
+changes from texel to texel mostly with the normal, which a plain spatial smoother averages
+away. A fit is a linear smoother whose weights depend only on the atlas, so they are built once
+and kept (aobake.denoise_design): a bake applies them in about 2 us of CPU per texel.
+
+Candidates per texel: its own F, and the linear and quadratic (u^2, uv, v^2 too) fits at radii
+1.5 and 3.3 texel spacings. The estimate weighs them by their Stein unbiased risk pooled over
+the 40 nearest neighbours (aggregate): a fit whose bias shows in its residuals loses weight to
+a narrower one and to the texel's own value, so the filter backs off where F has structure
+finer than its kernels (a middle radius, 2.2, bought 0.3% of RMSE on the bunny at 256²).
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
-a pilot (the linear fit) ranks each part's texels: its darkest 4% get a quadratic fit in (u, v)
-(it reproduces a minimum instead of averaging it away), a tighter ICI (0.3 gamma) and may end at
-most 0.5 noise sigma above their own F; the ordinary linear fit takes over by the 10% rank.
-Ranks, not a darkness threshold: a broad smooth shadow (a floor under a disk) is dark without
-being a contact, and is smoothed as widely as anything else. Everywhere the result stays within
-3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided neighbourhood is
-caught).
+a pilot (the linear fits, ICI: Goldenshluger and Nemirovski 1997) ranks each part's texels: at
+its darkest 4% no linear fit takes part; the estimate is half the quadratic fits' ICI pick
+(a tight 0.3 gamma), half the aggregate of the texel's own F and the quadratic fits, and may
+end at most 0.5 noise sigma above the texel's own F; the ordinary aggregate takes over by the
+10% rank. Ranks, not a darkness threshold: a broad smooth shadow (a floor under a disk) is
+dark without being a contact. Everywhere the result stays within 3 noise sigmas of the
+texel's own F (a fit extrapolating over a one-sided neighbourhood is caught).
 
-Three radii (1.5, 2.2, 3.3 spacings; 40 neighbours): wider fits (to 20 spacings over coarse
-cells) bought nothing on the bunny at 256² (96 rays: RMSE 0.00652 with them, 0.00635 without) at
-8x the cost. A block builds its kernels once and keeps only the figures ICI and the error need,
-so ICI runs over (n, 3) arrays; quadratic fits run only where the dark blend weighs them.
-Measured (bunny, 8192-ray reference; scripts/bench_denoise.py): RMSE 0.0077 / 0.0063 / 0.0056 at
-64 / 96 / 128 rays (0.0154 / 0.0116 / 0.0094 undenoised) at 256², 0.0066 / 0.0052 / 0.0044 at
-512². The noise-free reference comes out at 0.0037 (256²): the model's bias, so little is gained
-near 256 rays. About 40 us of CPU per texel.
+Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py): RMSE 0.0072 / 0.0058 /
+0.0051 at 64 / 96 / 128 rays at 256² (0.0154 / 0.0116 / 0.0094 undenoised), 0.0062 / 0.0048 /
+0.0041 at 512²; the contacts' mean error -0.0013 to -0.0006 (darker, never lighter).
 
-Variance: the per-texel noise is the binomial variance scaled by a factor measured from the
-data (leave-one-out residuals of a small local fit): Sobol's real error is several times below
-the binomial bound, and the ICI intervals must use the real one. The denoised standard error
-is the chosen fits' propagated sigma (the variance part; ICI keeps the bias below gamma sigma).
+Variance: the per-texel noise is the binomial variance scaled by factors measured from the
+data (leave-one-out residuals of a local fit, per bin of F: noise_factors): Sobol's real error
+is several times below the binomial bound, and by a ratio that changes with F. The denoised
+standard error is the larger of the pooled Stein risk of the result and the candidates'
+weighted noise sigma.
 """
 
 from __future__ import annotations

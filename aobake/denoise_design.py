@@ -234,14 +234,15 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
 
 
 def _pool(nbr: np.ndarray):
-    """CSR (n, n): row i averages its first POOL neighbours (itself included)."""
+    """CSR (n, n): row i averages its first POOL neighbours (itself included). Built from its
+    row pointers: a product needs no sorted columns, and sorting cost as much as the rest."""
     from scipy.sparse import csr_matrix
 
     near = nbr[:, :POOL]
     ok = near >= 0
     count = ok.sum(axis=1)
-    rows = np.repeat(np.arange(len(nbr)), count)
-    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), (rows, near[ok])), shape=(len(nbr),) * 2)
+    indptr = np.r_[0, np.cumsum(count)]
+    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr), shape=(len(nbr),) * 2)
 
 
 def forget() -> None:

@@ -98,6 +98,65 @@ def test_noisy_plane_mean_kept():
     assert out.F.std() < 0.5 * F.std()
 
 
+def _grid(side: int = 80):
+    """A flat side x side grid of texels 0.01 apart (one part, normal +z), and its interior
+    (texels at least 4 spacings from the border: every kernel sees a full disk there)."""
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2).astype(float)
+    position = np.c_[g * 0.01, np.zeros(len(g))]
+    interior = ((g >= 4) & (g < side - 4)).all(axis=1)
+    return g, position, np.tile([0.0, 0.0, 1.0], (len(g), 1)), np.zeros(len(g), dtype=int), interior
+
+
+def test_constant_stays_constant_and_a_ramp_is_reproduced():
+    """Every candidate is a fit with an intercept (its weights sum to 1) or the texel's own F, so
+    a constant F comes out unchanged; every fit has u and v among its regressors, so a noise-free
+    linear ramp does too, where the neighbourhood is a full disk (float32 kernels: 1e-6). At the
+    border the ridge (RIDGE 1e-3 on the slope terms) may shift it by about 1e-3 of the slope
+    times a few spacings."""
+    g, position, normal, part, interior = _grid()
+    var = np.full(len(g), 1e-3)
+    out = denoise(position, normal, np.full(len(g), 0.6), var, part)
+    assert np.abs(out.F - 0.6).max() < 2e-6
+    ramp = 0.5 + 0.004 * g[:, 0] - 0.002 * g[:, 1]
+    out = denoise(position, normal, ramp, var, part)
+    assert np.abs(out.F - ramp)[interior].max() < 2e-6
+    assert np.abs(out.F - ramp).max() < 1e-3
+
+
+def test_noise_variance_falls_within_the_kernels_bounds():
+    """Independent noise of known sigma on a constant plane. No linear smoother of the 37
+    neighbours within 3.3 spacings can take the variance below sigma^2 / 37; the aggregate
+    stays within the widest fits, whose variance factor is at most 0.2 (the linear fit's
+    Epanechnikov kernel: sum w^2 / (sum w)^2 = 0.039; the quadratic one's is larger). The
+    claimed error matches the real one within a factor of 1.5."""
+    g, position, normal, part, interior = _grid()
+    sigma = 0.02
+    e = np.random.default_rng(5).standard_normal(len(g)) * sigma
+    out = denoise(position, normal, 0.5 + e, np.full(len(g), sigma ** 2), part)
+    mse = np.mean((out.F - 0.5)[interior] ** 2)
+    assert sigma ** 2 / 37 < mse < 0.2 * sigma ** 2
+    claimed = np.mean(out.stderr[interior] ** 2)
+    assert claimed / 1.5 ** 2 < mse < claimed * 1.5 ** 2
+    assert out.noise_factor == 1.0  # the measured noise is the stated one (clipped at the bound)
+
+
+def test_design_is_kept_for_the_same_texels_only():
+    """A second bake of the same texels reuses the design and gives the same result as a
+    fresh build; other texels (one moved) build their own."""
+    from aobake import denoise_design
+
+    g, position, normal, part, _ = _grid(40)
+    F = 0.5 + 0.1 * np.sin(g[:, 0] / 3.0)
+    var = np.full(len(g), 1e-4)
+    denoise_design.forget()
+    first = denoise(position, normal, F, var, part)
+    again = denoise(position, normal, F, var, part)
+    assert not first.kept and again.kept and np.array_equal(first.F, again.F)
+    moved = position.copy()
+    moved[0, 2] += 1e-3
+    assert not denoise(moved, normal, F, var, part).kept
+
+
 def test_ldl_solves_every_nested_fit():
     """One factorisation of A gives A[:q, :q]^-1 e0 for each leading block q (the linear fit
     inside the quadratic one). Backward error of LDL^T is a few p eps |A|, so the solution's
