@@ -67,15 +67,16 @@ TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise 
 @dataclass(frozen=True)
 class Denoised:
     """Per texel: F (n,), stderr (n,), B (n, 3) unit, scale (n,) radius of the linear fit
-    in texel spacings, noise_factor (measured noise variance / binomial variance), kept (the
-    design came from an earlier bake of the same texels), design_seconds (its build or look-up)."""
+    in texel spacings, noise_factor (measured noise variance / binomial variance), source of the
+    design ("memory" or "cache": an earlier bake of the same texels; "built"), design_seconds
+    (its build or look-up)."""
 
     F: np.ndarray
     stderr: np.ndarray
     B: np.ndarray | None
     scale: np.ndarray
     noise_factor: float
-    kept: bool = False
+    source: str = "built"
     design_seconds: float = 0.0
 
 
@@ -175,18 +176,19 @@ def dark_blend(pilot: np.ndarray, part: np.ndarray) -> np.ndarray:
     return np.clip((pilot - lo_q) / np.maximum(hi_q - lo_q, 1e-9), 0.0, 1.0)
 
 
-def denoise(position, normal, F, binom, part, B=None, fixing: tuple = ()) -> Denoised:
+def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=None) -> Denoised:
     """Denoise per-texel F (n,) (and B (n, 3)) given positions (n, 3), unit shading normals,
     binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh), or a
-    function returning them with the arrays `fixing` that determine them (denoise_design.design)."""
+    function returning them with the arrays `fixing` that determine them; store : a Cache for
+    the design, or None (denoise_design.design)."""
     F = np.asarray(F, dtype=np.float64)
     binom = np.asarray(binom, dtype=np.float64)
     n = len(F)
     if n == 0:
         return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
     t0 = time.perf_counter()
-    des, kept = design(np.asarray(position, dtype=np.float64), np.asarray(normal, dtype=np.float64),
-                       part, fixing)
+    des, source = design(np.asarray(position, dtype=np.float64), np.asarray(normal, dtype=np.float64),
+                       part, fixing, store)
     seconds = time.perf_counter() - t0
     kappa, kb = noise_factors(des, F, binom)
     var = kb * binom
@@ -229,7 +231,7 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = ()) -> Den
     risk = np.where(ok, risk[np.where(ok, near, 0)], 0.0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)
     out_s = np.sqrt(np.maximum(risk, sig ** 2))
     scale = np.asarray(SCALES)[np.maximum(pick_l, 0)]
-    return Denoised(out_F, out_s, out_B, scale, kappa, kept, seconds)
+    return Denoised(out_F, out_s, out_B, scale, kappa, source, seconds)
 
 
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
@@ -241,11 +243,12 @@ def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 
 
-def denoise_maps(maps, texels, sums, mesh):
+def denoise_maps(maps, texels, sums, mesh, cache=None):
     """Maps with F, B and stderr denoised over the covered texels (gutter untouched).
 
     maps : Maps from reduce_to_maps; texels : the Texels traced; sums : their PointSums;
-    mesh : the Mesh (its connected parts bound the neighbourhoods).
+    mesh : the Mesh (its connected parts bound the neighbourhoods); cache : the atlas cache
+    (aobake.cache.Cache) that keeps the filter's design too, or None.
     Returns (Maps, info dict for the manifest).
     """
 
@@ -271,7 +274,7 @@ def denoise_maps(maps, texels, sums, mesh):
     # owes some noise (a thin occluder every ray missed)
     binom = np.maximum(F * (1.0 - F), 0.25 / np.maximum(total, 1)) / np.maximum(total, 1)
     B = maps.B.reshape(-1, 3)[covered].astype(np.float64)
-    d = denoise(position, normal, F, binom, part, B, (mesh.vertices, mesh.faces, texels.face, tex))
+    d = denoise(position, normal, F, binom, part, B, (mesh.vertices, mesh.faces, texels.face, tex), cache)
     Fo, So, Bo = maps.F.copy().ravel(), maps.stderr.copy().ravel(), maps.B.copy().reshape(-1, 3)
     Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
     out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),
@@ -280,5 +283,5 @@ def denoise_maps(maps, texels, sums, mesh):
             "stderr_mean_before": float(maps.stderr.ravel()[covered].mean()) if len(covered) else None,
             "stderr_mean_after": float(d.stderr.mean()) if len(covered) else None,
             "median_radius_texels": float(np.median(d.scale)) if len(covered) else None,
-            "design": "kept" if d.kept else "built", "design_seconds": round(d.design_seconds, 4)}
+            "design": d.source, "design_seconds": round(d.design_seconds, 4)}
     return out, info

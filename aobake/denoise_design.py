@@ -5,8 +5,10 @@ Every local polynomial fit aobake.denoise uses is a linear smoother, estimate = 
 and its weights l (the equivalent kernel) depend only on the texels' positions, normals and
 parts: on the atlas, never on the bake. So they are built once (a KD-tree query, a design matrix
 and a small LDL^T solve per texel and radius) and kept for the next bake of the same texels
-(`design`): a bake is then a few gathers and batched dot products, about 1 us of CPU per texel
-against about 20 us for the build (bunny, 256²).
+(`design`): in memory (the last KEEP), and in the atlas cache when the pipeline has one. A bake
+is then a few gathers, batched dot products and sparse pooling: on the bunny at 256², about
+2 us of CPU per texel with the design in memory, 4 us read from the cache, against about 22 us
+to build it.
 
 Neighbours are the texels nearest in 3-D on the same connected part of the mesh that face the
 same way (see aobake.denoise). The kernels, per texel, are the linear fit (1, u, v, the
@@ -33,6 +35,8 @@ CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
+STORE_BYTES = 256 << 20  # larger designs stay in memory only (the bunny at 512²: 150 MB, 1024²: 0.6 GB)
+STORE_FORMAT = 1  # bump when the stored arrays change
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
 
@@ -69,31 +73,91 @@ _cache: list[tuple[bytes, Design]] = []
 _lock = threading.Lock()
 
 
-def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = ()) -> tuple[Design, bool]:
-    """(Design, True if it was kept from an earlier bake) of texels at position (n, 3), unit
-    normal (n, 3) and part (n,) labels, or a function returning them (called only to build;
-    then the arrays `fixing`, which determine the labels, stand for them in the digest). Kept by
-    a digest of exactly these arrays, so another atlas, resolution or mesh never reuses one."""
-    key = _digest(position, normal, *(fixing if callable(part) else (part,)))
+def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = (), store=None) -> tuple[Design, str]:
+    """(Design, where it came from: "memory", "cache" or "built") of texels at position (n, 3),
+    unit normal (n, 3) and part (n,) labels, or a function returning them (called only to build;
+    then the arrays `fixing`, which determine the labels, stand for them in the key).
+
+    Kept in memory by a digest of exactly these arrays, so another atlas, resolution or mesh
+    never reuses one; store (an aobake.cache.Cache, or None) keeps it on disk too, under a
+    sha256 of the same arrays and the design's parameters, up to STORE_BYTES."""
+    arrays = (position, normal, *(fixing if callable(part) else (part,)))
+    key = _digest(*arrays)
     with _lock:
         for i, (k, d) in enumerate(_cache):
             if k == key:
                 _cache.insert(0, _cache.pop(i))
-                return d, True
-    d = build(position, normal, part() if callable(part) else np.asarray(part))
+                return d, "memory"
+    disk_key = _disk_key(arrays) if store is not None else ""
+    found = _from_arrays(store.load("denoise", disk_key), len(position)) if store is not None else None
+    source = "built" if found is None else "cache"
+    if found is None:
+        found = build(position, normal, part() if callable(part) else np.asarray(part))
+        if store is not None and _nbytes(found) <= STORE_BYTES:
+            store.store("denoise", disk_key, _to_arrays(found))
     with _lock:
-        _cache.insert(0, (key, d))
+        _cache.insert(0, (key, found))
         del _cache[KEEP:]
-    return d, False
+    return found, source
 
 
 def _digest(*arrays: np.ndarray) -> bytes:
+    """blake2b over the arrays' dtypes, shapes and bytes: the in-memory key."""
     h = hashlib.blake2b(digest_size=20)
     for a in arrays:
         a = np.ascontiguousarray(a)
         h.update(str((a.dtype, a.shape)).encode())
         h.update(a.view(np.uint8).ravel().data)  # the bytes themselves, no copy
     return h.digest()
+
+
+def _disk_key(arrays) -> str:
+    """sha256 over the design's parameters and the arrays (dtype, shape, bytes): aobake.cache's
+    content-key scheme, under the kind "denoise"."""
+    h = hashlib.sha256(f"aobake-cache/denoise/{STORE_FORMAT}/{SCALES}/{MAX_NEIGHBOURS}/{NORMAL_COS}/"
+                       f"{POOL}/{NOISE_ROWS}".encode())
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.view(np.uint8).ravel().data)
+    return h.hexdigest()
+
+
+STORED = ("nbr", "W", "L", "loo_rows", "loo_L", "loo_good", "h", "part")
+
+
+def _to_arrays(d: Design) -> dict[str, np.ndarray]:
+    """What a Design needs on disk (STORED): the rest is derived (_assemble)."""
+    return {"nbr": d.nbr, "W": d.W, "L": d.L, "loo_rows": d.loo_rows, "loo_L": d.loo_L,
+            "loo_good": d.loo_good, "h": np.array(d.h), "part": d.part}
+
+
+def _nbytes(d: Design) -> int:
+    return sum(a.nbytes for a in _to_arrays(d).values())
+
+
+def _from_arrays(a: dict[str, np.ndarray] | None, n: int) -> Design | None:
+    """The Design stored as `a` (_to_arrays) for n texels, or None when absent or inconsistent
+    (shapes, indices out of range): a cache entry is checked, never trusted."""
+    if a is None or set(a) != set(STORED):
+        return None
+    nbr, W, L, rows = a["nbr"], a["W"], a["L"], a["loo_rows"]
+    S = len(SCALES)
+    ok = (nbr.ndim == 2 and len(nbr) == n and W.shape == nbr.shape + (S,) and L.shape == nbr.shape + (2 * S,)
+          and a["part"].shape == (n,) and a["loo_L"].shape == (len(rows), nbr.shape[1])
+          and a["loo_good"].shape == rows.shape and n > 0 and int(nbr.min()) >= -1 and int(nbr.max()) < n
+          and (len(rows) == 0 or (int(rows.min()) >= 0 and int(rows.max()) < n))
+          and W.dtype == L.dtype == a["loo_L"].dtype == np.float32)
+    if not ok:
+        return None
+    return _assemble(nbr, W, L, rows, a["loo_L"], a["loo_good"].astype(bool), float(a["h"]), a["part"])
+
+
+def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
+    """A Design from its stored arrays and what follows from them."""
+    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
+    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), W, L, l2, L[:, 0, :].astype(np.float64),
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part)
 
 
 def tangent_frames(normal: np.ndarray):
@@ -228,9 +292,7 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     loo_rows = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
     loo_L = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k), dtype=np.float32)
     loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
-    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
-    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), W, L, l2, L[:, 0, :].astype(np.float64),
-                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part)
+    return _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h, part)
 
 
 def _pool(nbr: np.ndarray):

@@ -310,7 +310,7 @@ def compute_rt_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress
     if settings.denoise:
         with watch("denoise"), progress.stage("denoise", None, ""):
             t = time.perf_counter()
-            maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh)
+            maps, info["denoise"] = denoise_maps(maps, texels, sums, mesh, atlas_cache(settings))
             info["denoise"]["seconds"] = round(time.perf_counter() - t, 4)
     return maps, info
 

@@ -18,7 +18,10 @@ bunny, fixed Sobol with --target-rays (256) sets the RMSE to reach; --denoise ba
 of ray counts, interleaved with the fixed ones in each round (the machine is shared), give the
 RMSE and the seconds (trace + filter) of each count; the count where the denoised RMSE crosses the
 target is interpolated (log-log), and its seconds over fixed Sobol's is the ratio. Wall and CPU
-seconds are both reported, with the load average.
+seconds are both reported, with the load average. The ladder's bakes find the filter's design
+(aobake.denoise_design: neighbours and kernels, which depend only on the atlas) in memory; the
+ratio is also given with the seconds a first bake of the atlas adds to build it, and those a
+new process adds to read it from the atlas cache.
 """
 
 from __future__ import annotations
@@ -148,7 +151,7 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
     mesh, _, texels, _, ref = prepare(args.mesh, resolution, args.reference_samples, args.reference_cache)
     rmse = lambda F: float(np.sqrt(np.mean((F - ref) ** 2)))  # noqa: E731
     timed_bake(mesh, texels, resolution, 16, 0, True)  # warm: imports, first-call costs
-    build = design_build_seconds(texels, resolution, mesh)  # what a first bake of this atlas adds
+    extra = design_seconds(texels, resolution, mesh)  # what a first bake of this atlas adds
     fixed, den = [], {n: [] for n in ladder}
     for r in range(rounds):
         F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False)
@@ -164,28 +167,41 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
            "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": med(den[n], 1),
                           "cpu": med(den[n], 2)} for n in ladder}}
     curve = [out["ladder"][n]["rmse"] for n in ladder]
-    for clock, extra in zip(("wall", "cpu"), build):
+    for i, clock in enumerate(("wall", "cpu")):
         hit = crossing(ladder, curve, [out["ladder"][n][clock] for n in ladder], target)
         out[f"rays_{clock}"] = None if hit is None else hit[0]
         out[f"ratio_{clock}"] = None if hit is None else hit[1] / out[f"fixed_{clock}"]
-        out[f"design_{clock}"] = extra
-        out[f"ratio_cold_{clock}"] = None if hit is None else (hit[1] + extra) / out[f"fixed_{clock}"]
+        for how, seconds in extra.items():
+            out[f"design_{how}_{clock}"] = seconds[i]
+            out[f"ratio_{how}_{clock}"] = None if hit is None else (hit[1] + seconds[i]) / out[f"fixed_{clock}"]
     return out
 
 
-def design_build_seconds(texels, resolution: int, mesh) -> tuple[float, float]:
-    """(wall, CPU) seconds the denoiser's design (aobake.denoise_design) takes to build, less its
-    look-up: the ladder's bakes find it kept, a first bake of an atlas builds it."""
+def design_seconds(texels, resolution: int, mesh) -> dict[str, tuple[float, float]]:
+    """{"built": (wall, CPU), "cache": (wall, CPU)}: what the denoiser's design
+    (aobake.denoise_design) adds to a bake, over finding it in memory (as the ladder's bakes
+    do), when a first bake of the atlas builds it (and writes it to the cache) and when a new
+    process reads it back from the atlas cache."""
+    import tempfile
+
+    from aobake.cache import Cache
+
     settings = BakeSettings(resolution=resolution, samples=4, seed=0, quiet=True)
     sums, _, _ = trace_points(mesh, texels, settings)
     maps = reduce_to_maps(texels.texel, sums, resolution)
-    t, c = time.perf_counter(), time.process_time()
-    denoise_maps(maps, texels, sums, mesh)  # kept
-    kept = time.perf_counter() - t, time.process_time() - c
-    denoise_design.forget()
-    t, c = time.perf_counter(), time.process_time()
-    denoise_maps(maps, texels, sums, mesh)  # built again
-    return time.perf_counter() - t - kept[0], time.process_time() - c - kept[1]
+
+    def clock(cache) -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        denoise_maps(maps, texels, sums, mesh, cache)
+        return time.perf_counter() - t, time.process_time() - c
+
+    kept = clock(None)
+    out = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for label in ("built", "cache"):
+            denoise_design.forget()
+            out[label] = tuple(x - k for x, k in zip(clock(Cache(folder)), kept))
+    return out  # type: ignore[return-value]
 
 
 def print_equal_error(e: dict) -> None:
@@ -195,10 +211,11 @@ def print_equal_error(e: dict) -> None:
     for n, d in e["ladder"].items():
         print(f"| {n} | {d['rmse']:.5f} | {d['wall']:.2f} | {d['cpu']:.2f} |")
     for clock in ("wall", "cpu"):
-        ratio, cold = e[f"ratio_{clock}"], e[f"ratio_cold_{clock}"]
+        ratio = e[f"ratio_{clock}"]
         print(f"time to equal error ({clock}): " + ("not reached on the ladder" if ratio is None else
-              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's with the design kept, "
-              f"{cold:.2f}x building it ({e[f'design_{clock}']:.2f} s)"), flush=True)
+              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's with the design in memory, "
+              f"{e[f'ratio_cache_{clock}']:.2f}x read from the atlas cache (+{e[f'design_cache_{clock}']:.2f} s), "
+              f"{e[f'ratio_built_{clock}']:.2f}x built (+{e[f'design_built_{clock}']:.2f} s)"), flush=True)
 
 
 def main() -> None:

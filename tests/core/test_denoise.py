@@ -151,10 +151,34 @@ def test_design_is_kept_for_the_same_texels_only():
     denoise_design.forget()
     first = denoise(position, normal, F, var, part)
     again = denoise(position, normal, F, var, part)
-    assert not first.kept and again.kept and np.array_equal(first.F, again.F)
+    assert (first.source, again.source) == ("built", "memory") and np.array_equal(first.F, again.F)
     moved = position.copy()
     moved[0, 2] += 1e-3
-    assert not denoise(moved, normal, F, var, part).kept
+    assert denoise(moved, normal, F, var, part).source == "built"
+
+
+def test_design_on_disk_gives_the_same_bake(tmp_path):
+    """The atlas cache keeps the design: a fresh process (memory forgotten) reads it back and
+    bakes bit for bit the same; an entry that does not fit these texels is rebuilt."""
+    from aobake import denoise_design
+    from aobake.cache import Cache
+
+    g, position, normal, part, _ = _grid(40)
+    F = 0.5 + 0.1 * np.cos(g[:, 1] / 2.0)
+    var = np.full(len(g), 1e-4)
+    cache = Cache(str(tmp_path))
+    denoise_design.forget()
+    built = denoise(position, normal, F, var, part, store=cache)
+    denoise_design.forget()
+    read = denoise(position, normal, F, var, part, store=cache)
+    assert (built.source, read.source) == ("built", "cache")
+    assert np.array_equal(built.F, read.F) and np.array_equal(built.stderr, read.stderr)
+    (entry,) = (tmp_path / "denoise").iterdir()
+    key = entry.stem
+    arrays = cache.load("denoise", key)
+    cache.store("denoise", key, {**arrays, "part": arrays["part"][:-1]})  # another texel count
+    denoise_design.forget()
+    assert denoise(position, normal, F, var, part, store=cache).source == "built"
 
 
 def test_ldl_solves_every_nested_fit():
