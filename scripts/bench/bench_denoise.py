@@ -46,9 +46,10 @@ from scripts.bench import _bench
 from tests.helpers.scenes import disk_scene, exact_floor_F
 
 
-def prepare(name: str, resolution: int, ref_samples: int, cache: str):
+def prepare(name: str, resolution: int, ref_samples: int, cache: str, points: int = 0):
     """(mesh, atlas, texels, eval index into texels, reference F at those texels); a mesh's
-    reference F is kept in the folder `cache`."""
+    reference F is kept in the folder `cache`. points > 0: the reference covers that many
+    texels (a seeded random subset), not all of them."""
     settings = BakeSettings(resolution=resolution)
     if name == "disk":
         mesh, exact = disk_scene(), exact_floor_F
@@ -59,16 +60,20 @@ def prepare(name: str, resolution: int, ref_samples: int, cache: str):
     mesh = read_mesh([os.path.join(_bench.MESHES, name)])
     atlas = make_atlas(mesh, "auto", resolution, NULL_PROGRESS, unwrap_options(settings), atlas_cache(settings))
     texels = rasterize(mesh, atlas, resolution)
-    path = os.path.join(cache, f"reference_all_{os.path.splitext(name)[0]}_{resolution}_{ref_samples}.npz")
-    if os.path.exists(path) and np.array_equal(np.load(path)["pixel"], texels.pixel):
+    idx = np.arange(len(texels))
+    which = "all"
+    if 0 < points < len(texels):
+        idx, which = np.sort(np.random.default_rng(0).choice(len(texels), points, replace=False)), f"{points}"
+    path = os.path.join(cache, f"reference_{which}_{os.path.splitext(name)[0]}_{resolution}_{ref_samples}.npz")
+    if os.path.exists(path) and np.array_equal(np.load(path)["pixel"], texels.pixel[idx]):
         F = np.load(path)["F"]
     else:
-        print(f"reference: {name} {resolution}², {len(texels)} texels x {ref_samples} rays ...", flush=True)
-        sums, _, _ = trace_points(mesh, texels, BakeSettings(samples=ref_samples, seed=987654321))
+        print(f"reference: {name} {resolution}², {len(idx)} texels x {ref_samples} rays ...", flush=True)
+        sums, _, _ = trace_points(mesh, texels.subset(idx), BakeSettings(samples=ref_samples, seed=987654321))
         F = sums.clear / sums.total
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        np.savez(path, pixel=texels.pixel, F=F)
-    return mesh, atlas, texels, np.arange(len(texels)), F
+        np.savez(path, pixel=texels.pixel[idx], F=F)
+    return mesh, atlas, texels, idx, F
 
 
 def seam_pairs(atlas, texels, idx):
@@ -148,8 +153,9 @@ def crossing(rays, rmse, seconds, target):
 
 def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) -> dict:
     """Time to the RMSE of fixed Sobol with target_rays, fixed against --denoise (module docstring)."""
-    mesh, _, texels, _, ref = prepare(args.mesh, resolution, args.reference_samples, args.reference_cache)
-    rmse = lambda F: float(np.sqrt(np.mean((F - ref) ** 2)))  # noqa: E731
+    points = args.eval_points if resolution >= args.eval_points_from else 0
+    mesh, _, texels, idx, ref = prepare(args.mesh, resolution, args.reference_samples, args.reference_cache, points)
+    rmse = lambda F: float(np.sqrt(np.mean((F[idx] - ref) ** 2)))  # noqa: E731
     timed_bake(mesh, texels, resolution, 16, 0, True)  # warm: imports, first-call costs
     extra = design_seconds(texels, resolution, mesh)  # what a first bake of this atlas adds
     fixed, den = [], {n: [] for n in ladder}
@@ -161,7 +167,7 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
             den[n].append((rmse(F), wall, cpu))
     target = float(np.mean([f[0] for f in fixed]))
     med = lambda runs, i: float(np.median([x[i] for x in runs]))  # noqa: E731
-    out = {"mesh": args.mesh, "resolution": resolution, "texels": len(texels),
+    out = {"mesh": args.mesh, "resolution": resolution, "texels": len(texels), "eval_texels": len(idx),
            "target_rays": target_rays, "target_rmse": target,
            "fixed_wall": med(fixed, 1), "fixed_cpu": med(fixed, 2),
            "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": med(den[n], 1),
@@ -199,23 +205,30 @@ def design_seconds(texels, resolution: int, mesh) -> dict[str, tuple[float, floa
     out = {}
     with tempfile.TemporaryDirectory() as folder:
         for label in ("built", "cache"):
+            if label == "cache" and not os.path.isdir(os.path.join(folder, "denoise")):
+                break  # over denoise_design.STORE_BYTES: kept in memory only
             denoise_design.forget()
             out[label] = tuple(x - k for x, k in zip(clock(Cache(folder)), kept))
     return out  # type: ignore[return-value]
 
 
 def print_equal_error(e: dict) -> None:
-    print(f"\n{e['mesh']} {e['resolution']}² ({e['texels']} texels): fixed Sobol {e['target_rays']} rays, RMSE "
+    print(f"\n{e['mesh']} {e['resolution']}² ({e['texels']} texels, RMSE over {e['eval_texels']}): fixed Sobol "
+          f"{e['target_rays']} rays, RMSE "
           f"{e['target_rmse']:.5f}, {e['fixed_wall']:.2f} s wall, {e['fixed_cpu']:.2f} s CPU")
     print("| --denoise rays | F RMSE | wall s | CPU s |\n|---|---|---|---|")
     for n, d in e["ladder"].items():
         print(f"| {n} | {d['rmse']:.5f} | {d['wall']:.2f} | {d['cpu']:.2f} |")
     for clock in ("wall", "cpu"):
         ratio = e[f"ratio_{clock}"]
-        print(f"time to equal error ({clock}): " + ("not reached on the ladder" if ratio is None else
-              f"{e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's with the design in memory, "
-              f"{e[f'ratio_cache_{clock}']:.2f}x read from the atlas cache (+{e[f'design_cache_{clock}']:.2f} s), "
-              f"{e[f'ratio_built_{clock}']:.2f}x built (+{e[f'design_built_{clock}']:.2f} s)"), flush=True)
+        if ratio is None:
+            print(f"time to equal error ({clock}): not reached on the ladder", flush=True)
+            continue
+        cache = (f"{e[f'ratio_cache_{clock}']:.2f}x read from the atlas cache (+{e[f'design_cache_{clock}']:.2f} s)"
+                 if f"ratio_cache_{clock}" in e else "too large for the atlas cache")
+        print(f"time to equal error ({clock}): {e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's "
+              f"with the design in memory, {cache}, {e[f'ratio_built_{clock}']:.2f}x built "
+              f"(+{e[f'design_built_{clock}']:.2f} s)", flush=True)
 
 
 def main() -> None:
@@ -231,6 +244,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--mesh", default="stanford-bunny.obj", help="a shared mesh, beside the disk scene")
     ap.add_argument("--reference-samples", type=int, default=8192)
+    ap.add_argument("--eval-points", type=int, default=16384, help="equal-error section: texels (a seeded "
+                    "random subset) the reference covers at resolutions from --eval-points-from")
+    ap.add_argument("--eval-points-from", type=int, default=1024, help="resolution from which the "
+                    "reference covers --eval-points texels, not all (1024²: 0.6 M texels x 8192 rays)")
     ap.add_argument("--reference-cache", default=_bench.out_path("bench"), help="folder of the meshes' references")
     ap.add_argument("--out", default=_bench.out_path("bench_denoise"))
     args = _bench.parse(ap, {"quick": True, "resolution": [32], "mesh": "spot.obj", "reference_samples": 256,
