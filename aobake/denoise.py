@@ -58,9 +58,9 @@ SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are contacts, blended out by 10%
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
-RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
 NOISE_MIN_ROWS = 50  # sampled texels a bin needs for its own factor, else the global one
+RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise variance
 
 
@@ -225,6 +225,7 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
+    # (fewer than the aggregation pools: 40 would claim 3% under the real error on the bunny)
     risk = (out_F - F) ** 2 - var + 2.0 * lself * var
     near = des.nbr[:, :RISK_NEIGHBOURS]
     ok = near >= 0
@@ -237,8 +238,11 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """(n, 3) unit B: the picked linear fit's (positive) kernel weights over B, renormalised;
     the texel's own B where no fit was picked (pick -1)."""
-    w = np.take_along_axis(des.W, np.maximum(pick, 0)[:, None, None], axis=2)[..., 0]
-    acc = np.where(pick[:, None] >= 0, np.einsum("nk,nkd->nd", w, np.take(B.astype(np.float32), des.jj, axis=0)), B)
+    w = des.W[:, 0]
+    for s in range(1, des.W.shape[1]):
+        w = np.where((pick == s)[:, None], des.W[:, s], w)
+    acc = np.matmul(w[:, None, :], np.take(B.astype(np.float32), des.jj, axis=0))[:, 0]  # batched: beats einsum
+    acc = np.where(pick[:, None] >= 0, acc, B)
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 

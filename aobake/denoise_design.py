@@ -36,7 +36,7 @@ NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to a
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
 STORE_BYTES = 256 << 20  # larger designs stay in memory only (the bunny at 512²: 150 MB, 1024²: 0.6 GB)
-STORE_FORMAT = 1  # bump when the stored arrays change
+STORE_FORMAT = 2  # bump when the stored arrays change
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
 
@@ -46,7 +46,7 @@ class Design:
 
     nbr (n, K) int32 neighbours, nearest first, -1 = none (the texel itself is the first);
     jj (n, K) the same with 0 for none (safe to gather; its kernel weight is 0);
-    W (n, K, S) float32 the linear fits' Epanechnikov weights at SCALES (0 beyond each support);
+    W (n, S, K) float32 the linear fits' Epanechnikov weights at SCALES (0 beyond each support);
     L (n, K, 2S) float32 equivalent kernels: the linear fits at SCALES, then the quadratic ones;
     l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
     loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
@@ -69,7 +69,7 @@ class Design:
     part: np.ndarray
 
 
-_cache: list[tuple[bytes, Design]] = []
+_cache: list[tuple[str, Design]] = []
 _lock = threading.Lock()
 
 
@@ -78,37 +78,26 @@ def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = (), s
     unit normal (n, 3) and part (n,) labels, or a function returning them (called only to build;
     then the arrays `fixing`, which determine the labels, stand for them in the key).
 
-    Kept in memory by a digest of exactly these arrays, so another atlas, resolution or mesh
-    never reuses one; store (an aobake.cache.Cache, or None) keeps it on disk too, under a
-    sha256 of the same arrays and the design's parameters, up to STORE_BYTES."""
+    Kept in memory by a sha256 of exactly these arrays and the design's parameters, so another
+    atlas, resolution or mesh never reuses one; store (an aobake.cache.Cache, or None) keeps it
+    on disk too, under the same key, up to STORE_BYTES."""
     arrays = (position, normal, *(fixing if callable(part) else (part,)))
-    key = _digest(*arrays)
+    key = _disk_key(arrays)  # sha256: twice blake2b's speed here (SHA extensions)
     with _lock:
         for i, (k, d) in enumerate(_cache):
             if k == key:
                 _cache.insert(0, _cache.pop(i))
                 return d, "memory"
-    disk_key = _disk_key(arrays) if store is not None else ""
-    found = _from_arrays(store.load("denoise", disk_key), len(position)) if store is not None else None
+    found = _from_arrays(store.load("denoise", key), len(position)) if store is not None else None
     source = "built" if found is None else "cache"
     if found is None:
         found = build(position, normal, part() if callable(part) else np.asarray(part))
         if store is not None and _nbytes(found) <= STORE_BYTES:
-            store.store("denoise", disk_key, _to_arrays(found))
+            store.store("denoise", key, _to_arrays(found))
     with _lock:
         _cache.insert(0, (key, found))
         del _cache[KEEP:]
     return found, source
-
-
-def _digest(*arrays: np.ndarray) -> bytes:
-    """blake2b over the arrays' dtypes, shapes and bytes: the in-memory key."""
-    h = hashlib.blake2b(digest_size=20)
-    for a in arrays:
-        a = np.ascontiguousarray(a)
-        h.update(str((a.dtype, a.shape)).encode())
-        h.update(a.view(np.uint8).ravel().data)  # the bytes themselves, no copy
-    return h.digest()
 
 
 def _disk_key(arrays) -> str:
@@ -143,7 +132,7 @@ def _from_arrays(a: dict[str, np.ndarray] | None, n: int) -> Design | None:
         return None
     nbr, W, L, rows = a["nbr"], a["W"], a["L"], a["loo_rows"]
     S = len(SCALES)
-    ok = (nbr.ndim == 2 and len(nbr) == n and W.shape == nbr.shape + (S,) and L.shape == nbr.shape + (2 * S,)
+    ok = (nbr.ndim == 2 and len(nbr) == n and W.shape == (n, S, nbr.shape[1]) and L.shape == nbr.shape + (2 * S,)
           and a["part"].shape == (n,) and a["loo_L"].shape == (len(rows), nbr.shape[1])
           and a["loo_good"].shape == rows.shape and n > 0 and int(nbr.min()) >= -1 and int(nbr.max()) < n
           and (len(rows) == 0 or (int(rows.min()) >= 0 and int(rows.max()) < n))
@@ -270,14 +259,14 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
               t.astype(np.float32), b.astype(np.float32))  # the regressors' inputs, in texel spacings
     S = len(SCALES)
     L = np.zeros((n, k, 2 * S), dtype=np.float32)
-    W = np.zeros((n, k, S), dtype=np.float32)
+    W = np.zeros((n, S, k), dtype=np.float32)
     step = max(1, n // NOISE_ROWS)
 
     def block(rows: np.ndarray):
         blk = _Block(rows, *frames, nbr)
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
-            W[rows, :ks, si] = w = blk.weights(radius, ks)
+            W[rows, si, :ks] = w = blk.weights(radius, ks)
             lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6, 9))
             L[rows, :ks, si], L[rows, :ks, S + si] = lin, quad
         sample = np.flatnonzero(rows % step == 0)  # the noise factor's left-out fits
