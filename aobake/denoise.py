@@ -211,7 +211,9 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     # contacts: no linear fit (it lifts a minimum): half the quadratic ICI pick, half the
     # aggregate of the texel's own F and the quadratic fits
     q = np.r_[0, 1 + len(SCALES):C.shape[1]]
-    agg_q, w_q = aggregate(C[:, q], risk[:, q], v)
+    dark = np.flatnonzero(a < 1.0)  # only where the blend weighs it
+    agg_q, w_q = np.zeros(n), np.zeros((n, len(q)))
+    agg_q[dark], w_q[dark] = aggregate(C[np.ix_(dark, q)], risk[np.ix_(dark, q)], v[dark])
     est = a * agg + (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F))
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
@@ -283,7 +285,7 @@ def denoise_maps(maps, texels, sums, mesh, cache=None):
     Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
     out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),
                So.reshape(R, R).astype(np.float32), maps.coverage)
-    info = {"method": "surface LPA-ICI", "noise_factor": round(d.noise_factor, 4),
+    info = {"method": "surface LPA, Stein-risk weighted", "noise_factor": round(d.noise_factor, 4),
             "stderr_mean_before": float(maps.stderr.ravel()[covered].mean()) if len(covered) else None,
             "stderr_mean_after": float(d.stderr.mean()) if len(covered) else None,
             "median_radius_texels": float(np.median(d.scale)) if len(covered) else None,
