@@ -240,11 +240,11 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """(n, 3) unit B: the picked linear fit's (positive) kernel weights over B, renormalised;
     the texel's own B where no fit was picked (pick -1)."""
-    w = des.W[:, 0]
-    for s in range(1, des.W.shape[1]):
-        w = np.where((pick == s)[:, None], des.W[:, s], w)
-    acc = np.matmul(w[:, None, :], np.take(B.astype(np.float32), des.jj, axis=0))[:, 0]  # batched: beats einsum
-    acc = np.where(pick[:, None] >= 0, acc, B)
+    B32 = B.astype(np.float32)
+    acc = B.copy()
+    for s, W in enumerate(des.Wsparse):  # sparse products: a third of a gather and batched matmul
+        sel = np.flatnonzero(pick == s)
+        acc[sel] = W[sel] @ B32 if len(sel) < len(pick) else W @ B32
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 

@@ -52,7 +52,7 @@ class Design:
     loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
     loo_good (m,) bool (enough neighbours); h the texel spacing in model units;
     pool: pool @ x (n, c) is each texel's mean of x over its first POOL neighbours;
-    part (n,) the texels' part labels."""
+    part (n,) the texels' part labels; Wsparse the same weights as W, one CSR per radius."""
 
     nbr: np.ndarray
     jj: np.ndarray
@@ -67,6 +67,7 @@ class Design:
     h: float
     pool: object  # scipy.sparse CSR (n, n): the mean over each texel's first POOL neighbours
     part: np.ndarray
+    Wsparse: tuple  # W as S scipy.sparse CSR (n, n) float32, for B's sums
 
 
 _cache: list[tuple[str, Design]] = []
@@ -146,7 +147,8 @@ def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
     """A Design from its stored arrays and what follows from them."""
     l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
     return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), W, L, l2, L[:, 0, :].astype(np.float64),
-                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part)
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part,
+                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])))
 
 
 def tangent_frames(normal: np.ndarray):
@@ -282,6 +284,15 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     loo_L = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k), dtype=np.float32)
     loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
     return _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h, part)
+
+
+def _sparse(nbr: np.ndarray, w: np.ndarray):
+    """CSR (n, n) float32 of the weights w (n, K) on the neighbours nbr (n, K), zeros left out."""
+    from scipy.sparse import csr_matrix
+
+    keep = (nbr >= 0) & (w != 0)
+    indptr = np.r_[0, np.cumsum(keep.sum(axis=1))]
+    return csr_matrix((w[keep], nbr[keep], indptr), shape=(len(nbr),) * 2)
 
 
 def _pool(nbr: np.ndarray):
