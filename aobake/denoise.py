@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .denoise_design import CHUNK, SCALES, Design, design
+from .denoise_design import CHUNK, SCALES, Design, build, design, too_large
 from .lpa import ici
 from .maps import Maps
 from .topology import face_components
@@ -84,8 +84,9 @@ class Denoised:
 class _Fits:
     """The fits' figures, (n, 2S): the linear fits at SCALES, then the quadratic ones.
 
-    e : estimate sum l F;  l2b : sum l^2 binom (its variance over kappa);  l2 : sum l^2;
-    self : l of the texel itself."""
+    e : estimate sum l F;  l2b : its noise variance sum l^2 v, each neighbour's v taken as the
+    neighbourhood's mean (des.pool @ var: the same to first order, and no second pass over the
+    kernels);  l2 : sum l^2;  self : l of the texel itself."""
 
     e: np.ndarray
     l2b: np.ndarray
@@ -99,18 +100,37 @@ class _Fits:
         return _Fits(*(x[:, len(SCALES):] for x in (self.e, self.l2b, self.l2, self.self)))
 
 
-def apply(des: Design, F: np.ndarray, var: np.ndarray) -> _Fits:
-    """Every fit of every texel on this bake's F (n,): batched dot products of the kept
-    kernels with the gathered neighbours, by blocks. Their noise variances sum l^2 v take the
-    neighbourhood's mean variance (des.pool @ var, (n,)) for each neighbour's own: the same
-    to first order, and no second pass over the kernels."""
+def apply(des: Design, F: np.ndarray) -> np.ndarray:
+    """(n, 2S) every fit of every texel on this bake's F (n,): batched dot products of the kept
+    kernels with the gathered neighbours, by blocks."""
     n, _, c = des.L.shape
     e = np.empty((n, c))
     F32 = F.astype(np.float32)
     for s in range(0, n, CHUNK):  # one thread: memory bound, threads bought nothing (bunny, 256²)
         rows = slice(s, min(s + CHUNK, n))
         e[rows] = np.matmul(np.take(F32, des.jj[rows])[:, None, :], des.L[rows])[:, 0]
-    return _Fits(e, np.asarray(des.pool @ var)[:, None] * des.l2, des.l2, des.lself)
+    return e
+
+
+def built_and_applied(position, normal, part, F: np.ndarray, B: np.ndarray | None):
+    """(Design without kernels, fits e (n, 2S), their l2 and self weights (n, 2S), B sums per
+    radius (n, S, 3) or None): a design too large to keep (denoise_design.too_large) applied as
+    it is built, block by block, so only one block's kernels exist at a time."""
+    n, S = len(F), len(SCALES)
+    e, l2, lself = np.empty((n, 2 * S)), np.empty((n, 2 * S)), np.empty((n, 2 * S))
+    Bsum = None if B is None else np.empty((n, S, 3), dtype=np.float32)
+    F32 = F.astype(np.float32)
+    B32 = None if B is None else B.astype(np.float32)
+
+    def consume(rows, Lb, Wb, jj) -> None:
+        e[rows] = np.matmul(np.take(F32, jj)[:, None, :], Lb)[:, 0]
+        l2[rows] = np.einsum("mkc,mkc->mc", Lb, Lb, dtype=np.float64)
+        lself[rows] = Lb[:, 0, :]
+        if Bsum is not None and B32 is not None:
+            Bsum[rows] = np.matmul(Wb, np.take(B32, jj, axis=0))
+
+    des = build(position, normal, part() if callable(part) else np.asarray(part), consume)
+    return des, e, l2, lself, Bsum
 
 
 def noise_factor(num: float, den: float) -> float:
@@ -187,13 +207,19 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     if n == 0:
         return Denoised(F, np.sqrt(binom), B, np.zeros(0), 1.0)
     t0 = time.perf_counter()
-    des, source = design(np.asarray(position, dtype=np.float64), np.asarray(normal, dtype=np.float64),
-                       part, fixing, store)
+    position, normal = np.asarray(position, dtype=np.float64), np.asarray(normal, dtype=np.float64)
+    Bsum = None
+    if too_large(n):  # kept, it would not fit beside the bake: applied as it is built
+        des, e, l2, lself, Bsum = built_and_applied(position, normal, part, F, B)
+        source = "built, not kept"
+    else:
+        des, source = design(position, normal, part, fixing, store)
+        e, l2, lself = apply(des, F), des.l2, des.lself
     seconds = time.perf_counter() - t0
     kappa, kb = noise_factors(des, F, binom)
     var = kb * binom
     sigma0 = np.sqrt(var)
-    fits = apply(des, F, var)  # l2b: the fits' noise variances
+    fits = _Fits(e, np.asarray(des.pool @ var)[:, None] * l2, l2, lself)  # fit variances: see _Fits
     linear, quadratic = fits.linear(), fits.quadratic()
     # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
     pilot = _picked(linear.e, ici(linear.e, np.sqrt(linear.l2b), GAMMA_PILOT), F)
@@ -224,7 +250,7 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
                                                       + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
     lself = a * (w * Sc).sum(axis=1) + (1 - a) * 0.5 * ((w_q * Sc[:, q]).sum(axis=1)
                                                         + _picked(quadratic.self, pick_q, np.ones(n)))
-    out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l)
+    out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l, Bsum)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
     # (fewer than the aggregation pools: 40 would claim 3% under the real error on the bunny)
@@ -237,12 +263,16 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     return Denoised(out_F, out_s, out_B, scale, kappa, source, seconds)
 
 
-def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray) -> np.ndarray:
+def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) unit B: the picked linear fit's (positive) kernel weights over B, renormalised;
-    the texel's own B where no fit was picked (pick -1)."""
+    the texel's own B where no fit was picked (pick -1). Bsum (n, S, 3): those sums at every
+    radius already (built_and_applied), else from the design's sparse weights."""
     B32 = B.astype(np.float32)
     acc = B.copy()
-    for s, W in enumerate(des.Wsparse):  # sparse products: a third of a gather and batched matmul
+    if Bsum is not None:
+        ok = pick >= 0
+        acc[ok] = Bsum[np.flatnonzero(ok), pick[ok]]
+    for s, W in enumerate(() if Bsum is not None else des.Wsparse):  # sparse: a third of gather + matmul
         sel = np.flatnonzero(pick == s)
         acc[sel] = W[sel] @ B32 if len(sel) < len(pick) else W @ B32
     length = np.linalg.norm(acc, axis=1, keepdims=True)

@@ -37,6 +37,8 @@ WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
 STORE_BYTES = 256 << 20  # larger designs stay in memory only (the bunny at 512²: 150 MB, 1024²: 0.6 GB)
 STORE_FORMAT = 2  # bump when the stored arrays change
+BYTES_PER_TEXEL = 2100  # a kept design, all its arrays (K = 40, two radii)
+MEMORY_SHARE = 0.25  # of this machine's memory, at most, for a kept design
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
 
@@ -145,10 +147,12 @@ def _from_arrays(a: dict[str, np.ndarray] | None, n: int) -> Design | None:
 
 def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
     """A Design from its stored arrays and what follows from them."""
-    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64)
-    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0), W, L, l2, L[:, 0, :].astype(np.float64),
+    kept = L.shape[1] > 0  # else built for a consumer: nothing of the kernels kept
+    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64) if kept else np.zeros((len(nbr), 0))
+    lself = L[:, 0, :].astype(np.float64) if kept else np.zeros((len(nbr), 0))
+    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0).astype(np.int32), W, L, l2, lself,
                   loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part,
-                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])))
+                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])) if kept else ())
 
 
 def tangent_frames(normal: np.ndarray):
@@ -250,8 +254,12 @@ def epanechnikov(r2: np.ndarray, ok: np.ndarray, radius) -> np.ndarray:
     return np.where(ok, np.maximum(w, 0.0), 0.0).astype(np.float32)
 
 
-def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
-    """The Design (see its fields) of texels at position (n, 3), unit normal (n, 3), part (n,)."""
+def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray, consume=None) -> Design:
+    """The Design (see its fields) of texels at position (n, 3), unit normal (n, 3), part (n,).
+
+    consume(rows, L, W, jj): the kernels of blocks of rows are handed to it and not kept (the
+    Design's L and W are then empty, shape (n, 0, 0)): over MEMORY_SHARE of this machine's
+    memory a kept design would not fit beside the bake (about 2.1 kB a texel)."""
     position = np.asarray(position, dtype=np.float64)
     normal = np.asarray(normal, dtype=np.float64)
     nbr, h = neighbours(position, normal, part)
@@ -260,17 +268,21 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     frames = (((position - position.mean(axis=0)) / h).astype(np.float32), normal.astype(np.float32),
               t.astype(np.float32), b.astype(np.float32))  # the regressors' inputs, in texel spacings
     S = len(SCALES)
-    L = np.zeros((n, k, 2 * S), dtype=np.float32)
-    W = np.zeros((n, S, k), dtype=np.float32)
+    L = np.zeros((n, k, 2 * S) if consume is None else (n, 0, 0), dtype=np.float32)
+    W = np.zeros((n, S, k) if consume is None else (n, 0, 0), dtype=np.float32)
     step = max(1, n // NOISE_ROWS)
 
     def block(rows: np.ndarray):
         blk = _Block(rows, *frames, nbr)
+        Lb, Wb = np.zeros((len(rows), k, 2 * S), dtype=np.float32), np.zeros((len(rows), S, k), dtype=np.float32)
         for si, radius in enumerate(SCALES):
             ks = support(radius, k)
-            W[rows, si, :ks] = w = blk.weights(radius, ks)
-            lin, quad = equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6, 9))
-            L[rows, :ks, si], L[rows, :ks, S + si] = lin, quad
+            Wb[:, si, :ks] = w = blk.weights(radius, ks)
+            Lb[:, :ks, si], Lb[:, :ks, S + si] = equivalent_kernels(blk.phi[:, :ks], w, radius, SCALES[-1], (6, 9))
+        if consume is None:
+            L[rows], W[rows] = Lb, Wb
+        else:
+            consume(rows, Lb, Wb, blk.jj)
         sample = np.flatnonzero(rows % step == 0)  # the noise factor's left-out fits
         ks = support(SCALES[-1], k)
         w = blk.weights(SCALES[-1], ks)[sample]
@@ -284,6 +296,15 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray) -> Design:
     loo_L = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k), dtype=np.float32)
     loo_good = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, dtype=bool)
     return _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h, part)
+
+
+def too_large(n: int) -> bool:
+    """Whether a design of n texels would take over MEMORY_SHARE of this machine's memory."""
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return False
+    return n * BYTES_PER_TEXEL > MEMORY_SHARE * have
 
 
 def _sparse(nbr: np.ndarray, w: np.ndarray):
@@ -304,7 +325,8 @@ def _pool(nbr: np.ndarray):
     ok = near >= 0
     count = ok.sum(axis=1)
     indptr = np.r_[0, np.cumsum(count)]
-    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr), shape=(len(nbr),) * 2)
+    return csr_matrix((np.repeat(np.float32(1.0) / np.maximum(count, 1), count).astype(np.float32), near[ok], indptr),
+                      shape=(len(nbr),) * 2)
 
 
 def forget() -> None:

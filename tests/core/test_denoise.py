@@ -181,6 +181,26 @@ def test_design_on_disk_gives_the_same_bake(tmp_path):
     assert denoise(position, normal, F, var, part, store=cache).source == "built"
 
 
+def test_a_design_too_large_to_keep_gives_the_same_bake(monkeypatch):
+    """Over MEMORY_SHARE of the machine's memory the design is applied as it is built, block by
+    block, and not kept: the same arithmetic on the same kernels, so the same F, error and B."""
+    from aobake import denoise_design
+
+    g, position, normal, part, _ = _grid(60)
+    rng = np.random.default_rng(2)
+    F = np.clip(0.6 + 0.2 * np.sin(g[:, 0] / 4.0) + 0.02 * rng.standard_normal(len(g)), 0, 1)
+    var = np.full(len(g), 4e-4)
+    B = normal + 0.2 * rng.standard_normal(normal.shape)
+    B /= np.linalg.norm(B, axis=1, keepdims=True)
+    denoise_design.forget()
+    kept = denoise(position, normal, F, var, part, B)
+    monkeypatch.setattr(denoise_design, "MEMORY_SHARE", 0.0)
+    streamed = denoise(position, normal, F, var, part, B)
+    assert (kept.source, streamed.source) == ("built", "built, not kept")
+    assert np.allclose(kept.F, streamed.F, atol=1e-6) and np.allclose(kept.stderr, streamed.stderr, atol=1e-6)
+    assert np.allclose(kept.B, streamed.B, atol=1e-5)
+
+
 def test_ldl_solves_every_nested_fit():
     """One factorisation of A gives A[:q, :q]^-1 e0 for each leading block q (the linear fit
     inside the quadratic one). Backward error of LDL^T is a few p eps |A|, so the solution's
