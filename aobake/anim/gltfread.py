@@ -1,6 +1,6 @@
 """Reading a glTF's animated scene: nodes, primitives, skins and clips into an `AnimatedGltf`.
 
-The structure comes from pygltflib and the accessors from `aobake.anim.gltf.GltfFile`; the
+The structure comes from pygltflib and the accessors from `aobake.exchange.gltffile.GltfFile`; the
 evaluation at a time (morphs, skins, node animation) lives in `aobake.anim.rig`.
 """
 
@@ -11,8 +11,8 @@ import struct
 import numpy as np
 
 from ..errors import InputError
+from ..exchange.gltffile import GltfFile
 from ..exchange.gltfspec import item
-from .gltf import GltfFile
 from .rig import AnimatedGltf, Clip, Primitive, Sampler, trs_matrix
 
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6  # glTF primitive modes

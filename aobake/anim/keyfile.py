@@ -21,7 +21,7 @@ from ..exchange.bakeread import read_maps
 from ..exchange.folder import output_folder, prepare_outdir
 from ..exchange.gltfasset import is_gltf
 from ..exchange.gltfwrite import write_asset_glb
-from ..exchange.images import read_image
+from ..exchange.images import file_bytes, read_image
 from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
 from ..gltfbake import rest_flat
 from ..maps import Maps
@@ -75,9 +75,8 @@ def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:
                               glb=flat is None))
     if flat is not None:  # the animated asset itself, its skins, animations and morph targets kept
         files["glb"] = os.path.join(outdir, f"{name}.glb")
-        with open(files["k000_F_png"], "rb") as f:
-            write_asset_glb(files["glb"], flat, atlas.uv, atlas.faces, atlas.source != "mesh", f.read(),
-                            tangents=settings.bent_space != "object", name=name)
+        write_asset_glb(files["glb"], flat, atlas.uv, atlas.faces, atlas.source != "mesh",
+                        file_bytes(files["k000_F_png"]), tangents=settings.bent_space != "object", name=name)
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
     reused = [{"keyframe": e["index"], "time": e["time"], "reuses_keyframe": e["reused_from"],

@@ -1,4 +1,4 @@
-"""What each command reads, for the one output check (aobake.paths.check_outputs): the user's
+"""What each command reads, for the one output check (aobake.exchange.claims.check_outputs): the user's
 files are never written, so every command lists its inputs (a mesh with the files it names,
 occluders, sources, cages, env maps, configs, the pack-into texture) and its planned outputs,
 and the check refuses, before any work, an output that would replace one of them or land in
@@ -7,52 +7,11 @@ another bake's folder."""
 from __future__ import annotations
 
 import os
-import re
 
-from ..exchange.gltfasset import is_gltf, referenced_files
+from ..exchange.claims import Claim, check_outputs
+from ..exchange.references import named_files
 from ..highlow import source_paths
-from ..paths import Claim, check_outputs
 from ..pipeline import output_name
-
-_MTLLIB = re.compile(rb"^[ \t]*mtllib[ \t]+(.+?)[ \t]*\r?$", re.M)
-_MTL_MAP = re.compile(r"^\s*(?:map_\w+|bump|disp|decal|refl|norm)\s+(.+?)\s*$", re.M | re.I)
-MAX_SCAN_BYTES = 1 << 30  # larger OBJs: only their first GiB is searched for mtllib
-
-
-def named_files(path) -> list[str]:
-    """The files a mesh names beside it: a glTF's buffers and images, an OBJ's MTL libraries and
-    their texture maps (the last word of a map_* line). Unreadable files name none (the reader
-    reports them)."""
-    path = os.fspath(path)
-    if is_gltf(path):
-        return referenced_files(path)
-    if not path.lower().endswith(".obj") or not os.path.isfile(path):
-        return []
-    folder = os.path.dirname(path)
-    try:
-        with open(path, "rb") as f:
-            text = f.read(MAX_SCAN_BYTES)
-    except OSError:
-        return []
-    out = []
-    for match in _MTLLIB.finditer(text):
-        for mtl in match.group(1).decode("utf-8", "replace").split():
-            mtl_path = os.path.join(folder, mtl)
-            out.append(mtl_path)
-            out += _mtl_maps(mtl_path)
-    return out
-
-
-def _mtl_maps(mtl_path: str) -> list[str]:
-    if not os.path.isfile(mtl_path) or os.path.getsize(mtl_path) > 64 << 20:
-        return []
-    try:
-        with open(mtl_path, encoding="utf-8", errors="replace") as f:
-            text = f.read()
-    except OSError:
-        return []
-    folder = os.path.dirname(mtl_path)
-    return [os.path.join(folder, m.group(1).split()[-1]) for m in _MTL_MAP.finditer(text) if m.group(1).split()]
 
 
 def mesh_inputs(paths) -> list[str]:
@@ -94,5 +53,4 @@ def folder_files(folder) -> list[str]:
         return []
 
 
-__all__ = ["Claim", "bake_inputs", "check_bake_outputs", "check_outputs", "folder_files", "mesh_inputs",
-           "named_files"]
+__all__ = ["Claim", "bake_inputs", "check_bake_outputs", "check_outputs", "folder_files", "mesh_inputs"]

@@ -24,18 +24,19 @@ from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import OutputError
 from ..maps import Maps
 from ..mesh import Mesh
-from ..paths import Claim, check_name, check_outputs
+from ..paths import check_name
 from ..progress import Stopwatch
 from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
 from .atomic import write_bytes
+from .claims import Claim, check_outputs
 from .engines import ORM, ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .folder import OutputFolder, output_folder
 from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
 from .gltfpack import packed_images
 from .gltfwrite import write_asset_glb
-from .images import write_exr, write_png8, write_png16
+from .images import file_bytes, write_exr, write_png8, write_png16
 from .manifest import (
     bake_manifest,
     sha256_file,
@@ -171,8 +172,7 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     normals = mesh.normals[atlas.vmapping]
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
              "glb": os.path.join(outdir, f"{name}.glb"), "F_preview_png": os.path.join(outdir, f"{name}_F_preview.png")}
-    with open(f_png, "rb") as f:
-        png = f.read()
+    png = file_bytes(f_png)
     glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
     if tangents is not None:
         glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
@@ -193,8 +193,7 @@ def write_asset(outdir: str, result, f_png: str) -> tuple[dict, dict]:
     """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite), with --pack-into orm its
     ORM images beside it (exchange.gltfpack): ({key: path}, what was added)."""
     files = {"glb": os.path.join(outdir, f"{result.name}.glb")}
-    with open(f_png, "rb") as f:
-        png = f.read()
+    png = file_bytes(f_png)
     s = result.settings
     new_set = result.atlas.source != "mesh"
     packed = packed_images(result.asset.asset, result.maps.F, result.name) if s.pack_into == ORM else []
@@ -249,7 +248,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> Writt
 def check_inputs_kept(outdir: str, name: str, inputs) -> None:
     """OutputError when a file of the bake folder (NAME.*, NAME_*) would replace an input or a
     file an input glTF names (its .bin, its images): `aobake bake hero.glb -o .` wrote its
-    NAME.glb over hero.glb itself. The inputs are only read (paths.check_outputs, which the
+    NAME.glb over hero.glb itself. The inputs are only read (claims.check_outputs, which the
     commands call with all their inputs before any work)."""
     paths = [os.fspath(p) for p in inputs]
     paths += [f for p in paths if is_gltf(p) for f in referenced_files(p)]
@@ -342,8 +341,7 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
         if settings.bent_space != "object":
             written.update(write_tangent_maps(outdir, stem, part.Bt, settings.normal_convention))
         files.update({f"{label}.{k}": v for k, v in written.items()})
-        with open(written["F_png"], "rb") as f:
-            pngs[entry["material"]] = (label, f.read())
+        pngs[entry["material"]] = (label, file_bytes(written["F_png"]))
     path = os.path.join(outdir, f"{result.name}.glb")
     report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
                              tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)

@@ -76,6 +76,12 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
 
+def file_bytes(path: str) -> bytes:
+    """The bytes of an image this run wrote (a GLB embeds its PNGs byte for byte)."""
+    with open(path, "rb") as f:
+        return f.read()
+
+
 def png_chunks(path: str) -> list[bytes]:
     """The chunk types of a PNG file in order; OutputError when the file is truncated or a chunk's
     CRC is wrong (the check every written PNG passes before it is renamed into place)."""

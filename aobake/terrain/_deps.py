@@ -17,8 +17,9 @@ from ..exchange.glb import write_glb
 from ..exchange.images import write_png8
 from ..exchange.manifest import versions
 from ..exchange.ply import write_ply
+from ..exchange.volume import read_volume
 from ..mesh import Mesh
-from ..paths import check_regular, name_problem
+from ..paths import name_problem
 from ..preview.grid import grid
 from ..preview.views import KEY_AMBIENT, camera, key_light, pixel_directions
 from ..progress import NULL_PROGRESS
@@ -28,9 +29,9 @@ from ..vertexbake import reduce_to_vertices, vertex_points
 
 __all__ = ["KEY_AMBIENT", "NULL_PROGRESS", "AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field",
            "InputError", "Mesh", "OutputError", "OutputFolder", "SettingError", "TerrainOptions", "aobake_version",
-           "camera_rays", "check_regular", "first_hits", "grid", "hash_uniform", "hemisphere_directions", "key_light",
-           "name_problem", "occlusion_scene", "output_folder", "trace_vertices", "versions", "write_glb", "write_ply",
-           "write_png8"]
+           "camera_rays", "first_hits", "grid", "hash_uniform", "hemisphere_directions", "key_light",
+           "name_problem", "occlusion_scene", "output_folder", "read_volume", "trace_vertices", "versions",
+           "write_glb", "write_ply", "write_png8"]
 
 
 def trace_vertices(mesh: Mesh, settings: BakeSettings):

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ._deps import NULL_PROGRESS, BakeSettings, ConfigError, InputError, Mesh, check_regular, trace_vertices
+from ._deps import NULL_PROGRESS, BakeSettings, ConfigError, InputError, Mesh, read_volume, trace_vertices
 from .ao import DensityAOSettings, Pattern, density_ao
 from .grid import Grid
 from .limits import bounds_problem
@@ -322,23 +322,6 @@ def parse_bounds(text: str) -> np.ndarray:
 
 
 def load_volume(path: str, bounds) -> Grid:
-    """A density volume from a .npy file: a 3-D array indexed [i, j, k] = (x, y, z), rock where
-    positive, its first and last samples on the bounds' faces. InputError names the file."""
-    check_regular(path)  # a FIFO would block np.load, a link to /dev/zero would never end
-    if not path.lower().endswith(".npy"):
-        raise InputError(f"{path}: a density volume must be a .npy file (numpy.save)")
-    try:
-        values = np.load(path, allow_pickle=False)
-    except Exception as exc:  # numpy raises ValueError, OSError, EOFError, ... on bad bytes
-        raise InputError(f"{path}: cannot read as .npy ({type(exc).__name__}: {exc})") from None
-    if not isinstance(values, np.ndarray):  # np.load reads an .npz archive whatever its name
-        if hasattr(values, "close"):
-            values.close()
-        raise InputError(f"{path}: is an .npz archive of arrays, not one .npy array (save it with numpy.save)")
-    if values.ndim != 3 or min(values.shape) < 2:
-        raise InputError(f"{path}: expected a 3-D array with at least 2 samples per axis, got shape {values.shape}")
-    if not np.issubdtype(values.dtype, np.number) or np.issubdtype(values.dtype, np.complexfloating):
-        raise InputError(f"{path}: expected real numbers, got dtype {values.dtype}")
-    if not np.isfinite(values).all():
-        raise InputError(f"{path}: holds {int((~np.isfinite(values)).sum())} NaN or infinite samples")
-    return Grid.from_array(values, bounds, source=path)
+    """A density volume from a .npy file (exchange.volume.read_volume): a 3-D array indexed
+    [i, j, k] = (x, y, z), rock where positive, its first and last samples on the bounds' faces."""
+    return Grid.from_array(read_volume(path), bounds, source=path)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from aobake.anim.gltf import GltfFile
 from aobake.anim.gltfread import read_gltf
 from aobake.anim.rig import slerp_quaternion, trs_matrix
 from aobake.anim.sources import check_same_topology, read_mesh_file
 from aobake.errors import InputError
+from aobake.exchange.gltffile import GltfFile
 from aobake.exchange.meshfile import read_mesh
 from tests.helpers.gltf_builder import SHORT, UBYTE, GltfBuilder, quat
 from tests.helpers.scenes import asset

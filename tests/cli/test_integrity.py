@@ -19,11 +19,11 @@ import pytest
 import trimesh
 from click.testing import CliRunner
 
-from aobake.batch import asset_lock
 from aobake.cli import main
 from aobake.errors import InputError, OutputError
 from aobake.exchange.atomic import remove_stale, transaction
 from aobake.exchange.bakeread import verify_checksums
+from aobake.exchange.buildfolder import asset_lock
 from aobake.exchange.configfile import load_config
 from aobake.exchange.images import png_chunks, read_image, write_exr, write_png16
 from tests.helpers.gltf_builder import GltfBuilder

@@ -8,8 +8,8 @@ import os
 import numpy as np
 
 from ..errors import InputError
-from ..exchange.gltfspec import decode_accessor, load_buffer, read_container, required_extension_problem
 from ..paths import check_regular
+from .gltfspec import decode_accessor, load_buffer, read_container, required_extension_problem
 
 
 class GltfFile:
