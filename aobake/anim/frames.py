@@ -19,9 +19,8 @@ import numpy as np
 
 from .._version import __version__
 from ..errors import ConfigError, InputError
-from ..exchange.atomic import transaction
 from ..exchange.bakedir import BT_CHANNELS, write_ao_exr
-from ..exchange.folder import prepare_outdir
+from ..exchange.folder import OutputFiles, output_files, prepare_outdir
 from ..exchange.images import write_exr, write_png16
 from ..exchange.manifest import read_manifest, write_manifest
 from .keyfile import KeyframeSet
@@ -40,15 +39,15 @@ def frame_stem(path: str) -> str:
     return path
 
 
-def _write_frame(tx, keys: KeyframeSet, ao_path: str, t: float, loop: bool | None) -> dict:
+def _write_frame(out: OutputFiles, keys: KeyframeSet, ao_path: str, t: float, loop: bool | None) -> dict:
     """The files of one frame (under their temporary names); returns {key: basename}."""
-    write_ao_exr(tx.path(ao_path), keys.at(t, loop))
+    write_ao_exr(out.path(ao_path), keys.at(t, loop))
     files = {"ao_exr": os.path.basename(ao_path)}
     if keys.has_tangent:
         stem = frame_stem(ao_path)
         bt = np.ascontiguousarray(keys.tangent_at(t, loop))
-        write_exr(tx.path(f"{stem}_Bt.exr"), bt, BT_CHANNELS)
-        write_png16(tx.path(f"{stem}_Bt.png"), 0.5 + 0.5 * bt)
+        write_exr(out.path(f"{stem}_Bt.exr"), bt, BT_CHANNELS)
+        write_png16(out.path(f"{stem}_Bt.png"), 0.5 + 0.5 * bt)
         files.update(Bt_exr=os.path.basename(f"{stem}_Bt.exr"), Bt_png=os.path.basename(f"{stem}_Bt.png"))
     return files
 
@@ -63,11 +62,11 @@ def write_at_time(keys: KeyframeSet, path: str, t: float, loop: bool | None = No
     """PATH (a NAME_ao.exr layout) holding the maps at time `t`, STEM_Bt.* where the keyframes
     have Bt, and STEM_frames.json; all or none. Returns the path."""
     folder = os.path.dirname(path)
-    with transaction() as tx:
-        tx.folder(folder or ".")
-        files = _write_frame(tx, keys, path, t, loop)
+    with output_files() as out:
+        out.folder(folder or ".")
+        files = _write_frame(out, keys, path, t, loop)
         manifest = _frames_manifest(keys, folder, [{"index": 0, "time": float(t), "files": files}], loop, None)
-        write_manifest(tx.path(frame_stem(path) + FRAMES_SUFFIX, last=True), manifest)
+        write_manifest(out.path(frame_stem(path) + FRAMES_SUFFIX, last=True), manifest)
     return path
 
 
@@ -82,12 +81,12 @@ def write_frames(keys: KeyframeSet, folder: str, fps: float, loop: bool | None =
     prepare_outdir(folder)
     name = keys.manifest.get("name", "anim")
     times = frame_times(start, end, fps, wrap)
-    with transaction() as tx:
-        tx.folder(folder)
+    with output_files() as out:
+        out.folder(folder)
         frames = [{"index": n, "time": float(t),
-                   "files": _write_frame(tx, keys, os.path.join(folder, f"{name}_f{n:04d}_ao.exr"), float(t), loop)}
+                   "files": _write_frame(out, keys, os.path.join(folder, f"{name}_f{n:04d}_ao.exr"), float(t), loop)}
                   for n, t in enumerate(times)]
-        write_manifest(tx.path(os.path.join(folder, f"{name}{FRAMES_SUFFIX}"), last=True),
+        write_manifest(out.path(os.path.join(folder, f"{name}{FRAMES_SUFFIX}"), last=True),
                        _frames_manifest(keys, folder, frames, loop, fps))
     return len(times), (start, end)
 

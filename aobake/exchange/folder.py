@@ -89,9 +89,10 @@ class OutputFiles:
     def __init__(self, tx: Transaction):
         self._tx = tx
 
-    def path(self, final: str) -> str:
-        """The temporary name (beside `final`, same extension) under which to write `final`."""
-        return self._tx.path(final)
+    def path(self, final: str, last: bool = False) -> str:
+        """The temporary name (beside `final`, same extension) under which to write `final`;
+        `last`: renamed after every other file (a manifest naming them)."""
+        return self._tx.path(final, last=last)
 
     def folder(self, path: str) -> str:
         """Make folder `path` when missing (removed again if the block fails); returns it."""
