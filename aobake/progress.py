@@ -108,21 +108,23 @@ class Progress:
         elif log_now:
             self._line(self._summary(now))
 
-    def finish(self) -> None:
+    def finish(self, completed: bool = True) -> None:
+        """End the current stage; `completed` False (it was cut short: an error, Ctrl-C,
+        SIGTERM) ends it without its final 'done' line, which would read as success."""
         now = time.perf_counter()
         if self._task is not None and self._bar is not None:
             if self._outer is not None:  # inside an overall line: only the current stage is shown
                 self._bar.remove_task(self._task)
             else:
-                if self._total is None:  # a stage of unknown length: no rate to show
+                if completed and self._total is None:  # a stage of unknown length: no rate to show
                     self._bar.update(self._task, total=1, completed=1, unit="")
-                else:
+                elif completed:  # a stage cut short keeps its bar where it stopped
                     self._bar.update(self._task, completed=self._total)
                 self._bar.stop_task(self._task)
             self._task = None
             if self._outer is None:
                 self._stop()
-        elif self.mode == "plain":
+        elif self.mode == "plain" and completed:
             self._line(self._summary(now, final=True))
 
     @contextmanager
@@ -130,8 +132,10 @@ class Progress:
         self.start(label, total, unit)
         try:
             yield self
-        finally:
-            self.finish()
+        except BaseException:
+            self.finish(completed=False)
+            raise
+        self.finish()
 
     # --- the overall line over several stages (batch assets, keyframes) -----------------------
 

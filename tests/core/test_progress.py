@@ -82,3 +82,22 @@ def test_quiet_bake_anim_and_batch_print_no_progress(tmp_path):
                                                                "-q"])
     assert r.exit_code == 0, r.output
     assert "started" not in r.output and np.all(["%" not in line for line in r.output.splitlines()])
+
+
+def test_a_stage_cut_short_prints_no_done_line(monkeypatch):
+    """Ctrl-C or SIGTERM inside a stage: its closing summary would read as success after the
+    command's 'terminated' line (seen with --denoise), so a stage left by an exception prints none."""
+    monkeypatch.setenv("AOBAKE_PROGRESS", "1")
+    stream = io.StringIO()
+    p = Progress(stream=stream)
+    with p.stage("trace", 10, "rays"):
+        p.advance(10)
+    finished = stream.getvalue()
+    try:
+        with p.stage("denoise", None, ""):
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    cut = stream.getvalue()[len(finished):]
+    assert "trace: done" in finished
+    assert "denoise: started" in cut and "done" not in cut
