@@ -213,13 +213,14 @@ def _chunk_winners(*job, progress=NULL_PROGRESS):
     and (face, pixel) of the centres inside a face, sorted by pixel then face."""
     faces_idx, pix, dist, bary, inside = _candidates(*job)
     progress.advance(len(job[4]))  # job[4]: the chunk's face indices
-    order = np.lexsort((faces_idx, dist, pix))
+    # candidates come face by face, faces ascending: a stable sort by (pixel, distance) keeps
+    # them so, which breaks ties towards the lower face; the inside ones (distance 0) then lead
+    # each pixel's run, already sorted by pixel then face
+    order = np.lexsort((dist, pix))
     pix, dist, faces_idx, bary, inside = pix[order], dist[order], faces_idx[order], bary[order], inside[order]
     first = np.ones(len(pix), dtype=bool)
     first[1:] = pix[1:] != pix[:-1]
-    in_face, in_pix = faces_idx[inside], pix[inside]
-    order = np.lexsort((in_face, in_pix))
-    return (faces_idx[first], pix[first], dist[first], bary[first]), (in_face[order], in_pix[order])
+    return (faces_idx[first], pix[first], dist[first], bary[first]), (faces_idx[inside], pix[inside])
 
 
 def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
@@ -297,39 +298,56 @@ def _chunk_jobs(xy: np.ndarray, faces: np.ndarray, fine: int, conservative: bool
     counts = ext[:, 0] * ext[:, 1]
     cuts = np.searchsorted(np.cumsum(counts), np.arange(1, counts.sum() // CHUNK_CANDIDATES + 1) * CHUNK_CANDIDATES)
     bounds = np.unique(np.concatenate([[0], np.minimum(cuts + 1, len(faces)), [len(faces)]]))
-    return [(tri, lo, ext, counts, np.arange(start, stop), fine, conservative)
+    edges = _edges(tri)
+    return [(edges, lo, ext, counts, np.arange(start, stop), fine, conservative)
             for start, stop in zip(bounds[:-1], bounds[1:])]
 
 
-def _candidates(tri, lo, ext, counts, f, fine, conservative):
+def _edges(tri: np.ndarray) -> tuple:
+    """Per-triangle edge data of tri (F, 3, 2), computed once rather than per candidate texel:
+    (tri, origin (F, 3, 2), direction (F, 3, 2), sign (F,) of the doubled area, conservative
+    slack (F, 3), |doubled area| (F,) with 1 for degenerate faces). Edge i is opposite vertex i."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    area2 = _cross2(b - a, c - a)
+    sign = np.sign(area2)
+    origin = np.stack([b, c, a], axis=1)
+    direction = np.stack([c - b, a - c, b - a], axis=1)
+    slack = 0.5 * (np.abs(direction[..., 0]) + np.abs(direction[..., 1]))
+    return tri, origin, direction, sign, slack, np.where(sign != 0, np.abs(area2), 1.0)
+
+
+def _candidates(edges, lo, ext, counts, f, fine, conservative):
+    tri, origin, direction, face_sign, face_slack, face_area2 = edges
     reps = counts[f]
     fidx = np.repeat(f, reps)
     local = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
-    col = lo[fidx, 0] + local % ext[fidx, 0]
-    row = lo[fidx, 1] + local // ext[fidx, 0]
-    p = np.column_stack([col + 0.5, row + 0.5])
-    t = tri[fidx]  # (m, 3, 2)
-    a, b, c = t[:, 0], t[:, 1], t[:, 2]
-    area2 = _cross2(b - a, c - a)
-    sign = np.sign(area2)
-    # edge i is opposite vertex i: e_i > 0 inside for counter-clockwise triangles
-    edges = [(b, c), (c, a), (a, b)]
-    e = np.stack([sign * _cross2(q - o, p - o) for o, q in edges], axis=1)  # (m, 3)
-    inside = (e >= 0).all(axis=1) & (sign != 0)
+    down, across = np.divmod(local, ext[fidx, 0])
+    col = lo[fidx, 0] + across
+    row = lo[fidx, 1] + down
+    px, py = col + 0.5, row + 0.5
+    sign = face_sign[fidx]
+    # e_i > 0 inside for counter-clockwise triangles (sign folds in the winding)
+    e = np.empty((len(fidx), 3))
+    for i in range(3):
+        d, o = direction[fidx, i], origin[fidx, i]
+        e[:, i] = sign * (d[:, 0] * (py - o[:, 1]) - d[:, 1] * (px - o[:, 0]))
+    inside = (e[:, 0] >= 0) & (e[:, 1] >= 0) & (e[:, 2] >= 0) & (sign != 0)
     if conservative:
-        slack = np.stack([0.5 * np.abs(q - o).sum(axis=1) for o, q in edges], axis=1)
-        keep = (e >= -slack).all(axis=1)
+        slack = face_slack[fidx]
+        keep = (e[:, 0] >= -slack[:, 0]) & (e[:, 1] >= -slack[:, 1]) & (e[:, 2] >= -slack[:, 2])
     else:  # strict interior: centres on a shared edge belong to neither face, so only overlap counts twice
-        keep = (e > 0).all(axis=1) & (sign != 0)
-    bary = np.zeros((len(p), 3))
-    dist = np.zeros(len(p))
-    safe = np.where(sign != 0, np.abs(area2), 1.0)
-    bary[inside] = e[inside] / safe[inside, None]
-    border = keep & ~inside
+        keep = (e[:, 0] > 0) & (e[:, 1] > 0) & (e[:, 2] > 0) & (sign != 0)
+    kept = np.flatnonzero(keep)
+    fidx, e, inside, px, py = fidx[kept], e[kept], inside[kept], px[kept], py[kept]
+    bary = np.zeros((len(kept), 3))
+    dist = np.zeros(len(kept))
+    bary[inside] = e[inside] / face_area2[fidx[inside], None]
+    border = ~inside
     if border.any():
-        dist[border], bary[border] = _nearest_on_edges(p[border], a[border], b[border], c[border])
-    row_col = row * fine + col
-    return fidx[keep], row_col[keep], dist[keep], bary[keep], inside[keep]
+        t = tri[fidx[border]]
+        p = np.column_stack([px[border], py[border]])
+        dist[border], bary[border] = _nearest_on_edges(p, t[:, 0], t[:, 1], t[:, 2])
+    return fidx, (row * fine + col)[kept], dist, bary, inside
 
 
 def _nearest_on_edges(p, a, b, c):
