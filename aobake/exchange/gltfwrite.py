@@ -241,10 +241,11 @@ def _add_texture(gltf, blob: _Blob, png: bytes, name: str, wraps: int = CLAMP_TO
 
 
 def _wire_materials(gltf, asset: GltfAsset, texture: int | dict, tex_coord: int) -> None:
-    """occlusionTexture on every material (`texture`: one index, or {material index (None: the
-    default) -> texture index}, texture sets, where only those materials get theirs); baked
-    primitives with no material (the default one) get one material that is the default plus
-    the occlusion."""
+    """occlusionTexture on every material of a baked primitive (`texture`: one index, or
+    {material index (None: the default) -> texture index}, texture sets, where only those
+    materials get theirs); baked primitives with no material (the default one) get one material
+    that is the default plus the occlusion. Primitives outside the baked scene that share a
+    material with baked ones keep that material as it was (keep_unbaked_materials)."""
     import pygltflib
 
     bare = [(p.mesh, p.primitive) for p in asset.pieces if p.material is None]
@@ -252,15 +253,42 @@ def _wire_materials(gltf, asset: GltfAsset, texture: int | dict, tex_coord: int)
         gltf.materials.append(pygltflib.Material(name="aobake_default"))
         for m, p in bare:
             gltf.meshes[m].primitives[p].material = len(gltf.materials) - 1
-    replaced = [m.name or f"material {i}" for i, m in enumerate(gltf.materials) if m.occlusionTexture is not None]
+    baked = {p.material for p in asset.pieces if p.material is not None}
+    baked |= {len(gltf.materials) - 1} if bare else set()
+    keep_unbaked_materials(gltf, asset, baked)
+    replaced = [m.name or f"material {i}" for i, m in enumerate(gltf.materials)
+                if i in baked and m.occlusionTexture is not None]
     if replaced:  # their own occlusion map stays in the file (its texture may serve metallicRoughness too)
         log.info("%s: occlusionTexture of %s now points at the baked F", asset.path, ", ".join(replaced))
-    by_material = texture if isinstance(texture, dict) else {i: texture for i in range(len(gltf.materials))}
+    by_material = dict(texture) if isinstance(texture, dict) else {i: texture for i in baked}
     if bare and None in by_material:
         by_material[len(gltf.materials) - 1] = by_material.pop(None)
     for i, material in enumerate(gltf.materials):
-        if by_material.get(i) is not None:
+        if i in baked and by_material.get(i) is not None:
             material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=by_material[i], texCoord=tex_coord)
+
+
+def keep_unbaked_materials(gltf, asset: GltfAsset, baked: set) -> None:
+    """Point primitives the bake did not see (meshes outside the default scene) at a copy of
+    their material as it was, where the material is also a baked one's: the AO and its UV set
+    are the baked primitives', so on the others the occlusionTexture would read a set they lack
+    (or texels that are not theirs). The baked primitives keep the material's index."""
+    import pygltflib
+
+    seen = {(p.mesh, p.primitive) for p in asset.pieces}
+    copies: dict[int, int] = {}
+    for m, mesh in enumerate(gltf.meshes):
+        for k, prim in enumerate(mesh.primitives):
+            if (m, k) in seen or prim.material is None or prim.material not in baked:
+                continue
+            if prim.material not in copies:
+                original = gltf.materials[prim.material]
+                gltf.materials.append(pygltflib.Material.from_dict(original.to_dict()))
+                copies[prim.material] = len(gltf.materials) - 1
+            prim.material = copies[prim.material]
+    if copies:
+        log.info("%s: %d materials are shared with primitives outside the baked scene; those keep a copy of the "
+                 "material without the baked AO", asset.path, len(copies))
 
 
 def _wire_packed(gltf, blob: _Blob, packed, tex_coord: int) -> None:

@@ -225,3 +225,31 @@ def test_a_bake_beside_its_input_never_replaces_it(tmp_path):
     assert r.exit_code == 2 and "scene_F.png: the output files scene_*" in r.output
     r = CliRunner().invoke(main, ["bake", str(gltf), "-o", str(sub), "--name", "other", "-r", "16", "-s", "4"])
     assert r.exit_code == 0, r.output  # other names beside the input are fine
+
+
+def test_a_mesh_outside_the_scene_keeps_its_shared_material_as_it_was(tmp_path):
+    """Found on bevy's AlienCake/cakeBirthday.glb (29 validator errors): meshes no node of the
+    scene instances shared the baked meshes' materials, so the occlusionTexture on a new
+    TEXCOORD_1 was read by primitives that have no TEXCOORD_1. The unbaked ones now point at a
+    copy of the material as it was; the baked one keeps the material's index."""
+    b = GltfBuilder()
+    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
+    uv = uv * 3.0 - 1.0  # a tiling set (outside [0, 1] on every face): the bake unwraps a new set
+    b.mesh(v, f, uv=uv)
+    b.mesh(v + [0, 0, 0.5], f, uv=uv)
+    b.doc["materials"] = [{"name": "paint", "pbrMetallicRoughness": {"roughnessFactor": 0.25}}]
+    for mesh in b.doc["meshes"]:
+        mesh["primitives"][0]["material"] = 0
+    b.node(mesh=0, name="floor")  # mesh 1 is in no scene
+    path = b.write(tmp_path / "spare.glb")
+    result = bake_folder([str(path)], str(tmp_path / "out"), settings(samples=16, uv="xatlas"))
+    out, _ = asset_buffers(result.files["glb"])
+    baked, spare = (m["primitives"][0] for m in out["meshes"])
+    assert baked["material"] == 0 and "TEXCOORD_1" in baked["attributes"]
+    assert out["materials"][0]["occlusionTexture"]["texCoord"] == 1
+    assert "TEXCOORD_1" not in spare["attributes"]
+    copy = out["materials"][spare["material"]]
+    assert spare["material"] == 1 and "occlusionTexture" not in copy
+    assert copy["name"] == "paint" and copy["pbrMetallicRoughness"]["roughnessFactor"] == 0.25
+    if gltf_validator_available():
+        assert validate_glbs([result.files["glb"]])[0]["errors"] == 0
