@@ -28,17 +28,47 @@ class Surface(Protocol):
 
 def weld_index(vertices: np.ndarray) -> np.ndarray:
     """(V,) int64 index of each vertex's position among the distinct positions."""
+    return weld_first(vertices)[1]
+
+
+def weld_first(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first (D,), weld (V,)) as np.unique(vertices, axis=0, return_index=True,
+    return_inverse=True) gives them: each distinct position's first vertex, in lexicographic
+    order of the positions, and each vertex's index among them."""
     # np.unique(axis=0) gives the same labels (rows in lexicographic order) about 10x slower
     vertices = np.asarray(vertices)
     if len(vertices) == 0:
-        return np.zeros(0, dtype=np.int64)
-    order = np.lexsort(vertices.T[::-1])
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = np.lexsort(vertices.T[::-1])  # stable: each run starts at its first occurrence
     v = vertices[order]
     new = np.ones(len(v), dtype=bool)
     new[1:] = (v[1:] != v[:-1]).any(axis=1)
     weld = np.empty(len(v), dtype=np.int64)
     weld[order] = np.cumsum(new) - 1
-    return weld
+    return order[new], weld
+
+
+def unique_rows(rows: np.ndarray, return_index: bool = False, return_inverse: bool = False,
+                return_counts: bool = False) -> tuple:
+    """np.unique(rows, axis=0, ...) of (n, k) non-negative integer rows, as one int64 key per row
+    (mixed radix: lexicographic order is the keys' order), so the same sorted rows, first
+    indices, inverse (n,) and counts come from a 1-D sort, several times faster than axis=0's
+    sort of structured rows. Other rows, or keys that would overflow, go to np.unique itself.
+    Returns (unique rows, *the arrays asked for) in np.unique's order."""
+    rows = np.asarray(rows)
+    fits = rows.ndim == 2 and len(rows) > 0 and rows.dtype.kind in "iu" and rows.min() >= 0
+    span = [int(m) + 1 for m in rows.max(axis=0)] if fits else []
+    if not fits or int(np.prod(np.array(span, dtype=object))) >= 2**63:
+        out = list(np.unique(rows, axis=0, return_index=return_index, return_inverse=return_inverse,
+                             return_counts=return_counts))
+        if return_inverse:
+            out[1 + return_index] = out[1 + return_index].reshape(-1)
+        return tuple(out)
+    key = rows[:, 0].astype(np.int64)
+    for j in range(1, rows.shape[1]):
+        key = key * span[j] + rows[:, j]
+    _, first, *rest = np.unique(key, return_index=True, return_inverse=return_inverse, return_counts=return_counts)
+    return (rows[first], *([first] if return_index else []), *(a.reshape(-1) for a in rest))
 
 
 def face_components(mesh: Surface, weld: np.ndarray | None = None) -> np.ndarray:
@@ -71,7 +101,7 @@ def inverted_parts(mesh: Surface) -> tuple[int, int]:
     tri = mesh.vertices[mesh.faces] - mesh.center
     volume = np.einsum("nd,nd->n", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0  # signed, per face
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    _, edge_id, edge_count = unique_rows(edges, return_inverse=True, return_counts=True)
     open_face = np.zeros(len(f), dtype=bool)
     np.logical_or.at(open_face, np.tile(np.arange(len(f)), 3), edge_count[edge_id.reshape(-1)] != 2)
     n_parts = labels.max() + 1
@@ -101,9 +131,9 @@ def duplicate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     f = weld_index(vertices)[faces]
     first = np.argmin(f, axis=1)
     key = f[np.arange(len(f))[:, None], (first[:, None] + np.arange(3)[None, :]) % 3]
-    _, index = np.unique(key, axis=0, return_index=True)
+    _, index = unique_rows(key, return_index=True)
     out = np.ones(len(faces), dtype=bool)
-    out[index] = False  # np.unique's index is each key's first occurrence
+    out[index] = False  # unique_rows's index is each key's first occurrence
     return out
 
 
@@ -133,8 +163,7 @@ def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: fl
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    _, first, weld = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    weld = weld.reshape(-1)
+    first, weld = weld_first(vertices)
     # dihedral angles do not depend on scale, but trimesh's zero tolerances are absolute (1e-12 on
     # face normals' lengths): a fandisk 1e-6 units across lost every crease. Measure it at unit size.
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
@@ -148,12 +177,12 @@ def crease_split_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: fl
     corner_patch = np.repeat(patch, 3)
     # output vertices keep the input's splits (UV seams) and add crease splits
     out_key = np.stack([faces.reshape(-1), corner_patch], axis=1)
-    _, corner_first, corner_vertex = np.unique(out_key, axis=0, return_index=True, return_inverse=True)
+    _, corner_first, corner_vertex = unique_rows(out_key, return_index=True, return_inverse=True)
     corner_vertex = corner_vertex.reshape(-1)
     new_faces = corner_vertex.reshape(-1, 3)
     source = faces.reshape(-1)[corner_first]
     # normals are shared by every corner at one position within one smooth patch
-    _, normal_group = np.unique(np.stack([weld[faces].reshape(-1), corner_patch], axis=1), axis=0, return_inverse=True)
+    _, normal_group = unique_rows(np.stack([weld[faces].reshape(-1), corner_patch], axis=1), return_inverse=True)
     normal_group = normal_group.reshape(-1)
     area_normals = np.repeat(face_cross(vertices, faces), 3, axis=0)  # length = 2 x area: area weights
     group_normals = np.zeros((normal_group.max() + 1, 3))

@@ -199,3 +199,25 @@ def test_a_binary_ply_mixing_quads_and_triangles_loads(tmp_path):
     cross = np.cross(mesh.vertices[mesh.faces[:, 1]] - mesh.vertices[mesh.faces[:, 0]],
                      mesh.vertices[mesh.faces[:, 2]] - mesh.vertices[mesh.faces[:, 0]])
     assert np.isclose(0.5 * np.linalg.norm(cross, axis=1).sum(), 1.5)  # the square and a half
+
+
+def test_unique_rows_and_weld_first_are_np_unique():
+    """The fast paths of topology (one int64 key per row, one lexsort of positions) give
+    np.unique(axis=0)'s rows, first indices, inverse and counts exactly, -0.0 welded to 0.0."""
+    from aobake.topology import unique_rows, weld_first
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n, k, hi = int(rng.integers(1, 3000)), int(rng.integers(2, 4)), int(rng.integers(1, 40))
+        rows = rng.integers(0, hi, (n, k))
+        expect = np.unique(rows, axis=0, return_index=True, return_inverse=True, return_counts=True)
+        got = unique_rows(rows, return_index=True, return_inverse=True, return_counts=True)
+        for a, b in zip(expect, got):
+            assert np.array_equal(a.reshape(b.shape), b)
+        v = rng.integers(-3, 3, (n, 3)).astype(float) * 0.5
+        v[rng.random(n) < 0.2] *= -1.0  # zeros of both signs
+        _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
+        f, w = weld_first(v)
+        assert np.array_equal(first, f) and np.array_equal(inverse.reshape(-1), w)
+    big = np.array([[2**40, 2**40], [0, 1]])  # keys past int64: np.unique itself
+    assert np.array_equal(unique_rows(big)[0], np.unique(big, axis=0))
