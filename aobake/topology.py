@@ -58,17 +58,17 @@ def unique_rows(rows: np.ndarray, return_index: bool = False, return_inverse: bo
     rows = np.asarray(rows)
     fits = rows.ndim == 2 and len(rows) > 0 and rows.dtype.kind in "iu" and rows.min() >= 0
     span = [int(m) + 1 for m in rows.max(axis=0)] if fits else []
-    if not fits or int(np.prod(np.array(span, dtype=object))) >= 2**63:
-        out = list(np.unique(rows, axis=0, return_index=return_index, return_inverse=return_inverse,
-                             return_counts=return_counts))
-        if return_inverse:
-            out[1 + return_index] = out[1 + return_index].reshape(-1)
-        return tuple(out)
-    key = rows[:, 0].astype(np.int64)
-    for j in range(1, rows.shape[1]):
-        key = key * span[j] + rows[:, j]
-    _, first, *rest = np.unique(key, return_index=True, return_inverse=return_inverse, return_counts=return_counts)
-    return (rows[first], *([first] if return_index else []), *(a.reshape(-1) for a in rest))
+    if fits and int(np.prod(np.array(span, dtype=object))) < 2**63:
+        key = rows[:, 0].astype(np.int64)
+        for j in range(1, rows.shape[1]):
+            key = key * span[j] + rows[:, j]
+        _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
+        unique = rows[first]
+    else:
+        unique, first, inverse, counts = np.unique(rows, axis=0, return_index=True, return_inverse=True,
+                                                   return_counts=True)
+    asked = (first, inverse.reshape(-1), counts)
+    return (unique, *(a for a, want in zip(asked, (return_index, return_inverse, return_counts)) if want))
 
 
 def face_components(mesh: Surface, weld: np.ndarray | None = None) -> np.ndarray:
