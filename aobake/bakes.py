@@ -60,6 +60,7 @@ class TextureBake:
     extra: dict = field(default_factory=dict)
     tiles: dict = field(default_factory=dict)  # UDIM bakes: {tile number: TextureBake} (bake_udim)
     sets: dict = field(default_factory=dict)  # texture sets: {set name: TextureBake} (bake_sets)
+    set_faces: dict = field(default_factory=dict)  # texture sets: {set name: (F,) bool faces}
 
 
 @dataclass

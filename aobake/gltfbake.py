@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 
 import numpy as np
 
@@ -21,8 +20,8 @@ from .errors import InputError
 from .exchange.gltfasset import Flat, Piece, flatten, is_gltf, read_asset
 from .exchange.gltfcorners import world_frames
 from .exchange.gltfwrite import check_images, next_free_set
-from .mesh import Mesh, warn_if_inverted
-from .raster import center_coverage_count
+from .mesh import warn_if_inverted
+from .texsets import TexSet, select
 from .unwrap import uv_problem
 
 log = logging.getLogger("aobake")
@@ -78,62 +77,14 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
     return flat
 
 
-SET_CHECK_RESOLUTION = 256  # texels square of the check whether materials share UV space
-
-
-def material_faces(flat: Flat) -> dict[str, np.ndarray]:
-    """{set name: (F,) bool faces} per material of the asset's baked faces, in material order
-    (faces without a material: 'default'); names are the materials' own, made file-safe and
-    unique (material N where a material has none)."""
+def texture_sets(flat: Flat, settings: BakeSettings) -> list[TexSet] | None:
+    """The texture sets of an asset bake (texsets.select over its materials: a TexSet's label is
+    the glTF material index, -1 for faces without one), or None for one set."""
     doc = flat.asset.doc
     piece_material = np.array([-1 if p.material is None else p.material for p in flat.asset.pieces], dtype=np.int64)
-    face_material = piece_material[flat.face_piece]
-    out: dict[str, np.ndarray] = {}
-    for m in np.unique(face_material):
-        raw = "default" if m < 0 else (doc.get("materials", [])[m].get("name") or f"material{m}")
-        name = re.sub(r"[^A-Za-z0-9_-]+", "_", raw).strip("_") or f"material{m}"
-        while name in out:
-            name += f"_{m}"
-        out[name] = face_material == m
-    return out
-
-
-def set_material(flat: Flat, mask: np.ndarray) -> int | None:
-    """The material index of a texture set's faces (material_faces), None for 'default'."""
-    material = flat.asset.pieces[int(flat.face_piece[np.flatnonzero(mask)[0]])].material
-    return None if material is None else int(material)
-
-
-def texture_sets(flat: Flat, settings: BakeSettings) -> dict[str, np.ndarray] | None:
-    """The texture sets of an asset bake ({name: (F,) bool faces}, one per material), or None for
-    one set: --texture-sets material, or auto where the materials' UVs overlap each other (more
-    than a few texels at SET_CHECK_RESOLUTION² covered by two materials) and each material's own
-    UVs are bakeable (unwrap.uv_problem). Needs the asset's UVs and two materials or more."""
-    if settings.texture_sets == "single" or settings.uv == "xatlas" or flat.mesh.uv is None:
-        return None
-    uv = flat.mesh.uv
-    sets = material_faces(flat)
-    if len(sets) < 2:
-        return None
-    mesh = flat.mesh
-    keep = settings.uv == "keep" and not settings.strict_uv
-    problems = {name: uv_problem(Mesh(mesh.vertices, mesh.faces[mask], mesh.normals, mesh.uv, mesh.sources),
-                                 settings.resolution, flat_ok=True, reuse_ok=keep, wrap_ok=not settings.strict_uv)
-                for name, mask in sets.items()}
-    bad = {k: v for k, v in problems.items() if v is not None}
-    if settings.texture_sets == "material":
-        if bad:
-            name, problem = next(iter(bad.items()))
-            raise InputError(f"{flat.asset.path}: --texture-sets material: material {name}'s "
-                             f"TEXCOORD_{settings.uv_set} {problem}")
-        return sets
-    if bad:
-        return None
-    covered = [center_coverage_count(uv, mesh.faces[mask], SET_CHECK_RESOLUTION) > 0 for mask in sets.values()]
-    if any(c.ndim != 2 for c in covered):  # a material on UDIM tiles: not a texture-set layout
-        return None
-    shared = int((np.sum(covered, axis=0) > 1).sum())
-    return sets if shared > max(4, int(np.any(covered, axis=0).sum()) // 10000) else None
+    names = [m.get("name") for m in doc.get("materials", [])]
+    return select(flat.mesh, piece_material[flat.face_piece], names, settings,
+                  f"{flat.asset.path} (TEXCOORD_{settings.uv_set})")
 
 
 def rest_flat(path: str, mesh, source: np.ndarray) -> Flat | None:

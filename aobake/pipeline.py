@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import os
@@ -29,7 +30,7 @@ from .exchange.gltfasset import Flat
 from .exchange.gltfpack import baked_set, pack_problem
 from .exchange.meshfile import mesh_parts, read_mesh
 from .gl.bake import compute_gl_maps
-from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, set_material, texture_sets
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, texture_sets
 from .highlow import make_cage, projection_stage
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh
@@ -41,6 +42,8 @@ from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
+from .texsets import TexSet, obj_sets, set_entry
+from .texsets import plan as plan_sets
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
@@ -113,9 +116,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
     (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
-    `atlas` the layout made once for all of them. A glTF asset whose materials' UV spaces overlap
-    each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the set's,
-    `flat` the asset loaded once).
+    `atlas` the layout made once for all of them. A glTF asset or OBJ whose materials' UV spaces
+    overlap each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the
+    set's, `flat` the asset loaded once).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
@@ -129,9 +132,10 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             asset = flat if flat is not None else load_asset(str(asset_path), settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
-    if faces is None and asset is not None and (sets := texture_sets(asset, settings)) is not None:
-        return bake_sets(inputs, settings, progress, asset, trace_fn, sets)
-    if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
+    if faces is None and (sets := texture_sets(asset, settings) if asset is not None
+                          else obj_sets(inputs, mesh, settings)) is not None:
+        return bake_sets(inputs, settings, progress, mesh, asset, trace_fn, sets)
+    if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:
             return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
@@ -375,17 +379,18 @@ def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, ti
     return first
 
 
-def bake_sets(inputs, settings: BakeSettings, progress, flat: Flat, trace_fn, sets: dict) -> TextureBake:
-    """One texture set per material of a glTF asset ({set name: (F,) bool faces}), each on the
-    asset's own UVs, the whole scene occluding, one after another. The first set's result
-    carries all of them in `sets` ({name: TextureBake})."""
-    assert flat.mesh.uv is not None  # texture_sets needs the asset's UVs
-    atlas = Atlas(np.arange(len(flat.mesh.vertices)), flat.mesh.faces, flat.mesh.uv, "mesh")
-    results = {name: texture_bake(inputs, settings, progress, None, trace_fn, atlas=atlas, faces=mask, flat=flat)
-               for name, mask in sets.items()}
-    first = next(iter(results.values()))
-    first.sets = results
-    first.extra["texture_sets"] = [{"name": name, "material": set_material(flat, mask), "faces": int(mask.sum()),
-                                    "resolution": settings.resolution, "uv": results[name].extra.get("uv")}
-                                   for name, mask in sets.items()]
-    return first
+def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat | None, trace_fn,
+              sets: list[TexSet]) -> TextureBake:
+    """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
+    on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
+    after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
+    assert mesh.uv is not None  # texture sets need the mesh's own UVs
+    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
+    plans = plan_sets(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
+    results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
+                                    None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
+                                    flat=flat) for s in sets}
+    first = results[sets[0].name]
+    entries = [set_entry(s, plans[s.name], results[s.name].extra.get("uv"), flat is not None) for s in sets]
+    return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
+                               extra={**first.extra, "texture_sets": entries})

@@ -109,6 +109,31 @@ def read_obj_input(path: str) -> ObjInput:
     return ObjInput(keys, list(states), tri_state, mtllibs)
 
 
+def face_materials(inputs, corners: np.ndarray) -> tuple[np.ndarray, list]:
+    """(labels (F,) int64, names): the `usemtl` material of each of the bake's faces ((F, 3, 3)
+    `corners`, their positions) in the OBJ inputs, as an index into `names` (the materials in
+    order of first use; -1 for a face of no material, of another format or not found)."""
+    labels = np.full(len(corners), -1, dtype=np.int64)
+    names: list = []
+    keys: list | None = None
+    for path in inputs:
+        if os.path.splitext(os.fspath(path))[1].lower() != ".obj":
+            continue
+        source = read_obj_input(os.fspath(path))
+        if not source.keys:
+            continue
+        keys = triangle_keys(corners) if keys is None else keys
+        tri = np.array([source.keys.get(key, -1) for key in keys], dtype=np.int64)
+        material = [state[3] for state in source.states]
+        for m in dict.fromkeys(x for x in material if x is not None):
+            if m not in names:
+                names.append(m)
+        index = np.array([-1 if m is None else names.index(m) for m in material], dtype=np.int64)
+        take = (tri >= 0) & (labels < 0)
+        labels[take] = index[source.tri_state[tri[take]]]
+    return labels, names
+
+
 SLASHES = re.compile(r"/\S*")  # a corner's vt and vn indices
 
 
@@ -148,16 +173,24 @@ class ObjLayout:
     mtl: str
 
 
-def obj_layout(inputs, corners: np.ndarray, name: str, final_folder: str, preview: str, f_png: str) -> ObjLayout:
+def obj_layout(inputs, corners: np.ndarray, name: str, final_folder: str, preview: str | None, f_png: str,
+               set_pngs: dict | None = None, face_set: tuple | None = None) -> ObjLayout:
     """How NAME.obj lays out the bake's faces: (F, 3, 3) `corners` (the faces' positions).
 
     inputs : the bake's input paths (OBJ ones give groups and materials);
     final_folder : the folder NAME.mtl ends in (map paths are relative to it);
-    preview, f_png : file names of F sRGB-encoded and of F (linear) beside NAME.mtl.
+    preview, f_png : file names of F sRGB-encoded (None: no diffuse map) and of F (linear) beside
+        NAME.mtl; set_pngs : {material name: file name of its own F} (texture sets), else f_png;
+    face_set : (labels (F,) int, names): the material of faces no input material holds (a glTF's
+        texture sets: `usemtl SET`; label -1 or None: DEFAULT_MATERIAL).
     """
     n = len(corners)
     states: list = [(None, None, None, None)]  # index 0: no input statement (another format, unmatched)
     state_of = np.zeros(n, dtype=np.int64)
+    if face_set is not None:
+        labels, set_names = face_set
+        states += [(None, None, None, m) for m in set_names]
+        state_of = np.where(np.asarray(labels) >= 0, np.asarray(labels) + 1, 0).astype(np.int64)
     mtl_parts: list = []
     keys: list | None = None  # the bake's triangle keys, made when an input has statements to match
     for path in inputs:
@@ -174,7 +207,7 @@ def obj_layout(inputs, corners: np.ndarray, name: str, final_folder: str, previe
             continue
         keys = triangle_keys(corners) if keys is None else keys
         tri = np.array([source.keys.get(key, -1) for key in keys], dtype=np.int64)
-        take = (tri >= 0) & (state_of == 0)
+        take = (tri >= 0) & (state_of == 0) if face_set is None else tri >= 0
         state_of[take] = len(states) + source.tri_state[tri[take]]
         states += source.states
     # the bake's face order, which is the reader's (trimesh groups an OBJ's faces by material):
@@ -192,12 +225,15 @@ def obj_layout(inputs, corners: np.ndarray, name: str, final_folder: str, previe
         current = state
         if state["usemtl"] not in used:
             used.append(state["usemtl"])
-    return ObjLayout(order, statements, mtl_text(mtl_parts, used, final_folder, preview, f_png))
+    pngs = dict(set_pngs or {})
+    return ObjLayout(order, statements, mtl_text(mtl_parts, used, final_folder, preview,
+                                                 lambda material: pngs.get(material, f_png)))
 
 
-def mtl_text(mtl_paths, used, final_folder: str, preview: str, f_png: str) -> str:
-    """NAME.mtl: each input MTL as it was (maps re-pointed, F added to each material), then the
-    materials `used` that none defines (F alone; `aobake` with the preview as its diffuse map)."""
+def mtl_text(mtl_paths, used, final_folder: str, preview: str | None, f_png) -> str:
+    """NAME.mtl: each input MTL as it was (maps re-pointed, F added to each material: `f_png`
+    (material name) -> the file name of its F), then the materials `used` that none defines (F
+    alone; `aobake` with the preview as its diffuse map)."""
     out = ["# written by aobake: the input's materials, map paths relative to this folder, F as map_Ka"]
     defined: list = []
     for path in mtl_paths:
@@ -211,21 +247,21 @@ def mtl_text(mtl_paths, used, final_folder: str, preview: str, f_png: str) -> st
     for material in used:
         if material not in defined:
             out.append(f"newmtl {material}")
-            if material == DEFAULT_MATERIAL:
+            if material == DEFAULT_MATERIAL and preview is not None:
                 out += ["Kd 1 1 1", "Ka 1 1 1", f"map_Kd {preview}"]
-            out.append(f"map_Ka {f_png}")
+            out.append(f"map_Ka {f_png(material)}")
     return "\n".join(out) + "\n"
 
 
-def material_lines(lines, mtl_folder: str, final_folder: str, f_png: str, defined: list) -> list[str]:
-    """The lines of one MTL, maps re-pointed, each material closed by F's map (`defined`
-    receives the material names)."""
+def material_lines(lines, mtl_folder: str, final_folder: str, f_png, defined: list) -> list[str]:
+    """The lines of one MTL, maps re-pointed, each material closed by its F's map (`f_png`
+    (material name) -> file name; `defined` receives the material names)."""
     out: list = []
     has_ka, inside, end = False, False, 0
 
     def close():  # after the material's last statement, before the blank lines that part it from the next
         if inside:
-            out.insert(end, f"{'map_ao' if has_ka else 'map_Ka'} {f_png}")
+            out.insert(end, f"{'map_ao' if has_ka else 'map_Ka'} {f_png(defined[-1])}")
 
     for line in lines:
         head = line.strip().split(None, 1)[0] if line.strip() else ""
