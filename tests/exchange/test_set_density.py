@@ -1,0 +1,134 @@
+"""Texture sets at their own resolution by texel density, for OBJ and glTF inputs: two squares
+with their own [0, 1] UVs, one of 4x the world area, the bigger under a disk of known F."""
+
+import logging
+import math
+import os
+
+import numpy as np
+import pygltflib
+import pytest
+
+from aobake.batch import bake_folder
+from aobake.config import BakeSettings
+from aobake.errors import InputError
+from aobake.exchange.images import read_image
+from tests.helpers.scenes import gltf_validator_available, validate_glbs
+from tests.helpers.uvscenes import disk_F, disk_part, square_part, write_material_gltf, write_material_obj
+
+R = 64
+SAMPLES = 256
+H = A = 0.5  # the disk over the big square's centre: height and radius (F = 1/2 under its centre)
+BIG = 2.0  # the big square's side: 4x the small one's area, so half its density at one resolution
+
+
+def materials():
+    """'small': a unit square far from everything (F = 1); 'big': a 2 x 2 square whose centre
+    (4, 1) lies under the disk (in the same material, with no UV area)."""
+    return {"small": [square_part(-20.0, 0.0, 1.0)],
+            "big": [square_part(3.0, 0.0, BIG), disk_part(3.0 + BIG / 2, BIG / 2, A, H)]}
+
+
+def settings(**kw):
+    return BakeSettings(**{"resolution": R, "samples": SAMPLES, "padding": 0, "quiet": True, "use_cache": False,
+                           **kw})
+
+
+def texel_F(path):
+    """(r, r) F of a set's NAME_SET_F.png and the (r, r, 2) UV of its texel centres (OBJ's v up)."""
+    F = read_image(str(path))[0][..., 0].astype(np.float64)
+    r = len(F)
+    c = (np.arange(r) + 0.5) / r
+    u, v = np.meshgrid(c, 1 - c)
+    return F, np.stack([u, v], axis=-1)
+
+
+def check_maps(out, name):
+    """F of each set against the analytic one: 1 on the small square; under the disk, the mean
+    error and the 2 x 2 texels at the centre within 4 sigma of their means."""
+    small, _ = texel_F(out / f"{name}_small_F.png")
+    assert small.shape == (R // 2, R // 2)
+    assert small.min() > 1 - 1e-3  # the disk is 17 units away: less than 1e-5 of the hemisphere
+    big, uv = texel_F(out / f"{name}_big_F.png")
+    assert big.shape == (R, R)
+    x, y = 3.0 + BIG * uv[..., 0], BIG * uv[..., 1]
+    exact = disk_F(np.hypot(x - 4.0, y - 1.0), H, A)
+    inner = np.zeros(big.shape, bool)
+    inner[1:-1, 1:-1] = True
+    sigma = 0.5 / math.sqrt(SAMPLES)
+    assert abs((big - exact)[inner].mean()) < 4 * sigma / math.sqrt(inner.sum()) + 1e-3
+    centre = big[R // 2 - 1:R // 2 + 1, R // 2 - 1:R // 2 + 1].mean()
+    assert abs(centre - exact[R // 2 - 1:R // 2 + 1, R // 2 - 1:R // 2 + 1].mean()) < 4 * sigma / 2
+    assert abs(centre - 0.5) < 4 * sigma / 2 + 1e-3
+
+
+def test_obj_materials_bake_a_set_each_by_density(tmp_path):
+    src = write_material_obj(tmp_path / "pair.obj", materials())
+    out = tmp_path / "out"
+    result = bake_folder([src], str(out), settings())
+    sets = {e["name"]: e for e in result.manifest["texture_sets"]}
+    assert list(sets) == ["small", "big"] and sets["small"]["material"] == "small"
+    # no --texel-density: the big square needs most (32 texels per unit at -r 64) and gets R;
+    # the small one reaches those 32 at R / 2 and is not made larger
+    assert (sets["big"]["resolution"], sets["small"]["resolution"]) == (R, R // 2)
+    assert sets["big"]["texels_per_unit"] == pytest.approx(R / BIG)
+    assert sets["small"]["texels_per_unit"] == pytest.approx(R / 2)
+    assert sets["big"]["world_area"] == pytest.approx(BIG * BIG)  # the disk has no UV area: not counted
+    assert result.manifest["settings"]["resolution"] == R
+    check_maps(out, "pair")
+    # NAME.mtl: each input material keeps its Kd and points map_Ka at its own set's F
+    mtl = (out / "pair.mtl").read_text()
+    blocks = {b.split("\n", 1)[0]: b for b in mtl.split("newmtl ")[1:]}
+    assert "map_Ka pair_small_F.png" in blocks["small"] and "Kd 0.8 0.8 0.8" in blocks["small"]
+    assert "map_Ka pair_big_F.png" in blocks["big"]
+    assert not os.path.exists(out / "pair_F.png")
+
+
+def test_gltf_sets_of_two_sizes_round_trip(tmp_path):
+    src = write_material_gltf(tmp_path / "pair.glb", materials())
+    out = tmp_path / "out"
+    result = bake_folder([src], str(out), settings())
+    sets = {e["name"]: e for e in result.manifest["texture_sets"]}
+    assert (sets["big"]["resolution"], sets["small"]["resolution"]) == (R, R // 2)
+    assert (sets["small"]["material"], sets["big"]["material"]) == (0, 1)
+    check_maps(out, "pair")
+    gltf = pygltflib.GLTF2().load(result.files["glb"])
+    blob = gltf.binary_blob()
+    for material, label in zip(gltf.materials, ("small", "big")):
+        image = gltf.images[gltf.textures[material.occlusionTexture.index].source]
+        view = gltf.bufferViews[image.bufferView]
+        assert blob[view.byteOffset:view.byteOffset + view.byteLength] == (out / f"pair_{label}_F.png").read_bytes()
+    if gltf_validator_available():
+        report = validate_glbs([result.files["glb"]])[0]
+        assert report["errors"] == 0, report
+
+
+def test_named_density_and_a_warning_when_r_cannot_reach_it(tmp_path, caplog):
+    src = write_material_obj(tmp_path / "pair.obj", materials())
+    # big=8: 8 texels per unit over its 2 units are 16 texels, which -r 64 / 4 reaches (not below 32
+    # in any case: 32); small: the asset's 100 needs -r 100 > 64: R and a warning with the numbers
+    s = settings(samples=4, texel_density=("100", "b*=8"))
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        result = bake_folder([src], str(tmp_path / "out"), s)
+    sets = {e["name"]: e for e in result.manifest["texture_sets"]}
+    assert (sets["big"]["resolution"], sets["small"]["resolution"]) == (32, R)
+    assert sets["big"]["target_texels_per_unit"] == 8 and sets["small"]["target_texels_per_unit"] == 100
+    assert sets["small"]["texels_per_unit"] == pytest.approx(R)
+    warned = [r.getMessage() for r in caplog.records if "texture set small" in r.getMessage()]
+    assert warned and "64 texels per scene unit at -r 64, less than the 100 asked for (it needs -r 100" in warned[0]
+    # big=16: 32 texels over its 2 units, so R / 2; small has no entry and no asset D: the density
+    # the neediest set reaches at R (big's 32 per unit), which R / 2 gives it
+    manifest = bake_folder([src], str(tmp_path / "again"), settings(samples=4, texel_density=("big=16",))).manifest
+    sets = {e["name"]: e for e in manifest["texture_sets"]}
+    assert (sets["big"]["resolution"], sets["small"]["resolution"]) == (32, 32)
+    assert sets["small"]["target_texels_per_unit"] == pytest.approx(R / BIG)
+
+
+def test_material_sets_refuse_udim_tiles(tmp_path):
+    """A material whose own UVs span UDIM tiles 1001 and 1002 is refused as a texture set."""
+    spans = {"small": [square_part(-20.0, 0.0, 1.0)],
+             "big": [square_part(3.0, 0.0, 1.0), square_part(5.0, 0.0, 1.0, lambda x, y: (x - 4.0, y))]}
+    src = write_material_obj(tmp_path / "tiles.obj", spans)
+    with pytest.raises(InputError, match=r"material big's UVs: span UDIM tiles 1001, 1002"):
+        bake_folder([src], str(tmp_path / "out"), settings(samples=4, texture_sets="material"))
+    assert not (tmp_path / "out").exists()
