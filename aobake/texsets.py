@@ -87,15 +87,18 @@ def select(mesh: Mesh, labels: np.ndarray, names: list, settings: BakeSettings, 
     material (InputError naming `where` when a material's UVs are not bakeable or span UDIM
     tiles), or auto where they overlap each other (more than a few texels at
     SET_CHECK_RESOLUTION² covered by two materials) and each material's own UVs are bakeable
-    (unwrap.uv_problem) on one tile. Needs UVs and two materials or more."""
+    (unwrap.uv_problem; overlaps within a material allowed, unless --strict-uv) on one tile.
+    Needs UVs and two materials or more."""
     if settings.texture_sets == "single" or settings.uv == "xatlas" or mesh.uv is None:
         return None
     sets = material_sets(labels, names)
     if len(sets) < 2:
         return None
-    keep = settings.uv == "keep" and not settings.strict_uv
-    problems = {s.name: uv_problem(submesh(mesh, s.faces), settings.resolution, flat_ok=True, reuse_ok=keep,
-                                   wrap_ok=not settings.strict_uv) for s in sets}
+    # a material's own mirrored or stacked islands are baked by the mean of their faces (raster's
+    # overlap rule, counted in the set's manifest entry), as under --uv keep; --strict-uv refuses them
+    loose = not settings.strict_uv
+    problems = {s.name: uv_problem(submesh(mesh, s.faces), settings.resolution, flat_ok=True, reuse_ok=loose,
+                                   wrap_ok=loose) for s in sets}
     for s in sets:
         tiles = udim_tiles(mesh.uv, mesh.faces[s.faces])  # None on one tile (or wrapped as REPEAT)
         if problems[s.name] is None and tiles is not None:

@@ -24,6 +24,7 @@ from .bakedir import AO_CHANNELS
 from .images import read_image
 from .manifest import read_manifest
 from .meshfile import read_mesh
+from .objasset import DEFAULT_MATERIAL, face_materials
 from .ply import COMMENT as PLY_COMMENT
 from .ply import FACE_DTYPE as PLY_FACE
 from .ply import VERTEX_DTYPE as PLY_VERTEX
@@ -146,6 +147,56 @@ def read_ao_maps(ao_path: str) -> tuple[Maps, Mosaic | None]:
         block = np.s_[(side - 1 - row) * n:(side - row) * n, col * n:(col + 1) * n]
         F[block], B[block], err[block], cov[block] = tile.F, tile.B, tile.stderr, tile.coverage
     return Maps(F, B, err, cov), Mosaic(side, slots)
+
+
+def texture_sets_of(folder: str, name: str) -> list | None:
+    """The manifest's texture_sets entries of a texture-set bake NAME in `folder`, else None."""
+    path = os.path.join(folder, f"{name}_manifest.json")
+    if os.path.isfile(os.path.join(folder, f"{name}_ao.exr")) or not os.path.isfile(path):
+        return None
+    try:
+        manifest = read_manifest(path)
+    except (OSError, ValueError, RecursionError) as exc:
+        raise InputError(f"{path}: cannot read manifest ({type(exc).__name__}: {exc})") from None
+    entries = manifest.get("texture_sets") if isinstance(manifest, dict) else None
+    if not isinstance(entries, list) or not entries:
+        return None
+    gltf = "gltf_asset" in manifest  # a glTF's sets are `usemtl SET` in NAME.obj, an OBJ's its materials
+    return [dict(e, usemtl=e["name"] if gltf else (e.get("material") or DEFAULT_MATERIAL)) for e in entries]
+
+
+def read_set_maps(folder: str, name: str, mesh: Mesh, atlas: Atlas) -> tuple[Maps, Atlas]:
+    """A texture-set bake (NAME_SET_ao.exr per set, NAME.obj's `usemtl` saying whose faces are
+    whose) as one square mosaic of its sets, side x side slots of the largest set's size (a
+    smaller set's texels repeated to fill it), in manifest order row by row from the bottom, and
+    `atlas` with each face's UVs moved into its set's slot (a face wrapped by REPEAT: by the tile
+    of its centroid). For the preview: one texture, one mesh."""
+    entries = texture_sets_of(folder, name)
+    if entries is None:
+        raise InputError(f"{os.path.join(folder, name)}_manifest.json: not a texture-set bake")
+    maps = [read_ao_exr(os.path.join(folder, f"{name}_{e['name']}_ao.exr")) for e in entries]
+    n, side = max(m.resolution for m in maps), int(np.ceil(np.sqrt(len(maps))))
+    size = side * n
+    F, err, cov = np.zeros((size, size), np.float32), np.zeros((size, size), np.float32), np.zeros((size, size), bool)
+    B = np.zeros((size, size, 3), np.float32)
+    for k, m in enumerate(maps):
+        col, row = k % side, k // side
+        rep = n // m.resolution
+        block = np.s_[(side - 1 - row) * n:(side - row) * n, col * n:(col + 1) * n]
+        for target, source in ((F, m.F), (B, m.B), (err, m.stderr), (cov, m.coverage)):
+            target[block] = np.repeat(np.repeat(source, rep, axis=0), rep, axis=1)
+    labels, used = face_materials([os.path.join(folder, f"{name}.obj")], mesh.vertices[atlas.faces])
+    slot_of = {e["usemtl"]: k for k, e in enumerate(entries)}
+    face_slot = np.array([slot_of.get(used[m], -1) if m >= 0 else -1 for m in labels.tolist()], dtype=np.int64)
+    if (face_slot < 0).any():
+        raise InputError(f"{os.path.join(folder, name)}.obj: {int((face_slot < 0).sum())} faces belong to no "
+                         "texture set of the manifest")
+    corners = atlas.uv[atlas.faces]
+    own = np.floor(corners.mean(axis=1))
+    slot = np.column_stack([face_slot % side, face_slot // side]).astype(np.float64)
+    moved = (corners - own[:, None, :] + slot[:, None, :]) / side
+    return Maps(F, B, err, cov), Atlas(atlas.vmapping[atlas.faces].reshape(-1),
+                                       np.arange(moved.size // 2).reshape(-1, 3), moved.reshape(-1, 2), atlas.source)
 
 
 def read_bake(ao_path: str, geometry: bool = False) -> BakeView:

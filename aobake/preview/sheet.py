@@ -15,7 +15,14 @@ from ..env.chain import EnvChain, prefilter
 from ..env.envfile import load_env
 from ..env.latlong import LATLONG_CHANNELS, bilinear, direction_to_uv, latlong_channels, luminance, srgb
 from ..errors import InputError, OutputError
-from ..exchange.bakeread import read_ao_maps, read_bake, read_obj_atlas, read_vertex_bake
+from ..exchange.bakeread import (
+    read_ao_maps,
+    read_bake,
+    read_obj_atlas,
+    read_set_maps,
+    read_vertex_bake,
+    texture_sets_of,
+)
 from ..exchange.images import read_image, resize, write_png8
 from ..exchange.manifest import read_manifest
 from ..maps import Maps
@@ -51,7 +58,8 @@ UDIM_AO = re.compile(r"^(?P<name>.+)_ao\.1\d{3}\.exr$")
 
 def bakes_in(outdir: str) -> dict[str, str]:
     """{NAME: kind} of the bakes in a folder: 'maps' (NAME_ao.exr), 'keyframes' (NAME_keyframes.json),
-    'per-vertex' (NAME.ply), 'frames' or 'frame' (`interpolate`'s STEM_frames.json); a keyframe
+    'per-vertex' (NAME.ply), 'frames' or 'frame' (`interpolate`'s STEM_frames.json), 'sets' (a
+    texture-set bake: NAME_manifest.json's texture_sets, NAME.obj, NAME_SET_ao.exr); a keyframe
     set's own NAME_kNNN maps, and frames interpolated from a keyframe set of this folder, are not
     listed apart."""
     if not os.path.isdir(outdir):
@@ -63,8 +71,14 @@ def bakes_in(outdir: str) -> dict[str, str]:
     for stem, m in sets.items():
         if not belongs_to(outdir, m, set(found)):
             found.setdefault(stem, set_kind(m))
+    set_maps = set()  # a texture-set bake's NAME_SET_ao.exr: shown as the bake NAME
     for f in files:
-        if f in framed:
+        stem = f[: -len("_manifest.json")]
+        if f.endswith("_manifest.json") and f"{stem}.obj" in files and (entries := texture_sets_of(outdir, stem)):
+            found.setdefault(stem, "sets")
+            set_maps.update(f"{stem}_{e['name']}_ao.exr" for e in entries)
+    for f in files:
+        if f in framed or f in set_maps:
             continue
         tile = UDIM_AO.match(f)  # a UDIM tile set: NAME_ao.1001.exr, ...
         if (f.endswith("_ao.exr") and not f.endswith("_gl_ao.exr")) or tile:
@@ -138,6 +152,12 @@ def read_rows(outdir: str, name: str | None = None, poser=None) -> tuple[str, li
         return keyframe_rows(outdir, name, kind, poser)
     if kind in ("frame", "frames"):
         return frame_rows(outdir, name, poser)
+    if kind == "sets":  # one mosaic of the sets' maps, each face's UVs moved onto its set's slot
+        mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{name}.obj"))
+        maps, atlas = read_set_maps(outdir, name, mesh, atlas)
+        weighting = read_manifest(os.path.join(outdir, f"{name}_manifest.json")).get("settings", {}).get("weighting")
+        latlong = latlong_channels(maps, weighting or "cosine")
+        return name, [Row("texture sets", PreviewInputs(name, mesh, atlas, maps, latlong))], kind
     view = read_bake(os.path.join(outdir, f"{name}_ao.exr"))
     mesh, atlas = read_obj_atlas(os.path.join(outdir, f"{view.name}.obj"))
     bt_path = os.path.join(outdir, f"{name}_Bt.exr")
