@@ -8,11 +8,14 @@ import os
 import numpy as np
 import pygltflib
 import pytest
+from click.testing import CliRunner
 
 from aobake.batch import bake_folder
+from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.errors import InputError
 from aobake.exchange.images import read_image
+from aobake.preview.sheet import read_rows
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
 from tests.helpers.uvscenes import disk_F, disk_part, square_part, write_material_gltf, write_material_obj
 
@@ -132,3 +135,49 @@ def test_material_sets_refuse_udim_tiles(tmp_path):
     with pytest.raises(InputError, match=r"material big's UVs: span UDIM tiles 1001, 1002"):
         bake_folder([src], str(tmp_path / "out"), settings(samples=4, texture_sets="material"))
     assert not (tmp_path / "out").exists()
+
+
+def test_preview_and_compare_read_sets_of_two_sizes(tmp_path):
+    """`aobake preview` shows the sets as one bake: one mosaic of both maps (the small set's texels
+    repeated to the big one's size), each face's UVs on its own set's slot; `compare` reads a set's map."""
+    src = write_material_obj(tmp_path / "pair.obj", materials())
+    out = tmp_path / "out"
+    bake_folder([src], str(out), settings(samples=16))
+    name, rows, kind = read_rows(str(out))
+    assert (name, kind, len(rows)) == ("pair", "sets", 1)
+    inputs = rows[0].inputs
+    small = read_image(str(out / "pair_small_ao.exr"))[0][..., 3]
+    big = read_image(str(out / "pair_big_ao.exr"))[0][..., 3]
+    F = inputs.maps.F
+    assert F.shape == (2 * R, 2 * R)  # 2 x 2 slots of the big set's size, the first row at the bottom
+    np.testing.assert_array_equal(F[R:, :R], np.repeat(np.repeat(small, 2, axis=0), 2, axis=1))
+    np.testing.assert_array_equal(F[R:, R:], big)
+    # every face's UVs lie in its set's slot: the small square's in u, v < 1/2, the big one's u > 1/2
+    corners = inputs.atlas.uv[inputs.atlas.faces]
+    x = inputs.mesh.vertices[inputs.atlas.vmapping[inputs.atlas.faces]][..., 0].mean(axis=1)
+    baked = np.ptp(corners, axis=1).max(axis=1) > 0  # the disk's faces have no UV area
+    assert (corners[(x < -10) & baked] <= 0.5).all() and (corners[(x > 0) & baked][..., 0] >= 0.5).all()
+    sheet = tmp_path / "sheet.png"
+    r = CliRunner().invoke(main, ["preview", str(out), "-o", str(sheet), "--size", "64", "-q"])
+    assert r.exit_code == 0, r.output
+    assert read_image(str(sheet))[0].shape[1] > 64 * 4
+    again = tmp_path / "again"
+    bake_folder([src], str(again), settings(samples=16))
+    r = CliRunner().invoke(main, ["compare", str(out / "pair_small_ao.exr"), str(again / "pair_small_ao.exr")])
+    assert r.exit_code == 0 and "MAE 0.0000" in r.output, r.output  # the same seed: the same F
+
+
+def test_a_materials_mirrored_halves_stay_a_set_unless_strict(tmp_path):
+    """'big' is two unit squares mirrored onto one half of [0, 1]^2: its own texels are shared
+    (baked by the mean, counted), which keeps the texture sets; --strict-uv refuses them."""
+    mirrored = {"small": [square_part(-20.0, 0.0, 1.0)],
+                "big": [square_part(3.0, 0.0, 1.0, lambda x, y: ((x - 3.0) / 2, y)),
+                        square_part(5.0, 0.0, 1.0, lambda x, y: ((6.0 - x) / 2, y))]}
+    src = write_material_obj(tmp_path / "mirror.obj", mirrored)
+    manifest = bake_folder([src], str(tmp_path / "out"), settings(samples=4)).manifest
+    sets = {e["name"]: e for e in manifest["texture_sets"]}
+    assert sets["big"]["uv"]["overlapping_texels"] >= (R // 2 - 2) * (R - 2)  # half the map, edges aside
+    assert sets["big"]["uv_area"] == pytest.approx(0.5, rel=0.02)  # 1 of UV area over 2 faces per texel
+    assert sets["small"]["uv"]["overlapping_texels"] == 0
+    strict = bake_folder([src], str(tmp_path / "strict"), settings(samples=4, strict_uv=True)).manifest
+    assert "texture_sets" not in strict and strict["atlas"]["source"] == "xatlas"
