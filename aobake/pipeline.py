@@ -42,8 +42,7 @@ from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
-from .texsets import TexSet, obj_sets, set_entry
-from .texsets import plan as plan_sets
+from .texsets import TexSet, obj_sets, plan, set_entry
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
@@ -352,7 +351,6 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
 
 
-
 def texture_bake(*args, **kwargs) -> TextureBake:
     """bake() of one tile or set: always maps (per-vertex bakes never reach bake_udim or bake_sets)."""
     result = bake(*args, **kwargs)
@@ -386,7 +384,7 @@ def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat |
     after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
     assert mesh.uv is not None  # texture sets need the mesh's own UVs
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
-    plans = plan_sets(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
+    plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
     results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
                                     None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
                                     flat=flat) for s in sets}

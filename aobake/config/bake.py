@@ -99,10 +99,11 @@ class BakeSettings:
                       "faces cover baked by the mean of their points (faces without UV area are named, not "
                       "baked; a bake's NAME.obj re-bakes onto the same texels); xatlas: always unwrap.",
                       "essentials", choices=UV_MODES)
-    texture_sets: str = setting("auto", "glTF inputs: material: one set of maps per material on the asset's own UVs "
-                                "(NAME_MATERIAL_F.png, ...); single: one set for the whole asset; auto: material "
-                                "when the materials' UV spaces overlap each other and each material's own UVs "
-                                "are bakeable, else single.", "essentials", choices=TEXTURE_SETS)
+    texture_sets: str = setting("auto", "glTF and OBJ inputs: material: one set of maps per material on its own UVs "
+                                "(NAME_MATERIAL_F.png, ...), each at its --texel-density's size up to -r; single: "
+                                "one set for the whole asset; auto: material when the materials' UV spaces overlap "
+                                "each other and each material's own UVs are bakeable, else single.", "essentials",
+                                choices=TEXTURE_SETS)
     texel_density: tuple = setting((), "Texels per scene unit of surface: D for the asset, NAME=D for the meshes "
                                    "(texture sets: materials) whose name matches NAME (a shell pattern); "
                                    "repeatable. Texture sets get the smallest of -r halved that reaches it; "

@@ -304,17 +304,22 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, ou
     return files, manifest
 
 
-def write_udim_tiles(outdir: str, result, settings) -> dict:
-    """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
-    NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
-    NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
+def warn_left_out(result, settings, why: str) -> None:
+    """Warn of the one-texture files (GL maps, presets, packed texture, misses) a bake of tiles or
+    texture sets does not write."""
     left_out = [what for what, asked in (("--method both's GL maps", result.gl_maps is not None),
                                          ("--preset files", settings.preset != "none"),
                                          ("--pack-into", settings.pack_into is not None),
                                          ("NAME_misses.png", result.misses is not None)) if asked]
     if left_out:
-        logging.getLogger("aobake").warning("%s: a UDIM bake writes its maps per tile; not written: %s",
-                                            result.name, ", ".join(left_out))
+        logging.getLogger("aobake").warning("%s: %s; not written: %s", result.name, why, ", ".join(left_out))
+
+
+def write_udim_tiles(outdir: str, result, settings) -> dict:
+    """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
+    NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
+    NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
+    warn_left_out(result, settings, "a UDIM bake writes its maps per tile")
     files: dict = {}
     b_png = settings.bent_space != "tangent"
     for number, tile in sorted(result.tiles.items()):
@@ -334,6 +339,7 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
     own UVs with each material's map_Ka (map_ao) at its own set's F (a glTF's sets as `usemtl
     SET`); for a glTF asset NAME.glb with every material pointing at its own set's F. Returns
     (files, what the GLB added)."""
+    warn_left_out(result, settings, "a texture-set bake writes its maps per set")
     files: dict = {}
     pngs, set_pngs = {}, {}
     b_png = settings.bent_space != "tangent"

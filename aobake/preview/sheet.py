@@ -71,7 +71,7 @@ def bakes_in(outdir: str) -> dict[str, str]:
     for stem, m in sets.items():
         if not belongs_to(outdir, m, set(found)):
             found.setdefault(stem, set_kind(m))
-    set_maps = set()  # a texture-set bake's NAME_SET_ao.exr: shown as the bake NAME
+    set_maps: set[str] = set()  # a texture-set bake's NAME_SET_ao.exr: shown as the bake NAME
     for f in files:
         stem = f[: -len("_manifest.json")]
         if f.endswith("_manifest.json") and f"{stem}.obj" in files and (entries := texture_sets_of(outdir, stem)):
