@@ -39,6 +39,7 @@ log = logging.getLogger("aobake")
 
 SET_CHECK_RESOLUTION = 256  # texels square of the check whether materials share UV space
 MIN_SET_RESOLUTION = 32  # a set's maps are not made smaller than this by its density
+OWN_OVERLAP_MAX = 0.25  # --uv auto: mirrored islands up to this part of a material's texels keep its set
 DENSITY_TOLERANCE = 1e-9  # relative: R/2 reaching exactly the target counts as reaching it
 
 
@@ -87,34 +88,44 @@ def select(mesh: Mesh, labels: np.ndarray, names: list, settings: BakeSettings, 
     material (InputError naming `where` when a material's UVs are not bakeable or span UDIM
     tiles), or auto where they overlap each other (more than a few texels at
     SET_CHECK_RESOLUTION² covered by two materials) and each material's own UVs are bakeable
-    (unwrap.uv_problem; overlaps within a material allowed, unless --strict-uv) on one tile.
-    Needs UVs and two materials or more."""
+    on one tile (unwrap.uv_problem; and under --uv auto, at most OWN_OVERLAP_MAX of its texels
+    covered twice). Needs UVs and two materials or more."""
     if settings.texture_sets == "single" or settings.uv == "xatlas" or mesh.uv is None:
         return None
     sets = material_sets(labels, names)
     if len(sets) < 2:
         return None
     # a material's own mirrored or stacked islands are baked by the mean of their faces (raster's
-    # overlap rule, counted in the set's manifest entry), as under --uv keep; --strict-uv refuses them
+    # overlap rule, counted in the set's manifest entry); --strict-uv refuses them
     loose = not settings.strict_uv
     problems = {s.name: uv_problem(submesh(mesh, s.faces), settings.resolution, flat_ok=True, reuse_ok=loose,
                                    wrap_ok=loose) for s in sets}
+    counts = {}
     for s in sets:
         tiles = udim_tiles(mesh.uv, mesh.faces[s.faces])  # None on one tile (or wrapped as REPEAT)
         if problems[s.name] is None and tiles is not None:
             problems[s.name] = (f"span UDIM tiles {', '.join(map(str, np.unique(tiles).tolist()))}; a texture set "
                                 "is one 0-1 square (--texture-sets single bakes the tiles)")
+        if problems[s.name] is None:
+            counts[s.name] = center_coverage_count(mesh.uv, mesh.faces[s.faces], SET_CHECK_RESOLUTION)
     bad = {k: v for k, v in problems.items() if v is not None}
     if settings.texture_sets == "material":
         if bad:
             name, problem = next(iter(bad.items()))
             raise InputError(f"{where}: --texture-sets material: material {name}'s UVs: {problem}")
         return sets
-    if bad:
-        return None
-    covered = [center_coverage_count(mesh.uv, mesh.faces[s.faces], SET_CHECK_RESOLUTION) > 0 for s in sets]
+    if bad or (settings.uv != "keep" and any(own_overlap(c) > OWN_OVERLAP_MAX for c in counts.values())):
+        return None  # under --uv auto, a material mostly stacked on itself (a tiling) is unwrapped instead
+    covered = [c > 0 for c in counts.values()]
     shared = int((np.sum(covered, axis=0) > 1).sum())
     return sets if shared > max(4, int(np.any(covered, axis=0).sum()) // 10000) else None
+
+
+def own_overlap(count: np.ndarray) -> float:
+    """The fraction of a material's covered texel centres that two of its faces or more cover
+    (count: center_coverage_count's)."""
+    covered = int((count > 0).sum())
+    return int((count > 1).sum()) / covered if covered else 0.0
 
 
 def set_areas(mesh: Mesh, faces: np.ndarray) -> tuple[float, float]:

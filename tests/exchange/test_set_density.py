@@ -167,17 +167,27 @@ def test_preview_and_compare_read_sets_of_two_sizes(tmp_path):
     assert r.exit_code == 0 and "MAE 0.0000" in r.output, r.output  # the same seed: the same F
 
 
-def test_a_materials_mirrored_halves_stay_a_set_unless_strict(tmp_path):
-    """'big' is two unit squares mirrored onto one half of [0, 1]^2: its own texels are shared
-    (baked by the mean, counted), which keeps the texture sets; --strict-uv refuses them."""
+def test_a_materials_mirrored_island_keeps_its_set_but_a_stack_does_not(tmp_path):
+    """'big' fills [0, 1]^2 with two unit squares and mirrors a third, half-size one onto an
+    eighth of it: those texels are shared (baked by the mean, counted) and the texture sets stay;
+    --strict-uv refuses them. A material stacked wholly on itself (every texel covered twice) is
+    unwrapped under --uv auto and baked by the mean under --uv keep."""
     mirrored = {"small": [square_part(-20.0, 0.0, 1.0)],
                 "big": [square_part(3.0, 0.0, 1.0, lambda x, y: ((x - 3.0) / 2, y)),
-                        square_part(5.0, 0.0, 1.0, lambda x, y: ((6.0 - x) / 2, y))]}
+                        square_part(5.0, 0.0, 1.0, lambda x, y: (0.5 + (x - 5.0) / 2, y)),
+                        square_part(7.0, 0.0, 0.5, lambda x, y: (1.0 - (x - 7.0) / 2, y))]}
     src = write_material_obj(tmp_path / "mirror.obj", mirrored)
     manifest = bake_folder([src], str(tmp_path / "out"), settings(samples=4)).manifest
     sets = {e["name"]: e for e in manifest["texture_sets"]}
-    assert sets["big"]["uv"]["overlapping_texels"] >= (R // 2 - 2) * (R - 2)  # half the map, edges aside
-    assert sets["big"]["uv_area"] == pytest.approx(0.5, rel=0.02)  # 1 of UV area over 2 faces per texel
+    assert (R // 4 - 2) * (R // 2 - 2) <= sets["big"]["uv"]["overlapping_texels"] <= (R // 4 + 2) * (R // 2 + 2)
+    assert sets["big"]["uv_area"] == pytest.approx(1.0, rel=0.02)  # 1.125 of UV area, an eighth of it twice
     assert sets["small"]["uv"]["overlapping_texels"] == 0
     strict = bake_folder([src], str(tmp_path / "strict"), settings(samples=4, strict_uv=True)).manifest
     assert "texture_sets" not in strict and strict["atlas"]["source"] == "xatlas"
+    stacked = {"small": [square_part(-20.0, 0.0, 1.0)],
+               "big": [square_part(3.0, 0.0, 1.0), square_part(5.0, 0.0, 1.0)]}
+    src = write_material_obj(tmp_path / "stack.obj", stacked)
+    auto = bake_folder([src], str(tmp_path / "auto"), settings(samples=4)).manifest
+    assert "texture_sets" not in auto and auto["atlas"]["source"] == "xatlas"
+    keep = bake_folder([src], str(tmp_path / "keep"), settings(samples=4, uv="keep")).manifest
+    assert [e["name"] for e in keep["texture_sets"]] == ["small", "big"]
