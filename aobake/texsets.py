@@ -28,6 +28,7 @@ import numpy as np
 
 from .atlas import uv_double_areas
 from .config import BakeSettings
+from .config.density import Density
 from .config.density import parse as parse_density
 from .errors import InputError
 from .exchange.objasset import face_materials
@@ -178,13 +179,14 @@ def plan(mesh: Mesh, sets: list[TexSet], settings: BakeSettings, where: str) -> 
     """{set name: SetPlan}: each set's resolution by texel density (the module's note), with a
     warning for each set that -r cannot give its target."""
     density = parse_density(settings.texel_density)
+    named = Density(None, density.named)  # NAME=D entries alone: the material's name, then the set's
     R = settings.resolution
     areas = {s.name: set_areas(mesh, s.faces) for s in sets}
     per_res = {k: math.sqrt(uv / world) if uv > 0 and world > 0 else math.inf for k, (uv, world) in areas.items()}
     neediest = min(per_res.values()) * R
     out = {}
     for s in sets:
-        target = next((d for d in (density.for_name(n) for n in (s.material, s.name) if n) if d is not None),
+        target = next((d for d in (named.for_name(n) for n in (s.material, s.name) if n) if d is not None),
                       density.asset)
         target = neediest if target is None else target
         reach = [r for r in candidates(R) if r * per_res[s.name] >= target * (1 - DENSITY_TOLERANCE)]

@@ -125,6 +125,14 @@ def test_named_density_and_a_warning_when_r_cannot_reach_it(tmp_path, caplog):
     sets = {e["name"]: e for e in manifest["texture_sets"]}
     assert (sets["big"]["resolution"], sets["small"]["resolution"]) == (32, 32)
     assert sets["small"]["target_texels_per_unit"] == pytest.approx(R / BIG)
+    # an entry for the set's file-safe name is found behind an asset D too ("Big part" -> Big_part)
+    named = {"small": materials()["small"], "Big part": materials()["big"]}
+    src = write_material_obj(tmp_path / "named.obj", named)
+    s = settings(samples=4, texel_density=("40", "Big_part=16"))
+    manifest = bake_folder([src], str(tmp_path / "named"), s).manifest
+    sets = {e["name"]: e for e in manifest["texture_sets"]}
+    assert (sets["Big_part"]["target_texels_per_unit"], sets["small"]["target_texels_per_unit"]) == (16, 40)
+    assert (sets["Big_part"]["resolution"], sets["small"]["resolution"]) == (32, 64)
 
 
 def test_material_sets_refuse_udim_tiles(tmp_path):

@@ -68,7 +68,8 @@ def disk_F(r, height, radius):
 
 def write_material_obj(path, materials: dict) -> str:
     """An OBJ (v/vt/vn, one `usemtl` per material, in the order given) and its MTL beside it:
-    materials {name: [(vertices (n, 3), faces (m, 3), uv (n, 2)), ...]}."""
+    materials {name: [(vertices (n, 3), faces (m, 3), uv (n, 2)), ...]}, each part flat (its
+    vertices take its first face's normal)."""
     path = str(path)
     mtl = path[:-4] + ".mtl"
     lines, offset = ["mtllib " + mtl.rsplit("/", 1)[-1]], 0
