@@ -42,7 +42,7 @@ from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
-from .texsets import TexSet, obj_sets, plan, set_entry
+from .texsets import TexSet, obj_sets, plan, set_entry, set_totals
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
@@ -388,7 +388,7 @@ def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat |
     results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
                                     None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
                                     flat=flat) for s in sets}
-    first = results[sets[0].name]
-    entries = [set_entry(s, plans[s.name], results[s.name].extra.get("uv"), flat is not None) for s in sets]
+    first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
+    entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
-                               extra={**first.extra, "texture_sets": entries})
+                               seconds=seconds, extra={**first.extra, **totals, "texture_sets": entries})

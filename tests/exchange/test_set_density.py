@@ -78,6 +78,10 @@ def test_obj_materials_bake_a_set_each_by_density(tmp_path):
     assert sets["small"]["texels_per_unit"] == pytest.approx(R / 2)
     assert sets["big"]["world_area"] == pytest.approx(BIG * BIG)  # the disk has no UV area: not counted
     assert result.manifest["settings"]["resolution"] == R
+    # the manifest's counts are every set's: 32² + 64² texels covered (padding 0, squares filling [0, 1]²)
+    assert [e["texels_covered"] for e in sets.values()] == [(R // 2) ** 2, R * R]
+    assert result.manifest["counts"]["texels_covered"] == (R // 2) ** 2 + R * R
+    assert result.manifest["counts"]["rays"] == SAMPLES * ((R // 2) ** 2 + R * R)
     check_maps(out, "pair")
     # NAME.mtl: each input material keeps its Kd and points map_Ka at its own set's F
     mtl = (out / "pair.mtl").read_text()
