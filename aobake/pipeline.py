@@ -42,7 +42,7 @@ from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
 from .trace import trace as trace_texels
-from .unwrap import UnwrapOptions, make_atlas
+from .unwrap import UnwrapOptions, Weighting, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
 
 log = logging.getLogger("aobake")
@@ -122,21 +122,22 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
-    asset = None
+    asset, named = None, () if mesh is not None else inputs  # the files a mesh is read from name its parts
     with watch("load"), progress.stage("load", None, ""):
         asset_path = asset_input(inputs, settings) if mesh is None and flat is None else None
         if asset_path is not None or flat is not None:
             asset = flat if flat is not None else load_asset(str(asset_path), settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
+    weighting = Weighting.of(settings.texel_density, named, asset)
     if faces is None and asset is not None and (sets := texture_sets(asset, settings)) is not None:
         return bake_sets(inputs, settings, progress, asset, trace_fn, sets)
     if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:
-            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
+            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)], weighting)
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
-    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces)
+    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)
     check_pack_uvs(settings, atlas, asset)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -227,13 +228,14 @@ def check_pack_uvs(settings: BakeSettings, atlas: Atlas, asset=None) -> None:
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
             watch: Stopwatch | None = None, tile: int | None = None,
-            atlas: Atlas | None = None, faces: np.ndarray | None = None) -> tuple[Atlas, Texels]:
+            atlas: Atlas | None = None, faces: np.ndarray | None = None,
+            weighting: Weighting | None = None) -> tuple[Atlas, Texels]:
     """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
     (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all; `faces`, (F,)
     bool: only those, a texture set); `atlas`, when given, is the layout (else made: layout());
     times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
-    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch)
+    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch, weighting)
     with watch("raster"):
         tile = tile if tile and atlas.source == "mesh" else None
         texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
@@ -241,11 +243,12 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     return atlas, texels
 
 
-def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None) -> Atlas:
-    """The atlas of `mesh` the settings ask for (make_atlas), timed as 'unwrap'."""
+def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None,
+           weighting: Weighting | None = None) -> Atlas:
+    """The atlas of `mesh` the settings ask for (make_atlas, weighted by --texel-density), timed as 'unwrap'."""
     with (watch or Stopwatch())("unwrap"):
         return make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
-                          atlas_cache(settings), settings.strict_uv)
+                          atlas_cache(settings), settings.strict_uv, weighting)
 
 
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,
@@ -356,13 +359,14 @@ def texture_bake(*args, **kwargs) -> TextureBake:
     return result
 
 
-def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list) -> TextureBake:
+def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list,
+              weighting: Weighting | None = None) -> TextureBake:
     """A bake of kept UVs on UDIM tiles: one bake per tile (its faces moved into the unit square,
     the whole scene occluding), one after another, so memory holds one tile's working set. The
     first tile's result carries all of them in `tiles` ({UDIM number: TextureBake}); an atlas
     that is not the mesh's own (--uv auto unwrapped overlapping UVs) is one ordinary bake."""
     watch = Stopwatch()
-    atlas = layout(mesh, settings, progress, watch)
+    atlas = layout(mesh, settings, progress, watch, weighting)
     if atlas.source != "mesh":  # unwrapped: an ordinary bake of the whole atlas
         return texture_bake(inputs, settings, progress, mesh, trace_fn, tile=0, atlas=atlas)
     results = {}

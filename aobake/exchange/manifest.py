@@ -86,4 +86,9 @@ def vertex_manifest(result, seconds: dict, files: dict) -> dict:
 
 
 def atlas_summary(atlas: Atlas) -> dict:
-    return {"source": atlas.source, "vertices": int(len(atlas.uv)), "utilization": round(atlas.utilization(), 4)}
+    """The atlas's source, vertices, utilization and, with --texel-density, each mesh's texels per
+    scene unit (aobake.unwrap.weights.density_report)."""
+    summary = {"source": atlas.source, "vertices": int(len(atlas.uv)), "utilization": round(atlas.utilization(), 4)}
+    if "texel_density" in atlas.stats:
+        summary["texel_density"] = atlas.stats["texel_density"]
+    return summary

@@ -1,13 +1,14 @@
 """UV atlas: keep the mesh's own valid UVs or unwrap with xatlas.
 
 The package: options (what keys an atlas), charts (the frame, pieces and one xatlas run), split
-(large meshes: groups charted and packed in worker processes), child (forked workers).
+(large meshes: groups charted and packed in worker processes), child (forked workers), weights
+(each mesh's share of the atlas by --texel-density).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 
@@ -21,22 +22,26 @@ from .charts import join_pieces, piece_inputs, spatial_pieces, unwrap_frame, xat
 from .child import run_in_children, run_interruptibly
 from .options import UNWRAP_EXTENT, UnwrapOptions
 from .split import split_atlas
+from .weights import FaceNames, Weighting, density_report, face_weights
 
 __all__ = ["Atlas", "UNWRAP_EXTENT", "UnwrapOptions", "atlas_inconsistency", "atlas_key", "cached_xatlas_atlas",
            "flat_faces", "make_atlas", "run_in_children", "run_interruptibly", "spatial_pieces", "split_atlas",
-           "unwrap_frame", "uv_problem", "warn_flat_faces", "xatlas_atlas", "xatlas_generate"]
+           "unwrap_frame", "uv_problem", "warn_flat_faces", "Weighting", "xatlas_atlas", "xatlas_generate"]
 
 log = logging.getLogger("aobake")
 
 
 def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None,
-               cache=None, strict: bool = False) -> Atlas:
+               cache=None, strict: bool = False, weighting: Weighting | None = None) -> Atlas:
     """Atlas for `mesh` by `mode` ('auto', 'keep' or 'xatlas'), packed for `resolution`.
 
     cache : aobake.cache.Cache or None; xatlas atlases are stored there by a hash of the mesh
-    geometry, the options, the resolution and the xatlas version, and reused when valid.
+    geometry, the options, the resolution, the face weights and the xatlas version, and reused
+    when valid.
     strict : --strict-uv: under 'keep', UVs that overlap or leave [0, 1] are an InputError
     (by default 'keep' bakes them: shared texels by their faces' mean, outside wrapped as REPEAT).
+    weighting : --texel-density (aobake.unwrap.weights): an unwrap gives each mesh its share by it,
+    and the atlas's stats['texel_density'] report each mesh's achieved texels per scene unit.
     """
     options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
@@ -44,13 +49,27 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, o
                              wrap_ok=not strict)
         if problem is None and mesh.uv is not None:
             n = len(mesh.vertices)
-            return warn_flat_faces(mesh, Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh"))
+            kept = Atlas(np.arange(n), mesh.faces, mesh.uv, "mesh")
+            return warn_flat_faces(mesh, reported(mesh, kept, weighting, None, resolution))
         if mode == "keep":
             raise InputError(f"{', '.join(mesh.sources)}: --uv keep{' --strict-uv' if strict else ''}: {problem}")
         log.info("unwrapping with xatlas: %s", problem)
+    names = weighting.face_names(mesh) if weighting is not None else None
+    weights = face_weights(mesh, weighting.density, names, resolution, options.padding) if weighting else None
     if cache is None:
-        return warn_flat_faces(mesh, xatlas_atlas(mesh, resolution, progress, options))
-    return warn_flat_faces(mesh, cached_xatlas_atlas(mesh, resolution, progress, options, cache))
+        atlas = xatlas_atlas(mesh, resolution, progress, options, weights)
+    else:
+        atlas = cached_xatlas_atlas(mesh, resolution, progress, options, cache, weights)
+    return warn_flat_faces(mesh, reported(mesh, atlas, weighting, names, resolution))
+
+
+def reported(mesh: Mesh, atlas: Atlas, weighting: Weighting | None, names: FaceNames | None,
+             resolution: int) -> Atlas:
+    """The atlas with stats['texel_density'] ({mesh name: texels per scene unit}) when weighted."""
+    if weighting is None:
+        return atlas
+    names = names if names is not None else weighting.face_names(mesh)
+    return replace(atlas, stats=dict(atlas.stats, texel_density=density_report(mesh, atlas, names, resolution)))
 
 
 FLAT_UV = 1e-14  # twice a UV area this small is none: a 16384² texel's is 7.5e-9
@@ -78,13 +97,16 @@ def warn_flat_faces(mesh: Mesh, atlas: Atlas) -> Atlas:
     return atlas
 
 
-def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
+def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions, weights: np.ndarray | None = None) -> str:
     """The cache key of the xatlas atlas of `mesh`: its geometry, the options that decide it, the
-    resolution, the xatlas version and the unwrap frame. The split_* options enter only where the
-    mesh takes the split path (below split_faces they change nothing, so they key nothing)."""
+    resolution, the face weights (when weighted), the xatlas version and the unwrap frame. The
+    split_* options enter only where the mesh takes the split path (below split_faces they change
+    nothing, so they key nothing)."""
     from importlib.metadata import version
 
     arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
+    if weights is not None:  # unweighted keys stay what they were: cached atlases are reused
+        arrays["weights"] = weights
     decided = asdict(options)
     if len(mesh.faces) < options.split_faces:
         decided = {k: v for k, v in decided.items() if not k.startswith("split_")}
@@ -93,8 +115,9 @@ def atlas_key(mesh: Mesh, resolution: int, options: UnwrapOptions) -> str:
                                              unwrap_extent=UNWRAP_EXTENT))
 
 
-def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache) -> Atlas:
-    key = atlas_key(mesh, resolution, options)
+def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache,
+                        weights: np.ndarray | None = None) -> Atlas:
+    key = atlas_key(mesh, resolution, options, weights)
     stored = cache.load("atlas", key)
     if stored is not None:
         problem = atlas_inconsistency(mesh, stored)
@@ -102,7 +125,7 @@ def cached_xatlas_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOp
             progress.note(f"atlas from cache {cache.path('atlas', key)}")
             return Atlas(stored["vmapping"], stored["faces"], stored["uv"], "xatlas")
         cache.reject("atlas", key, problem)
-    atlas = xatlas_atlas(mesh, resolution, progress, options)
+    atlas = xatlas_atlas(mesh, resolution, progress, options, weights)
     cache.store("atlas", key, {"vmapping": atlas.vmapping, "faces": atlas.faces, "uv": atlas.uv})
     return atlas
 
@@ -174,7 +197,8 @@ def uv_problem(mesh: Mesh, resolution: int, flat_ok: bool = False, reuse_ok: boo
 
 
 
-def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None) -> Atlas:
+def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: UnwrapOptions | None = None,
+                 weights: np.ndarray | None = None) -> Atlas:
     """Unwrap and pack with xatlas for a `resolution`² texture.
 
     xatlas charting grows much faster than linearly with mesh size (the 69k-triangle bunny: 32 s
@@ -186,14 +210,17 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
     xatlas holds the GIL for the whole unwrap (measured: a 13 s unwrap in a thread starved the
     main thread for 12.9 s), so Ctrl-C and SIGTERM would wait for it; it runs in a forked child
     process instead (see `run_interruptibly`), which the main thread kills on an interrupt.
+
+    weights : (F,) float64 in (0, 1], each face's atlas weight (aobake.unwrap.weights), or None:
+    a face of weight w gets w times the texels per unit length of a face of weight 1.
     """
     options = options or UnwrapOptions()
     if len(mesh.faces) >= options.split_faces:
-        return split_atlas(mesh, resolution, progress, options)
+        return split_atlas(mesh, resolution, progress, options, weights)
     progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas")
     center, scale = unwrap_frame(mesh)
-    pieces = spatial_pieces(mesh, options.piece_faces)
-    inputs, piece_vertices = piece_inputs(mesh, pieces, center, scale)
+    pieces = spatial_pieces(mesh, options.piece_faces, weights)
+    inputs, piece_vertices = piece_inputs(mesh, pieces, center, scale, weights)
     with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
         count, stats, meshes = run_interruptibly(xatlas_generate, inputs, resolution, options, scale,
                                                  what=f"{', '.join(mesh.sources)}: xatlas")
@@ -205,7 +232,7 @@ def xatlas_atlas(mesh: Mesh, resolution: int, progress=NULL_PROGRESS, options: U
 
 def xatlas_generate(inputs: list, resolution: int, options: UnwrapOptions, scale: float = 1.0):
     """xatlas on pieces [(vertices (V, 3) float32, faces (F, 3) uint32, normals (V, 3) float32)],
-    vertices in the unwrap frame (`scale` xatlas units per mesh unit): returns (atlas count,
-    stats, [(vmapping, indices, uv)] per piece)."""
+    vertices in the unwrap frame (`scale` xatlas units per mesh unit of a face of weight 1, the
+    largest): returns (atlas count, stats, [(vmapping, indices, uv)] per piece)."""
     return xatlas_run(inputs, resolution, options.padding, options.brute_force, options.max_iterations,
                       options.texels_per_unit / scale)  # texels per mesh unit -> per xatlas unit

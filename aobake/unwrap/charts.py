@@ -9,10 +9,26 @@ from ..mesh import Mesh
 from .options import UNWRAP_EXTENT
 
 
-def spatial_pieces(mesh: Mesh, faces_per_piece: int) -> list[np.ndarray]:
+def spatial_pieces(mesh: Mesh, faces_per_piece: int, weights: np.ndarray | None = None) -> list[np.ndarray]:
     """Split faces into pieces of at most about `faces_per_piece` by recursive median cuts of
-    face centroids along the longest axis. Returns a list of (k,) face-index arrays."""
-    return median_pieces(face_centroids(mesh), np.arange(len(mesh.faces)), faces_per_piece)
+    face centroids along the longest axis. Returns a list of (k,) face-index arrays.
+
+    weights : (F,) float64 each face's atlas weight (aobake.unwrap.weights), or None: a piece
+    then holds faces of one weight only (see weighted_pieces)."""
+    return weighted_pieces(face_centroids(mesh), np.arange(len(mesh.faces)), faces_per_piece, weights)
+
+
+def weighted_pieces(centroids: np.ndarray, faces: np.ndarray, faces_per_piece: int,
+                    weights: np.ndarray | None) -> list[np.ndarray]:
+    """median_pieces of the faces (k,) int64, cut first by their weight (F,) (None: one weight):
+    each piece is scaled by its one weight before xatlas sees it, and xatlas charts pieces apart,
+    so no chart mixes two weights. Pieces ordered by their lowest face."""
+    if weights is None:
+        return median_pieces(centroids, faces, faces_per_piece)
+    pieces = []
+    for w in np.unique(weights[faces]):
+        pieces += median_pieces(centroids, faces[weights[faces] == w], faces_per_piece)
+    return sorted(pieces, key=lambda g: int(g.min()))
 
 
 def face_centroids(mesh: Mesh) -> np.ndarray:
@@ -54,14 +70,20 @@ def unwrap_frame(mesh: Mesh) -> tuple[np.ndarray, float]:
     return center, UNWRAP_EXTENT / float((hi - lo).max())
 
 
-def piece_inputs(mesh: Mesh, pieces: list[np.ndarray], center: np.ndarray, scale: float):
+def piece_inputs(mesh: Mesh, pieces: list[np.ndarray], center: np.ndarray, scale: float,
+                 weights: np.ndarray | None = None):
     """([(vertices (V, 3) float32 in the unwrap frame, faces (F, 3) uint32, normals (V, 3) float32)],
-    [(V,) int64 mesh vertex of each piece vertex]) for xatlas, one entry per piece."""
+    [(V,) int64 mesh vertex of each piece vertex]) for xatlas, one entry per piece.
+
+    weights : (F,) float64 face weights in (0, 1], one per piece (weighted_pieces), or None: a
+    piece is scaled by its weight about the frame's centre, so xatlas, which packs every chart at
+    one density, gives it `weight` times the texels per unit length of a piece of weight 1."""
     inputs, piece_vertices = [], []
     for g in pieces:
         used, local = np.unique(mesh.faces[g], return_inverse=True)
         piece_vertices.append(used)
-        inputs.append((((mesh.vertices[used] - center) * scale).astype(np.float32),
+        s = scale if weights is None else scale * float(weights[g[0]])
+        inputs.append((((mesh.vertices[used] - center) * s).astype(np.float32),
                        local.reshape(-1, 3).astype(np.uint32), mesh.normals[used].astype(np.float32)))
     return inputs, piece_vertices
 

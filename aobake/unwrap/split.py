@@ -21,7 +21,7 @@ import numpy as np
 from ..atlas import Atlas
 from ..errors import InputError
 from ..mesh import Mesh
-from .charts import face_centroids, join_pieces, median_pieces, piece_inputs, unwrap_frame, xatlas_run
+from .charts import face_centroids, join_pieces, piece_inputs, unwrap_frame, weighted_pieces, xatlas_run
 from .child import run_in_children
 from .options import UnwrapOptions
 
@@ -29,11 +29,15 @@ XATLAS_FILL = 0.75  # the utilization xatlas assumes when it fits texels per uni
 MAX_ORDERS = 6  # groups up to this many are laid out in every order (6! = 720 layouts), more in theirs
 
 
-def split_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions) -> Atlas:
-    """The atlas of `mesh` for a `resolution`² texture by the split path (see the module)."""
+def split_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions,
+                weights: np.ndarray | None = None) -> Atlas:
+    """The atlas of `mesh` for a `resolution`² texture by the split path (see the module); `weights`
+    (F,) in (0, 1] or None as xatlas_atlas's: the areas that group and fit are the weighted ones."""
     center, scale = unwrap_frame(mesh)
     centroids = face_centroids(mesh)
     areas = face_areas(mesh) * scale**2
+    if weights is not None:
+        areas = areas * weights**2
     groups = area_groups(centroids, areas, options.split_groups)
     if options.texels_per_unit > 0:
         density = options.texels_per_unit / scale  # texels per mesh unit -> per xatlas unit
@@ -41,7 +45,7 @@ def split_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions) -
         density = fitted_density(float(areas.sum()), resolution, options.padding)
     workers = min(len(groups), available_cores())
     progress.note(f"unwrapping {len(mesh.faces)} triangles with xatlas: {len(groups)} groups on {workers} workers")
-    tasks = [(mesh, g, centroids, center, scale, density, options) for g in groups]
+    tasks = [(mesh, g, centroids, center, scale, density, options, weights) for g in groups]
     with progress.stage("unwrap", None, "triangles"):  # xatlas reports no progress: elapsed time only
         results = run_in_children(chart_group, tasks, workers, what=f"{', '.join(mesh.sources)}: xatlas")
     return lay_out(len(mesh.faces), groups, results, options.padding)
@@ -88,13 +92,14 @@ def area_groups(centroids: np.ndarray, areas: np.ndarray, count: int) -> list[np
 
 
 def chart_group(mesh: Mesh, group: np.ndarray, centroids: np.ndarray, center: np.ndarray, scale: float,
-                density: float, options: UnwrapOptions):
-    """One group charted and packed by xatlas at `density` texels per xatlas unit (in a worker).
+                density: float, options: UnwrapOptions, weights: np.ndarray | None = None):
+    """One group charted and packed by xatlas at `density` texels per xatlas unit (in a worker);
+    `weights` (F,) or None as split_atlas's.
 
     Returns (vmapping (W,) int64 mesh vertices, faces (k, 3) int64 into the group's W atlas
     vertices in the order of `group`, uv (W, 2) float64 in texels, (width, height), stats)."""
-    pieces = median_pieces(centroids, group, options.split_piece_faces)
-    inputs, piece_vertices = piece_inputs(mesh, pieces, center, scale)
+    pieces = weighted_pieces(centroids, group, options.split_piece_faces, weights)
+    inputs, piece_vertices = piece_inputs(mesh, pieces, center, scale, weights)
     count, stats, meshes = xatlas_run(inputs, 0, options.padding, options.brute_force, options.split_max_iterations,
                                       density)
     if count > 1:  # no resolution: xatlas grows one page as far as the charts need
