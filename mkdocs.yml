@@ -44,6 +44,7 @@ nav:
       - Scale out: guides/scale-out.md
       - Terrain: guides/terrain.md
       - Texture sets: guides/texture-sets.md
+      - The atlas and texel density: guides/atlas.md
   - Reference:
       - Options: reference/options.md
       - Config keys: reference/config.md
