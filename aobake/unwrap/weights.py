@@ -31,6 +31,7 @@ from .split import face_areas, fitted_density
 
 log = logging.getLogger("aobake")
 
+
 @dataclass(frozen=True)
 class FaceNames:
     """The meshes of a scene: labels (F,) int64 the mesh of each face; names, per mesh, the names
@@ -85,7 +86,8 @@ def asset_names(flat) -> FaceNames:
 def file_names(paths) -> FaceNames:
     """FaceNames of the mesh read from `paths` (exchange.meshfile.mesh_parts, file by file): a file,
     named by its stem, or one mesh node of a glTF, named by the node and then the file's stem."""
-    labels, names = [], []
+    labels: list = []
+    names: list = []
     for path in paths:
         own, parts = mesh_parts([path])
         stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]

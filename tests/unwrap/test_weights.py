@@ -91,6 +91,7 @@ def test_without_the_option_equal_areas_get_equal_shares(squares):
     got = per_mesh(squares, atlas, mesh)
     (hero, hero_area), (floor, floor_area) = got["Hero"], got["Floor"]
     assert hero / floor == pytest.approx(1.0, rel=2 * packing_tolerance(hero))
+    assert floor_area / hero_area == pytest.approx(1.0, rel=4 * packing_tolerance(hero))
     assert "texel_density" not in atlas.stats
 
 
