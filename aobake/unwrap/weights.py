@@ -31,6 +31,11 @@ from .split import face_areas, fitted_density
 
 log = logging.getLogger("aobake")
 
+# the least weight, against the largest: xatlas unwraps in float32 with absolute tolerances (see
+# unwrap_frame), and a mesh scaled below 1/256 of the frame lost faces to them (1e-6: all of a
+# floor's); 1/256 of the hero's texels per unit length is a 65,536th of its texels per unit area
+MIN_WEIGHT = 1 / 256
+
 
 @dataclass(frozen=True)
 class FaceNames:
@@ -110,8 +115,8 @@ def named_density(density: Density, names: tuple[str, ...]) -> float | None:
 def face_weights(mesh: Mesh, density: Density, names: FaceNames | None, resolution: int,
                  padding: int) -> np.ndarray | None:
     """(F,) float64 each face's atlas weight, D_mesh / D_asset scaled so the largest is 1 (only
-    ratios matter: the atlas fills the resolution), or None when every face has one weight (the
-    atlas is then the unweighted one, byte for byte)."""
+    ratios matter: the atlas fills the resolution) and at least MIN_WEIGHT, or None when every
+    face has one weight (the atlas is then the unweighted one, byte for byte)."""
     if names is None or not density.named:
         return None
     ref = density.asset if density.asset is not None else fitted_density(
@@ -120,7 +125,11 @@ def face_weights(mesh: Mesh, density: Density, names: FaceNames | None, resoluti
     weights = per_mesh[names.labels]
     if len(weights) == 0 or np.all(weights == weights[0]):
         return None
-    return weights / weights.max()
+    weights = weights / weights.max()
+    if weights.min() < MIN_WEIGHT:
+        log.warning("--texel-density: densities below 1/%d of the largest are raised to 1/%d of it (xatlas would "
+                    "lose their faces)", round(1 / MIN_WEIGHT), round(1 / MIN_WEIGHT))
+    return np.maximum(weights, MIN_WEIGHT)
 
 
 def density_report(mesh: Mesh, atlas: Atlas, names: FaceNames | None, resolution: int) -> dict:

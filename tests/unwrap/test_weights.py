@@ -23,7 +23,7 @@ from aobake.exchange.meshfile import read_mesh
 from aobake.gltfbake import load_asset
 from aobake.pipeline import layout
 from aobake.scenes import quad
-from aobake.unwrap import UnwrapOptions, Weighting, atlas_key, make_atlas
+from aobake.unwrap import UnwrapOptions, Weighting, atlas_key, flat_faces, make_atlas
 from aobake.unwrap.split import face_areas, fitted_density
 from tests.helpers.gltf_builder import GltfBuilder
 from tests.helpers.scenes import write_mesh
@@ -49,10 +49,10 @@ def densities(mesh, atlas, resolution=RES) -> np.ndarray:
     return resolution * np.sqrt(uv_double_areas(atlas.uv, atlas.faces) / 2 / face_areas(mesh))
 
 
-def per_mesh(path, atlas, mesh) -> dict:
+def per_mesh(path, atlas, mesh, resolution=RES) -> dict:
     """{node name: (median density, UV area)} of the atlas of the mesh read from `path`."""
     names = Weighting.of(("1",), [path]).face_names(mesh)
-    d, uv_area = densities(mesh, atlas), uv_double_areas(atlas.uv, atlas.faces) / 2
+    d, uv_area = densities(mesh, atlas, resolution), uv_double_areas(atlas.uv, atlas.faces) / 2
     return {n[0]: (float(np.median(d[names.labels == k])), float(uv_area[names.labels == k].sum()))
             for k, n in enumerate(names.names)}
 
@@ -169,3 +169,14 @@ def test_a_config_table_weights_the_bake_and_the_manifest_reports_it(squares, tm
     report = json.loads((out / "squares_manifest.json").read_text())["atlas"]["texel_density"]
     tol = packing_tolerance(report["Floor"]) + packing_tolerance(report["Hero"])
     assert report["Hero"] / report["Floor"] == pytest.approx(4.0, rel=tol)
+
+
+def test_a_density_far_below_the_rest_is_raised_so_no_face_is_lost(squares, caplog):
+    # 1e-6 of the Hero's density put the Floor at 2e-6 of the unwrap frame: xatlas's float32
+    # tolerances dropped all its faces; raised to 1/256 of the largest, every face keeps UV area
+    mesh, atlas = unwrap(squares, ["1e6", "Floor=1"], resolution=4096)  # the Floor's chart some 16 texels wide
+    assert len(flat_faces(atlas)) == 0
+    assert "raised to 1/256" in caplog.text
+    got = per_mesh(squares, atlas, mesh, 4096)
+    hero, floor = got["Hero"][0], got["Floor"][0]
+    assert hero / floor == pytest.approx(256, rel=packing_tolerance(floor) + packing_tolerance(hero))
