@@ -21,6 +21,9 @@ class Atlas:
         xatlas; a file's own may leave it (aobake.raster wraps them as REPEAT reads them).
     source : str
         'mesh' (the file's UVs) or 'xatlas'.
+    resolution : int or None
+        The resolution the atlas is packed for when it is not the bake's -r (--texel-density with
+        an asset D chose a smaller one: the bake's maps are written at it); None: -r.
     """
 
     vmapping: np.ndarray
@@ -28,6 +31,7 @@ class Atlas:
     uv: np.ndarray
     source: str
     stats: dict = field(default_factory=dict, compare=False)  # packer's own figures (xatlas)
+    resolution: int | None = field(default=None, compare=False)
 
     def utilization(self) -> float:
         """Fraction of the unit square covered by charts (UV area, overlaps counted twice)."""

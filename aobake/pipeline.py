@@ -11,7 +11,7 @@ import functools
 import logging
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -138,6 +138,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)], weighting)
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)
+    settings = replace(settings, resolution=texels.resolution)  # an asset's --texel-density may lower it
     check_pack_uvs(settings, atlas, asset)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -231,15 +232,15 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
             atlas: Atlas | None = None, faces: np.ndarray | None = None,
             weighting: Weighting | None = None) -> tuple[Atlas, Texels]:
     """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
-    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all; `faces`, (F,)
-    bool: only those, a texture set); `atlas`, when given, is the layout (else made: layout());
-    times 'unwrap' and 'raster' on `watch`."""
+    (the atlas's own where --texel-density lowered it; of one UDIM `tile` of the mesh's UVs, when
+    the atlas is them; None or 0: all; `faces`, (F,) bool: only those, a texture set); `atlas`,
+    when given, is the layout (else made: layout()); times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
     atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch, weighting)
     with watch("raster"):
         tile = tile if tile and atlas.source == "mesh" else None
-        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
-                                                         progress, tile, faces))
+        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, atlas.resolution or settings.resolution,
+                                                         settings.supersample, progress, tile, faces))
     return atlas, texels
 
 

@@ -22,7 +22,7 @@ from .charts import join_pieces, piece_inputs, spatial_pieces, unwrap_frame, xat
 from .child import run_in_children, run_interruptibly
 from .options import UNWRAP_EXTENT, UnwrapOptions
 from .split import split_atlas
-from .weights import FaceNames, Weighting, density_report, face_weights
+from .weights import FaceNames, Weighting, density_report, face_weights, fitted_unwrap, wanted_densities
 
 __all__ = ["Atlas", "UNWRAP_EXTENT", "UnwrapOptions", "atlas_inconsistency", "atlas_key", "cached_xatlas_atlas",
            "flat_faces", "make_atlas", "run_in_children", "run_interruptibly", "spatial_pieces", "split_atlas",
@@ -41,7 +41,9 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, o
     strict : --strict-uv: under 'keep', UVs that overlap or leave [0, 1] are an InputError
     (by default 'keep' bakes them: shared texels by their faces' mean, outside wrapped as REPEAT).
     weighting : --texel-density (aobake.unwrap.weights): an unwrap gives each mesh its share by it,
-    and the atlas's stats['texel_density'] report each mesh's achieved texels per scene unit.
+    at the smallest of `resolution` halved that reaches the asset's D where one is given (the
+    atlas's `resolution` then says which), and the atlas's stats['texel_density'] report each
+    mesh's achieved texels per scene unit.
     """
     options = options or UnwrapOptions()
     if mode in ("auto", "keep"):
@@ -54,18 +56,43 @@ def make_atlas(mesh: Mesh, mode: str, resolution: int, progress=NULL_PROGRESS, o
         if mode == "keep":
             raise InputError(f"{', '.join(mesh.sources)}: --uv keep{' --strict-uv' if strict else ''}: {problem}")
         log.info("unwrapping with xatlas: %s", problem)
-    names = weighting.face_names(mesh) if weighting is not None else None
-    weights = face_weights(mesh, weighting.density, names, resolution, options.padding) if weighting else None
+    if weighting is None:
+        return warn_flat_faces(mesh, unwrapped(mesh, resolution, progress, options, cache))
+    return warn_flat_faces(mesh, weighted_atlas(mesh, resolution, progress, options, cache, weighting))
+
+
+def unwrapped(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache,
+              weights: np.ndarray | None = None) -> Atlas:
+    """The xatlas atlas, from the cache where there is one."""
     if cache is None:
-        atlas = xatlas_atlas(mesh, resolution, progress, options, weights)
-    else:
-        atlas = cached_xatlas_atlas(mesh, resolution, progress, options, cache, weights)
-    return warn_flat_faces(mesh, reported(mesh, atlas, weighting, names, resolution))
+        return xatlas_atlas(mesh, resolution, progress, options, weights)
+    return cached_xatlas_atlas(mesh, resolution, progress, options, cache, weights)
+
+
+def weighted_atlas(mesh: Mesh, resolution: int, progress, options: UnwrapOptions, cache,
+                   weighting: Weighting) -> Atlas:
+    """The xatlas atlas weighted by --texel-density (aobake.unwrap.weights): NAME=D alone shares
+    the atlas at `resolution`; with the asset's D, at the smallest of `resolution` halved that
+    reaches the densities (fitted_unwrap), the atlas's `resolution` saying which."""
+    names = weighting.face_names(mesh)
+    wanted = wanted_densities(mesh, weighting.density, names, resolution, options.padding)
+    weights = face_weights(wanted)
+    if weighting.density.asset is None:
+        return reported(mesh, unwrapped(mesh, resolution, progress, options, cache, weights), weighting, names,
+                        resolution)
+    atlas, r = fitted_unwrap(lambda r: unwrapped(mesh, r, progress, options, cache, weights), mesh, wanted, weights,
+                             resolution, options.padding)
+    if r != resolution:
+        log.info("--texel-density: the atlas is %d² (-r %d), enough for %.4g texels per scene unit", r, resolution,
+                 float(wanted.max()))
+        atlas = replace(atlas, resolution=r)
+    return reported(mesh, atlas, weighting, names, r)
 
 
 def reported(mesh: Mesh, atlas: Atlas, weighting: Weighting | None, names: FaceNames | None,
              resolution: int) -> Atlas:
-    """The atlas with stats['texel_density'] ({mesh name: texels per scene unit}) when weighted."""
+    """The atlas with stats['texel_density'] ({mesh name: texels per scene unit at `resolution`})
+    when weighted."""
     if weighting is None:
         return atlas
     names = names if names is not None else weighting.face_names(mesh)

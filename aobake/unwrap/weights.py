@@ -35,6 +35,7 @@ log = logging.getLogger("aobake")
 # unwrap_frame), and a mesh scaled below 1/256 of the frame lost faces to them (1e-6: all of a
 # floor's); 1/256 of the hero's texels per unit length is a 65,536th of its texels per unit area
 MIN_WEIGHT = 1 / 256
+MIN_RESOLUTION = 16  # an asset's D lowers the atlas's resolution no further
 
 
 @dataclass(frozen=True)
@@ -112,36 +113,94 @@ def named_density(density: Density, names: tuple[str, ...]) -> float | None:
     return None
 
 
-def face_weights(mesh: Mesh, density: Density, names: FaceNames | None, resolution: int,
-                 padding: int) -> np.ndarray | None:
-    """(F,) float64 each face's atlas weight, D_mesh / D_asset scaled so the largest is 1 (only
-    ratios matter: the atlas fills the resolution) and at least MIN_WEIGHT, or None when every
-    face has one weight (the atlas is then the unweighted one, byte for byte)."""
-    if names is None or not density.named:
-        return None
+def wanted_densities(mesh: Mesh, density: Density, names: FaceNames | None, resolution: int,
+                     padding: int) -> np.ndarray:
+    """(F,) float64 the texels per scene unit each face asks for: its mesh's NAME=D, else the
+    asset's D, else the density of the unweighted atlas at `resolution` (xatlas's estimate)."""
     ref = density.asset if density.asset is not None else fitted_density(
         float(face_areas(mesh).sum()), resolution, padding)
-    per_mesh = np.array([named_density(density, n) or ref for n in names.names], np.float64) / ref
-    weights = per_mesh[names.labels]
-    if len(weights) == 0 or np.all(weights == weights[0]):
+    if names is None or not density.named:
+        return np.full(len(mesh.faces), ref)
+    per_mesh = np.array([named_density(density, n) or ref for n in names.names], np.float64)
+    return per_mesh[names.labels]
+
+
+def face_weights(wanted: np.ndarray) -> np.ndarray | None:
+    """(F,) float64 each face's atlas weight, its wanted density over the largest (only ratios
+    matter: the atlas fills its resolution), at least MIN_WEIGHT; None when every face wants one
+    density (the atlas is then the unweighted one, byte for byte)."""
+    if len(wanted) == 0 or np.all(wanted == wanted[0]):
         return None
-    weights = weights / weights.max()
+    weights = wanted / wanted.max()
     if weights.min() < MIN_WEIGHT:
         log.warning("--texel-density: densities below 1/%d of the largest are raised to 1/%d of it (xatlas would "
                     "lose their faces)", round(1 / MIN_WEIGHT), round(1 / MIN_WEIGHT))
     return np.maximum(weights, MIN_WEIGHT)
 
 
-def density_report(mesh: Mesh, atlas: Atlas, names: FaceNames | None, resolution: int) -> dict:
-    """{mesh name: achieved texels per scene unit}, the median over the mesh's faces with area of
-    resolution * sqrt(UV area / surface area); meshes sharing a name are one. Empty without names."""
-    if names is None:
-        return {}
+def face_texels(mesh: Mesh, atlas: Atlas, resolution: int) -> np.ndarray:
+    """(F,) float64 texels per scene unit of each face at `resolution` (0 for faces without area):
+    resolution * sqrt(UV area / surface area)."""
     area = face_areas(mesh)
-    uv_area = uv_double_areas(atlas.uv, atlas.faces) / 2
     solid = area > 0
     texels = np.zeros(len(area))
-    texels[solid] = resolution * np.sqrt(uv_area[solid] / area[solid])
+    texels[solid] = resolution * np.sqrt(uv_double_areas(atlas.uv, atlas.faces)[solid] / 2 / area[solid])
+    return texels
+
+
+def estimated_resolution(mesh: Mesh, wanted: np.ndarray, weights: np.ndarray | None, resolution: int,
+                         padding: int) -> int:
+    """The smallest of `resolution`, its half, its quarter, ... (not below MIN_RESOLUTION) at which
+    xatlas's estimate gives the faces of weight 1 their wanted density, the largest (faces of
+    weight w get w times theirs: what they want, or more where MIN_WEIGHT raised them)."""
+    w2 = 1.0 if weights is None else weights**2
+    weighted = float((face_areas(mesh) * w2).sum())
+    r = resolution
+    while r // 2 >= MIN_RESOLUTION and fitted_density(weighted, r // 2, padding) >= float(wanted.max()):
+        r //= 2
+    return r
+
+
+def reached(mesh: Mesh, atlas: Atlas, wanted: np.ndarray, resolution: int) -> float:
+    """Achieved over wanted density of the densest faces (weight 1; all faces share one packing
+    scale): the median over them; 1 or more where the atlas at `resolution` reaches it."""
+    top = (wanted == wanted.max()) & (face_areas(mesh) > 0)
+    if not top.any():
+        return 1.0
+    return float(np.median(face_texels(mesh, atlas, resolution)[top]) / wanted.max())
+
+
+def fitted_unwrap(unwrap, mesh: Mesh, wanted: np.ndarray, weights: np.ndarray | None,
+                  resolution: int, padding: int) -> tuple[Atlas, int]:
+    """(atlas, its resolution): the unwrap (`unwrap(r) -> Atlas`, packed for r²) at the smallest of
+    `resolution` halved that reaches the wanted densities. It starts from xatlas's estimate
+    (estimated_resolution), tries one halving more where the atlas has twice what is wanted, and
+    doubles (unwrapping again, so gutters are right at the size written) while it falls short;
+    at `resolution` itself a shortfall is a warning."""
+    r = estimated_resolution(mesh, wanted, weights, resolution, padding)
+    atlas = unwrap(r)
+    q = reached(mesh, atlas, wanted, r)
+    if q >= 2 and r // 2 >= MIN_RESOLUTION:
+        lower = unwrap(r // 2)
+        if reached(mesh, lower, wanted, r // 2) >= 1:
+            return lower, r // 2
+    while q < 1 and r < resolution:
+        r = min(2 * r, resolution)
+        atlas = unwrap(r)
+        q = reached(mesh, atlas, wanted, r)
+    if q < 1:
+        log.warning("--texel-density: %.4g texels per scene unit wanted, %.4g reached at -r %d", float(wanted.max()),
+                    q * float(wanted.max()), resolution)
+    return atlas, r
+
+
+def density_report(mesh: Mesh, atlas: Atlas, names: FaceNames | None, resolution: int) -> dict:
+    """{mesh name: achieved texels per scene unit}, the median over the mesh's faces with area of
+    face_texels at `resolution`; meshes sharing a name are one. Empty without names."""
+    if names is None:
+        return {}
+    texels = face_texels(mesh, atlas, resolution)
+    solid = face_areas(mesh) > 0
     by_name: dict = {}
     for k, n in enumerate(names.names):
         by_name.setdefault(n[0], []).append(k)

@@ -19,6 +19,7 @@ from aobake.atlas import uv_double_areas
 from aobake.cache import Cache
 from aobake.cli import main
 from aobake.config import BakeSettings
+from aobake.exchange.images import read_image
 from aobake.exchange.meshfile import read_mesh
 from aobake.gltfbake import load_asset
 from aobake.pipeline import layout
@@ -50,9 +51,11 @@ def densities(mesh, atlas, resolution=RES) -> np.ndarray:
 
 
 def per_mesh(path, atlas, mesh, resolution=RES) -> dict:
-    """{node name: (median density, UV area)} of the atlas of the mesh read from `path`."""
+    """{node name: (median density, UV area)} of the atlas of the mesh read from `path`, at the
+    atlas's resolution where --texel-density chose one, else `resolution`."""
     names = Weighting.of(("1",), [path]).face_names(mesh)
-    d, uv_area = densities(mesh, atlas, resolution), uv_double_areas(atlas.uv, atlas.faces) / 2
+    d = densities(mesh, atlas, atlas.resolution or resolution)
+    uv_area = uv_double_areas(atlas.uv, atlas.faces) / 2
     return {n[0]: (float(np.median(d[names.labels == k])), float(uv_area[names.labels == k].sum()))
             for k, n in enumerate(names.names)}
 
@@ -95,14 +98,27 @@ def test_without_the_option_equal_areas_get_equal_shares(squares):
     assert "texel_density" not in atlas.stats
 
 
-def test_an_asset_density_alone_leaves_the_atlas_byte_identical(squares):
+def test_an_asset_density_that_needs_the_full_resolution_leaves_the_atlas_byte_identical(squares, caplog):
     mesh, plain = unwrap(squares, [])
-    _, asset_only = unwrap(squares, ["100"])
-    _, unmatched = unwrap(squares, ["100", "Nothing*=25"])
-    for other in (asset_only, unmatched):
+    full = per_mesh(squares, plain, mesh)["Hero"][0]  # texels per unit at RES (about 180)
+    _, needs_all = unwrap(squares, [repr(0.75 * full)])  # half RES would give about 0.5 * full
+    _, unreachable = unwrap(squares, [repr(10 * full)])
+    _, unmatched = unwrap(squares, [repr(0.75 * full), "Nothing*=25"])
+    for other in (needs_all, unreachable, unmatched):
+        assert other.resolution is None
         for a, b in ((plain.vmapping, other.vmapping), (plain.faces, other.faces), (plain.uv, other.uv)):
             assert np.array_equal(a, b)
-    assert set(asset_only.stats["texel_density"]) == {"Hero", "Floor"}  # reported, not weighted
+    assert set(needs_all.stats["texel_density"]) == {"Hero", "Floor"}  # reported, not weighted
+    assert "reached at -r 512" in caplog.text  # the unreachable one says so
+
+
+def test_an_asset_density_picks_the_smallest_halved_resolution_that_reaches_it(squares):
+    mesh, atlas = unwrap(squares, ["10"])
+    r = atlas.resolution
+    assert r is not None and r < RES and RES % r == 0 and (RES // r) & (RES // r - 1) == 0  # RES / 2^k
+    assert min(atlas.stats["texel_density"].values()) >= 10
+    below = make_atlas(mesh, "xatlas", r // 2)  # the next halving, unwrapped for its own size, falls short
+    assert np.median(densities(mesh, below, r // 2)) < 10
 
 
 def test_without_an_asset_density_a_name_is_read_against_the_unweighted_atlas(squares):
@@ -180,3 +196,16 @@ def test_a_density_far_below_the_rest_is_raised_so_no_face_is_lost(squares, capl
     got = per_mesh(squares, atlas, mesh, 4096)
     hero, floor = got["Hero"][0], got["Floor"][0]
     assert hero / floor == pytest.approx(256, rel=packing_tolerance(floor) + packing_tolerance(hero))
+
+
+def test_the_maps_are_written_at_the_resolution_an_asset_density_chose(squares, tmp_path):
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["bake", squares, "-o", str(out), "--uv", "xatlas", "-r", str(RES), "-s", "4",
+                                  "--texel-density", "10", "--no-cache"])
+    assert r.exit_code == 0, r.output
+    manifest = json.loads((out / "squares_manifest.json").read_text())
+    chosen = manifest["settings"]["resolution"]
+    assert chosen < RES and min(manifest["atlas"]["texel_density"].values()) >= 10
+    for name in ("squares_F.png", "squares_ao.exr"):
+        pixels, _ = read_image(str(out / name))
+        assert pixels.shape[:2] == (chosen, chosen)
