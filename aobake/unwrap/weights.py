@@ -10,6 +10,9 @@ unweighted atlas has at -r (about R * sqrt(0.75 / total area), xatlas's own esti
 meshes keep their share's weight 1 and `Floor=25` in a scene whose atlas gives 100 texels per
 unit puts the floor at a quarter the density of the rest.
 
+With an asset D the atlas is packed at the smallest of -r halved that reaches the densest
+mesh's density (fitted_unwrap), and the maps are written at it.
+
 A mesh's names, tried in this order, each against the patterns as Density.for_name does: the
 glTF node's name, its mesh's name, then the input file's stem (an OBJ, PLY or STL file is one
 mesh, named by its stem). The first name that any NAME pattern matches decides.
