@@ -105,8 +105,8 @@ class BakeSettings:
                                 "are bakeable, else single.", "essentials", choices=TEXTURE_SETS)
     texel_density: tuple = setting((), "Texels per scene unit of surface: D for the asset, NAME=D for the meshes "
                                    "(texture sets: materials) whose name matches NAME (a shell pattern); "
-                                   "repeatable. Texture sets get the smallest of -r halved that reaches it; "
-                                   "--uv auto's atlas gives each mesh its share by it.", "atlas",
+                                   "repeatable. Texture sets, and an unwrapped atlas, get the smallest of -r halved "
+                                   "that reaches it; an unwrap gives each mesh its share by it.", "atlas",
                                    multiple=True, metavar="[NAME=]D", shown_default="none")
     strict_uv: bool = setting(False, "With --uv keep: refuse UVs that overlap or leave [0,1] instead of baking "
                               "shared texels by their faces' mean and wrapping as REPEAT.", "essentials")
