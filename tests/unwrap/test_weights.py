@@ -162,17 +162,24 @@ def test_the_mesh_name_and_the_file_stem_match_too(tmp_path):
 
 def test_the_cache_misses_when_the_weights_change(squares, tmp_path):
     cache = Cache(str(tmp_path / "cache"))
-    _, first = unwrap(squares, ["100", "Floor=25"], cache=cache)
-    _, again = unwrap(squares, ["100", "Floor=25"], cache=cache)
-    assert len(list(tmp_path.rglob("*.npz"))) == 1 and np.array_equal(first.uv, again.uv)
-    mesh, other = unwrap(squares, ["100", "Floor=50"], cache=cache)
-    assert len(list(tmp_path.rglob("*.npz"))) == 2
+
+    def entries():
+        return len(list(tmp_path.rglob("*.npz")))
+
+    _, first = unwrap(squares, ["Floor=25"], cache=cache)  # NAME=D alone: one unwrap, at RES
+    assert entries() == 1
+    _, again = unwrap(squares, ["Floor=25"], cache=cache)
+    assert entries() == 1 and np.array_equal(first.uv, again.uv)
+    mesh, other = unwrap(squares, ["Floor=50"], cache=cache)
+    assert entries() == 2
     got = per_mesh(squares, other, mesh)
-    assert got["Hero"][0] / got["Floor"][0] == pytest.approx(2.0, rel=0.05)
+    natural = fitted_density(float(face_areas(mesh).sum()), RES, UnwrapOptions().padding)
+    assert got["Hero"][0] / got["Floor"][0] == pytest.approx(natural / 50, rel=0.05)
     unwrap(squares, [], cache=cache)
-    assert len(list(tmp_path.rglob("*.npz"))) == 3
+    assert entries() == 3
     weights = np.linspace(0.5, 1.0, len(mesh.faces))
     assert atlas_key(mesh, RES, UnwrapOptions()) != atlas_key(mesh, RES, UnwrapOptions(), weights)
+    assert atlas_key(mesh, RES, UnwrapOptions(), weights) != atlas_key(mesh, RES, UnwrapOptions(), weights**2)
 
 
 def test_a_config_table_weights_the_bake_and_the_manifest_reports_it(squares, tmp_path):
