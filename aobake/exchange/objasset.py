@@ -113,8 +113,23 @@ def face_materials(inputs, corners: np.ndarray) -> tuple[np.ndarray, list]:
     """(labels (F,) int64, names): the `usemtl` material of each of the bake's faces ((F, 3, 3)
     `corners`, their positions) in the OBJ inputs, as an index into `names` (the materials in
     order of first use; -1 for a face of no material, of another format or not found)."""
+    return face_states(inputs, corners, lambda state: state[3])
+
+
+def face_objects(inputs, corners: np.ndarray) -> tuple[np.ndarray, list]:
+    """(labels (F,) int64, names): the object of each of the bake's faces in the OBJ inputs, as
+    face_materials finds materials; an object is named by its `o` and `g` statements, each a
+    tuple of the names it answers to (`o` first); -1 for a face under neither."""
+    return face_states(inputs, corners, lambda state: tuple(n for n in state[:2] if n) or None)
+
+
+def face_states(inputs, corners: np.ndarray, pick) -> tuple[np.ndarray, list]:
+    """(labels (F,) int64, values): `pick(state)` (a value, or None for none) of the statements
+    (STATE_KEYWORDS) each of the bake's faces was written under in the OBJ inputs, matched by
+    position ((F, 3, 3) `corners`), as an index into `values` (in order of first use; -1 for a
+    face whose pick is None, of another format or not found)."""
     labels = np.full(len(corners), -1, dtype=np.int64)
-    names: list = []
+    values: list = []
     keys: list | None = None
     for path in inputs:
         if os.path.splitext(os.fspath(path))[1].lower() != ".obj":
@@ -124,14 +139,14 @@ def face_materials(inputs, corners: np.ndarray) -> tuple[np.ndarray, list]:
             continue
         keys = triangle_keys(corners) if keys is None else keys
         tri = np.array([source.keys.get(key, -1) for key in keys], dtype=np.int64)
-        material = [state[3] for state in source.states]
-        for m in dict.fromkeys(x for x in material if x is not None):
-            if m not in names:
-                names.append(m)
-        index = np.array([-1 if m is None else names.index(m) for m in material], dtype=np.int64)
+        picked = [pick(state) for state in source.states]
+        for v in dict.fromkeys(x for x in picked if x is not None):
+            if v not in values:
+                values.append(v)
+        index = np.array([-1 if v is None else values.index(v) for v in picked], dtype=np.int64)
         take = (tri >= 0) & (labels < 0)
         labels[take] = index[source.tri_state[tri[take]]]
-    return labels, names
+    return labels, values
 
 
 SLASHES = re.compile(r"/\S*")  # a corner's vt and vn indices

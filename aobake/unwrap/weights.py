@@ -29,6 +29,7 @@ import numpy as np
 from ..atlas import Atlas, uv_double_areas
 from ..config.density import Density, parse
 from ..exchange.meshfile import mesh_parts
+from ..exchange.objasset import face_objects
 from ..mesh import Mesh
 from .split import face_areas, fitted_density
 
@@ -67,7 +68,8 @@ class Weighting:
 
     def face_names(self, mesh: Mesh) -> FaceNames | None:
         """The scene's meshes, face by face, or None (no inputs, or names that do not fit `mesh`)."""
-        names = asset_names(self.flat) if self.flat is not None else file_names(self.inputs) if self.inputs else None
+        names = (asset_names(self.flat) if self.flat is not None
+                 else file_names(self.inputs, mesh.vertices[mesh.faces]) if self.inputs else None)
         if names is not None and len(names.labels) != len(mesh.faces):
             log.warning("--texel-density: %d faces named, the mesh has %d; meshes are not weighted",
                         len(names.labels), len(mesh.faces))
@@ -92,9 +94,11 @@ def asset_names(flat) -> FaceNames:
     return FaceNames(labels.reshape(-1).astype(np.int64), tuple(names))
 
 
-def file_names(paths) -> FaceNames:
+def file_names(paths, corners: np.ndarray | None = None) -> FaceNames:
     """FaceNames of the mesh read from `paths` (exchange.meshfile.mesh_parts, file by file): a file,
-    named by its stem, or one mesh node of a glTF, named by the node and then the file's stem."""
+    named by its stem, or one mesh node of a glTF, named by the node and then the file's stem.
+    With the mesh's (F, 3, 3) `corners`, an OBJ's faces are split further by their `o`/`g`
+    objects (exchange.objasset.face_objects), named by the object and then the file's stem."""
     labels: list = []
     names: list = []
     for path in paths:
@@ -102,7 +106,15 @@ def file_names(paths) -> FaceNames:
         stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
         labels.append(own + len(names))
         names += [(n, stem) if n != stem else (n,) for n in parts]
-    return FaceNames(np.concatenate(labels).astype(np.int64), tuple(names))
+    part = np.concatenate(labels).astype(np.int64)
+    if corners is None or len(corners) != len(part):
+        return FaceNames(part, tuple(names))
+    objects, object_names = face_objects(paths, corners)
+    if (objects < 0).all():
+        return FaceNames(part, tuple(names))
+    pairs, split = np.unique(np.stack([part, objects], axis=1), axis=0, return_inverse=True)
+    return FaceNames(split.reshape(-1).astype(np.int64),
+                     tuple((*object_names[o], *names[p]) if o >= 0 else names[p] for p, o in pairs.tolist()))
 
 
 def named_density(density: Density, names: tuple[str, ...]) -> float | None:

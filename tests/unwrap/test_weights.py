@@ -216,3 +216,32 @@ def test_the_maps_are_written_at_the_resolution_an_asset_density_chose(squares, 
     for name in ("squares_F.png", "squares_ao.exr"):
         pixels, _ = read_image(str(out / name))
         assert pixels.shape[:2] == (chosen, chosen)
+
+
+def test_an_obj_s_objects_are_weighted_by_their_o_and_g_names(tmp_path):
+    """One OBJ holding both squares as `o Hero` and `o Floor` (a `g` under the floor too): the
+    objects are told apart by position-matched faces, each answering to its o, its g and the
+    file's stem, so Floor=25 against 100 gives the floor a sixteenth of the hero's UV area."""
+    lines = []
+    for k, (obj, group) in enumerate((("Hero", None), ("Floor", "ground"))):
+        v, f, _ = quad([3.0 * k, 0, 0], [SIDE, 0, 0], [0, SIDE, 0], n=8)
+        base = sum(1 for line in lines if line.startswith("v "))
+        lines.append(f"o {obj}")
+        if group:
+            lines.append(f"g {group}")
+        lines += [f"v {x:.17g} {y:.17g} {z:.17g}" for x, y, z in v]
+        lines += [f"f {a + base + 1} {b + base + 1} {c + base + 1}" for a, b, c in f]
+    path = tmp_path / "room.obj"
+    path.write_text("\n".join(lines) + "\n")
+    for entries in (["100", "Floor=25"], ["100", "ground=25"]):
+        mesh, atlas = unwrap(str(path), entries)
+        names = Weighting.of(("1",), [str(path)]).face_names(mesh)
+        assert sorted(n[0] for n in names.names) == ["Floor", "Hero"]
+        d = densities(mesh, atlas)
+        area = uv_double_areas(atlas.uv, atlas.faces) / 2
+        got = {n[0]: (float(np.median(d[names.labels == k])), float(area[names.labels == k].sum()))
+               for k, n in enumerate(names.names)}
+        (hero, hero_area), (floor, floor_area) = got["Hero"], got["Floor"]
+        tol = packing_tolerance(floor) + packing_tolerance(hero)
+        assert hero / floor == pytest.approx(4.0, rel=tol)
+        assert floor_area / hero_area == pytest.approx(1 / 16, rel=2 * tol)
