@@ -7,11 +7,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -29,7 +30,7 @@ from .exchange.gltfasset import Flat
 from .exchange.gltfpack import baked_set, pack_problem
 from .exchange.meshfile import mesh_parts, read_mesh
 from .gl.bake import compute_gl_maps
-from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, set_material, texture_sets
+from .gltfbake import asset_input, asset_parts, asset_tangents, load_asset, texture_sets
 from .highlow import make_cage, projection_stage
 from .maps import Maps, PointSums, reduce_to_maps
 from .mesh import Mesh
@@ -41,8 +42,9 @@ from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
+from .texsets import TexSet, obj_sets, plan, set_entry, set_totals
 from .trace import trace as trace_texels
-from .unwrap import UnwrapOptions, make_atlas
+from .unwrap import UnwrapOptions, Weighting, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
 
 log = logging.getLogger("aobake")
@@ -113,30 +115,33 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
     (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
-    `atlas` the layout made once for all of them. A glTF asset whose materials' UV spaces overlap
-    each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the set's,
-    `flat` the asset loaded once).
+    `atlas` the layout made once for all of them. A glTF asset or OBJ whose materials' UV spaces
+    overlap each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the
+    set's, `flat` the asset loaded once).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
-    asset = None
+    asset, named = None, () if mesh is not None else inputs  # the files a mesh is read from name its parts
     with watch("load"), progress.stage("load", None, ""):
         asset_path = asset_input(inputs, settings) if mesh is None and flat is None else None
         if asset_path is not None or flat is not None:
             asset = flat if flat is not None else load_asset(str(asset_path), settings)
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
-    if faces is None and asset is not None and (sets := texture_sets(asset, settings)) is not None:
-        return bake_sets(inputs, settings, progress, asset, trace_fn, sets)
-    if tile is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
+    weighting = Weighting.of(settings.texel_density, named, asset)
+    if faces is None and (sets := texture_sets(asset, settings) if asset is not None
+                          else obj_sets(inputs, mesh, settings)) is not None:
+        return bake_sets(inputs, settings, progress, mesh, asset, trace_fn, sets)
+    if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:
-            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)])
+            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)], weighting)
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
-    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces)
+    atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)
+    settings = replace(settings, resolution=texels.resolution)  # an asset's --texel-density may lower it
     check_pack_uvs(settings, atlas, asset)
     with watch("tangents"):
         tangents = atlas_tangents(mesh, atlas)
@@ -227,25 +232,27 @@ def check_pack_uvs(settings: BakeSettings, atlas: Atlas, asset=None) -> None:
 
 def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
             watch: Stopwatch | None = None, tile: int | None = None,
-            atlas: Atlas | None = None, faces: np.ndarray | None = None) -> tuple[Atlas, Texels]:
+            atlas: Atlas | None = None, faces: np.ndarray | None = None,
+            weighting: Weighting | None = None) -> tuple[Atlas, Texels]:
     """The atlas of `mesh` (its UVs or an unwrap) and the texels it covers at the bake's resolution
-    (of one UDIM `tile` of the mesh's UVs, when the atlas is them; None or 0: all; `faces`, (F,)
-    bool: only those, a texture set); `atlas`, when given, is the layout (else made: layout());
-    times 'unwrap' and 'raster' on `watch`."""
+    (the atlas's own where --texel-density lowered it; of one UDIM `tile` of the mesh's UVs, when
+    the atlas is them; None or 0: all; `faces`, (F,) bool: only those, a texture set); `atlas`,
+    when given, is the layout (else made: layout()); times 'unwrap' and 'raster' on `watch`."""
     watch = watch or Stopwatch()
-    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch)
+    atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch, weighting)
     with watch("raster"):
         tile = tile if tile and atlas.source == "mesh" else None
-        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, settings.resolution, settings.supersample,
-                                                         progress, tile, faces))
+        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, atlas.resolution or settings.resolution,
+                                                         settings.supersample, progress, tile, faces))
     return atlas, texels
 
 
-def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None) -> Atlas:
-    """The atlas of `mesh` the settings ask for (make_atlas), timed as 'unwrap'."""
+def layout(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS, watch: Stopwatch | None = None,
+           weighting: Weighting | None = None) -> Atlas:
+    """The atlas of `mesh` the settings ask for (make_atlas, weighted by --texel-density), timed as 'unwrap'."""
     with (watch or Stopwatch())("unwrap"):
         return make_atlas(mesh, settings.uv, settings.resolution, progress, unwrap_options(settings),
-                          atlas_cache(settings), settings.strict_uv)
+                          atlas_cache(settings), settings.strict_uv, weighting)
 
 
 def load_occluders(inputs, mesh: Mesh, settings: BakeSettings, watch: Stopwatch,
@@ -348,7 +355,6 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
     return PointSums(clear, total, direction, texels.normal), stats, int(free.sum())
 
 
-
 def texture_bake(*args, **kwargs) -> TextureBake:
     """bake() of one tile or set: always maps (per-vertex bakes never reach bake_udim or bake_sets)."""
     result = bake(*args, **kwargs)
@@ -356,13 +362,14 @@ def texture_bake(*args, **kwargs) -> TextureBake:
     return result
 
 
-def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list) -> TextureBake:
+def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list,
+              weighting: Weighting | None = None) -> TextureBake:
     """A bake of kept UVs on UDIM tiles: one bake per tile (its faces moved into the unit square,
     the whole scene occluding), one after another, so memory holds one tile's working set. The
     first tile's result carries all of them in `tiles` ({UDIM number: TextureBake}); an atlas
     that is not the mesh's own (--uv auto unwrapped overlapping UVs) is one ordinary bake."""
     watch = Stopwatch()
-    atlas = layout(mesh, settings, progress, watch)
+    atlas = layout(mesh, settings, progress, watch, weighting)
     if atlas.source != "mesh":  # unwrapped: an ordinary bake of the whole atlas
         return texture_bake(inputs, settings, progress, mesh, trace_fn, tile=0, atlas=atlas)
     results = {}
@@ -375,17 +382,18 @@ def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, ti
     return first
 
 
-def bake_sets(inputs, settings: BakeSettings, progress, flat: Flat, trace_fn, sets: dict) -> TextureBake:
-    """One texture set per material of a glTF asset ({set name: (F,) bool faces}), each on the
-    asset's own UVs, the whole scene occluding, one after another. The first set's result
-    carries all of them in `sets` ({name: TextureBake})."""
-    assert flat.mesh.uv is not None  # texture_sets needs the asset's UVs
-    atlas = Atlas(np.arange(len(flat.mesh.vertices)), flat.mesh.faces, flat.mesh.uv, "mesh")
-    results = {name: texture_bake(inputs, settings, progress, None, trace_fn, atlas=atlas, faces=mask, flat=flat)
-               for name, mask in sets.items()}
-    first = next(iter(results.values()))
-    first.sets = results
-    first.extra["texture_sets"] = [{"name": name, "material": set_material(flat, mask), "faces": int(mask.sum()),
-                                    "resolution": settings.resolution, "uv": results[name].extra.get("uv")}
-                                   for name, mask in sets.items()]
-    return first
+def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat | None, trace_fn,
+              sets: list[TexSet]) -> TextureBake:
+    """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
+    on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
+    after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
+    assert mesh.uv is not None  # texture sets need the mesh's own UVs
+    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
+    plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
+    results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
+                                    None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
+                                    flat=flat) for s in sets}
+    first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
+    entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
+    return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
+                               seconds=seconds, extra={**first.extra, **totals, "texture_sets": entries})

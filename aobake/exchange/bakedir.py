@@ -24,25 +24,26 @@ from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
 from ..errors import OutputError
 from ..maps import Maps
 from ..mesh import Mesh
-from ..paths import Claim, check_name, check_outputs
+from ..paths import check_name
 from ..progress import Stopwatch
 from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
 from .atomic import write_bytes
+from .claims import Claim, check_outputs
 from .engines import ORM, ao_channel, pack, packed_name, preset_images, read_pack_texture
 from .folder import OutputFolder, output_folder
 from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
 from .gltfpack import packed_images
 from .gltfwrite import write_asset_glb
-from .images import write_exr, write_png8, write_png16
+from .images import file_bytes, write_exr, write_png8, write_png16
 from .manifest import (
     bake_manifest,
     sha256_file,
     vertex_manifest,
 )
 from .obj import write_obj
-from .objasset import obj_layout
+from .objasset import DEFAULT_MATERIAL, obj_layout
 from .ply import write_ply
 
 AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
@@ -171,8 +172,7 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     normals = mesh.normals[atlas.vmapping]
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
              "glb": os.path.join(outdir, f"{name}.glb"), "F_preview_png": os.path.join(outdir, f"{name}_F_preview.png")}
-    with open(f_png, "rb") as f:
-        png = f.read()
+    png = file_bytes(f_png)
     glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
     if tangents is not None:
         glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
@@ -193,8 +193,7 @@ def write_asset(outdir: str, result, f_png: str) -> tuple[dict, dict]:
     """NAME.glb of a glTF input baked as an asset (exchange.gltfwrite), with --pack-into orm its
     ORM images beside it (exchange.gltfpack): ({key: path}, what was added)."""
     files = {"glb": os.path.join(outdir, f"{result.name}.glb")}
-    with open(f_png, "rb") as f:
-        png = f.read()
+    png = file_bytes(f_png)
     s = result.settings
     new_set = result.atlas.source != "mesh"
     packed = packed_images(result.asset.asset, result.maps.F, result.name) if s.pack_into == ORM else []
@@ -249,7 +248,7 @@ def write_bake(outdir: str, result, manifest_extra: dict | None = None) -> Writt
 def check_inputs_kept(outdir: str, name: str, inputs) -> None:
     """OutputError when a file of the bake folder (NAME.*, NAME_*) would replace an input or a
     file an input glTF names (its .bin, its images): `aobake bake hero.glb -o .` wrote its
-    NAME.glb over hero.glb itself. The inputs are only read (paths.check_outputs, which the
+    NAME.glb over hero.glb itself. The inputs are only read (claims.check_outputs, which the
     commands call with all their inputs before any work)."""
     paths = [os.fspath(p) for p in inputs]
     paths += [f for p in paths if is_gltf(p) for f in referenced_files(p)]
@@ -304,17 +303,22 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, ou
     return files, manifest
 
 
-def write_udim_tiles(outdir: str, result, settings) -> dict:
-    """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
-    NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
-    NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
+def warn_left_out(result, settings, why: str) -> None:
+    """Warn of the one-texture files (GL maps, presets, packed texture, misses) a bake of tiles or
+    texture sets does not write."""
     left_out = [what for what, asked in (("--method both's GL maps", result.gl_maps is not None),
                                          ("--preset files", settings.preset != "none"),
                                          ("--pack-into", settings.pack_into is not None),
                                          ("NAME_misses.png", result.misses is not None)) if asked]
     if left_out:
-        logging.getLogger("aobake").warning("%s: a UDIM bake writes its maps per tile; not written: %s",
-                                            result.name, ", ".join(left_out))
+        logging.getLogger("aobake").warning("%s: %s; not written: %s", result.name, why, ", ".join(left_out))
+
+
+def write_udim_tiles(outdir: str, result, settings) -> dict:
+    """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
+    NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
+    NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
+    warn_left_out(result, settings, "a UDIM bake writes its maps per tile")
     files: dict = {}
     b_png = settings.bent_space != "tangent"
     for number, tile in sorted(result.tiles.items()):
@@ -329,26 +333,54 @@ def write_udim_tiles(outdir: str, result, settings) -> dict:
 
 
 def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
-    """The maps of each texture set (pipeline.bake_sets) as NAME_SET_F.png, NAME_SET_ao.exr, ...
-    (files keyed 'SET.F_png'), and NAME.glb with every material pointing at its own set's F.
-    Returns (files, what the GLB added)."""
+    """The maps of each texture set (pipeline.bake_sets), each at its own resolution, as
+    NAME_SET_F.png, NAME_SET_ao.exr, ... (files keyed 'SET.F_png'); NAME.obj/.mtl on the mesh's
+    own UVs with each material's map_Ka (map_ao) at its own set's F (a glTF's sets as `usemtl
+    SET`); for a glTF asset NAME.glb with every material pointing at its own set's F. Returns
+    (files, what the GLB added)."""
+    warn_left_out(result, settings, "a texture-set bake writes its maps per set")
     files: dict = {}
-    pngs = {}
+    pngs, set_pngs = {}, {}
     b_png = settings.bent_space != "tangent"
-    for entry in result.extra["texture_sets"]:
+    entries = result.extra["texture_sets"]
+    for entry in entries:
         label, part = entry["name"], result.sets[entry["name"]]
         stem = f"{result.name}_{label}"
         written = write_maps(outdir, stem, part.maps, weighting=settings.weighting, b_png=b_png)
         if settings.bent_space != "object":
             written.update(write_tangent_maps(outdir, stem, part.Bt, settings.normal_convention))
         files.update({f"{label}.{k}": v for k, v in written.items()})
-        with open(written["F_png"], "rb") as f:
-            pngs[entry["material"]] = (label, f.read())
+        set_pngs[label if result.asset is not None else entry["material"] or DEFAULT_MATERIAL] = \
+            os.path.basename(written["F_png"])
+        if result.asset is not None:
+            pngs[entry["material"]] = (label, file_bytes(written["F_png"]))
+    files.update(write_set_obj(outdir, result, set_pngs))
+    if result.asset is None:  # an OBJ's sets: NAME.obj/.mtl (one GLB material per set is the glTF input's)
+        return files, {}
     path = os.path.join(outdir, f"{result.name}.glb")
     report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
                              tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)
     files["glb"] = path
     return files, report
+
+
+def write_set_obj(outdir: str, result, set_pngs: dict) -> dict:
+    """NAME.obj/.mtl of a texture-set bake: the mesh on its own UVs, every material at its set's F
+    (`set_pngs`: {material, or a glTF's set name: F file name}); a glTF's faces `usemtl SET`."""
+    mesh, atlas = result.mesh, result.atlas
+    files = {"obj": os.path.join(outdir, f"{result.name}.obj"), "mtl": os.path.join(outdir, f"{result.name}.mtl")}
+    face_set = None
+    if result.asset is not None:
+        names = [e["name"] for e in result.extra["texture_sets"]]
+        labels = np.zeros(len(atlas.faces), dtype=np.int64)
+        for k, name in enumerate(names):
+            labels[result.set_faces[name]] = k
+        face_set = (labels, names)
+    positions = mesh.vertices[atlas.vmapping]
+    layout = obj_layout(result.inputs if result.asset is None else (), positions[atlas.faces], result.name,
+                        os.path.dirname(outdir), None, next(iter(set_pngs.values())), set_pngs, face_set)
+    write_obj(files["obj"], positions, mesh.normals[atlas.vmapping], atlas.uv, atlas.faces, layout=layout)
+    return files
 
 
 def write_vertex_bake(outdir: str, name: str, result) -> dict:
