@@ -21,6 +21,7 @@ ALLOWED = {
     ("env/envfile.py", "out.open"): "environment maps and their mip chain: env's own file",
     ("gl/bake.py", "(resources.files('aobake.gl') / 'shaders' / name).read_text"): "shaders: package data",
     ("unwrap/__init__.py", "cache.load"): "the atlas cache's own method, not a file call",
+    ("denoise_design.py", "store.load"): "the atlas cache's own method (the denoiser's design), not a file call",
 }
 
 
