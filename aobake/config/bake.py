@@ -136,7 +136,8 @@ class BakeSettings:
                                      lo=64, hi=1 << 31)
     atlas_max_iterations: int = setting(1, "xatlas: chart refinement iterations.", "atlas", lo=1, hi=100)
     atlas_brute_force: bool = setting(False, "xatlas: brute-force packing (slower, tighter).", "atlas")
-    cache_dir: str | None = setting(None, "Atlas cache folder.", "speed", speed_only=True, kind="folder",
+    cache_dir: str | None = setting(None, "Atlas cache folder (atlases, and --denoise's filter designs).", "speed",
+                                    speed_only=True, kind="folder",
                                     shown_default="$AOBAKE_CACHE, else $XDG_CACHE_HOME/aobake, else ~/.cache/aobake")
     use_cache: bool = setting(True, "Neither read nor write the atlas cache.", "speed", invert="--no-cache",
                               speed_only=True)
@@ -174,9 +175,11 @@ class BakeSettings:
                             "sampling", choices=STOPPING_RULES)
     denoise: bool = setting(False, "Denoise F, B and the stderr map over the surface (neighbours found in 3-D on the "
                             "same part of the mesh; never the gutter or another part); NAME_stderr.exr then holds "
-                            "the denoised error estimate. Cost: about 40 us of CPU per covered texel, its own "
-                            "'denoise' stage (the bunny at 256²: about the trace time of 150 rays per texel); it "
-                            "halves the RMSE at 64-96 rays but gains little near 256.", "sampling")
+                            "the denoised error estimate. Its own 'denoise' stage: the first bake of an atlas builds "
+                            "the filter (on the bunny at 256², about the trace time of 150 rays per texel) and keeps "
+                            "it in the atlas cache (about 2 kB a texel, up to 256 MiB); later bakes of that atlas "
+                            "filter in a few sparse products (about 10 rays' time). It reaches fixed 256-ray error "
+                            "at about 93 rays at 256², 71 at 512².", "sampling")
     min_samples: int = setting(32, "Adaptive sampling: the pilot, rays every point gets before it may stop.",
                                "sampling",
                                lo=1, hi=MAX_SAMPLES)
