@@ -5,12 +5,13 @@ import sys
 
 import click
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from aobake.cli import main
 from aobake.cli.options import option_values
 from aobake.config import FIELD_OF_KEY, SETTING_KEYS, BakeSettings, Real, TerrainOptions, declared, specs
+from aobake.config.density import parse as parse_density
 from aobake.errors import ConfigError, SettingError
 from aobake.exchange.configfile import PATH_KEYS, load_config
 from tests.helpers.scenes import REPO
@@ -78,6 +79,7 @@ values = st.one_of(st.integers(-10, 5000), st.floats(allow_nan=True), st.text(ma
 
 @settings(max_examples=150, deadline=None)
 @given(st.dictionaries(st.sampled_from(SETTING_KEYS + ("bogus", "name")), values, max_size=4))
+@example({"texel_density": 1})  # a number is the asset's D, held as the entry "1.0"
 def test_fuzzed_asset_tables_load_or_raise_config_error(tmp_path_factory, table):
     """Any table either gives valid BakeSettings or a one-line ConfigError naming the file."""
     body = "\n".join(f"{k} = {_toml_value(v)}" for k, v in table.items())
@@ -91,7 +93,8 @@ def test_fuzzed_asset_tables_load_or_raise_config_error(tmp_path_factory, table)
         if k != "name" and k not in PATH_KEYS:  # mesh paths are resolved against the config's folder
             got = getattr(asset.settings, FIELD_OF_KEY.get(k, k))  # TOML `from` is the field `sources`
             got = list(got) if isinstance(got, tuple) else got  # list settings are held as tuples
-            assert got == v or (k == "max_distance" and float(got) == float(v)), k
+            assert got == v or (k == "max_distance" and float(got) == float(v)) or (
+                k == "texel_density" and parse_density(tuple(got)).asset == float(v)), k  # a number: the asset's D
 
 
 def _toml_value(v):
