@@ -25,14 +25,19 @@ def mix64(x: np.ndarray | np.uint64) -> np.ndarray:
     return np.asarray(x ^ (x >> np.uint64(31)))
 
 
-def hash_uniform(seed: int, *keys: np.ndarray | int) -> np.ndarray:
-    """Uniform float32 in [0, 1) from a hash of seed and integer keys (broadcast together)."""
+def hash_bits(seed: int, *keys: np.ndarray | int) -> np.ndarray:
+    """Uniform int32 in [0, 2^24) from a hash of seed and integer keys (broadcast together): the
+    top 24 bits of a splitmix64 chain, exactly representable in float32."""
     with np.errstate(over="ignore"):
         h = mix64(np.uint64(seed) * _GOLDEN + _GOLDEN)
         for k in keys:
             h = mix64(h ^ (np.asarray(k, dtype=np.uint64) + _GOLDEN))
-    # top 24 bits: exactly representable in float32, strictly below 1
-    return ((h >> np.uint64(40)).astype(np.float32)) * np.float32(2.0**-24)
+    return (h >> np.uint64(40)).astype(np.int32)
+
+
+def hash_uniform(seed: int, *keys: np.ndarray | int) -> np.ndarray:
+    """Uniform float32 in [0, 1) from a hash of seed and integer keys: hash_bits * 2^-24, strictly below 1."""
+    return hash_bits(seed, *keys).astype(np.float32) * np.float32(2.0**-24)
 
 
 def sobol_2d(n: int) -> np.ndarray:
@@ -50,11 +55,24 @@ def sobol_2d(n: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _sobol_table(n: int) -> np.ndarray:
-    """sobol_2d(n), computed once per count (every trace chunk asks for the same one); read-only."""
+def _sobol_table(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """sobol_2d(n) computed once per count (every trace chunk asks for the same one), as
+    (u0 bits, u1): u0's top 24 bits as (n,) int32 (exact for n <= 2^24: the van der Corput
+    value of i < 2^24 has no lower bits) and u1 (n,) float64; both read-only."""
+    if n > 1 << 24:
+        raise ValueError(f"at most 2^24 Sobol samples per point, not {n}")
     table = sobol_2d(n)
-    table.flags.writeable = False
-    return table
+    bits = (table[:, 0] * 2.0**24).astype(np.int32)
+    u1 = np.ascontiguousarray(table[:, 1])
+    bits.flags.writeable = u1.flags.writeable = False
+    return bits, u1
+
+
+def _digital_shift(bits: np.ndarray, shift: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """out (m, n) float32 = (bits (n,) XOR shift (m,)) * 2^-24: u0 of m points under their random
+    digital shifts; scratch (m, n) int32 holds the XOR (it may be `out`'s own memory seen as int32)."""
+    np.bitwise_xor(bits[None, :], shift[:, None], out=scratch)
+    return np.multiply(scratch, np.float32(2.0**-24), out=out, dtype=np.float32)
 
 
 def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 0) -> np.ndarray:
@@ -68,11 +86,14 @@ def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 
     """
     keys = np.asarray(keys, dtype=np.int64)[:, None]
     idx = np.arange(first, first + n, dtype=np.int64)[None, :]
-    if sampler == "sobol":
-        base = sobol_2d(first + n)[first:].astype(np.float32)
-        shift = np.stack([hash_uniform(seed, keys[:, 0], d) for d in (0, 1)], axis=-1)  # (m, 2)
-        u = base[None, :, :] + shift[:, None, :]
-        return u - np.floor(u)
+    if sampler == "sobol":  # u0 digitally shifted, u1 rotated (see _sobol_local)
+        bits, base1 = (b[first:] for b in _sobol_table(first + n))
+        u = np.empty((len(keys), n, 2), dtype=np.float32)
+        u0 = np.empty((len(keys), n), dtype=np.float32)
+        u[..., 0] = _digital_shift(bits, hash_bits(seed, keys[:, 0], 0), u0, np.empty(u0.shape, np.int32))
+        u1 = base1.astype(np.float32)[None, :] + hash_uniform(seed, keys[:, 0], 1)[:, None]
+        u[..., 1] = u1 - np.floor(u1)
+        return u
     if sampler == "random":
         return np.stack([hash_uniform(seed, keys, idx, d) for d in (0, 1)], axis=-1)
     if sampler == "stratified":
@@ -165,7 +186,8 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
     spread < 180 degrees, cone_directions: the cone of that full opening about the normal). For Sobol,
     the per-point random shift of u1 is a rotation of phi, so it is folded into the point's
     tangent frame and cos/sin of the base points are computed once for all points: about 8x
-    cheaper than mapping every shifted sample, which matters next to embree's speed.
+    cheaper than mapping every shifted sample, which matters next to embree's speed. u0 is
+    digitally shifted (_sobol_local).
     """
     t, b = frames(normals)
     nf = np.asarray(normals, dtype=np.float32)
@@ -189,22 +211,28 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
 
 def _sobol_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int, spread: float) -> np.ndarray:
     """(3, m, n) float32 tangent-frame directions (x, y, z planes) of Sobol samples first..first + n
-    of m points, u0 shifted per point (the u1 shift is the frame's rotation). Planar and written
-    in place: each pass is one contiguous stream, without the (m, n) temporaries of each step."""
-    base = _sobol_table(first + n)[first:]
+    of m points. Planar and written in place: each pass is one contiguous stream, without the
+    (m, n) temporaries of each step.
+
+    Each point randomises the shared points its own way: u1 (the angle) by a rotation, which is
+    the frame's (hemisphere_directions), and u0 (the radius) by a random digital shift, an XOR
+    of its 24 bits. The XOR keeps every prefix of 2^k samples a (0, k, 2)-net in (u0, phi) (a
+    rotation moves the angle's intervals around the circle, where they have no end), which an
+    additive shift of u0 breaks by wrapping large radii to small: F's RMSE at 256 rays is 8-10%
+    lower (the floor under a disk, the bunny; Cornell box 5%), the error of about 1.12x the rays.
+    Each sample stays uniform on the 2^-24 grid, as with the additive shift."""
+    bits, base1 = (b[first:] for b in _sobol_table(first + n))
     local = np.empty((3, len(keys), n), dtype=np.float32)
-    a = local[0]
-    np.add(base[None, :, 0].astype(np.float32), hash_uniform(seed, keys, 0)[:, None], out=a)
-    a -= np.floor(a, out=local[1])
+    a = _digital_shift(bits, hash_bits(seed, keys, 0), local[0], local[1].view(np.int32))
     if weighting == "cosine" and spread == 180.0:  # _radial_height's cosine warp, in place
-        np.subtract(1.0, a, out=local[2])
-        np.sqrt(np.maximum(0.0, local[2], out=local[2]), out=local[2])
+        np.subtract(np.float32(1.0), a, out=local[2])  # exact and >= 2^-24: a is on the 2^-24 grid below 1
+        np.sqrt(local[2], out=local[2])
         np.sqrt(a, out=a)
     else:
         r, z = _radial_height(a, weighting, spread)
         local[2] = z  # before r: the uniform warp's z is `a` itself
         local[0] = r
-    phi = (2.0 * np.pi) * base[:, 1]
+    phi = (2.0 * np.pi) * base1
     np.multiply(local[0], np.sin(phi).astype(np.float32), out=local[1])
     local[0] *= np.cos(phi).astype(np.float32)
     return local

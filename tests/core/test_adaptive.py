@@ -111,9 +111,11 @@ def scene():
     return from_arrays(*combine(floor, box([-50, -50, 0], [50, 50, 100])))
 
 
-def floor_and_roof_points(mesh, n: int = 8):
+def floor_and_roof_points(mesh, n: int = ad.WINDOW):
     """n points on the floor 5 to 40 from the box's wall (partly occluded) in band 0, n open roof
-    points (F = 1) in a band of their own (keys are rows of a fine grid 1 wide)."""
+    points (F = 1) in a band of their own (keys are rows of a fine grid 1 wide). With n = WINDOW
+    each group is one pooling window: a window of one mixed point whose nested halves agree (at
+    32 rays about 1 in 5 do) plans no more rays for it."""
     near = np.column_stack([np.linspace(55, 90, n), np.linspace(-5, 5, n), np.zeros(n)])
     roof = np.column_stack([np.linspace(-5, 5, n), np.zeros(n), np.full(n, 100.0)])
     keys = np.r_[np.arange(n), ad.WINDOW * 1000 + np.arange(n)]
@@ -126,14 +128,15 @@ def test_open_points_stop_after_the_pilot_and_occluded_points_keep_their_error()
     reference (another seed; its own error is under 1e-3)."""
     mesh = scene()
     texels = floor_and_roof_points(mesh)
+    k = ad.WINDOW
     sums, stats = trace(mesh, texels, BakeSettings(samples=4096, target_error=0.01, min_samples=32))
-    assert np.all(sums.total[8:] == 32) and np.all(sums.clear[8:] == 32)
-    assert np.all(sums.total[:8] > 32)
-    ref, _ = trace(mesh, texels.subset(np.arange(8)), BakeSettings(samples=16384, seed=99))
-    F, F_ref = sums.clear[:8] / sums.total[:8], ref.clear / ref.total
-    sigma = stats.predicted_error[:8]
+    assert np.all(sums.total[k:] == 32) and np.all(sums.clear[k:] == 32)
+    assert np.all(sums.total[:k] > 32)
+    ref, _ = trace(mesh, texels.subset(np.arange(k)), BakeSettings(samples=16384, seed=99))
+    F, F_ref = sums.clear[:k] / sums.total[:k], ref.clear / ref.total
+    sigma = stats.predicted_error[:k]
     assert np.all(sigma > 0) and np.all(np.abs(F - F_ref) < 4 * sigma + 1e-3)
-    assert stats.estimated_error is not None and np.all(stats.estimated_error[8:] == 0)
+    assert stats.estimated_error is not None and np.all(stats.estimated_error[k:] == 0)
 
 
 def test_exact_points_stop_where_their_nested_halves_agree():

@@ -100,3 +100,27 @@ def test_hash_uniform_is_in_range_and_decorrelated():
     y = hash_uniform(3, np.arange(100000) + 1)
     assert 0 <= x.min() and x.max() < 1
     assert abs(np.corrcoef(x, y)[0, 1]) < 4 / np.sqrt(100000)
+
+
+def _net_boxes_hold_one(u0: np.ndarray, cell1: np.ndarray, k: int) -> bool:
+    """Whether 2^k points (u0 in [0, 1), u1 as its cell index on the 2^-k grid) are a (0, k, 2)-net:
+    every elementary box of 2^-p by 2^-(k - p) holds exactly one."""
+    for p in range(k + 1):
+        box = np.floor(u0 * 2**p).astype(np.int64) * 2 ** (k - p) + cell1 // 2**p
+        if len(np.unique(box)) != 2**k:
+            return False
+    return True
+
+
+def test_sobol_prefixes_stay_nets_under_each_points_randomisation():
+    """A point's first 2^k Sobol samples, its u1 rotation undone, are a (0, k, 2)-net: the digital
+    shift of u0 keeps the net (an additive shift of u0, which wraps large radii to small, does not)."""
+    keys = np.arange(200) * 7919 + 3
+    u = unit_square("sobol", keys, 64, seed=2)
+    shift1 = hash_uniform(2, keys, 1).astype(np.float64)
+    # base u1 of the first 64 samples is on the 2^-6 grid: undo the rotation, snap to it
+    cell1 = np.rint(((u[..., 1] - shift1[:, None]) % 1.0) * 64).astype(np.int64) % 64
+    assert all(_net_boxes_hold_one(u[i, :, 0].astype(np.float64), cell1[i], 6) for i in range(len(keys)))
+    # the additive shift this replaced breaks it for most points
+    wrapped = (sobol_2d(64)[None, :, 0] + hash_uniform(2, keys, 0)[:, None].astype(np.float64)) % 1.0
+    assert sum(_net_boxes_hold_one(wrapped[i], cell1[i], 6) for i in range(len(keys))) < len(keys) // 2
