@@ -5,7 +5,8 @@
 Imports the OBJ without axis conversion, bakes type='AO' (cosine-weighted about the shading
 normal; world AO distance 1e4, beyond the scene) with Cycles on the CPU, no adaptive sampling,
 no denoising, no margin, into a float image, and saves its first channel as (R, R) float32 with
-row 0 at the top (aobake's layout). Prints 'SECONDS <bake seconds>' (the bake call alone).
+row 0 at the top (aobake's layout). Prints 'SECONDS <bake seconds>' (the bake call alone) and
+'CPU_SECONDS <seconds>' (this process's CPU time over the same call, every thread).
 """
 
 import sys
@@ -40,9 +41,10 @@ obj.data.materials.append(material)
 bpy.context.view_layer.objects.active = obj
 obj.select_set(True)
 scene.render.bake.margin = 0
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 bpy.ops.object.bake(type="AO")
-seconds = time.perf_counter() - t0
+seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - c0
 pixels = np.array(image.pixels[:], dtype=np.float32).reshape(resolution, resolution, 4)
 np.save(out_path, pixels[::-1, :, 0])  # Blender stores the bottom row first
 print(f"SECONDS {seconds}")
+print(f"CPU_SECONDS {cpu_seconds}")

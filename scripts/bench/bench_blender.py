@@ -78,19 +78,19 @@ def main() -> None:
     rows = []
     print(f"load average {os.getloadavg()[0]:.2f}; {R}², {floor.sum()} floor texels, {args.threads} threads")
     def time_aobake(n):
-        """(best seconds of 3, F RMSE) of aobake's trace stage at n rays."""
+        """(best seconds of 3, F RMSE, CPU seconds of that run) of aobake's trace stage at n rays."""
         best = None
         for _ in range(3):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             maps, _ = compute_rt_maps(mesh, texels, settings.replace(samples=n))
-            seconds = time.perf_counter() - t0
-            best = seconds if best is None else min(best, seconds)
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            best = (seconds, cpu) if best is None else min(best, (seconds, cpu))
         e = maps.F.ravel()[tex] - exact
-        return best, float(np.sqrt(np.mean(e ** 2)))
+        return best[0], float(np.sqrt(np.mean(e ** 2))), best[1]
 
     for n in args.aobake_samples:
-        seconds, rmse = time_aobake(n)
-        rows.append({"who": "aobake", "samples": n, "seconds": seconds, "F_rmse": rmse})
+        seconds, rmse, cpu = time_aobake(n)
+        rows.append({"who": "aobake", "samples": n, "seconds": seconds, "F_rmse": rmse, "cpu_seconds": cpu})
         print(rows[-1], flush=True)
     if not have_bpy:
         return
@@ -104,11 +104,13 @@ def main() -> None:
             if run.returncode != 0:
                 print(run.stdout[-2000:], run.stderr[-2000:])
                 raise SystemExit("Blender bake failed")
-            seconds = float([ln for ln in run.stdout.splitlines() if ln.startswith("SECONDS")][-1].split()[1])
+            seconds, cpu = (float([ln for ln in run.stdout.splitlines() if ln.startswith(key)][-1].split()[1])
+                            for key in ("SECONDS ", "CPU_SECONDS "))
             F = np.load(out).ravel()[tex]
             baked = F >= 0
             e = F[baked] - exact[baked]
-            rows.append({"who": "blender", "samples": n, "seconds": seconds, "F_rmse": float(np.sqrt(np.mean(e ** 2))),
+            rows.append({"who": "blender", "samples": n, "seconds": seconds, "cpu_seconds": cpu,
+                         "F_rmse": float(np.sqrt(np.mean(e ** 2))),
                          "F_mean_error": float(e.mean()), "texels_compared": int(baked.sum())})
             print(rows[-1], flush=True)
     top = max((r for r in rows if r["who"] == "blender"), key=lambda r: r["samples"])
@@ -116,12 +118,18 @@ def main() -> None:
     t_equal = interpolate_seconds(ao, top["F_rmse"])
     # this machine's speed drifts over minutes: aobake's two largest counts timed again right
     # after Blender's longest bake give a pair measured close together
-    again = [time_aobake(n) for n in sorted(args.aobake_samples)[-2:]]
+    again = [time_aobake(n)[:2] for n in sorted(args.aobake_samples)[-2:]]
     t_adjacent = interpolate_seconds(again, top["F_rmse"])
+    # CPU seconds (every thread of each process) drift less than wall seconds on a shared machine;
+    # a side that spins idle threads would pay for them here, so the wall figure stays the headline
+    cpu_equal = interpolate_seconds([(r["cpu_seconds"], r["F_rmse"]) for r in rows if r["who"] == "aobake"],
+                                    top["F_rmse"])
     summary = {"blender_samples": top["samples"], "blender_rmse": top["F_rmse"], "blender_seconds": top["seconds"],
                "aobake_seconds_at_equal_rmse": t_equal, "speedup": top["seconds"] / t_equal,
                "aobake_seconds_at_equal_rmse_right_after": t_adjacent,
-               "speedup_right_after": top["seconds"] / t_adjacent, "load_average": os.getloadavg()}
+               "speedup_right_after": top["seconds"] / t_adjacent,
+               "blender_cpu_seconds": top["cpu_seconds"], "aobake_cpu_seconds_at_equal_rmse": cpu_equal,
+               "cpu_speedup": top["cpu_seconds"] / cpu_equal, "load_average": os.getloadavg()}
     print(json.dumps(summary, indent=1))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "blender.json"), "w") as f:
