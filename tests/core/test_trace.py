@@ -5,10 +5,11 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
+from aobake.planes import flat_split, largest_flat_part
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import repeat_rows, texels_for_points
 from aobake.trace import OcclusionScene, trace
-from tests.helpers.scenes import mc_tolerance, point_F
+from tests.helpers.scenes import mc_tolerance, point_F, sphere_over_floor
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]
@@ -221,3 +222,39 @@ def test_repeated_origins_are_np_repeat_and_trace_alike():
     clear = scene.unoccluded(strided, d, np.inf)
     np.testing.assert_array_equal(clear, scene.unoccluded(contiguous, d, np.inf))
     assert 0 < clear.mean() < 1
+
+
+@pytest.mark.parametrize("settings", [dict(), dict(weighting="uniform", sampler="random"),
+                                      dict(max_distance=1.5, falloff="linear", spread_angle=120.0),
+                                      dict(target_error=0.02, min_samples=16)])
+def test_a_floor_traced_beside_itself_gives_the_same_sums(settings):
+    """Points of the largest flat part (the floor under a sphere) trace against the other faces
+    alone (aobake.planes): the same rays and sums, bit for bit, as against the whole mesh (a
+    scene passed in is used as it is, unsplit); off-axis shading normals stay with the whole."""
+    mesh = sphere_over_floor()
+    rng = np.random.default_rng(4)
+    floor = np.column_stack([rng.uniform(-3, 3, (300, 2)), np.zeros(300)])
+    top = np.array([[0.0, 0.0, 3.0], [0.5, 0.0, 2.0 + np.sqrt(0.75)]])  # on the sphere
+    texels = texels_for_points(mesh, np.concatenate([floor, top]), np.arange(302))
+    texels.normal[:5] = [0.0, 0.6, 0.8]  # not the floor's normal: not split off
+    on, parts = flat_split(mesh, texels.face, texels.normal)
+    assert on.sum() == 295 and len(parts[0][1]) == len(mesh.faces) - len(largest_flat_part(mesh)[0])
+    s = BakeSettings(samples=64, **settings)
+    split, _ = trace(mesh, texels, s)
+    whole, _ = trace(mesh, texels, s, scene=OcclusionScene(mesh))
+    for a, b in ((split.clear, whole.clear), (split.total, whole.total), (split.direction, whole.direction)):
+        assert np.array_equal(a, b)
+    assert (split.clear[:300] < split.total[:300] - 1).sum() > 20  # the sphere blocks floor rays
+
+
+def test_only_a_flat_part_beside_others_is_split_off():
+    """A lone plane, a bent floor and a box have no part to trace beside; a floor under a box has."""
+    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)[:2]
+    lid = box([-1, -1, 1], [1, 1, 2])
+    assert largest_flat_part(from_arrays(*floor)) is None
+    assert largest_flat_part(from_arrays(*lid)) is None
+    bent = floor[0].copy()
+    bent[:, 2] = 1e-3 * np.maximum(bent[:, 0], 0.0)  # folded along x = 0
+    assert largest_flat_part(from_arrays(*combine((bent, floor[1]), lid))) is None
+    faces, normal = largest_flat_part(from_arrays(*combine(floor, lid)))
+    assert len(faces) == len(floor[1]) and np.allclose(normal, [0, 0, 1])
