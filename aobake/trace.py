@@ -325,7 +325,7 @@ class _TraceState:
     def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray, nested: bool = False):
         n = len(texels)
         self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
-        self.on_plane, self.scenes = np.zeros(n, dtype=bool), (scene,)  # a point's scene: scenes[on_plane] (trace)
+        self.on_plane, self.scenes = np.zeros(n, dtype=bool), (scene, scene)  # a point traces in scenes[on_plane]
         # with a falloff a ray counts 1 - w(t) as clear: float sums; else exact counts
         self.clear = np.zeros(n, dtype=np.float64 if settings.falloff != "none" else np.int64)
         self.total = np.zeros(n, dtype=np.int64)
