@@ -1,10 +1,12 @@
-"""A mesh's largest flat part, which cannot occlude its own points' rays.  [pure]
+"""Points whose rays only part of the mesh can meet: a flat part's, an open face's.  [pure]
 
 A connected part whose faces all lie in one plane (a ground under a model) cannot block a ray
 that leaves a point of it into the open half-space in front: the ray never comes back to the
 plane. Its points can then be traced against the rest of the mesh alone (aobake.trace.trace),
 with the same result bit for bit: on the floor under a disk (scripts/bench/bench_blender.py)
-Embree takes about a sixth less time for a floor ray, and the whole trace 1.05x less CPU.
+Embree takes about a sixth less time for a floor ray, and the whole trace 1.05x less CPU. A
+face with the whole mesh behind its plane (the top of the highest object) likewise has nothing
+to meet: its points trace against no triangles at all (the disk's top, 1.03-1.05x more).
 
 Only points whose shading normal is the plane's qualify (NORMAL_COS: within 4.5e-7 rad): a
 cosine-weighted ray then rises at least 2^-12 (sampling: z = sqrt(1 - u0), u0 <= 1 - 2^-24), and
@@ -50,17 +52,38 @@ def largest_flat_part(mesh) -> tuple[np.ndarray, np.ndarray] | None:
     return np.flatnonzero(labels == best), normals[first[best]]
 
 
-def flat_split(mesh, face: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, list] | None:
-    """(on (n,) bool, parts) for points on faces `face` (n,) with unit shading normals `normal`
-    (n, 3): the points that lie on the mesh's largest flat part and face its way, and the faces
-    off that part, all that can occlude them, as OcclusionScene's parts [(vertices, faces)].
-    None when there is no such part or too few points are on it to pay a scene of their own
-    (MIN_SHARE)."""
-    flat = largest_flat_part(mesh)
-    if flat is None or not len(face):
+def open_faces(mesh) -> np.ndarray:
+    """(F,) bool: faces with all of the mesh's bounding box on or behind their plane (FLAT_REL),
+    so nothing lies in front of them (the top of the highest object): a ray leaving one of their
+    points into the half-space in front meets nothing."""
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    n = mesh.face_normals()
+    ahead = (corners @ n.T).max(axis=0) - np.einsum("fd,fd->f", n, mesh.vertices[mesh.faces[:, 0]])
+    return ahead <= FLAT_REL * float((hi - lo).max())
+
+
+def scene_split(mesh, face: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, list] | None:
+    """(which (n,) int64, [parts, ...]) for points on faces `face` (n,) with unit shading normals
+    `normal` (n, 3) that face their face's way: which scene each traces in, 0 the whole mesh's
+    and k the one of OcclusionScene parts [(vertices, faces)] number k - 1. The points of the
+    mesh's largest flat part, where a quarter of the points or more lie (MIN_SHARE: a scene of
+    their own pays), get the faces off that part; points of open_faces get no faces at all.
+    None when no point is either."""
+    if not len(face):
         return None
-    faces, n = flat
-    off = np.ones(len(mesh.faces), dtype=bool)
-    off[faces] = False
-    on = ~off[face] & (np.asarray(normal, dtype=np.float64) @ n >= NORMAL_COS)
-    return (on, [(mesh.vertices, mesh.faces[off])]) if on.mean() >= MIN_SHARE else None
+    which, scenes = np.zeros(len(face), dtype=np.int64), []
+    facing = np.einsum("nd,nd->n", np.asarray(normal, dtype=np.float64), mesh.face_normals()[face]) >= NORMAL_COS
+    flat = largest_flat_part(mesh)
+    if flat is not None:
+        off = np.ones(len(mesh.faces), dtype=bool)
+        off[flat[0]] = False
+        on = ~off[face] & facing
+        if on.mean() >= MIN_SHARE:
+            scenes.append([(mesh.vertices, mesh.faces[off])])
+            which[on] = len(scenes)
+    clear = open_faces(mesh)[face] & facing
+    if clear.any():
+        scenes.append([])
+        which[clear] = len(scenes)
+    return (which, scenes) if scenes else None

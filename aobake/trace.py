@@ -16,7 +16,7 @@ from .maps import PointSums
 from .mesh import Mesh
 from .occlusion.clearance import ClearanceScene, cleared_origins
 from .occlusion.occluders import OccludingSet, SceneOccluders, describe, falloff_weight, occluding_sets
-from .planes import flat_split
+from .planes import scene_split
 from .progress import NULL_PROGRESS
 from .sampling import hemisphere_directions
 from .surface import OFFSET_REL, Texels, lift_points, repeat_rows
@@ -245,7 +245,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     if occluders is not None and scene is None:
         return trace_occluded(mesh, texels, settings, progress, occluders)
     # the lifts are checked (aobake.occlusion.clearance) on a worker as the first round traces; moved points trace again
-    split = flat_split(mesh, texels.face, texels.normal) if scene is None else None
+    split = scene_split(mesh, texels.face, texels.normal) if scene is None else None
     scene = scene or OcclusionScene(mesh)
     clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
@@ -261,8 +261,8 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     try:
         checking = pool.submit(cleared_origins, mesh, texels, clearance, lifts)
         state = _TraceState(scene, texels, settings, lifts.origin, nested)
-        if split is not None:  # a flat part's points trace against the other faces alone (aobake.planes): same sums
-            state.on_plane, state.scenes = split[0], (scene, OcclusionScene(mesh, split[1]))
+        if split is not None:  # points that only part of the mesh can occlude (aobake.planes): the same sums
+            state.which, state.scenes = split[0], (scene, *(OcclusionScene(mesh, parts) for parts in split[1]))
         state.run_round(pool, np.arange(len(texels)), first_round, progress)
         origins, contact = checking.result()
         redo = state.move_origins(origins, contact)
@@ -325,7 +325,7 @@ class _TraceState:
     def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray, nested: bool = False):
         n = len(texels)
         self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
-        self.on_plane, self.scenes = np.zeros(n, dtype=bool), (scene, scene)  # a point traces in scenes[on_plane]
+        self.which, self.scenes = np.zeros(n, dtype=np.int64), (scene,)  # a point traces in scenes[which]
         # with a falloff a ray counts 1 - w(t) as clear: float sums; else exact counts
         self.clear = np.zeros(n, dtype=np.float64 if settings.falloff != "none" else np.int64)
         self.total = np.zeros(n, dtype=np.int64)
@@ -367,7 +367,7 @@ class _TraceState:
         work = []
         for points, count in rounds:
             per_chunk = max(1, chunk_rays // count)
-            for sub in (points[~self.on_plane[points]], points[self.on_plane[points]]):  # one scene a chunk
+            for sub in (points[self.which[points] == k] for k in range(len(self.scenes))):  # one scene a chunk
                 work += [(sub[s:s + per_chunk], count) for s in range(0, len(sub), per_chunk)]
         for _ in pool.map(lambda w: self._chunk(w[0], w[1], progress), work):
             pass
@@ -379,7 +379,7 @@ class _TraceState:
                                      spread=s.spread_angle)
         o = repeat_rows(self.origins[idx], count)
         t0 = time.perf_counter()
-        ok = self._clear(self.scenes[int(self.on_plane[idx[0]])], o, dirs.reshape(-1, 3)).reshape(len(idx), count)
+        ok = self._clear(self.scenes[self.which[idx[0]]], o, dirs.reshape(-1, 3)).reshape(len(idx), count)
         self.embree_time.append(time.perf_counter() - t0)
         mid = (first + count) // 2 - first  # rays of this round within the first half of the point's total
         if self.half is not None and mid >= 0:

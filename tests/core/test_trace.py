@@ -5,11 +5,11 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
-from aobake.planes import flat_split, largest_flat_part
+from aobake.planes import largest_flat_part, open_faces, scene_split
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import repeat_rows, texels_for_points
 from aobake.trace import OcclusionScene, trace
-from tests.helpers.scenes import mc_tolerance, point_F, sphere_over_floor
+from tests.helpers.scenes import mc_tolerance, point_F
 
 N = 1024
 SAMPLERS = ["sobol", "stratified", "random"]
@@ -227,24 +227,29 @@ def test_repeated_origins_are_np_repeat_and_trace_alike():
 @pytest.mark.parametrize("settings", [dict(), dict(weighting="uniform", sampler="random"),
                                       dict(max_distance=1.5, falloff="linear", spread_angle=120.0),
                                       dict(target_error=0.02, min_samples=16)])
-def test_a_floor_traced_beside_itself_gives_the_same_sums(settings):
-    """Points of the largest flat part (the floor under a sphere) trace against the other faces
-    alone (aobake.planes): the same rays and sums, bit for bit, as against the whole mesh (a
-    scene passed in is used as it is, unsplit); off-axis shading normals stay with the whole."""
-    mesh = sphere_over_floor()
+def test_points_traced_against_part_of_the_mesh_give_the_same_sums(settings):
+    """A box floating over a floor: the floor's points trace against the box alone and the box
+    top's (nothing in front of it) against nothing (aobake.planes), the same rays and sums bit
+    for bit as against the whole mesh (a scene passed in is used as it is, unsplit); off-axis
+    shading normals and the box's sides stay with the whole mesh."""
+    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)[:2]
+    mesh = from_arrays(*combine(floor, box([-1, -1, 0.5], [1, 1, 2])))
     rng = np.random.default_rng(4)
-    floor = np.column_stack([rng.uniform(-3, 3, (300, 2)), np.zeros(300)])
-    top = np.array([[0.0, 0.0, 3.0], [0.5, 0.0, 2.0 + np.sqrt(0.75)]])  # on the sphere
-    texels = texels_for_points(mesh, np.concatenate([floor, top]), np.arange(302))
-    texels.normal[:5] = [0.0, 0.6, 0.8]  # not the floor's normal: not split off
-    on, parts = flat_split(mesh, texels.face, texels.normal)
-    assert on.sum() == 295 and len(parts[0][1]) == len(mesh.faces) - len(largest_flat_part(mesh)[0])
+    points = np.concatenate([np.column_stack([rng.uniform(-3, 3, (300, 2)), np.zeros(300)]),
+                             np.column_stack([rng.uniform(-0.9, 0.9, (20, 2)), np.full(20, 2.0)]),
+                             np.column_stack([np.ones(5), rng.uniform(-0.9, 0.9, 5), rng.uniform(0.6, 1.9, 5)])])
+    texels = texels_for_points(mesh, points, np.arange(len(points)))
+    texels.normal[:5] = [0.0, 0.6, 0.8]  # not the floor's normal
+    which, parts = scene_split(mesh, texels.face, texels.normal)
+    assert np.array_equal(which, np.r_[np.zeros(5), np.ones(295), np.full(20, 2), np.zeros(5)])
+    assert len(parts[0][0][1]) == 12 and parts[1] == []  # the box's faces; none
     s = BakeSettings(samples=64, **settings)
     split, _ = trace(mesh, texels, s)
     whole, _ = trace(mesh, texels, s, scene=OcclusionScene(mesh))
     for a, b in ((split.clear, whole.clear), (split.total, whole.total), (split.direction, whole.direction)):
         assert np.array_equal(a, b)
-    assert (split.clear[:300] < split.total[:300] - 1).sum() > 20  # the sphere blocks floor rays
+    assert (split.clear[:300] < split.total[:300] - 1).sum() > 20  # the box blocks floor rays
+    assert np.array_equal(split.clear[300:320], split.total[300:320])  # the top sees the open sky
 
 
 def test_only_a_flat_part_beside_others_is_split_off():
@@ -258,3 +263,6 @@ def test_only_a_flat_part_beside_others_is_split_off():
     assert largest_flat_part(from_arrays(*combine((bent, floor[1]), lid))) is None
     faces, normal = largest_flat_part(from_arrays(*combine(floor, lid)))
     assert len(faces) == len(floor[1]) and np.allclose(normal, [0, 0, 1])
+    # only the lid's top has the whole box behind its plane
+    tops = open_faces(from_arrays(*combine(floor, lid)))
+    assert tops.sum() == 2 and np.all(from_arrays(*lid).face_normals()[tops[len(floor[1]):]] @ [0, 0, 1] > 0.99)
