@@ -325,7 +325,7 @@ class _TraceState:
     def __init__(self, scene: OcclusionScene, texels: Texels, settings, origins: np.ndarray, nested: bool = False):
         n = len(texels)
         self.scene, self.texels, self.settings, self.origins = scene, texels, settings, origins
-        self.which, self.scenes = np.zeros(n, dtype=np.int64), (scene,)  # a point traces in scenes[which]
+        self.which, self.scenes = np.zeros(n, dtype=np.int64), tuple([scene])  # a point traces in scenes[which]
         # with a falloff a ray counts 1 - w(t) as clear: float sums; else exact counts
         self.clear = np.zeros(n, dtype=np.float64 if settings.falloff != "none" else np.int64)
         self.total = np.zeros(n, dtype=np.int64)
