@@ -5,7 +5,7 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
-from aobake.planes import largest_flat_part, open_faces, scene_split
+from aobake.planes import scene_split
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import repeat_rows, texels_for_points
 from aobake.trace import OcclusionScene, trace
@@ -252,17 +252,22 @@ def test_points_traced_against_part_of_the_mesh_give_the_same_sums(settings):
     assert np.array_equal(split.clear[300:320], split.total[300:320])  # the top sees the open sky
 
 
-def test_only_a_flat_part_beside_others_is_split_off():
-    """A lone plane, a bent floor and a box have no part to trace beside; a floor under a box has."""
+def test_a_folded_floor_splits_off_its_flat_half():
+    """Faces in one plane need not be one part: the flat half of a folded floor traces against
+    the fold and the box; the folded half against the whole mesh; the box's top against nothing."""
     floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)[:2]
-    lid = box([-1, -1, 1], [1, 1, 2])
-    assert largest_flat_part(from_arrays(*floor)) is None
-    assert largest_flat_part(from_arrays(*lid)) is None
     bent = floor[0].copy()
     bent[:, 2] = 1e-3 * np.maximum(bent[:, 0], 0.0)  # folded along x = 0
-    assert largest_flat_part(from_arrays(*combine((bent, floor[1]), lid))) is None
-    faces, normal = largest_flat_part(from_arrays(*combine(floor, lid)))
-    assert len(faces) == len(floor[1]) and np.allclose(normal, [0, 0, 1])
-    # only the lid's top has the whole box behind its plane
-    tops = open_faces(from_arrays(*combine(floor, lid)))
-    assert tops.sum() == 2 and np.all(from_arrays(*lid).face_normals()[tops[len(floor[1]):]] @ [0, 0, 1] > 0.99)
+    mesh = from_arrays(*combine((bent, floor[1]), box([-1, -1, 0.5], [1, 1, 2])))
+    rng = np.random.default_rng(5)
+    x = np.r_[rng.uniform(-3.5, -0.5, 100), rng.uniform(0.5, 3.5, 100)]
+    points = np.concatenate([np.column_stack([x, rng.uniform(-3, 3, 200), 1e-3 * np.maximum(x, 0.0)]),
+                             np.column_stack([rng.uniform(-0.9, 0.9, (20, 2)), np.full(20, 2.0)])])
+    texels = texels_for_points(mesh, points, np.arange(len(points)))
+    texels.normal[:] = mesh.face_normals()[texels.face]
+    which, parts = scene_split(mesh, texels.face, texels.normal)
+    assert np.array_equal(which, np.r_[np.ones(100), np.zeros(100), np.full(20, 2)])
+    assert len(parts[0][0][1]) == 4 + 12 and parts[1] == []  # the folded half's faces and the box's
+    split, _ = trace(mesh, texels, BakeSettings(samples=32))
+    whole, _ = trace(mesh, texels, BakeSettings(samples=32), scene=OcclusionScene(mesh))
+    assert np.array_equal(split.clear, whole.clear) and np.array_equal(split.direction, whole.direction)
