@@ -42,9 +42,10 @@ def scene_split(mesh, face: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray,
         return None
     facing = _facing(fn, face, normal)
     which, scenes = np.zeros(len(face), dtype=np.int64), []
-    if plane is not None:
-        on = facing & plane[mesh.faces[face]].all(axis=1)
-        off = ~plane[mesh.faces].all(axis=1)
+    if plane is not None:  # its points: faces in it, normals its own (either way)
+        near, n = plane
+        on = facing & near[mesh.faces[face]].all(axis=1) & (np.abs(fn[face] @ n) >= NORMAL_COS)
+        off = ~near[mesh.faces].all(axis=1)
         if on.mean() >= MIN_SHARE and off.any():
             scenes.append([(mesh.vertices, mesh.faces[off])])
             which[on] = len(scenes)
@@ -67,9 +68,10 @@ def _facing(fn: np.ndarray, face: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.einsum("nd,nd->n", np.asarray(normal, dtype=np.float64), fn[face]) >= NORMAL_COS
 
 
-def _plane(mesh, face: np.ndarray, facing: np.ndarray, tol: float) -> np.ndarray | None:
-    """(V,) bool the vertices in the plane that holds the most facing points of a sample (faces
-    `face` (m,)), trying the planes of CANDIDATES of them; None when it holds under MIN_SHARE."""
+def _plane(mesh, face: np.ndarray, facing: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """((V,) bool the vertices in it, (3,) its normal) of the plane that holds the most facing
+    points of a sample (faces `face` (m,)), trying the planes of CANDIDATES of them; None when
+    it holds under MIN_SHARE."""
     idx = np.flatnonzero(facing)
     fn, pn = mesh.face_normals(), mesh.face_normals()[face]
     best, most = None, MIN_SHARE * len(face)
@@ -80,5 +82,5 @@ def _plane(mesh, face: np.ndarray, facing: np.ndarray, tol: float) -> np.ndarray
         near = np.abs((mesh.vertices - mesh.vertices[mesh.faces[f, 0]]) @ fn[f]) <= tol
         on = same & near[mesh.faces[face]].all(axis=1)
         if on.sum() >= most:
-            best, most = near, on.sum()
+            best, most = (near, fn[f]), on.sum()
     return best
