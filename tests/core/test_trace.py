@@ -5,6 +5,7 @@ import pytest
 
 from aobake.config import BakeSettings
 from aobake.mesh import from_arrays
+from aobake.planes import scene_split
 from aobake.scenes import box, combine, icosphere, quad
 from aobake.surface import repeat_rows, texels_for_points
 from aobake.trace import OcclusionScene, trace
@@ -221,3 +222,52 @@ def test_repeated_origins_are_np_repeat_and_trace_alike():
     clear = scene.unoccluded(strided, d, np.inf)
     np.testing.assert_array_equal(clear, scene.unoccluded(contiguous, d, np.inf))
     assert 0 < clear.mean() < 1
+
+
+@pytest.mark.parametrize("settings", [dict(), dict(weighting="uniform", sampler="random"),
+                                      dict(max_distance=1.5, falloff="linear", spread_angle=120.0),
+                                      dict(target_error=0.02, min_samples=16)])
+def test_points_traced_against_part_of_the_mesh_give_the_same_sums(settings):
+    """A box floating over a floor: the floor's points trace against the box alone and the box
+    top's (nothing in front of it) against nothing (aobake.planes), the same rays and sums bit
+    for bit as against the whole mesh (a scene passed in is used as it is, unsplit); off-axis
+    shading normals and the box's sides stay with the whole mesh."""
+    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)[:2]
+    mesh = from_arrays(*combine(floor, box([-1, -1, 0.5], [1, 1, 2])))
+    rng = np.random.default_rng(4)
+    points = np.concatenate([np.column_stack([rng.uniform(-3, 3, (300, 2)), np.zeros(300)]),
+                             np.column_stack([rng.uniform(-0.9, 0.9, (20, 2)), np.full(20, 2.0)]),
+                             np.column_stack([np.ones(5), rng.uniform(-0.9, 0.9, 5), rng.uniform(0.6, 1.9, 5)])])
+    texels = texels_for_points(mesh, points, np.arange(len(points)))
+    texels.normal[:5] = [0.0, 0.6, 0.8]  # not the floor's normal
+    which, parts = scene_split(mesh, texels.face, texels.normal)
+    assert np.array_equal(which, np.r_[np.zeros(5), np.ones(295), np.full(20, 2), np.zeros(5)])
+    assert len(parts[0][0][1]) == 12 and parts[1] == []  # the box's faces; none
+    s = BakeSettings(samples=64, **settings)
+    split, _ = trace(mesh, texels, s)
+    whole, _ = trace(mesh, texels, s, scene=OcclusionScene(mesh))
+    for a, b in ((split.clear, whole.clear), (split.total, whole.total), (split.direction, whole.direction)):
+        assert np.array_equal(a, b)
+    assert (split.clear[:300] < split.total[:300] - 1).sum() > 20  # the box blocks floor rays
+    assert np.array_equal(split.clear[300:320], split.total[300:320])  # the top sees the open sky
+
+
+def test_a_folded_floor_splits_off_its_flat_half():
+    """Faces in one plane need not be one part: the flat half of a folded floor traces against
+    the fold and the box; the folded half against the whole mesh; the box's top against nothing."""
+    floor = quad([-4, -4, 0], [8, 0, 0], [0, 8, 0], n=2)[:2]
+    bent = floor[0].copy()
+    bent[:, 2] = 1e-3 * np.maximum(bent[:, 0], 0.0)  # folded along x = 0
+    mesh = from_arrays(*combine((bent, floor[1]), box([-1, -1, 0.5], [1, 1, 2])))
+    rng = np.random.default_rng(5)
+    x = np.r_[rng.uniform(-3.5, -0.5, 100), rng.uniform(0.5, 3.5, 100)]
+    points = np.concatenate([np.column_stack([x, rng.uniform(-3, 3, 200), 1e-3 * np.maximum(x, 0.0)]),
+                             np.column_stack([rng.uniform(-0.9, 0.9, (20, 2)), np.full(20, 2.0)])])
+    texels = texels_for_points(mesh, points, np.arange(len(points)))
+    texels.normal[:] = mesh.face_normals()[texels.face]
+    which, parts = scene_split(mesh, texels.face, texels.normal)
+    assert np.array_equal(which, np.r_[np.ones(100), np.zeros(100), np.full(20, 2)])
+    assert len(parts[0][0][1]) == 4 + 12 and parts[1] == []  # the folded half's faces and the box's
+    split, _ = trace(mesh, texels, BakeSettings(samples=32))
+    whole, _ = trace(mesh, texels, BakeSettings(samples=32), scene=OcclusionScene(mesh))
+    assert np.array_equal(split.clear, whole.clear) and np.array_equal(split.direction, whole.direction)
