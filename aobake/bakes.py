@@ -3,6 +3,7 @@ plain data that `aobake.pipeline.bake` returns and `aobake.exchange.bakedir.writ
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,18 @@ class TextureBake:
     tiles: dict = field(default_factory=dict)  # UDIM bakes: {tile number: TextureBake} (bake_udim)
     sets: dict = field(default_factory=dict)  # texture sets: {set name: TextureBake} (bake_sets)
     set_faces: dict = field(default_factory=dict)  # texture sets: {set name: (F,) bool faces}
+    point_count: int | None = None  # a texture set's points, its texels dropped once baked (without_points)
+
+    @property
+    def n_points(self) -> int:
+        """The surface points traced (texels, or sub-texel points with --supersample)."""
+        return len(self.texels) if self.point_count is None else self.point_count
+
+    def without_points(self) -> TextureBake:
+        """This bake with its surface points dropped and their count kept: a texture set's, once
+        baked, so that memory holds one set's working set at a time (pipeline.bake_sets); what
+        the writer needs (maps, Bt, the atlas) stays."""
+        return dataclasses.replace(self, texels=self.texels.subset(slice(0, 0)), point_count=self.n_points)
 
 
 @dataclass

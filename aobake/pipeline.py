@@ -392,7 +392,7 @@ def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat |
     plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
     results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
                                     None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
-                                    flat=flat) for s in sets}
+                                    flat=flat).without_points() for s in sets}
     first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},

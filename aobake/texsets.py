@@ -238,7 +238,7 @@ def set_totals(results: dict) -> tuple[dict, dict]:
         for k, v in r.seconds.items():
             seconds[k] = seconds.get(k, 0.0) + v
     counts = {"triangles": int(len(first.mesh.faces)), "texels_covered": int(F.size),
-              "points": int(sum(len(r.texels) for r in results.values())),
+              "points": int(sum(r.n_points for r in results.values())),
               "rays": int(sum(r.info.get("rays", 0) for r in results.values()))}
     stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
     return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds

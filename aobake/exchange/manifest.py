@@ -58,7 +58,7 @@ def bake_manifest(result, seconds: dict, files: dict) -> dict:
         **manifest_header(result.inputs, result.settings),
         "atlas": atlas_summary(atlas),
         "counts": {"triangles": int(len(result.mesh.faces)), "texels_covered": int(covered.sum()),
-                   "points": int(len(result.texels)), "rays": int(result.info.get("rays", 0)),
+                   "points": int(result.n_points), "rays": int(result.info.get("rays", 0)),
                    **({"texels_missed": int((result.misses >= 1).sum())}
                       if getattr(result, "misses", None) is not None else {})},
         "trace": result.info,
