@@ -73,7 +73,8 @@ class TextureBake:
         """This bake with its surface points dropped and their count kept: a texture set's, once
         baked, so that memory holds one set's working set at a time (pipeline.bake_sets); what
         the writer needs (maps, Bt, the atlas) stays."""
-        return dataclasses.replace(self, texels=self.texels.subset(slice(0, 0)), point_count=self.n_points)
+        none = np.zeros(0, dtype=np.int64)  # an index array: a slice would keep views of the whole arrays
+        return dataclasses.replace(self, texels=self.texels.subset(none), point_count=self.n_points)
 
 
 @dataclass

@@ -203,3 +203,18 @@ def test_a_materials_mirrored_island_keeps_its_set_but_a_stack_does_not(tmp_path
     assert "texture_sets" not in auto and auto["atlas"]["source"] == "xatlas"
     keep = bake_folder([src], str(tmp_path / "keep"), settings(samples=4, uv="keep")).manifest
     assert [e["name"] for e in keep["texture_sets"]] == ["small", "big"]
+
+
+def test_a_baked_set_keeps_its_point_count_not_its_points(tmp_path):
+    """Sets bake one after another: once baked, a set holds its maps and the count of its points,
+    not the points themselves (a slice would have kept views of the whole arrays alive, so every
+    set baked so far stayed in memory: 4.1 GB peak for 6 x 2048²)."""
+    from aobake.pipeline import bake
+
+    src = write_material_obj(tmp_path / "pair.obj", materials())
+    result = bake([src], settings(samples=16))
+    assert set(result.sets) == {"small", "big"}
+    for part in result.sets.values():
+        assert len(part.texels) == 0 and part.texels.position.base is None
+        assert part.n_points == part.maps.coverage.sum() > 0  # one point per covered texel: padding 0, no overlap
+    assert result.extra["counts"]["points"] == sum(p.n_points for p in result.sets.values())
