@@ -381,6 +381,7 @@ def test_hostile_configs_are_one_line_errors(tmp_path, text, says):
     assert r.exit_code == 2 and says in r.output and one_line_error(r.output), r.output
 
 
+@pytest.mark.slow  # 3000 assets' dry run: a scale check, run by make test-all
 def test_many_assets_are_checked_in_linear_time(tmp_path):
     """A 50 MB config (890k assets) printed nothing for over 120 s: the duplicate-name check was
     quadratic. 40k assets take a few seconds now; quadratic, they took minutes."""
@@ -508,6 +509,7 @@ def test_bad_scheduler_addresses_are_one_line(tmp_path, address):
     assert time.perf_counter() - t0 < 5 and not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow  # waits out a connect timeout
 def test_an_unreachable_scheduler_fails_in_bounded_time(tmp_path):
     pytest.importorskip("distributed")
     cfg = tmp_path / "c.toml"
@@ -575,6 +577,7 @@ def test_local_cluster_ports_admit_no_one_else():
             assert not reply.startswith(b"HTTP"), port
 
 
+@pytest.mark.slow  # starts a TLS Dask scheduler and worker
 def test_tls_scheduler_with_certificate_options(tmp_path):
     """`tls://` crashed. A TLS scheduler works with --tls-ca/--tls-cert/--tls-key, and without the
     certificate the connection fails with one line."""
