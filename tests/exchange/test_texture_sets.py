@@ -2,6 +2,7 @@
 of maps per material, and its NAME.glb points every material at its own map."""
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pygltflib
@@ -11,9 +12,8 @@ from aobake.config import BakeSettings
 from aobake.exchange.gltfasset import flatten, read_asset
 from aobake.exchange.images import read_image
 from aobake.gltfbake import texture_sets
-from tests.helpers.gltf_builder import GltfBuilder
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
-from tests.helpers.uvscenes import plate, quad_part
+from tests.helpers.uvscenes import plate, quad_part, write_material_gltf
 
 R = 16
 
@@ -22,24 +22,11 @@ def two_material_asset(path):
     """'open': a quad facing down into nothing (F = 1); 'shaded': a quad facing up under a plate
     1000 wide at height 0.5 (F < 4e-7), the plate in the same primitive with no UV area. Both
     quads fill [0, 1]^2 of TEXCOORD_0."""
-    b = GltfBuilder()
-    b.doc["materials"] = [{"name": "open"}, {"name": "shaded part"}]
-    ov, of, ouv = quad_part(-3, -2, 0, False, lambda x, y: (x + 3, y))
     sv, sf, suv = quad_part(0, 1, 0, True, lambda x, y: (x, y))
     pv, pf, puv = plate(0.5)
-    sv, sf, suv = np.concatenate([sv, pv]), np.concatenate([sf, pf + len(sv)]), np.concatenate([suv, puv + 0.5])
-    prims = []
-    for k, (v, f, uv) in enumerate(((ov, of, ouv), (sv, sf, suv))):
-        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        normals = np.zeros_like(v)
-        normals[f.reshape(-1)] = np.repeat(n / np.linalg.norm(n, axis=1, keepdims=True), 3, axis=0)
-        gl_uv = np.column_stack([uv[:, 0], 1 - uv[:, 1]]).astype(np.float32)  # glTF's v runs down
-        prims.append({"attributes": {"POSITION": b.accessor(v.astype(np.float32)),
-                                     "NORMAL": b.accessor(normals.astype(np.float32)), "TEXCOORD_0": b.accessor(gl_uv)},
-                      "indices": b.accessor(f.reshape(-1).astype(np.uint32), 5125), "material": k})
-    b.doc["meshes"] = [{"name": "pair", "primitives": prims}]
-    b.node(mesh=0, name="pair")
-    return b.write(path)
+    shaded = [(sv, sf, suv), (pv, pf, puv + 0.5)]
+    return Path(write_material_gltf(path, {"open": [quad_part(-3, -2, 0, False, lambda x, y: (x + 3, y))],
+                                           "shaded part": shaded}, name="pair"))
 
 
 def test_each_material_bakes_its_own_set(tmp_path):

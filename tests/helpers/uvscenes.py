@@ -90,9 +90,10 @@ def write_material_obj(path, materials: dict) -> str:
     return path
 
 
-def write_material_gltf(path, materials: dict) -> str:
-    """A GLB of one mesh with a primitive per material (flat normals, TEXCOORD_0 in glTF's
-    convention): materials {name: [(vertices, faces, uv), ...]} as write_material_obj's."""
+def write_material_gltf(path, materials: dict, name: str = "sets") -> str:
+    """A GLB of one mesh (and its node, both called `name`) with a primitive per material (flat
+    normals, TEXCOORD_0 in glTF's convention): materials {name: [(vertices, faces, uv), ...]}
+    as write_material_obj's."""
     b = GltfBuilder()
     b.doc["materials"] = [{"name": name} for name in materials]
     prims = []
@@ -106,8 +107,8 @@ def write_material_gltf(path, materials: dict) -> str:
         prims.append({"attributes": {"POSITION": b.accessor(v.astype(np.float32)),
                                      "NORMAL": b.accessor(normals.astype(np.float32)), "TEXCOORD_0": b.accessor(gl_uv)},
                       "indices": b.accessor(f.reshape(-1).astype(np.uint32), 5125), "material": k})
-    b.doc["meshes"] = [{"name": "sets", "primitives": prims}]
-    b.node(mesh=0, name="sets")
+    b.doc["meshes"] = [{"name": name, "primitives": prims}]
+    b.node(mesh=0, name=name)
     return str(b.write(path))
 
 
