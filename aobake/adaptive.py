@@ -12,7 +12,9 @@ the error within its 7 x 7 window of the fine grid (shape_i = b_i^SHAPE x mean_w
 shrunk towards the window's mean); kappa(n) = E[e^2] / E[d^2], the true error
 over the nested difference, was measured against 8192-ray references and is nearly the same on
 every scene (0.32-0.43 at 32 rays, 0.64-0.66 at 256, 0.5 at 1024: the table KAPPA, interpolated in
-log n; lower where n / 2 is no power of two).
+log n; lower where n / 2 is no power of two). ratio_w is shrunk towards its band's ratio by
+PRIOR_POINTS mixed points' worth: a window holding one mixed point whose two halves agree by
+chance (about 1 in 5 at 32 rays, at chart borders) would otherwise say sigma = 0 and stop it.
 
 A point whose rays all agree (all clear or all blocked) shows no difference and may hide a thin
 occluder. It stops only where every traced point of its window agrees too (an open region:
@@ -54,6 +56,7 @@ TAIL_X = 64.0  # target / sigma beyond which P(|error| > target) is 0 (it is bel
 # 1.8x their guarded binomial variance (bunny), which GUARD multiplies
 SHAPE = 0.5
 GUARD = 2.0
+PRIOR_POINTS = 2.0  # mixed points' worth of its band's ratio a window's ratio is shrunk towards
 BINS = 64  # histogram bins of log sigma per band in the plan's bisection
 STEPS = 8  # planned counts per octave (multiples of 16): coarser ladders overshoot the target
 KAPPA_COUNTS = (32, 64, 128, 256, 512, 1024)
@@ -77,12 +80,16 @@ def windows(pixel: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray]:
     return band * (-(-fine // WINDOW)) + col // WINDOW, band
 
 
-def nested_error2(clear: np.ndarray, half: np.ndarray, total: np.ndarray, window: np.ndarray):
+def nested_error2(clear: np.ndarray, half: np.ndarray, total: np.ndarray, window: np.ndarray,
+                  band: np.ndarray | None = None):
     """Estimated error^2 of F = clear / total from the nested difference with F(total / 2) = half / (total / 2).
 
     clear, half : (n,) clear counts (or weights) after `total` and total // 2 rays
     total : (n,) int rays per point (even)
     window : (n,) int pooling window of each point
+    band : (n,) int planning band of each point (a window lies in one), or None: a window's ratio
+        is then its own alone; with it, shrunk towards its band's by PRIOR_POINTS mixed points
+        (a window of one mixed point whose two halves agree by chance would otherwise say 0)
     Returns (sigma2 (n,), stop (n,) bool): stop marks points whose window agrees throughout
     (sigma2 0).
     """
@@ -92,13 +99,21 @@ def nested_error2(clear: np.ndarray, half: np.ndarray, total: np.ndarray, window
     b = p * (1.0 - p) / n
     mixed = (clear > 0) & (clear < n)
     _, w = np.unique(window, return_inverse=True)
-    num = np.bincount(w, weights=np.where(mixed, d2, 0.0))
-    den = np.bincount(w, weights=np.where(mixed, b, 0.0))
-    ratio = num / np.where(den > 0, den, 1.0)
+    num: np.ndarray = np.bincount(w, weights=np.where(mixed, d2, 0.0))
+    den: np.ndarray = np.bincount(w, weights=np.where(mixed, b, 0.0))
     count = np.bincount(w, weights=mixed)
+    mean_b = den / np.maximum(count, 1)
+    if band is not None:
+        _, k = np.unique(band, return_inverse=True)
+        band_num = np.bincount(k, weights=np.where(mixed, d2, 0.0))
+        band_den = np.bincount(k, weights=np.where(mixed, b, 0.0))
+        window_band = np.zeros(len(num), dtype=np.int64)
+        window_band[w] = k
+        prior = (band_num / np.where(band_den > 0, band_den, 1.0))[window_band]
+        num, den = num + PRIOR_POINTS * mean_b * prior, den + PRIOR_POINTS * mean_b
+    ratio = num / np.where(den > 0, den, 1.0)
     stop = (count == 0)[w]
-    mean_b = (den / np.maximum(count, 1))[w]
-    shape = np.where(mixed, b ** SHAPE * mean_b ** (1 - SHAPE), b * GUARD)
+    shape = np.where(mixed, b ** SHAPE * mean_b[w] ** (1 - SHAPE), b * GUARD)
     return np.where(stop, 0.0, kappa(total) * ratio[w] * shape), stop
 
 
@@ -219,12 +234,12 @@ def nested_rounds(state, pool, active: np.ndarray, first: int, progress) -> tupl
     round); 0 for the points not active."""
     s, t = state.settings, state.texels
     window, band = windows(t.pixel[active], t.resolution * t.supersample)
-    sigma2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window)
+    sigma2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window, band)
     counts, predicted2 = plan_counts(sigma2, first, s.samples, band, s.target_error, s.target_metric)
     rounds = [(active[counts == n], int(n) - first) for n in np.unique(counts[counts > first])[::-1]]
     progress.total += sum(len(p) * c for p, c in rounds)
     state.run_rounds(pool, rounds, progress)
-    estimated2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window)
+    estimated2, _ = nested_error2(state.clear[active], state.half[active], state.total[active], window, band)
     predicted, estimated = np.zeros(len(t)), np.zeros(len(t))
     predicted[active], estimated[active] = np.sqrt(predicted2), np.sqrt(estimated2)
     return predicted, estimated

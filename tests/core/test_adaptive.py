@@ -214,3 +214,25 @@ def test_target_error_on_the_command_line_lifts_the_default_ray_cap(tmp_path):
                                       "--no-cache", "-q", *extra])
         assert r.exit_code == 0, r.output
         assert json.loads((out / "scene_manifest.json").read_text())["settings"]["samples"] == cap
+
+
+def test_a_lone_mixed_point_whose_halves_agree_takes_part_of_its_band_s_ratio():
+    """Found by the rays2 round: alone in its window, a mixed point whose two nested halves agree
+    by chance (F(32) = F(16) = 1/2, d = 0) had ratio 0, so sigma 0: it stopped after the pilot
+    with a binomial error near 0.09. With its band (another window of the same band: ratio r) the
+    window's ratio is (0 + PRIOR_POINTS b r) / (b + PRIOR_POINTS b) = r PRIOR_POINTS / (1 + PRIOR_POINTS)."""
+    clear, half = np.array([16.0, 16.0, 8.0]), np.array([8.0, 6.0, 4.0])
+    window, band = np.array([0, 1, 1]), np.array([0, 0, 0])
+    alone, _ = ad.nested_error2(clear[:1], half[:1], np.full(1, 32), window[:1])
+    assert alone[0] == 0.0  # without the band: the hole
+    sigma2, stop = ad.nested_error2(clear, half, np.full(3, 32), window, band)
+    d2 = (clear / 32 - half / 16) ** 2
+    p = (clear + 0.5) / 33
+    b = p * (1 - p) / 32
+    r = d2.sum() / b.sum()  # the band's ratio: every mixed point of it
+    m = ad.PRIOR_POINTS
+    assert not stop.any() and np.isclose(sigma2[0], ad.KAPPA[0] * r * m / (1 + m) * b[0])
+    # a window of many mixed points keeps nearly its own ratio
+    own = (d2[1:].sum() + m * b[1:].mean() * r) / (b[1:].sum() + m * b[1:].mean())
+    shape = b[1:] ** ad.SHAPE * b[1:].mean() ** (1 - ad.SHAPE)
+    assert np.allclose(sigma2[1:], ad.KAPPA[0] * own * shape)
