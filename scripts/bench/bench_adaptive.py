@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from aobake.adaptive import adaptive_report
-from aobake.config import BakeSettings
+from aobake.config import MAX_SAMPLES, BakeSettings
 from aobake.exchange.meshfile import read_mesh
 from aobake.pipeline import prepare, trace_points
 from aobake.scenes import demo_scene
@@ -81,7 +81,8 @@ def run_case(name, max_distance, kind, args) -> dict:
     for n in counts:
         sums, _, _ = trace_points(mesh, texels, base.replace(samples=n))
         values.append(metric(sums.clear / sums.total - ref, kind))
-    fixed = max(rays_for(counts, values, TARGET), 1.0)  # toy sizes (--smoke) can extrapolate below 1
+    # toy sizes (--smoke) can extrapolate below 1 ray, or past what --samples takes
+    fixed = min(max(rays_for(counts, values, TARGET), 1.0), float(MAX_SAMPLES))
     adaptive = base.replace(samples=4096, target_error=TARGET, target_metric=kind)
     fixed_settings = base.replace(samples=max(1, int(round(fixed))))
     pairs = []
