@@ -347,7 +347,7 @@ def _candidates(edges, lo, ext, counts, f, fine, conservative):
         t = tri[fidx[border]]
         p = np.column_stack([px[border], py[border]])
         dist[border], bary[border] = _nearest_on_edges(p, t[:, 0], t[:, 1], t[:, 2])
-    return fidx, (row * fine + col)[kept], dist, bary, inside
+    return fidx, row[kept] * fine + col[kept], dist, bary, inside
 
 
 def _nearest_on_edges(p, a, b, c):
