@@ -31,6 +31,7 @@ from ..config.density import Density, parse
 from ..exchange.meshfile import mesh_parts
 from ..exchange.objasset import face_objects
 from ..mesh import Mesh
+from ..topology import unique_rows
 from .split import face_areas, fitted_density
 
 log = logging.getLogger("aobake")
@@ -112,9 +113,9 @@ def file_names(paths, corners: np.ndarray | None = None) -> FaceNames:
     objects, object_names = face_objects(paths, corners)
     if (objects < 0).all():
         return FaceNames(part, tuple(names))
-    pairs, split = np.unique(np.stack([part, objects], axis=1), axis=0, return_inverse=True)
-    return FaceNames(split.reshape(-1).astype(np.int64),
-                     tuple((*object_names[o], *names[p]) if o >= 0 else names[p] for p, o in pairs.tolist()))
+    pairs, split = unique_rows(np.stack([part, objects + 1], axis=1), return_inverse=True)  # -1: no object
+    return FaceNames(split.astype(np.int64),
+                     tuple((*object_names[o - 1], *names[p]) if o > 0 else names[p] for p, o in pairs.tolist()))
 
 
 def named_density(density: Density, names: tuple[str, ...]) -> float | None:
