@@ -30,6 +30,18 @@ from tests.helpers.gltf_roundtrip import (
 from tests.helpers.scenes import gltf_validator_available, point_F, validate_glbs
 
 
+def quad_and_bare_quad(path, names: tuple[str, str], lift: float):
+    """A GLB of a unit quad with TEXCOORD_0 and the same quad `lift` above it with no UV set, as
+    nodes named `names`."""
+    b = GltfBuilder()
+    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
+    b.mesh(v, f, uv=uv)
+    b.mesh(v + [0, 0, lift], f)
+    b.node(mesh=0, name=names[0])
+    b.node(mesh=1, name=names[1])
+    return b.write(path)
+
+
 def test_scene_nodes_compose_parent_transforms(tmp_path):
     doc = doc_of(table_cup(tmp_path / "tc.glb"))
     world = dict(scene_nodes(doc))
@@ -133,13 +145,7 @@ def test_F_through_the_output_uv_set_matches_a_direct_trace(tmp_path, uv_set, uv
 
 
 def test_keep_names_the_primitives_without_the_set(tmp_path):
-    b = GltfBuilder()
-    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
-    b.mesh(v, f, uv=uv)
-    b.mesh(v + [0, 0, 1], f)
-    b.node(mesh=0, name="lid")
-    b.node(mesh=1, name="bare")
-    path = b.write(tmp_path / "two.glb")
+    path = quad_and_bare_quad(tmp_path / "two.glb", ("lid", "bare"), 1.0)
     with pytest.raises(InputError, match=r"missing on 1 of 2 primitives \(node 1 \(bare\) mesh 1 primitive 0"):
         bake([str(path)], settings(uv="keep"))
     with pytest.raises(InputError, match="TEXCOORD_3 missing on 2 of 2"):
@@ -183,13 +189,7 @@ def test_uv_set_outside_an_asset_bake_is_said(tmp_path, caplog):
 def test_new_set_keeps_every_primitives_sets_contiguous(tmp_path):
     """One primitive has TEXCOORD_0, the other none: the atlas goes to TEXCOORD_1 of both, and the
     bare one's TEXCOORD_0 takes the atlas too (glTF wants sets numbered from 0 without gaps)."""
-    b = GltfBuilder()
-    v, f, uv = quad([0, 0, 0], [1, 0, 0], [0, 1, 0], 2)
-    b.mesh(v, f, uv=uv)
-    b.mesh(v + [0, 0, 0.5], f)
-    b.node(mesh=0, name="floor")
-    b.node(mesh=1, name="roof")
-    path = b.write(tmp_path / "two.glb")
+    path = quad_and_bare_quad(tmp_path / "two.glb", ("floor", "roof"), 0.5)
     result = bake_folder([str(path)], str(tmp_path / "out"), settings(samples=16))
     out, buffers = asset_buffers(result.files["glb"])
     first, second = (m["primitives"][0]["attributes"] for m in out["meshes"])
