@@ -9,12 +9,12 @@ import numpy as np
 
 from .compare import B_MIN_F, angle_deg
 from .config import BakeSettings
+from .embreescene import shared_scene
 from .gl.bake import BAND_OFFSETS, BAND_RAYS_PER_CHUNK, bias_settings, point_frame
 from .gl.lights import light_directions, light_frames, light_weights
 from .maps import Maps
 from .mesh import Mesh
 from .surface import Texels
-from .trace import OcclusionScene
 
 
 def agreement_thresholds(rt: Maps, rt_seed2: Maps, gl: Maps, gl_seed2: Maps, band: np.ndarray,
@@ -94,7 +94,7 @@ def shadow_band(mesh: Mesh, texels: Texels, settings: BakeSettings) -> np.ndarra
     the shadow map's own error at each point: an a priori bound, independent of any other
     estimator it is compared with.
     """
-    scene = OcclusionScene(mesh)
+    scene = shared_scene(mesh)[0]
     frame = point_frame(mesh, texels)
     directions = light_directions(settings.lights, settings.seed)
     t, b = light_frames(directions)

@@ -23,27 +23,22 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-import threading
 import time
 import uuid
-from collections import Counter, OrderedDict
 
 import numpy as np
 
 from .adaptive import windows
 from .batch import Row, process_asset
-from .cache import content_key
 from .cluster import dask_distributed, host_slots, stop_http
+from .embreescene import OcclusionScene, mesh_key, shared_scene
 from .errors import BackendUnavailable, ConfigError
 from .maps import PointSums
 from .pipeline import bake
 from .progress import NULL_PROGRESS
-from .trace import OcclusionScene, TraceStats, trace
+from .trace import TraceStats, trace
 
 log = logging.getLogger("aobake")
-
-SCENE_CACHE_SIZE = 2  # Embree scenes kept per worker process: a batch of tiled bakes rarely interleaves more
-
 
 def dask_setup(server) -> None:
     """Dask's preload hook: `dask scheduler --preload aobake.distributed` (or `dask worker ...`)
@@ -252,30 +247,12 @@ def _hold(value):
     return value
 
 
-def mesh_key(mesh) -> str:
-    """Content hash of what an Embree scene is built from (vertices and faces)."""
-    return content_key("embree-scene", {"vertices": mesh.vertices, "faces": mesh.faces}, {})
-
-
 # --- tiled bakes: the worker side ---------------------------------------------------------------
 
-_SCENES: OrderedDict[str, OcclusionScene] = OrderedDict()  # per worker process, most recent last
-_SCENES_LOCK = threading.Lock()  # a worker with several threads builds a scene once, not once per thread
-SCENE_BUILDS: Counter = Counter()  # mesh key -> scenes built in this process (the tests read it)
-
-
 def worker_scene(key: str, mesh) -> tuple[OcclusionScene, bool]:
-    """This process's Embree scene of `mesh` (built on first use); and whether it was built now."""
-    with _SCENES_LOCK:
-        scene = _SCENES.get(key)
-        built = scene is None
-        if built:
-            scene = _SCENES[key] = OcclusionScene(mesh)
-            SCENE_BUILDS[key] += 1
-            while len(_SCENES) > SCENE_CACHE_SIZE:
-                _SCENES.popitem(last=False)
-        _SCENES.move_to_end(key)
-        return _SCENES[key], built
+    """This process's Embree scene of `mesh` (built on first use: embreescene.shared_scene); and
+    whether it was built now."""
+    return shared_scene(mesh, key=key)
 
 
 def task_threads(slots: dict[str, int]) -> int:

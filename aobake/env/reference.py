@@ -14,13 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..embreescene import shared_scene
 from ..exchange.bakeread import BakeView
 from ..mesh import Mesh
 from ..occlusion.clearance import cleared_origins
 from ..progress import NULL_PROGRESS
 from ..sampling import hemisphere_directions, unit_square
 from ..surface import Texels
-from ..trace import OcclusionScene
 from .latlong import LUMINANCE, bilinear, direction_to_uv, latlong_to_direction, row_band_areas
 
 REFERENCE_SAMPLES = 1024
@@ -112,7 +112,7 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
     by the point's pixel, same max_distance): with the bake's seed and sampler, F's noise does
     not count as the approximation's error. max_texels : estimate only that many texels.
     """
-    scene = OcclusionScene(mesh)
+    scene = shared_scene(mesh)[0]
     points = texels.subset(chosen_texels(texels, max_texels))
     origins, contact = cleared_origins(mesh, points, scene.clearance(mesh))
     env_sampler = EnvSampler(env)

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..atlas import Atlas
+from ..embreescene import shared_scene
 from ..env.chain import EnvChain, lookup
 from ..errors import BackendUnavailable
 from ..gl.context import check, get_context, renderer, rest
 from ..maps import Maps
 from ..mesh import Mesh
-from ..trace import OcclusionScene
 
 log = logging.getLogger("aobake")
 
@@ -267,7 +267,7 @@ def _downsample(img: np.ndarray, k: int) -> np.ndarray:
 def render_views_cpu(inputs: PreviewInputs, chain: EnvChain | None, size: int = PANEL, views=VIEWS,
                      supersample: int = SUPERSAMPLE) -> list[Render]:
     """The same views ray cast with Embree: the fragment shader's arithmetic in numpy."""
-    scene = OcclusionScene(inputs.mesh)
+    scene = shared_scene(inputs.mesh)[0]  # the bake's own scene when this process baked it
     full = size * supersample
     positions, normals = vertex_attributes(inputs)
     out = []

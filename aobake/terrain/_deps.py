@@ -11,6 +11,7 @@ import numpy as np
 
 from .._version import __version__
 from ..config import BakeSettings, TerrainOptions
+from ..embreescene import OcclusionScene, shared_scene
 from ..errors import AobakeError, BackendUnavailable, ConfigError, Field, InputError, OutputError, SettingError
 from ..exchange.folder import OutputFolder, output_folder
 from ..exchange.glb import write_glb
@@ -24,7 +25,7 @@ from ..preview.grid import grid
 from ..preview.views import KEY_AMBIENT, camera, key_light, pixel_directions
 from ..progress import NULL_PROGRESS
 from ..sampling import hash_uniform, hemisphere_directions
-from ..trace import OcclusionScene, trace
+from ..trace import trace
 from ..vertexbake import reduce_to_vertices, vertex_points
 
 __all__ = ["KEY_AMBIENT", "NULL_PROGRESS", "AobakeError", "BackendUnavailable", "BakeSettings", "ConfigError", "Field",
@@ -44,8 +45,8 @@ def trace_vertices(mesh: Mesh, settings: BakeSettings):
 
 
 def occlusion_scene(mesh: Mesh) -> OcclusionScene:
-    """The Embree adapter (aobake.trace.OcclusionScene) of a mesh."""
-    return OcclusionScene(mesh)
+    """The Embree adapter (aobake.embreescene.OcclusionScene) of a mesh, shared in this process."""
+    return shared_scene(mesh)[0]
 
 
 def first_hits(scene: OcclusionScene, origins: np.ndarray, directions: np.ndarray):

@@ -165,7 +165,7 @@ def test_scene_built_once_per_worker_not_per_tile(client, tmp_path):
     assert 2 <= info["tiles"] <= 8  # up to 8: the cuts move to band starts (distributed.tile_bounds)
     assert info["scenes_built"] == info["workers"]
     key = ad.mesh_key(mesh)
-    builds = client.run(lambda k: __import__("aobake.distributed").distributed.SCENE_BUILDS[k], key)
+    builds = client.run(lambda k: __import__("aobake.embreescene").embreescene.SCENE_BUILDS[k], key)
     assert sorted(builds.values()) in ([0, 1], [1, 1]) and sum(builds.values()) == info["workers"]
 
 

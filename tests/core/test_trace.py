@@ -271,3 +271,29 @@ def test_a_folded_floor_splits_off_its_flat_half():
     split, _ = trace(mesh, texels, BakeSettings(samples=32))
     whole, _ = trace(mesh, texels, BakeSettings(samples=32), scene=OcclusionScene(mesh))
     assert np.array_equal(split.clear, whole.clear) and np.array_equal(split.direction, whole.direction)
+
+
+
+def test_a_process_builds_one_scene_per_mesh_content():
+    """trace() takes its Embree scene from embreescene.shared_scene: a second bake of an equal mesh
+    (a copy: the key is the content, not the object) builds none and gives the same sums; the
+    robust flag is another scene; at most SCENE_CACHE_SIZE are kept, the least recent dropped."""
+    from aobake import embreescene as es
+
+    mesh = floor_and_wall()
+    copy = from_arrays(mesh.vertices.copy(), mesh.faces.copy())
+    key = es.mesh_key(mesh)
+    es.forget_scenes()
+    texels = texels_for_points(mesh, np.array([[1.0, 0.0, 0.0], [50.0, 20.0, 0.0]]))
+    s = BakeSettings(samples=64, quiet=True)
+    before = es.SCENE_BUILDS[key]
+    first, _ = trace(mesh, texels, s)
+    second, _ = trace(copy, texels, s)
+    assert es.SCENE_BUILDS[key] == before + 1
+    np.testing.assert_array_equal(first.clear, second.clear)
+    np.testing.assert_array_equal(first.direction, second.direction)
+    assert es.shared_scene(mesh)[1] is False and es.shared_scene(mesh, robust=True)[1] is True
+    for i in range(es.SCENE_CACHE_SIZE):
+        es.shared_scene(from_arrays(*icosphere((0.0, 0.0, 0.0), 1.0 + i, 1)))
+    assert es.shared_scene(mesh)[1] is True  # pushed out by SCENE_CACHE_SIZE newer ones: built again
+    es.forget_scenes()
