@@ -62,6 +62,13 @@ def load_asset(path: str, settings: BakeSettings) -> Flat:
     flat = flatten(read_asset(path), settings.uv_set)
     check_images(flat.asset)  # before the bake: the GLB embeds them
     warn_if_inverted(flat.mesh)
+    return checked_set(flat, path, settings)
+
+
+def checked_set(flat: Flat, path: str, settings: BakeSettings) -> Flat:
+    """`flat` once TEXCOORD_(settings.uv_set) is checked (load_asset's rule, and bake-anim's on its
+    rest pose): InputError naming `path` under --uv keep when the set is unusable, a warning
+    under --uv auto (the new set it becomes)."""
     if settings.uv == "xatlas" or texture_sets(flat, settings) is not None:
         return flat
     problem = set_problem(flat, settings.uv_set, settings.resolution, settings.uv == "keep", settings.strict_uv)
@@ -87,10 +94,11 @@ def texture_sets(flat: Flat, settings: BakeSettings) -> list[TexSet] | None:
                   f"{flat.asset.path} (TEXCOORD_{settings.uv_set})")
 
 
-def rest_flat(path: str, mesh, source: np.ndarray) -> Flat | None:
+def rest_flat(path: str, mesh, source: np.ndarray, uv_set: int = 0) -> Flat | None:
     """The asset at `path` mapped onto a bake-anim rest layout (anim.keyframes.RestLayout: `mesh`
-    and `source`, the rest pose's vertex of each mesh vertex), or None when the animation reader
-    saw other primitives than the asset reader (the GLB then falls back to the flattened mesh).
+    and `source`, the rest pose's vertex of each mesh vertex; mesh.uv TEXCOORD_uv_set, None where a
+    primitive lacks it), or None when the animation reader saw other primitives than the asset
+    reader (the GLB then falls back to the flattened mesh).
 
     Both readers walk the default scene depth first, parents first, and lay the triangle
     primitives end to end in that order, so a rest-pose vertex is piece-by-piece the same."""
@@ -115,7 +123,7 @@ def rest_flat(path: str, mesh, source: np.ndarray) -> Flat | None:
         face_tri[mine] = [key.get(tuple(sorted(t)), -1) for t in local[mine].tolist()]
     if (face_tri < 0).any():
         return None
-    return Flat(asset, mesh, face_piece, face_tri, vertex_piece, vertex_local, 0 if mesh.uv is not None else None)
+    return Flat(asset, mesh, face_piece, face_tri, vertex_piece, vertex_local, uv_set if mesh.uv is not None else None)
 
 
 def asset_tangents(flat: Flat, atlas, tangents: np.ndarray) -> np.ndarray:

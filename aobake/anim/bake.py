@@ -17,7 +17,10 @@ import numpy as np
 from ..atlas import Atlas
 from ..dilate import dilate
 from ..errors import ConfigError
+from ..exchange.gltfasset import Flat
+from ..exchange.gltfwrite import check_images
 from ..gl.bake import compute_gl_maps
+from ..gltfbake import asset_input, checked_set, load_asset, rest_flat
 from ..maps import Maps
 from ..mesh import Mesh
 from ..occlusion.occluders import scene_occluders
@@ -26,6 +29,7 @@ from ..pipeline import check_memory, compute_rt_maps, prepare, tangent_space_B, 
 from ..progress import NULL_PROGRESS, Stopwatch
 from ..surface import Texels
 from ..tangent.bent import atlas_tangents
+from ..unwrap import Weighting
 from .keyframes import (
     ERROR_METRICS,
     POSE_TOLERANCE_REL,
@@ -75,6 +79,7 @@ class AnimBake:
     poses_baked, rays : int     poses traced (reuses aside) and their rays
     pose_tolerance : float      how close two poses must be to share maps
     seconds : dict              stage timings
+    flat : Flat or None         the glTF asset on the rest layout (NAME.glb is it plus AO), or None
     """
 
     name: str
@@ -93,6 +98,7 @@ class AnimBake:
     rays: int
     pose_tolerance: float
     seconds: dict = field(default_factory=dict)
+    flat: Flat | None = None
 
 
 class PoseBaker:
@@ -161,6 +167,9 @@ def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error
     if settings.projects:
         raise ConfigError("bake-anim: high-to-low projection (--from, --from-rule) is not supported for keyframes "
                           "(a source animated with the target); bake each pose with `aobake bake LOW --from HIGH`")
+    if settings.texture_sets == "material":
+        raise ConfigError("bake-anim bakes every keyframe on one atlas; --texture-sets material is not supported "
+                          "(bake each pose with `aobake bake`, or give --texture-sets single)")
     if error_metric not in ERROR_METRICS:
         raise ConfigError(f"error metric must be one of {', '.join(ERROR_METRICS)}; got {error_metric!r}")
     check_error = check_error or max_error is not None
@@ -172,8 +181,11 @@ def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error
                       ConfigError)
     watch = Stopwatch()
     with watch("unwrap"):  # the rest layout's validation counts with the unwrap
-        layout = rest_layout(source.rest())
-    atlas, texels = prepare(layout.mesh, settings, progress, watch)
+        layout = rest_layout(source.rest(settings.uv_set))
+        flat = rest_asset(source, layout, settings)
+    weighting = Weighting.of(settings.texel_density, source.inputs[:1], flat)  # the rest pose's file names its meshes
+    atlas, texels = prepare(layout.mesh, settings, progress, watch, weighting=weighting)
+    settings = settings.replace(resolution=texels.resolution)  # an asset's --texel-density may lower it, as in bake
     if times is None:
         times = source.times if not source.continuous else keyframe_times(source.start, source.end, keyframes, loop)
     times = sorted({float(t) for t in times})
@@ -197,7 +209,26 @@ def bake_keyframes(source, settings, times=None, keyframes: int = 8, check_error
     options = dict(check_error=check_error, max_error=max_error, error_metric=error_metric)
     return AnimBake(name, source, settings, layout, atlas, texels, keys, segments, loop, period, options,
                     atlas_tangents(layout.mesh, atlas), len(baker.baked), baker.rays, baker.tolerance,
-                    watch.seconds)
+                    watch.seconds, flat)
+
+
+def rest_asset(source, layout: RestLayout, settings) -> Flat | None:
+    """The glTF asset on the rest layout (gltfbake.rest_flat), TEXCOORD_(--uv-set) checked as
+    `aobake bake` checks it (gltfbake.checked_set: under --uv keep an unusable set is the one-line
+    InputError bake gives, under --uv auto a warning and a new set); its images checked before the
+    bake (NAME.glb embeds them). None for pose files (bake's warning where --uv-set is given) and
+    for a glTF the two readers see differently (checked as bake loads it; NAME.glb is then the
+    flattened mesh)."""
+    path = asset_input(source.inputs, settings)
+    if path is None:
+        return None
+    single = settings.replace(texture_sets="single")  # every keyframe on one atlas: the set is checked as one
+    flat = rest_flat(path, layout.mesh, layout.source, settings.uv_set)
+    if flat is None:
+        load_asset(path, single)
+        return None
+    check_images(flat.asset)
+    return checked_set(flat, path, single)
 
 
 def warn_unmarked_loop(keys: list, source, loop: bool) -> None:

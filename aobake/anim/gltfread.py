@@ -69,7 +69,8 @@ def _read_gltf(path: str) -> AnimatedGltf:
         if node.mesh is None:
             continue
         mesh = item(g.path, doc.meshes, node.mesh, f"node {n}: mesh")
-        prims = [_read_primitive(g, n, p) for p in mesh.primitives]
+        raw_prims = g.raw["meshes"][node.mesh].get("primitives", [])
+        prims = [_read_primitive(g, n, p, raw_prims[k].get("attributes", {})) for k, p in enumerate(mesh.primitives)]
         present = [p for p in prims if p is not None]
         primitives += present
         n_targets = max([len(p.target_positions) for p in present] + [0])
@@ -91,17 +92,20 @@ def _read_gltf(path: str) -> AnimatedGltf:
     return anim
 
 
-def _read_primitive(g: GltfFile, node: int, p) -> Primitive | None:
+def _read_primitive(g: GltfFile, node: int, p, attributes: dict) -> Primitive | None:
+    """The primitive `p` of `node` (pygltflib's; `attributes` its JSON attributes, where every
+    TEXCOORD_n is, not only the sets pygltflib names), or None when it has no triangles."""
     mode = TRIANGLES if p.mode is None else p.mode
     if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or p.attributes.POSITION is None:
         return None  # points and lines have no surface to bake
     positions = g.accessor(p.attributes.POSITION).astype(np.float64)
     n = len(positions)
     normals = g.accessor(p.attributes.NORMAL).astype(np.float64) if p.attributes.NORMAL is not None else None
-    uv = None
-    if p.attributes.TEXCOORD_0 is not None:
-        st = g.accessor(p.attributes.TEXCOORD_0).astype(np.float64)
-        uv = np.column_stack([st[:, 0], 1.0 - st[:, 1]])  # glTF's origin is top-left; ours OBJ's
+    uvs = {}
+    for key, index in attributes.items():  # every set, as exchange.gltfasset reads them: --uv-set picks one
+        if key.startswith("TEXCOORD_") and key[9:].isdigit():
+            st = g.accessor(index).astype(np.float64)
+            uvs[int(key[9:])] = np.column_stack([st[:, 0], 1.0 - st[:, 1]])  # glTF's origin is top-left; ours OBJ's
     index = g.accessor(p.indices).reshape(-1) if p.indices is not None else np.arange(n)
     faces = _triangles(index.astype(np.int64), mode)
     if len(faces) and (faces.min() < 0 or faces.max() >= n):
@@ -115,7 +119,7 @@ def _read_primitive(g: GltfFile, node: int, p) -> Primitive | None:
     if p.attributes.JOINTS_0 is not None and p.attributes.WEIGHTS_0 is not None:
         joints = g.accessor(p.attributes.JOINTS_0).astype(np.int64)
         weights = g.accessor(p.attributes.WEIGHTS_0).astype(np.float64)
-    return Primitive(node, positions, normals, uv, faces, tpos, tnrm, joints, weights)
+    return Primitive(node, positions, normals, uvs, faces, tpos, tnrm, joints, weights)
 
 
 def _target(g: GltfFile, target: dict, key: str, n: int) -> np.ndarray:

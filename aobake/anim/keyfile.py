@@ -19,11 +19,9 @@ from ..exchange.bakedir import (
 )
 from ..exchange.bakeread import read_maps
 from ..exchange.folder import output_folder, prepare_outdir
-from ..exchange.gltfasset import is_gltf
 from ..exchange.gltfwrite import write_asset_glb
 from ..exchange.images import file_bytes, read_image
 from ..exchange.manifest import atlas_summary, manifest_header, read_manifest
-from ..gltfbake import rest_flat
 from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name, check_regular, inside
@@ -68,9 +66,7 @@ def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:
                         "seconds": round(key.seconds, 4), "rays": key.rays, "stats": map_stats(key.maps)})
         if key.scene is not None:
             entries[-1]["scene"] = key.scene
-    source = anim.source
-    flat = rest_flat(source.inputs[0], layout.mesh, layout.source) if len(source.inputs) == 1 and \
-        is_gltf(source.inputs[0]) else None
+    flat = anim.flat
     files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, anim.tangents,
                               glb=flat is None))
     if flat is not None:  # the animated asset itself, its skins, animations and morph targets kept

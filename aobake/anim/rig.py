@@ -108,7 +108,8 @@ def trs_matrix(t, r, s) -> np.ndarray:
 class Primitive:
     """One triangle primitive of a mesh instance (a node), local coordinates.
 
-    positions (n, 3), normals (n, 3) or None, uv (n, 2) or None, faces (m, 3) int64,
+    positions (n, 3), normals (n, 3) or None, uvs {set n: (n, 2)} (TEXCOORD_n, OBJ convention),
+    faces (m, 3) int64,
     target_positions (T, n, 3), target_normals (T, n, 3) or None,
     joints (n, 4) int64 or None, weights (n, 4) float64 or None.
     """
@@ -116,7 +117,7 @@ class Primitive:
     node: int
     positions: np.ndarray
     normals: np.ndarray | None
-    uv: np.ndarray | None
+    uvs: dict
     faces: np.ndarray
     target_positions: np.ndarray
     target_normals: np.ndarray | None
@@ -166,11 +167,12 @@ class AnimatedGltf:
         names = ", ".join(repr(c.name) for c in self.clips)
         raise InputError(f"{self.path}: no animation {name!r}; it has {names}")
 
-    def rest(self) -> RawMesh:
-        """Morph weights 0, default node transforms, no skinning."""
+    def rest(self, uv_set: int = 0) -> RawMesh:
+        """Morph weights 0, default node transforms, no skinning; TEXCOORD_uv_set as the UVs (None
+        where a primitive lacks it)."""
         world = self.world_matrices(self.local)
         parts = [place(p.positions, p.normals, world[p.node]) for p in self.primitives]
-        return self._flatten(parts, with_uv=True)
+        return self._flatten(parts, uv_set)
 
     def pose(self, t: float, clip: Clip | None) -> Pose:
         """Positions (and normals where the file has them) at time t of `clip` (None: rest
@@ -187,7 +189,7 @@ class AnimatedGltf:
                 parts.append(linear_blend_skinning(pos, nrm, p.joints, p.weights, joint_mats[p.node]))
             else:
                 parts.append(place(pos, nrm, world[p.node]))
-        raw = self._flatten(parts, with_uv=False)
+        raw = self._flatten(parts, None)
         return Pose(raw.vertices, raw.normals)
 
     def world_matrices(self, local: list) -> np.ndarray:
@@ -212,15 +214,15 @@ class AnimatedGltf:
         local = [self.local[n] if x is None else trs_matrix(*x) for n, x in enumerate(trs)]
         return local, weights
 
-    def _flatten(self, parts, with_uv: bool) -> RawMesh:
+    def _flatten(self, parts, uv_set: int | None) -> RawMesh:
         offsets = np.cumsum([0] + [len(p.positions) for p in self.primitives[:-1]])
         vertices = np.concatenate([q[0] for q in parts])
         has_normals = all(q[1] is not None for q in parts)
         normals = np.concatenate([q[1] for q in parts]) if has_normals else None
         faces = np.concatenate([_wind(p, q[2]) + o for p, q, o in zip(self.primitives, parts, offsets)])
         uv = None
-        if with_uv and all(p.uv is not None for p in self.primitives):
-            uv = np.concatenate([p.uv for p in self.primitives])
+        if uv_set is not None and all(uv_set in p.uvs for p in self.primitives):
+            uv = np.concatenate([p.uvs[uv_set] for p in self.primitives])
         return RawMesh(vertices, faces, normals, uv, self.path)
 
 

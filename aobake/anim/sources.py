@@ -27,8 +27,9 @@ class GltfSource:
         self.inputs = [os.fspath(path)]
         self.start, self.end = self.clip.start, self.clip.end
 
-    def rest(self) -> RawMesh:
-        return self.anim.rest()
+    def rest(self, uv_set: int = 0) -> RawMesh:
+        """The rest pose, TEXCOORD_uv_set its UVs (--uv-set, as `aobake bake` reads a glTF)."""
+        return self.anim.rest(uv_set)
 
     def pose(self, t: float) -> Pose:
         return self.anim.pose(t, self.clip)
@@ -56,7 +57,9 @@ class FileSource:
         self.inputs = [os.fspath(p) for p in paths]
         self.start, self.end = min(self.times), max(self.times)
 
-    def rest(self) -> RawMesh:
+    def rest(self, uv_set: int = 0) -> RawMesh:
+        """The first file's pose; its UVs are the file's own (`aobake bake` takes --uv-set from
+        one glTF input only, and says so)."""
         return self.raws[0]
 
     def pose(self, t: float) -> Pose:
