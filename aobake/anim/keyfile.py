@@ -69,9 +69,10 @@ def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:
     flat = anim.flat
     files.update(write_meshes(outdir, name, layout.mesh, atlas, files["k000_F_png"], keys[0].maps.F, anim.tangents,
                               glb=flat is None))
+    asset_report = None
     if flat is not None:  # the animated asset itself, its skins, animations and morph targets kept
         files["glb"] = os.path.join(outdir, f"{name}.glb")
-        write_asset_glb(files["glb"], flat, atlas.uv, atlas.faces, atlas.source != "mesh",
+        asset_report = write_asset_glb(files["glb"], flat, atlas.uv, atlas.faces, atlas.source != "mesh",
                         file_bytes(files["k000_F_png"]), tangents=settings.bent_space != "object", name=name)
     files["manifest"] = os.path.join(outdir, f"{name}_keyframes.json")
     # a keyframe may reuse a keyframe or a checked mid-point that stayed a mid-point
@@ -93,6 +94,8 @@ def write_keyframes(outdir: str, anim) -> tuple[dict, dict]:
         "error": dict(anim.options, segments=segments, worst=worst) if anim.options["check_error"] else None,
         "files": {k: os.path.basename(v) for k, v in files.items() if not k.startswith("k")},
     }
+    if asset_report is not None:  # the set baked (texCoord) and what NAME.glb added, as bake's manifest says
+        manifest["gltf_asset"] = asset_report
     return files, manifest
 
 

@@ -23,7 +23,7 @@ from aobake.exchange.images import read_image
 from aobake.exchange.meshfile import read_mesh
 from aobake.scenes import quad
 from tests.helpers.gltf_builder import GltfBuilder
-from tests.helpers.scenes import mc_tolerance
+from tests.helpers.scenes import mc_tolerance, write_mesh
 from tests.helpers.uvscenes import disk_F, disk_part
 
 SIDE = 2.0
@@ -197,6 +197,7 @@ def test_the_keyframes_follow_the_uv_set_bake_uses(tmp_path, uv_set):
         assert beside - under > 10 * mc_tolerance(samples, n)  # the two sets' answers are far apart
     glb = pygltflib.GLTF2().load(str(out / "floor.glb"))
     assert {m.occlusionTexture.texCoord for m in glb.materials} == {uv_set}
+    assert manifest["gltf_asset"]["texCoord"] == uv_set and not manifest["gltf_asset"]["new_set"]
 
 
 def one_line(result) -> str:
@@ -224,6 +225,7 @@ def test_under_uv_auto_an_unusable_set_becomes_a_new_atlas_as_in_bake(tmp_path, 
     assert manifest["atlas"]["source"] == "xatlas"
     glb = pygltflib.GLTF2().load(str(tmp_path / "a" / "floor.glb"))
     assert {m.occlusionTexture.texCoord for m in glb.materials} == {2}  # the asset's own sets 0 and 1 kept
+    assert manifest["gltf_asset"]["texCoord"] == 2 and manifest["gltf_asset"]["new_set"]
 
 
 @pytest.mark.parametrize("args,words", [
@@ -234,3 +236,24 @@ def test_options_bake_anim_cannot_honour_are_refused_in_one_line(squares, tmp_pa
     line = one_line(run("bake-anim", squares, "-o", tmp_path / "o", "-r", "32", "-k", "2", *args, *QUICK))
     assert words in line
     assert not os.path.exists(tmp_path / "o")
+
+
+def test_pose_files_are_sized_as_bake_sizes_the_first_file(tmp_path):
+    """Pose files: the rest pose is the first file, named by its stem, and --texel-density sizes
+    its atlas as `bake` of that file does; --uv-set gets bake's warning (one UV set per file)."""
+    paths = []
+    for k, lift in enumerate((0.0, 0.5)):
+        v, f, _ = quad([0, 0, lift], [SIDE, 0, 0], [0, SIDE, 0], n=8)
+        paths.append(str(tmp_path / f"pose{k}.obj"))
+        write_mesh(paths[-1], v, f)
+    args = ["--uv", "xatlas", "-r", RES, "--texel-density", "20", *QUICK]
+    r = run("bake-anim", *paths, "--times", "0,1", "-o", tmp_path / "anim", "--uv-set", "1", *args)
+    assert r.exit_code == 0, r.output
+    assert "--uv-set 1 applies to a single glTF/GLB input" in r.output
+    b = run("bake", paths[0], "-o", tmp_path / "bake", *args)
+    assert b.exit_code == 0, b.output
+    anim = json.loads((tmp_path / "anim" / "pose0_keyframes.json").read_text())
+    baked = json.loads((tmp_path / "bake" / "pose0_manifest.json").read_text())
+    assert anim["settings"]["resolution"] == baked["settings"]["resolution"] < RES
+    assert anim["atlas"]["texel_density"] == pytest.approx(baked["atlas"]["texel_density"], rel=1e-9)
+    assert anim["atlas"]["texel_density"]["pose0"] >= 20 * (1 - packing_tolerance(20))
