@@ -3,7 +3,7 @@
 errors: the one exit point (AobakeError -> one line on stderr, exit 2; signals; logging);
 options: settings to click, from the declarations in aobake.config; one module per command
 family: bake (bake, demo, batch), anim (bake-anim, interpolate), env (shade, preview), compare,
-terrain.
+terrain, cache (info, clear).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import click  # noqa: E402
 from .._version import __version__  # noqa: E402
 from .anim import bake_anim, interpolate  # noqa: E402
 from .bake import bake, batch, demo  # noqa: E402
+from .cache import cache  # noqa: E402
 from .compare import compare  # noqa: E402
 from .env import preview, shade  # noqa: E402
 from .errors import Group, Session  # noqa: E402
@@ -36,7 +37,7 @@ def main(ctx):
 
 signals.restore(_DEFERRED)  # the signals recorded meanwhile stay PENDING
 
-for command in (bake, compare, batch, demo, bake_anim, interpolate, shade, preview, terrain):
+for command in (bake, compare, batch, demo, bake_anim, interpolate, shade, preview, terrain, cache):
     main.add_command(command)
 
 __all__ = ["main"]
