@@ -12,8 +12,8 @@ docs/reference/; the prose around it is written by hand. What each kind reads, a
              dataclasses.fields(aobake.config.BakeSettings)
     config   the same, plus Spec.lo, Spec.hi, Spec.range, Spec.speed_only and the field's declared type
              (its annotation string); aobake.exchange.configfile.ASSET_KEYS and PATH_KEYS
-    cli      click's own help text of the group aobake.cli.main and of every command under it
-             (rendered at a fixed width of 100 columns, so the terminal does not matter)
+    cli      click's own help text of the group aobake.cli.main and of every command under it,
+             a group's subcommands included (rendered at a fixed width of 100 columns, so the terminal does not matter)
 """
 
 from __future__ import annotations
@@ -155,15 +155,19 @@ def cli_block() -> str:
 
     from aobake.cli import main as group
 
+    def sections(command, ctx) -> list[str]:
+        """The command's section, then those of its subcommands (`aobake cache info`)."""
+        out = [f"## {ctx.command_path}", "", "```text", command.get_help(ctx).rstrip(), "```", ""]
+        if isinstance(command, click.Group):
+            for name in command.list_commands(ctx):
+                sub = command.get_command(ctx, name)
+                if sub is not None and not sub.hidden:
+                    out += sections(sub, click.Context(sub, info_name=name, parent=ctx, terminal_width=WIDTH,
+                                                       max_content_width=WIDTH))
+        return out
+
     root = click.Context(group, info_name="aobake", terminal_width=WIDTH, max_content_width=WIDTH)
-    out = ["## aobake", "", "```text", group.get_help(root).rstrip(), "```", ""]
-    for name in group.list_commands(root):
-        command = group.get_command(root, name)
-        if command is None or command.hidden:
-            continue
-        ctx = click.Context(command, info_name=name, parent=root, terminal_width=WIDTH, max_content_width=WIDTH)
-        out += [f"## aobake {name}", "", "```text", command.get_help(ctx).rstrip(), "```", ""]
-    return "\n".join(out)
+    return "\n".join(sections(group, root))
 
 
 KINDS: dict[str, Callable[[], str]] = {"options": options_block, "config": config_block, "cli": cli_block}
