@@ -189,16 +189,15 @@ class Cache:
         kinds = [kind] if kind is not None else [d for d in _names(self.root) if _KIND.fullmatch(d)]
         out = []
         for k in kinds:
-            folder = os.path.join(self.root, k)
-            for name in _names(folder):
-                if not _ENTRY.fullmatch(name):
-                    continue
-                path = os.path.join(folder, name)
-                try:
-                    st = os.stat(path)
-                except OSError:  # evicted or cleared by another process
-                    continue
-                out.append(Entry(k, path, st.st_size, st.st_mtime))
+            try:
+                with os.scandir(os.path.join(self.root, k)) as found:
+                    for item in found:
+                        if _ENTRY.fullmatch(item.name):
+                            with contextlib.suppress(OSError):  # evicted or cleared by another process
+                                st = item.stat()
+                                out.append(Entry(k, item.path, st.st_size, st.st_mtime))
+            except OSError:  # no such kind (yet), or not a folder
+                continue
         return out
 
     def evict(self, keep: str | None = None) -> list[Entry]:

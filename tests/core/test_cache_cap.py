@@ -140,7 +140,8 @@ def _worker(root: str, cap: int, first: int, n: int, queue) -> None:
         cache = Cache(root, max_bytes=cap)
         for i in range(first, first + n):
             cache.store("atlas", key(i), arrays(i))
-            for j in (1000 * w + k for w in range(4) for k in range(i - first + 1)):  # every worker's, many evicted
+            cache.store("atlas", key(7), arrays(7))  # the same entry, written by every worker
+            for j in (7, *(1000 * w + k for w in range(4) for k in range(i - first + 1))):  # many evicted
                 got = cache.load("atlas", key(j))
                 if got is not None and not np.array_equal(got["values"], arrays(j)["values"]):
                     seen.append(f"entry {j} holds other values")
@@ -151,7 +152,7 @@ def _worker(root: str, cap: int, first: int, n: int, queue) -> None:
 
 def test_processes_sharing_a_small_cache_never_fail(tmp_path):
     """make -j bakes: four processes store and load at once in a folder that holds five entries,
-    so each evicts the others' entries while they read them."""
+    so each evicts the others' entries while they read them, and all write one entry alike."""
     fill(tmp_path / "probe", [0])
     s = entry_size(tmp_path / "probe")
     ctx = multiprocessing.get_context("fork")
