@@ -203,9 +203,11 @@ class Cache:
     def evict(self, keep: str | None = None) -> list[Entry]:
         """Remove the least recently used entries, never `keep` (a path), until the folder holds
         at most max_bytes; returns those removed. One process evicts at a time (a lock on the
-        folder), so each sees what the previous one left."""
+        folder, where the file system has locks), so each sees what the previous one left."""
         removed = []
-        with folder_locks([self.root]):
+        with contextlib.ExitStack() as held:
+            with contextlib.suppress(OSError):  # no locks (an NFS mount without them): evict unlocked
+                held.enter_context(folder_locks([self.root]))
             entries = self.entries()
             total = sum(e.size for e in entries)
             for e in sorted(entries, key=lambda e: (e.used, e.path)):
