@@ -219,7 +219,8 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     kappa, kb = noise_factors(des, F, binom)
     var = kb * binom
     sigma0 = np.sqrt(var)
-    fits = _Fits(e, np.asarray(des.pool @ var)[:, None] * l2, l2, lself)  # fit variances: see _Fits
+    v = np.asarray(des.pool @ var)  # the pooled noise variance
+    fits = _Fits(e, v[:, None] * l2, l2, lself)  # fit variances: see _Fits
     linear, quadratic = fits.linear(), fits.quadratic()
     # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
     pilot = _picked(linear.e, ici(linear.e, np.sqrt(linear.l2b), GAMMA_PILOT), F)
@@ -232,7 +233,6 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     Sc = np.concatenate([np.ones((n, 1)), fits.self], axis=1)
     sd = np.sqrt(np.concatenate([var[:, None], fits.l2b], axis=1))  # each candidate's noise sigma
     risk = pooled_risk(des, C, Sc, F, var)
-    v = np.asarray(des.pool @ var)
     agg, w = aggregate(C, risk, v)
     # contacts: no linear fit (it lifts a minimum): half the quadratic ICI pick, half the
     # aggregate of the texel's own F and the quadratic fits
