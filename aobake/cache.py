@@ -38,11 +38,12 @@ log = logging.getLogger("aobake")
 
 FORMAT = 1  # bump when the layout of an entry changes
 
-# The default cap. The largest entries are the denoiser's designs: about 2 kB a covered texel
-# (the bunny at 512²: 150 MB), never over 256 MiB (denoise_design.STORE_BYTES: a larger one stays
-# in memory); atlases are a few MB for a million faces. 2 GiB holds the designs of a dozen 512²
-# bakes, eight of the largest, besides thousands of atlases: a project's working set, at a small
-# share of a disk (ccache's default is 5 GiB, for a compiler's objects).
+# The default cap. The largest entries are the denoiser's designs: about 1.1 kB a covered texel
+# on disk (the bunny at 512²: 150 MB), kept from their first build up to 256 MiB, and up to 1 GiB
+# (the bunny at 1024²: 0.7 GB) only from the second build of one atlas (denoise_design.keep);
+# atlases are a few MB for a million faces. 2 GiB holds the designs of a dozen 512² bakes, or two
+# at 1024², besides thousands of atlases: a project's working set, at a small share of a disk
+# (ccache's default is 5 GiB, for a compiler's objects).
 DEFAULT_MAX_BYTES = 2 << 30
 SIZE_VARIABLE = "AOBAKE_CACHE_SIZE"
 UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}

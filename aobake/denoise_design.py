@@ -35,7 +35,8 @@ CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
-STORE_BYTES = 256 << 20  # larger designs stay in memory only (the bunny at 512²: 150 MB, 1024²: 0.6 GB)
+STORE_BYTES = 256 << 20  # designs kept in the atlas cache from their first build (the bunny at 512²: 150 MB)
+SECOND_STORE_BYTES = 1 << 30  # ... up to this from their second (the bunny at 1024²: 0.7 GB); larger: memory only
 STORE_FORMAT = 2  # bump when the stored arrays change
 BYTES_PER_TEXEL = 2100  # a kept design, all its arrays (K = 40, two radii)
 MEMORY_SHARE = 0.25  # of this machine's memory, at most, for a kept design
@@ -83,7 +84,8 @@ def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = (), s
 
     Kept in memory by a sha256 of exactly these arrays and the design's parameters, so another
     atlas, resolution or mesh never reuses one; store (an aobake.cache.Cache, or None) keeps it
-    on disk too, under the same key, up to STORE_BYTES."""
+    on disk too, under the same key (keep: up to STORE_BYTES at once, larger ones once the atlas's
+    design is built a second time)."""
     arrays = (position, normal, *(fixing if callable(part) else (part,)))
     key = _disk_key(arrays)  # sha256: twice blake2b's speed here (SHA extensions)
     with _lock:
@@ -95,12 +97,26 @@ def design(position: np.ndarray, normal: np.ndarray, part, fixing: tuple = (), s
     source = "built" if found is None else "cache"
     if found is None:
         found = build(position, normal, part() if callable(part) else np.asarray(part))
-        if store is not None and _nbytes(found) <= STORE_BYTES:
-            store.store("denoise", key, _to_arrays(found))
+        if store is not None:
+            keep(store, key, found)
     with _lock:
         _cache.insert(0, (key, found))
         del _cache[KEEP:]
     return found, source
+
+
+def keep(store, key: str, d: Design) -> None:
+    """Store the design d under key in the cache `store`: at once up to STORE_BYTES; a larger one,
+    up to SECOND_STORE_BYTES, only when the same atlas's design has been built before, which a
+    marker entry of a few bytes (kind "denoise-built") records. Writing 0.7 GB adds about 40% to
+    the build of the bunny's 1024² design (8.8 s) and reading it back takes 1.2-1.4 s: worth it
+    for an artist re-baking one asset (from the third bake on), pure cost for a batch whose
+    assets are each baked once, which so writes no large design."""
+    nbytes = _nbytes(d)
+    if nbytes <= STORE_BYTES or (nbytes <= SECOND_STORE_BYTES and store.load("denoise-built", key) is not None):
+        store.store("denoise", key, _to_arrays(d))
+    elif nbytes <= SECOND_STORE_BYTES:
+        store.store("denoise-built", key, {"texels": np.array(len(d.nbr))})
 
 
 def _disk_key(arrays) -> str:

@@ -184,10 +184,11 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
 
 
 def design_seconds(texels, resolution: int, mesh) -> dict[str, tuple[float, float]]:
-    """{"built": (wall, CPU), "cache": (wall, CPU)}: what the denoiser's design
+    """{"built": (wall, CPU), ["rebuilt": ...,] "cache": ...}: what the denoiser's design
     (aobake.denoise_design) adds to a bake, over finding it in memory (as the ladder's bakes
-    do), when a first bake of the atlas builds it (and writes it to the cache) and when a new
-    process reads it back from the atlas cache."""
+    do), when a first bake of the atlas builds it (writing it to the cache, or for a large one
+    only a marker), when a second build stores a large one, and when a new process reads it back
+    from the atlas cache."""
     import tempfile
 
     from aobake.cache import Cache
@@ -204,9 +205,10 @@ def design_seconds(texels, resolution: int, mesh) -> dict[str, tuple[float, floa
     kept = clock(None)
     out = {}
     with tempfile.TemporaryDirectory() as folder:
-        for label in ("built", "cache"):
-            if label == "cache" and not os.path.isdir(os.path.join(folder, "denoise")):
-                break  # over denoise_design.STORE_BYTES: kept in memory only
+        stored = lambda: os.path.isdir(os.path.join(folder, "denoise"))  # noqa: E731
+        for label in ("built", "rebuilt", "cache"):
+            if (label == "rebuilt" and stored()) or (label == "cache" and not stored()):
+                continue  # rebuilt: a large design is stored from its second build (denoise_design.keep)
             denoise_design.forget()
             out[label] = tuple(x - k for x, k in zip(clock(Cache(folder)), kept))
     return out  # type: ignore[return-value]
@@ -226,6 +228,8 @@ def print_equal_error(e: dict) -> None:
             continue
         cache = (f"{e[f'ratio_cache_{clock}']:.2f}x read from the atlas cache (+{e[f'design_cache_{clock}']:.2f} s)"
                  if f"ratio_cache_{clock}" in e else "too large for the atlas cache")
+        if f"ratio_rebuilt_{clock}" in e:
+            cache += f" (stored by a second build: {e[f'ratio_rebuilt_{clock}']:.2f}x)"
         print(f"time to equal error ({clock}): {e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's "
               f"with the design in memory, {cache}, {e[f'ratio_built_{clock}']:.2f}x built "
               f"(+{e[f'design_built_{clock}']:.2f} s)", flush=True)

@@ -181,6 +181,33 @@ def test_design_on_disk_gives_the_same_bake(tmp_path):
     assert denoise(position, normal, F, var, part, store=cache).source == "built"
 
 
+def test_a_large_design_is_stored_from_its_second_build(tmp_path, monkeypatch):
+    """Over STORE_BYTES a design is not written on its first build, only a marker of a few bytes
+    (a batch of assets each baked once writes none); the second build of the same atlas stores it
+    and the next bake reads it back. Over SECOND_STORE_BYTES it is never written."""
+    from aobake import denoise_design
+    from aobake.cache import Cache
+
+    g, position, normal, part, _ = _grid(30)
+    F = 0.5 + 0.1 * np.cos(g[:, 1] / 2.0)
+    var = np.full(len(g), 1e-4)
+    cache = Cache(str(tmp_path))
+    monkeypatch.setattr(denoise_design, "STORE_BYTES", 0)
+    sources = []
+    for _ in range(3):
+        denoise_design.forget()
+        sources.append(denoise(position, normal, F, var, part, store=cache).source)
+        if len(sources) == 1:
+            assert not (tmp_path / "denoise").exists() and len(list((tmp_path / "denoise-built").iterdir())) == 1
+    assert sources == ["built", "built", "cache"]
+    monkeypatch.setattr(denoise_design, "SECOND_STORE_BYTES", 0)
+    moved = position + 1e-3  # another atlas
+    for _ in range(2):
+        denoise_design.forget()
+        assert denoise(moved, normal, F, var, part, store=cache).source == "built"
+    assert len(list((tmp_path / "denoise").iterdir())) == 1 and len(list((tmp_path / "denoise-built").iterdir())) == 1
+
+
 def test_a_design_too_large_to_keep_gives_the_same_bake(monkeypatch):
     """Over MEMORY_SHARE of the machine's memory the design is applied as it is built, block by
     block, and not kept: the same arithmetic on the same kernels, so the same F, error and B."""
