@@ -53,7 +53,9 @@ def set_problem(flat: Flat, uv_set: int, resolution: int, keep: bool = False, st
         have = ", ".join(f"TEXCOORD_{k}" for k in sets) or "no TEXCOORD set"
         return (f"missing on {len(lacking)} of {len(asset.pieces)} primitives ({named(asset.doc, lacking)}; "
                 f"the file has {have})")
-    return uv_problem(flat.mesh, resolution, reuse_ok=keep and not strict, wrap_ok=not strict)
+    # under keep, faces without UV area are counted by a warning and left unbaked, as for any
+    # mesh (unwrap.make_atlas's rule); only a set with no area at all is refused
+    return uv_problem(flat.mesh, resolution, flat_ok=keep, reuse_ok=keep and not strict, wrap_ok=not strict)
 
 
 def load_asset(path: str, settings: BakeSettings) -> Flat:

@@ -152,6 +152,24 @@ def test_keep_names_the_primitives_without_the_set(tmp_path):
         bake([str(path)], settings(uv="keep", uv_set=3))
 
 
+def test_keep_bakes_a_set_with_some_faces_without_uv_area(tmp_path, caplog):
+    """--uv keep on a glTF whose set gives a few faces no UV area (a disk above a floor, its UVs
+    at one point) was refused ("2 faces have zero area"), while any other mesh under --uv keep
+    bakes and warns (unwrap.make_atlas): now the glTF does the same, and F at the floor's centre
+    under the disk is the disk's view factor (4 sigma of the binomial estimator)."""
+    from tests.helpers.uvscenes import disk_F, disk_part, square_part, write_material_gltf
+
+    src = write_material_gltf(tmp_path / "floor.glb", {"floor": [square_part(-1, -1, 2), disk_part(0, 0, 0.5, 0.5)]})
+    samples = 256
+    with caplog.at_level(logging.WARNING, logger="aobake"):
+        result = bake([src], settings(uv="keep", samples=samples, resolution=32))
+    assert "256 of 258 faces have no area in the file's atlas" in caplog.text
+    F = result.maps.F
+    centre = F[15:17, 15:17].mean()  # the 4 texels around the floor's centre (uv 0.5, 0.5)
+    expected = disk_F(np.hypot(1 / 32, 1 / 32), 0.5, 0.5)  # texel centres 1/32 off the centre, in x and y
+    assert abs(centre - expected) < 4 * np.sqrt(expected * (1 - expected) / (4 * samples))
+
+
 def test_sparse_positions_bake_their_true_shape(tmp_path):
     """SimpleSparseAccessor's layout: a strip of 14 vertices, 3 of them lifted by sparse values."""
     b = GltfBuilder()
