@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
 import os
@@ -40,9 +39,10 @@ from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
+from .setbake import BakeOne, bake_sets, bake_udim
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
-from .texsets import TexSet, obj_sets, plan, set_entry, set_totals
+from .texsets import obj_sets
 from .trace import trace as trace_texels
 from .unwrap import UnwrapOptions, Weighting, make_atlas
 from .vertexbake import reduce_to_vertices, vertex_points
@@ -114,9 +114,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
     `trace_fn` replaces trace.trace for the ray-traced maps (aobake.distributed traces tiles).
     With `settings.per_vertex`, bakes per vertex instead (bake_vertices). Kept UVs on UDIM tiles
-    (raster.udim_tiles) bake one tile after another (bake_udim); `tile` is the one to bake,
+    (raster.udim_tiles) bake one tile after another (setbake.bake_udim); `tile` is the one to bake,
     `atlas` the layout made once for all of them. A glTF asset or OBJ whose materials' UV spaces
-    overlap each other bakes one texture set per material (bake_sets: `faces` (F,) bool is the
+    overlap each other bakes one texture set per material (setbake.bake_sets: `faces` (F,) bool is the
     set's, `flat` the asset loaded once).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
@@ -134,11 +134,15 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     weighting = Weighting.of(settings.texel_density, named, asset)
     if faces is None and (sets := texture_sets(asset, settings) if asset is not None
                           else obj_sets(inputs, mesh, settings)) is not None:
-        return bake_sets(inputs, settings, progress, mesh, asset, trace_fn, sets)
+        return bake_sets(part_baker(inputs, progress, trace_fn), inputs, settings, mesh, asset, sets)
     if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
-        if tiles is not None:
-            return bake_udim(inputs, settings, progress, mesh, trace_fn, [int(t) for t in np.unique(tiles)], weighting)
+        if tiles is not None:  # kept UVs on UDIM tiles; unwrapped (--uv auto, overlapping): one ordinary bake
+            atlas = layout(mesh, settings, progress, Stopwatch(), weighting)
+            bake_one = part_baker(inputs, progress, trace_fn)
+            if atlas.source != "mesh":
+                return bake_one(settings, mesh, tile=0, atlas=atlas)
+            return bake_udim(bake_one, settings, mesh, atlas, [int(t) for t in np.unique(tiles)])
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)
     settings = replace(settings, resolution=texels.resolution)  # an asset's --texel-density may lower it
@@ -356,44 +360,12 @@ def trace_points(mesh: Mesh, texels: Texels, settings: BakeSettings, progress=NU
 
 
 def texture_bake(*args, **kwargs) -> TextureBake:
-    """bake() of one tile or set: always maps (per-vertex bakes never reach bake_udim or bake_sets)."""
+    """bake() of one tile or set: always maps (per-vertex bakes never reach setbake)."""
     result = bake(*args, **kwargs)
     assert isinstance(result, TextureBake)
     return result
 
 
-def bake_udim(inputs, settings: BakeSettings, progress, mesh: Mesh, trace_fn, tiles: list,
-              weighting: Weighting | None = None) -> TextureBake:
-    """A bake of kept UVs on UDIM tiles: one bake per tile (its faces moved into the unit square,
-    the whole scene occluding), one after another, so memory holds one tile's working set. The
-    first tile's result carries all of them in `tiles` ({UDIM number: TextureBake}); an atlas
-    that is not the mesh's own (--uv auto unwrapped overlapping UVs) is one ordinary bake."""
-    watch = Stopwatch()
-    atlas = layout(mesh, settings, progress, watch, weighting)
-    if atlas.source != "mesh":  # unwrapped: an ordinary bake of the whole atlas
-        return texture_bake(inputs, settings, progress, mesh, trace_fn, tile=0, atlas=atlas)
-    results = {}
-    for number in tiles:
-        results[number] = texture_bake(inputs, settings, progress, mesh, trace_fn, tile=number, atlas=atlas)
-    first = results[tiles[0]]
-    first.tiles = results
-    per_face = udim_tiles(atlas.uv, atlas.faces)
-    first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
-    return first
-
-
-def bake_sets(inputs, settings: BakeSettings, progress, mesh: Mesh, flat: Flat | None, trace_fn,
-              sets: list[TexSet]) -> TextureBake:
-    """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
-    on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
-    after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
-    assert mesh.uv is not None  # texture sets need the mesh's own UVs
-    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
-    plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
-    results = {s.name: texture_bake(inputs, settings.replace(resolution=plans[s.name].resolution), progress,
-                                    None if flat is not None else mesh, trace_fn, atlas=atlas, faces=s.faces,
-                                    flat=flat).without_points() for s in sets}
-    first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
-    entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
-    return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
-                               seconds=seconds, extra={**first.extra, **totals, "texture_sets": entries})
+def part_baker(inputs, progress, trace_fn) -> BakeOne:
+    """texture_bake of one part (a UDIM tile, a texture set) of a bake of `inputs` (setbake.BakeOne)."""
+    return lambda settings, mesh, **part: texture_bake(inputs, settings, progress, mesh, trace_fn, **part)

@@ -213,32 +213,3 @@ def obj_sets(inputs, mesh: Mesh, settings: BakeSettings) -> list[TexSet] | None:
     labels, names = face_materials(inputs, mesh.vertices[mesh.faces])
     return select(mesh, labels, names, settings, ", ".join(map(str, inputs)))
 
-
-def set_entry(s: TexSet, planned: SetPlan, result, gltf: bool) -> dict:
-    """The manifest's entry of a set baked into `result` (a TextureBake): its name, material (a
-    glTF's material index, an OBJ's material name; None for faces without one), faces,
-    resolution and density (SetPlan), texels, rays and mean F, and how it reused texels
-    (raster.uv_reuse)."""
-    material = (s.label if s.label >= 0 else None) if gltf else s.material
-    covered = result.maps.F[result.maps.coverage]
-    return {"name": s.name, "material": material, "faces": int(s.faces.sum()), **planned.entry(),
-            "texels_covered": int(covered.size), "rays": int(result.info.get("rays", 0)),
-            "F_mean": float(covered.mean()) if covered.size else None, "uv": result.extra.get("uv")}
-
-
-def set_totals(results: dict) -> tuple[dict, dict]:
-    """(manifest fields, seconds) of all the sets of a bake ({name: TextureBake}): counts (the
-    whole mesh's triangles; texels, points and rays summed), F and stderr over every covered
-    texel of every set, and each stage's seconds summed."""
-    first = next(iter(results.values()))
-    F = np.concatenate([r.maps.F[r.maps.coverage] for r in results.values()])
-    err = np.concatenate([r.maps.stderr[r.maps.coverage] for r in results.values()])
-    seconds: dict = {}
-    for r in results.values():
-        for k, v in r.seconds.items():
-            seconds[k] = seconds.get(k, 0.0) + v
-    counts = {"triangles": int(len(first.mesh.faces)), "texels_covered": int(F.size),
-              "points": int(sum(r.n_points for r in results.values())),
-              "rays": int(sum(r.info.get("rays", 0) for r in results.values()))}
-    stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
-    return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds

@@ -11,22 +11,18 @@ resolution and supersampling gives the bake's texels again).
 
 from __future__ import annotations
 
-import logging
 import os
-from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..atlas import Atlas
-from ..env.latlong import LATLONG_CHANNELS, latlong_channels, srgb
+from ..env.latlong import srgb
 from ..errors import OutputError
-from ..maps import Maps
 from ..mesh import Mesh
 from ..paths import check_name
 from ..progress import Stopwatch
-from ..tangent.bent import to_convention
 from ..tangent.mikktspace import vertex_tangents
 from .atomic import write_bytes
 from .claims import Claim, check_outputs
@@ -36,69 +32,26 @@ from .glb import write_glb
 from .gltfasset import is_gltf, referenced_files
 from .gltfpack import packed_images
 from .gltfwrite import write_asset_glb
-from .images import file_bytes, write_exr, write_png8, write_png16
+from .images import file_bytes, write_png8, write_png16
 from .manifest import (
     bake_manifest,
     sha256_file,
     vertex_manifest,
 )
+from .mapfiles import (  # noqa: F401 - the map writers, re-exported for the bake folder's other writers
+    AO_CHANNELS,
+    BT_CHANNELS,
+    in_parallel,
+    tile_path,
+    warn_left_out,
+    write_ao_exr,
+    write_maps,
+    write_tangent_maps,
+)
 from .obj import write_obj
-from .objasset import DEFAULT_MATERIAL, obj_layout
+from .objasset import obj_layout
 from .ply import write_ply
-
-AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
-
-
-def write_ao_exr(path: str, maps: Maps) -> None:
-    """NAME_ao.exr layout (R, G, B = B, A = F, coverage)."""
-    ao = np.concatenate([maps.B, maps.F[..., None], maps.coverage[..., None]], axis=-1)
-    write_exr(path, ao, AO_CHANNELS)
-
-
-def tile_path(path: str, tile: int | None) -> str:
-    """The file of UDIM `tile` (1001, ...) of a map: NAME_F.png -> NAME_F.1001.png, Blender's and
-    Mari's naming (path itself for None)."""
-    if tile is None:
-        return path
-    stem, ext = os.path.splitext(path)
-    return f"{stem}.{int(tile)}{ext}"
-
-
-def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: str = "cosine",
-               b_png: bool = True, tile: int | None = None) -> dict:
-    """NAME_ao.exr (RGB = B, A = F, coverage), NAME_F.png, NAME_B.png (unless not `b_png`),
-    NAME_stderr.exr and NAME_latlong.exr (env.latlong.LATLONG_DOC: lat-long u, v of B, mip level,
-    cone of F by `weighting`); of a UDIM `tile`: NAME_F.1001.png and so on (tile_path)."""
-    stem = os.path.join(outdir, f"{name}_{prefix}")
-    files = {"ao_exr": f"{stem}ao.exr", "F_png": f"{stem}F.png", "B_png": f"{stem}B.png",
-             "stderr_exr": f"{stem}stderr.exr", "latlong_exr": f"{stem}latlong.exr"}
-    files = {k: tile_path(v, tile) for k, v in files.items()}
-    if not b_png:
-        del files["B_png"]
-    in_parallel([  # compression dominates and OpenImageIO releases the GIL: one file per core
-        lambda: write_ao_exr(files["ao_exr"], maps),
-        lambda: write_png16(files["F_png"], maps.F),
-        *([lambda: write_png16(files["B_png"], 0.5 + 0.5 * maps.B)] if b_png else []),
-        lambda: write_exr(files["stderr_exr"], maps.stderr, ("Y",)),
-        lambda: write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS),
-    ])
-    return files
-
-
-BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B
-
-
-def write_tangent_maps(outdir: str, name: str, Bt: np.ndarray, convention: str, prefix: str = "",
-                       tile: int | None = None) -> dict:
-    """NAME_Bt.exr (float32 RGB = unit tangent-space B) and NAME_Bt.png (16-bit, 0.5 + 0.5 B).
-
-    Bt : (R, R, 3) in the OpenGL convention (aobake.tangent.bent); 'directx' flips green in both."""
-    stem = os.path.join(outdir, f"{name}_{prefix}")
-    files = {"Bt_exr": tile_path(f"{stem}Bt.exr", tile), "Bt_png": tile_path(f"{stem}Bt.png", tile)}
-    bt = to_convention(Bt, convention)
-    in_parallel([lambda: write_exr(files["Bt_exr"], bt, BT_CHANNELS),
-                 lambda: write_png16(files["Bt_png"], 0.5 + 0.5 * bt)])
-    return files
+from .setfiles import write_texture_sets
 
 
 def write_engine_files(outdir: str, name: str, result, texture: np.ndarray | None) -> dict:
@@ -125,34 +78,6 @@ def write_misses(outdir: str, name: str, missed: np.ndarray) -> str:
     path = os.path.join(outdir, f"{name}_misses.png")
     write_png16(path, missed)
     return path
-
-
-def in_parallel(jobs) -> None:
-    """Run independent writes on a thread pool; the first error is raised after all finish.
-
-    On an error or an interrupt the jobs not started are cancelled and the running ones are
-    waited for (a second Ctrl-C does not cut that wait short), so that no thread writes a file
-    after the caller has removed its temporaries.
-    """
-    pool = ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1) or 1)
-    futures: list = []
-    try:
-        for job in jobs:  # an interrupt may come between two submissions: those running are waited for
-            futures.append(pool.submit(job))
-        for future in futures:
-            future.result()
-    except BaseException:
-        for future in futures:
-            future.cancel()
-        while True:
-            try:
-                wait(futures)
-                break
-            except KeyboardInterrupt:
-                continue
-        raise
-    finally:
-        pool.shutdown(wait=False)
 
 
 def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F: np.ndarray,
@@ -303,17 +228,6 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, ou
     return files, manifest
 
 
-def warn_left_out(result, settings, why: str) -> None:
-    """Warn of the one-texture files (GL maps, presets, packed texture, misses) a bake of tiles or
-    texture sets does not write."""
-    left_out = [what for what, asked in (("--method both's GL maps", result.gl_maps is not None),
-                                         ("--preset files", settings.preset != "none"),
-                                         ("--pack-into", settings.pack_into is not None),
-                                         ("NAME_misses.png", result.misses is not None)) if asked]
-    if left_out:
-        logging.getLogger("aobake").warning("%s: %s; not written: %s", result.name, why, ", ".join(left_out))
-
-
 def write_udim_tiles(outdir: str, result, settings) -> dict:
     """The maps of a UDIM bake (pipeline.bake_udim), one file per tile and map (NAME_F.1001.png,
     NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
@@ -329,57 +243,6 @@ def write_udim_tiles(outdir: str, result, settings) -> dict:
     first = min(result.tiles)
     files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files[f"F_png.{first}"],
                               result.tiles[first].maps.F, glb=False))
-    return files
-
-
-def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
-    """The maps of each texture set (pipeline.bake_sets), each at its own resolution, as
-    NAME_SET_F.png, NAME_SET_ao.exr, ... (files keyed 'SET.F_png'); NAME.obj/.mtl on the mesh's
-    own UVs with each material's map_Ka (map_ao) at its own set's F (a glTF's sets as `usemtl
-    SET`); for a glTF asset NAME.glb with every material pointing at its own set's F. Returns
-    (files, what the GLB added)."""
-    warn_left_out(result, settings, "a texture-set bake writes its maps per set")
-    files: dict = {}
-    pngs, set_pngs = {}, {}
-    b_png = settings.bent_space != "tangent"
-    entries = result.extra["texture_sets"]
-    for entry in entries:
-        label, part = entry["name"], result.sets[entry["name"]]
-        stem = f"{result.name}_{label}"
-        written = write_maps(outdir, stem, part.maps, weighting=settings.weighting, b_png=b_png)
-        if settings.bent_space != "object":
-            written.update(write_tangent_maps(outdir, stem, part.Bt, settings.normal_convention))
-        files.update({f"{label}.{k}": v for k, v in written.items()})
-        set_pngs[label if result.asset is not None else entry["material"] or DEFAULT_MATERIAL] = \
-            os.path.basename(written["F_png"])
-        if result.asset is not None:
-            pngs[entry["material"]] = (label, file_bytes(written["F_png"]))
-    files.update(write_set_obj(outdir, result, set_pngs))
-    if result.asset is None:  # an OBJ's sets: NAME.obj/.mtl (one GLB material per set is the glTF input's)
-        return files, {}
-    path = os.path.join(outdir, f"{result.name}.glb")
-    report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
-                             tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)
-    files["glb"] = path
-    return files, report
-
-
-def write_set_obj(outdir: str, result, set_pngs: dict) -> dict:
-    """NAME.obj/.mtl of a texture-set bake: the mesh on its own UVs, every material at its set's F
-    (`set_pngs`: {material, or a glTF's set name: F file name}); a glTF's faces `usemtl SET`."""
-    mesh, atlas = result.mesh, result.atlas
-    files = {"obj": os.path.join(outdir, f"{result.name}.obj"), "mtl": os.path.join(outdir, f"{result.name}.mtl")}
-    face_set = None
-    if result.asset is not None:
-        names = [e["name"] for e in result.extra["texture_sets"]]
-        labels = np.zeros(len(atlas.faces), dtype=np.int64)
-        for k, name in enumerate(names):
-            labels[result.set_faces[name]] = k
-        face_set = (labels, names)
-    positions = mesh.vertices[atlas.vmapping]
-    layout = obj_layout(result.inputs if result.asset is None else (), positions[atlas.faces], result.name,
-                        os.path.dirname(outdir), None, next(iter(set_pngs.values())), set_pngs, face_set)
-    write_obj(files["obj"], positions, mesh.normals[atlas.vmapping], atlas.uv, atlas.faces, layout=layout)
     return files
 
 

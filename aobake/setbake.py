@@ -1,0 +1,84 @@
+"""Bakes in parts, one part after another so that memory holds one part's working set: the UDIM
+tiles of kept UVs (bake_udim) and the texture sets of an asset's materials (bake_sets).
+
+Each part is one pipeline.bake of the whole scene (everything occludes) limited to the part's
+faces or tile; the caller passes that bake in as `bake_one` (pipeline.texture_bake with the
+bake's inputs, settings, progress and tracer bound), so this module returns data and writes
+nothing, as pipeline does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from .atlas import Atlas
+from .bakes import TextureBake
+from .config import BakeSettings
+from .exchange.gltfasset import Flat
+from .mesh import Mesh
+from .raster import udim_tiles
+from .texsets import SetPlan, TexSet, plan
+
+BakeOne = Callable[..., TextureBake]  # (settings, mesh, atlas=, tile=, faces=, flat=) -> TextureBake
+
+
+def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh, atlas: Atlas, tiles: list) -> TextureBake:
+    """A bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles: one bake per tile (its faces
+    moved into the unit square, the whole scene occluding), one after another. The first tile's
+    result carries all of them in `tiles` ({UDIM number: TextureBake})."""
+    results = {number: bake_one(settings, mesh, tile=number, atlas=atlas) for number in tiles}
+    first = results[tiles[0]]
+    first.tiles = results
+    per_face = udim_tiles(atlas.uv, atlas.faces)
+    first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
+    return first
+
+
+def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, flat: Flat | None,
+              sets: list[TexSet]) -> TextureBake:
+    """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
+    on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
+    after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
+    assert mesh.uv is not None  # texture sets need the mesh's own UVs
+    atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
+    plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
+    results = {s.name: bake_one(settings.replace(resolution=plans[s.name].resolution),
+                                None if flat is not None else mesh, atlas=atlas, faces=s.faces,
+                                flat=flat).without_points() for s in sets}
+    first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
+    entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
+    return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
+                               seconds=seconds, extra={**first.extra, **totals, "texture_sets": entries})
+
+
+def set_entry(s: TexSet, planned: SetPlan, result, gltf: bool) -> dict:
+    """The manifest's entry of a set baked into `result` (a TextureBake): its name, material (a
+    glTF's material index, an OBJ's material name; None for faces without one), faces,
+    resolution and density (SetPlan), texels, rays and mean F, and how it reused texels
+    (raster.uv_reuse)."""
+    material = (s.label if s.label >= 0 else None) if gltf else s.material
+    covered = result.maps.F[result.maps.coverage]
+    return {"name": s.name, "material": material, "faces": int(s.faces.sum()), **planned.entry(),
+            "texels_covered": int(covered.size), "rays": int(result.info.get("rays", 0)),
+            "F_mean": float(covered.mean()) if covered.size else None, "uv": result.extra.get("uv")}
+
+
+def set_totals(results: dict) -> tuple[dict, dict]:
+    """(manifest fields, seconds) of all the sets of a bake ({name: TextureBake}): counts (the
+    whole mesh's triangles; texels, points and rays summed), F and stderr over every covered
+    texel of every set, and each stage's seconds summed."""
+    first = next(iter(results.values()))
+    F = np.concatenate([r.maps.F[r.maps.coverage] for r in results.values()])
+    err = np.concatenate([r.maps.stderr[r.maps.coverage] for r in results.values()])
+    seconds: dict = {}
+    for r in results.values():
+        for k, v in r.seconds.items():
+            seconds[k] = seconds.get(k, 0.0) + v
+    counts = {"triangles": int(len(first.mesh.faces)), "texels_covered": int(F.size),
+              "points": int(sum(r.n_points for r in results.values())),
+              "rays": int(sum(r.info.get("rays", 0) for r in results.values()))}
+    stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
+    return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds
