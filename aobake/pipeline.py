@@ -175,7 +175,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                 gl_Bt = tangent_space_B(mesh, atlas, texels, gl_maps, tangents, settings)
     result = TextureBake(output_name(settings, inputs), list(inputs), settings, mesh, atlas, texels, maps, info,
                          watch.seconds, gl_maps, tangents, Bt, gl_Bt, asset)
-    reuse = report_uv_reuse(mesh, atlas, texels, tile if tile and atlas.source == "mesh" else None)
+    reuse = report_uv_reuse(mesh, atlas, texels, tile if tile and atlas.source == "mesh" else None, faces)
     if reuse is not None:
         result.extra["uv"] = reuse
     if projected is not None:

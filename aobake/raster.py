@@ -238,13 +238,14 @@ def center_coverage_count(uv: np.ndarray, faces: np.ndarray, resolution: int) ->
     return out[0] if tiles is None else np.stack(out)
 
 
-def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels, tile: int | None = None) -> dict | None:
-    """uv_reuse of a bake on the mesh's own UVs (of one UDIM `tile`), after a warning that counts
-    what was reused (overlapping texels, wrapped faces); None for an unwrapped atlas (it reuses
-    nothing)."""
+def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels, tile: int | None = None,
+                    only: np.ndarray | None = None) -> dict | None:
+    """uv_reuse of a bake on the mesh's own UVs (of one UDIM `tile`; of the faces `only`, (F,)
+    bool, a texture set's), after a warning that counts what was reused (overlapping texels,
+    wrapped faces); None for an unwrapped atlas (it reuses nothing)."""
     if atlas.source != "mesh":
         return None
-    reuse = uv_reuse(atlas, texels)
+    reuse = uv_reuse(atlas, texels, only)
     if tile is not None:  # a UDIM tile's faces are moved into the unit square, not wrapped
         reuse["wrapped_faces"] = 0
         reuse["tile"] = int(tile)
@@ -255,17 +256,17 @@ def report_uv_reuse(mesh: Mesh, atlas: Atlas, texels: Texels, tile: int | None =
                     "mean of its faces' F", where, reuse["overlapping_texels"], reuse["covered_texels"])
     if reuse["wrapped_faces"]:
         log.warning("%s: %d of %d faces have UVs outside [0, 1]: baked where a REPEAT sampler reads them",
-                    where, reuse["wrapped_faces"], len(atlas.faces))
+                    where, reuse["wrapped_faces"], len(atlas.faces) if only is None else int(only.sum()))
     return reuse
 
 
-def uv_reuse(atlas: Atlas, texels: Texels) -> dict:
+def uv_reuse(atlas: Atlas, texels: Texels, only: np.ndarray | None = None) -> dict:
     """How the bake reused texels (the manifest's `uv` entry): output texels holding points of
-    several faces' interiors (overlapping UVs, baked by their mean), and faces wrapped into the
-    unit tile from outside [0, 1] (REPEAT)."""
+    several faces' interiors (overlapping UVs, baked by their mean), and faces (of `only`, (F,)
+    bool, where given) wrapped into the unit tile from outside [0, 1] (REPEAT)."""
     fine_dup = texels.pixel[1:] == texels.pixel[:-1]  # pixel ascending: repeats are overlaps
     overlapping = len(np.unique(texels.texel[1:][fine_dup]))
-    t = atlas.uv[atlas.faces]
+    t = atlas.uv[atlas.faces if only is None else atlas.faces[only]]
     wrapped = int(((t.min(axis=1) < 0) | (t.max(axis=1) > 1)).any(axis=1).sum())
     return {"overlapping_texels": int(overlapping), "covered_texels": int(texels.coverage().sum()),
             "wrapped_faces": wrapped, "overlap_rule": "mean of the covering faces' points"}

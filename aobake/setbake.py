@@ -22,17 +22,24 @@ from .mesh import Mesh
 from .raster import udim_tiles
 from .texsets import SetPlan, TexSet, plan
 
-BakeOne = Callable[..., TextureBake]  # (settings, mesh, atlas=, tile=, faces=, flat=) -> TextureBake
+BakeOne = Callable[..., TextureBake]  # (settings, mesh or None, atlas=, tile=, faces=, flat=) -> TextureBake
 
 
-def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh, atlas: Atlas, tiles: list) -> TextureBake:
+def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atlas: Atlas, tiles: list,
+              faces: np.ndarray | None = None, flat: Flat | None = None) -> TextureBake:
     """A bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles: one bake per tile (its faces
     moved into the unit square, the whole scene occluding), one after another. The first tile's
-    result carries all of them in `tiles` ({UDIM number: TextureBake})."""
-    results = {number: bake_one(settings, mesh, tile=number, atlas=atlas) for number in tiles}
+    result carries all of them in `tiles` ({UDIM number: TextureBake}) and its `udim` entry
+    (the tiles and each one's faces). `faces` (F,) bool: those of a texture set only, whose
+    tiles drop their points once baked (TextureBake.without_points); `flat`: its asset."""
+    part = {} if faces is None else {"faces": faces, "flat": flat}
+    results = {}
+    for number in tiles:
+        result = bake_one(settings, mesh, tile=number, atlas=atlas, **part)
+        results[number] = result if faces is None else result.without_points()
     first = results[tiles[0]]
     first.tiles = results
-    per_face = udim_tiles(atlas.uv, atlas.faces)
+    per_face = udim_tiles(atlas.uv, atlas.faces if faces is None else atlas.faces[faces])
     first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
     return first
 
@@ -41,44 +48,64 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
               sets: list[TexSet]) -> TextureBake:
     """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
     on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
-    after another. The returned bake carries all of them in `sets` ({name: TextureBake})."""
+    after another; a set whose own UVs lie on UDIM tiles (raster.udim_tiles) bakes one tile
+    after another (bake_udim). The returned bake carries all of them in `sets` ({name:
+    TextureBake}, a tiled set's holding its tiles as a UDIM bake's does)."""
     assert mesh.uv is not None  # texture sets need the mesh's own UVs
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
     plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
-    results = {s.name: bake_one(settings.replace(resolution=plans[s.name].resolution),
-                                None if flat is not None else mesh, atlas=atlas, faces=s.faces,
-                                flat=flat).without_points() for s in sets}
+    own = None if flat is not None else mesh  # an asset's bake takes its mesh from `flat`
+    results = {}
+    for s in sets:
+        part_settings = settings.replace(resolution=plans[s.name].resolution)
+        tiles = udim_tiles(mesh.uv, mesh.faces[s.faces])
+        results[s.name] = (bake_one(part_settings, own, atlas=atlas, faces=s.faces, flat=flat).without_points()
+                           if tiles is None else
+                           bake_udim(bake_one, part_settings, own, atlas, np.unique(tiles).tolist(), s.faces, flat))
     first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
+    extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
-                               seconds=seconds, extra={**first.extra, **totals, "texture_sets": entries})
+                               seconds=seconds, tiles={}, extra={**extra, **totals, "texture_sets": entries})
 
 
-def set_entry(s: TexSet, planned: SetPlan, result, gltf: bool) -> dict:
+def parts(result: TextureBake) -> list[TextureBake]:
+    """The bakes that hold a set's maps: its UDIM tiles' in tile order, else the set's own."""
+    return [result.tiles[t] for t in sorted(result.tiles)] if result.tiles else [result]
+
+
+def set_entry(s: TexSet, planned: SetPlan, result: TextureBake, gltf: bool) -> dict:
     """The manifest's entry of a set baked into `result` (a TextureBake): its name, material (a
     glTF's material index, an OBJ's material name; None for faces without one), faces,
-    resolution and density (SetPlan), texels, rays and mean F, and how it reused texels
-    (raster.uv_reuse)."""
+    resolution and density (SetPlan), texels, rays and mean F over all its tiles, how it reused
+    texels (raster.uv_reuse; of a set on UDIM tiles, a list with each tile's) and its `udim`
+    tiles (bake_udim's entry) where it has them."""
     material = (s.label if s.label >= 0 else None) if gltf else s.material
-    covered = result.maps.F[result.maps.coverage]
-    return {"name": s.name, "material": material, "faces": int(s.faces.sum()), **planned.entry(),
-            "texels_covered": int(covered.size), "rays": int(result.info.get("rays", 0)),
-            "F_mean": float(covered.mean()) if covered.size else None, "uv": result.extra.get("uv")}
+    baked = parts(result)
+    covered = np.concatenate([r.maps.F[r.maps.coverage] for r in baked])
+    entry = {"name": s.name, "material": material, "faces": int(s.faces.sum()), **planned.entry(),
+             "texels_covered": int(covered.size), "rays": int(sum(r.info.get("rays", 0) for r in baked)),
+             "F_mean": float(covered.mean()) if covered.size else None,
+             "uv": [r.extra.get("uv") for r in baked] if result.tiles else result.extra.get("uv")}
+    if result.tiles:
+        entry["udim"] = result.extra["udim"]
+    return entry
 
 
 def set_totals(results: dict) -> tuple[dict, dict]:
     """(manifest fields, seconds) of all the sets of a bake ({name: TextureBake}): counts (the
     whole mesh's triangles; texels, points and rays summed), F and stderr over every covered
-    texel of every set, and each stage's seconds summed."""
+    texel of every set and tile, and each stage's seconds summed."""
     first = next(iter(results.values()))
-    F = np.concatenate([r.maps.F[r.maps.coverage] for r in results.values()])
-    err = np.concatenate([r.maps.stderr[r.maps.coverage] for r in results.values()])
+    baked = [r for result in results.values() for r in parts(result)]
+    F = np.concatenate([r.maps.F[r.maps.coverage] for r in baked])
+    err = np.concatenate([r.maps.stderr[r.maps.coverage] for r in baked])
     seconds: dict = {}
-    for r in results.values():
+    for r in baked:
         for k, v in r.seconds.items():
             seconds[k] = seconds.get(k, 0.0) + v
     counts = {"triangles": int(len(first.mesh.faces)), "texels_covered": int(F.size),
-              "points": int(sum(r.n_points for r in results.values())),
-              "rays": int(sum(r.info.get("rays", 0) for r in results.values()))}
+              "points": int(sum(r.n_points for r in baked)),
+              "rays": int(sum(r.info.get("rays", 0) for r in baked))}
     stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
     return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds

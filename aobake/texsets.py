@@ -84,16 +84,21 @@ def material_sets(labels: np.ndarray, names: list) -> list[TexSet]:
 
 
 def submesh(mesh: Mesh, faces: np.ndarray) -> Mesh:
-    return Mesh(mesh.vertices, mesh.faces[faces], mesh.normals, mesh.uv, mesh.sources)
+    """The faces (F,) bool of `mesh` on the vertices they use only (so that a check of the UVs'
+    range sees the set's own)."""
+    used, tri = np.unique(mesh.faces[faces], return_inverse=True)
+    return Mesh(mesh.vertices[used], tri.reshape(-1, 3), mesh.normals[used],
+                None if mesh.uv is None else mesh.uv[used], mesh.sources)
 
 
 def select(mesh: Mesh, labels: np.ndarray, names: list, settings: BakeSettings, where: str) -> list[TexSet] | None:
     """The texture sets of a bake on the mesh's own UVs, or None for one set: --texture-sets
-    material (InputError naming `where` when a material's UVs are not bakeable or span UDIM
-    tiles), or auto where they overlap each other (more than a few texels at
-    SET_CHECK_RESOLUTION² covered by two materials) and each material's own UVs are bakeable
-    on one tile (unwrap.uv_problem; and under --uv auto, at most OWN_OVERLAP_MAX of its texels
-    covered twice). Needs UVs and two materials or more."""
+    material (InputError naming `where` when a material's UVs are not bakeable), or auto where
+    they overlap each other (more than a few texels at SET_CHECK_RESOLUTION² of one tile
+    covered by two materials) and each material's own UVs are bakeable (unwrap.uv_problem; and
+    under --uv auto, at most OWN_OVERLAP_MAX of its texels covered twice). A material whose own
+    UVs lie on UDIM tiles (raster.udim_tiles) is a set of tiles (pipeline's setbake bakes each).
+    Needs UVs and two materials or more."""
     if settings.texture_sets == "single" or settings.uv == "xatlas" or mesh.uv is None:
         return None
     sets = material_sets(labels, names)
@@ -104,30 +109,37 @@ def select(mesh: Mesh, labels: np.ndarray, names: list, settings: BakeSettings, 
     loose = not settings.strict_uv
     problems = {s.name: uv_problem(submesh(mesh, s.faces), settings.resolution, flat_ok=True, reuse_ok=loose,
                                    wrap_ok=loose) for s in sets}
-    counts = {}
-    for s in sets:
-        tiles = udim_tiles(mesh.uv, mesh.faces[s.faces])  # None on one tile (or wrapped as REPEAT)
-        if problems[s.name] is None and tiles is not None:
-            problems[s.name] = (f"span UDIM tiles {', '.join(map(str, np.unique(tiles).tolist()))}; a texture set "
-                                "is one 0-1 square (--texture-sets single bakes the tiles)")
-        if problems[s.name] is None:
-            counts[s.name] = center_coverage_count(mesh.uv, mesh.faces[s.faces], SET_CHECK_RESOLUTION)
+    counts = {s.name: tile_counts(mesh.uv, mesh.faces[s.faces], SET_CHECK_RESOLUTION)
+              for s in sets if problems[s.name] is None}
     bad = {k: v for k, v in problems.items() if v is not None}
     if settings.texture_sets == "material":
         if bad:
             name, problem = next(iter(bad.items()))
             raise InputError(f"{where}: --texture-sets material: material {name}'s UVs: {problem}")
         return sets
-    if bad or (settings.uv != "keep" and any(own_overlap(c) > OWN_OVERLAP_MAX for c in counts.values())):
+    if bad or (settings.uv != "keep" and any(own_overlap(np.stack(list(c.values()))) > OWN_OVERLAP_MAX
+                                             for c in counts.values())):
         return None  # under --uv auto, a material mostly stacked on itself (a tiling) is unwrapped instead
-    covered = [c > 0 for c in counts.values()]
-    shared = int((np.sum(covered, axis=0) > 1).sum())
-    return sets if shared > max(4, int(np.any(covered, axis=0).sum()) // 10000) else None
+    shared = covered = 0
+    for tile in {t for c in counts.values() for t in c}:  # texels two materials cover in the same tile
+        materials = np.sum([c[tile] > 0 for c in counts.values() if tile in c], axis=0)
+        shared, covered = shared + int((materials > 1).sum()), covered + int((materials > 0).sum())
+    return sets if shared > max(4, covered // 10000) else None
+
+
+def tile_counts(uv: np.ndarray, faces: np.ndarray, resolution: int) -> dict[int, np.ndarray]:
+    """{UDIM tile: (resolution, resolution) count of the faces (F, 3) over each texel centre}
+    (raster.center_coverage_count): a layout on one tile (wrapped as REPEAT) counts as tile 1001."""
+    count = center_coverage_count(uv, faces, resolution)
+    tiles = udim_tiles(uv, faces)
+    if tiles is None:
+        return {1001: count}
+    return dict(zip(np.unique(tiles).tolist(), count))
 
 
 def own_overlap(count: np.ndarray) -> float:
     """The fraction of a material's covered texel centres that two of its faces or more cover
-    (count: center_coverage_count's)."""
+    (count: center_coverage_count's, of one tile or stacked tiles)."""
     covered = int((count > 0).sum())
     return int((count > 1).sum()) / covered if covered else 0.0
 

@@ -5,6 +5,7 @@ material at its own set's F, and for a glTF asset NAME.glb with every material a
 
 from __future__ import annotations
 
+import logging
 import os
 
 import numpy as np
@@ -15,37 +16,65 @@ from .mapfiles import warn_left_out, write_maps, write_tangent_maps
 from .obj import write_obj
 from .objasset import DEFAULT_MATERIAL, obj_layout
 
+log = logging.getLogger("aobake")
+
 
 def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
-    """The maps of each texture set (pipeline.bake_sets), each at its own resolution, as
-    NAME_SET_F.png, NAME_SET_ao.exr, ... (files keyed 'SET.F_png'); NAME.obj/.mtl on the mesh's
-    own UVs with each material's map_Ka (map_ao) at its own set's F (a glTF's sets as `usemtl
-    SET`); for a glTF asset NAME.glb with every material pointing at its own set's F. Returns
+    """The maps of each texture set (setbake.bake_sets), each at its own resolution, as
+    NAME_SET_F.png, NAME_SET_ao.exr, ... (files keyed 'SET.F_png'), a set on UDIM tiles one file
+    per tile as a UDIM bake's (NAME_SET_F.1001.png, keyed 'SET.F_png.1001'); NAME.obj/.mtl on
+    the mesh's own UVs with each material's map_Ka (map_ao) at its own set's F (a tiled set's
+    first tile, as a UDIM bake's OBJ; a glTF's sets as `usemtl SET`); for a glTF asset NAME.glb
+    with every material pointing at its own set's F, but a tiled set's (warn_tiled_sets). Returns
     (files, what the GLB added)."""
     warn_left_out(result, settings, "a texture-set bake writes its maps per set")
     files: dict = {}
     pngs, set_pngs = {}, {}
-    b_png = settings.bent_space != "tangent"
     entries = result.extra["texture_sets"]
     for entry in entries:
-        label, part = entry["name"], result.sets[entry["name"]]
-        stem = f"{result.name}_{label}"
-        written = write_maps(outdir, stem, part.maps, weighting=settings.weighting, b_png=b_png)
-        if settings.bent_space != "object":
-            written.update(write_tangent_maps(outdir, stem, part.Bt, settings.normal_convention))
+        label = entry["name"]
+        written = write_set_maps(outdir, f"{result.name}_{label}", result.sets[label], settings)
         files.update({f"{label}.{k}": v for k, v in written.items()})
+        f_png = written["F_png"] if "F_png" in written else written[f"F_png.{min(result.sets[label].tiles)}"]
         set_pngs[label if result.asset is not None else entry["material"] or DEFAULT_MATERIAL] = \
-            os.path.basename(written["F_png"])
-        if result.asset is not None:
-            pngs[entry["material"]] = (label, file_bytes(written["F_png"]))
+            os.path.basename(f_png)
+        if result.asset is not None and "udim" not in entry:
+            pngs[entry["material"]] = (label, file_bytes(f_png))
     files.update(write_set_obj(outdir, result, set_pngs))
     if result.asset is None:  # an OBJ's sets: NAME.obj/.mtl (one GLB material per set is the glTF input's)
         return files, {}
+    warn_tiled_sets(result, entries)
     path = os.path.join(outdir, f"{result.name}.glb")
     report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
                              tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)
     files["glb"] = path
     return files, report
+
+
+def write_set_maps(outdir: str, stem: str, part, settings) -> dict:
+    """One set's maps (mapfiles.write_maps, and the tangent-space ones where asked) as STEM_F.png
+    and so on, or per UDIM tile (STEM_F.1001.png, keyed 'F_png.1001') for a set on tiles."""
+    b_png = settings.bent_space != "tangent"
+    files: dict = {}
+    for number, tile in sorted(part.tiles.items()) if part.tiles else [(None, part)]:
+        written = write_maps(outdir, stem, tile.maps, weighting=settings.weighting, b_png=b_png, tile=number)
+        if settings.bent_space != "object":
+            written.update(write_tangent_maps(outdir, stem, tile.Bt, settings.normal_convention, tile=number))
+        files.update({k if number is None else f"{k}.{number}": v for k, v in written.items()})
+    return files
+
+
+def warn_tiled_sets(result, entries: list) -> None:
+    """Warn of the sets on UDIM tiles, which NAME.glb cannot point at: glTF has no UDIM tiles (a
+    material has one occlusionTexture, which is why a UDIM bake writes no NAME.glb), so their
+    materials stay as they were and their AO is in the tile files only."""
+    tiled = [e for e in entries if "udim" in e]
+    if tiled:
+        log.warning("%s: texture sets %s lie on UDIM tiles, which glTF cannot reference (a material has one "
+                    "occlusionTexture; a UDIM bake writes no NAME.glb): %s.glb leaves their materials without the "
+                    "baked AO; their maps are %s", result.name,
+                    ", ".join(f"{e['name']} ({', '.join(map(str, e['udim']['tiles']))})" for e in tiled),
+                    result.name, ", ".join(f"{result.name}_{e['name']}_F.<UDIM>.png" for e in tiled))
 
 
 def write_set_obj(outdir: str, result, set_pngs: dict) -> dict:

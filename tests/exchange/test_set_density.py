@@ -13,7 +13,6 @@ from click.testing import CliRunner
 from aobake.batch import bake_folder
 from aobake.cli import main
 from aobake.config import BakeSettings
-from aobake.errors import InputError
 from aobake.exchange.images import read_image
 from aobake.preview.sheet import read_rows
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
@@ -137,16 +136,6 @@ def test_named_density_and_a_warning_when_r_cannot_reach_it(tmp_path, caplog):
     sets = {e["name"]: e for e in manifest["texture_sets"]}
     assert (sets["Big_part"]["target_texels_per_unit"], sets["small"]["target_texels_per_unit"]) == (16, 40)
     assert (sets["Big_part"]["resolution"], sets["small"]["resolution"]) == (32, 64)
-
-
-def test_material_sets_refuse_udim_tiles(tmp_path):
-    """A material whose own UVs span UDIM tiles 1001 and 1002 is refused as a texture set."""
-    spans = {"small": [square_part(-20.0, 0.0, 1.0)],
-             "big": [square_part(3.0, 0.0, 1.0), square_part(5.0, 0.0, 1.0, lambda x, y: (x - 4.0, y))]}
-    src = write_material_obj(tmp_path / "tiles.obj", spans)
-    with pytest.raises(InputError, match=r"material big's UVs: span UDIM tiles 1001, 1002"):
-        bake_folder([src], str(tmp_path / "out"), settings(samples=4, texture_sets="material"))
-    assert not (tmp_path / "out").exists()
 
 
 def test_preview_and_compare_read_sets_of_two_sizes(tmp_path):
