@@ -23,6 +23,7 @@ from .atomic import file_record
 from .bakedir import AO_CHANNELS
 from .images import read_image
 from .manifest import read_manifest
+from .mapfiles import tile_path
 from .meshfile import read_mesh
 from .objasset import DEFAULT_MATERIAL, face_materials
 from .ply import COMMENT as PLY_COMMENT
@@ -165,16 +166,26 @@ def texture_sets_of(folder: str, name: str) -> list | None:
     return [dict(e, usemtl=e["name"] if gltf else (e.get("material") or DEFAULT_MATERIAL)) for e in entries]
 
 
+def set_ao_files(name: str, entry: dict) -> list[tuple[int | None, str]]:
+    """(UDIM tile or None, file name) of each NAME_SET_ao.exr of a texture set's manifest entry:
+    one per tile (NAME_SET_ao.1001.exr, ...) for a set on UDIM tiles (its `udim` entry)."""
+    base = f"{name}_{entry['name']}_ao.exr"
+    tiles = (entry.get("udim") or {}).get("tiles")
+    return [(t, tile_path(base, t)) for t in tiles] if tiles else [(None, base)]
+
+
 def read_set_maps(folder: str, name: str, mesh: Mesh, atlas: Atlas) -> tuple[Maps, Atlas]:
-    """A texture-set bake (NAME_SET_ao.exr per set, NAME.obj's `usemtl` saying whose faces are
-    whose) as one square mosaic of its sets, side x side slots of the largest set's size (a
-    smaller set's texels repeated to fill it), in manifest order row by row from the bottom, and
-    `atlas` with each face's UVs moved into its set's slot (a face wrapped by REPEAT: by the tile
-    of its centroid). For the preview: one texture, one mesh."""
+    """A texture-set bake (NAME_SET_ao.exr per set, or per UDIM tile of a tiled set: set_ao_files;
+    NAME.obj's `usemtl` saying whose faces are whose) as one square mosaic of its maps, side x
+    side slots of the largest map's size (a smaller one's texels repeated to fill it), in
+    manifest order (a set's tiles in turn) row by row from the bottom, and `atlas` with each
+    face's UVs moved into its slot (a face wrapped by REPEAT: by the tile of its centroid; on a
+    tiled set, the slot of that tile). For the preview: one texture, one mesh."""
     entries = texture_sets_of(folder, name)
     if entries is None:
         raise InputError(f"{os.path.join(folder, name)}_manifest.json: not a texture-set bake")
-    maps = [read_ao_exr(os.path.join(folder, f"{name}_{e['name']}_ao.exr")) for e in entries]
+    slots = [(k, tile, f) for k, e in enumerate(entries) for tile, f in set_ao_files(name, e)]
+    maps = [read_ao_exr(os.path.join(folder, f)) for _, _, f in slots]
     n, side = max(m.resolution for m in maps), int(np.ceil(np.sqrt(len(maps))))
     size = side * n
     F, err, cov = np.zeros((size, size), np.float32), np.zeros((size, size), np.float32), np.zeros((size, size), bool)
@@ -186,13 +197,18 @@ def read_set_maps(folder: str, name: str, mesh: Mesh, atlas: Atlas) -> tuple[Map
         for target, source in ((F, m.F), (B, m.B), (err, m.stderr), (cov, m.coverage)):
             target[block] = np.repeat(np.repeat(source, rep, axis=0), rep, axis=1)
     labels, used = face_materials([os.path.join(folder, f"{name}.obj")], mesh.vertices[atlas.faces])
-    slot_of = {e["usemtl"]: k for k, e in enumerate(entries)}
-    face_slot = np.array([slot_of.get(used[m], -1) if m >= 0 else -1 for m in labels.tolist()], dtype=np.int64)
-    if (face_slot < 0).any():
-        raise InputError(f"{os.path.join(folder, name)}.obj: {int((face_slot < 0).sum())} faces belong to no "
-                         "texture set of the manifest")
+    set_of = {e["usemtl"]: k for k, e in enumerate(entries)}
+    slot_of = {(k, tile): i for i, (k, tile, _) in enumerate(slots)}
     corners = atlas.uv[atlas.faces]
     own = np.floor(corners.mean(axis=1))
+    face_tile = (1001 + own[:, 0] + 10 * own[:, 1]).astype(np.int64).tolist()
+    tiled = {k for k, tile, _ in slots if tile is not None}
+    face_set = [set_of.get(used[m], -1) if m >= 0 else -1 for m in labels.tolist()]
+    face_slot = np.array([slot_of.get((k, t if k in tiled else None), -1) for k, t in zip(face_set, face_tile)],
+                         dtype=np.int64)
+    if (face_slot < 0).any():
+        raise InputError(f"{os.path.join(folder, name)}.obj: {int((face_slot < 0).sum())} faces belong to no "
+                         "texture set (or set's UDIM tile) of the manifest")
     slot = np.column_stack([face_slot % side, face_slot // side]).astype(np.float64)
     moved = (corners - own[:, None, :] + slot[:, None, :]) / side
     return Maps(F, B, err, cov), Atlas(atlas.vmapping[atlas.faces].reshape(-1),

@@ -21,6 +21,7 @@ from ..exchange.bakeread import (
     read_obj_atlas,
     read_set_maps,
     read_vertex_bake,
+    set_ao_files,
     texture_sets_of,
 )
 from ..exchange.images import read_image, resize, write_png8
@@ -76,7 +77,7 @@ def bakes_in(outdir: str) -> dict[str, str]:
         stem = f[: -len("_manifest.json")]
         if f.endswith("_manifest.json") and f"{stem}.obj" in files and (entries := texture_sets_of(outdir, stem)):
             found.setdefault(stem, "sets")
-            set_maps.update(f"{stem}_{e['name']}_ao.exr" for e in entries)
+            set_maps.update(f for e in entries for _, f in set_ao_files(stem, e))
     for f in files:
         if f in framed or f in set_maps:
             continue

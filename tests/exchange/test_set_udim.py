@@ -125,3 +125,36 @@ def test_a_tile_with_no_texel_fails_with_no_output(tmp_path):
     with pytest.raises(InputError, match=r"material tiled's UVs: texture coordinates leave \[0, 1\]"):
         bake_folder([src], str(tmp_path / "strict"), settings(samples=4, texture_sets="material", strict_uv=True))
     assert not (tmp_path / "strict").exists()
+
+
+def test_preview_and_compare_read_a_tiled_set(tmp_path):
+    """`aobake preview` shows each of a tiled set's tiles in its own slot of the one mosaic (small,
+    then tiles 1001 and 1002, row by row from the bottom), each face's UVs in its own tile's slot;
+    `compare` reads the set's tiles as NAME_SET_ao.<UDIM>.exr."""
+    from click.testing import CliRunner
+
+    from aobake.cli import main
+    from aobake.preview.sheet import read_rows
+
+    src = write_material_obj(tmp_path / "pair.obj", materials())
+    out = tmp_path / "out"
+    bake_folder([src], str(out), settings(samples=16))
+    name, rows, kind = read_rows(str(out))
+    assert (name, kind, len(rows)) == ("pair", "sets", 1)
+    inputs = rows[0].inputs
+    ao = {k: read_image(str(out / f"pair_{k}.exr"))[0][..., 3] for k in ("small_ao", "tiled_ao.1001", "tiled_ao.1002")}
+    F = inputs.maps.F
+    assert F.shape == (2 * R, 2 * R)
+    np.testing.assert_array_equal(F[R:, :R], np.repeat(np.repeat(ao["small_ao"], 2, axis=0), 2, axis=1))
+    np.testing.assert_array_equal(F[R:, R:], ao["tiled_ao.1001"])
+    np.testing.assert_array_equal(F[:R, :R], ao["tiled_ao.1002"])
+    corners = inputs.atlas.uv[inputs.atlas.faces]
+    x = inputs.mesh.vertices[inputs.atlas.vmapping[inputs.atlas.faces]][..., 0].mean(axis=1)
+    on_1001, on_1002 = (x > 2.9) & (x < 5.1), x > 7.9  # the squares and their disks
+    assert (corners[on_1001][..., 0] >= 0.5).all() and (corners[on_1001][..., 1] <= 0.5).all()
+    assert (corners[on_1002][..., 0] <= 0.5).all() and (corners[on_1002][..., 1] >= 0.5).all()
+    again = tmp_path / "again"
+    bake_folder([src], str(again), settings(samples=16))
+    run = CliRunner().invoke(main, ["compare", str(out / "pair_tiled_ao.<UDIM>.exr"),
+                                    str(again / "pair_tiled_ao.<UDIM>.exr")])
+    assert run.exit_code == 0 and "MAE 0.0000" in run.output, run.output
