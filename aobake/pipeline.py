@@ -134,7 +134,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     weighting = Weighting.of(settings.texel_density, named, asset)
     if faces is None and (sets := texture_sets(asset, settings) if asset is not None
                           else obj_sets(inputs, mesh, settings)) is not None:
-        return bake_sets(part_baker(inputs, progress, trace_fn), inputs, settings, mesh, asset, sets)
+        return bake_sets(part_baker(inputs, progress, trace_fn), inputs, settings, mesh, asset, sets, watch.seconds)
     if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:  # kept UVs on UDIM tiles; unwrapped (--uv auto, overlapping): one ordinary bake
@@ -142,7 +142,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             bake_one = part_baker(inputs, progress, trace_fn)
             if atlas.source != "mesh":
                 return bake_one(settings, mesh, tile=0, atlas=atlas)
-            return bake_udim(bake_one, settings, mesh, atlas, [int(t) for t in np.unique(tiles)])
+            return bake_udim(bake_one, settings, mesh, atlas, np.unique(tiles).tolist(), before=watch.seconds)
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)
     settings = replace(settings, resolution=texels.resolution)  # an asset's --texel-density may lower it

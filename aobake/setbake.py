@@ -26,12 +26,13 @@ BakeOne = Callable[..., TextureBake]  # (settings, mesh or None, atlas=, tile=, 
 
 
 def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atlas: Atlas, tiles: list,
-              faces: np.ndarray | None = None, flat: Flat | None = None) -> TextureBake:
+              faces: np.ndarray | None = None, flat: Flat | None = None, before: dict | None = None) -> TextureBake:
     """A bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles: one bake per tile (its faces
     moved into the unit square, the whole scene occluding), one after another. The first tile's
     result carries all of them in `tiles` ({UDIM number: TextureBake}) and its `udim` entry
     (the tiles and each one's faces). `faces` (F,) bool: those of a texture set only, whose
-    tiles drop their points once baked (TextureBake.without_points); `flat`: its asset."""
+    tiles drop their points once baked (TextureBake.without_points); `flat`: its asset. `before`:
+    the stage seconds of the bake before it split into tiles (its load), added to the first's."""
     part = {} if faces is None else {"faces": faces, "flat": flat}
     results = {}
     for number in tiles:
@@ -39,18 +40,20 @@ def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atla
         results[number] = result if faces is None else result.without_points()
     first = results[tiles[0]]
     first.tiles = results
+    first.seconds = summed([first.seconds, before or {}])
     per_face = udim_tiles(atlas.uv, atlas.faces if faces is None else atlas.faces[faces])
     first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
     return first
 
 
 def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, flat: Flat | None,
-              sets: list[TexSet]) -> TextureBake:
+              sets: list[TexSet], before: dict | None = None) -> TextureBake:
     """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
     on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
     after another; a set whose own UVs lie on UDIM tiles (raster.udim_tiles) bakes one tile
     after another (bake_udim). The returned bake carries all of them in `sets` ({name:
-    TextureBake}, a tiled set's holding its tiles as a UDIM bake's does)."""
+    TextureBake}, a tiled set's holding its tiles as a UDIM bake's does) and the seconds of
+    every set's stages and of `before` (the stages before the split: the asset's load) summed."""
     assert mesh.uv is not None  # texture sets need the mesh's own UVs
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
     plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
@@ -66,7 +69,8 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
     extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
-                               seconds=seconds, tiles={}, extra={**extra, **totals, "texture_sets": entries})
+                               seconds=summed([seconds, before or {}]), tiles={},
+                               extra={**extra, **totals, "texture_sets": entries})
 
 
 def parts(result: TextureBake) -> list[TextureBake]:
@@ -100,12 +104,18 @@ def set_totals(results: dict) -> tuple[dict, dict]:
     baked = [r for result in results.values() for r in parts(result)]
     F = np.concatenate([r.maps.F[r.maps.coverage] for r in baked])
     err = np.concatenate([r.maps.stderr[r.maps.coverage] for r in baked])
-    seconds: dict = {}
-    for r in baked:
-        for k, v in r.seconds.items():
-            seconds[k] = seconds.get(k, 0.0) + v
+    seconds = summed([r.seconds for r in baked])
     counts = {"triangles": int(len(first.mesh.faces)), "texels_covered": int(F.size),
               "points": int(sum(r.n_points for r in baked)),
               "rays": int(sum(r.info.get("rays", 0) for r in baked))}
     stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
     return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds
+
+
+def summed(seconds: list[dict]) -> dict:
+    """{stage: seconds} of several bakes' stage timings added up, stage by stage."""
+    out: dict = {}
+    for part in seconds:
+        for k, v in part.items():
+            out[k] = out.get(k, 0.0) + v
+    return out

@@ -2,18 +2,22 @@
 of maps per material, and its NAME.glb points every material at its own map."""
 
 import os
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pygltflib
+import pytest
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
 from aobake.exchange.gltfasset import flatten, read_asset
 from aobake.exchange.images import read_image
 from aobake.gltfbake import texture_sets
+from aobake.progress import Progress
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
-from tests.helpers.uvscenes import plate, quad_part, write_material_gltf
+from tests.helpers.uvscenes import plate, quad_part, write_material_gltf, write_material_obj
 
 R = 16
 
@@ -68,3 +72,38 @@ def test_single_keeps_one_set(tmp_path):
     s = BakeSettings(resolution=R, samples=8, padding=0, quiet=True, use_cache=False, texture_sets="single")
     result = bake_folder([str(src)], str(tmp_path / "out"), s)
     assert "texture_sets" not in result.manifest and result.bake.atlas.source == "xatlas"  # overlapping: unwrapped
+
+
+class LoadTimes(Progress):
+    """The wall seconds of every 'load' stage the bake reports (silent otherwise)."""
+
+    def __init__(self):
+        super().__init__(enabled=False)
+        self.loads: list = []
+
+    @contextmanager
+    def stage(self, label, total=None, unit="steps"):
+        t0 = time.perf_counter()
+        with super().stage(label, total, unit) as me:
+            yield me
+        if label == "load":
+            self.loads.append(time.perf_counter() - t0)
+
+
+@pytest.mark.parametrize("kind", ["glb", "obj"])
+def test_a_set_bake_counts_the_load_before_the_split(tmp_path, kind):
+    """seconds.load of a set bake was 0: the asset is loaded once, before the bake splits into
+    sets, and only the sets' own (empty) load stages were summed. Each load stage's Stopwatch
+    interval holds its progress stage, so the manifest's load is at least every stage's time,
+    the asset's own load (the first stage) among them."""
+    if kind == "glb":
+        src = str(two_material_asset(tmp_path / "pair.glb"))
+    else:
+        src = write_material_obj(tmp_path / "pair.obj", {"open": [quad_part(-3, -2, 0, False, lambda x, y: (x + 3, y))],
+                                                         "shaded": [quad_part(0, 1, 0, True, lambda x, y: (x, y))]})
+    progress = LoadTimes()
+    s = BakeSettings(resolution=R, samples=4, padding=0, quiet=True, use_cache=False, texture_sets="material")
+    result = bake_folder([src], str(tmp_path / "out"), s, progress=progress)
+    assert len(result.bake.sets) == 2 and len(progress.loads) == 3  # the asset's, then one per set
+    assert result.bake.seconds["load"] >= sum(progress.loads) > 0
+    assert result.manifest["seconds"]["load"] == round(result.bake.seconds["load"], 4)
