@@ -31,15 +31,12 @@ from .config import BakeSettings
 from .config.density import Density
 from .config.density import parse as parse_density
 from .errors import InputError
-from .exchange.obj import read_text
-from .exchange.objasset import face_materials
+from .exchange.objasset import face_materials, read_obj_input
 from .mesh import Mesh
 from .raster import center_coverage_count, udim_tiles
 from .unwrap import FLAT_UV, uv_problem
 
 log = logging.getLogger("aobake")
-
-USEMTL = re.compile(r"^[ \t]*usemtl[ \t]+(.+?)[ \t]*$", re.MULTILINE)
 
 SET_CHECK_RESOLUTION = 256  # texels square of the check whether materials share UV space
 MIN_SET_RESOLUTION = 32  # a set's maps are not made smaller than this by its density
@@ -220,7 +217,11 @@ def obj_sets(inputs, mesh: Mesh, settings: BakeSettings) -> list[TexSet] | None:
             or not any(str(p).lower().endswith(".obj") for p in inputs)):
         return None
     objs = [p for p in inputs if str(p).lower().endswith(".obj")]
-    if len({m for p in objs for m in USEMTL.findall(read_text(str(p)))}) < 2:
+    try:  # the parse is kept for the faces' materials below, --texel-density's objects and NAME.obj
+        materials = {state[3] for p in objs for state in read_obj_input(str(p)).states if state[3]}
+    except (ValueError, IndexError):  # the mesh reader took what this parse cannot: one set, as NAME.obj says
+        return None
+    if len(materials) < 2:
         return None  # one material or none: one set, without matching every face to the file
     labels, names = face_materials(inputs, mesh.vertices[mesh.faces])
     return select(mesh, labels, names, settings, ", ".join(map(str, inputs)))

@@ -22,6 +22,8 @@ from __future__ import annotations
 import logging
 import os
 import re
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,8 +69,34 @@ def triangle_keys(corners: np.ndarray) -> list[bytes]:
     return [data[i:i + size] for i in range(0, len(data), size)]
 
 
+PARSED_KEPT = 4  # OBJ inputs whose parse is kept (read_obj_input): a bake reads its few inputs 2-3 times
+_parsed: OrderedDict = OrderedDict()  # {(path, mtime_ns, size, inode): ObjInput}, the newest last
+_parsed_lock = threading.Lock()
+
+
 def read_obj_input(path: str) -> ObjInput:
-    """The groups and materials of the OBJ at `path` per triangle (see the module's note)."""
+    """The groups and materials of the OBJ at `path` per triangle (see the module's note).
+
+    One bake asks several times (the texture-set check for its `usemtl` materials, an unwrap's
+    --texel-density for its `o`/`g` objects, NAME.obj's layout): the file is parsed once while
+    its path, modification time, size and inode stay the same, and the last PARSED_KEPT parses
+    are kept (the ObjInput is shared: read it, never change it)."""
+    st = os.stat(path)
+    key = (os.fspath(path), st.st_mtime_ns, st.st_size, st.st_ino)
+    with _parsed_lock:
+        if key in _parsed:
+            _parsed.move_to_end(key)
+            return _parsed[key]
+    parsed = parse_obj_input(path)
+    with _parsed_lock:
+        _parsed[key] = parsed
+        while len(_parsed) > PARSED_KEPT:
+            _parsed.popitem(last=False)
+    return parsed
+
+
+def parse_obj_input(path: str) -> ObjInput:
+    """read_obj_input's parse of the file, every time."""
     text = read_text(path)
     if STATEMENTS.search(text) is None:  # no groups, no materials: nothing to keep, nothing to parse
         return ObjInput({}, [], np.zeros(0, dtype=np.int64), [])

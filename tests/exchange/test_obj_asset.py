@@ -140,3 +140,40 @@ def test_a_missing_mtl_keeps_its_materials_with_F_alone(tmp_path):
     text = open(res.files["mtl"]).read()
     assert "# gone.mtl: cannot be read" in text and mtl_blocks(text) == {"paint": ["map_Ka m_F.png"]}
     assert {s[1:] for s in face_states(res.files["obj"]).values()} == {("top", None, "paint")}
+
+
+def stacked_objects_obj(path) -> str:
+    """`o Floor` (material a, one quad) and `o Hero` (material b, two quads stacked on its UVs), every
+    quad's UVs filling [0, 1]^2: the texture-set check reads the materials and, b being stacked on
+    itself, the bake is one set, unwrapped, which --texel-density weights by the objects."""
+    lines = []
+    for k, (obj, material) in enumerate((("Floor", "a"), ("Hero", "b"), (None, None))):
+        lines += [f"o {obj}", f"usemtl {material}"] if obj else []
+        x = 3.0 * k
+        lines += [f"v {x} 0 0", f"v {x + 1} 0 0", f"v {x + 1} 1 0", f"v {x} 1 0"]
+        lines += ["vt 0 0", "vt 1 0", "vt 1 1", "vt 0 1"]
+        lines += ["f " + " ".join(f"{4 * k + i}/{4 * k + i}" for i in tri) for tri in ((1, 2, 3), (1, 3, 4))]
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_an_obj_is_parsed_once_for_its_materials_objects_and_layout(tmp_path, monkeypatch):
+    """The texture-set check (`usemtl`), --texel-density's objects (`o`) and NAME.obj's layout
+    each ask read_obj_input; the file's text is read once while it stays as it is, and again
+    once it changes."""
+    from aobake.exchange import objasset
+
+    src = stacked_objects_obj(tmp_path / "room.obj")
+    reads = []
+    real = objasset.read_text
+    monkeypatch.setattr(objasset, "read_text", lambda path: reads.append(path) or real(path))
+    s = BakeSettings(resolution=32, samples=4, padding=1, quiet=True, use_cache=False, texel_density=("Floor=4",))
+    result = bake_folder([src], str(tmp_path / "out"), s)
+    assert "texture_sets" not in result.manifest and result.manifest["atlas"]["source"] == "xatlas"
+    assert sorted(n.split()[0] for n in result.manifest["atlas"]["texel_density"]) == ["Floor", "Hero"]
+    assert "usemtl b" in (tmp_path / "out" / "room.obj").read_text()  # the layout read the statements
+    assert reads == [src]
+    with open(src, "a") as f:  # another size (and mtime): parsed again, with the new statement
+        f.write("o Extra\n")
+    assert ("Extra", None, None, "b") in read_obj_input(src).states and reads == [src, src]
