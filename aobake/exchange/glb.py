@@ -56,13 +56,17 @@ def from_gltf_uv(gl_uv: np.ndarray) -> np.ndarray:
 
 def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.ndarray,
               uv: np.ndarray | None = None, occlusion_png: bytes | None = None,
-              attributes: dict[str, np.ndarray] | None = None, tangents: np.ndarray | None = None) -> None:
+              attributes: dict[str, np.ndarray] | None = None, tangents: np.ndarray | None = None,
+              materials: list | None = None) -> None:
     """Binary glTF 2.0: one mesh, optional TEXCOORD_0 (uv (V, 2) in OBJ convention, flipped to
     glTF's top-left origin), TANGENT (V, 4: unit xyz, w = handedness) and an embedded PNG used
     as `occlusionTexture` (the glTF reads F from its R channel).
 
     positions, normals : (V, 3); faces : (F, 3) indices.
     attributes : extra vertex attributes, name -> (V, k) float32 (e.g. COLOR_0, _BENT_NORMAL).
+    materials : instead of one material with `occlusion_png`, one primitive per material over
+        the same vertices: [(name, (F,) bool its faces, its PNG or None for no occlusionTexture)]
+        (texture sets).
     """
     import pygltflib
 
@@ -79,18 +83,25 @@ def write_glb(path: str, positions: np.ndarray, normals: np.ndarray, faces: np.n
     for name, values in (attributes or {}).items():
         values = np.asarray(values, dtype=np.float32).reshape(len(positions), -1)
         setattr(attrs, name, buf.accessor(values, FLOAT, ARRAY_BUFFER))
-    indices = buf.accessor(faces.astype(np.uint32).reshape(-1), UNSIGNED_INT, ELEMENT_ARRAY_BUFFER)
-    material = pygltflib.Material(name="aobake", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
-        baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
-    doc.meshes = [pygltflib.Mesh(primitives=[pygltflib.Primitive(attributes=attrs, indices=indices, material=0)])]
-    doc.materials = [material]
-    if occlusion_png is not None and uv is not None:
-        doc.images = [pygltflib.Image(bufferView=buf.view(occlusion_png), mimeType="image/png")]
+    if materials is None:
+        materials = [("aobake", np.ones(len(faces), dtype=bool), occlusion_png)]
+    doc.meshes = [pygltflib.Mesh(primitives=[])]
+    pngs = [png for _, _, png in materials if png is not None and uv is not None]
+    if pngs:
         # UVs outside [0, 1] were baked where a REPEAT sampler reads them (aobake.raster): sample so
-        wraps = REPEAT if uv.min() < 0 or uv.max() > 1 else CLAMP_TO_EDGE
+        wraps = REPEAT if uv is not None and (uv.min() < 0 or uv.max() > 1) else CLAMP_TO_EDGE
         doc.samplers = [pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR, wrapS=wraps, wrapT=wraps)]
-        doc.textures = [pygltflib.Texture(source=0, sampler=0)]
-        material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=0, texCoord=0)
+    for name, mine, png in materials:
+        indices = buf.accessor(faces[mine].astype(np.uint32).reshape(-1), UNSIGNED_INT, ELEMENT_ARRAY_BUFFER)
+        material = pygltflib.Material(name=name, pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
+        if png is not None and uv is not None:
+            doc.images.append(pygltflib.Image(bufferView=buf.view(png), mimeType="image/png"))
+            doc.textures.append(pygltflib.Texture(source=len(doc.images) - 1, sampler=0))
+            material.occlusionTexture = pygltflib.OcclusionTextureInfo(index=len(doc.textures) - 1, texCoord=0)
+        doc.materials.append(material)
+        doc.meshes[0].primitives.append(pygltflib.Primitive(attributes=attrs, indices=indices,
+                                                            material=len(doc.materials) - 1))
     buf.blob.extend(b"\0" * (-len(buf.blob) % 4))
     doc.buffers = [pygltflib.Buffer(byteLength=len(buf.blob))]
     doc.set_binary_blob(bytes(buf.blob))

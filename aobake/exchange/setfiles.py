@@ -10,6 +10,8 @@ import os
 
 import numpy as np
 
+from ..tangent.mikktspace import vertex_tangents
+from .glb import write_glb
 from .gltfwrite import write_asset_glb
 from .images import file_bytes
 from .mapfiles import warn_left_out, write_maps, write_tangent_maps
@@ -24,9 +26,10 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
     NAME_SET_F.png, NAME_SET_ao.exr, ... (files keyed 'SET.F_png'), a set on UDIM tiles one file
     per tile as a UDIM bake's (NAME_SET_F.1001.png, keyed 'SET.F_png.1001'); NAME.obj/.mtl on
     the mesh's own UVs with each material's map_Ka (map_ao) at its own set's F (a tiled set's
-    first tile, as a UDIM bake's OBJ; a glTF's sets as `usemtl SET`); for a glTF asset NAME.glb
-    with every material pointing at its own set's F, but a tiled set's (warn_tiled_sets). Returns
-    (files, what the GLB added)."""
+    first tile, as a UDIM bake's OBJ; a glTF's sets as `usemtl SET`); NAME.glb with every
+    material pointing at its own set's F, but a tiled set's (warn_tiled_sets): a glTF asset's
+    own document (exchange.gltfwrite), an OBJ's mesh with a material per set (write_set_glb).
+    Returns (files, what a glTF's GLB added)."""
     warn_left_out(result, settings, "a texture-set bake writes its maps per set")
     files: dict = {}
     pngs, set_pngs = {}, {}
@@ -41,14 +44,34 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
         if result.asset is not None and "udim" not in entry:
             pngs[entry["material"]] = (label, file_bytes(f_png))
     files.update(write_set_obj(outdir, result, set_pngs))
-    if result.asset is None:  # an OBJ's sets: NAME.obj/.mtl (one GLB material per set is the glTF input's)
-        return files, {}
     warn_tiled_sets(result, entries)
     path = os.path.join(outdir, f"{result.name}.glb")
+    files["glb"] = path
+    if result.asset is None:  # an OBJ's sets: a GLB of the mesh, one material per set
+        write_set_glb(path, result, entries, set_pngs)
+        return files, {}
     report = write_asset_glb(path, result.asset, result.atlas.uv, result.atlas.faces, False, pngs,
                              tangents=settings.bent_space != "object" or settings.preset != "none", name=result.name)
-    files["glb"] = path
     return files, report
+
+
+def write_set_glb(path: str, result, entries: list, set_pngs: dict) -> None:
+    """NAME.glb of an OBJ's texture sets: the mesh on its own UVs with its MikkTSpace TANGENT (as
+    bakedir.write_meshes writes a one-set bake's), one primitive per set under a material named
+    as the set's OBJ material, whose occlusionTexture is its set's F (`set_pngs`: {material: F
+    file name in the folder of `path`}); a set on UDIM tiles gets none (warn_tiled_sets)."""
+    mesh, atlas = result.mesh, result.atlas
+    positions, normals = mesh.vertices[atlas.vmapping], mesh.normals[atlas.vmapping]
+    vmap, faces, tangents = np.arange(len(positions)), atlas.faces, None
+    if result.tangents is not None:
+        vmap, faces, tangents = vertex_tangents(result.tangents, atlas.faces)
+    folder = os.path.dirname(path)
+    materials = []
+    for e in entries:
+        material = e["material"] or DEFAULT_MATERIAL
+        png = None if "udim" in e else file_bytes(os.path.join(folder, set_pngs[material]))
+        materials.append((material, result.set_faces[e["name"]], png))
+    write_glb(path, positions[vmap], normals[vmap], faces, atlas.uv[vmap], tangents=tangents, materials=materials)
 
 
 def write_set_maps(outdir: str, stem: str, part, settings) -> dict:
@@ -67,7 +90,8 @@ def write_set_maps(outdir: str, stem: str, part, settings) -> dict:
 def warn_tiled_sets(result, entries: list) -> None:
     """Warn of the sets on UDIM tiles, which NAME.glb cannot point at: glTF has no UDIM tiles (a
     material has one occlusionTexture, which is why a UDIM bake writes no NAME.glb), so their
-    materials stay as they were and their AO is in the tile files only."""
+    materials stay as they were (an OBJ's: without an occlusionTexture) and their AO is in the
+    tile files only."""
     tiled = [e for e in entries if "udim" in e]
     if tiled:
         log.warning("%s: texture sets %s lie on UDIM tiles, which glTF cannot reference (a material has one "

@@ -88,6 +88,21 @@ def test_obj_materials_bake_a_set_each_by_density(tmp_path):
     assert "map_Ka pair_small_F.png" in blocks["small"] and "Kd 0.8 0.8 0.8" in blocks["small"]
     assert "map_Ka pair_big_F.png" in blocks["big"]
     assert not os.path.exists(out / "pair_F.png")
+    # NAME.glb: one primitive per set over the mesh's own UVs, its material at its own set's F
+    gltf = pygltflib.GLTF2().load(result.files["glb"])
+    blob = gltf.binary_blob()
+    (mesh,) = gltf.meshes
+    assert [gltf.materials[p.material].name for p in mesh.primitives] == ["small", "big"]
+    for prim, label in zip(mesh.primitives, ("small", "big")):
+        texture = gltf.materials[prim.material].occlusionTexture
+        assert texture.texCoord == 0
+        view = gltf.bufferViews[gltf.images[gltf.textures[texture.index].source].bufferView]
+        assert blob[view.byteOffset:view.byteOffset + view.byteLength] == (out / f"pair_{label}_F.png").read_bytes()
+        # the primitive holds its set's faces: 2 for the small square, 2 + the disk's for the big one
+        assert gltf.accessors[prim.indices].count == 3 * sets[label]["faces"]
+    if gltf_validator_available():
+        report = validate_glbs([result.files["glb"]])[0]
+        assert report["errors"] == 0, report
 
 
 def test_gltf_sets_of_two_sizes_round_trip(tmp_path):

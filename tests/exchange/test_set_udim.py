@@ -90,6 +90,8 @@ def test_a_set_on_udim_tiles_bakes_each_tile(tmp_path, mode):
     assert small.min() > 1 - 1e-3  # the disks are 22 units away: less than 1e-5 of the hemisphere
     mtl = (out / "pair.mtl").read_text()  # as a UDIM bake's OBJ: the material shows its first tile
     assert "map_Ka pair_tiled_F.1001.png" in mtl and "map_Ka pair_small_F.png" in mtl
+    gltf = pygltflib.GLTF2().load(result.files["glb"])  # glTF has no tiles: the tiled material has no AO
+    assert [(m.name, m.occlusionTexture is not None) for m in gltf.materials] == [("small", True), ("tiled", False)]
 
 
 def test_a_gltf_set_on_tiles_leaves_its_material_out_of_the_glb(tmp_path, caplog):
