@@ -138,7 +138,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:  # kept UVs on UDIM tiles; unwrapped (--uv auto, overlapping): one ordinary bake
-            atlas = layout(mesh, settings, progress, Stopwatch(), weighting)
+            atlas = layout(mesh, settings, progress, watch, weighting)  # timed once, before the tiles
             bake_one = part_baker(inputs, progress, trace_fn)
             if atlas.source != "mesh":
                 return bake_one(settings, mesh, tile=0, atlas=atlas)

@@ -107,3 +107,15 @@ def test_a_set_bake_counts_the_load_before_the_split(tmp_path, kind):
     assert len(result.bake.sets) == 2 and len(progress.loads) == 3  # the asset's, then one per set
     assert result.bake.seconds["load"] >= sum(progress.loads) > 0
     assert result.manifest["seconds"]["load"] == round(result.bake.seconds["load"], 4)
+
+
+def test_a_udim_bake_counts_the_load_before_the_split(tmp_path):
+    """The same for UDIM tiles: the mesh is read once, then each tile bakes; the manifest's
+    seconds (the first tile's) hold that read."""
+    src = write_material_obj(tmp_path / "tiles.obj", {"one": [quad_part(0, 1, 0, True, lambda x, y: (x, y)),
+                                                              quad_part(3, 4, 0, True, lambda x, y: (x - 2, y))]})
+    progress = LoadTimes()
+    s = BakeSettings(resolution=R, samples=4, padding=0, quiet=True, use_cache=False, uv="keep")
+    result = bake_folder([src], str(tmp_path / "out"), s, progress=progress)
+    assert sorted(result.bake.tiles) == [1001, 1002] and len(progress.loads) == 3  # the file's, one per tile
+    assert result.bake.seconds["load"] >= progress.loads[0] + progress.loads[1]  # the file's and the first tile's
