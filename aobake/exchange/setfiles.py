@@ -94,11 +94,14 @@ def warn_tiled_sets(result, entries: list) -> None:
     tile files only."""
     tiled = [e for e in entries if "udim" in e]
     if tiled:
-        log.warning("%s: texture sets %s lie on UDIM tiles, which glTF cannot reference (a material has one "
-                    "occlusionTexture; a UDIM bake writes no NAME.glb): %s.glb leaves their materials without the "
-                    "baked AO; their maps are %s", result.name,
+        one = len(tiled) == 1
+        log.warning("%s: texture set%s %s lie%s on UDIM tiles, which glTF cannot reference (a material has one "
+                    "occlusionTexture; a UDIM bake writes no NAME.glb): %s.glb leaves %s without the baked AO; "
+                    "%s %s", result.name, "" if one else "s",
                     ", ".join(f"{e['name']} ({', '.join(map(str, e['udim']['tiles']))})" for e in tiled),
-                    result.name, ", ".join(f"{result.name}_{e['name']}_F.<UDIM>.png" for e in tiled))
+                    "s" if one else "", result.name, "its material" if one else "their materials",
+                    "its maps are" if one else "their maps are",
+                    ", ".join(f"{result.name}_{e['name']}_F.<UDIM>.png" for e in tiled))
 
 
 def write_set_obj(outdir: str, result, set_pngs: dict) -> dict:
