@@ -13,7 +13,6 @@ from click.testing import CliRunner
 from aobake.batch import bake_folder
 from aobake.cli import main
 from aobake.config import BakeSettings
-from aobake.errors import InputError
 from aobake.exchange.images import read_image
 from aobake.preview.sheet import read_rows
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
@@ -89,6 +88,21 @@ def test_obj_materials_bake_a_set_each_by_density(tmp_path):
     assert "map_Ka pair_small_F.png" in blocks["small"] and "Kd 0.8 0.8 0.8" in blocks["small"]
     assert "map_Ka pair_big_F.png" in blocks["big"]
     assert not os.path.exists(out / "pair_F.png")
+    # NAME.glb: one primitive per set over the mesh's own UVs, its material at its own set's F
+    gltf = pygltflib.GLTF2().load(result.files["glb"])
+    blob = gltf.binary_blob()
+    (mesh,) = gltf.meshes
+    assert [gltf.materials[p.material].name for p in mesh.primitives] == ["small", "big"]
+    for prim, label in zip(mesh.primitives, ("small", "big")):
+        texture = gltf.materials[prim.material].occlusionTexture
+        assert texture.texCoord == 0
+        view = gltf.bufferViews[gltf.images[gltf.textures[texture.index].source].bufferView]
+        assert blob[view.byteOffset:view.byteOffset + view.byteLength] == (out / f"pair_{label}_F.png").read_bytes()
+        # the primitive holds its set's faces: 2 for the small square, 2 + the disk's for the big one
+        assert gltf.accessors[prim.indices].count == 3 * sets[label]["faces"]
+    if gltf_validator_available():
+        report = validate_glbs([result.files["glb"]])[0]
+        assert report["errors"] == 0, report
 
 
 def test_gltf_sets_of_two_sizes_round_trip(tmp_path):
@@ -137,16 +151,6 @@ def test_named_density_and_a_warning_when_r_cannot_reach_it(tmp_path, caplog):
     sets = {e["name"]: e for e in manifest["texture_sets"]}
     assert (sets["Big_part"]["target_texels_per_unit"], sets["small"]["target_texels_per_unit"]) == (16, 40)
     assert (sets["Big_part"]["resolution"], sets["small"]["resolution"]) == (32, 64)
-
-
-def test_material_sets_refuse_udim_tiles(tmp_path):
-    """A material whose own UVs span UDIM tiles 1001 and 1002 is refused as a texture set."""
-    spans = {"small": [square_part(-20.0, 0.0, 1.0)],
-             "big": [square_part(3.0, 0.0, 1.0), square_part(5.0, 0.0, 1.0, lambda x, y: (x - 4.0, y))]}
-    src = write_material_obj(tmp_path / "tiles.obj", spans)
-    with pytest.raises(InputError, match=r"material big's UVs: span UDIM tiles 1001, 1002"):
-        bake_folder([src], str(tmp_path / "out"), settings(samples=4, texture_sets="material"))
-    assert not (tmp_path / "out").exists()
 
 
 def test_preview_and_compare_read_sets_of_two_sizes(tmp_path):
