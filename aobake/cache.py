@@ -187,7 +187,7 @@ class Cache:
     def entries(self, kind: str | None = None) -> list[Entry]:
         """Every entry of the folder (or of one kind), in no particular order; one that another
         process removes meanwhile is left out."""
-        kinds = [kind] if kind is not None else [d for d in _names(self.root) if _KIND.fullmatch(d)]
+        kinds = [kind] if kind is not None else self.kinds()
         out = []
         for k in kinds:
             try:
@@ -201,14 +201,22 @@ class Cache:
                 continue
         return out
 
+    def kinds(self) -> list[str]:
+        """The kinds (sub-folders) the folder holds, sorted."""
+        return [d for d in _names(self.root) if _KIND.fullmatch(d)]
+
     def evict(self, keep: str | None = None) -> list[Entry]:
         """Remove the least recently used entries, never `keep` (a path), until the folder holds
         at most max_bytes; returns those removed. One process evicts at a time (a lock on the
-        folder, where the file system has locks), so each sees what the previous one left."""
+        folder, where the file system has locks), so each sees what the previous one left. The
+        temporaries of writers that died mid-write (a killed bake's half 0.7 GB design) go first:
+        they are no entries, so nothing else would count or remove them."""
         removed = []
         with contextlib.ExitStack() as held:
             with contextlib.suppress(OSError):  # no locks (an NFS mount without them): evict unlocked
                 held.enter_context(folder_locks([self.root]))
+            for k in self.kinds():
+                remove_stale(os.path.join(self.root, k))
             entries = self.entries()
             total = sum(e.size for e in entries)
             for e in sorted(entries, key=lambda e: (e.used, e.path)):
@@ -243,7 +251,7 @@ class Cache:
         for e in self.entries(kind):
             if _remove(e.path):
                 count, freed = count + 1, freed + e.size
-        for k in [kind] if kind is not None else [d for d in _names(self.root) if _KIND.fullmatch(d)]:
+        for k in [kind] if kind is not None else self.kinds():
             remove_stale(os.path.join(self.root, k))
         return count, freed
 

@@ -212,3 +212,20 @@ def test_clear_removes_entries_of_a_kind_then_all_and_nothing_else(tmp_path):
     assert cache.usage().kinds == {} and (tmp_path / "atlas" / "notes.txt").exists()
     with pytest.raises(ConfigError, match="not a plain name"):
         cache.clear("../atlas")
+
+
+def test_a_store_removes_what_a_killed_writer_left(tmp_path):
+    """A writer killed mid-store (SIGKILL, the OOM killer) leaves KEY.tmp-PID-HEX.npz, which is no
+    entry: nothing counted or removed it, so the folder grew past its cap. The next store's
+    eviction removes it; a live writer's temporary (this process's) stays."""
+    import subprocess
+    import sys
+
+    cache = fill(tmp_path, [1])
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = tmp_path / "atlas" / f"{key(7)}.tmp-{int(child.stdout)}-0123abcd.npz"  # that pid has exited
+    live = tmp_path / "atlas" / f"{key(8)}.tmp-{os.getpid()}-0123abcd.npz"
+    for p in (dead, live):
+        p.write_bytes(b"half an entry")
+    cache.store("atlas", key(2), arrays(2))
+    assert not dead.exists() and live.exists() and kept(tmp_path) == {1, 2}
