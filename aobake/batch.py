@@ -11,12 +11,14 @@ from dataclasses import dataclass
 
 from ._version import __version__
 from .config import BakeSettings
+from .embreescene import forget_scenes
 from .errors import AobakeError, InputError
 from .exchange.bakedir import WrittenBake, write_bake
 from .exchange.bakeread import verify_checksums
 from .exchange.buildfolder import asset_dir, asset_lock, check_build_entries, manifest_path, read_json_regular
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
+from .exchange.objasset import forget_parses
 from .highlow import source_paths
 from .mesh import Mesh
 from .paths import check_regular
@@ -161,6 +163,9 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
         raise
     except BaseException as exc:  # a bug or an exhausted resource in one asset must not stop the batch
         message = f"unexpected {type(exc).__name__}: {exc}"
+    finally:  # the next asset is another mesh: what this one kept for its own re-reads only holds memory
+        forget_scenes()
+        forget_parses()
     message = " ".join(message.split())
     echo(f"{asset.name}: failed: {message}")
     return Row(asset.name, "failed", time.perf_counter() - t0, None, message)

@@ -70,7 +70,7 @@ def triangle_keys(corners: np.ndarray) -> list[bytes]:
 
 
 PARSED_KEPT = 4  # OBJ inputs whose parse is kept (read_obj_input): a bake reads its few inputs 2-3 times
-_parsed: OrderedDict = OrderedDict()  # {(path, mtime_ns, size, inode): ObjInput}, the newest last
+_parsed: OrderedDict = OrderedDict()  # {(path, device, inode, size, mtime_ns, ctime_ns): ObjInput}, the newest last
 _parsed_lock = threading.Lock()
 
 
@@ -79,10 +79,11 @@ def read_obj_input(path: str) -> ObjInput:
 
     One bake asks several times (the texture-set check for its `usemtl` materials, an unwrap's
     --texel-density for its `o`/`g` objects, NAME.obj's layout): the file is parsed once while
-    its path, modification time, size and inode stay the same, and the last PARSED_KEPT parses
-    are kept (the ObjInput is shared: read it, never change it)."""
+    its absolute path, device, inode, size and modification and change times stay the same, and
+    the last PARSED_KEPT parses are kept (the ObjInput is shared: read it, never change it;
+    forget_parses drops them)."""
     st = os.stat(path)
-    key = (os.fspath(path), st.st_mtime_ns, st.st_size, st.st_ino)
+    key = (os.path.abspath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     with _parsed_lock:
         if key in _parsed:
             _parsed.move_to_end(key)
@@ -93,6 +94,12 @@ def read_obj_input(path: str) -> ObjInput:
         while len(_parsed) > PARSED_KEPT:
             _parsed.popitem(last=False)
     return parsed
+
+
+def forget_parses() -> None:
+    """Drop the kept parses (a batch, between assets: a 2M-triangle OBJ's is several hundred MB)."""
+    with _parsed_lock:
+        _parsed.clear()
 
 
 def parse_obj_input(path: str) -> ObjInput:

@@ -287,3 +287,15 @@ def test_a_batch_config_packs_into_a_texture_beside_it(tmp_path):
     assert r.exit_code == 0, r.output
     packed, _ = read_image(str(tmp_path / "build" / "tile" / "tile_ORM.png"))
     assert np.array_equal(np.round(packed[..., 1:] * 65535), tex[..., 1:].astype(np.float64) * 257)
+
+
+def test_a_batch_keeps_no_scene_or_parse_of_an_asset_it_has_baked(tmp_path):
+    """An Embree scene (embreescene.shared_scene) and an OBJ parse (objasset.read_obj_input) serve
+    one asset's re-reads; kept past it, a batch of large assets would hold the last ones' (a
+    scene of a million triangles is hundreds of MB) while baking the next."""
+    from aobake import embreescene
+    from aobake.exchange import objasset
+
+    rows = run_batch(load_config(one_asset(tmp_path)), str(tmp_path / "build"), echo=lambda m: None)
+    assert [r.status for r in rows] == ["baked"]
+    assert not embreescene._SCENES and not objasset._parsed
