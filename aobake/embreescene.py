@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cache import content_key
 from .errors import BackendUnavailable
 from .mesh import Mesh
 from .occlusion.clearance import ClearanceScene
@@ -209,8 +208,8 @@ SCENE_BUILDS: Counter = Counter()  # mesh key -> scenes built in this process (t
 
 
 def mesh_key(mesh: Mesh) -> str:
-    """Content hash of what an Embree scene is built from (vertices and faces)."""
-    return content_key("embree-scene", {"vertices": mesh.vertices, "faces": mesh.faces}, {})
+    """Content hash of what an Embree scene is built from (vertices and faces), once per Mesh."""
+    return mesh.geometry_key
 
 
 def shared_scene(mesh: Mesh, robust: bool = ROBUST_OCCLUSION, key: str | None = None) -> tuple[OcclusionScene, bool]:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cache import content_key
 from .errors import InputError
 from .maps import unit
 from .topology import crease_split_normals, degenerate_faces, duplicate_faces, face_cross, inverted_parts
@@ -54,6 +55,12 @@ class Mesh:
     def radius(self) -> float:
         """Radius of the bounding sphere about `center`."""
         return float(np.linalg.norm(self.vertices - self.center, axis=1).max())
+
+    @functools.cached_property
+    def geometry_key(self) -> str:
+        """sha256 of the vertices and faces (aobake.cache.content_key): what an Embree scene is
+        built from, asked for by every stage that takes this mesh's scene (embreescene.mesh_key)."""
+        return content_key("embree-scene", {"vertices": self.vertices, "faces": self.faces}, {})
 
     def face_normals(self) -> np.ndarray:
         """(F, 3) unit geometric normals (read-only)."""
