@@ -23,6 +23,7 @@ import numpy as np
 
 from aobake.batch import bake_folder
 from aobake.config import BakeSettings
+from aobake.embreescene import forget_scenes
 from aobake.exchange.meshfile import read_mesh
 from aobake.mesh import from_arrays
 from aobake.pipeline import trace_points
@@ -36,6 +37,9 @@ MESH_DIR = _bench.MESHES
 
 
 def timed(fn):
+    """(fn(), its seconds), from no kept Embree scene: each timed bake builds its own, as a new
+    process does, so the first of a pair is not the only one to pay for it."""
+    forget_scenes()
     t0 = time.perf_counter()
     out = fn()
     return out, time.perf_counter() - t0
