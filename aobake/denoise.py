@@ -310,7 +310,9 @@ def denoise_maps(maps, texels, sums, mesh, cache=None):
     # owes some noise (a thin occluder every ray missed)
     binom = np.maximum(F * (1.0 - F), 0.25 / np.maximum(total, 1)) / np.maximum(total, 1)
     B = maps.B.reshape(-1, 3)[covered].astype(np.float64)
-    d = denoise(position, normal, F, binom, part, B, (mesh.vertices, mesh.faces, texels.face, tex), cache)
+    # the parts follow from the mesh (its content key, hashed once per Mesh) and each point's face
+    fixing = (np.frombuffer(bytes.fromhex(mesh.geometry_key), np.uint8), texels.face, tex)
+    d = denoise(position, normal, F, binom, part, B, fixing, cache)
     Fo, So, Bo = maps.F.copy().ravel(), maps.stderr.copy().ravel(), maps.B.copy().reshape(-1, 3)
     Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
     out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),
