@@ -20,6 +20,8 @@ Candidates per texel: its own F, and the linear and quadratic (u^2, uv, v^2 too)
 the 40 nearest neighbours (aggregate): a fit whose bias shows in its residuals loses weight to
 a narrower one and to the texel's own value, so the filter backs off where F has structure
 finer than its kernels (a middle radius, 2.2, bought 0.3% of RMSE on the bunny at 256²).
+A second pass (reweighed) weighs them again by their bias measured on that first estimate,
+where it shows without the noise: 3% lower RMSE at 256², 5% at 512².
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
 a pilot (the linear fits, ICI: Goldenshluger and Nemirovski 1997) ranks each part's texels: at
@@ -60,7 +62,6 @@ CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the 
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
 NOISE_MIN_ROWS = 50  # sampled texels a bin needs for its own factor, else the global one
-RISK_NEIGHBOURS = 16  # texels pooled into each texel's error estimate
 TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise variance
 
 
@@ -69,7 +70,7 @@ class Denoised:
     """Per texel: F (n,), stderr (n,), B (n, 3) unit, scale (n,) radius of the linear fit
     in texel spacings, noise_factor (measured noise variance / binomial variance), source of the
     design ("memory" or "cache": an earlier bake of the same texels; "built"), design_seconds
-    (its build or look-up)."""
+    (its build or look-up), passes (2, or 1 where the design's kernels were not kept: reweighed)."""
 
     F: np.ndarray
     stderr: np.ndarray
@@ -78,6 +79,7 @@ class Denoised:
     noise_factor: float
     source: str = "built"
     design_seconds: float = 0.0
+    passes: int = 2
 
 
 @dataclass
@@ -178,6 +180,21 @@ def aggregate(C: np.ndarray, risk: np.ndarray, v: np.ndarray):
     return (w * C).sum(axis=1), w
 
 
+def reweighed(des: Design, first: np.ndarray, C: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """(n, c) new weights of the candidates C (n, c), from a second look at their risk: each
+    fit's squared bias measured on the first estimate `first` (n,) (the same fit applied to it,
+    minus it: on a smooth pilot the bias shows without the noise; 0 for the texel's own F) plus
+    its noise variance sd ** 2 (n, c), pooled over each texel's NEAR_POOL nearest neighbours
+    (des.pool_near), then weights proportional to risk ** -3 (-2 and -4 did as well, to 0.3%).
+    Bunny, 4 seeds at 96 rays: RMSE 0.00593 -> 0.00576 at 256², 0.00500 -> 0.00477 at 512², p99
+    4-5% lower, contacts and seams as before."""
+    pilot = np.concatenate([first[:, None], apply(des, first)], axis=1)
+    pilot -= first[:, None]
+    risk = np.maximum(np.asarray(des.pool_near @ (pilot * pilot + sd * sd)), 1e-100)  # 1e-100: w stays finite
+    w = np.reciprocal(risk * risk * risk)  # 30x numpy's pow
+    return w / w.sum(axis=1, keepdims=True)
+
+
 def _picked(x: np.ndarray, pick: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """x (n, S) at each row's pick, or fallback (n,) where pick is -1."""
     rows = np.arange(len(pick))
@@ -196,11 +213,13 @@ def dark_blend(pilot: np.ndarray, part: np.ndarray) -> np.ndarray:
     return np.clip((pilot - lo_q) / np.maximum(hi_q - lo_q, 1e-9), 0.0, 1.0)
 
 
-def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=None) -> Denoised:
+def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=None,
+            second_pass: bool = True) -> Denoised:
     """Denoise per-texel F (n,) (and B (n, 3)) given positions (n, 3), unit shading normals,
     binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh), or a
     function returning them with the arrays `fixing` that determine them; store : a Cache for
-    the design, or None (denoise_design.design)."""
+    the design, or None (denoise_design.design); second_pass : the aggregation reweighed by the
+    first estimate (reweighed), where the design's kernels are kept."""
     F = np.asarray(F, dtype=np.float64)
     binom = np.asarray(binom, dtype=np.float64)
     n = len(F)
@@ -240,11 +259,15 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     dark = np.flatnonzero(a < 1.0)  # only where the blend weighs it
     agg_q, w_q = np.zeros(n), np.zeros((n, len(q)))
     agg_q[dark], w_q[dark] = aggregate(C[np.ix_(dark, q)], risk[np.ix_(dark, q)], v[dark])
-    est = a * agg + (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F))
+    dark_part = (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F))
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
     up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
-    out_F = np.clip(np.clip(est, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
+    out_F = np.clip(np.clip(a * agg + dark_part, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
+    passes = 2 if second_pass and Bsum is None else 1  # a design streamed as it was built kept no kernels
+    if passes == 2:
+        w = reweighed(des, out_F, C, sd)
+        out_F = np.clip(np.clip(a * (w * C).sum(axis=1) + dark_part, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
     # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
     sig = a * (w * sd).sum(axis=1) + (1 - a) * 0.5 * ((w_q * sd[:, q]).sum(axis=1)
                                                       + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
@@ -252,15 +275,11 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
                                                         + _picked(quadratic.self, pick_q, np.ones(n)))
     out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l, Bsum)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
-    # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the nearest neighbours
-    # (fewer than the aggregation pools: 40 would claim 3% under the real error on the bunny)
-    risk = (out_F - F) ** 2 - var + 2.0 * lself * var
-    near = des.nbr[:, :RISK_NEIGHBOURS]
-    ok = near >= 0
-    risk = np.where(ok, risk[np.where(ok, near, 0)], 0.0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)
+    # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the RISK_POOL nearest
+    risk = np.asarray(des.pool_risk @ ((out_F - F) ** 2 - var + 2.0 * lself * var))
     out_s = np.sqrt(np.maximum(risk, sig ** 2))
     scale = np.asarray(SCALES)[np.maximum(pick_l, 0)]
-    return Denoised(out_F, out_s, out_B, scale, kappa, source, seconds)
+    return Denoised(out_F, out_s, out_B, scale, kappa, source, seconds, passes)
 
 
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | None = None) -> np.ndarray:
@@ -279,12 +298,12 @@ def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | 
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 
 
-def denoise_maps(maps, texels, sums, mesh, cache=None):
+def denoise_maps(maps, texels, sums, mesh, cache=None, second_pass: bool = True):
     """Maps with F, B and stderr denoised over the covered texels (gutter untouched).
 
     maps : Maps from reduce_to_maps; texels : the Texels traced; sums : their PointSums;
     mesh : the Mesh (its connected parts bound the neighbourhoods); cache : the atlas cache
-    (aobake.cache.Cache) that keeps the filter's design too, or None.
+    (aobake.cache.Cache) that keeps the filter's design too, or None; second_pass : denoise's.
     Returns (Maps, info dict for the manifest).
     """
 
@@ -312,12 +331,12 @@ def denoise_maps(maps, texels, sums, mesh, cache=None):
     B = maps.B.reshape(-1, 3)[covered].astype(np.float64)
     # the parts follow from the mesh (its content key, hashed once per Mesh) and each point's face
     fixing = (np.frombuffer(bytes.fromhex(mesh.geometry_key), np.uint8), texels.face, tex)
-    d = denoise(position, normal, F, binom, part, B, fixing, cache)
+    d = denoise(position, normal, F, binom, part, B, fixing, cache, second_pass)
     Fo, So, Bo = maps.F.copy().ravel(), maps.stderr.copy().ravel(), maps.B.copy().reshape(-1, 3)
     Fo[covered], So[covered], Bo[covered] = d.F, d.stderr, d.B
     out = Maps(Fo.reshape(R, R).astype(np.float32), Bo.reshape(R, R, 3).astype(np.float32),
                So.reshape(R, R).astype(np.float32), maps.coverage)
-    info = {"method": "surface LPA, Stein-risk weighted", "noise_factor": round(d.noise_factor, 4),
+    info = {"method": "surface LPA, Stein-risk weighted", "passes": d.passes, "noise_factor": round(d.noise_factor, 4),
             "stderr_mean_before": float(maps.stderr.ravel()[covered].mean()) if len(covered) else None,
             "stderr_mean_after": float(d.stderr.mean()) if len(covered) else None,
             "median_radius_texels": float(np.median(d.scale)) if len(covered) else None,

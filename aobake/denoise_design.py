@@ -35,6 +35,8 @@ CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
 WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
+NEAR_POOL = 8  # ... in its second pass (aobake.denoise.reweighed)
+RISK_POOL = 16  # ... into each texel's error estimate (40 would claim 3% under the real error on the bunny)
 STORE_BYTES = 256 << 20  # designs kept in the atlas cache from their first build (the bunny at 512²: 150 MB)
 SECOND_STORE_BYTES = 1 << 30  # ... up to this from their second (the bunny at 1024²: 0.7 GB); larger: memory only
 STORE_FORMAT = 2  # bump when the stored arrays change
@@ -54,7 +56,8 @@ class Design:
     l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
     loo_rows (m,) the noise sample, loo_L (m, K) float32 the left-out kernels, loo_l2 (m,),
     loo_good (m,) bool (enough neighbours); h the texel spacing in model units;
-    pool: pool @ x (n, c) is each texel's mean of x over its first POOL neighbours;
+    pool: pool @ x (n, c) is each texel's mean of x over its first POOL neighbours, pool_near
+    and pool_risk the same over NEAR_POOL and RISK_POOL;
     part (n,) the texels' part labels; Wsparse the same weights as W, one CSR per radius."""
 
     nbr: np.ndarray
@@ -68,9 +71,11 @@ class Design:
     loo_l2: np.ndarray
     loo_good: np.ndarray
     h: float
-    pool: object  # scipy.sparse CSR (n, n): the mean over each texel's first POOL neighbours
+    pool: object  # scipy.sparse CSR (n, n) float64: the mean over each texel's first POOL neighbours
     part: np.ndarray
     Wsparse: tuple  # W as S scipy.sparse CSR (n, n) float32, for B's sums
+    pool_near: object  # as pool, over NEAR_POOL
+    pool_risk: object  # as pool, over RISK_POOL
 
 
 _cache: list[tuple[str, Design]] = []
@@ -167,8 +172,9 @@ def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
     l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64) if kept else np.zeros((len(nbr), 0))
     lself = L[:, 0, :].astype(np.float64) if kept else np.zeros((len(nbr), 0))
     return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0).astype(np.int32), W, L, l2, lself,
-                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr), part,
-                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])) if kept else ())
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr, POOL), part,
+                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])) if kept else (),
+                  _pool(nbr, NEAR_POOL), _pool(nbr, RISK_POOL))
 
 
 def tangent_frames(normal: np.ndarray):
@@ -332,17 +338,17 @@ def _sparse(nbr: np.ndarray, w: np.ndarray):
     return csr_matrix((w[keep], nbr[keep], indptr), shape=(len(nbr),) * 2)
 
 
-def _pool(nbr: np.ndarray):
-    """CSR (n, n): row i averages its first POOL neighbours (itself included). Built from its
-    row pointers: a product needs no sorted columns, and sorting cost as much as the rest."""
+def _pool(nbr: np.ndarray, size: int):
+    """CSR (n, n) float64: row i averages its first `size` neighbours (itself included). Built
+    from its row pointers: a product needs no sorted columns, and sorting cost as much as the
+    rest. float64, as what it pools is: float32 was converted at every product."""
     from scipy.sparse import csr_matrix
 
-    near = nbr[:, :POOL]
+    near = nbr[:, :size]
     ok = near >= 0
     count = ok.sum(axis=1)
     indptr = np.r_[0, np.cumsum(count)]
-    return csr_matrix((np.repeat(np.float32(1.0) / np.maximum(count, 1), count).astype(np.float32), near[ok], indptr),
-                      shape=(len(nbr),) * 2)
+    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr), shape=(len(nbr),) * 2)
 
 
 def forget() -> None:

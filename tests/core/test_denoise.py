@@ -58,6 +58,32 @@ def test_denoised_stderr_is_truthful(disk_bake):
     assert np.mean(den.stderr[den.coverage]) < np.mean(raw.stderr[raw.coverage])
 
 
+def test_the_second_pass_lowers_the_error_on_the_analytic_floor():
+    """denoise.reweighed weighs the candidates by their bias on the first estimate, where it shows
+    without the noise: on the floor under a disk (exact F) the error falls (about 4% at 64 rays,
+    the same on every seed tried) and the claimed error stays truthful."""
+    from aobake.denoise import denoise_maps
+    from aobake.maps import reduce_to_maps
+    from aobake.pipeline import trace_points
+
+    mesh = disk_scene()
+    settings = BakeSettings(resolution=128, samples=64, quiet=True)
+    texels = rasterize(mesh, make_atlas(mesh, "xatlas", 128, options=unwrap_options(settings)), 128)
+    floor = (np.abs(texels.position[:, 2]) < 1e-9) & (texels.geo_normal[:, 2] > 0.99)
+    exact, tex = exact_floor_F(texels.position[floor]), texels.texel[floor]
+    mse = {True: [], False: []}
+    for seed in (0, 1):
+        sums, _, _ = trace_points(mesh, texels, settings.replace(seed=seed))
+        maps = reduce_to_maps(texels.texel, sums, 128)
+        for second in (False, True):
+            out, info = denoise_maps(maps, texels, sums, mesh, second_pass=second)
+            assert info["passes"] == (2 if second else 1)
+            mse[second].append(np.mean((out.F.ravel()[tex] - exact) ** 2))
+            claimed2 = np.mean(out.stderr.ravel()[tex] ** 2)
+            assert 0.25 * claimed2 < mse[second][-1] < 4.0 * claimed2
+    assert np.mean(mse[True]) < 0.98 * np.mean(mse[False])
+
+
 def test_gutter_untouched_and_B_unit(disk_bake):
     texels, raw, den, info, floor = disk_bake
     assert np.array_equal(raw.coverage, den.coverage)
@@ -210,7 +236,8 @@ def test_a_large_design_is_stored_from_its_second_build(tmp_path, monkeypatch):
 
 def test_a_design_too_large_to_keep_gives_the_same_bake(monkeypatch):
     """Over MEMORY_SHARE of the machine's memory the design is applied as it is built, block by
-    block, and not kept: the same arithmetic on the same kernels, so the same F, error and B."""
+    block, and not kept: the same arithmetic on the same kernels, so the same F, error and B as
+    a kept design's first pass (no kernels remain for the second, denoise.reweighed)."""
     from aobake import denoise_design
 
     g, position, normal, part, _ = _grid(60)
@@ -220,10 +247,10 @@ def test_a_design_too_large_to_keep_gives_the_same_bake(monkeypatch):
     B = normal + 0.2 * rng.standard_normal(normal.shape)
     B /= np.linalg.norm(B, axis=1, keepdims=True)
     denoise_design.forget()
-    kept = denoise(position, normal, F, var, part, B)
+    kept = denoise(position, normal, F, var, part, B, second_pass=False)
     monkeypatch.setattr(denoise_design, "MEMORY_SHARE", 0.0)
     streamed = denoise(position, normal, F, var, part, B)
-    assert (kept.source, streamed.source) == ("built", "built, not kept")
+    assert (kept.source, streamed.source, kept.passes, streamed.passes) == ("built", "built, not kept", 1, 1)
     assert np.allclose(kept.F, streamed.F, atol=1e-6) and np.allclose(kept.stderr, streamed.stderr, atol=1e-6)
     assert np.allclose(kept.B, streamed.B, atol=1e-5)
 
