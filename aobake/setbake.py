@@ -26,24 +26,36 @@ BakeOne = Callable[..., TextureBake]  # (settings, mesh or None, atlas=, tile=, 
 
 
 def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atlas: Atlas, tiles: list,
-              faces: np.ndarray | None = None, flat: Flat | None = None, before: dict | None = None) -> TextureBake:
-    """A bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles: one bake per tile (its faces
-    moved into the unit square, the whole scene occluding), one after another. The first tile's
-    result carries all of them in `tiles` ({UDIM number: TextureBake}) and its `udim` entry
-    (the tiles and each one's faces). `faces` (F,) bool: those of a texture set only, whose
-    tiles drop their points once baked (TextureBake.without_points); `flat`: its asset. `before`:
-    the stage seconds of the bake before it split into tiles (its load), added to the first's."""
+              before: dict | None = None) -> TextureBake:
+    """A whole mesh's bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles (bake_tiles), whose
+    manifest figures are those of all its tiles: counts, F and stderr (set_totals, in `extra`), each
+    tile's UV reuse (`extra['uv']`, a list in tile order) and the seconds of every tile's stages and
+    of `before` (the stages of the bake before it split into tiles: its load and unwrap) summed."""
+    result = bake_tiles(bake_one, settings, mesh, atlas, tiles)
+    totals, seconds = set_totals({"udim": result})
+    uv = [r.extra["uv"] for r in parts(result) if "uv" in r.extra]
+    result.extra.update({**totals, **({"uv": uv} if uv else {})})
+    result.seconds = summed([seconds, before or {}])
+    return result
+
+
+def bake_tiles(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atlas: Atlas, tiles: list,
+               faces: np.ndarray | None = None, flat: Flat | None = None) -> TextureBake:
+    """One bake per UDIM tile of `atlas` (its faces moved into the unit square, the whole scene
+    occluding), one after another. The result is the first tile's with all of them in `tiles`
+    ({UDIM number: TextureBake}, each as baked), the seconds of all of them summed and an `udim`
+    entry (the tiles and each one's faces). `faces` (F,) bool: those of a texture set only, whose
+    tiles drop their points once baked (TextureBake.without_points); `flat`: its asset."""
     part = {} if faces is None else {"faces": faces, "flat": flat}
     results = {}
     for number in tiles:
         result = bake_one(settings, mesh, tile=number, atlas=atlas, **part)
         results[number] = result if faces is None else result.without_points()
     first = results[tiles[0]]
-    first.tiles = results
-    first.seconds = summed([first.seconds, before or {}])
     per_face = udim_tiles(atlas.uv, atlas.faces if faces is None else atlas.faces[faces])
-    first.extra["udim"] = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
-    return first
+    udim = {"tiles": tiles, "faces": {str(t): int((per_face == t).sum()) for t in tiles}}
+    return dataclasses.replace(first, tiles=results, seconds=summed([r.seconds for r in results.values()]),
+                               extra={**first.extra, "udim": udim})
 
 
 def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, flat: Flat | None,
@@ -51,7 +63,7 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
     """One texture set per material (texsets.select) of a glTF asset (`flat`) or OBJ input, each
     on the mesh's own UVs at its own resolution (texsets.plan), the whole scene occluding, one
     after another; a set whose own UVs lie on UDIM tiles (raster.udim_tiles) bakes one tile
-    after another (bake_udim). The returned bake carries all of them in `sets` ({name:
+    after another (bake_tiles). The returned bake carries all of them in `sets` ({name:
     TextureBake}, a tiled set's holding its tiles as a UDIM bake's does) and the seconds of
     every set's stages and of `before` (the stages before the split: the asset's load) summed."""
     assert mesh.uv is not None  # texture sets need the mesh's own UVs
@@ -64,7 +76,7 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
         tiles = udim_tiles(mesh.uv, mesh.faces[s.faces])
         results[s.name] = (bake_one(part_settings, own, atlas=atlas, faces=s.faces, flat=flat).without_points()
                            if tiles is None else
-                           bake_udim(bake_one, part_settings, own, atlas, np.unique(tiles).tolist(), s.faces, flat))
+                           bake_tiles(bake_one, part_settings, own, atlas, np.unique(tiles).tolist(), s.faces, flat))
     first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
     extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
@@ -83,7 +95,7 @@ def set_entry(s: TexSet, planned: SetPlan, result: TextureBake, gltf: bool) -> d
     glTF's material index, an OBJ's material name; None for faces without one), faces,
     resolution and density (SetPlan), texels, rays and mean F over all its tiles, how it reused
     texels (raster.uv_reuse; of a set on UDIM tiles, a list with each tile's) and its `udim`
-    tiles (bake_udim's entry) where it has them."""
+    tiles (bake_tiles' entry) where it has them."""
     material = (s.label if s.label >= 0 else None) if gltf else s.material
     baked = parts(result)
     covered = np.concatenate([r.maps.F[r.maps.coverage] for r in baked])

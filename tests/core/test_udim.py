@@ -102,3 +102,35 @@ def test_preview_and_compare_read_the_tile_set(tmp_path):
     assert result.bake.tiles[1003].maps.F.mean() < result.bake.tiles[1001].maps.F.mean() - 0.1  # the plate's shade
     run = CliRunner().invoke(main, ["compare", str(out / "hero_ao.<UDIM>.exr"), str(out / "hero_ao.exr")])
     assert run.exit_code == 0, run.output
+
+
+def test_the_manifest_counts_every_tile(tmp_path):
+    """The manifest of a UDIM bake described tile 1001 only: its counts, F, stderr and seconds were
+    the first tile's. Tile 1001: a quad filling the tile under a plate at h = 0.5; tile 1002: a
+    quad filling the tile's left half under a plate at h = 0.8 (F = h^2 within --max-distance 1).
+    The totals are the tiles' sums, F's mean the texel-weighted mean of both, near the exact one."""
+    heights = {1001: 0.5, 1002: 0.8}
+    half = quad_part(10.0, 11.0, 0, True, lambda x, y: ((x - 10.0) / 2 + 1, y))  # u in [1, 1.5]
+    parts = [tile_quad(0.0, 1001), half]
+    for x0, h in zip((0.0, 10.0), heights.values()):
+        v, f, t = plate(h, half=2.0)
+        parts.append((v + [x0 + 0.5, 0.5, 0], f, t))
+    samples = 64
+    result = bake_folder([], str(tmp_path / "out"), settings(max_distance=1.0, samples=samples), mesh=assemble(parts))
+    tiles = [result.bake.tiles[n] for n in heights]
+    n = np.array([t.maps.coverage.sum() for t in tiles])
+    assert n[0] == R * R and 0 < n[1] < R * R  # unequal: a mean of the two tiles' means is not the answer
+    counts = result.manifest["counts"]
+    assert counts["texels_covered"] == n.sum()
+    assert counts["points"] == sum(t.n_points for t in tiles)
+    assert counts["rays"] == sum(t.info["rays"] for t in tiles) == samples * counts["points"]
+    F = np.concatenate([t.maps.F[t.maps.coverage] for t in tiles])
+    assert result.manifest["F"] == {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())}
+    err = np.concatenate([t.maps.stderr[t.maps.coverage] for t in tiles])
+    assert result.manifest["stderr_mean"] == float(err.mean())
+    exact = np.array([h * h for h in heights.values()])
+    sigma = np.sqrt((n * exact * (1 - exact) / samples).sum()) / n.sum()  # binomial texels, weighted by count
+    assert abs(result.manifest["F"]["mean"] - (n * exact).sum() / n.sum()) <= 4 * sigma
+    for stage in ("raster", "trace"):
+        assert abs(result.manifest["seconds"][stage] - sum(t.seconds[stage] for t in tiles)) <= 1e-4
+    assert [u["tile"] for u in result.manifest["uv"]] == [1001, 1002]

@@ -79,6 +79,9 @@ def test_a_set_on_udim_tiles_bakes_each_tile(tmp_path, mode):
     assert result.manifest["counts"]["texels_covered"] == 2 * R * R + (R // 2) ** 2
     assert result.manifest["counts"]["rays"] == SAMPLES * (2 * R * R + (R // 2) ** 2)
     assert [u["tile"] for u in sets["tiled"]["uv"]] == [1001, 1002]
+    baked = [t for r in result.bake.sets.values() for t in (r.tiles.values() if r.tiles else [r])]
+    assert len(baked) == 3  # each tile once: a tiled set's own sums are not counted beside its tiles
+    assert abs(result.manifest["seconds"]["trace"] - sum(t.seconds["trace"] for t in baked)) <= 1e-4
     names = set(os.listdir(out))
     for number in DISKS:
         for kind in ("F.{}.png", "ao.{}.exr", "B.{}.png", "stderr.{}.exr", "latlong.{}.exr"):
