@@ -39,7 +39,7 @@ from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
-from .setbake import BakeOne, bake_sets, bake_udim
+from .setbake import BakeOne, bake_sets, bake_udim, summed
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
 from .texsets import obj_sets
@@ -140,8 +140,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         if tiles is not None:  # kept UVs on UDIM tiles; unwrapped (--uv auto, overlapping): one ordinary bake
             atlas = layout(mesh, settings, progress, watch, weighting)  # timed once, before the tiles
             bake_one = part_baker(inputs, progress, trace_fn)
-            if atlas.source != "mesh":
-                return bake_one(settings, mesh, tile=0, atlas=atlas)
+            if atlas.source != "mesh":  # the load and unwrap above are this bake's too
+                unwrapped = bake_one(settings, mesh, tile=0, atlas=atlas)
+                return replace(unwrapped, seconds=summed([unwrapped.seconds, watch.seconds]))
             return bake_udim(bake_one, settings, mesh, atlas, np.unique(tiles).tolist(), before=watch.seconds)
     cage = make_cage(mesh, settings) if settings.projects else None  # a wrong cage fails before the unwrap
     atlas, texels = prepare(mesh, settings, progress, watch, tile, atlas, faces, weighting)

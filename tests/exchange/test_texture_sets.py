@@ -119,3 +119,19 @@ def test_a_udim_bake_counts_the_load_before_the_split(tmp_path):
     result = bake_folder([src], str(tmp_path / "out"), s, progress=progress)
     assert sorted(result.bake.tiles) == [1001, 1002] and len(progress.loads) == 3  # the file's, one per tile
     assert result.bake.seconds["load"] >= progress.loads[0] + progress.loads[1]  # the file's and the first tile's
+
+
+def test_an_unwrapped_udim_bake_counts_the_load_and_unwrap(tmp_path):
+    """Kept UVs on UDIM tiles that overlap inside a tile are unwrapped (--uv auto) and baked as one
+    texture, after the file's read and the unwrap: their seconds were dropped (the manifest held the
+    inner bake's, whose load is only a progress stage and which unwraps nothing)."""
+    src = write_material_obj(tmp_path / "tiles.obj", {"one": [quad_part(0, 1, 0, True, lambda x, y: (x, y)),
+                                                              quad_part(2, 3, 0, True, lambda x, y: (x - 2, y)),
+                                                              quad_part(4, 5, 0, True, lambda x, y: (x - 3, y))]})
+    progress = LoadTimes()
+    s = BakeSettings(resolution=R, samples=4, padding=0, quiet=True, use_cache=False, uv="auto")
+    result = bake_folder([src], str(tmp_path / "out"), s, progress=progress)
+    assert result.bake.atlas.source == "xatlas" and not result.bake.tiles and len(progress.loads) == 2
+    assert result.bake.seconds["load"] >= sum(progress.loads)  # the file's read and the inner bake's stage
+    assert result.bake.seconds["unwrap"] > 0
+    assert result.manifest["seconds"]["load"] == round(result.bake.seconds["load"], 4)
