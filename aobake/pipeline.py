@@ -39,7 +39,7 @@ from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Projection, all_missed, fill_misses
 from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
-from .setbake import BakeOne, bake_sets, bake_udim, summed
+from .setbake import Shared, bake_sets, bake_udim, summed
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
 from .texsets import obj_sets
@@ -108,7 +108,7 @@ def check_memory(settings: BakeSettings) -> None:
 
 def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | None = None,
          trace_fn=None, tile: int | None = None, atlas: Atlas | None = None, faces: np.ndarray | None = None,
-         flat: Flat | None = None) -> TextureBake | VertexBake:
+         flat: Flat | None = None, shared: Shared | None = None) -> TextureBake | VertexBake:
     """Bake F and B for the scene formed by `inputs` (mesh files); nothing is written.
 
     `mesh` replaces loading (procedural scenes); `inputs` is then only recorded.
@@ -117,7 +117,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     (raster.udim_tiles) bake one tile after another (setbake.bake_udim); `tile` is the one to bake,
     `atlas` the layout made once for all of them. A glTF asset or OBJ whose materials' UV spaces
     overlap each other bakes one texture set per material (setbake.bake_sets: `faces` (F,) bool is the
-    set's, `flat` the asset loaded once).
+    set's, `flat` the asset loaded once); `shared`: what every part shares, computed once (setbake.Shared).
     """
     check_name(output_name(settings, inputs), "the output name (--name, else the first input's stem)", ConfigError)
     if settings.per_vertex:
@@ -132,14 +132,14 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
             mesh = asset.mesh
         mesh = mesh if mesh is not None else read_mesh(inputs)
     weighting = Weighting.of(settings.texel_density, named, asset)
+    bake_one = PartBaker(list(inputs), progress, trace_fn)  # of a part, where the bake splits into parts
     if faces is None and (sets := texture_sets(asset, settings) if asset is not None
                           else obj_sets(inputs, mesh, settings)) is not None:
-        return bake_sets(part_baker(inputs, progress, trace_fn), inputs, settings, mesh, asset, sets, watch.seconds)
+        return bake_sets(bake_one, inputs, settings, mesh, asset, sets, watch.seconds)
     if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)
         if tiles is not None:  # kept UVs on UDIM tiles; unwrapped (--uv auto, overlapping): one ordinary bake
             atlas = layout(mesh, settings, progress, watch, weighting)  # timed once, before the tiles
-            bake_one = part_baker(inputs, progress, trace_fn)
             if atlas.source != "mesh":  # the load and unwrap above are this bake's too
                 unwrapped = bake_one(settings, mesh, tile=0, atlas=atlas)
                 return replace(unwrapped, seconds=summed([unwrapped.seconds, watch.seconds]))
@@ -149,9 +149,7 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
     settings = replace(settings, resolution=texels.resolution)  # an asset's --texel-density may lower it
     check_pack_uvs(settings, atlas, asset)
     with watch("tangents"):
-        tangents = atlas_tangents(mesh, atlas)
-        if asset is not None and wants_tangent_space(settings):  # B in the frames of the GLB written
-            tangents = asset_tangents(asset, atlas, tangents)
+        tangents = shared.tangents if shared is not None else bake_tangents(mesh, atlas, asset, settings)
     # what is traced: the mesh's own texel points, or (high-to-low) the source points they project to
     traced_mesh, traced, projected = mesh, texels, None
     if settings.projects:
@@ -159,8 +157,9 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
                                      output_name(settings, inputs))
         traced_mesh, traced = projected.occluding, projected.projection.texels
     # occluders, the ground and same-mesh groups around what is traced (the source of a projection)
-    occluders = load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch,
-                               asset_parts(asset) if asset is not None and projected is None else None)
+    occluders = (shared.occluders if shared is not None and projected is None else
+                 load_occluders([] if projected is not None else inputs, traced_mesh, settings, watch,
+                                asset_parts(asset) if asset is not None and projected is None else None))
     computed = {key: compute_filled(method, traced_mesh, traced, texels, settings, progress, occluders,
                                     projected.projection if projected is not None else None, watch)
                 for key, method in methods(settings, trace_fn).items()}
@@ -203,6 +202,13 @@ def compute_filled(method: Method, mesh: Mesh, points: Texels, texels: Texels, s
             maps = fill_misses(maps, projection.coverage)
         maps = dilate(maps, settings.padding)
     return maps, info
+
+
+def bake_tangents(mesh: Mesh, atlas: Atlas, asset: Flat | None, settings: BakeSettings) -> np.ndarray:
+    """(F, 3, 4) float32 corner tangents of `atlas`: its MikkTSpace (NAME.glb's TANGENT), or for an
+    asset baked into tangent space the frames of the GLB written (gltfbake.asset_tangents)."""
+    tangents = atlas_tangents(mesh, atlas)
+    return asset_tangents(asset, atlas, tangents) if asset is not None and wants_tangent_space(settings) else tangents
 
 
 def wants_tangent_space(settings: BakeSettings) -> bool:
@@ -367,6 +373,25 @@ def texture_bake(*args, **kwargs) -> TextureBake:
     return result
 
 
-def part_baker(inputs, progress, trace_fn) -> BakeOne:
-    """texture_bake of one part (a UDIM tile, a texture set) of a bake of `inputs` (setbake.BakeOne)."""
-    return lambda settings, mesh, **part: texture_bake(inputs, settings, progress, mesh, trace_fn, **part)
+@dataclass(frozen=True)
+class PartBaker:
+    """texture_bake of one part (a UDIM tile, a texture set) of a bake of `inputs` (setbake.BakeOne),
+    with `shared` (setbake.Shared) once `sharing` has computed it."""
+
+    inputs: list
+    progress: object
+    trace_fn: object
+    shared: Shared | None = None
+
+    def __call__(self, settings: BakeSettings, mesh: Mesh | None, **part) -> TextureBake:
+        return texture_bake(self.inputs, settings, self.progress, mesh, self.trace_fn, shared=self.shared, **part)
+
+    def sharing(self, settings: BakeSettings, mesh: Mesh, atlas: Atlas, flat: Flat | None,
+                watch: Stopwatch) -> PartBaker:
+        """This baker with the whole mesh's tangents on `atlas` and its occluders (but a high-to-low
+        bake's, loaded around each part's projection) computed once, timed on `watch`."""
+        with watch("tangents"):
+            tangents = bake_tangents(mesh, atlas, flat, settings)
+        occluders = None if settings.projects else load_occluders(
+            self.inputs, mesh, settings, watch, asset_parts(flat) if flat is not None else None)
+        return replace(self, shared=Shared(tangents, occluders))

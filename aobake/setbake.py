@@ -2,15 +2,17 @@
 tiles of kept UVs (bake_udim) and the texture sets of an asset's materials (bake_sets).
 
 Each part is one pipeline.bake of the whole scene (everything occludes) limited to the part's
-faces or tile; the caller passes that bake in as `bake_one` (pipeline.texture_bake with the
-bake's inputs, settings, progress and tracer bound), so this module returns data and writes
-nothing, as pipeline does.
+faces or tile; the caller passes that bake in as `bake_one` (pipeline.PartBaker: texture_bake
+with the bake's inputs, progress and tracer bound), so this module returns data and writes
+nothing, as pipeline does. What every part computes alike from the whole mesh (its tangents, its
+occluders: Shared) is computed once, before the first part, and handed to each.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -19,23 +21,53 @@ from .bakes import TextureBake
 from .config import BakeSettings
 from .exchange.gltfasset import Flat
 from .mesh import Mesh
+from .occlusion.occluders import SceneOccluders
+from .progress import Stopwatch
 from .raster import udim_tiles
 from .texsets import SetPlan, TexSet, plan
 
-BakeOne = Callable[..., TextureBake]  # (settings, mesh or None, atlas=, tile=, faces=, flat=) -> TextureBake
+
+@dataclass(frozen=True)
+class Shared:
+    """What every part of a bake in parts computes alike from the whole mesh and atlas, computed
+    once (BakeOne.sharing) and the same arrays handed to each part's bake, whose maps are then
+    those it would compute itself.
+
+    tangents : (F, 3, 4) float32    the corner tangents of the atlas (pipeline.bake_tangents)
+    occluders : SceneOccluders or None  the occluding scene beyond the mesh (pipeline.load_occluders);
+                                    None: none asked for, or a high-to-low bake, whose parts load
+                                    theirs around their projection's source
+    """
+
+    tangents: np.ndarray
+    occluders: SceneOccluders | None
+
+
+class BakeOne(Protocol):
+    """The bake of one part (pipeline.PartBaker)."""
+
+    def __call__(self, settings: BakeSettings, mesh: Mesh | None, **part) -> TextureBake:
+        """texture_bake of one part: `part` is atlas=, and tile= or faces= and flat=."""
+
+    def sharing(self, settings: BakeSettings, mesh: Mesh, atlas: Atlas, flat: Flat | None,
+                watch: Stopwatch) -> BakeOne:
+        """This bake with the Shared of `mesh` on `atlas` (`flat`: its asset) computed, timed on `watch`."""
 
 
 def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atlas: Atlas, tiles: list,
               before: dict | None = None) -> TextureBake:
     """A whole mesh's bake of kept UVs (`atlas`, the mesh's own) on UDIM tiles (bake_tiles), whose
     manifest figures are those of all its tiles: counts, F and stderr (set_totals, in `extra`), each
-    tile's UV reuse (`extra['uv']`, a list in tile order) and the seconds of every tile's stages and
-    of `before` (the stages of the bake before it split into tiles: its load and unwrap) summed."""
-    result = bake_tiles(bake_one, settings, mesh, atlas, tiles)
+    tile's UV reuse (`extra['uv']`, a list in tile order) and the seconds of every tile's stages, of
+    the Shared computed once for all and of `before` (the stages of the bake before it split into
+    tiles: its load and unwrap) summed."""
+    watch = Stopwatch()
+    assert mesh is not None  # a whole mesh's tiles (a set's are bake_sets')
+    result = bake_tiles(bake_one.sharing(settings, mesh, atlas, None, watch), settings, mesh, atlas, tiles)
     totals, seconds = set_totals({"udim": result})
     uv = [r.extra["uv"] for r in parts(result) if "uv" in r.extra]
     result.extra.update({**totals, **({"uv": uv} if uv else {})})
-    result.seconds = summed([seconds, before or {}])
+    result.seconds = summed([seconds, before or {}, watch.seconds])
     return result
 
 
@@ -65,11 +97,14 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
     after another; a set whose own UVs lie on UDIM tiles (raster.udim_tiles) bakes one tile
     after another (bake_tiles). The returned bake carries all of them in `sets` ({name:
     TextureBake}, a tiled set's holding its tiles as a UDIM bake's does) and the seconds of
-    every set's stages and of `before` (the stages before the split: the asset's load) summed."""
+    every set's stages, of the Shared computed once for all and of `before` (the stages before
+    the split: the asset's load) summed."""
     assert mesh.uv is not None  # texture sets need the mesh's own UVs
     atlas = Atlas(np.arange(len(mesh.vertices)), mesh.faces, mesh.uv, "mesh")
     plans = plan(mesh, sets, settings, str(inputs[0]) if inputs else "the mesh")
     own = None if flat is not None else mesh  # an asset's bake takes its mesh from `flat`
+    watch = Stopwatch()
+    bake_one = bake_one.sharing(settings, mesh, atlas, flat, watch)
     results = {}
     for s in sets:
         part_settings = settings.replace(resolution=plans[s.name].resolution)
@@ -81,7 +116,7 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
     extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
-                               seconds=summed([seconds, before or {}]), tiles={},
+                               seconds=summed([seconds, watch.seconds, before or {}]), tiles={},
                                extra={**extra, **totals, "texture_sets": entries})
 
 

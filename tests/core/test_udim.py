@@ -134,3 +134,17 @@ def test_the_manifest_counts_every_tile(tmp_path):
     for stage in ("raster", "trace"):
         assert abs(result.manifest["seconds"][stage] - sum(t.seconds[stage] for t in tiles)) <= 1e-4
     assert [u["tile"] for u in result.manifest["uv"]] == [1001, 1002]
+
+
+def test_the_tiles_share_one_tangents(tmp_path, monkeypatch):
+    """Each tile computed the whole mesh's MikkTSpace tangents anew: once now, one array for all."""
+    from aobake import pipeline
+
+    calls = []
+    real = pipeline.atlas_tangents
+    monkeypatch.setattr(pipeline, "atlas_tangents", lambda *args: calls.append(args) or real(*args))
+    mesh = assemble([tile_quad(0.0, 1001), tile_quad(3.0, 1002)])
+    result = bake_folder([], str(tmp_path / "out"), settings(samples=4, bent_space="tangent"), mesh=mesh)
+    assert sorted(result.bake.tiles) == [1001, 1002] and len(calls) == 1
+    assert result.bake.tiles[1001].tangents is result.bake.tiles[1002].tangents
+    assert "tangents" in result.manifest["seconds"]

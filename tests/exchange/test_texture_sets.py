@@ -135,3 +135,40 @@ def test_an_unwrapped_udim_bake_counts_the_load_and_unwrap(tmp_path):
     assert result.bake.seconds["load"] >= sum(progress.loads)  # the file's read and the inner bake's stage
     assert result.bake.seconds["unwrap"] > 0
     assert result.manifest["seconds"]["load"] == round(result.bake.seconds["load"], 4)
+
+
+def counted(calls: dict, name: str, f):
+    """`f` itself, each call counted in calls[name]."""
+    def call(*args, **kwargs):
+        calls[name] = calls.get(name, 0) + 1
+        return f(*args, **kwargs)
+    return call
+
+
+def test_the_sets_share_one_tangents_and_occluders(tmp_path, monkeypatch):
+    """Every texture set computed the whole mesh's MikkTSpace tangents and loaded the --occluder
+    files anew (FlightHelmet's six sets: 1.8 s of tangents in a 10 s bake), each set keeping its own
+    copy. Over a two-set bake each is computed once now, one array for all the sets; and each set's
+    maps are those of the set baked by itself (texture_bake with no Shared), which computes both."""
+    from aobake import pipeline
+
+    calls: dict = {}
+    monkeypatch.setattr(pipeline, "atlas_tangents", counted(calls, "tangents", pipeline.atlas_tangents))
+    monkeypatch.setattr(pipeline, "scene_occluders", counted(calls, "occluders", pipeline.scene_occluders))
+    src = str(two_material_asset(tmp_path / "pair.glb"))
+    below = write_material_obj(tmp_path / "below.obj", {"floor": [quad_part(-3, -2, -0.5, True, lambda x, y: (0, 0))]})
+    s = BakeSettings(resolution=R, samples=16, padding=0, quiet=True, use_cache=False, texture_sets="material",
+                     bent_space="tangent", occluders=(below,))
+    bake = bake_folder([src], str(tmp_path / "out"), s).bake
+    assert len(bake.sets) == 2 and calls == {"tangents": 1, "occluders": 1}
+    assert bake.sets["open"].maps.F[1:-1, 1:-1].mean() < 0.8  # the occluder below shades the open quad
+    first, second = bake.sets.values()
+    assert first.tangents is second.tangents
+    for name, part in bake.sets.items():
+        alone = pipeline.texture_bake([src], part.settings, atlas=bake.atlas, faces=bake.set_faces[name],
+                                      flat=bake.asset)
+        np.testing.assert_array_equal(alone.tangents, part.tangents)
+        for field in ("F", "B", "stderr", "coverage"):
+            np.testing.assert_array_equal(getattr(alone.maps, field), getattr(part.maps, field))
+        np.testing.assert_array_equal(alone.Bt, part.Bt)
+    assert calls == {"tangents": 3, "occluders": 3}  # each set by itself computed its own
