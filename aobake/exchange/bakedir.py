@@ -23,7 +23,6 @@ from ..errors import OutputError
 from ..mesh import Mesh
 from ..paths import check_name
 from ..progress import Stopwatch
-from ..tangent.mikktspace import vertex_tangents
 from .atomic import write_bytes
 from .claims import Claim, check_outputs
 from .engines import ORM, ao_channel, pack, packed_name, preset_images, read_pack_texture
@@ -45,7 +44,9 @@ from .mapfiles import (  # noqa: F401 - the map writers, re-exported for the bak
     tile_path,
     warn_left_out,
     write_ao_exr,
+    write_bake_maps,
     write_maps,
+    write_mesh_glb,
     write_tangent_maps,
 )
 from .obj import write_obj
@@ -98,16 +99,12 @@ def write_meshes(outdir: str, name: str, mesh: Mesh, atlas: Atlas, f_png: str, F
     files = {"obj": os.path.join(outdir, f"{name}.obj"), "mtl": os.path.join(outdir, f"{name}.mtl"),
              "glb": os.path.join(outdir, f"{name}.glb"), "F_preview_png": os.path.join(outdir, f"{name}_F_preview.png")}
     png = file_bytes(f_png)
-    glb_map, glb_faces, glb_tangents = np.arange(len(positions)), atlas.faces, None
-    if tangents is not None:
-        glb_map, glb_faces, glb_tangents = vertex_tangents(tangents, atlas.faces)
     layout = obj_layout(inputs, positions[atlas.faces], name, final_folder or outdir,
                         os.path.basename(files["F_preview_png"]), os.path.basename(f_png))
     in_parallel([
         lambda: write_png8(files["F_preview_png"], srgb(F)),
         lambda: write_obj(files["obj"], positions, normals, atlas.uv, atlas.faces, layout=layout),
-        *([lambda: write_glb(files["glb"], positions[glb_map], normals[glb_map], glb_faces, atlas.uv[glb_map],
-                             occlusion_png=png, tangents=glb_tangents)] if glb else []),
+        *([lambda: write_mesh_glb(files["glb"], mesh, atlas, tangents, occlusion_png=png)] if glb else []),
     ])
     if not glb:
         del files["glb"]
@@ -192,11 +189,9 @@ def _write_bake_files(outdir: str, result, settings, texture, manifest_extra, ou
         elif getattr(result, "sets", None):
             files, asset_report = write_texture_sets(outdir, result, settings)
         else:
-            b_png = settings.bent_space != "tangent"
-            files = write_maps(outdir, result.name, result.maps, weighting=settings.weighting, b_png=b_png)
-            if settings.bent_space != "object":
-                files.update(write_tangent_maps(outdir, result.name, result.Bt, settings.normal_convention))
+            files = write_bake_maps(outdir, result.name, result, settings)
             if result.gl_maps is not None:
+                b_png = settings.bent_space != "tangent"
                 gl_files = write_maps(outdir, result.name, result.gl_maps, prefix="gl_",
                                       weighting=settings.weighting, b_png=b_png)
                 if settings.bent_space != "object":
@@ -233,13 +228,7 @@ def write_udim_tiles(outdir: str, result, settings) -> dict:
     NAME_ao.1001.exr, ...; files keyed 'F_png.1001'), and NAME.obj with the mesh's own UVs. No
     NAME.glb: glTF has no UDIM tiles (one occlusionTexture per material)."""
     warn_left_out(result, settings, "a UDIM bake writes its maps per tile")
-    files: dict = {}
-    b_png = settings.bent_space != "tangent"
-    for number, tile in sorted(result.tiles.items()):
-        written = write_maps(outdir, result.name, tile.maps, weighting=settings.weighting, b_png=b_png, tile=number)
-        if settings.bent_space != "object":
-            written.update(write_tangent_maps(outdir, result.name, tile.Bt, settings.normal_convention, tile=number))
-        files.update({f"{k}.{number}": v for k, v in written.items()})
+    files = write_bake_maps(outdir, result.name, result, settings)
     first = min(result.tiles)
     files.update(write_meshes(outdir, result.name, result.mesh, result.atlas, files[f"F_png.{first}"],
                               result.tiles[first].maps.F, glb=False))

@@ -1,7 +1,8 @@
 """The map files of a bake, one texture's worth each: NAME[_PREFIX]_ao.exr (R, G, B = B, A = F,
 coverage), _F.png, _B.png, _stderr.exr, _latlong.exr and the tangent-space _Bt.exr / _Bt.png,
-with a UDIM tile's number before the extension (tile_path). Written by the bake folder
-(exchange.bakedir) for one texture, each UDIM tile and each texture set (exchange.setfiles).
+with a UDIM tile's number before the extension (tile_path); and NAME.glb of a bake's mesh on its
+atlas (write_mesh_glb). Written by the bake folder (exchange.bakedir) for one texture, each UDIM
+tile and each texture set (exchange.setfiles).
 """
 
 from __future__ import annotations
@@ -12,9 +13,13 @@ from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 
+from ..atlas import Atlas
 from ..env.latlong import LATLONG_CHANNELS, latlong_channels
 from ..maps import Maps
+from ..mesh import Mesh
 from ..tangent.bent import to_convention
+from ..tangent.mikktspace import vertex_tangents
+from .glb import write_glb
 from .images import write_exr, write_png16
 
 AO_CHANNELS = ("R", "G", "B", "A", "coverage")  # coverage: 1 on charts, 0 in the gutter
@@ -54,6 +59,34 @@ def write_maps(outdir: str, name: str, maps: Maps, prefix: str = "", weighting: 
         lambda: write_exr(files["latlong_exr"], latlong_channels(maps, weighting), LATLONG_CHANNELS),
     ])
     return files
+
+
+def write_bake_maps(outdir: str, name: str, bake, settings) -> dict:
+    """The maps of a pipeline.TextureBake (write_maps, and write_tangent_maps where settings.bent_space
+    asks) as NAME_F.png and so on; of a bake on UDIM tiles (its `tiles`), per tile: NAME_F.1001.png,
+    keyed 'F_png.1001'."""
+    b_png = settings.bent_space != "tangent"
+    files: dict = {}
+    for number, tile in sorted(bake.tiles.items()) if bake.tiles else [(None, bake)]:
+        written = write_maps(outdir, name, tile.maps, weighting=settings.weighting, b_png=b_png, tile=number)
+        if settings.bent_space != "object":
+            written.update(write_tangent_maps(outdir, name, tile.Bt, settings.normal_convention, tile=number))
+        files.update({k if number is None else f"{k}.{number}": v for k, v in written.items()})
+    return files
+
+
+def write_mesh_glb(path: str, mesh: Mesh, atlas: Atlas, tangents: np.ndarray | None = None,
+                   occlusion_png: bytes | None = None, materials: list | None = None) -> None:
+    """NAME.glb of `mesh` on `atlas`: the atlas vertices' positions, normals and UVs, and where
+    `tangents` ((F, 3, 4) MikkTSpace per atlas face corner) is given their TANGENT, the vertices
+    split where a vertex's corners have different ones (vertex_tangents); `occlusion_png` and
+    `materials` as glb.write_glb's (materials' (F,) bool faces in atlas face order)."""
+    positions, normals = mesh.vertices[atlas.vmapping], mesh.normals[atlas.vmapping]
+    vmap, faces, corner_tangents = np.arange(len(positions)), atlas.faces, None
+    if tangents is not None:
+        vmap, faces, corner_tangents = vertex_tangents(tangents, atlas.faces)
+    write_glb(path, positions[vmap], normals[vmap], faces, atlas.uv[vmap], occlusion_png=occlusion_png,
+              tangents=corner_tangents, materials=materials)
 
 
 BT_CHANNELS = ("R", "G", "B")  # NAME_Bt.exr: the unit tangent-space B

@@ -10,11 +10,9 @@ import os
 
 import numpy as np
 
-from ..tangent.mikktspace import vertex_tangents
-from .glb import write_glb
 from .gltfwrite import write_asset_glb
 from .images import file_bytes
-from .mapfiles import warn_left_out, write_maps, write_tangent_maps
+from .mapfiles import warn_left_out, write_bake_maps, write_mesh_glb
 from .obj import write_obj
 from .objasset import DEFAULT_MATERIAL, obj_layout
 
@@ -36,7 +34,7 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
     entries = result.extra["texture_sets"]
     for entry in entries:
         label = entry["name"]
-        written = write_set_maps(outdir, f"{result.name}_{label}", result.sets[label], settings)
+        written = write_bake_maps(outdir, f"{result.name}_{label}", result.sets[label], settings)
         files.update({f"{label}.{k}": v for k, v in written.items()})
         f_png = written["F_png"] if "F_png" in written else written[f"F_png.{min(result.sets[label].tiles)}"]
         set_pngs[label if result.asset is not None else entry["material"] or DEFAULT_MATERIAL] = \
@@ -56,35 +54,18 @@ def write_texture_sets(outdir: str, result, settings) -> tuple[dict, dict]:
 
 
 def write_set_glb(path: str, result, entries: list, set_pngs: dict) -> None:
-    """NAME.glb of an OBJ's texture sets: the mesh on its own UVs with its MikkTSpace TANGENT (as
-    bakedir.write_meshes writes a one-set bake's), one primitive per set under a material named
-    as the set's OBJ material, whose occlusionTexture is its set's F (`set_pngs`: {material: F
-    file name in the folder of `path`}); a set on UDIM tiles gets none (warn_tiled_sets)."""
-    mesh, atlas = result.mesh, result.atlas
-    positions, normals = mesh.vertices[atlas.vmapping], mesh.normals[atlas.vmapping]
-    vmap, faces, tangents = np.arange(len(positions)), atlas.faces, None
-    if result.tangents is not None:
-        vmap, faces, tangents = vertex_tangents(result.tangents, atlas.faces)
+    """NAME.glb of an OBJ's texture sets: the mesh on its own UVs with its MikkTSpace TANGENT
+    (mapfiles.write_mesh_glb, as bakedir.write_meshes writes a one-set bake's), one primitive per
+    set under a material named as the set's OBJ material, whose occlusionTexture is its set's F
+    (`set_pngs`: {material: F file name in the folder of `path`}); a set on UDIM tiles gets none
+    (warn_tiled_sets)."""
     folder = os.path.dirname(path)
     materials = []
     for e in entries:
         material = e["material"] or DEFAULT_MATERIAL
         png = None if "udim" in e else file_bytes(os.path.join(folder, set_pngs[material]))
         materials.append((material, result.set_faces[e["name"]], png))
-    write_glb(path, positions[vmap], normals[vmap], faces, atlas.uv[vmap], tangents=tangents, materials=materials)
-
-
-def write_set_maps(outdir: str, stem: str, part, settings) -> dict:
-    """One set's maps (mapfiles.write_maps, and the tangent-space ones where asked) as STEM_F.png
-    and so on, or per UDIM tile (STEM_F.1001.png, keyed 'F_png.1001') for a set on tiles."""
-    b_png = settings.bent_space != "tangent"
-    files: dict = {}
-    for number, tile in sorted(part.tiles.items()) if part.tiles else [(None, part)]:
-        written = write_maps(outdir, stem, tile.maps, weighting=settings.weighting, b_png=b_png, tile=number)
-        if settings.bent_space != "object":
-            written.update(write_tangent_maps(outdir, stem, tile.Bt, settings.normal_convention, tile=number))
-        files.update({k if number is None else f"{k}.{number}": v for k, v in written.items()})
-    return files
+    write_mesh_glb(path, result.mesh, result.atlas, result.tangents, materials=materials)
 
 
 def warn_tiled_sets(result, entries: list) -> None:
