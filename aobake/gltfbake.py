@@ -58,20 +58,24 @@ def set_problem(flat: Flat, uv_set: int, resolution: int, keep: bool = False, st
     return uv_problem(flat.mesh, resolution, flat_ok=keep, reuse_ok=keep and not strict, wrap_ok=not strict)
 
 
-def load_asset(path: str, settings: BakeSettings) -> Flat:
-    """The asset at `path` flattened on TEXCOORD_(settings.uv_set), its set checked: InputError
-    under --uv keep when it is unusable, a warning under --uv auto (the new set it becomes)."""
+def load_asset(path: str, settings: BakeSettings) -> tuple[Flat, list[TexSet] | None]:
+    """The asset at `path` flattened on TEXCOORD_(settings.uv_set), and its texture sets
+    (texture_sets), its set checked: InputError under --uv keep when it is unusable, a warning
+    under --uv auto (the new set it becomes). The sets are the bake's: computed once (FlightHelmet:
+    0.33 s)."""
     flat = flatten(read_asset(path), settings.uv_set)
     check_images(flat.asset)  # before the bake: the GLB embeds them
     warn_if_inverted(flat.mesh)
-    return checked_set(flat, path, settings)
+    sets = texture_sets(flat, settings)
+    return checked_set(flat, path, settings, sets), sets
 
 
-def checked_set(flat: Flat, path: str, settings: BakeSettings) -> Flat:
+def checked_set(flat: Flat, path: str, settings: BakeSettings, sets: list[TexSet] | None = None) -> Flat:
     """`flat` once TEXCOORD_(settings.uv_set) is checked (load_asset's rule, and bake-anim's on its
     rest pose): InputError naming `path` under --uv keep when the set is unusable, a warning
-    under --uv auto (the new set it becomes)."""
-    if settings.uv == "xatlas" or texture_sets(flat, settings) is not None:
+    under --uv auto (the new set it becomes). `sets`: the asset's texture sets, which check their
+    own UVs (texsets.select), or None for one set."""
+    if settings.uv == "xatlas" or sets is not None:
         return flat
     problem = set_problem(flat, settings.uv_set, settings.resolution, settings.uv == "keep", settings.strict_uv)
     if problem is None:

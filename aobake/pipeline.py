@@ -124,17 +124,18 @@ def bake(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: Mesh | No
         return bake_vertices(inputs, settings, progress, mesh)
     check_memory(settings)
     watch = Stopwatch()
-    asset, named = None, () if mesh is not None else inputs  # the files a mesh is read from name its parts
+    asset, sets, named = None, None, () if mesh is not None else inputs  # the files a mesh is read from name its parts
     with watch("load"), progress.stage("load", None, ""):
         asset_path = asset_input(inputs, settings) if mesh is None and flat is None else None
-        if asset_path is not None or flat is not None:
-            asset = flat if flat is not None else load_asset(str(asset_path), settings)
-            mesh = asset.mesh
-        mesh = mesh if mesh is not None else read_mesh(inputs)
+        if asset_path is not None:
+            asset, sets = load_asset(str(asset_path), settings)
+        elif flat is not None:  # a part's (faces given) or a caller's asset
+            asset, sets = flat, texture_sets(flat, settings) if faces is None else None
+        mesh = asset.mesh if asset is not None else mesh if mesh is not None else read_mesh(inputs)
     weighting = Weighting.of(settings.texel_density, named, asset)
     bake_one = PartBaker(list(inputs), progress, trace_fn)  # of a part, where the bake splits into parts
-    if faces is None and (sets := texture_sets(asset, settings) if asset is not None
-                          else obj_sets(inputs, mesh, settings)) is not None:
+    sets = obj_sets(inputs, mesh, settings) if faces is None and asset is None else sets
+    if faces is None and sets is not None:
         return bake_sets(bake_one, inputs, settings, mesh, asset, sets, watch.seconds)
     if tile is None and faces is None and asset is None and settings.uv != "xatlas" and mesh.uv is not None:
         tiles = udim_tiles(mesh.uv, mesh.faces)

@@ -172,3 +172,17 @@ def test_the_sets_share_one_tangents_and_occluders(tmp_path, monkeypatch):
             np.testing.assert_array_equal(getattr(alone.maps, field), getattr(part.maps, field))
         np.testing.assert_array_equal(alone.Bt, part.Bt)
     assert calls == {"tangents": 3, "occluders": 3}  # each set by itself computed its own
+
+
+def test_an_asset_chooses_its_sets_once(tmp_path, monkeypatch):
+    """The sets were chosen twice a bake (gltfbake.load_asset's check, then pipeline.bake): 0.33 s
+    each on FlightHelmet. load_asset hands its choice to the bake; the sets' own bakes choose none."""
+    from aobake import gltfbake
+    from aobake.pipeline import bake
+
+    calls = []
+    real = gltfbake.select
+    monkeypatch.setattr(gltfbake, "select", lambda *a, **k: calls.append(1) or real(*a, **k))
+    src = two_material_asset(tmp_path / "pair.glb")
+    result = bake([str(src)], BakeSettings(resolution=R, samples=8, padding=0, quiet=True, use_cache=False))
+    assert len(result.sets) == 2 and len(calls) == 1

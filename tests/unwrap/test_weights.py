@@ -143,7 +143,7 @@ def test_the_split_path_weights_too_and_stays_deterministic(squares):
 def test_the_mesh_name_and_the_file_stem_match_too(tmp_path):
     by_mesh = squares_glb(tmp_path / "named.glb", nodes=(None, None), meshes=("HeroMesh", "FloorMesh"))
     settings = BakeSettings(uv="xatlas", resolution=RES, texel_density=("100", "Floor*=25"), use_cache=False)
-    flat = load_asset(by_mesh, settings)  # a single glTF input is baked as an asset: its meshes' names are known
+    flat, _ = load_asset(by_mesh, settings)  # a single glTF input is baked as an asset: its meshes' names are known
     atlas = layout(flat.mesh, settings, weighting=Weighting.of(settings.texel_density, [by_mesh], flat))
     report = atlas.stats["texel_density"]  # unnamed nodes report as 'node N'
     assert report["node 0"] / report["node 1"] == pytest.approx(
