@@ -68,6 +68,7 @@ def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atla
     uv = [r.extra["uv"] for r in parts(result) if "uv" in r.extra]
     result.extra.update({**totals, **({"uv": uv} if uv else {})})
     result.seconds = summed([seconds, before or {}, watch.seconds])
+    result.info = trace_totals({"udim": result})
     return result
 
 
@@ -117,7 +118,7 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
     extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
                                seconds=summed([seconds, watch.seconds, before or {}]), tiles={},
-                               extra={**extra, **totals, "texture_sets": entries})
+                               extra={**extra, **totals, "texture_sets": entries}, info=trace_totals(results))
 
 
 def parts(result: TextureBake) -> list[TextureBake]:
@@ -157,6 +158,23 @@ def set_totals(results: dict) -> tuple[dict, dict]:
               "rays": int(sum(r.info.get("rays", 0) for r in baked))}
     stats = {"mean": float(F.mean()), "min": float(F.min()), "max": float(F.max())} if F.size else None
     return {"counts": counts, "F": stats, "stderr_mean": float(err.mean()) if F.size else None}, seconds
+
+
+def trace_totals(results: dict) -> dict:
+    """The manifest's `trace` entry of a bake in parts ({name: TextureBake}, sets or tiles): the
+    first part's, with its rays, Embree seconds, skipped and contact points summed over every
+    part, the rate over all their trace stages and `parts`, their number (its `adaptive` and
+    `denoise` entries stay the first part's)."""
+    baked = [r for result in results.values() for r in parts(result)]
+    info = dict(baked[0].info)
+    for key in ("rays", "points_skipped_unoccludable", "points_in_contact"):
+        if all(key in r.info for r in baked):
+            info[key] = sum(r.info[key] for r in baked)
+    info["embree_seconds"] = round(sum(r.info.get("embree_seconds", 0.0) for r in baked), 4)
+    seconds = sum(r.seconds.get("trace", 0.0) for r in baked)
+    info["rays_per_second"] = round(info.get("rays", 0) / seconds) if seconds > 0 else None
+    info["parts"] = len(baked)
+    return info
 
 
 def summed(seconds: list[dict]) -> dict:

@@ -134,6 +134,10 @@ def test_the_manifest_counts_every_tile(tmp_path):
     for stage in ("raster", "trace"):
         assert abs(result.manifest["seconds"][stage] - sum(t.seconds[stage] for t in tiles)) <= 1e-4
     assert [u["tile"] for u in result.manifest["uv"]] == [1001, 1002]
+    trace = result.manifest["trace"]  # was the first tile's too
+    assert (trace["rays"], trace["parts"]) == (counts["rays"], 2)
+    assert trace["embree_seconds"] == round(sum(t.info["embree_seconds"] for t in tiles), 4)
+    assert trace["rays_per_second"] == round(counts["rays"] / sum(t.seconds["trace"] for t in tiles))
 
 
 def test_the_tiles_share_one_tangents(tmp_path, monkeypatch):
