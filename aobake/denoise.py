@@ -263,11 +263,12 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
     up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
-    out_F = np.clip(np.clip(a * agg + dark_part, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
+    lo, hi = np.maximum(F - CLAMP_SIGMAS * sigma0, 0.0), np.minimum(F + up, 1.0)  # and F stays in [0, 1]
+    out_F = np.clip(a * agg + dark_part, lo, hi)
     passes = 2 if second_pass and Bsum is None else 1  # a design streamed as it was built kept no kernels
     if passes == 2:
         w = reweighed(des, out_F, C, sd)
-        out_F = np.clip(np.clip(a * (w * C).sum(axis=1) + dark_part, F - CLAMP_SIGMAS * sigma0, F + up), 0.0, 1.0)
+        out_F = np.clip(a * (w * C).sum(axis=1) + dark_part, lo, hi)
     # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
     sig = a * (w * sd).sum(axis=1) + (1 - a) * 0.5 * ((w_q * sd[:, q]).sum(axis=1)
                                                       + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
