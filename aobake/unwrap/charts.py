@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mesh import Mesh
+from .child import keep_until_exit
 from .options import UNWRAP_EXTENT
 
 
@@ -109,7 +110,9 @@ def xatlas_run(inputs: list, resolution: int, padding: int, brute_force: bool, m
     atlas.generate(chart, pack)
     stats = {"charts": int(atlas.chart_count), "width": int(atlas.width), "height": int(atlas.height),
              "texel_utilization": float(atlas.utilization)}
-    return int(atlas.atlas_count), stats, [atlas.get_mesh(i) for i in range(len(inputs))]
+    out = int(atlas.atlas_count), stats, [atlas.get_mesh(i) for i in range(len(inputs))]
+    keep_until_exit(atlas)  # in a forked child its destructor can hang (child.keep_until_exit): never run it
+    return out
 
 
 def join_pieces(n_faces: int, pieces: list[np.ndarray], piece_vertices: list[np.ndarray], meshes: list,

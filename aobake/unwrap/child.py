@@ -8,6 +8,22 @@ import threading
 from ..errors import BackendError
 from ..exchange.atomic import deferred_signals
 
+_IN_CHILD = False  # set in a child forked by run_in_children
+_KEPT: list = []  # objects a child keeps until it exits (keep_until_exit)
+
+
+def keep_until_exit(obj) -> None:
+    """In a forked child, keep `obj` referenced until the child exits, which it does with
+    os._exit (multiprocessing's fork start), so its destructor never runs; elsewhere nothing.
+
+    xatlas's TaskScheduler can hang in its destructor: ~TaskScheduler sets a worker's wakeup flag
+    and notifies its condition variable without holding the worker's mutex, so a worker between
+    its predicate check and its wait misses the notice and join() waits for ever (xatlas.cpp,
+    TaskScheduler::workerThread). A child hung there had not yet sent its atlas, so the parent
+    waited too: make test hung twice in four runs on this 2-core machine."""
+    if _IN_CHILD:
+        _KEPT.append(obj)
+
 
 def can_fork() -> bool:
     """Whether children can be forked here: the main thread of a non-daemonic process (a daemonic
@@ -104,6 +120,8 @@ def _child_main(send, fn, args) -> None:
     the parent (Linux); send ('ok', result) or ('error', exception)."""
     import signal
 
+    global _IN_CHILD
+    _IN_CHILD = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # blocked by the fork

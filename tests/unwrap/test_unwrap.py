@@ -138,6 +138,34 @@ def _die(x):
     os._exit(7)
 
 
+class _Flag:
+    """Writes `path` when destroyed: whether a destructor ran."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __del__(self):
+        with open(self.path, "w") as f:
+            f.write("destroyed")
+
+
+def _kept(path):
+    from aobake.unwrap.child import keep_until_exit
+
+    keep_until_exit(_Flag(path))
+    return 1
+
+
+def test_a_child_never_runs_the_destructor_of_what_it_keeps(tmp_path):
+    """xatlas's Atlas can hang in its destructor (unwrap.child.keep_until_exit): a forked child
+    keeps it and exits without destroying it, and so sends its result; in this process the
+    object is destroyed as usual."""
+    in_child, here = tmp_path / "child", tmp_path / "here"
+    assert run_in_children(_kept, [(str(in_child),)], 1) == [1]
+    assert not in_child.exists()
+    assert _kept(str(here)) == 1 and here.read_text() == "destroyed"
+
+
 def test_children_return_results_in_task_order_and_raise_errors():
     assert run_in_children(_square_or_fail, [(i,) for i in (5, 1, 4, 2)], 2) == [25, 1, 16, 4]
     with pytest.raises(ValueError, match="three"):
