@@ -59,9 +59,13 @@ def test_signal_as_the_mesh_loads_is_not_lost(tmp_path, sig):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("sig, delay", [(signal.SIGINT, 0.05), (signal.SIGINT, 0.1), (signal.SIGINT, 0.3),
-                                        (signal.SIGINT, 0.6), (signal.SIGINT, 1.0), (signal.SIGINT, 1.5),
-                                        (signal.SIGTERM, 0.05), (signal.SIGTERM, 0.3)])
+SLOW = pytest.mark.slow  # the delays between their neighbours: make test-all
+
+
+@pytest.mark.parametrize("sig, delay", [(signal.SIGINT, 0.05), pytest.param(signal.SIGINT, 0.1, marks=SLOW),
+                                        (signal.SIGINT, 0.3), pytest.param(signal.SIGINT, 0.6, marks=SLOW),
+                                        (signal.SIGINT, 1.0), pytest.param(signal.SIGINT, 1.5, marks=SLOW),
+                                        (signal.SIGTERM, 0.05), pytest.param(signal.SIGTERM, 0.3, marks=SLOW)])
 def test_signal_at_import_time_ends_the_run(tmp_path, sig, delay):
     """A Ctrl-C while aobake.cli loads printed a traceback from inside click or numpy (or was lost
     inside trimesh), a SIGTERM killed it with -15: each is recorded until the modules are loaded,
@@ -102,9 +106,15 @@ def test_preload_raises_a_signal_a_module_swallowed(tmp_path, monkeypatch):
     assert signals.PENDING == []
 
 
-@pytest.mark.parametrize("stage", ["load: started", "unwrap: started", "raster: started", "trace: started",
-                                   "denoise: started", "dilate: started"])
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+STAGES = ["load: started", "unwrap: started", "raster: started", "trace: started", "denoise: started",
+          "dilate: started"]
+
+
+# SIGINT at every stage, SIGTERM at the trace in make test; SIGTERM at the other stages in
+# make test-all (the same handler: 4-5 s each on this machine)
+@pytest.mark.parametrize("stage, sig", [(stage, signal.SIGINT) for stage in STAGES]
+                         + [pytest.param(stage, signal.SIGTERM, marks=[] if stage == "trace: started" else SLOW)
+                            for stage in STAGES])
 def test_signal_at_every_stage_ends_the_run(tmp_path, stage, sig):
     """The stages in the order progress reports them: a signal right as each starts ends the run
     with 130 or 143, one line, and leaves no folder."""
