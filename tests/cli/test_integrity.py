@@ -253,7 +253,8 @@ def wait_for(predicate, timeout: float = 120.0, step: float = 0.005) -> bool:
     return False
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize("sig, code", [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),  # the same path
+                                       (signal.SIGINT, 130)])
 def test_signal_during_the_writes_leaves_nothing(tmp_path, sig, code):
     """Ctrl-C during the writes left 5 of the 8 outputs, renamed into place 3.4 s later; SIGTERM
     left .tmp- files. Now the signal is honoured once the writes in flight return (0.7 s measured

@@ -30,8 +30,12 @@ def finish(p: subprocess.Popen, sig) -> str:
     return rest
 
 
-@pytest.mark.parametrize("sig, delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 0.15), (signal.SIGINT, 0.4),
-                                        (signal.SIGTERM, 0.0), (signal.SIGTERM, 0.3)])
+SLOW = pytest.mark.slow  # variants whose path a kept neighbour covers: make test-all
+
+
+@pytest.mark.parametrize("sig, delay", [pytest.param(signal.SIGINT, 0.0, marks=SLOW), (signal.SIGINT, 0.15),
+                                        pytest.param(signal.SIGINT, 0.4, marks=SLOW),
+                                        pytest.param(signal.SIGTERM, 0.0, marks=SLOW), (signal.SIGTERM, 0.3)])
 def test_signal_during_the_denoiser_exits_cleanly(tmp_path, sig, delay):
     """Ctrl-C or SIGTERM during --denoise segfaulted (rc -11, 4 of 6 delays): scipy's cKDTree
     query threads (workers=-1) ran on after the interrupt cut its join short, and wrote into
@@ -57,9 +61,6 @@ def test_signal_as_the_mesh_loads_is_not_lost(tmp_path, sig):
     read_until(p, "load: started")
     assert_prompt_exit(p, sig, CODES[sig], within=5.0)
     assert not out.exists()
-
-
-SLOW = pytest.mark.slow  # the delays between their neighbours: make test-all
 
 
 @pytest.mark.parametrize("sig, delay", [(signal.SIGINT, 0.05), pytest.param(signal.SIGINT, 0.1, marks=SLOW),
