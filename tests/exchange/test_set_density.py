@@ -14,9 +14,15 @@ from aobake.batch import bake_folder
 from aobake.cli import main
 from aobake.config import BakeSettings
 from aobake.exchange.images import read_image
-from aobake.preview.sheet import read_rows
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
-from tests.helpers.uvscenes import disk_F, disk_part, square_part, write_material_gltf, write_material_obj
+from tests.helpers.uvscenes import (
+    baked_set_preview,
+    disk_F,
+    disk_part,
+    square_part,
+    write_material_gltf,
+    write_material_obj,
+)
 
 R = 64
 SAMPLES = 256
@@ -156,12 +162,7 @@ def test_named_density_and_a_warning_when_r_cannot_reach_it(tmp_path, caplog):
 def test_preview_and_compare_read_sets_of_two_sizes(tmp_path):
     """`aobake preview` shows the sets as one bake: one mosaic of both maps (the small set's texels
     repeated to the big one's size), each face's UVs on its own set's slot; `compare` reads a set's map."""
-    src = write_material_obj(tmp_path / "pair.obj", materials())
-    out = tmp_path / "out"
-    bake_folder([src], str(out), settings(samples=16))
-    name, rows, kind = read_rows(str(out))
-    assert (name, kind, len(rows)) == ("pair", "sets", 1)
-    inputs = rows[0].inputs
+    src, out, inputs = baked_set_preview(tmp_path, materials(), settings(samples=16))
     small = read_image(str(out / "pair_small_ao.exr"))[0][..., 3]
     big = read_image(str(out / "pair_big_ao.exr"))[0][..., 3]
     F = inputs.maps.F

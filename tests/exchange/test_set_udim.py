@@ -15,7 +15,14 @@ from aobake.config import BakeSettings
 from aobake.errors import InputError
 from aobake.exchange.images import read_image
 from tests.helpers.scenes import gltf_validator_available, validate_glbs
-from tests.helpers.uvscenes import disk_F, disk_part, square_part, write_material_gltf, write_material_obj
+from tests.helpers.uvscenes import (
+    baked_set_preview,
+    disk_F,
+    disk_part,
+    square_part,
+    write_material_gltf,
+    write_material_obj,
+)
 
 R = 64
 SAMPLES = 256
@@ -139,14 +146,8 @@ def test_preview_and_compare_read_a_tiled_set(tmp_path):
     from click.testing import CliRunner
 
     from aobake.cli import main
-    from aobake.preview.sheet import read_rows
 
-    src = write_material_obj(tmp_path / "pair.obj", materials())
-    out = tmp_path / "out"
-    bake_folder([src], str(out), settings(samples=16))
-    name, rows, kind = read_rows(str(out))
-    assert (name, kind, len(rows)) == ("pair", "sets", 1)
-    inputs = rows[0].inputs
+    src, out, inputs = baked_set_preview(tmp_path, materials(), settings(samples=16))
     ao = {k: read_image(str(out / f"pair_{k}.exr"))[0][..., 3] for k in ("small_ao", "tiled_ao.1001", "tiled_ao.1002")}
     F = inputs.maps.F
     assert F.shape == (2 * R, 2 * R)

@@ -117,3 +117,18 @@ def assemble_arrays(parts):
     offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
     return (np.concatenate([v for v, _, _ in parts]), np.concatenate([f + o for (_, f, _), o in zip(parts, offsets)]),
             np.concatenate([uv for _, _, uv in parts]))
+
+
+def baked_set_preview(tmp_path, materials: dict, settings):
+    """(the OBJ, out folder, the preview's inputs) of `materials` written as pair.obj (write_material_obj)
+    and baked into tmp_path / "out" with `settings`: a texture-set bake, which `aobake preview`
+    reads as one row."""
+    from aobake.batch import bake_folder
+    from aobake.preview.sheet import read_rows
+
+    src = write_material_obj(tmp_path / "pair.obj", materials)
+    out = tmp_path / "out"
+    bake_folder([src], str(out), settings)
+    name, rows, kind = read_rows(str(out))
+    assert (name, kind, len(rows)) == ("pair", "sets", 1)
+    return src, out, rows[0].inputs
