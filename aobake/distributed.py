@@ -31,7 +31,7 @@ import numpy as np
 from .adaptive import windows
 from .batch import Row, process_asset
 from .cluster import dask_distributed, host_slots, stop_http
-from .embreescene import OcclusionScene, mesh_key, shared_scene
+from .embreescene import mesh_key, shared_scene
 from .errors import BackendUnavailable, ConfigError
 from .maps import PointSums
 from .pipeline import bake
@@ -249,12 +249,6 @@ def _hold(value):
 
 # --- tiled bakes: the worker side ---------------------------------------------------------------
 
-def worker_scene(key: str, mesh) -> tuple[OcclusionScene, bool]:
-    """This process's Embree scene of `mesh` (built on first use: embreescene.shared_scene); and
-    whether it was built now."""
-    return shared_scene(mesh, key=key)
-
-
 def task_threads(slots: dict[str, int]) -> int:
     """Trace threads for one task: this host's cores shared among the Dask threads on it, so
     that tasks running side by side do not oversubscribe the cores."""
@@ -277,7 +271,7 @@ def trace_tile(key: str, mesh, texels, settings, slots: dict[str, int]) -> dict:
 
 
     t0 = time.perf_counter()
-    scene, built = worker_scene(key, mesh)
+    scene, built = shared_scene(mesh, key=key)  # this process's, built on first use
     threads = settings.threads or task_threads(slots)  # threads never change the result
     sums, stats = trace(mesh, texels, settings.replace(threads=threads), scene=scene)
     return {"clear": sums.clear, "total": sums.total, "direction": sums.direction,
