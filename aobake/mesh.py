@@ -70,6 +70,23 @@ class Mesh:
     def _face_normals(self) -> np.ndarray:
         return _read_only(unit(face_cross(self.vertices, self.faces)))
 
+    @functools.cached_property
+    def face_heights(self) -> np.ndarray:
+        """(F, 3) float64 each triangle's three heights (height i over the edge facing vertex i):
+        how far a point of the face is from its edges (aobake.surface's ray origins), asked for
+        by every trace of this mesh."""
+        tri = self.vertices[self.faces]  # (F, 3, 3)
+        e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
+        c = np.cross(e[1], e[2])
+        area2 = np.sqrt(np.einsum("fd,fd->f", c, c))
+        return _read_only(np.stack([area2 / np.maximum(np.sqrt(np.einsum("fd,fd->f", ei, ei)), 1e-300) for ei in e],
+                                   axis=1))
+
+    @functools.cached_property
+    def face_centroids(self) -> np.ndarray:
+        """(F, 3) float64 the triangles' centroids."""
+        return _read_only(self.vertices[self.faces].mean(axis=1))
+
 
 def _read_only(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False

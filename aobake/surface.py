@@ -194,17 +194,9 @@ def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length
 
 def face_heights_centroids(mesh: Mesh, face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per point of the faces `face` (n,): its triangle's three heights (n, 3) (height i over the
-    edge facing vertex i) and centroid (n, 3), computed once per distinct face."""
-    used = np.zeros(len(mesh.faces), dtype=bool)
-    used[face] = True
-    faces = np.flatnonzero(used)
-    inverse = (np.cumsum(used) - 1)[face]  # position of each point's face among `faces`
-    tri = mesh.vertices[mesh.faces[faces]]  # (f, 3, 3)
-    e = [tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]]  # edge i faces vertex i
-    c = np.cross(e[1], e[2])
-    area2 = np.sqrt(np.einsum("fd,fd->f", c, c))
-    heights = np.stack([area2 / np.maximum(np.sqrt(np.einsum("fd,fd->f", ei, ei)), 1e-300) for ei in e], axis=1)
-    return heights[inverse], tri.mean(axis=1)[inverse]
+    edge facing vertex i) and centroid (n, 3), from the mesh's per-face arrays (computed once per
+    Mesh: a re-bake, a texture set or a tile of the same mesh gathers them)."""
+    return np.take(mesh.face_heights, face, axis=0), np.take(mesh.face_centroids, face, axis=0)
 
 
 def away_from_edges(position: np.ndarray, bary: np.ndarray, heights: np.ndarray, centroid: np.ndarray,
