@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .denoise_design import CHUNK, SCALES, Design, build, design, too_large
+from .denoise_design import CHUNK, SCALES, Design, build, design, executor, too_large
 from .lpa import ici
 from .maps import Maps
 from .topology import face_components
@@ -104,13 +104,17 @@ class _Fits:
 
 def apply(des: Design, F: np.ndarray) -> np.ndarray:
     """(n, 2S) every fit of every texel on this bake's F (n,): batched dot products of the kept
-    kernels with the gathered neighbours, by blocks."""
+    kernels with the gathered neighbours, by blocks on the shared threads."""
     n, _, c = des.L.shape
     e = np.empty((n, c))
     F32 = F.astype(np.float32)
-    for s in range(0, n, CHUNK):  # one thread: memory bound, threads bought nothing (bunny, 256²)
+
+    def block(s: int) -> None:
         rows = slice(s, min(s + CHUNK, n))
         e[rows] = np.matmul(np.take(F32, des.jj[rows])[:, None, :], des.L[rows])[:, 0]
+
+    for _ in executor().map(block, range(0, n, CHUNK)):
+        pass
     return e
 
 
@@ -175,24 +179,40 @@ def aggregate(C: np.ndarray, risk: np.ndarray, v: np.ndarray):
     exp(-risk / (TEMPERATURE v)), risk their pooled_risk, v (n,) the pooled noise variance.
     Where a fit's bias shows in its residuals it loses weight to narrower fits and to the
     texel's own value (exponential weights: Leung and Barron 2006)."""
-    w = np.exp(-(risk - risk.min(axis=1, keepdims=True)) / np.maximum(TEMPERATURE * v, 1e-300)[:, None])
-    w /= w.sum(axis=1, keepdims=True)
-    return (w * C).sum(axis=1), w
+    w = risk - np.minimum.reduce(list(risk.T))[:, None]
+    w *= (-1.0 / np.maximum(TEMPERATURE * v, 1e-300))[:, None]
+    np.exp(w, out=w)
+    w /= rowsum(w)[:, None]
+    return rowdot(w, C), w
 
 
-def reweighed(des: Design, first: np.ndarray, C: np.ndarray, sd: np.ndarray) -> np.ndarray:
-    """(n, c) new weights of the candidates C (n, c), from a second look at their risk: each
-    fit's squared bias measured on the first estimate `first` (n,) (the same fit applied to it,
-    minus it: on a smooth pilot the bias shows without the noise; 0 for the texel's own F) plus
-    its noise variance sd ** 2 (n, c), pooled over each texel's NEAR_POOL nearest neighbours
-    (des.pool_near), then weights proportional to risk ** -3 (-2 and -4 did as well, to 0.3%).
-    Bunny, 4 seeds at 96 rays: RMSE 0.00593 -> 0.00576 at 256², 0.00500 -> 0.00477 at 512², p99
-    4-5% lower, contacts and seams as before."""
+def second_risk(des: Design, first: np.ndarray, C: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """(n, c) a second look at the candidates' risk: each fit's squared bias measured on the first
+    estimate `first` (n,) (the same fit applied to it, minus it: on a smooth pilot the bias shows
+    without the noise; 0 for the texel's own F) plus its noise variance sd ** 2 (n, c), pooled
+    over each texel's NEAR_POOL nearest neighbours (des.pool_near)."""
     pilot = np.concatenate([first[:, None], apply(des, first)], axis=1)
     pilot -= first[:, None]
-    risk = np.maximum(np.asarray(des.pool_near @ (pilot * pilot + sd * sd)), 1e-100)  # 1e-100: w stays finite
+    return np.maximum(np.asarray(des.pool_near @ (pilot * pilot + sd * sd)), 1e-100)  # 1e-100: w stays finite
+
+
+def reweighed(risk: np.ndarray) -> np.ndarray:
+    """(n, c) candidate weights proportional to risk ** -3 (second_risk; -2 and -4 did as well,
+    to 0.3%). Bunny, 4 seeds at 96 rays: RMSE 0.00593 -> 0.00576 at 256², 0.00500 -> 0.00477 at
+    512², p99 4-5% lower, contacts and seams as before."""
     w = np.reciprocal(risk * risk * risk)  # 30x numpy's pow
-    return w / w.sum(axis=1, keepdims=True)
+    return w / rowsum(w)[:, None]
+
+
+def rowsum(x: np.ndarray) -> np.ndarray:
+    """(n,) the sums of the rows of x (n, c): a product, as numpy's reductions along a short last
+    axis cost several times as much."""
+    return x @ np.ones(x.shape[1], dtype=x.dtype)
+
+
+def rowdot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(n,) sum_c x[:, c] y[:, c] of two (n, c) arrays."""
+    return np.einsum("nc,nc->n", x, y)
 
 
 def _picked(x: np.ndarray, pick: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -247,6 +267,8 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     g = SHRINK_FLOOR + (1.0 - SHRINK_FLOOR) * a
     flat = np.sqrt(var.mean())  # ICI intervals: one noise floor, so darker texels get no more bias
     pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
+    # B needs only the linear fits' picks: it is denoised on a thread while F's aggregation runs
+    out_B = None if B is None else executor().submit(_denoise_B, des, np.asarray(B, dtype=np.float64), pick_l, Bsum)
     pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
     C = np.concatenate([F[:, None], fits.e], axis=1)  # the texel's own F, then every fit
     Sc = np.concatenate([np.ones((n, 1)), fits.self], axis=1)
@@ -266,21 +288,20 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     lo, hi = np.maximum(F - CLAMP_SIGMAS * sigma0, 0.0), np.minimum(F + up, 1.0)  # and F stays in [0, 1]
     out_F = np.clip(a * agg + dark_part, lo, hi)
     passes = 2 if second_pass and Bsum is None else 1  # a design streamed as it was built kept no kernels
-    if passes == 2:
-        w = reweighed(des, out_F, C, sd)
-        out_F = np.clip(a * (w * C).sum(axis=1) + dark_part, lo, hi)
     # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
-    sig = a * (w * sd).sum(axis=1) + (1 - a) * 0.5 * ((w_q * sd[:, q]).sum(axis=1)
-                                                      + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
-    lself = a * (w * Sc).sum(axis=1) + (1 - a) * 0.5 * ((w_q * Sc[:, q]).sum(axis=1)
-                                                        + _picked(quadratic.self, pick_q, np.ones(n)))
-    out_B = None if B is None else _denoise_B(des, np.asarray(B, dtype=np.float64), pick_l, Bsum)
+    if passes == 2:
+        w = reweighed(second_risk(des, out_F, C, sd))
+        out_F = np.clip(a * rowdot(w, C) + dark_part, lo, hi)
+    sig = a * rowdot(w, sd) + (1 - a) * 0.5 * (rowdot(w_q, sd[:, q])
+                                               + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
+    lself = a * rowdot(w, Sc) + (1 - a) * 0.5 * (rowdot(w_q, Sc[:, q])
+                                                 + _picked(quadratic.self, pick_q, np.ones(n)))
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the RISK_POOL nearest
     risk = np.asarray(des.pool_risk @ ((out_F - F) ** 2 - var + 2.0 * lself * var))
     out_s = np.sqrt(np.maximum(risk, sig ** 2))
     scale = np.asarray(SCALES)[np.maximum(pick_l, 0)]
-    return Denoised(out_F, out_s, out_B, scale, kappa, source, seconds, passes)
+    return Denoised(out_F, out_s, None if out_B is None else out_B.result(), scale, kappa, source, seconds, passes)
 
 
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | None = None) -> np.ndarray:
@@ -299,6 +320,22 @@ def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | 
     return np.where(length > 1e-12, acc / np.maximum(length, 1e-300), B)
 
 
+def texel_means(tex: np.ndarray, covered: np.ndarray, size: int, position, normal, total):
+    """(position (m, 3) mean, normal (m, 3) sum, total (m,) sum), float64, over the points of each
+    covered texel (m,) of a map of `size` texels, tex (n,) each point's texel. One point per
+    texel (no supersampling, no overlap) is a permutation: a gather, not six bincounts."""
+    slot = np.full(size, -1, dtype=np.int64)
+    slot[tex] = np.arange(len(tex))
+    perm = slot[covered]
+    if len(tex) == len(covered) and (perm >= 0).all():  # n points onto n texels: a bijection
+        return (position[perm].astype(np.float64), normal[perm].astype(np.float64),
+                np.asarray(total)[perm].astype(np.float64))
+    count = np.bincount(tex, minlength=size)[covered].astype(np.float64)
+    sums = [np.stack([np.bincount(tex, weights=x[:, d], minlength=size)[covered] for d in range(3)], axis=1)
+            for x in (position, normal)]
+    return sums[0] / count[:, None], sums[1], np.bincount(tex, weights=total, minlength=size)[covered]
+
+
 def denoise_maps(maps, texels, sums, mesh, cache=None, second_pass: bool = True):
     """Maps with F, B and stderr denoised over the covered texels (gutter untouched).
 
@@ -312,11 +349,7 @@ def denoise_maps(maps, texels, sums, mesh, cache=None, second_pass: bool = True)
     size = R * R
     tex = texels.texel
     covered = np.flatnonzero(maps.coverage.ravel())
-    count: np.ndarray = np.bincount(tex, minlength=size)[covered].astype(np.float64)
-    position = np.stack([np.bincount(tex, weights=texels.position[:, d], minlength=size)[covered]
-                         for d in range(3)], axis=1) / count[:, None]
-    normal = np.stack([np.bincount(tex, weights=texels.normal[:, d], minlength=size)[covered]
-                       for d in range(3)], axis=1).astype(np.float64)
+    position, normal, total = texel_means(tex, covered, size, texels.position, texels.normal, sums.total)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
 
     def part() -> np.ndarray:  # only when the design is built: it keeps them
@@ -324,7 +357,6 @@ def denoise_maps(maps, texels, sums, mesh, cache=None, second_pass: bool = True)
         labels[tex] = face_components(mesh)[texels.face]  # supersampled texels: any of their points' parts
         return labels[covered]
 
-    total = np.bincount(tex, weights=sums.total, minlength=size)[covered]
     F = maps.F.ravel()[covered].astype(np.float64)
     # binomial variance, floored at a quarter ray so an all-clear or all-blocked texel still
     # owes some noise (a thin occluder every ray missed)

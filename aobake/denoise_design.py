@@ -40,7 +40,7 @@ RISK_POOL = 16  # ... into each texel's error estimate (40 would claim 3% under 
 STORE_BYTES = 256 << 20  # designs kept in the atlas cache from their first build (the bunny at 512²: 150 MB)
 SECOND_STORE_BYTES = 1 << 30  # ... up to this from their second (the bunny at 1024²: 0.7 GB); larger: memory only
 STORE_FORMAT = 2  # bump when the stored arrays change
-BYTES_PER_TEXEL = 2100  # a kept design, all its arrays (K = 40, two radii)
+BYTES_PER_TEXEL = 2700  # a kept design, all its arrays and pools (K = 40, two radii; 2677 measured on the bunny)
 MEMORY_SHARE = 0.25  # of this machine's memory, at most, for a kept design
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
@@ -50,7 +50,7 @@ class Design:
     """What every bake of the same texels shares. n texels, K = MAX_NEIGHBOURS, S = len(SCALES).
 
     nbr (n, K) int32 neighbours, nearest first, -1 = none (the texel itself is the first);
-    jj (n, K) the same with 0 for none (safe to gather; its kernel weight is 0);
+    jj (n, K) intp the same with 0 for none (safe to gather, and np.take converts no index);
     W (n, S, K) float32 the linear fits' Epanechnikov weights at SCALES (0 beyond each support);
     L (n, K, 2S) float32 equivalent kernels: the linear fits at SCALES, then the quadratic ones;
     l2 (n, 2S) sum of their squares; lself (n, 2S) each one's weight on the texel itself;
@@ -71,11 +71,11 @@ class Design:
     loo_l2: np.ndarray
     loo_good: np.ndarray
     h: float
-    pool: object  # scipy.sparse CSR (n, n) float64: the mean over each texel's first POOL neighbours
+    pool: RowBlocks  # (n, n) float64: the mean over each texel's first POOL neighbours
     part: np.ndarray
     Wsparse: tuple  # W as S scipy.sparse CSR (n, n) float32, for B's sums
-    pool_near: object  # as pool, over NEAR_POOL
-    pool_risk: object  # as pool, over RISK_POOL
+    pool_near: RowBlocks  # as pool, over NEAR_POOL
+    pool_risk: RowBlocks  # as pool, over RISK_POOL
 
 
 _cache: list[tuple[str, Design]] = []
@@ -171,7 +171,7 @@ def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
     kept = L.shape[1] > 0  # else built for a consumer: nothing of the kernels kept
     l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64) if kept else np.zeros((len(nbr), 0))
     lself = L[:, 0, :].astype(np.float64) if kept else np.zeros((len(nbr), 0))
-    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0).astype(np.int32), W, L, l2, lself,
+    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0).astype(np.intp), W, L, l2, lself,
                   loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr, POOL), part,
                   tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])) if kept else (),
                   _pool(nbr, NEAR_POOL), _pool(nbr, RISK_POOL))
@@ -281,7 +281,7 @@ def build(position: np.ndarray, normal: np.ndarray, part: np.ndarray, consume=No
 
     consume(rows, L, W, jj): the kernels of blocks of rows are handed to it and not kept (the
     Design's L and W are then empty, shape (n, 0, 0)): over MEMORY_SHARE of this machine's
-    memory a kept design would not fit beside the bake (about 2.1 kB a texel)."""
+    memory a kept design would not fit beside the bake (about 2.7 kB a texel)."""
     position = np.asarray(position, dtype=np.float64)
     normal = np.asarray(normal, dtype=np.float64)
     nbr, h = neighbours(position, normal, part)
@@ -338,17 +338,58 @@ def _sparse(nbr: np.ndarray, w: np.ndarray):
     return csr_matrix((w[keep], nbr[keep], indptr), shape=(len(nbr),) * 2)
 
 
-def _pool(nbr: np.ndarray, size: int):
-    """CSR (n, n) float64: row i averages its first `size` neighbours (itself included). Built
-    from its row pointers: a product needs no sorted columns, and sorting cost as much as the
-    rest. float64, as what it pools is: float32 was converted at every product."""
+def _pool(nbr: np.ndarray, size: int) -> RowBlocks:
+    """(n, n) float64 RowBlocks: row i averages its first `size` neighbours (itself included).
+    Built from its row pointers: a product needs no sorted columns, and sorting cost as much as
+    the rest. float64, as what it pools is: float32 was converted at every product."""
     from scipy.sparse import csr_matrix
 
-    near = nbr[:, :size]
-    ok = near >= 0
-    count = ok.sum(axis=1)
-    indptr = np.r_[0, np.cumsum(count)]
-    return csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr), shape=(len(nbr),) * 2)
+    blocks = []
+    step = -(-len(nbr) // max(1, min(threads(), -(-len(nbr) // SPLIT_ROWS))))
+    for s in range(0, len(nbr), step):
+        near = nbr[s:s + step, :size]
+        ok = near >= 0
+        count = ok.sum(axis=1)
+        indptr = np.r_[0, np.cumsum(count)]
+        blocks.append(csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr),
+                                 shape=(len(near), len(nbr))))
+    return RowBlocks(tuple(blocks))
+
+
+class RowBlocks:
+    """A sparse (n, n) matrix as CSR blocks of consecutive rows, whose products with dense
+    x (n,) or (n, c) run on the shared threads (scipy's sparse kernels release the GIL): on
+    the bunny at 256², a pooling of five columns takes 4.5 ms on two threads against 7.8 on one."""
+
+    def __init__(self, blocks: tuple):
+        self.blocks = blocks
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        if len(self.blocks) == 1:
+            return np.asarray(self.blocks[0] @ x)
+        return np.concatenate(list(executor().map(lambda b: np.asarray(b @ x), self.blocks)))
+
+
+SPLIT_ROWS = 8000  # rows per thread at least: below it, one block (a thread's hand-off costs ~50 us)
+_executor = None
+
+
+def threads() -> int:
+    """Threads of the shared executor: this machine's cores, at most WORKERS."""
+    return max(1, min(WORKERS, os.cpu_count() or 1))
+
+
+def executor():
+    """The process's threads for the denoiser's row-parallel work (created on first use). Its
+    tasks are short (milliseconds) and hold references to every array they touch, so an
+    interrupted bake never leaves one writing into freed memory."""
+    global _executor
+    with _lock:
+        if _executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _executor = ThreadPoolExecutor(threads(), thread_name_prefix="aobake-denoise")
+        return _executor
 
 
 def forget() -> None:
