@@ -25,12 +25,16 @@ where it shows without the noise: 3% lower RMSE at 256², 5% at 512².
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
 a pilot (the linear fits, ICI: Goldenshluger and Nemirovski 1997) ranks each part's texels: at
-its darkest 4% no linear fit takes part; the estimate is half the quadratic fits' ICI pick
-(a tight 0.3 gamma), half the aggregate of the texel's own F and the quadratic fits, and may
-end at most 0.5 noise sigma above the texel's own F; the ordinary aggregate takes over by the
-10% rank. Ranks, not a darkness threshold: a broad smooth shadow (a floor under a disk) is
-dark without being a contact. Everywhere the result stays within 3 noise sigmas of the
-texel's own F (a fit extrapolating over a one-sided neighbourhood is caught).
+its darkest 2% no linear fit takes part. There the first pass's estimate is half the quadratic
+fits' ICI pick (a tight 0.3 gamma), half the aggregate of the texel's own F and the quadratic
+fits; the second pass reweighs those same candidates (F and the quadratic fits) by their bias
+on the first estimate. A contact may end at most 0.5 noise sigma above its own F; the ordinary
+estimate takes over by the 5% rank. Ranks, not a darkness threshold: a broad smooth shadow (a
+floor under a disk) is dark without being a contact. (4% and 10%, with the first pass's rule
+kept for contacts: RMSE 1.7% higher on the bunny at 256² at 96 rays, and the contacts' mean
+error -0.0009 against -0.0015 now: both darker, never lighter.) Everywhere the
+result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided
+neighbourhood is caught).
 
 Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py): RMSE 0.0072 / 0.0058 /
 0.0051 at 64 / 96 / 128 rays at 256² (0.0154 / 0.0116 / 0.0094 undenoised), 0.0062 / 0.0048 /
@@ -57,7 +61,7 @@ from .topology import face_components
 
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
-DARK_QUANTILES = (0.04, 0.10)  # per part, by the pilot: the darkest 4% are contacts, blended out by 10%
+DARK_QUANTILES = (0.02, 0.05)  # per part, by the pilot: the darkest 2% are contacts, blended out by 5%
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
 CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
 NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
@@ -289,13 +293,17 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     out_F = np.clip(a * agg + dark_part, lo, hi)
     passes = 2 if second_pass and Bsum is None else 1  # a design streamed as it was built kept no kernels
     # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
-    if passes == 2:
-        w = reweighed(second_risk(des, out_F, C, sd))
-        out_F = np.clip(a * rowdot(w, C) + dark_part, lo, hi)
-    sig = a * rowdot(w, sd) + (1 - a) * 0.5 * (rowdot(w_q, sd[:, q])
-                                               + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
-    lself = a * rowdot(w, Sc) + (1 - a) * 0.5 * (rowdot(w_q, Sc[:, q])
-                                                 + _picked(quadratic.self, pick_q, np.ones(n)))
+    if passes == 2:  # both rules reweighed: contacts among their own candidates (F, quadratic fits)
+        risk = second_risk(des, out_F, C, sd)
+        w, w_q[dark] = reweighed(risk), reweighed(risk[np.ix_(dark, q)])
+        out_F = np.clip(a * rowdot(w, C) + (1 - a) * rowdot(w_q, C[:, q]), lo, hi)
+        sig = a * rowdot(w, sd) + (1 - a) * rowdot(w_q, sd[:, q])
+        lself = a * rowdot(w, Sc) + (1 - a) * rowdot(w_q, Sc[:, q])
+    else:
+        sig = a * rowdot(w, sd) + (1 - a) * 0.5 * (rowdot(w_q, sd[:, q])
+                                                   + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
+        lself = a * rowdot(w, Sc) + (1 - a) * 0.5 * (rowdot(w_q, Sc[:, q])
+                                                     + _picked(quadratic.self, pick_q, np.ones(n)))
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the RISK_POOL nearest
     risk = np.asarray(des.pool_risk @ ((out_F - F) ** 2 - var + 2.0 * lself * var))
