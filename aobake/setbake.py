@@ -67,6 +67,7 @@ def bake_udim(bake_one: BakeOne, settings: BakeSettings, mesh: Mesh | None, atla
     totals, seconds = set_totals({"udim": result})
     uv = [r.extra["uv"] for r in parts(result) if "uv" in r.extra]
     result.extra.update({**totals, **({"uv": uv} if uv else {})})
+    result.extra["udim"].update(part_accounts(result))
     result.seconds = summed([seconds, before or {}, watch.seconds])
     result.info = trace_totals({"udim": result})
     return result
@@ -130,8 +131,9 @@ def set_entry(s: TexSet, planned: SetPlan, result: TextureBake, gltf: bool) -> d
     """The manifest's entry of a set baked into `result` (a TextureBake): its name, material (a
     glTF's material index, an OBJ's material name; None for faces without one), faces,
     resolution and density (SetPlan), texels, rays and mean F over all its tiles, how it reused
-    texels (raster.uv_reuse; of a set on UDIM tiles, a list with each tile's) and its `udim`
-    tiles (bake_tiles' entry) where it has them."""
+    texels (raster.uv_reuse; of a set on UDIM tiles, a list with each tile's), its `udim` tiles
+    (bake_tiles' entry) where it has them, and its own `adaptive` and `denoise` accounts where
+    the bake has them (part_accounts)."""
     material = (s.label if s.label >= 0 else None) if gltf else s.material
     baked = parts(result)
     covered = np.concatenate([r.maps.F[r.maps.coverage] for r in baked])
@@ -141,7 +143,7 @@ def set_entry(s: TexSet, planned: SetPlan, result: TextureBake, gltf: bool) -> d
              "uv": [r.extra.get("uv") for r in baked] if result.tiles else result.extra.get("uv")}
     if result.tiles:
         entry["udim"] = result.extra["udim"]
-    return entry
+    return {**entry, **part_accounts(result)}
 
 
 def set_totals(results: dict) -> tuple[dict, dict]:
@@ -163,8 +165,9 @@ def set_totals(results: dict) -> tuple[dict, dict]:
 def trace_totals(results: dict) -> dict:
     """The manifest's `trace` entry of a bake in parts ({name: TextureBake}, sets or tiles): the
     first part's, with its rays, Embree seconds, skipped and contact points summed over every
-    part, the rate over all their trace stages and `parts`, their number (its `adaptive` and
-    `denoise` entries stay the first part's)."""
+    part, the rate over all their trace stages, `parts` (their number) and the `adaptive` and
+    `denoise` accounts of all of them (adaptive_totals, denoise_totals; each part's own is in
+    its texture set's or tile's entry, part_accounts)."""
     baked = [r for result in results.values() for r in parts(result)]
     info = dict(baked[0].info)
     for key in ("rays", "points_skipped_unoccludable", "points_in_contact"):
@@ -174,7 +177,66 @@ def trace_totals(results: dict) -> dict:
     seconds = sum(r.seconds.get("trace", 0.0) for r in baked)
     info["rays_per_second"] = round(info.get("rays", 0) / seconds) if seconds > 0 else None
     info["parts"] = len(baked)
+    if len(baked) > 1 and all("adaptive" in r.info for r in baked):
+        info["adaptive"] = adaptive_totals([r.info["adaptive"] for r in baked])
+    if len(baked) > 1 and all("denoise" in r.info for r in baked):
+        texels = [int(r.maps.coverage.sum()) for r in baked]
+        info["denoise"] = denoise_totals([r.info["denoise"] for r in baked], texels)
     return info
+
+
+def part_accounts(result: TextureBake) -> dict:
+    """A set's or tiled bake's own `adaptive` and `denoise` accounts for its manifest entry: its
+    own (one bake), or a list with each tile's in tile order."""
+    baked = parts(result)
+    return {key: ([r.info[key] for r in baked] if result.tiles else baked[0].info[key])
+            for key in ("adaptive", "denoise") if all(key in r.info for r in baked)}
+
+
+def adaptive_totals(reports: list[dict]) -> dict:
+    """The adaptive accounts (aobake.adaptive.adaptive_report) of several parts as one: rays,
+    budgets and counts summed, the error over all their points (RMSE exactly; p99 as the
+    largest part's, which bounds the whole's from above: no part has over 1% of its points
+    beyond it), `parts_combined` saying which."""
+    out = dict(reports[0])
+    points = [r["rays_fixed_budget"] / max(r["max_samples"], 1) for r in reports]
+    budget, saved = sum(r["rays_fixed_budget"] for r in reports), sum(r["rays_saved"] for r in reports)
+    by: dict[str, int] = {}
+    for r in reports:
+        for k, m in r["points_by_samples"].items():
+            by[k] = by.get(k, 0) + m
+    out.update(rays_fixed_budget=budget, rays_saved=saved, saved_fraction=saved / max(budget, 1),
+               rays_per_point=(budget - saved) / max(sum(points), 1),
+               points_by_samples={k: by[k] for k in sorted(by, key=int)})
+    for key in ("predicted_error", "estimated_error"):
+        if all(key in r for r in reports):
+            values = [r[key] for r in reports]
+            out[key] = (round(float(np.sqrt(np.dot(points, np.square(values)) / max(sum(points), 1))), 6)
+                        if out["error_metric"] == "rmse" else max(values))
+    out["parts_combined"] = "rmse over every point" if out["error_metric"] == "rmse" else "p99: the largest part's"
+    return out
+
+
+def denoise_totals(infos: list[dict], texels: list[int]) -> dict:
+    """The denoise accounts (aobake.denoise.denoise_maps) of several parts as one: the fewest
+    passes, the noise factor and the stderr means over all their covered texels (`texels`, each
+    part's count), the seconds summed and where the designs came from ({source: parts} where
+    they differ). Each part's median radius is in its own entry."""
+    weights = np.asarray(texels, dtype=np.float64)
+
+    def mean(key: str):
+        values = [i.get(key) for i in infos]
+        if any(v is None for v in values) or weights.sum() == 0:
+            return None
+        return float(np.dot(weights, np.asarray(values, dtype=np.float64)) / weights.sum())
+
+    sources = [i["design"] for i in infos]
+    return {"method": infos[0]["method"], "passes": min(i["passes"] for i in infos),
+            "noise_factor": round(mean("noise_factor") or 0.0, 4),
+            "stderr_mean_before": mean("stderr_mean_before"), "stderr_mean_after": mean("stderr_mean_after"),
+            "design": sources[0] if len(set(sources)) == 1 else {s: sources.count(s) for s in sorted(set(sources))},
+            "design_seconds": round(sum(i["design_seconds"] for i in infos), 4),
+            **({"seconds": round(sum(i["seconds"] for i in infos), 4)} if all("seconds" in i for i in infos) else {})}
 
 
 def summed(seconds: list[dict]) -> dict:

@@ -186,3 +186,38 @@ def test_an_asset_chooses_its_sets_once(tmp_path, monkeypatch):
     src = two_material_asset(tmp_path / "pair.glb")
     result = bake([str(src)], BakeSettings(resolution=R, samples=8, padding=0, quiet=True, use_cache=False))
     assert len(result.sets) == 2 and len(calls) == 1
+
+
+def test_a_set_bake_accounts_for_every_set_s_adaptive_rays_and_denoising(tmp_path):
+    """The manifest's trace.adaptive and trace.denoise of a set bake were the first set's alone.
+    Now they hold all the sets: rays against the whole budget, the RMSE over every point (the
+    parts' mean squares weighted by their points), the stderr means over every covered texel;
+    each set's entry keeps its own."""
+    src = two_material_asset(tmp_path / "pair.glb")
+    s = BakeSettings(resolution=R, samples=64, min_samples=8, target_error=0.02, denoise=True, padding=0,
+                     quiet=True, use_cache=False, texture_sets="material")
+    m = bake_folder([str(src)], str(tmp_path / "out"), s).manifest
+    sets, trace = m["texture_sets"], m["trace"]
+    assert trace["parts"] == 2 and all("adaptive" in e and "denoise" in e for e in sets)
+    ad = [e["adaptive"] for e in sets]
+    points = [a["rays_fixed_budget"] / 64 for a in ad]
+    assert trace["adaptive"]["rays_fixed_budget"] == sum(a["rays_fixed_budget"] for a in ad)
+    assert trace["adaptive"]["rays_per_point"] == pytest.approx(m["counts"]["rays"] / sum(points))
+    rmse = np.sqrt(np.dot(points, [a["predicted_error"] ** 2 for a in ad]) / sum(points))
+    assert trace["adaptive"]["predicted_error"] == pytest.approx(rmse, abs=1e-6)
+    texels = [e["texels_covered"] for e in sets]
+    after = np.dot(texels, [e["denoise"]["stderr_mean_after"] for e in sets]) / sum(texels)
+    assert trace["denoise"]["stderr_mean_after"] == pytest.approx(after)
+    assert trace["denoise"]["seconds"] == pytest.approx(sum(e["denoise"]["seconds"] for e in sets), abs=2e-4)
+
+
+def test_a_udim_bake_lists_each_tile_s_denoising(tmp_path):
+    """A UDIM bake's manifest: `udim` lists each tile's own denoise account, in tile order;
+    trace.denoise holds both tiles (their seconds summed)."""
+    src = write_material_obj(tmp_path / "tiles.obj", {"one": [quad_part(0, 1, 0, True, lambda x, y: (x, y)),
+                                                              quad_part(3, 4, 0, True, lambda x, y: (x - 2, y))]})
+    s = BakeSettings(resolution=R, samples=8, padding=0, quiet=True, use_cache=False, uv="keep", denoise=True)
+    m = bake_folder([src], str(tmp_path / "out"), s).manifest
+    tiles = m["udim"]["denoise"]
+    assert m["udim"]["tiles"] == [1001, 1002] and len(tiles) == 2 and m["trace"]["parts"] == 2
+    assert m["trace"]["denoise"]["seconds"] == pytest.approx(sum(t["seconds"] for t in tiles), abs=2e-4)
