@@ -116,7 +116,8 @@ def bake_sets(bake_one: BakeOne, inputs, settings: BakeSettings, mesh: Mesh, fla
                            bake_tiles(bake_one, part_settings, own, atlas, np.unique(tiles).tolist(), s.faces, flat))
     first, (totals, seconds) = results[sets[0].name], set_totals(results)  # totals: the manifest's counts and F
     entries = [set_entry(s, plans[s.name], results[s.name], flat is not None) for s in sets]
-    extra = {k: v for k, v in first.extra.items() if k != "udim"}  # a tiled set's tiles are in its own entry
+    # a tiled set's tiles and each set's UV reuse are in its own entry, not the first set's at the top
+    extra = {k: v for k, v in first.extra.items() if k not in ("udim", "uv")}
     return dataclasses.replace(first, settings=settings, sets=results, set_faces={s.name: s.faces for s in sets},
                                seconds=summed([seconds, watch.seconds, before or {}]), tiles={},
                                extra={**extra, **totals, "texture_sets": entries}, info=trace_totals(results))

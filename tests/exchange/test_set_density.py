@@ -199,6 +199,7 @@ def test_a_materials_mirrored_island_keeps_its_set_but_a_stack_does_not(tmp_path
     assert (R // 4 - 2) * (R // 2 - 2) <= sets["big"]["uv"]["overlapping_texels"] <= (R // 4 + 2) * (R // 2 + 2)
     assert sets["big"]["uv_area"] == pytest.approx(1.0, rel=0.02)  # 1.125 of UV area, an eighth of it twice
     assert sets["small"]["uv"]["overlapping_texels"] == 0
+    assert "uv" not in manifest  # was the first set's ('small': none shared) as if the whole bake's
     strict = bake_folder([src], str(tmp_path / "strict"), settings(samples=4, strict_uv=True)).manifest
     assert "texture_sets" not in strict and strict["atlas"]["source"] == "xatlas"
     stacked = {"small": [square_part(-20.0, 0.0, 1.0)],
