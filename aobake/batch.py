@@ -18,6 +18,7 @@ from .exchange.bakeread import verify_checksums
 from .exchange.buildfolder import asset_dir, asset_lock, check_build_entries, manifest_path, read_json_regular
 from .exchange.configfile import AssetConfig
 from .exchange.manifest import sha256_file
+from .exchange.meshfile import forget_reads
 from .exchange.objasset import forget_parses
 from .highlow import source_paths
 from .mesh import Mesh
@@ -166,6 +167,7 @@ def process_asset(asset: AssetConfig, build: str, force: bool = False, dry_run: 
     finally:  # the next asset is another mesh: what this one kept for its own re-reads only holds memory
         forget_scenes()
         forget_parses()
+        forget_reads()
     message = " ".join(message.split())
     echo(f"{asset.name}: failed: {message}")
     return Row(asset.name, "failed", time.perf_counter() - t0, None, message)

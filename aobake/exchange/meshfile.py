@@ -10,6 +10,8 @@ from __future__ import annotations
 import io
 import logging
 import os
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -26,6 +28,9 @@ log = logging.getLogger("aobake")
 
 
 SUFFIXES = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
+READS_KEPT = 2  # files whose pieces stay parsed (read_pieces)
+_reads: OrderedDict = OrderedDict()
+_reads_lock = threading.Lock()
 
 
 def read_mesh(paths) -> Mesh:
@@ -76,13 +81,42 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
     """One file's triangle pieces in world space, as stored: no welding, no validation.
 
     Returns a list of (vertices (V, 3) float64, faces (F, 3) int64, normals (V, 3) or None,
-    uv (V, 2) or None), one per scene-graph node holding triangles. InputError names the file
-    when it is missing, has an unsupported extension, cannot be parsed or holds no triangles.
-    names : a list that receives each piece's scene-graph node name, when given.
-    """
+    uv (V, 2) or None), one per scene-graph node holding triangles, read-only. InputError names
+    the file when it is missing, has an unsupported extension, cannot be parsed or holds no
+    triangles. names : a list that receives each piece's scene-graph node name, when given.
+
+    A bake reads a file more than once (its mesh, then its parts for --texel-density NAME=D or
+    same-mesh self-occlusion): it is parsed once while its absolute path, device, inode, size
+    and modification and change times stay the same, and the last READS_KEPT files are kept
+    (forget_reads drops them)."""
+    check_regular(path)  # before opening: a FIFO blocks a reader, a link to /dev/zero never ends
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    with _reads_lock:
+        found = _reads.get(key)
+        if found is not None:
+            _reads.move_to_end(key)
+    if found is None:
+        found = _parsed_pieces(path)
+        with _reads_lock:
+            _reads[key] = found
+            while len(_reads) > READS_KEPT:
+                _reads.popitem(last=False)
+    if names is not None:
+        names += found[1]
+    return list(found[0])
+
+
+def forget_reads() -> None:
+    """Drop the kept files' pieces (a batch, between assets: a 2M-triangle mesh's are ~100 MB)."""
+    with _reads_lock:
+        _reads.clear()
+
+
+def _parsed_pieces(path: str) -> tuple[list, list]:
+    """(read_pieces' pieces, their node names) of the file at `path`, parsed, arrays read-only."""
     import trimesh
 
-    check_regular(path)  # before opening: a FIFO blocks a reader, a link to /dev/zero never ends
     suffix = os.path.splitext(path)[1].lower()
     if suffix not in SUFFIXES:
         raise InputError(f"{path}: unsupported extension {suffix or '(none)'!r}; use one of {', '.join(SUFFIXES)}")
@@ -91,7 +125,7 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
         if suffix == ".obj":
             scene = _obj_scene(trimesh, path)
         elif suffix == ".ply" and (polygons := read_polygon_ply(path)) is not None:
-            return [polygons]  # faces of mixed sizes: trimesh rejects a valid file
+            return _read_only([polygons]), [os.path.basename(path)]  # mixed sizes: trimesh rejects a valid file
         elif glb is not None:
             scene = _glb_scene(trimesh, path, glb)
         else:
@@ -102,7 +136,7 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
         raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {_first_line(exc)})") from None
     if not isinstance(scene, trimesh.Scene):  # force="scene" promises one
         raise InputError(f"{path}: cannot read mesh (trimesh returned {type(scene).__name__})")
-    pieces = []
+    pieces, names = [], []
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]
         geom = scene.geometry[geom_name]
@@ -112,10 +146,18 @@ def read_pieces(path: str, names: list | None = None) -> list[tuple]:
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
             continue
         pieces.append(_flatten_piece(geom, np.asarray(transform, dtype=np.float64)))
-        if names is not None:
-            names.append(str(node))
+        names.append(str(node))
     if not pieces:
         raise InputError(f"{path}: no triangles in file")
+    return _read_only(pieces), names
+
+
+def _read_only(pieces: list[tuple]) -> list[tuple]:
+    """The pieces with every array made read-only: a kept read is shared."""
+    for piece in pieces:
+        for a in piece:
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
     return pieces
 
 

@@ -177,3 +177,25 @@ def test_an_obj_is_parsed_once_for_its_materials_objects_and_layout(tmp_path, mo
     with open(src, "a") as f:  # another size (and mtime): parsed again, with the new statement
         f.write("o Extra\n")
     assert ("Extra", None, None, "b") in read_obj_input(src).states and reads == [src, src]
+
+
+def test_an_obj_s_geometry_is_read_once_for_its_mesh_and_its_parts(tmp_path, monkeypatch):
+    """read_mesh and then mesh_parts (--texel-density NAME=D's parts) each read the file's
+    triangles: trimesh parsed it twice. Now once while the file stays as it is, again once it
+    changes; the kept pieces are read-only."""
+    from aobake.exchange import meshfile
+
+    src = stacked_objects_obj(tmp_path / "room.obj")
+    meshfile.forget_reads()
+    parses = []
+    real = meshfile._parsed_pieces
+    monkeypatch.setattr(meshfile, "_parsed_pieces", lambda path: parses.append(path) or real(path))
+    s = BakeSettings(resolution=32, samples=4, padding=1, quiet=True, use_cache=False, texel_density=("Floor=4",))
+    bake_folder([src], str(tmp_path / "out"), s)
+    assert parses == [src]
+    pieces = meshfile.read_pieces(src)
+    assert parses == [src] and not pieces[0][0].flags.writeable
+    with open(src, "a") as f:  # another size (and mtime): parsed again
+        f.write("o Extra\n")
+    meshfile.read_pieces(src)
+    assert parses == [src, src]
