@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import BakeSettings
+from .embreescene import shared_scene
 from .errors import InputError
 from .exchange.manifest import sha256_file
 from .exchange.meshfile import SUFFIXES, read_mesh
@@ -30,7 +31,6 @@ from .projection import (
     project,
 )
 from .surface import Texels
-from .trace import OcclusionScene
 
 log = logging.getLogger("aobake")
 
@@ -120,7 +120,7 @@ def projection_stage(inputs, target: Mesh, texels: Texels, settings: BakeSetting
         progress.start("projection", len(texels))
         t0 = time.perf_counter()
         rays = cage_rays(target, texels, cage)
-        scene = OcclusionScene(source, robust=True)
+        scene = shared_scene(source, robust=True)[0]  # a set's or tile's next part finds it built
         face, bary, t, embree_seconds, bvh_seconds = intersect(scene, rays, settings.threads)
         seconds = time.perf_counter() - t0
         projection = project(source, texels, rays, face, bary, t)

@@ -221,3 +221,27 @@ def test_a_udim_bake_lists_each_tile_s_denoising(tmp_path):
     tiles = m["udim"]["denoise"]
     assert m["udim"]["tiles"] == [1001, 1002] and len(tiles) == 2 and m["trace"]["parts"] == 2
     assert m["trace"]["denoise"]["seconds"] == pytest.approx(sum(t["seconds"] for t in tiles), abs=2e-4)
+
+
+def test_a_high_to_low_set_bake_builds_its_source_s_scene_once(tmp_path, monkeypatch):
+    """Each texture set of a high-to-low bake cast its projection rays into an Embree scene of
+    the source built for it alone (1.3 s a million triangles); the sets now share one."""
+    from aobake import embreescene
+
+    parts = {"open": [quad_part(-3, -2, 0, True, lambda x, y: (x + 3, y))],
+             "shaded": [quad_part(0, 1, 0, True, lambda x, y: (x, y))]}
+    low = write_material_obj(tmp_path / "pair.obj", parts)
+    high = write_material_obj(tmp_path / "high.obj", parts)
+    robust = []
+    real = embreescene.OcclusionScene.__init__
+
+    def counted(self, mesh, *args, **kw):
+        robust.append(kw.get("robust", False))
+        real(self, mesh, *args, **kw)
+
+    monkeypatch.setattr(embreescene.OcclusionScene, "__init__", counted)
+    embreescene.forget_scenes()
+    s = BakeSettings(resolution=R, samples=4, padding=0, quiet=True, use_cache=False, texture_sets="material",
+                     sources=(high,), cage_distance=0.1)
+    result = bake_folder([low], str(tmp_path / "out"), s)
+    assert len(result.bake.sets) == 2 and robust.count(True) == 1
