@@ -36,9 +36,9 @@ error -0.0009 against -0.0015 now: both darker, never lighter.) Everywhere the
 result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided
 neighbourhood is caught).
 
-Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py): RMSE 0.0072 / 0.0058 /
-0.0051 at 64 / 96 / 128 rays at 256² (0.0154 / 0.0116 / 0.0094 undenoised), 0.0062 / 0.0048 /
-0.0041 at 512²; the contacts' mean error -0.0013 to -0.0006 (darker, never lighter).
+Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py): RMSE 0.0067 / 0.0057 /
+0.0052 at 64 / 96 / 112 rays at 256² (0.0147 / 0.0118 / 0.0104 undenoised), 0.0054 / 0.0045 at
+64 / 96 rays at 512²; the contacts' mean error -0.0019 to -0.0002 (darker, never lighter).
 
 Variance: the per-texel noise is the binomial variance scaled by factors measured from the
 data (leave-one-out residuals of a local fit, per bin of F: noise_factors): Sobol's real error

@@ -41,7 +41,7 @@ STORE_BYTES = 256 << 20  # designs kept in the atlas cache from their first buil
 SECOND_STORE_BYTES = 1 << 30  # ... up to this from their second (the bunny at 1024²: 0.7 GB); larger: memory only
 STORE_FORMAT = 2  # bump when the stored arrays change
 BYTES_PER_TEXEL = 2700  # a kept design, all its arrays and pools (K = 40, two radii; 2677 measured on the bunny)
-MEMORY_SHARE = 0.25  # of this machine's memory, at most, for a kept design
+MEMORY_SHARE = 0.3  # of this machine's memory, at most, for a kept design (the bunny at 2048², 6.8 GB, on 24 GiB)
 KEEP = 2  # designs kept in memory (most recent first): a bake's atlas and one more
 
 
