@@ -38,7 +38,8 @@ from .occlusion.unoccludable import unoccludable_faces
 from .paths import check_name
 from .progress import NULL_PROGRESS, Stopwatch
 from .projection import Projection, all_missed, fill_misses
-from .raster import rasterize, report_uv_reuse, require_coverage, udim_tiles
+from .raster import report_uv_reuse, require_coverage, udim_tiles
+from .rastercache import cached_rasterize
 from .setbake import Shared, bake_sets, bake_udim, summed
 from .surface import OFFSET_REL, Texels
 from .tangent.bent import atlas_tangents, bent_tangent
@@ -254,8 +255,9 @@ def prepare(mesh: Mesh, settings: BakeSettings, progress=NULL_PROGRESS,
     atlas = atlas if atlas is not None else layout(mesh, settings, progress, watch, weighting)
     with watch("raster"):
         tile = tile if tile and atlas.source == "mesh" else None
-        texels = require_coverage(mesh, atlas, rasterize(mesh, atlas, atlas.resolution or settings.resolution,
-                                                         settings.supersample, progress, tile, faces))
+        texels = require_coverage(mesh, atlas, cached_rasterize(mesh, atlas, atlas.resolution or settings.resolution,
+                                                                settings.supersample, progress, tile, faces,
+                                                                atlas_cache(settings)))
     return atlas, texels
 
 

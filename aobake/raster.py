@@ -43,12 +43,21 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
               tile: int | None = None, only: np.ndarray | None = None) -> Texels:
     """Conservatively rasterize every atlas triangle (or, with `tile`, those of one UDIM tile:
     udim_tiles; with `only`, an (F,) bool mask, those faces: a texture set) into texels with
-    surface attributes.
+    surface attributes (raster_points, then surface.surface_points; aobake.rastercache keeps the
+    points in the atlas cache)."""
+    pixel, face, bary = raster_points(mesh, atlas, resolution, supersample, progress, tile, only)
+    return surface_points(mesh, pixel, face, bary, resolution, supersample)
+
+
+def raster_points(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, progress=NULL_PROGRESS,
+                  tile: int | None = None, only: np.ndarray | None = None) -> tuple:
+    """rasterize's points before their surface attributes: (pixel (n,) int64 ascending, face (n,)
+    int64 of the mesh, bary (n, 3) float64).
 
     Chunks of triangles are rasterized on all cores; their per-pixel winners are merged in
     chunk order, so the result does not depend on the thread count. Pixels whose centre lies
-    inside several faces at distinct surface points (overlapping UVs) keep a point on each (see the module's rules).
-    """
+    inside several faces at distinct surface points (overlapping UVs) keep a point on each (see
+    the module's rules)."""
     from concurrent.futures import ThreadPoolExecutor
 
     fine = resolution * supersample
@@ -85,9 +94,8 @@ def rasterize(mesh: Mesh, atlas: Atlas, resolution: int, supersample: int = 1, p
     bary = np.column_stack([b12, 1.0 - b12.sum(1)])
     pixel, face, bary = _with_overlaps(mesh, copy_face, pixel, face, bary, first_inside, np.concatenate(extra_pix),
                                        np.concatenate(extra_face), xy, tri_faces, fine)
-    points = surface_points(mesh, pixel, copy_face[face], bary, resolution, supersample)
     progress.finish()
-    return points
+    return pixel.astype(np.int64), copy_face[face].astype(np.int64), bary
 
 
 def _with_overlaps(mesh: Mesh, copy_face, pixel, face, bary, first_inside, extra_pix, extra_face, xy, tri_faces,

@@ -43,7 +43,8 @@ def info(cache_dir):
 
 @cache.command(cls=ImageCommand)
 @_cache_dir
-@click.option("--kind", metavar="KIND", help="Remove only this kind's entries (atlas, denoise: see cache info).")
+@click.option("--kind", metavar="KIND",
+              help="Remove only this kind's entries (atlas, raster, denoise: see cache info).")
 def clear(cache_dir, kind):
     """Remove the cache's entries (all, or one --kind) and say how much that freed."""
     store = Cache(cache_dir or default_cache_dir())

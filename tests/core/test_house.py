@@ -22,6 +22,7 @@ ALLOWED = {
     ("gl/bake.py", "(resources.files('aobake.gl') / 'shaders' / name).read_text"): "shaders: package data",
     ("unwrap/__init__.py", "cache.load"): "the atlas cache's own method, not a file call",
     ("denoise_design.py", "store.load"): "the atlas cache's own method (the denoiser's design), not a file call",
+    ("rastercache.py", "cache.load"): "the atlas cache's own method (a layout's texel points), not a file call",
 }
 
 
