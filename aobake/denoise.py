@@ -134,7 +134,7 @@ def built_and_applied(position, normal, part, F: np.ndarray, B: np.ndarray | Non
 
     def consume(rows, Lb, Wb, jj) -> None:
         e[rows] = np.matmul(np.take(F32, jj)[:, None, :], Lb)[:, 0]
-        l2[rows] = np.einsum("mkc,mkc->mc", Lb, Lb, dtype=np.float64)
+        l2[rows] = np.einsum("mkc,mkc->mc", Lb, Lb)  # float32 sums, as a kept design's (_assemble)
         lself[rows] = Lb[:, 0, :]
         if Bsum is not None and B32 is not None:
             Bsum[rows] = np.matmul(Wb, np.take(B32, jj, axis=0))

@@ -169,12 +169,18 @@ def _from_arrays(a: dict[str, np.ndarray] | None, n: int) -> Design | None:
 def _assemble(nbr, W, L, loo_rows, loo_L, loo_good, h: float, part) -> Design:
     """A Design from its stored arrays and what follows from them."""
     kept = L.shape[1] > 0  # else built for a consumer: nothing of the kernels kept
-    l2 = np.einsum("nkc,nkc->nc", L, L, dtype=np.float64) if kept else np.zeros((len(nbr), 0))
+    # float32 sums of 40 squares (relative error 6e-7): 2.5x faster than float64 (0.13 s at 1024²)
+    l2 = np.einsum("nkc,nkc->nc", L, L).astype(np.float64) if kept else np.zeros((len(nbr), 0))
     lself = L[:, 0, :].astype(np.float64) if kept else np.zeros((len(nbr), 0))
-    return Design(nbr.astype(np.int32), np.where(nbr >= 0, nbr, 0).astype(np.intp), W, L, l2, lself,
-                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, _pool(nbr, POOL), part,
-                  tuple(_sparse(nbr, W[:, si]) for si in range(W.shape[1])) if kept else (),
-                  _pool(nbr, NEAR_POOL), _pool(nbr, RISK_POOL))
+    # the five sparse matrices are built on the shared threads (1024²: 0.5 s on one)
+    pools = [executor().submit(_pool, nbr, size) for size in (POOL, NEAR_POOL, RISK_POOL)]
+    weights = [executor().submit(_sparse, nbr, W[:, si]) for si in range(W.shape[1] if kept else 0)]
+    pool, near, risk = (f.result() for f in pools)
+    jj = nbr.astype(np.intp)
+    jj[jj < 0] = 0
+    return Design(np.asarray(nbr, dtype=np.int32), jj, W, L, l2, lself,
+                  loo_rows, loo_L, (loo_L.astype(np.float64) ** 2).sum(axis=1), loo_good, h, pool, part,
+                  tuple(f.result() for f in weights), near, risk)
 
 
 def tangent_frames(normal: np.ndarray):
