@@ -54,9 +54,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .denoise_design import CHUNK, SCALES, Design, build, design, executor, too_large
+from .denoise_design import CHUNK, SCALES, Design, build, design, too_large
 from .lpa import ici
 from .maps import Maps
+from .rowblocks import executor
 from .topology import face_components
 
 GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2

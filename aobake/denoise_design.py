@@ -27,13 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lpa import equivalent_kernels
+from .rowblocks import RowBlocks, block_rows, executor, threads
 
 SCALES = (1.5, 3.3)  # kernel radii in texel spacings, smallest first (others: see aobake.denoise)
 MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support
 NORMAL_COS = 0.7  # neighbours facing more than ~45 degrees away are another surface (or a crease)
 CHUNK = 4000  # texels per block: bounds the (chunk, K, p) design arrays
 NOISE_ROWS = 8000  # texels sampled for the noise factor: one global ratio, to about 2%
-WORKERS = 4  # threads over blocks (numpy's kernels release the GIL)
 POOL = 40  # neighbours whose risk estimates are pooled (aobake.denoise's aggregation)
 NEAR_POOL = 8  # ... in its second pass (aobake.denoise.reweighed)
 RISK_POOL = 16  # ... into each texel's error estimate (40 would claim 3% under the real error on the bunny)
@@ -229,13 +229,13 @@ def _query(tree, points: np.ndarray, **kw) -> tuple[np.ndarray, np.ndarray]:
 
 
 def each_block(rows: np.ndarray, work) -> list:
-    """work(block rows) for blocks of CHUNK of `rows`, on up to WORKERS threads (numpy's kernels
+    """work(block rows) for blocks of CHUNK of `rows`, on up to threads() threads (numpy's kernels
     release the GIL; blocks write disjoint rows). Returns the results in order."""
     blocks = [rows[s:s + CHUNK] for s in range(0, len(rows), CHUNK)]
-    if len(blocks) > 1 and WORKERS > 1:
+    if len(blocks) > 1 and threads() > 1:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(min(WORKERS, os.cpu_count() or 1)) as pool:
+        with ThreadPoolExecutor(threads()) as pool:
             return list(pool.map(work, blocks))
     return [work(b) for b in blocks]
 
@@ -351,7 +351,7 @@ def _pool(nbr: np.ndarray, size: int) -> RowBlocks:
     from scipy.sparse import csr_matrix
 
     blocks = []
-    step = -(-len(nbr) // max(1, min(threads(), -(-len(nbr) // SPLIT_ROWS))))
+    step = block_rows(len(nbr))
     for s in range(0, len(nbr), step):
         near = nbr[s:s + step, :size]
         ok = near >= 0
@@ -360,42 +360,6 @@ def _pool(nbr: np.ndarray, size: int) -> RowBlocks:
         blocks.append(csr_matrix((np.repeat(1.0 / np.maximum(count, 1), count), near[ok], indptr),
                                  shape=(len(near), len(nbr))))
     return RowBlocks(tuple(blocks))
-
-
-class RowBlocks:
-    """A sparse (n, n) matrix as CSR blocks of consecutive rows, whose products with dense
-    x (n,) or (n, c) run on the shared threads (scipy's sparse kernels release the GIL): on
-    the bunny at 256², a pooling of five columns takes 4.5 ms on two threads against 7.8 on one."""
-
-    def __init__(self, blocks: tuple):
-        self.blocks = blocks
-
-    def __matmul__(self, x: np.ndarray) -> np.ndarray:
-        if len(self.blocks) == 1:
-            return np.asarray(self.blocks[0] @ x)
-        return np.concatenate(list(executor().map(lambda b: np.asarray(b @ x), self.blocks)))
-
-
-SPLIT_ROWS = 8000  # rows per thread at least: below it, one block (a thread's hand-off costs ~50 us)
-_executor = None
-
-
-def threads() -> int:
-    """Threads of the shared executor: this machine's cores, at most WORKERS."""
-    return max(1, min(WORKERS, os.cpu_count() or 1))
-
-
-def executor():
-    """The process's threads for the denoiser's row-parallel work (created on first use). Its
-    tasks are short (milliseconds) and hold references to every array they touch, so an
-    interrupted bake never leaves one writing into freed memory."""
-    global _executor
-    with _lock:
-        if _executor is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _executor = ThreadPoolExecutor(threads(), thread_name_prefix="aobake-denoise")
-        return _executor
 
 
 def forget() -> None:
