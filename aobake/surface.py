@@ -8,6 +8,7 @@ reference), so the three look from the same points.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,7 +114,8 @@ def texels_for_points(mesh: Mesh, points: np.ndarray, keys: np.ndarray | None = 
     return surface_points(mesh, keys, face, bary, 1, 1)
 
 
-ORIGIN_CHUNK = 1 << 20  # points per block of ray_origins' set-up arrays
+ORIGIN_CHUNK = 1 << 15  # points per block of ray_origins' set-up arrays: each block's (n, 3) temporaries stay in cache
+LIFT_THREADS = 2  # threads over the blocks at most (numpy's gathers and ufuncs release the GIL)
 
 
 OFFSET_REL = 1e-5  # ray origin offset as a fraction of the scene radius
@@ -156,20 +158,49 @@ class Lifts:
 
 def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, scale: float = 1.0) -> Lifts:
     """The Lifts of the texels' points in the frame (x - center) * scale (ray_origins' origins
-    with what aobake.occlusion.clearance checks them by)."""
+    with what aobake.occlusion.clearance checks them by). Blocks of ORIGIN_CHUNK points, on up to
+    LIFT_THREADS threads: every point's lift is its own, so the blocks and threads never change a bit."""
     n = len(texels)
     origin = np.empty((n, 3), dtype=np.float32)
     start = np.empty((n, 3), dtype=np.float32)
     side = np.empty(n, dtype=np.int8)
     lift_length = OFFSET_REL * radius
-    for s in range(0, n, ORIGIN_CHUNK):  # the (n, 3, 3) temporaries stay bounded
+    mesh.face_heights, mesh.face_centroids  # noqa: B018 - the per-face arrays computed once, not by each thread
+
+    def block(s: int) -> None:
         sl = slice(s, min(s + ORIGIN_CHUNK, n))
         begin, lift_dir, smooth = lift_parts(mesh, texels.face[sl], texels.bary[sl], texels.position[sl],
                                              texels.normal[sl], texels.geo_normal[sl], lift_length)
-        origin[sl] = ((smooth - center + lift_length * lift_dir) * scale).astype(np.float32)
-        start[sl] = ((begin - center) * scale).astype(np.float32)
-        side[sl] = np.where(np.einsum("nd,nd->n", lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
+        smooth -= center
+        smooth += lift_length * lift_dir
+        smooth *= scale
+        origin[sl] = smooth
+        begin -= center
+        begin *= scale
+        start[sl] = begin
+        side[sl] = np.where(_rowdot(lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
+
+    _on_threads(range(0, n, ORIGIN_CHUNK), block)
     return Lifts(origin, start, side)
+
+
+def _on_threads(starts: range, block) -> None:
+    """block(s) for every s of `starts`, on up to LIFT_THREADS threads when there are several."""
+    cores = min(LIFT_THREADS, os.cpu_count() or 1, len(starts))
+    if cores <= 1:
+        for s in starts:
+            block(s)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(cores) as pool:  # joined before returning, on an error or Ctrl-C too
+        for _ in pool.map(block, starts):
+            pass
+
+
+def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) the dot products of the rows of a and b (n, 3)."""
+    return np.einsum("nd,nd->n", a, b)
 
 
 def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length: float):
@@ -181,13 +212,17 @@ def lift_parts(mesh: Mesh, face, bary, position, normal, geo_normal, lift_length
     position = away_from_edges(position, bary, heights, centroid, EDGE_MARGIN_LIFTS * lift_length)
     # the smooth point: sum_k b_k (p - min(0, (p - v_k) . n_k) n_k), the projections of p onto
     # the corners' tangent planes (outward only), blended by the barycentrics
-    corners = mesh.faces[face]
-    smooth = position * bary.sum(axis=1, keepdims=True)
+    corners = np.take(mesh.faces, face, axis=0)
+    smooth = position * (bary[:, 0] + bary[:, 1] + bary[:, 2])[:, None]
     for k in range(3):
-        vk, nk = mesh.vertices[corners[:, k]], mesh.normals[corners[:, k]]
-        inward = np.minimum(0.0, np.einsum("nd,nd->n", position - vk, nk))
-        smooth -= (bary[:, k] * inward)[:, None] * nk
-    side = np.sign(np.einsum("nd,nd->n", normal, geo_normal))
+        at = np.ascontiguousarray(corners[:, k])
+        vk, nk = np.take(mesh.vertices, at, axis=0), np.take(mesh.normals, at, axis=0)
+        vk -= position
+        inward = np.maximum(0.0, _rowdot(vk, nk))  # (v_k - p) . n_k = -(p - v_k) . n_k, exactly
+        inward *= bary[:, k]
+        nk *= inward[:, None]
+        smooth += nk
+    side = np.sign(_rowdot(normal, geo_normal))
     side[side == 0] = 1.0
     return position, side[:, None] * geo_normal, smooth
 
@@ -204,11 +239,14 @@ def away_from_edges(position: np.ndarray, bary: np.ndarray, heights: np.ndarray,
     """(n, 3) points moved towards their triangle's centroid until about `margin` from every edge
     (never past half the way to the centroid). position (n, 3), bary (n, 3); heights (n, 3) and
     centroid (n, 3) of each point's triangle (face_heights_centroids)."""
-    nearest = (bary * heights).min(axis=1)
+    bh = bary * heights
+    nearest = np.minimum(np.minimum(bh[:, 0], bh[:, 1]), bh[:, 2])
     to_centre = centroid - position
-    dist = np.sqrt(np.einsum("nd,nd->n", to_centre, to_centre))
+    dist = np.sqrt(_rowdot(to_centre, to_centre))
     step = np.minimum(2.0 * np.maximum(margin - nearest, 0.0), 0.5 * dist)
-    return position + to_centre * (step / np.maximum(dist, 1e-300))[:, None]
+    to_centre *= (step / np.maximum(dist, 1e-300))[:, None]
+    to_centre += position
+    return to_centre
 
 
 def repeat_rows(rows: np.ndarray, count: int) -> np.ndarray:
