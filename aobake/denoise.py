@@ -16,29 +16,33 @@ away. A fit is a linear smoother whose weights depend only on the atlas, so they
 and kept (aobake.denoise_design): a bake applies them in about 2 us of CPU per texel.
 
 Candidates per texel: its own F, and the linear and quadratic (u^2, uv, v^2 too) fits at radii
-1.5 and 3.3 texel spacings. The estimate weighs them by their Stein unbiased risk pooled over
-the 40 nearest neighbours (aggregate): a fit whose bias shows in its residuals loses weight to
-a narrower one and to the texel's own value, so the filter backs off where F has structure
-finer than its kernels (a middle radius, 2.2, bought 0.3% of RMSE on the bunny at 256²).
-A second pass (reweighed) weighs them again by their bias measured on that first estimate,
-where it shows without the noise: 3% lower RMSE at 256², 5% at 512².
+1.5 and 3.3 texel spacings. A pilot (the linear fits, ICI: Goldenshluger and Nemirovski 1997,
+gamma 1.2) is a smooth first guess at F; each candidate's bias is measured on it (the same fit
+applied to the pilot, minus the pilot: there it shows without the noise), pooled over the 8
+nearest neighbours with its noise variance, and the candidates are weighed by that risk ** -3
+(reweighed). A fit whose bias shows loses weight to a narrower one and to the texel's own value,
+so the filter backs off where F has structure finer than its kernels (a middle radius, 2.2,
+bought 0.3% of RMSE on the bunny at 256²). Where the design was streamed as it was built (too
+large to keep, denoise_design.too_large) no kernels remain to apply to a pilot: there the
+candidates are weighed by their Stein unbiased risk pooled over the 40 nearest neighbours
+(aggregate, _one_pass). The pilot replaced that aggregate as the reweighing's first estimate: it
+needs no pooling of its own, so the filter is a third faster (bunny at 256²: 48 -> 34 ms after a
+trace), for RMSE 0.6% higher on the bunny at 96 - 128 rays and 3% lower on the floor under a disk
+(the narrower ICI of gamma 0.8: 0.6% and -9%; 3 seeds).
 
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
-a pilot (the linear fits, ICI: Goldenshluger and Nemirovski 1997) ranks each part's texels: at
-its darkest 2% no linear fit takes part. There the first pass's estimate is half the quadratic
-fits' ICI pick (a tight 0.3 gamma), half the aggregate of the texel's own F and the quadratic
-fits; the second pass reweighs those same candidates (F and the quadratic fits) by their bias
-on the first estimate. A contact may end at most 0.5 noise sigma above its own F; the ordinary
-estimate takes over by the 5% rank. Ranks, not a darkness threshold: a broad smooth shadow (a
-floor under a disk) is dark without being a contact. (4% and 10%, with the first pass's rule
-kept for contacts: RMSE 1.7% higher on the bunny at 256² at 96 rays, and the contacts' mean
-error -0.0009 against -0.0015 now: both darker, never lighter.) Everywhere the
-result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over a one-sided
-neighbourhood is caught).
+the pilot ranks each part's texels: at its darkest 2% no linear fit takes part, and the
+candidates are the texel's own F and the quadratic fits, weighed among themselves by the same
+risk. A contact may end at most 0.5 noise sigma above its own F; the ordinary estimate takes
+over by the 5% rank. Ranks, not a darkness threshold: a broad smooth shadow (a floor under a
+disk) is dark without being a contact. (4% and 10%: RMSE 1.7% higher on the bunny at 256² at
+96 rays, and the contacts' mean error -0.0009 against -0.0015: both darker, never lighter.)
+Everywhere the result stays within 3 noise sigmas of the texel's own F (a fit extrapolating over
+a one-sided neighbourhood is caught).
 
-Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py): RMSE 0.0067 / 0.0057 /
-0.0052 at 64 / 96 / 112 rays at 256² (0.0147 / 0.0118 / 0.0104 undenoised), 0.0054 / 0.0045 at
-64 / 96 rays at 512²; the contacts' mean error -0.0019 to -0.0002 (darker, never lighter).
+Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py, 3 seeds): RMSE 0.0066 /
+0.0057 / 0.0048 at 64 / 96 / 128 rays at 256² (0.0147 / 0.0118 / 0.0088 undenoised); the
+contacts' mean error -0.0022 to -0.0008 (darker, never lighter).
 
 Variance: the per-texel noise is the binomial variance scaled by factors measured from the
 data (leave-one-out residuals of a local fit, per bin of F: noise_factors): Sobol's real error
@@ -60,7 +64,7 @@ from .maps import Maps
 from .rowblocks import executor
 from .topology import face_components
 
-GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 0.8, 0.8, 1.2
+GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 1.2, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.02, 0.05)  # per part, by the pilot: the darkest 2% are contacts, blended out by 5%
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
@@ -191,20 +195,20 @@ def aggregate(C: np.ndarray, risk: np.ndarray, v: np.ndarray):
     return rowdot(w, C), w
 
 
-def second_risk(des: Design, first: np.ndarray, C: np.ndarray, sd: np.ndarray) -> np.ndarray:
-    """(n, c) a second look at the candidates' risk: each fit's squared bias measured on the first
-    estimate `first` (n,) (the same fit applied to it, minus it: on a smooth pilot the bias shows
-    without the noise; 0 for the texel's own F) plus its noise variance sd ** 2 (n, c), pooled
-    over each texel's NEAR_POOL nearest neighbours (des.pool_near)."""
-    pilot = np.concatenate([first[:, None], apply(des, first)], axis=1)
-    pilot -= first[:, None]
-    return np.maximum(np.asarray(des.pool_near @ (pilot * pilot + sd * sd)), 1e-100)  # 1e-100: w stays finite
+def pilot_risk(des: Design, pilot: np.ndarray, C: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """(n, c) the candidates' risk: each fit's squared bias measured on a smooth `pilot` (n,) (the
+    same fit applied to it, minus it: there the bias shows without the noise; 0 for the texel's
+    own F) plus its noise variance sd ** 2 (n, c), pooled over each texel's NEAR_POOL nearest
+    neighbours (des.pool_near). C (n, c): the candidates, whose first column is the texel's F."""
+    bias = np.concatenate([pilot[:, None], apply(des, pilot)], axis=1)
+    bias -= pilot[:, None]
+    return np.maximum(np.asarray(des.pool_near @ (bias * bias + sd * sd)), 1e-100)  # 1e-100: w stays finite
 
 
 def reweighed(risk: np.ndarray) -> np.ndarray:
-    """(n, c) candidate weights proportional to risk ** -3 (second_risk; -2 and -4 did as well,
-    to 0.3%). Bunny, 4 seeds at 96 rays: RMSE 0.00593 -> 0.00576 at 256², 0.00500 -> 0.00477 at
-    512², p99 4-5% lower, contacts and seams as before."""
+    """(n, c) candidate weights proportional to risk ** -3 (pilot_risk; -2 and -4 did as well,
+    to 0.3%). Against the Stein-risk aggregate alone (bunny, 4 seeds at 96 rays): RMSE 0.00593 ->
+    0.00576 at 256², 0.00500 -> 0.00477 at 512², p99 4-5% lower, contacts and seams as before."""
     w = np.reciprocal(risk * risk * risk)  # 30x numpy's pow
     return w / rowsum(w)[:, None]
 
@@ -243,8 +247,9 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     """Denoise per-texel F (n,) (and B (n, 3)) given positions (n, 3), unit shading normals,
     binomial variances binom (n,) of F and part labels (n,) (connected parts of the mesh), or a
     function returning them with the arrays `fixing` that determine them; store : a Cache for
-    the design, or None (denoise_design.design); second_pass : the aggregation reweighed by the
-    first estimate (reweighed), where the design's kernels are kept."""
+    the design, or None (denoise_design.design); second_pass : the candidates weighed by their bias
+    on the pilot (reweighed), where the design's kernels are kept; else by pooled Stein risk
+    (_one_pass), as a streamed design is."""
     F = np.asarray(F, dtype=np.float64)
     binom = np.asarray(binom, dtype=np.float64)
     n = len(F)
@@ -265,7 +270,7 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     sigma0 = np.sqrt(var)
     v = np.asarray(des.pool @ var)  # the pooled noise variance
     fits = _Fits(e, v[:, None] * l2, l2, lself)  # fit variances: see _Fits
-    linear, quadratic = fits.linear(), fits.quadratic()
+    linear = fits.linear()
     # the pilot (linear ICI, intervals from each neighbour's own variance) ranks each part's texels
     pilot = _picked(linear.e, ici(linear.e, np.sqrt(linear.l2b), GAMMA_PILOT), F)
     a = dark_blend(pilot, des.part)  # 0 = contact: quadratic fit, tight ICI, little room to lighten
@@ -274,43 +279,51 @@ def denoise(position, normal, F, binom, part, B=None, fixing: tuple = (), store=
     pick_l = ici(linear.e, flat * np.sqrt(linear.l2), GAMMA_LINEAR * g)
     # B needs only the linear fits' picks: it is denoised on a thread while F's aggregation runs
     out_B = None if B is None else executor().submit(_denoise_B, des, np.asarray(B, dtype=np.float64), pick_l, Bsum)
-    pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
     C = np.concatenate([F[:, None], fits.e], axis=1)  # the texel's own F, then every fit
     Sc = np.concatenate([np.ones((n, 1)), fits.self], axis=1)
     sd = np.sqrt(np.concatenate([var[:, None], fits.l2b], axis=1))  # each candidate's noise sigma
-    risk = pooled_risk(des, C, Sc, F, var)
-    agg, w = aggregate(C, risk, v)
-    # contacts: no linear fit (it lifts a minimum): half the quadratic ICI pick, half the
-    # aggregate of the texel's own F and the quadratic fits
-    q = np.r_[0, 1 + len(SCALES):C.shape[1]]
+    q = np.r_[0, 1 + len(SCALES):C.shape[1]]  # contacts' candidates: the texel's own F and the quadratic fits
     dark = np.flatnonzero(a < 1.0)  # only where the blend weighs it
-    agg_q, w_q = np.zeros(n), np.zeros((n, len(q)))
-    agg_q[dark], w_q[dark] = aggregate(C[np.ix_(dark, q)], risk[np.ix_(dark, q)], v[dark])
-    dark_part = (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F))
     # never farther from the texel's own value than its noise can explain (a fit that
     # extrapolates over a one-sided neighbourhood is caught here)
     up = (CLAMP_DARK_UP + (CLAMP_SIGMAS - CLAMP_DARK_UP) * a) * sigma0  # dark texels: little room to lighten
     lo, hi = np.maximum(F - CLAMP_SIGMAS * sigma0, 0.0), np.minimum(F + up, 1.0)  # and F stays in [0, 1]
-    out_F = np.clip(a * agg + dark_part, lo, hi)
     passes = 2 if second_pass and Bsum is None else 1  # a design streamed as it was built kept no kernels
-    # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
-    if passes == 2:  # both rules reweighed: contacts among their own candidates (F, quadratic fits)
-        risk = second_risk(des, out_F, C, sd)
-        w, w_q[dark] = reweighed(risk), reweighed(risk[np.ix_(dark, q)])
+    if passes == 2:  # the candidates weighed by their bias on the pilot; contacts among their own
+        risk = pilot_risk(des, np.clip(pilot, lo, hi), C, sd)
+        w, w_q = reweighed(risk), np.zeros((n, len(q)))
+        w_q[dark] = reweighed(risk[np.ix_(dark, q)])
         out_F = np.clip(a * rowdot(w, C) + (1 - a) * rowdot(w_q, C[:, q]), lo, hi)
+        # a weighted mean's sigma is at most the mean of the sigmas (Minkowski)
         sig = a * rowdot(w, sd) + (1 - a) * rowdot(w_q, sd[:, q])
         lself = a * rowdot(w, Sc) + (1 - a) * rowdot(w_q, Sc[:, q])
     else:
-        sig = a * rowdot(w, sd) + (1 - a) * 0.5 * (rowdot(w_q, sd[:, q])
-                                                   + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
-        lself = a * rowdot(w, Sc) + (1 - a) * 0.5 * (rowdot(w_q, Sc[:, q])
-                                                     + _picked(quadratic.self, pick_q, np.ones(n)))
+        out_F, sig, lself = _one_pass(des, fits, F, var, v, a, g, flat, C, Sc, sd, q, dark, lo, hi)
     # the error estimate: Stein's unbiased risk of a linear smoother per texel,
     # E[(D - F_true)^2] = E[(D - F)^2] - v + 2 l_self v, averaged over the RISK_POOL nearest
     risk = np.asarray(des.pool_risk @ ((out_F - F) ** 2 - var + 2.0 * lself * var))
     out_s = np.sqrt(np.maximum(risk, sig ** 2))
     scale = np.asarray(SCALES)[np.maximum(pick_l, 0)]
     return Denoised(out_F, out_s, None if out_B is None else out_B.result(), scale, kappa, source, seconds, passes)
+
+
+def _one_pass(des: Design, fits: _Fits, F, var, v, a, g, flat, C, Sc, sd, q, dark, lo, hi):
+    """(F (n,), its noise sigma (n,), its self-weight (n,)) where there is no second pass (a
+    design streamed as it was built: denoise_design.too_large): the candidates weighed by their
+    Stein risk pooled over POOL neighbours (aggregate); at contacts no linear fit (it lifts a
+    minimum): half the quadratic fits' ICI pick, half the aggregate of the texel's own F and the
+    quadratic fits."""
+    n, quadratic = len(F), fits.quadratic()
+    pick_q = ici(quadratic.e, flat * np.sqrt(quadratic.l2), GAMMA_QUADRATIC * g)
+    risk = pooled_risk(des, C, Sc, F, var)
+    agg, w = aggregate(C, risk, v)
+    agg_q, w_q = np.zeros(n), np.zeros((n, len(q)))
+    agg_q[dark], w_q[dark] = aggregate(C[np.ix_(dark, q)], risk[np.ix_(dark, q)], v[dark])
+    out_F = np.clip(a * agg + (1 - a) * 0.5 * (agg_q + _picked(quadratic.e, pick_q, F)), lo, hi)
+    half = (1 - a) * 0.5
+    sig = a * rowdot(w, sd) + half * (rowdot(w_q, sd[:, q]) + np.sqrt(_picked(quadratic.l2b, pick_q, var)))
+    lself = a * rowdot(w, Sc) + half * (rowdot(w_q, Sc[:, q]) + _picked(quadratic.self, pick_q, np.ones(n)))
+    return out_F, sig, lself
 
 
 def _denoise_B(des: Design, B: np.ndarray, pick: np.ndarray, Bsum: np.ndarray | None = None) -> np.ndarray:

@@ -59,9 +59,10 @@ def test_denoised_stderr_is_truthful(disk_bake):
 
 
 def test_the_second_pass_lowers_the_error_on_the_analytic_floor():
-    """denoise.reweighed weighs the candidates by their bias on the first estimate, where it shows
-    without the noise: on the floor under a disk (exact F) the error falls (about 4% at 64 rays,
-    the same on every seed tried) and the claimed error stays truthful."""
+    """denoise.reweighed weighs the candidates by their bias on a smooth pilot, where it shows
+    without the noise, instead of by their pooled Stein risk (the one-pass rule): on the floor
+    under a disk (exact F) the RMSE falls 11-12% at 64 rays (4 seeds tried; the MSE 21-23%)
+    and the claimed error stays truthful."""
     from aobake.denoise import denoise_maps
     from aobake.maps import reduce_to_maps
     from aobake.pipeline import trace_points
@@ -81,7 +82,7 @@ def test_the_second_pass_lowers_the_error_on_the_analytic_floor():
             mse[second].append(np.mean((out.F.ravel()[tex] - exact) ** 2))
             claimed2 = np.mean(out.stderr.ravel()[tex] ** 2)
             assert 0.25 * claimed2 < mse[second][-1] < 4.0 * claimed2
-    assert np.mean(mse[True]) < 0.98 * np.mean(mse[False])
+    assert np.mean(mse[True]) < 0.9 * np.mean(mse[False])
 
 
 def test_gutter_untouched_and_B_unit(disk_bake):
@@ -237,7 +238,7 @@ def test_a_large_design_is_stored_from_its_second_build(tmp_path, monkeypatch):
 def test_a_design_too_large_to_keep_gives_the_same_bake(monkeypatch):
     """Over MEMORY_SHARE of the machine's memory the design is applied as it is built, block by
     block, and not kept: the same arithmetic on the same kernels, so the same F, error and B as
-    a kept design's first pass (no kernels remain for the second, denoise.reweighed)."""
+    a kept design's one-pass rule (second_pass=False: no kernels remain to apply to a pilot)."""
     from aobake import denoise_design
 
     g, position, normal, part, _ = _grid(60)
