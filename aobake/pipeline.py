@@ -301,7 +301,8 @@ def bake_vertices(inputs, settings: BakeSettings, progress=NULL_PROGRESS, mesh: 
         points, owner, weight = vertex_points(mesh)
         sums, stats, skipped = trace_points(mesh, points, settings, progress, occluders=occluders)
         F, B, err = reduce_to_vertices(owner, weight, sums, len(mesh.vertices))
-    info = {"rays": int(stats.rays)} if stats.scene is None else {"rays": int(stats.rays), "scene": stats.scene}
+    scene = {} if stats.scene is None else {"scene": stats.scene}
+    info = {"rays": int(stats.rays), "sampler": settings.point_set, **scene}
     return VertexBake(output_name(settings, inputs), list(inputs), settings, mesh, points, F, B, err,
                       info, watch.seconds, skipped)
 
@@ -321,11 +322,10 @@ def compute_rt_maps(mesh: Mesh, texels: Texels, settings: BakeSettings, progress
     with watch("trace"):
         sums, stats, skipped = trace_points(mesh, texels, settings, progress, trace_fn, occluders)
         maps = reduce_to_maps(texels.texel, sums, settings.resolution)
-    info = {"rays": stats.rays, "threads": stats.threads, "embree_seconds": round(stats.embree_seconds, 4),
+    info = {"rays": stats.rays, "sampler": settings.point_set, "threads": stats.threads,
+            "embree_seconds": round(stats.embree_seconds, 4), "points_skipped_unoccludable": skipped,
             "rays_per_second": round(stats.rays / stats.seconds) if stats.seconds > 0 else None,
-            "points_skipped_unoccludable": skipped, "points_in_contact": stats.contact_points}
-    if stats.scene is not None:
-        info["scene"] = stats.scene
+            "points_in_contact": stats.contact_points, **({} if stats.scene is None else {"scene": stats.scene})}
     if settings.target_error is not None:
         info["adaptive"] = adaptive_report(sums, settings, stats.rays, stats.predicted_error, stats.estimated_error)
     if settings.denoise:

@@ -11,6 +11,8 @@ import functools
 
 import numpy as np
 
+from .lattice import lattice_table
+
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -78,7 +80,7 @@ def _digital_shift(bits: np.ndarray, shift: np.ndarray, out: np.ndarray, scratch
 def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 0) -> np.ndarray:
     """(m, n, 2) float32 sample points in [0, 1)² for each of m point keys.
 
-    sampler : 'sobol' | 'stratified' | 'random'
+    sampler : 'lattice' (first 0: aobake.lattice) | 'sobol' | 'stratified' | 'random'
     keys : (m,) int64
         A stable identity per surface point (its fine-grid pixel index).
     first : int
@@ -92,6 +94,16 @@ def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 
         u0 = np.empty((len(keys), n), dtype=np.float32)
         u[..., 0] = _digital_shift(bits, hash_bits(seed, keys[:, 0], 0), u0, np.empty(u0.shape, np.int32))
         u1 = base1.astype(np.float32)[None, :] + hash_uniform(seed, keys[:, 0], 1)[:, None]
+        u[..., 1] = u1 - np.floor(u1)
+        return u
+    if sampler == "lattice":  # u0 rotated modulo 1, u1 rotated (see _lattice_local)
+        if first:
+            raise ValueError(f"a lattice has its n points only: no samples from {first}")
+        bits, base1 = lattice_table(n)
+        u = np.empty((len(keys), n, 2), dtype=np.float32)
+        shifted = (bits[None, :] + hash_bits(seed, keys[:, 0], 0)[:, None]) & np.int32((1 << 24) - 1)
+        u[..., 0] = shifted.astype(np.float32) * np.float32(2.0**-24)
+        u1 = base1[None, :] + hash_uniform(seed, keys[:, 0], 1).astype(np.float64)[:, None]
         u[..., 1] = u1 - np.floor(u1)
         return u
     if sampler == "random":
@@ -129,6 +141,16 @@ def cone_directions(u: np.ndarray, weighting: str, spread: float) -> np.ndarray:
     """(..., 3) float32 directions in the cone of full opening `spread` degrees about +z, with
     pdf cone_pdf: the hemisphere's warps restricted to the cone and renormalised to it."""
     return _polar(u[..., 0], 2.0 * np.pi * u[..., 1], weighting, spread)
+
+
+def mean_cosine(weighting: str, spread: float = 180.0) -> float:
+    """E[cos theta] of cone_directions' density (spread 180: the hemisphere warps'): the mean
+    direction of the samples is this times the normal. Cosine, 2 (1 + c + c^2) / (3 (1 + c));
+    uniform, (1 + c) / 2; c = cos(spread / 2), so 2/3 and 1/2 over the hemisphere."""
+    c = float(np.cos(np.radians(spread) / 2.0)) if spread != 180.0 else 0.0
+    if weighting == "cosine":
+        return 2.0 * (1.0 + c + c * c) / (3.0 * (1.0 + c))
+    return (1.0 + c) / 2.0
 
 
 def cone_pdf(cos_theta: np.ndarray, weighting: str, spread: float = 180.0) -> np.ndarray:
@@ -182,21 +204,23 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
                           weighting: str, seed: int, first: int = 0, spread: float = 180.0) -> np.ndarray:
     """(m, n, 3) float32 world directions about each unit normal (m, 3).
 
+    sampler : 'lattice' (aobake.lattice: n points, first must be 0), 'sobol', 'stratified' or
+        'random' (unit_square).
     Samples (u0, u1) map by the polar map (cosine_hemisphere / uniform_hemisphere; with
     spread < 180 degrees, cone_directions: the cone of that full opening about the normal). For Sobol,
     the per-point random shift of u1 is a rotation of phi, so it is folded into the point's
     tangent frame and cos/sin of the base points are computed once for all points: about 8x
     cheaper than mapping every shifted sample, which matters next to embree's speed. u0 is
-    digitally shifted (_sobol_local).
+    digitally shifted (_sobol_local); a lattice's, rotated modulo 1 (_lattice_local).
     """
     t, b = frames(normals)
     nf = np.asarray(normals, dtype=np.float32)
-    if sampler == "sobol":
+    if sampler in ("sobol", "lattice"):
         keys = np.asarray(keys, dtype=np.int64)
         theta = (2.0 * np.pi) * hash_uniform(seed, keys, 1)[:, None]
         c, s = np.cos(theta), np.sin(theta)
         t, b = c * t + s * b, c * b - s * t
-        local = _sobol_local(keys, n, weighting, seed, first, spread).transpose(1, 2, 0)
+        local = _local(sampler, keys, n, weighting, seed, first, spread).transpose(1, 2, 0)
     else:
         u = unit_square(sampler, keys, n, seed, first)
         if spread != 180.0:
@@ -207,6 +231,16 @@ def hemisphere_directions(normals: np.ndarray, keys: np.ndarray, n: int, sampler
     # one small sgemm per point (a fused multiply-add chain per component); a planar `local` goes
     # in as BLAS's transposed operand, so the products are the same bits as from (m, n, 3) rows
     return np.matmul(local, frame)
+
+
+def _local(sampler: str, keys: np.ndarray, n: int, weighting: str, seed: int, first: int,
+           spread: float) -> np.ndarray:
+    """(3, m, n) float32 tangent-frame directions of the Sobol or lattice samples (their u1 unrotated)."""
+    if sampler == "lattice":
+        if first:
+            raise ValueError(f"a lattice has its n points only: no samples from {first} (adaptive rounds trace sobol)")
+        return _lattice_local(keys, n, weighting, seed, spread)
+    return _sobol_local(keys, n, weighting, seed, first, spread)
 
 
 def _sobol_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int, spread: float) -> np.ndarray:
@@ -224,6 +258,25 @@ def _sobol_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int
     bits, base1 = (b[first:] for b in _sobol_table(first + n))
     local = np.empty((3, len(keys), n), dtype=np.float32)
     a = _digital_shift(bits, hash_bits(seed, keys, 0), local[0], local[1].view(np.int32))
+    return _warped(local, a, base1, weighting, spread)
+
+
+def _lattice_local(keys: np.ndarray, n: int, weighting: str, seed: int, spread: float) -> np.ndarray:
+    """(3, m, n) float32 tangent-frame directions of the n points of the rank-1 lattice (aobake.lattice)
+    of m points: u1 is rotated by the frame (hemisphere_directions), u0 by a random rotation
+    modulo 1 of its 24 bits (a lattice shifted on the torus is the same lattice, each point uniform)."""
+    bits, base1 = lattice_table(n)
+    local = np.empty((3, len(keys), n), dtype=np.float32)
+    scratch = local[1].view(np.int32)
+    np.add(bits[None, :], hash_bits(seed, keys, 0)[:, None], out=scratch)
+    np.bitwise_and(scratch, np.int32((1 << 24) - 1), out=scratch)
+    a = np.multiply(scratch, np.float32(2.0**-24), out=local[0], dtype=np.float32)
+    return _warped(local, a, base1, weighting, spread)
+
+
+def _warped(local: np.ndarray, a: np.ndarray, base1: np.ndarray, weighting: str, spread: float) -> np.ndarray:
+    """local (3, m, n) filled with the directions of the points (a = u0 (m, n) float32, which is
+    local[0]; base1 = u1 (n,)) under the weighting's warp (_radial_height)."""
     if weighting == "cosine" and spread == 180.0:  # _radial_height's cosine warp, in place
         np.subtract(np.float32(1.0), a, out=local[2])  # exact and >= 2^-24: a is on the 2^-24 grid below 1
         np.sqrt(local[2], out=local[2])

@@ -29,6 +29,7 @@ from .bake import (
     BakeSettings,
     estimated_bytes,
     specs,
+    trace_sampler,
 )
 from .declare import KINDS, Real, Rule, Spec, check_settings, declared, setting
 from .terrain import TERRAIN_GROUPS, TerrainOptions
@@ -37,4 +38,4 @@ __all__ = ["ADAPTIVE_MAX_SAMPLES",
            "ACCUMS", "BENT_SPACES", "FALLOFFS", "FIELD_OF_KEY", "GROUPS", "KINDS", "MAX_RESOLUTION", "MAX_SAMPLES",
            "METHODS", "NORMAL_CONVENTIONS", "PRESETS", "SAMPLERS", "SELF_OCCLUSION", "SETTING_KEYS", "SPEED_ONLY",
            "STOPPING_RULES", "TERRAIN_GROUPS", "UV_MODES", "WEIGHTINGS", "BakeSettings", "Real", "Rule", "Spec",
-           "TerrainOptions", "check_settings", "declared", "estimated_bytes", "setting", "specs"]
+           "TerrainOptions", "check_settings", "declared", "estimated_bytes", "setting", "specs", "trace_sampler"]

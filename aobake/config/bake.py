@@ -15,7 +15,7 @@ from .density import entry_problem
 WEIGHTINGS = ("cosine", "uniform")
 
 
-SAMPLERS = ("sobol", "stratified", "random")
+SAMPLERS = ("auto", "lattice", "sobol", "stratified", "random")
 
 
 UV_MODES = ("auto", "keep", "xatlas")
@@ -88,8 +88,10 @@ class BakeSettings:
     max_distance: float = setting(math.inf, "Occluders farther than this (scene units) are ignored.",
                                   "essentials", shown_default="unlimited",
                                   range=Real(0, math.inf, lo_open=True, words="a positive number (or inf)"))
-    sampler: str = setting("sobol", "Hemisphere point set; sobol converges fastest (docs: benchmarks).",
-                           "sampling", choices=SAMPLERS)
+    sampler: str = setting("auto", "Hemisphere point set. auto: lattice for a fixed --samples, sobol for "
+                           "--target-error. lattice: a rank-1 lattice of exactly --samples points per texel, "
+                           "9-27% lower F RMSE than sobol at 32-512 rays (docs: benchmarks); sobol: nested "
+                           "prefixes, which adaptive rounds extend.", "sampling", choices=SAMPLERS)
     seed: int = setting(0, "Same seed, same maps, bit for bit.", "sampling", lo=0, hi=2**63 - 1)
     padding: int = setting(16, "Texels of gutter fill around each chart (0 = none).", "essentials", lo=0, hi=4096)
     supersample: int = setting(1, "K: average K x K points per texel (anti-aliasing of F).", "sampling",
@@ -237,6 +239,11 @@ class BakeSettings:
         check_settings(self, BAKE_RULES, before=BAKE_RULES_FIRST)
 
     @property
+    def point_set(self) -> str:
+        """The sampler the tracer uses: sampler, with 'auto' resolved (trace_sampler)."""
+        return trace_sampler(self.sampler, self.target_error)
+
+    @property
     def projects(self) -> bool:
         """Whether this is a high-to-low bake (--from or --from-rule)."""
         return bool(self.sources) or self.from_rule is not None
@@ -267,6 +274,14 @@ class BakeSettings:
         for key in ("sources", "occluders", "same_mesh_suffixes", "texel_density"):
             d[key] = list(d[key])
         return d
+
+
+def trace_sampler(sampler: str, target_error: float | None) -> str:
+    """The point set a bake traces: 'auto' is a lattice (aobake.lattice) for a fixed count of
+    samples and Sobol for adaptive sampling (a lattice has no points past its n to add)."""
+    if sampler != "auto":
+        return sampler
+    return "sobol" if target_error is not None else "lattice"
 
 
 def specs() -> dict[str, Spec]:
@@ -362,6 +377,10 @@ BAKE_RULES = (
     Rule(lambda s: _gl(s) and s.spread_angle != 180.0,
          _unsupported_by_gl(lambda s: (Field("spread_angle"), f" {s.spread_angle:g}"),
                             "its lights weigh the whole hemisphere")),
+    Rule(lambda s: s.sampler == "lattice" and s.target_error is not None,
+         lambda s: (Field("sampler"), " lattice has exactly ", Field("samples"), " points per texel and ",
+                    Field("target_error"), "'s rounds add more: give sobol (or auto, which picks it) or drop ",
+                    Field("target_error"))),
     Rule(lambda s: MAX_DISTANCE < s.max_distance < math.inf,
          lambda s: (Field("max_distance"), f" {s.max_distance:g} is past what float32 ray tracing can measure "
                     f"(at most {MAX_DISTANCE:g} scene units): give inf for no limit")),

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import trace_sampler
 from ..embreescene import shared_scene
 from ..exchange.bakeread import BakeView
 from ..mesh import Mesh
@@ -110,7 +111,9 @@ def reference_radiance(mesh: Mesh, texels: Texels, env: np.ndarray, samples: int
     (studio lamps, the sun) that cosine rays alone would need millions of rays to average.
     The cosine rays are the bake's own (clearance.cleared_origins, sampling's hemisphere_directions keyed
     by the point's pixel, same max_distance): with the bake's seed and sampler, F's noise does
-    not count as the approximation's error. max_texels : estimate only that many texels.
+    not count as the approximation's error (a Sobol bake's rays are a prefix of these; a
+    lattice's are these when samples / 2 is its count, else another lattice of the same
+    shifts). max_texels : estimate only that many texels.
     """
     scene = shared_scene(mesh)[0]
     points = texels.subset(chosen_texels(texels, max_texels))
@@ -192,5 +195,6 @@ def view_reference(view: BakeView, env: np.ndarray, samples: int = REFERENCE_SAM
         raise ValueError("view_reference needs a BakeView read with geometry=True")
     s = view.settings
     md = s.get("max_distance", math.inf)
-    return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), s.get("sampler", "sobol"),
+    sampler = trace_sampler(s.get("sampler", "sobol"), s.get("target_error"))  # what the bake traced
+    return reference_radiance(view.mesh, view.texels, env, samples, int(s.get("seed", 0)), sampler,
                               math.inf if md is None else float(md), max_texels, threads, progress)

@@ -56,7 +56,8 @@ def test_default_toml_documents_every_setting():
 
 @pytest.mark.parametrize("text, message", [
     ('[defaults]\nresolutoin = 5\n', "unknown key 'resolutoin' in [defaults]"),
-    ('[[asset]]\ninputs = ["a.obj"]\nsampler = "halton"\n', "sampler must be one of sobol, stratified, random"),
+    ('[[asset]]\ninputs = ["a.obj"]\nsampler = "halton"\n',
+     "sampler must be one of auto, lattice, sobol, stratified, random"),
     ('[[asset]]\ninputs = ["a.obj"]\nsamples = 0\n', "samples must be an integer"),
     ('[[asset]]\ninputs = ["a.obj"]\nsamples = "many"\n', "samples must be an integer"),
     ('[[asset]]\ninputs = ["a.obj"]\nbent_normal = "yes"\n', "bent_normal must be true or false"),

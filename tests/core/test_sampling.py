@@ -24,7 +24,7 @@ def test_sobol_matches_scipy_as_a_set():
         assert ours == theirs
 
 
-@pytest.mark.parametrize("sampler", ["sobol", "stratified", "random"])
+@pytest.mark.parametrize("sampler", ["lattice", "sobol", "stratified", "random"])
 def test_unit_square_points_are_uniform_and_deterministic(sampler):
     keys = np.arange(2000)
     u = unit_square(sampler, keys, 64, seed=5)
@@ -124,3 +124,96 @@ def test_sobol_prefixes_stay_nets_under_each_points_randomisation():
     # the additive shift this replaced breaks it for most points
     wrapped = (sobol_2d(64)[None, :, 0] + hash_uniform(2, keys, 0)[:, None].astype(np.float64)) % 1.0
     assert sum(_net_boxes_hold_one(wrapped[i], cell1[i], 6) for i in range(len(keys))) < len(keys) // 2
+
+
+# --- the rank-1 lattice (aobake.lattice) -----------------------------------------------------------
+
+def _largest_partial_quotient(n: int, g: int) -> int:
+    a, b, largest = n, g, 0
+    while b:
+        largest, (a, b) = max(largest, a // b), (b, a % b)
+    return largest
+
+
+@pytest.mark.parametrize("n", [3, 16, 64, 72, 100, 110, 128, 256, 257, 1000])
+def test_the_lattice_generator_has_the_smallest_largest_partial_quotient(n):
+    """Zaremba's figure of merit by brute force over every generator coprime with n, and among
+    the generators that reach it, the longest shortest vector (by brute force over the points)."""
+    from math import gcd
+
+    from aobake.lattice import generator
+
+    g = generator(n)
+    coprime = [c for c in range(1, n) if gcd(c, n) == 1]
+    best = min(_largest_partial_quotient(n, c) for c in coprime)
+    assert gcd(g, n) == 1 and _largest_partial_quotient(n, g) == best
+
+    def shortest(c):  # squared, in units of 1 / n, over the points i (i, i c) mod n of the torus
+        i = np.arange(1, n)
+        x, y = i % n, (i * c) % n
+        return int(np.min(np.minimum(x, n - x) ** 2 + np.minimum(y, n - y) ** 2))
+
+    tied = [c for c in coprime if _largest_partial_quotient(n, c) == best]
+    assert shortest(g) == max(shortest(c) for c in tied)
+
+
+def test_shortest_vectors_match_brute_force():
+    from aobake.lattice import shortest_vectors
+
+    for n in (5, 64, 97, 210):
+        g = np.arange(1, n)
+        i = np.arange(1, n)[:, None]
+        x, y = i % n, (i * g[None, :]) % n
+        brute = np.min(np.minimum(x, n - x) ** 2 + np.minimum(y, n - y) ** 2, axis=0)
+        np.testing.assert_array_equal(shortest_vectors(n, g), brute)
+
+
+@pytest.mark.parametrize("n", [1, 5, 64, 110])
+def test_a_texel_s_lattice_is_the_lattice_rotated_on_the_torus(n):
+    """Each key's n points are {i / n + a} and {i g / n + b} mod 1 for its own shifts a, b: u1 a
+    permutation of n equally spaced values, u0 the 2^-24 grid's floor(i 2^24 / n) rotated."""
+    from aobake.lattice import generator
+
+    u = unit_square("lattice", np.arange(40), n, seed=3).astype(np.float64)
+    i = np.arange(n)
+    for point in u:
+        b = point[0, 1]
+        np.testing.assert_allclose((point[:, 1] - b) % 1.0, (i * generator(n) % n) / n, atol=1e-6)
+        bits = np.round(point[:, 0] * 2**24).astype(np.int64)
+        np.testing.assert_array_equal((bits - bits[0]) % 2**24, (i * 2**24) // n)
+
+
+@pytest.mark.parametrize("n", [16, 110, 256])
+def test_a_cone_of_directions_is_counted_to_within_one_point(n):
+    """V = [theta > theta0] depends on u0 alone (cos^2 theta = 1 - u0 for cosine weights): n
+    equally spaced u0 count its true share 1 - sin^2 theta0 to within 1/n, at every shift; a
+    random point set's counts spread by sqrt(F (1 - F) / n)."""
+    theta0 = 0.7
+    d = hemisphere_directions(np.tile([[0, 0, 1.0]], (500, 1)), np.arange(500), n, "lattice", "cosine", 2)
+    F = (d[..., 2] < np.cos(theta0)).mean(axis=1)
+    assert np.abs(F - np.cos(theta0) ** 2).max() <= 1.0 / n + 1e-6
+
+
+def test_a_lattice_has_no_later_samples_and_adaptive_bakes_trace_sobol():
+    from aobake.config import BakeSettings
+    from aobake.errors import SettingError
+
+    with pytest.raises(ValueError, match="lattice"):
+        hemisphere_directions(np.array([[0, 0, 1.0]]), np.arange(1), 8, "lattice", "cosine", 0, first=8)
+    with pytest.raises(SettingError, match="lattice"):
+        BakeSettings(sampler="lattice", target_error=0.01)
+    assert BakeSettings().point_set == "lattice"
+    assert BakeSettings(target_error=0.01).point_set == "sobol"
+    assert BakeSettings(sampler="random").point_set == "random"
+
+
+@pytest.mark.parametrize("weighting", ["cosine", "uniform"])
+@pytest.mark.parametrize("spread", [180.0, 120.0, 30.0])
+def test_mean_cosine_is_the_samples_mean_height(weighting, spread):
+    """mean_cosine against the mean z of 4096 lattice directions per key over 64 keys (exact to
+    the 2^-24 grid and 1/n: the heights are a fixed warp of equally spaced u0)."""
+    from aobake.sampling import mean_cosine
+
+    d = hemisphere_directions(np.tile([[0, 0, 1.0]], (64, 1)), np.arange(64), 4096, "lattice", weighting, 1,
+                              spread=spread)
+    assert abs(float(d[..., 2].mean()) - mean_cosine(weighting, spread)) < 2.0 / 4096

@@ -12,7 +12,8 @@ from aobake.trace import OcclusionScene, trace
 from tests.helpers.scenes import mc_tolerance, point_F
 
 N = 1024
-SAMPLERS = ["sobol", "stratified", "random"]
+SAMPLERS = ["lattice", "sobol", "stratified", "random"]
+ADAPTIVE_SAMPLERS = ["sobol", "stratified", "random"]  # a lattice has no samples past its n
 
 
 def floor_and_wall():
@@ -155,7 +156,7 @@ def test_adaptive_stops_open_points_early_and_keeps_error_bound():
     assert stats.rays == 8 * 1024 + 8 * 64
 
 
-@pytest.mark.parametrize("sampler", SAMPLERS)
+@pytest.mark.parametrize("sampler", ADAPTIVE_SAMPLERS)
 def test_adaptive_is_deterministic_and_unbiased(sampler):
     mesh = floor_and_wall()
     pts = np.column_stack([np.linspace(0.01, 2, 64), np.linspace(-2, 2, 64), np.zeros(64)])
@@ -167,6 +168,22 @@ def test_adaptive_is_deterministic_and_unbiased(sampler):
     # points within 2 units of a wall 500 tall and 1000 wide: F = 0.5 to within 2e-3
     F = a.clear / a.total
     assert abs(F.mean() - 0.5) < mc_tolerance(512, 64) + 3e-3
+
+
+@pytest.mark.parametrize("sampler", SAMPLERS)
+@pytest.mark.parametrize("weighting, spread", [("cosine", 180.0), ("uniform", 180.0), ("cosine", 90.0)])
+def test_an_open_point_s_bent_normal_is_its_normal_exactly(sampler, weighting, spread):
+    """Every ray clear: trace.bent_sums takes the point set's own first-moment error out, so B is
+    the shading normal to float32 rounding at any count, where the plain mean of a lattice's
+    directions is off by about 1 / count (and a Sobol prefix's by less)."""
+    mesh = from_arrays(*quad([-1, -1, 0], [2, 0, 0], [0, 2, 0]))
+    texels = texels_for_points(mesh, [[0.1, 0.2, 0.0], [-0.3, 0.4, 0.0]])
+    for n in (7, 64, 110):
+        sums, _ = trace(mesh, texels, BakeSettings(samples=n, sampler=sampler, weighting=weighting,
+                                                   spread_angle=spread))
+        assert np.array_equal(sums.clear, sums.total)
+        B = sums.direction / np.linalg.norm(sums.direction, axis=1, keepdims=True)
+        np.testing.assert_allclose(B, [[0, 0, 1.0]] * 2, atol=1e-6)
 
 
 def test_fast_triangle_test_leaks_no_random_rays_out_of_a_closed_shell():

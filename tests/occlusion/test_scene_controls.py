@@ -336,8 +336,10 @@ def test_falloff_and_spread_with_adaptive_sampling(stopping):
 
 
 def test_falloff_weights_each_ray_and_its_direction():
-    """Ray by ray: clear sums 1 - w(t) and B sums (1 - w(t)) d, t = h / d_y to the plane, for the
-    very directions the sampler draws (a half-plane occluder, so B leans away from it)."""
+    """Ray by ray: clear sums 1 - w(t) and B sums (1 - w(t)) d, t = h / d_y to the plane, less F
+    times the point set's own first-moment error (trace.bent_sums: sum d - N mu, mu = 2/3 n for
+    cosine weights), for the very directions the sampler draws (a half-plane occluder, so B
+    leans away from it)."""
     h, D = 1.0, 2.0
     w, f, _ = quad([0, h, -3 * D], [3 * D, 0, 0], [0, 0, 6 * D])  # x in [0, 6]: a half-plane, facing -y
     occ = occluders_from([from_arrays(w, f)])
@@ -345,13 +347,14 @@ def test_falloff_weights_each_ray_and_its_direction():
     texels = texels_for_points(base, [[0.0, 0.0, 0.0]])
     settings = BakeSettings(samples=1024, max_distance=D, falloff="smooth")
     sums, _ = trace(base, texels, settings, occluders=occ)
-    d = hemisphere_directions(texels.normal, texels.pixel, 1024, "sobol", "cosine", 0)[0].astype(np.float64)
+    d = hemisphere_directions(texels.normal, texels.pixel, 1024, settings.point_set, "cosine", 0)[0].astype(np.float64)
     o = ray_origins(base, texels, base.center, base.radius)[0].astype(np.float64) + base.center
     t = (h - o[1]) / np.maximum(d[:, 1], 1e-300)
     t[(d[:, 1] <= 0) | (o[0] + t * d[:, 0] < 0)] = np.inf
     clear = 1.0 - falloff_weight(t, D, "smooth")
     assert abs(sums.clear[0] - clear.sum()) < 1e-3
-    assert np.allclose(sums.direction[0], (clear[:, None] * d).sum(axis=0), atol=1e-3)
+    moment_error = d.sum(axis=0) - 1024 * (2.0 / 3.0) * texels.normal[0]
+    assert np.allclose(sums.direction[0], (clear[:, None] * d).sum(axis=0) - clear.mean() * moment_error, atol=1e-3)
     assert sums.direction[0, 0] < 0
 
 
