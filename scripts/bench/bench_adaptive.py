@@ -16,6 +16,9 @@ the unbounded Stanford bunny with p99 <= 0.01 and with RMSE <= 0.01. For each:
 4. trace time (trace_points: the stage's own seconds) of the adaptive bake and of fixed Sobol
    at n*, interleaved `--repeats` times, each first in turn (the second of a pair ran faster
    here); the ratio is the median of the pairs' ratios (and their mean; the machine is shared).
+
+--fixed-sampler lattice compares with the fixed counts a bake without --target-error now traces
+(aobake.lattice); the adaptive bake is Sobol either way.
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ def reference(name, mesh, texels, settings, rays: int, cache: str) -> np.ndarray
     path = os.path.join(cache, f"ref_{name}_{settings.resolution}_{settings.max_distance}_{rays}.npy")
     if os.path.exists(path):
         return np.load(path)
-    sums, _, _ = trace_points(mesh, texels, settings.replace(samples=rays, seed=987654321))
+    sums, _, _ = trace_points(mesh, texels, settings.replace(samples=rays, seed=987654321, sampler="sobol"))
     F = sums.clear / sums.total
     os.makedirs(cache, exist_ok=True)
     np.save(path, F)
@@ -73,7 +76,7 @@ def timed(mesh, texels, settings):
 
 def run_case(name, max_distance, kind, args) -> dict:
     mesh = scene(name)
-    base = BakeSettings(resolution=args.resolution, max_distance=max_distance, quiet=True)
+    base = BakeSettings(resolution=args.resolution, max_distance=max_distance, quiet=True, sampler=args.fixed_sampler)
     _, texels = prepare(mesh, base)
     ref = reference(name, mesh, texels, base, args.ref, args.cache)
     counts = (64, 128, 256, 512, 1024) if kind == "p99" else (32, 64, 128, 256)
@@ -83,7 +86,7 @@ def run_case(name, max_distance, kind, args) -> dict:
         values.append(metric(sums.clear / sums.total - ref, kind))
     # toy sizes (--smoke) can extrapolate below 1 ray, or past what --samples takes
     fixed = min(max(rays_for(counts, values, TARGET), 1.0), float(MAX_SAMPLES))
-    adaptive = base.replace(samples=4096, target_error=TARGET, target_metric=kind)
+    adaptive = base.replace(samples=4096, target_error=TARGET, target_metric=kind, sampler="sobol")
     fixed_settings = base.replace(samples=max(1, int(round(fixed))))
     pairs = []
     for i in range(args.repeats):  # interleaved, in turns first: each pair sees the same load
@@ -124,6 +127,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--ref", type=int, default=8192, help="reference rays per point")
     ap.add_argument("--cases", default="0,1,2", help="indices into CASES")
+    ap.add_argument("--fixed-sampler", default="sobol", choices=("sobol", "lattice"),
+                    help="the fixed counts' point set (sobol, as the issue sets it; lattice, the default sampler's)")
     ap.add_argument("--cache", default=_bench.out_path("bench_adaptive"))
     ap.add_argument("--json", default=_bench.out_path("bench_adaptive.json"))
     args = _bench.parse(ap, {"quick": True, "resolution": 32, "repeats": 1, "ref": 256, "cases": "0"})

@@ -14,14 +14,16 @@ less than one texel spacing apart in 3-D, minus the same for the reference: what
 across seams), the claimed error (rms stderr) and seconds. Writes OUT/denoise.json.
 
 Then, time to equal error (--equal-error, on by default; --resolution may be repeated): on the
-bunny, fixed Sobol with --target-rays (256) sets the RMSE to reach; --denoise bakes over a ladder
+bunny, fixed Sobol with --target-rays (256) sets the RMSE to reach; --denoise bakes (the default
+sampler: the lattice, aobake.lattice) over a ladder
 of ray counts, interleaved with the fixed ones in each round (the machine is shared), give the
 RMSE and the seconds (trace + filter) of each count; the count where the denoised RMSE crosses the
 target is interpolated (log-log), and its seconds over fixed Sobol's is the ratio. Wall and CPU
 seconds are both reported, with the load average. The ladder's bakes find the filter's design
 (aobake.denoise_design: neighbours and kernels, which depend only on the atlas) in memory; the
 ratio is also given with the seconds a first bake of the atlas adds to build it, and those a
-new process adds to read it from the atlas cache.
+new process adds to read it from the atlas cache. A fixed lattice of --target-rays (the default
+sampler's fixed count) gives a second, lower, RMSE to reach and time to compare with.
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ def prepare(name: str, resolution: int, ref_samples: int, cache: str, points: in
         F = np.load(path)["F"]
     else:
         print(f"reference: {name} {resolution}², {len(idx)} texels x {ref_samples} rays ...", flush=True)
-        sums, _, _ = trace_points(mesh, texels.subset(idx), BakeSettings(samples=ref_samples, seed=987654321))
+        sums, _, _ = trace_points(mesh, texels.subset(idx), BakeSettings(samples=ref_samples, seed=987654321,
+                                                                         sampler="sobol"))
         F = sums.clear / sums.total
         os.makedirs(os.path.dirname(path), exist_ok=True)
         np.savez(path, pixel=texels.pixel[idx], F=F)
@@ -125,11 +128,11 @@ def variants(maps, texels, sums, mesh, have_oidn):
             yield f"oidn {ft}", maps.__class__(F, maps.B, maps.stderr, maps.coverage), time.perf_counter() - t
 
 
-def timed_bake(mesh, texels, resolution: int, samples: int, seed: int, denoise: bool):
+def timed_bake(mesh, texels, resolution: int, samples: int, seed: int, denoise: bool, sampler: str = "auto"):
     """(F at every texel, wall seconds, CPU seconds) of trace + reduce (+ the filter): what
     pipeline.compute_rt_maps runs."""
     t, c = time.perf_counter(), time.process_time()
-    settings = BakeSettings(resolution=resolution, samples=samples, seed=seed, quiet=True)
+    settings = BakeSettings(resolution=resolution, samples=samples, seed=seed, quiet=True, sampler=sampler)
     sums, _, _ = trace_points(mesh, texels, settings)
     maps = reduce_to_maps(texels.texel, sums, resolution)
     if denoise:
@@ -158,10 +161,12 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
     rmse = lambda F: float(np.sqrt(np.mean((F[idx] - ref) ** 2)))  # noqa: E731
     timed_bake(mesh, texels, resolution, 16, 0, True)  # warm: imports, first-call costs
     extra = design_seconds(texels, resolution, mesh)  # what a first bake of this atlas adds
-    fixed, den = [], {n: [] for n in ladder}
+    fixed, lattice, den = [], [], {n: [] for n in ladder}
     for r in range(rounds):
-        F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False)
+        F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False, "sobol")
         fixed.append((rmse(F), wall, cpu))
+        F, wall, cpu = timed_bake(mesh, texels, resolution, target_rays, r, False)
+        lattice.append((rmse(F), wall, cpu))
         for n in ladder:
             F, wall, cpu = timed_bake(mesh, texels, resolution, n, r, True)
             den[n].append((rmse(F), wall, cpu))
@@ -170,6 +175,8 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
     out = {"mesh": args.mesh, "resolution": resolution, "texels": len(texels), "eval_texels": len(idx),
            "target_rays": target_rays, "target_rmse": target,
            "fixed_wall": med(fixed, 1), "fixed_cpu": med(fixed, 2),
+           "lattice_rmse": float(np.mean([f[0] for f in lattice])), "lattice_wall": med(lattice, 1),
+           "lattice_cpu": med(lattice, 2),
            "ladder": {n: {"rmse": float(np.mean([d[0] for d in den[n]])), "wall": med(den[n], 1),
                           "cpu": med(den[n], 2)} for n in ladder}}
     curve = [out["ladder"][n]["rmse"] for n in ladder]
@@ -180,6 +187,10 @@ def equal_error(resolution: int, ladder, target_rays: int, rounds: int, args) ->
         for how, seconds in extra.items():
             out[f"design_{how}_{clock}"] = seconds[i]
             out[f"ratio_{how}_{clock}"] = None if hit is None else (hit[1] + seconds[i]) / out[f"fixed_{clock}"]
+        # against the default fixed count (the lattice) at its own, lower, error
+        hit = crossing(ladder, curve, [out["ladder"][n][clock] for n in ladder], out["lattice_rmse"])
+        out[f"lattice_rays_{clock}"] = None if hit is None else hit[0]
+        out[f"lattice_ratio_{clock}"] = None if hit is None else hit[1] / out[f"lattice_{clock}"]
     return out
 
 
@@ -233,6 +244,12 @@ def print_equal_error(e: dict) -> None:
         print(f"time to equal error ({clock}): {e[f'rays_{clock}']:.0f} rays + filter, {ratio:.2f}x fixed Sobol's "
               f"with the design in memory, {cache}, {e[f'ratio_built_{clock}']:.2f}x built "
               f"(+{e[f'design_built_{clock}']:.2f} s)", flush=True)
+    print(f"fixed lattice (the default sampler) {e['target_rays']} rays: RMSE {e['lattice_rmse']:.5f}, "
+          f"{e['lattice_wall']:.2f} s wall, {e['lattice_cpu']:.2f} s CPU")
+    for clock in ("wall", "cpu"):
+        ratio = e[f"lattice_ratio_{clock}"]
+        print(f"time to the fixed lattice's error ({clock}): " + ("not reached on the ladder" if ratio is None else
+              f"{e[f'lattice_rays_{clock}']:.0f} rays + filter, {ratio:.2f}x its time with the design in memory"))
 
 
 def main() -> None:

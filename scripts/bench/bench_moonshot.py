@@ -49,7 +49,8 @@ def reference_F(result, idx: np.ndarray, samples: int, cache_dir: str) -> np.nda
         if np.array_equal(data["idx"], idx) and np.array_equal(data["pixel"], texels.pixel[idx]):
             return data["F"]
     print(f"reference: {len(idx)} points x {samples} rays ...", flush=True)
-    sums, _ = trace(result.mesh, texels.subset(idx), BakeSettings(samples=samples, seed=REFERENCE_SEED))
+    settings = BakeSettings(samples=samples, seed=REFERENCE_SEED, sampler="sobol")
+    sums, _ = trace(result.mesh, texels.subset(idx), settings)
     F = sums.clear / sums.total
     os.makedirs(cache_dir, exist_ok=True)
     np.savez(path, idx=idx, pixel=texels.pixel[idx], F=F)

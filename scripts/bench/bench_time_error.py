@@ -12,7 +12,7 @@ atlas and texels are shared) and measures F RMSE and p99 absolute error, the con
 the seam excess (mean |F_i - F_j| over evaluated pairs of different UV charts within a texel
 spacing in 3-D, less the reference's) and B median angle. Adaptive rows: 'sobol+adaptive' is
 the QMC stopping rule (the default, aobake.adaptive), 'sobol+adaptive-binomial' the binomial
-one; 'sobol+denoise' is fixed Sobol then --denoise, timed together.
+one; 'lattice+denoise' is a fixed lattice count then --denoise, timed together.
 Writes OUT/time_error.json, prints a markdown table, and plots OUT/time_error.png (log-log
 error against seconds, one curve per configuration) when matplotlib is installed.
 """
@@ -98,7 +98,8 @@ def reference(name, resolution, mesh, texels, idx, ref):
         if np.array_equal(data["idx"], idx) and np.array_equal(data["pixel"], texels.pixel[idx]):
             return data["F"], data["B"]
     print(f"reference: {name} {resolution}², {len(idx)} texels x {ref.reference_samples} rays ...", flush=True)
-    sums, _ = trace(mesh, texels.subset(idx), BakeSettings(samples=ref.reference_samples, seed=987654321))
+    sums, _ = trace(mesh, texels.subset(idx), BakeSettings(samples=ref.reference_samples, seed=987654321,
+                                                                 sampler="sobol"))
     F, B = sums.clear / sums.total, unit(sums.direction)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     np.savez(path, idx=idx, pixel=texels.pixel[idx], F=F, B=B)
@@ -128,7 +129,8 @@ def run_rt(scene, resolution, label, settings):
 
 
 def run_denoised(scene, resolution, samples):
-    """Fixed Sobol, then --denoise (aobake.denoise) on the whole map; timed together."""
+    """A fixed count (the default sampler: the lattice), then --denoise (aobake.denoise) on the whole map;
+    timed together."""
     from aobake.denoise import denoise_maps
     from aobake.maps import reduce_to_maps
 
@@ -140,7 +142,7 @@ def run_denoised(scene, resolution, samples):
     seconds = time.perf_counter() - t0
     F = maps.F.ravel()[texels.texel[idx]]
     B = maps.B.reshape(-1, 3)[texels.texel[idx]]
-    return {"scene": name, "resolution": resolution, "config": "sobol+denoise", "seconds": seconds,
+    return {"scene": name, "resolution": resolution, "config": "lattice+denoise", "seconds": seconds,
             "rays": stats.rays, "samples": samples, **errors(F, B, F_ref, B_ref),
             "contact_bias": contact_bias(F, F_ref), "seam_excess": seam_excess(scene, maps.F)}
 
@@ -233,8 +235,9 @@ def time_to_error(rows, scene, resolution, config, target=0.01):
     return None, None
 
 
-COLORS = {"random": "tab:green", "stratified": "tab:brown", "sobol": "tab:red", "sobol+adaptive": "tab:purple",
-          "sobol+adaptive-binomial": "tab:pink", "sobol+denoise": "tab:olive",
+COLORS = {"random": "tab:green", "stratified": "tab:brown", "sobol": "tab:red", "lattice": "tab:cyan",
+          "sobol+adaptive": "tab:purple",
+          "sobol+adaptive-binomial": "tab:pink", "lattice+denoise": "tab:olive",
           "gl": "tab:orange", "diy-trimesh-random": "tab:blue"}
 
 
@@ -315,7 +318,7 @@ def main() -> None:
     for name in scenes:
         for res in resolutions:
             scene = prepare(name, res, args)
-            for sampler in ("random", "stratified", "sobol"):
+            for sampler in ("random", "stratified", "sobol", "lattice"):
                 for n in counts:
                     show(run_rt(scene, res, sampler, BakeSettings(resolution=res, samples=n, sampler=sampler)))
             for e in targets:
@@ -340,7 +343,8 @@ def main() -> None:
         for res in resolutions:
             t_random, how_random = time_to_error(rows, name, res, "random")
             best = [(time_to_error(rows, name, res, c), c)
-                    for c in ("stratified", "sobol", "sobol+adaptive", "sobol+adaptive-binomial", "sobol+denoise")]
+                    for c in ("stratified", "sobol", "lattice", "sobol+adaptive", "sobol+adaptive-binomial",
+                              "lattice+denoise")]
             best = [((t, how), c) for (t, how), c in best if t]
             (t_best, how_best), config = min(best) if best else ((None, None), None)
             t_sobol, _ = time_to_error(rows, name, res, "sobol")
