@@ -33,7 +33,7 @@ trace), for RMSE 0.6% higher on the bunny at 96 - 128 rays and 3% lower on the f
 Contacts (the darkest texels) must not come out lighter, and any smoother lifts a minimum. So
 the pilot ranks each part's texels: at its darkest 2% no linear fit takes part, and the
 candidates are the texel's own F and the quadratic fits, weighed among themselves by the same
-risk. A contact may end at most 0.5 noise sigma above its own F; the ordinary estimate takes
+risk. A contact may end at most 0.3 noise sigma above its own F; the ordinary estimate takes
 over by the 5% rank. Ranks, not a darkness threshold: a broad smooth shadow (a floor under a
 disk) is dark without being a contact. (4% and 10%: RMSE 1.7% higher on the bunny at 256² at
 96 rays, and the contacts' mean error -0.0009 against -0.0015: both darker, never lighter.)
@@ -41,8 +41,9 @@ Everywhere the result stays within 3 noise sigmas of the texel's own F (a fit ex
 a one-sided neighbourhood is caught).
 
 Measured (bunny, 8192-ray reference; scripts/bench/bench_denoise.py, 3 seeds): RMSE 0.0066 /
-0.0057 / 0.0048 at 64 / 96 / 128 rays at 256² (0.0147 / 0.0118 / 0.0088 undenoised); the
-contacts' mean error -0.0022 to -0.0008 (darker, never lighter).
+0.0057 / 0.0048 at 64 / 96 / 128 Sobol rays at 256² (0.0147 / 0.0118 / 0.0088 undenoised), 0.0061
+/ 0.0053 / 0.0044 at 64 / 96 / 128 lattice rays (the default sampler); the contacts' mean error
+-0.0022 to -0.0008 (darker, never lighter).
 
 Variance: the per-texel noise is the binomial variance scaled by factors measured from the
 data (leave-one-out residuals of a local fit, per bin of F: noise_factors): Sobol's real error
@@ -68,7 +69,8 @@ GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 1.2, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.02, 0.05)  # per part, by the pilot: the darkest 2% are contacts, blended out by 5%
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
-CLAMP_DARK_UP = 0.5  # ... and, where the pilot is dark, at most this many above it (bunny, 3 seeds)
+CLAMP_DARK_UP = 0.3  # ... and, where the pilot is dark, at most this many above it (0.5 lifted the
+# bunny's contacts by 0.0002 at 256 lattice rays; 0.3: 0.0004 darker there, RMSE 0.8% higher at 96; 4 seeds)
 NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
 NOISE_MIN_ROWS = 50  # sampled texels a bin needs for its own factor, else the global one
 TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise variance
