@@ -86,7 +86,7 @@ def traced_from(scene, texels, settings, origins):
 
 def backface_invalid(scene, texels, settings, origins):
     """(n,) bool: points whose PROBE rays first hit back faces at least INVALID_BACKFACE of the time."""
-    dirs = hemisphere_directions(texels.normal, texels.pixel, PROBE, settings.sampler, settings.weighting,
+    dirs = hemisphere_directions(texels.normal, texels.pixel, PROBE, settings.point_set, settings.weighting,
                                  settings.seed).reshape(-1, 3)
     o = np.repeat(origins, PROBE, axis=0)
     hits = scene.first_hits(o, dirs)

@@ -55,7 +55,7 @@ class Replay:
     def batch(self, c: slice):
         """(origins, directions) (n, 3) float32 of the texels in c, as the trace stage makes them."""
         t, s = self.result.texels, self.settings
-        d = hemisphere_directions(t.normal[c], t.pixel[c], s.samples, s.sampler, s.weighting, s.seed)
+        d = hemisphere_directions(t.normal[c], t.pixel[c], s.samples, s.point_set, s.weighting, s.seed)
         return np.repeat(self.origins[c], s.samples, axis=0), np.ascontiguousarray(d.reshape(-1, 3))
 
     def run(self) -> float:
