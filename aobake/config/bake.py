@@ -378,9 +378,8 @@ BAKE_RULES = (
          _unsupported_by_gl(lambda s: (Field("spread_angle"), f" {s.spread_angle:g}"),
                             "its lights weigh the whole hemisphere")),
     Rule(lambda s: s.sampler == "lattice" and s.target_error is not None,
-         lambda s: (Field("sampler"), " lattice has exactly ", Field("samples"), " points per texel and ",
-                    Field("target_error"), "'s rounds add more: give sobol (or auto, which picks it) or drop ",
-                    Field("target_error"))),
+         lambda s: (Field("sampler"), " lattice is a fixed set of points per texel, and ", Field("target_error"),
+                    "'s rounds add more: give sobol (or auto, which picks it) or drop ", Field("target_error"))),
     Rule(lambda s: MAX_DISTANCE < s.max_distance < math.inf,
          lambda s: (Field("max_distance"), f" {s.max_distance:g} is past what float32 ray tracing can measure "
                     f"(at most {MAX_DISTANCE:g} scene units): give inf for no limit")),
