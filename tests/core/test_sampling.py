@@ -217,3 +217,13 @@ def test_mean_cosine_is_the_samples_mean_height(weighting, spread):
     d = hemisphere_directions(np.tile([[0, 0, 1.0]], (64, 1)), np.arange(64), 4096, "lattice", weighting, 1,
                               spread=spread)
     assert abs(float(d[..., 2].mean()) - mean_cosine(weighting, spread)) < 2.0 / 4096
+
+
+def test_the_lattice_estimate_of_a_half_hemisphere_is_unbiased():
+    """V = [x > 0] (a wall along the normal): F = 1/2 for either weighting. Each key's estimate
+    errs by a fixed pattern of its shifts; over 4000 keys the mean is 1/2 within 4 standard
+    errors of the keys' own spread."""
+    for weighting in ("cosine", "uniform"):
+        d = hemisphere_directions(np.tile([[0, 0, 1.0]], (4000, 1)), np.arange(4000), 37, "lattice", weighting, 8)
+        F = (d[..., 0] > 0).mean(axis=1)
+        assert abs(F.mean() - 0.5) < 4 * F.std() / np.sqrt(len(F)) + 1e-12
