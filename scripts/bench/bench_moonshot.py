@@ -105,6 +105,7 @@ def main() -> None:
     ap.add_argument("--reference-samples", type=int, default=8192)
     ap.add_argument("--reference-texels", type=int, default=4096)
     ap.add_argument("--threads", type=int, default=0, help="0: every core")
+    ap.add_argument("--sampler", default="auto", help="the bakes' point set (auto: the lattice for fixed counts)")
     ap.add_argument("--out", default=_bench.out_path("bench_moonshot"))
     args = _bench.parse(ap, {"mesh": os.path.join(_bench.MESHES, "spot.obj"), "resolution": 64,
                              "samples": [8, 16, 32], "reference_samples": 256, "reference_texels": 256,
@@ -113,7 +114,7 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        base = BakeSettings(resolution=args.resolution, threads=args.threads, quiet=True,
+        base = BakeSettings(resolution=args.resolution, threads=args.threads, quiet=True, sampler=args.sampler,
                             cache_dir=os.path.join(tmp, "cache"))
         runs = [(args.cold_samples, False)] if args.cold_samples else []
         runs += [(n, False) for n in args.samples] + [(n, True) for n in args.denoise_samples]
