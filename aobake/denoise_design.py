@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lpa import equivalent_kernels
-from .rowblocks import RowBlocks, block_rows, executor, threads
+from .rowblocks import RowBlocks, block_rows, executor, in_blocks
 
 SCALES = (1.5, 3.3)  # kernel radii in texel spacings, smallest first (others: see aobake.denoise)
 MAX_NEIGHBOURS = 40  # a little over pi * 3.3^2 texels: the largest kernel's support
@@ -231,13 +231,7 @@ def _query(tree, points: np.ndarray, **kw) -> tuple[np.ndarray, np.ndarray]:
 def each_block(rows: np.ndarray, work) -> list:
     """work(block rows) for blocks of CHUNK of `rows`, on up to threads() threads (numpy's kernels
     release the GIL; blocks write disjoint rows). Returns the results in order."""
-    blocks = [rows[s:s + CHUNK] for s in range(0, len(rows), CHUNK)]
-    if len(blocks) > 1 and threads() > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(threads()) as pool:
-            return list(pool.map(work, blocks))
-    return [work(b) for b in blocks]
+    return in_blocks([rows[s:s + CHUNK] for s in range(0, len(rows), CHUNK)], work)
 
 
 def support(radius: float, k: int) -> int:

@@ -29,6 +29,20 @@ def block_rows(n: int) -> int:
     return max(1, -(-n // blocks))
 
 
+def in_blocks(items, work, at_most: int | None = None) -> list:
+    """[work(item) for item in items], in order, on up to threads() threads (or at_most) of a pool
+    of their own, joined before this returns, on an error or a Ctrl-C too (so no block still
+    writes when the caller goes on); inline for one item or one thread."""
+    items = list(items)
+    count = min(threads() if at_most is None else min(at_most, threads()), len(items))
+    if count <= 1:
+        return [work(item) for item in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(count) as pool:
+        return list(pool.map(work, items))
+
+
 def executor():
     """The process's threads for the denoiser's row-parallel work (created on first use). Its
     tasks are short (milliseconds) and hold references to every array they touch, so an

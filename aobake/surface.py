@@ -8,12 +8,12 @@ reference), so the three look from the same points.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from .mesh import Mesh
+from .rowblocks import in_blocks
 
 
 @dataclass(frozen=True)
@@ -180,22 +180,8 @@ def lift_points(mesh: Mesh, texels: Texels, center: np.ndarray, radius: float, s
         start[sl] = begin
         side[sl] = np.where(_rowdot(lift_dir, texels.geo_normal[sl]) < 0, -1, 1)
 
-    _on_threads(range(0, n, ORIGIN_CHUNK), block)
+    in_blocks(range(0, n, ORIGIN_CHUNK), block, LIFT_THREADS)
     return Lifts(origin, start, side)
-
-
-def _on_threads(starts: range, block) -> None:
-    """block(s) for every s of `starts`, on up to LIFT_THREADS threads when there are several."""
-    cores = min(LIFT_THREADS, os.cpu_count() or 1, len(starts))
-    if cores <= 1:
-        for s in starts:
-            block(s)
-        return
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(cores) as pool:  # joined before returning, on an error or Ctrl-C too
-        for _ in pool.map(block, starts):
-            pass
 
 
 def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
