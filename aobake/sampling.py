@@ -77,6 +77,21 @@ def _digital_shift(bits: np.ndarray, shift: np.ndarray, out: np.ndarray, scratch
     return np.multiply(scratch, np.float32(2.0**-24), out=out, dtype=np.float32)
 
 
+def _rotated(bits: np.ndarray, shift: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """out (m, n) float32 = ((bits (n,) + shift (m,)) mod 2^24) * 2^-24: u0 of m points under their
+    random rotations modulo 1 (a lattice's Cranley-Patterson shift); scratch as _digital_shift's."""
+    np.add(bits[None, :], shift[:, None], out=scratch)
+    np.bitwise_and(scratch, np.int32((1 << 24) - 1), out=scratch)
+    return np.multiply(scratch, np.float32(2.0**-24), out=out, dtype=np.float32)
+
+
+def _lattice_points(n: int, first: int) -> tuple[np.ndarray, np.ndarray]:
+    """lattice_table(n), which holds every point there is: a lattice has no samples from `first` > 0."""
+    if first:
+        raise ValueError(f"a lattice has its n points only: no samples from {first} (adaptive rounds trace sobol)")
+    return lattice_table(n)
+
+
 def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 0) -> np.ndarray:
     """(m, n, 2) float32 sample points in [0, 1)² for each of m point keys.
 
@@ -97,12 +112,10 @@ def unit_square(sampler: str, keys: np.ndarray, n: int, seed: int, first: int = 
         u[..., 1] = u1 - np.floor(u1)
         return u
     if sampler == "lattice":  # u0 rotated modulo 1, u1 rotated (see _lattice_local)
-        if first:
-            raise ValueError(f"a lattice has its n points only: no samples from {first}")
-        bits, base1 = lattice_table(n)
+        bits, base1 = _lattice_points(n, first)
         u = np.empty((len(keys), n, 2), dtype=np.float32)
-        shifted = (bits[None, :] + hash_bits(seed, keys[:, 0], 0)[:, None]) & np.int32((1 << 24) - 1)
-        u[..., 0] = shifted.astype(np.float32) * np.float32(2.0**-24)
+        u0 = np.empty((len(keys), n), dtype=np.float32)
+        u[..., 0] = _rotated(bits, hash_bits(seed, keys[:, 0], 0), u0, np.empty(u0.shape, np.int32))
         u1 = base1[None, :] + hash_uniform(seed, keys[:, 0], 1).astype(np.float64)[:, None]
         u[..., 1] = u1 - np.floor(u1)
         return u
@@ -237,9 +250,7 @@ def _local(sampler: str, keys: np.ndarray, n: int, weighting: str, seed: int, fi
            spread: float) -> np.ndarray:
     """(3, m, n) float32 tangent-frame directions of the Sobol or lattice samples (their u1 unrotated)."""
     if sampler == "lattice":
-        if first:
-            raise ValueError(f"a lattice has its n points only: no samples from {first} (adaptive rounds trace sobol)")
-        return _lattice_local(keys, n, weighting, seed, spread)
+        return _lattice_local(keys, n, weighting, seed, first, spread)
     return _sobol_local(keys, n, weighting, seed, first, spread)
 
 
@@ -261,16 +272,13 @@ def _sobol_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int
     return _warped(local, a, base1, weighting, spread)
 
 
-def _lattice_local(keys: np.ndarray, n: int, weighting: str, seed: int, spread: float) -> np.ndarray:
+def _lattice_local(keys: np.ndarray, n: int, weighting: str, seed: int, first: int, spread: float) -> np.ndarray:
     """(3, m, n) float32 tangent-frame directions of the n points of the rank-1 lattice (aobake.lattice)
     of m points: u1 is rotated by the frame (hemisphere_directions), u0 by a random rotation
     modulo 1 of its 24 bits (a lattice shifted on the torus is the same lattice, each point uniform)."""
-    bits, base1 = lattice_table(n)
+    bits, base1 = _lattice_points(n, first)
     local = np.empty((3, len(keys), n), dtype=np.float32)
-    scratch = local[1].view(np.int32)
-    np.add(bits[None, :], hash_bits(seed, keys, 0)[:, None], out=scratch)
-    np.bitwise_and(scratch, np.int32((1 << 24) - 1), out=scratch)
-    a = np.multiply(scratch, np.float32(2.0**-24), out=local[0], dtype=np.float32)
+    a = _rotated(bits, hash_bits(seed, keys, 0), local[0], local[1].view(np.int32))
     return _warped(local, a, base1, weighting, spread)
 
 
