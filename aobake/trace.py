@@ -10,7 +10,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .adaptive import binomial_rounds, nested_rounds
-from .config import trace_sampler
 from .embreescene import ROBUST_OCCLUSION, UNSCALED_RADII, Hits, OcclusionScene, frame_scale, shared_scene
 from .maps import PointSums
 from .mesh import Mesh
@@ -79,7 +78,7 @@ def trace(mesh: Mesh, texels: Texels, settings, progress=NULL_PROGRESS, scene: O
     clearance = scene.clearance(mesh)
     lifts = lift_points(mesh, texels, clearance.center, clearance.radius, clearance.scale)
     adaptive = settings.target_error is not None
-    nested = adaptive and settings.stopping == "qmc" and _point_set(settings) == "sobol" and settings.samples >= 2
+    nested = adaptive and settings.stopping == "qmc" and settings.point_set == "sobol" and settings.samples >= 2
     first_round = min(settings.min_samples, settings.samples) if adaptive else settings.samples
     if nested:  # the pilot's F(n / 2) needs an even count
         first_round = max(2, first_round - first_round % 2)
@@ -148,12 +147,12 @@ def trace_occluded(mesh: Mesh, texels: Texels, settings, progress, occ: SceneOcc
                        predicted_error=errors[0], estimated_error=errors[1]))
 
 
-def bent_sums(ok: np.ndarray, dirs: np.ndarray, normal: np.ndarray, mean_cos: float) -> np.ndarray:
+def bent_sums(ok: np.ndarray, dirs: np.ndarray, normal: np.ndarray, mean_cos: float, cleared: np.ndarray) -> np.ndarray:
     """(m, 3) float64 each point's sum of its unoccluded directions over one chunk's rays, with the
     point set's own error taken out: sum ok w - F (sum w - count mu), where ok (m, count) is what
-    each ray counts as clear, dirs (m, count, 3) the rays, F each point's mean of ok and mu =
-    mean_cos x its normal (m, 3) the mean direction of the sampling density (sum w - count mu has
-    mean 0: each sample is uniform). Where every ray is clear the sum is count mu exactly, so an
+    each ray counts as clear, cleared (m,) its row sums, dirs (m, count, 3) the rays, F = cleared /
+    count and mu = mean_cos x its normal (m, 3) the mean direction of the sampling density (sum w -
+    count mu has mean 0: each sample is uniform). Where every ray is clear the sum is count mu exactly, so an
     open texel's B is its normal; where none is, nothing is subtracted. A lattice's points have a
     first moment off by about 1/count (the shift of the radius wraps): on the teapot at 32 rays
     B's mean angle error was 2.3 degrees without the correction, 1.1 with it, and Sobol's 1.3 (1.2
@@ -162,13 +161,8 @@ def bent_sums(ok: np.ndarray, dirs: np.ndarray, normal: np.ndarray, mean_cos: fl
     both[:, 0] = ok
     both[:, 1] = 1.0
     sums = np.matmul(both, dirs).astype(np.float64)  # a chunk's sums in float32, the running total in float64
-    F = both[:, 0].mean(axis=1, dtype=np.float64)[:, None]
+    F = (cleared / ok.shape[1])[:, None]
     return sums[:, 0] - F * (sums[:, 1] - (ok.shape[1] * mean_cos) * normal)
-
-
-def _point_set(settings) -> str:
-    """The sampler a trace uses: 'auto' resolved (config.trace_sampler)."""
-    return trace_sampler(settings.sampler, settings.target_error)
 
 
 class _TraceState:
@@ -227,7 +221,7 @@ class _TraceState:
     def _chunk(self, idx: np.ndarray, count: int, progress) -> None:
         t, s = self.texels, self.settings
         first = int(self.total[idx[0]])
-        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, _point_set(s), s.weighting, s.seed, first,
+        dirs = hemisphere_directions(t.normal[idx], t.pixel[idx], count, s.point_set, s.weighting, s.seed, first,
                                      spread=s.spread_angle)
         o = repeat_rows(self.origins[idx], count)
         t0 = time.perf_counter()
@@ -236,10 +230,11 @@ class _TraceState:
         mid = (first + count) // 2 - first  # rays of this round within the first half of the point's total
         if self.half is not None and mid >= 0:
             self.half[idx] = self.clear[idx] + ok[:, :mid].sum(axis=1)
-        self.clear[idx] += ok.sum(axis=1)
+        cleared = ok.sum(axis=1)
+        self.clear[idx] += cleared
         self.total[idx] += count
         if s.bent_normal:
-            self.direction[idx] += bent_sums(ok, dirs, t.normal[idx], mean_cosine(s.weighting, s.spread_angle))
+            self.direction[idx] += bent_sums(ok, dirs, t.normal[idx], mean_cosine(s.weighting, s.spread_angle), cleared)
         progress.advance(len(idx) * count)
 
     def _clear(self, scene: OcclusionScene, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
