@@ -69,8 +69,7 @@ GAMMA_PILOT, GAMMA_LINEAR, GAMMA_QUADRATIC = 1.2, 0.8, 1.2
 SHRINK_FLOOR = 0.3  # ICI gamma at contacts, as a fraction of the ordinary one
 DARK_QUANTILES = (0.02, 0.05)  # per part, by the pilot: the darkest 2% are contacts, blended out by 5%
 CLAMP_SIGMAS = 3.0  # the denoised F stays within this many noise sigmas of the texel's own F
-CLAMP_DARK_UP = 0.3  # ... and, where the pilot is dark, at most this many above it (0.5 lifted the
-# bunny's contacts by 0.0002 at 256 lattice rays; 0.3: 0.0004 darker there, RMSE 0.8% higher at 96; 4 seeds)
+CLAMP_DARK_UP = 0.3  # ... and where the pilot is dark, at most this many above (0.5 lifted contacts at 256 rays)
 NOISE_EDGES = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)  # F bins of the noise factor (see noise_factors)
 NOISE_MIN_ROWS = 50  # sampled texels a bin needs for its own factor, else the global one
 TEMPERATURE = 0.1  # of the aggregation's weights, in units of the pooled noise variance

@@ -10,11 +10,12 @@ The generator is the g whose continued fraction g / n = [0; a1, a2, ...] has the
 largest partial quotient (Zaremba's figure of merit: a lattice with small partial quotients
 has no long thin gaps at any scale; the golden ratio's are all 1, the Fibonacci lattices),
 ties broken by the longest shortest vector on the torus, then by the smallest g. Measured on
-F (cosine, 3 seeds, 8192-ray references, scripts/bench/bench_samplers.py): 10-24% lower RMSE
+F (cosine, 3 seeds, 8192-ray references, scripts/bench/bench_samplers.py): 9-27% lower RMSE
 than Sobol at 32-512 rays on the bunny, the floor under a disk, the Cornell box, the teapot,
 spot, fandisk and the demo scene. The largest shortest vector alone (the best packing) is
-10-20% worse than this rule at 100-300 rays on the bunny; a generator near n / phi without the
-check is erratic (72 and 512 rays: 1.5-1.9x Sobol's error).
+6-24% worse than this rule at 100-300 rays on the bunny, though 7-10% better on the disk at 72
+and 110; a generator near n / phi without the check is erratic (72 and 512 rays: 1.5-1.9x
+Sobol's error).
 
 A lattice has exactly n points: it is not extended by later rounds, so adaptive sampling
 (--target-error) traces Sobol's nested prefixes instead (config: sampler 'auto').
